@@ -1,0 +1,191 @@
+"""The whole pipeline for one file: load -> voxelize -> build_mesh -> save, with a report."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import warnings
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .colors import parse_hex_color
+from .errors import OptionError, OutputError, VoxelizeWarning
+from .io import load, save, writer_for
+from .meshing import MESHERS
+from .types import BlockList, CubeMesh, LoadOptions, ShaderOptions, SourceMesh
+from .voxelizers import VOXELIZERS
+
+DEFAULT_RESOLUTION = 64
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    """Everything `convert` takes besides the file names (the CLI's options).
+
+    Attributes
+    ----------
+    block_size : float or None
+        Edge of a block in model units; exclusive with `resolution`.
+    resolution : int or None
+        Blocks along the longest side of the bounding box (64 when neither is given).
+    mode : str
+        A name from `voxelizers.VOXELIZERS`.
+    mesh : str
+        A name from `meshing.MESHERS`.
+    format : str or None
+        Output format name; None picks it from the output's extension.
+    discard, offset_scale, texture, diffuse_color, max_blocks
+        See `ShaderOptions`; `diffuse_color` is '#rrggbb' (sRGB).
+    """
+
+    block_size: float | None = None
+    resolution: int | None = None
+    mode: str = "shader"
+    mesh: str = "cubes"
+    format: str | None = None
+    discard: bool = True
+    offset_scale: float = 0.01
+    texture: bool = True
+    diffuse_color: str | None = None
+    max_blocks: int = 20_000_000
+
+    def check(self) -> "ConvertOptions":
+        """Raise `OptionError` for impossible values; return self."""
+        if self.block_size is not None and self.resolution is not None:
+            raise OptionError("give --block-size or --resolution, not both")
+        if self.block_size is not None and not (math.isfinite(self.block_size) and self.block_size > 0):
+            raise OptionError(f"--block-size must be a positive number, not {self.block_size}")
+        if self.resolution is not None and self.resolution < 1:
+            raise OptionError(f"--resolution must be at least 1, not {self.resolution}")
+        if not math.isfinite(self.offset_scale):
+            raise OptionError(f"--offset-scale must be a finite number, not {self.offset_scale}")
+        if self.max_blocks < 1:
+            raise OptionError(f"--max-blocks must be at least 1, not {self.max_blocks}")
+        if self.mode not in VOXELIZERS:
+            raise OptionError(f"unknown --mode {self.mode!r}; choose one of {', '.join(VOXELIZERS)}")
+        if self.mesh not in MESHERS:
+            raise OptionError(f"unknown --mesh {self.mesh!r}; choose one of {', '.join(MESHERS)}")
+        if self.diffuse_color is not None:
+            parse_hex_color(self.diffuse_color)
+        return self
+
+
+@dataclass
+class FileReport:
+    """What happened to one input file (one entry of ``--report``)."""
+
+    input: str
+    output: str | None = None
+    status: str = "converted"
+    error: str | None = None
+    mode: str | None = None
+    block_size: float | None = None
+    triangles: int | None = None
+    blocks: int | None = None
+    discarded: int | None = None
+    output_triangles: int | None = None
+    seconds: float | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        if self.error is None:
+            del out["error"]
+        return out
+
+
+def default_output(input_path: str | os.PathLike, format_name: str | None = None) -> Path:
+    """``<stem>.voxel.glb`` (or the format's extension) beside the input."""
+    path = Path(input_path)
+    ext = writer_for(Path("x.glb"), format_name).extension
+    return path.with_name(path.stem + ".voxel" + ext)
+
+
+def block_size_for(mesh: SourceMesh, options: ConvertOptions) -> float:
+    """The block size: given, or the longest side of the used vertices' bounding box / resolution."""
+    if options.block_size is not None:
+        return float(options.block_size)
+    used = mesh.vertices[np.unique(mesh.faces)]
+    longest = float((used.max(axis=0) - used.min(axis=0)).max())
+    if not longest > 0:
+        raise OptionError("the model has no extent (all its vertices coincide), so --resolution cannot "
+                          "set a block size; give --block-size")
+    return longest / (options.resolution or DEFAULT_RESOLUTION)
+
+
+def voxelize(mesh: SourceMesh, options: ConvertOptions) -> BlockList:
+    """Run the voxelizer `options.mode` on a loaded mesh."""
+    shader = ShaderOptions(
+        block_size=block_size_for(mesh, options),
+        discard=options.discard,
+        offset_scale=options.offset_scale,
+        use_texture=options.texture,
+        diffuse_color=None if options.diffuse_color is None else tuple(parse_hex_color(options.diffuse_color)),
+        max_blocks=options.max_blocks,
+    )
+    return VOXELIZERS[options.mode](mesh, shader)
+
+
+def build_mesh(blocks: BlockList, options: ConvertOptions = ConvertOptions()) -> CubeMesh:
+    """Turn blocks into triangles with the mesher `options.mesh`."""
+    return MESHERS[options.mesh](blocks)
+
+
+def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None = None,
+            options: ConvertOptions | None = None, **overrides) -> FileReport:
+    """Convert one model file to a voxel mesh file.
+
+    Parameters
+    ----------
+    input_path : path
+        An .obj, .gltf, .glb, .ply or .stl file.
+    output_path : path or None
+        Where to write; None writes ``<stem>.voxel.glb`` beside the input.
+    options : ConvertOptions or None
+    **overrides
+        Fields of `ConvertOptions`, e.g. ``block_size=0.1``.
+
+    Returns
+    -------
+    FileReport
+        Counts and timings; ``warnings`` lists what was lost or replaced (also issued as
+        `VoxelizeWarning`).
+
+    Raises
+    ------
+    VoxelizeError
+        On any user error; nothing is written then, and an existing output is left untouched.
+    """
+    options = replace(options or ConvertOptions(), **overrides).check()
+    started = time.perf_counter()
+    output = Path(output_path) if output_path is not None else default_output(input_path, options.format)
+    writer_for(output, options.format)  # fail on an unknown output format before any work
+    if Path(input_path).exists() and output.exists() and output.resolve() == Path(input_path).resolve():
+        raise OutputError("the output would overwrite the input; choose another -o", path=str(output))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", VoxelizeWarning)
+        mesh = load(input_path, LoadOptions(load_textures=options.texture))
+        blocks = voxelize(mesh, options)
+        if len(blocks) == 0:
+            raise OutputError(f"no blocks to write: the discard test removed all {len(mesh.faces)} triangles; "
+                              "use --no-discard or a smaller --block-size", path=str(input_path))
+        cubes = build_mesh(blocks, options)
+        save(cubes, output, options.format)
+    messages = [str(w.message) for w in caught if issubclass(w.category, VoxelizeWarning)]
+    for message in messages:
+        warnings.warn(message, VoxelizeWarning, stacklevel=2)
+    return FileReport(
+        input=str(input_path),
+        output=str(output),
+        mode=options.mode,
+        block_size=blocks.block_size,
+        triangles=int(blocks.stats.get("triangles", len(mesh.faces))),
+        blocks=len(blocks),
+        discarded=int(blocks.stats.get("discarded", 0)),
+        output_triangles=len(cubes.indices),
+        seconds=round(time.perf_counter() - started, 3),
+        warnings=messages,
+    )

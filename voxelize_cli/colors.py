@@ -1,0 +1,53 @@
+"""Colour encodings: sRGB bytes (what images and PLY store) and linear floats (what glTF and averaging use)."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from .errors import OptionError
+
+
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    """Decode sRGB values in [0, 1] to linear light (IEC 61966-2-1), any shape, float64."""
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    """Encode linear values in [0, 1] as sRGB in [0, 1], any shape, float64."""
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+#: (256,) float64: linear value of each sRGB byte, for gathering texels without a float copy.
+SRGB_BYTE_TO_LINEAR = srgb_to_linear(np.arange(256) / 255.0)
+
+
+def rgba_bytes_to_linear(rgba: np.ndarray) -> np.ndarray:
+    """(..., 4) uint8 sRGB RGBA to (..., 4) float64 linear RGBA (alpha is stored linear)."""
+    out = SRGB_BYTE_TO_LINEAR[rgba]
+    out[..., 3] = rgba[..., 3] / 255.0
+    return out
+
+
+def linear_to_rgba_bytes(rgba: np.ndarray) -> np.ndarray:
+    """(..., 4) float linear RGBA to (..., 4) uint8 sRGB RGBA, rounded to nearest."""
+    rgba = np.asarray(rgba, dtype=np.float64)
+    out = np.empty(rgba.shape, dtype=np.uint8)
+    out[..., :3] = np.rint(linear_to_srgb(rgba[..., :3]) * 255.0)
+    out[..., 3] = np.rint(np.clip(rgba[..., 3], 0.0, 1.0) * 255.0)
+    return out
+
+
+_HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")
+
+
+def parse_hex_color(text: str) -> np.ndarray:
+    """'#rrggbb' (sRGB, as colour pickers show it) to (4,) float64 linear RGBA."""
+    m = _HEX.match(text.strip())
+    if not m:
+        raise OptionError(f"colour {text!r} is not of the form '#rrggbb' (for example '#ff8800')")
+    rgb = np.array([int(m.group(1)[i : i + 2], 16) for i in (0, 2, 4)], dtype=np.uint8)
+    return rgba_bytes_to_linear(np.append(rgb, 255).astype(np.uint8))

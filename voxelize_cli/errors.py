@@ -1,0 +1,87 @@
+"""The error tree: every user-facing failure is a `VoxelizeError` with a message that says what to do.
+
+Broken invariants inside voxelize stay plain assertions (bugs, with a traceback).
+"""
+
+from __future__ import annotations
+
+
+class VoxelizeError(Exception):
+    """A failure the user can act on.
+
+    Parameters
+    ----------
+    message : str
+        What went wrong and what to do about it, in one line.
+    path : str or None
+        The file concerned; it is put in front of the message.
+    line : int or None
+        The 1-based line of a text file, when known.
+    """
+
+    exit_code = 1
+
+    def __init__(self, message: str, *, path: str | None = None, line: int | None = None):
+        self.message = message
+        self.path = path
+        self.line = line
+        super().__init__(self.one_line())
+
+    def one_line(self) -> str:
+        where = ""
+        if self.path is not None:
+            where = f"{self.path}:{self.line}: " if self.line is not None else f"{self.path}: "
+        return " ".join((where + self.message).split())
+
+    def with_path(self, path: str) -> "VoxelizeError":
+        """The same error, naming `path` if it named no file yet."""
+        if self.path is None:
+            self.path = path
+            self.args = (self.one_line(),)
+        return self
+
+
+class InputError(VoxelizeError):
+    """The input file cannot be used."""
+
+
+class UnknownFormatError(InputError):
+    """No reader (or writer) for this file name."""
+
+
+class ParseError(InputError):
+    """The file is corrupt or not what its extension says."""
+
+
+class MissingResourceError(InputError):
+    """A file the input needs (buffer, image) is missing."""
+
+
+class EmptyMeshError(InputError):
+    """The input has no triangles to voxelize."""
+
+
+class LimitError(VoxelizeError):
+    """The job would exceed a resource limit; the message names the override."""
+
+
+class OptionError(VoxelizeError):
+    """An impossible combination or value of options."""
+
+    exit_code = 2
+
+
+class OutputError(VoxelizeError):
+    """The output cannot be written."""
+
+
+class FormatLimitError(OutputError):
+    """The output format cannot hold this result."""
+
+
+class MissingDependencyError(VoxelizeError):
+    """An optional extra is not installed."""
+
+
+class VoxelizeWarning(UserWarning):
+    """Something was lost or replaced (a texture, a material); the run goes on."""

@@ -1,0 +1,148 @@
+"""File formats: a registry of readers (by extension) and writers (by format name).
+
+Each format module registers itself on import; `load` and `save` are the only entry points the
+pipeline uses, and `save` is the only function that touches the output disk.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import EmptyMeshError, InputError, OutputError, ParseError, UnknownFormatError
+from ..types import CubeMesh, LoadOptions, SourceMesh
+from .atomic import write_files_atomically
+
+Reader = Callable[[Path, LoadOptions], SourceMesh]
+#: A writer turns a mesh into {file name: bytes}; the first entry is the main file.
+Writer = Callable[[CubeMesh, str], dict[str, bytes]]
+
+
+@dataclass(frozen=True)
+class ReaderFormat:
+    name: str
+    extensions: tuple[str, ...]
+    read: Reader
+
+
+@dataclass(frozen=True)
+class WriterFormat:
+    name: str
+    extension: str
+    write: Writer
+
+
+_READERS: dict[str, ReaderFormat] = {}
+_WRITERS: dict[str, WriterFormat] = {}
+
+
+def register_reader(name: str, extensions: tuple[str, ...], read: Reader) -> None:
+    """Register a reader for file names ending in `extensions` (lower case, with the dot)."""
+    for ext in extensions:
+        if ext in _READERS:
+            raise ValueError(f"a reader for {ext} is registered already ({_READERS[ext].name})")
+    fmt = ReaderFormat(name, extensions, read)
+    for ext in extensions:
+        _READERS[ext] = fmt
+
+
+def register_writer(name: str, extension: str, write: Writer) -> None:
+    """Register a writer under `name`, the format that files ending in `extension` get."""
+    if name in _WRITERS:
+        raise ValueError(f"a writer named {name} is registered already")
+    _WRITERS[name] = WriterFormat(name, extension, write)
+
+
+def reader_extensions() -> list[str]:
+    return sorted(_READERS)
+
+
+def writer_names() -> list[str]:
+    return sorted(_WRITERS)
+
+
+def writer_for(output: Path, format_name: str | None = None) -> WriterFormat:
+    """The writer for `format_name`, or else for the extension of `output`."""
+    if format_name is not None:
+        if format_name not in _WRITERS:
+            raise UnknownFormatError(f"unknown output format {format_name!r}; choose one of {', '.join(writer_names())}")
+        return _WRITERS[format_name]
+    ext = output.suffix.lower()
+    for fmt in _WRITERS.values():
+        if fmt.extension == ext:
+            return fmt
+    known = ", ".join(f.extension for f in _WRITERS.values())
+    raise UnknownFormatError(
+        f"cannot tell the output format from the extension {ext or '(none)'!r}; use one of {known} or --format",
+        path=str(output),
+    )
+
+
+def load(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> SourceMesh:
+    """Read any supported model file into a validated `SourceMesh`.
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, unknown extension, corrupt content, or no triangles.
+    """
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext not in _READERS:
+        raise UnknownFormatError(
+            f"unknown input format {ext or '(no extension)'!r}; supported: {', '.join(reader_extensions())}",
+            path=str(path),
+        )
+    if not path.exists():
+        raise InputError("no such file; check the path", path=str(path))
+    if not path.is_file():
+        raise InputError("not a regular file; give a model file", path=str(path))
+    try:
+        mesh = _READERS[ext].read(path, options)
+    except InputError as err:
+        raise err.with_path(str(path)) from None
+    except (OSError, MemoryError) as err:
+        raise InputError(f"cannot read the file ({err.__class__.__name__}: {err})", path=str(path)) from None
+    return validate_source(mesh, str(path))
+
+
+def validate_source(mesh: SourceMesh, path: str) -> SourceMesh:
+    """Check the invariants every reader must meet; return the mesh with unused vertices kept."""
+    n = len(mesh.vertices)
+    if len(mesh.faces) == 0:
+        raise EmptyMeshError("the model has no triangles; nothing to voxelize", path=path)
+    if mesh.faces.min() < 0 or mesh.faces.max() >= n:
+        raise ParseError(
+            f"a face refers to vertex {int(mesh.faces.max())} but the model has only {n} vertices; "
+            "the file is corrupt, re-export it",
+            path=path,
+        )
+    used = mesh.vertices[mesh.faces]
+    if not np.isfinite(used).all():
+        bad = int((~np.isfinite(used)).any(axis=(1, 2)).sum())
+        raise ParseError(
+            f"{bad} triangle(s) have non-finite (NaN or infinite) coordinates; the file is corrupt, re-export it",
+            path=path,
+        )
+    assert mesh.face_material.shape == (len(mesh.faces),)
+    assert 0 <= mesh.face_material.min() and mesh.face_material.max() < len(mesh.materials)
+    return mesh
+
+
+def save(mesh: CubeMesh, output: str | os.PathLike, format_name: str | None = None) -> list[Path]:
+    """Write `mesh` to `output` atomically (and any side files beside it); return the paths written."""
+    output = Path(output)
+    fmt = writer_for(output, format_name)
+    try:
+        files = fmt.write(mesh, output.name)
+    except MemoryError:
+        raise OutputError("not enough memory to encode the output; use a larger --block-size", path=str(output)) from None
+    return write_files_atomically(output.parent, files)
+
+
+# Import the format modules so they register themselves.
+from . import gltf_read, gltf_write, obj, ply_write, trimesh_read  # noqa: E402,F401

@@ -1,0 +1,405 @@
+"""glTF 2.0 reader (.gltf with external or data-URI resources, and .glb), Khronos glTF 2.0 spec."""
+
+from __future__ import annotations
+
+import base64
+import json
+import struct
+import urllib.parse
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MissingResourceError, ParseError, VoxelizeWarning
+from ..types import LoadOptions, Material, SourceMesh
+from . import register_reader
+from .textures import decode_texture_bytes, find_file
+
+_COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+_WRAP = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
+_MAX_NODE_DEPTH = 256
+
+
+class _Document:
+    """A parsed glTF JSON document with lazy access to its buffers."""
+
+    def __init__(self, path: Path, doc: dict, glb_bin: bytes | None):
+        if not isinstance(doc, dict) or not isinstance(doc.get("asset"), dict):
+            raise ParseError("not a glTF 2.0 file (no 'asset' object)")
+        version = str(doc["asset"].get("version", ""))
+        if not version.startswith("2"):
+            raise ParseError(f"glTF version {version!r} is not supported; convert it to glTF 2.0")
+        self.path = path
+        self.doc = doc
+        self.glb_bin = glb_bin
+        self._buffers: dict[int, bytes] = {}
+
+    def get(self, kind: str, index) -> dict:
+        items = self.doc.get(kind, [])
+        if not isinstance(index, int) or not 0 <= index < len(items) or not isinstance(items[index], dict):
+            raise ParseError(f"refers to {kind}[{index}], which does not exist; the file is corrupt")
+        return items[index]
+
+    def resource(self, uri: str, what: str) -> bytes:
+        """The bytes behind a URI: a data URI or a file relative to the .gltf."""
+        if uri.startswith("data:"):
+            header, _, payload = uri.partition(",")
+            try:
+                if header.endswith(";base64"):
+                    return base64.b64decode(payload, validate=False)
+                return urllib.parse.unquote_to_bytes(payload)
+            except ValueError as err:
+                raise ParseError(f"{what} has a malformed data URI ({err})") from None
+        found = find_file(self.path.parent, urllib.parse.unquote(uri))
+        if found is None:
+            raise MissingResourceError(f"{what} {uri!r} not found beside the file; copy it there or re-export as .glb")
+        return found.read_bytes()
+
+    def buffer(self, index: int) -> bytes:
+        if index not in self._buffers:
+            buf = self.get("buffers", index)
+            if "uri" in buf:
+                data = self.resource(str(buf["uri"]), f"buffer {index}")
+            elif self.glb_bin is not None and index == 0:
+                data = self.glb_bin
+            else:
+                raise ParseError(f"buffer {index} has no data (no uri, and no GLB binary chunk)")
+            length = buf.get("byteLength", len(data))
+            if not isinstance(length, int) or len(data) < length:
+                raise ParseError(f"buffer {index} holds {len(data)} bytes but declares {length}; the file is truncated")
+            self._buffers[index] = data
+        return self._buffers[index]
+
+    def view_bytes(self, index: int) -> tuple[bytes, int, int, int | None]:
+        """(buffer, start, length, byteStride) of a buffer view, bounds-checked."""
+        view = self.get("bufferViews", index)
+        data = self.buffer(view.get("buffer", -1))
+        start = view.get("byteOffset", 0)
+        length = view.get("byteLength", -1)
+        if not isinstance(start, int) or not isinstance(length, int) or start < 0 or length < 0 or start + length > len(data):
+            raise ParseError(f"bufferView {index} reaches past the end of its buffer; the file is corrupt or truncated")
+        return data, start, length, view.get("byteStride")
+
+    def accessor(self, index: int) -> np.ndarray:
+        """Read accessor `index` as (count, width); normalised integers become float64 in [0, 1]/[-1, 1]."""
+        acc = self.get("accessors", index)
+        dtype = _COMPONENT.get(acc.get("componentType"))
+        width = _WIDTH.get(acc.get("type"))
+        count = acc.get("count")
+        if dtype is None or width is None or not isinstance(count, int) or count < 0:
+            raise ParseError(f"accessor {index} has an invalid componentType, type or count")
+        dtype = np.dtype(dtype).newbyteorder("<")
+        elem = dtype.itemsize * width
+        if "bufferView" in acc:
+            data, start, length, stride = self.view_bytes(acc["bufferView"])
+            offset = acc.get("byteOffset", 0)
+            stride = stride or elem
+            if not isinstance(offset, int) or not isinstance(stride, int) or offset < 0 or stride < elem:
+                raise ParseError(f"accessor {index} has an invalid byteOffset or byteStride")
+            needed = offset + stride * (count - 1) + elem if count else 0
+            if needed > length:
+                raise ParseError(f"accessor {index} reads {needed} bytes from a {length}-byte bufferView; "
+                                 "the file is corrupt (count or offset too large)")
+            out = np.ndarray((count, width), dtype=dtype, buffer=data, offset=start + offset,
+                             strides=(stride, dtype.itemsize)).copy()
+        else:
+            out = np.zeros((count, width), dtype=dtype)
+        if "sparse" in acc:
+            out = self._apply_sparse(index, acc, out, dtype, width)
+        if acc.get("normalized") and dtype.kind in "iu":
+            top = float(np.iinfo(dtype).max)
+            return np.maximum(out / top, -1.0)
+        return out
+
+    def _apply_sparse(self, index: int, acc: dict, out: np.ndarray, dtype: np.dtype, width: int) -> np.ndarray:
+        sparse = acc["sparse"]
+        n = sparse.get("count", 0)
+        idx_dtype = _COMPONENT.get(sparse.get("indices", {}).get("componentType"))
+        if idx_dtype is None or not isinstance(n, int) or n < 0:
+            raise ParseError(f"accessor {index} has invalid sparse data")
+        indices = self._raw(sparse["indices"], np.dtype(idx_dtype).newbyteorder("<"), 1, n, index).ravel()
+        values = self._raw(sparse.get("values", {}), dtype, width, n, index)
+        if len(indices) and indices.max() >= len(out):
+            raise ParseError(f"accessor {index} has sparse indices past its count")
+        out[indices.astype(np.int64)] = values
+        return out
+
+    def _raw(self, ref: dict, dtype: np.dtype, width: int, count: int, index: int) -> np.ndarray:
+        data, start, length, _ = self.view_bytes(ref.get("bufferView", -1))
+        offset = ref.get("byteOffset", 0)
+        nbytes = dtype.itemsize * width * count
+        if offset + nbytes > length:
+            raise ParseError(f"accessor {index}'s sparse data reaches past its bufferView")
+        return np.frombuffer(data, dtype=dtype, count=width * count, offset=start + offset).reshape(count, width)
+
+
+def _parse_glb(data: bytes) -> tuple[dict, bytes | None]:
+    if len(data) < 20:
+        raise ParseError("truncated GLB: shorter than its 20-byte header; re-export the file")
+    magic, version, length = struct.unpack_from("<4sII", data, 0)
+    if version != 2:
+        raise ParseError(f"GLB version {version} is not supported; convert it to glTF 2.0")
+    if length > len(data):
+        raise ParseError(f"truncated GLB: the header says {length} bytes but the file has {len(data)}; re-export or re-download it")
+    pos = 12
+    doc = None
+    bin_chunk = None
+    while pos + 8 <= length:
+        chunk_len, chunk_type = struct.unpack_from("<I4s", data, pos)
+        body = data[pos + 8: pos + 8 + chunk_len]
+        if len(body) < chunk_len:
+            raise ParseError("truncated GLB: a chunk ends past the end of the file; re-export or re-download it")
+        if chunk_type == b"JSON" and doc is None:
+            doc = _parse_json(body)
+        elif chunk_type == b"BIN\x00" and bin_chunk is None:
+            bin_chunk = body
+        pos += 8 + chunk_len + (-chunk_len % 4 if chunk_type != b"JSON" else 0)
+    if doc is None:
+        raise ParseError("GLB has no JSON chunk; the file is corrupt")
+    return doc, bin_chunk
+
+
+def _parse_json(raw: bytes) -> dict:
+    try:
+        return json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        raise ParseError(f"the glTF JSON is malformed ({err.__class__.__name__}: {str(err)[:80]}); the file is corrupt or truncated") from None
+
+
+def _node_matrix(node: dict) -> np.ndarray:
+    """(4, 4) local transform of a node: its matrix, or T * R * S."""
+    if "matrix" in node:
+        m = np.asarray(node["matrix"], dtype=np.float64)
+        if m.shape != (16,):
+            raise ParseError("a node matrix does not have 16 numbers")
+        return m.reshape(4, 4).T  # glTF stores column-major
+    t = np.asarray(node.get("translation", [0, 0, 0]), dtype=np.float64)
+    x, y, z, w = np.asarray(node.get("rotation", [0, 0, 0, 1]), dtype=np.float64)
+    s = np.asarray(node.get("scale", [1, 1, 1]), dtype=np.float64)
+    if t.shape != (3,) or s.shape != (3,):
+        raise ParseError("a node translation or scale does not have 3 numbers")
+    r = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+    m = np.eye(4)
+    m[:3, :3] = r * s
+    m[:3, 3] = t
+    return m
+
+
+def _texture_transform(info: dict) -> tuple[np.ndarray, int]:
+    """(3, 3) KHR_texture_transform matrix of a textureInfo, and the texCoord set it reads."""
+    ext = info.get("extensions", {}).get("KHR_texture_transform")
+    tex_coord = info.get("texCoord", 0)
+    if not isinstance(ext, dict):
+        return np.eye(3), tex_coord
+    ox, oy = ext.get("offset", [0.0, 0.0])
+    rot = float(ext.get("rotation", 0.0))
+    sx, sy = ext.get("scale", [1.0, 1.0])
+    c, s = np.cos(rot), np.sin(rot)
+    translation = np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]], dtype=np.float64)
+    rotation = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]], dtype=np.float64)
+    scale = np.diag([sx, sy, 1.0])
+    return translation @ rotation @ scale, ext.get("texCoord", tex_coord)
+
+
+class _MaterialTable:
+    """glTF materials turned into ours, with images decoded once each."""
+
+    def __init__(self, gltf: _Document, options: LoadOptions):
+        self.gltf = gltf
+        self.options = options
+        self.materials: list[Material] = [Material(name="", base_color=np.ones(4))]  # 0: glTF's default material
+        self.by_index: dict[int, int] = {}
+        self.uv_info: dict[int, tuple[np.ndarray, int]] = {}
+        self.images: dict[int, np.ndarray | None] = {}
+
+    def lookup(self, index: int | None) -> tuple[int, np.ndarray, int]:
+        """(our material index, uv transform (3, 3), texCoord set) for glTF material `index`."""
+        if index is None:
+            return 0, np.eye(3), 0
+        if index not in self.by_index:
+            self.by_index[index] = len(self.materials)
+            material, transform = self._convert(index)
+            self.materials.append(material)
+            self.uv_info[index] = transform
+        return self.by_index[index], *self.uv_info[index]
+
+    def _convert(self, index: int) -> tuple[Material, tuple[np.ndarray, int]]:
+        mat = self.gltf.get("materials", index)
+        name = str(mat.get("name", f"material {index}"))
+        pbr = mat.get("pbrMetallicRoughness", {})
+        factor = np.asarray(pbr.get("baseColorFactor", [1, 1, 1, 1]), dtype=np.float64)
+        if factor.shape != (4,):
+            raise ParseError(f"material {name!r} has a baseColorFactor without 4 numbers")
+        info = pbr.get("baseColorTexture")
+        if not isinstance(info, dict) or not self.options.load_textures:
+            return Material(name=name, base_color=factor), (np.eye(3), 0)
+        texture = self.gltf.get("textures", info.get("index"))
+        sampler = self.gltf.get("samplers", texture["sampler"]) if "sampler" in texture else {}
+        wrap = (_WRAP.get(sampler.get("wrapS", 10497), "repeat"), _WRAP.get(sampler.get("wrapT", 10497), "repeat"))
+        source = texture.get("source")
+        for ext in texture.get("extensions", {}).values():  # EXT_texture_webp and the like
+            if isinstance(ext, dict) and "source" in ext:
+                source = ext["source"] if source is None else source
+        texels, where = self._image(source, name)
+        return (Material(name=name, base_color=factor, texture=texels, wrap=wrap, texture_path=where),
+                _texture_transform(info))
+
+    def _image(self, index, material: str) -> tuple[np.ndarray | None, str]:
+        image = self.gltf.get("images", index)
+        where = str(image.get("uri", f"image {index} (embedded)"))
+        if where.startswith("data:"):
+            where = f"image {index} (data URI)"
+        if index not in self.images:
+            try:
+                if "bufferView" in image:
+                    data, start, length, _ = self.gltf.view_bytes(image["bufferView"])
+                    raw = data[start: start + length]
+                else:
+                    raw = self.gltf.resource(str(image.get("uri", "")), "image")
+            except (MissingResourceError, ParseError, OSError) as err:
+                warnings.warn(f"texture not found for material {material!r}: {where} ({err}); "
+                              "using the material colour instead", VoxelizeWarning, stacklevel=2)
+                self.images[index] = None
+            else:
+                self.images[index] = decode_texture_bytes(raw, material, where)
+        return self.images[index], where
+
+
+def _primitive_faces(gltf: _Document, prim: dict, n_vertices: int) -> np.ndarray | None:
+    """(t, 3) triangle indices of a primitive, or None for points and lines."""
+    mode = prim.get("mode", 4)
+    if "indices" in prim:
+        idx = gltf.accessor(prim["indices"]).ravel()
+        if gltf.doc["accessors"][prim["indices"]].get("componentType") not in (5121, 5123, 5125):
+            raise ParseError("index accessor is not of an unsigned integer type")
+        idx = idx.astype(np.int64)
+    else:
+        idx = np.arange(n_vertices, dtype=np.int64)
+    if len(idx) and idx.max() >= n_vertices:
+        raise ParseError(f"a primitive's index {int(idx.max())} is out of range (it has {n_vertices} vertices); "
+                         "the file is corrupt, re-export it")
+    if mode == 4:
+        return idx[: len(idx) // 3 * 3].reshape(-1, 3)
+    if mode == 5:  # strip: every other triangle is wound the other way
+        n = max(len(idx) - 2, 0)
+        k = np.arange(n)
+        tri = np.stack([idx[k], idx[k + 1], idx[k + 2]], axis=1)
+        tri[1::2] = tri[1::2][:, [1, 0, 2]]
+        return tri
+    if mode == 6:  # fan
+        n = max(len(idx) - 2, 0)
+        k = np.arange(n)
+        return np.stack([np.full(n, idx[0] if len(idx) else 0), idx[k + 1], idx[k + 2]], axis=1)
+    return None
+
+
+def read_gltf(path: Path, options: LoadOptions) -> SourceMesh:
+    """Read every triangle primitive of the default scene, node transforms applied."""
+    data = path.read_bytes()
+    if data[:4] == b"glTF":
+        doc, bin_chunk = _parse_glb(data)
+    elif path.suffix.lower() == ".glb":
+        raise ParseError("not a GLB file (wrong magic bytes); check the file or its extension")
+    else:
+        doc, bin_chunk = _parse_json(data), None
+    gltf = _Document(path, doc, bin_chunk)
+    table = _MaterialTable(gltf, options)
+    parts: list[dict] = []
+    for matrix, mesh_index in _scene_meshes(gltf):
+        mesh = gltf.get("meshes", mesh_index)
+        for prim in mesh.get("primitives", []):
+            part = _read_primitive(gltf, prim, matrix, table)
+            if part is not None:
+                parts.append(part)
+    return _merge(parts, tuple(table.materials))
+
+
+def _scene_meshes(gltf: _Document):
+    """Yield (world matrix (4, 4), mesh index) for each mesh instance of the default scene."""
+    doc = gltf.doc
+    nodes = doc.get("nodes", [])
+    if doc.get("scenes"):
+        roots = gltf.get("scenes", doc.get("scene", 0)).get("nodes", [])
+    else:  # no scene: every node that is nobody's child
+        children = {c for n in nodes if isinstance(n, dict) for c in n.get("children", [])}
+        roots = [i for i in range(len(nodes)) if i not in children]
+    stack = [(i, np.eye(4), 0, frozenset()) for i in reversed(roots)]
+    while stack:
+        index, parent, depth, ancestors = stack.pop()
+        if index in ancestors or depth > _MAX_NODE_DEPTH:
+            raise ParseError("the node hierarchy has a cycle or is too deep; the file is corrupt")
+        node = gltf.get("nodes", index)
+        world = parent @ _node_matrix(node)
+        if "mesh" in node:
+            yield world, node["mesh"]
+        for child in reversed(node.get("children", [])):
+            stack.append((child, world, depth + 1, ancestors | {index}))
+
+
+def _read_primitive(gltf: _Document, prim: dict, matrix: np.ndarray, table: _MaterialTable) -> dict | None:
+    attrs = prim.get("attributes", {})
+    if "POSITION" not in attrs:
+        return None
+    local = gltf.accessor(attrs["POSITION"])[:, :3].astype(np.float64)
+    faces = _primitive_faces(gltf, prim, len(local))
+    if faces is None:
+        warnings.warn(f"a primitive of mode {prim.get('mode')} (points or lines) has no surface and was skipped",
+                      VoxelizeWarning, stacklevel=2)
+        return None
+    positions = local @ matrix[:3, :3].T + matrix[:3, 3]
+    if np.linalg.det(matrix[:3, :3]) < 0:  # a mirroring transform turns the winding inside out
+        faces = faces[:, ::-1]
+    material, uv_matrix, tex_coord = table.lookup(prim.get("material"))
+    uv = None
+    if f"TEXCOORD_{tex_coord}" in attrs:
+        raw = gltf.accessor(attrs[f"TEXCOORD_{tex_coord}"])[:, :2].astype(np.float64)
+        uv = raw @ uv_matrix[:2, :2].T + uv_matrix[:2, 2]
+    elif table.materials[material].texture is not None:
+        warnings.warn(f"material {table.materials[material].name!r} has a texture but its primitive has no "
+                      f"TEXCOORD_{tex_coord}; using the material colour", VoxelizeWarning, stacklevel=2)
+    colors = None
+    if "COLOR_0" in attrs:
+        colors = gltf.accessor(attrs["COLOR_0"]).astype(np.float64)
+        if colors.shape[1] == 3:
+            colors = np.concatenate([colors, np.ones((len(colors), 1))], axis=1)
+    if len(uv if uv is not None else []) not in (0, len(local)) or (colors is not None and len(colors) != len(local)):
+        raise ParseError("a primitive's attributes have different counts; the file is corrupt")
+    return {"positions": positions, "faces": faces, "uv": uv, "colors": colors, "material": material,
+            "untextured": uv is None}
+
+
+def _merge(parts: list[dict], materials: tuple[Material, ...]) -> SourceMesh:
+    """Concatenate primitives into one mesh."""
+    if not parts:
+        return SourceMesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64), None, None, np.zeros(0, np.int32), materials)
+    offsets = np.cumsum([0] + [len(p["positions"]) for p in parts[:-1]])
+    any_uv = any(p["uv"] is not None for p in parts)
+    any_color = any(p["colors"] is not None for p in parts)
+    # A primitive whose textured material it cannot sample (no UVs) uses the material without texture.
+    mats = list(materials)
+    face_material = []
+    for p in parts:
+        m = p["material"]
+        if p["untextured"] and mats[m].texture is not None:
+            mats.append(Material(name=mats[m].name, base_color=mats[m].base_color))
+            m = len(mats) - 1
+        face_material.append(np.full(len(p["faces"]), m, np.int32))
+    return SourceMesh(
+        vertices=np.concatenate([p["positions"] for p in parts]),
+        faces=np.concatenate([p["faces"] + o for p, o in zip(parts, offsets)]),
+        uv=np.concatenate([p["uv"] if p["uv"] is not None else np.zeros((len(p["positions"]), 2)) for p in parts])
+        if any_uv else None,
+        vertex_colors=np.concatenate([p["colors"] if p["colors"] is not None else np.ones((len(p["positions"]), 4))
+                                      for p in parts]) if any_color else None,
+        face_material=np.concatenate(face_material),
+        materials=tuple(mats),
+    )
+
+
+register_reader("gltf", (".gltf", ".glb"), read_gltf)

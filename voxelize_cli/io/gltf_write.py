@@ -1,0 +1,90 @@
+"""glTF 2.0 writers: binary .glb and .gltf with a .bin beside it (Khronos glTF 2.0 spec)."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import PurePath
+
+import numpy as np
+import pygltflib as g
+
+from .. import __version__
+from ..colors import SRGB_BYTE_TO_LINEAR
+from ..types import CubeMesh
+from . import register_writer
+
+_FLOAT, _USHORT, _UINT = 5126, 5123, 5125
+_ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+
+
+def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[g.GLTF2, bytes]:
+    """The glTF document for `mesh` and its binary buffer.
+
+    One mesh, one primitive: POSITION, NORMAL, COLOR_0 (VEC3 float, linear light, decoded from the
+    blocks' sRGB colours) and indices (uint16 when they fit, else uint32), with a white,
+    non-metallic material so the vertex colours show as they are.
+    """
+    colors = SRGB_BYTE_TO_LINEAR[mesh.colors[:, :3]].astype(np.float32)
+    n_vertices = len(mesh.positions)
+    index_type, index_dtype = (_USHORT, "<u2") if n_vertices < 65535 else (_UINT, "<u4")
+    arrays = [
+        (np.ascontiguousarray(mesh.positions, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER),
+        (np.ascontiguousarray(mesh.normals, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER),
+        (np.ascontiguousarray(colors, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER),
+        (np.ascontiguousarray(mesh.indices.reshape(-1), dtype=index_dtype), index_type, "SCALAR", _ELEMENT_ARRAY_BUFFER),
+    ]
+    blob = bytearray()
+    views, accessors = [], []
+    for i, (arr, component, kind, target) in enumerate(arrays):
+        blob += b"\0" * (-len(blob) % 4)
+        views.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=arr.nbytes, target=target))
+        blob += arr.tobytes()
+        accessor = g.Accessor(bufferView=i, componentType=component, count=len(arr), type=kind)
+        if i == 0:
+            accessor.min = [float(v) for v in arr.min(axis=0)]
+            accessor.max = [float(v) for v in arr.max(axis=0)]
+        accessors.append(accessor)
+    blob += b"\0" * (-len(blob) % 4)
+    doc = g.GLTF2(
+        asset=g.Asset(version="2.0", generator=f"voxelize {__version__}"),
+        scene=0,
+        scenes=[g.Scene(nodes=[0])],
+        nodes=[g.Node(mesh=0, name="voxels")],
+        meshes=[g.Mesh(name="voxels", primitives=[g.Primitive(
+            attributes=g.Attributes(POSITION=0, NORMAL=1, COLOR_0=2), indices=3, material=0, mode=4)])],
+        materials=[g.Material(name="voxels", pbrMetallicRoughness=g.PbrMetallicRoughness(
+            baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=1.0))],
+        accessors=accessors,
+        bufferViews=views,
+        buffers=[g.Buffer(byteLength=len(blob), uri=bin_uri)],
+    )
+    return doc, bytes(blob)
+
+
+def _json_bytes(doc: g.GLTF2) -> bytes:
+    return doc.gltf_to_json(separators=(",", ":"), indent=None).encode("utf-8")
+
+
+def write_glb(mesh: CubeMesh, name: str) -> dict[str, bytes]:
+    """Encode `mesh` as one .glb file: 12-byte header, JSON chunk, BIN chunk, each 4-byte aligned."""
+    doc, blob = _document(mesh, bin_uri=None)
+    body = _json_bytes(doc)
+    body += b" " * (-len(body) % 4)
+    length = 12 + 8 + len(body) + 8 + len(blob)
+    out = b"".join([
+        struct.pack("<4sII", b"glTF", 2, length),
+        struct.pack("<I4s", len(body), b"JSON"), body,
+        struct.pack("<I4s", len(blob), b"BIN\x00"), blob,
+    ])
+    return {name: out}
+
+
+def write_gltf(mesh: CubeMesh, name: str) -> dict[str, bytes]:
+    """Encode `mesh` as a .gltf JSON file plus a .bin buffer named after it."""
+    bin_name = PurePath(name).with_suffix(".bin").name
+    doc, blob = _document(mesh, bin_uri=bin_name)
+    return {name: _json_bytes(doc), bin_name: blob}
+
+
+register_writer("glb", ".glb", write_glb)
+register_writer("gltf", ".gltf", write_gltf)

@@ -1,0 +1,107 @@
+"""Texture images: finding the file a material names, and decoding it to RGBA texels."""
+
+from __future__ import annotations
+
+import io
+import warnings
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from ..errors import VoxelizeWarning
+
+
+def decode_image(data: bytes) -> np.ndarray:
+    """Decode PNG/JPEG/... bytes to (h, w, 4) uint8 RGBA, row 0 at the top.
+
+    Raises
+    ------
+    OSError, ValueError, Image.DecompressionBombError
+        When Pillow cannot decode the data.
+    """
+    with Image.open(io.BytesIO(data)) as img:
+        img.load()
+        if img.mode in ("I;16", "I;16B", "I;16L", "I"):
+            # 16-bit grey: keep the high byte rather than let convert() clip to white.
+            grey = (np.asarray(img, dtype=np.uint32) >> 8).astype(np.uint8)
+            img = Image.fromarray(grey, mode="L")
+        rgba = img.convert("RGBA")
+    return np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8))
+
+
+def find_file(folder: Path, raw: str) -> Path | None:
+    """Find the file a model names, forgiving Windows separators and case mismatches.
+
+    Tries, in order: the path as written (``\\`` read as ``/``) relative to `folder`, the same
+    path matched case-insensitively component by component, and the bare file name in `folder`.
+    """
+    cleaned = raw.strip().strip('"').replace("\\", "/")
+    if not cleaned:
+        return None
+    candidate = Path(cleaned) if Path(cleaned).is_absolute() else folder / cleaned
+    if candidate.is_file():
+        return candidate
+    insensitive = _match_case_insensitively(folder, Path(cleaned))
+    if insensitive is not None:
+        return insensitive
+    bare = folder / Path(cleaned).name
+    if bare.is_file():
+        return bare
+    return _match_case_insensitively(folder, Path(Path(cleaned).name))
+
+
+def _match_case_insensitively(folder: Path, relative: Path) -> Path | None:
+    if relative.is_absolute():
+        return None
+    current = folder
+    for part in relative.parts:
+        if part in (".", ""):
+            continue
+        if part == "..":
+            current = current.parent
+            continue
+        try:
+            matches = sorted(p for p in current.iterdir() if p.name.lower() == part.lower())
+        except OSError:
+            return None
+        if not matches:
+            return None
+        current = matches[0]
+    return current if current.is_file() else None
+
+
+def load_texture(folder: Path, raw: str, material: str) -> tuple[np.ndarray | None, str]:
+    """Load the texture `raw` named by `material`, warning (not failing) when it cannot be used.
+
+    Returns
+    -------
+    texels : (h, w, 4) uint8 or None
+        None when the file is missing or unreadable; a `VoxelizeWarning` says so.
+    tried : str
+        The path that was used or tried, for messages.
+    """
+    found = find_file(folder, raw)
+    tried = str(found if found is not None else folder / raw.replace("\\", "/"))
+    if found is None:
+        warnings.warn(
+            f"texture not found for material {material!r}: {tried}; using the material colour instead",
+            VoxelizeWarning,
+            stacklevel=2,
+        )
+        return None, tried
+    return decode_texture_bytes(found.read_bytes(), material, tried), tried
+
+
+def decode_texture_bytes(data: bytes, material: str, where: str) -> np.ndarray | None:
+    """`decode_image`, turning any failure into a warning and None."""
+    try:
+        return decode_image(data)
+    except Exception as err:  # Pillow raises many types for bad images; all mean the same here.
+        warnings.warn(
+            f"cannot read the texture of material {material!r} ({where}: {err.__class__.__name__}: {err}); "
+            "using the material colour instead",
+            VoxelizeWarning,
+            stacklevel=2,
+        )
+        return None

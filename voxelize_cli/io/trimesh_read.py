@@ -1,0 +1,50 @@
+"""PLY (ASCII and binary) and STL readers, through trimesh; vertex or face colours kept."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from ..colors import rgba_bytes_to_linear
+from ..errors import ParseError
+from ..types import LoadOptions, Material, SourceMesh
+from . import register_reader
+
+
+def read_with_trimesh(path: Path, options: LoadOptions) -> SourceMesh:
+    """Read a PLY or STL file; colours (sRGB bytes in the file) become linear vertex colours."""
+    import trimesh  # imported here: it is slow to import and only these formats need it
+
+    logging.getLogger("trimesh").setLevel(logging.ERROR)
+    try:
+        mesh = trimesh.load(str(path), file_type=path.suffix.lower()[1:], process=False, force="mesh")
+    except Exception as err:  # trimesh raises anything from ValueError to struct.error on bad files
+        raise ParseError(f"cannot parse the file ({err.__class__.__name__}: {str(err)[:100]}); "
+                         "it is corrupt or not a mesh") from None
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise ParseError("the file holds no triangle mesh (points or an empty scene)")
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
+    colors = None
+    kind = getattr(mesh.visual, "kind", None)
+    if kind == "vertex":
+        colors = rgba_bytes_to_linear(np.asarray(mesh.visual.vertex_colors, dtype=np.uint8))
+    elif kind == "face":
+        # One colour per face: give every face its own three vertices to carry it.
+        face_colors = rgba_bytes_to_linear(np.asarray(mesh.visual.face_colors, dtype=np.uint8))
+        vertices = vertices[faces].reshape(-1, 3)
+        colors = np.repeat(face_colors, 3, axis=0)
+        faces = np.arange(len(vertices), dtype=np.int64).reshape(-1, 3)
+    return SourceMesh(
+        vertices=vertices,
+        faces=faces,
+        uv=None,
+        vertex_colors=colors,
+        face_material=np.zeros(len(faces), np.int32),
+        materials=(Material(name="", base_color=np.ones(4)),),
+    )
+
+
+register_reader("trimesh", (".ply", ".stl"), read_with_trimesh)

@@ -1,0 +1,166 @@
+"""The data that flows through the pipeline: SourceMesh -> BlockList -> CubeMesh.
+
+All arrays are numpy arrays; nothing here mutates its input.
+Grid convention everywhere: cell ``k`` (an integer triple) is the cube of edge ``s`` centred on
+``k * s``, covering ``[(k - 0.5) s, (k + 0.5) s]`` on each axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+#: Texture wrap modes, as glTF samplers name them.
+WRAP_MODES = ("repeat", "clamp", "mirror")
+
+
+@dataclass(frozen=True, eq=False)
+class Material:
+    """One surface colour source.
+
+    Attributes
+    ----------
+    name : str
+        The material's name in the file ("" when it had none).
+    base_color : (4,) float64
+        Linear RGBA factor (glTF ``baseColorFactor``, OBJ ``Kd`` decoded from sRGB).
+    texture : (h, w, 4) uint8 or None
+        sRGB-encoded RGBA texels, row 0 at the top of the image (where uv v = 0).
+    wrap : (str, str)
+        Wrap mode for u and v, each one of `WRAP_MODES`.
+    texture_path : str or None
+        Where the texture came from, for messages.
+    """
+
+    name: str
+    base_color: np.ndarray
+    texture: np.ndarray | None = None
+    wrap: tuple[str, str] = ("repeat", "repeat")
+    texture_path: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class SourceMesh:
+    """World-space triangles with everything needed to colour them.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64
+        Positions, node transforms already applied.
+    faces : (m, 3) int64
+        Vertex indices, counter-clockwise seen from the front.
+    uv : (n, 2) float64 or None
+        Texture coordinates in image convention: (0, 0) is the top-left corner of the image,
+        v grows downwards (glTF's convention; OBJ's v is flipped on load). Texture transforms
+        are already applied.
+    vertex_colors : (n, 4) float64 or None
+        Linear RGBA per vertex.
+    face_material : (m,) int32
+        Index into `materials` for each face.
+    materials : tuple of Material
+        At least one.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    uv: np.ndarray | None
+    vertex_colors: np.ndarray | None
+    face_material: np.ndarray
+    materials: tuple[Material, ...]
+
+    @property
+    def triangles(self) -> np.ndarray:
+        """(m, 3, 3) float64: the corner positions of every face."""
+        return self.vertices[self.faces]
+
+
+@dataclass(frozen=True, eq=False)
+class BlockList:
+    """Blocks as the shader mode draws them: one per kept triangle, duplicates allowed.
+
+    Attributes
+    ----------
+    centers : (k, 3) float64
+        Where each cube is drawn (grid centre plus the anti-z-fighting nudge).
+    cells : (k, 3) int64
+        The grid cell of each block.
+    colors : (k, 4) uint8
+        sRGB-encoded RGBA per block.
+    block_size : float
+        Edge length ``s`` of every block.
+    stats : mapping of str to int
+        Counts for the report (``triangles``, ``discarded``).
+    """
+
+    centers: np.ndarray
+    cells: np.ndarray
+    colors: np.ndarray
+    block_size: float
+    stats: Mapping[str, int] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.centers)
+
+
+@dataclass(frozen=True, eq=False)
+class CubeMesh:
+    """Triangle geometry ready for a writer.
+
+    Attributes
+    ----------
+    positions : (p, 3) float32
+    normals : (p, 3) float32
+        Unit length, outward.
+    colors : (p, 4) uint8
+        sRGB-encoded RGBA per vertex.
+    indices : (t, 3) uint32
+        Counter-clockwise seen from outside.
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    colors: np.ndarray
+    indices: np.ndarray
+
+
+@dataclass(frozen=True)
+class LoadOptions:
+    """How to read a model.
+
+    Attributes
+    ----------
+    load_textures : bool
+        False skips decoding images (``--no-texture``).
+    """
+
+    load_textures: bool = True
+
+
+@dataclass(frozen=True)
+class ShaderOptions:
+    """The seed's geometry-shader algorithm (``--mode shader``).
+
+    Attributes
+    ----------
+    block_size : float
+        Edge length of a block, in model units (> 0).
+    discard : bool
+        Apply the seed's discard heuristic.
+    offset_scale : float
+        Fraction of each triangle's off-grid offset added to its block (0 turns it off).
+    use_texture : bool
+        Sample textures and vertex colours; False gives every block its diffuse colour.
+    diffuse_color : (4,) float64 or None
+        Linear RGBA that replaces every material's base colour.
+    max_blocks : int
+        Refuse to build more blocks than this.
+    """
+
+    block_size: float
+    discard: bool = True
+    offset_scale: float = 0.01
+    use_texture: bool = True
+    diffuse_color: tuple[float, float, float, float] | None = None
+    max_blocks: int = 20_000_000
