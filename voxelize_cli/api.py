@@ -108,7 +108,9 @@ def block_size_for(mesh: SourceMesh, options: ConvertOptions) -> float:
     """The block size: given, or the longest side of the used vertices' bounding box / resolution."""
     if options.block_size is not None:
         return float(options.block_size)
-    used = mesh.vertices[np.unique(mesh.faces)]
+    is_used = np.zeros(len(mesh.vertices), dtype=bool)
+    is_used[mesh.faces.ravel()] = True
+    used = mesh.vertices[is_used]
     longest = float((used.max(axis=0) - used.min(axis=0)).max())
     if not longest > 0:
         raise OptionError("the model has no extent (all its vertices coincide), so --resolution cannot "

@@ -202,7 +202,7 @@ def _texture_transform(info: dict) -> tuple[np.ndarray, int]:
     sx, sy = ext.get("scale", [1.0, 1.0])
     c, s = np.cos(rot), np.sin(rot)
     translation = np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]], dtype=np.float64)
-    rotation = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]], dtype=np.float64)
+    rotation = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=np.float64)  # the spec's GLSL mat3, column-major
     scale = np.diag([sx, sy, 1.0])
     return translation @ rotation @ scale, ext.get("texCoord", tex_coord)
 

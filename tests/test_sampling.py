@@ -1,0 +1,87 @@
+"""Texture sampling: bilinear between known texels, wrap modes, and V orientation through each loader."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import TEX2, gltf_doc, textured_material, write_gltf, write_png
+
+from voxelize_cli import load
+from voxelize_cli.colors import SRGB_BYTE_TO_LINEAR
+from voxelize_cli.types import ShaderOptions
+from voxelize_cli.voxelizers.color import sample_bilinear, wrap_indices
+from voxelize_cli.voxelizers.shader import voxelize_shader
+
+
+def lin(rgba):
+    out = SRGB_BYTE_TO_LINEAR[np.asarray(rgba, dtype=np.uint8)]
+    out[..., 3] = np.asarray(rgba)[..., 3] / 255
+    return out
+
+
+@pytest.mark.parametrize("uv, expected", [
+    ((0.25, 0.25), lin([255, 0, 0, 255])),          # centre of texel (0, 0): red exactly
+    ((0.75, 0.25), lin([0, 255, 0, 255])),          # texel (1, 0): green
+    ((0.25, 0.75), lin([0, 0, 255, 255])),          # texel (0, 1), the bottom row: blue
+    ((0.5, 0.25), [0.5, 0.5, 0.0, 1.0]),            # halfway red -> green, in linear light
+    ((0.5, 0.5), [0.5, 0.5, 0.5, 1.0]),             # the four texels' mean: (1+0+0+1)/4 = 0.5 per channel
+    ((0.375, 0.25), [0.75, 0.25, 0.0, 1.0]),        # a quarter of the way from red to green
+])
+def test_bilinear_between_known_texels(uv, expected):
+    got = sample_bilinear(TEX2, np.array([uv]), ("clamp", "clamp"))[0]
+    np.testing.assert_allclose(got, expected, atol=1e-12)
+
+
+def test_wrap_indices():
+    i = np.array([-3, -2, -1, 0, 1, 2, 3, 4])
+    assert wrap_indices(i, 2, "repeat").tolist() == [1, 0, 1, 0, 1, 0, 1, 0]
+    assert wrap_indices(i, 2, "clamp").tolist() == [0, 0, 0, 0, 1, 1, 1, 1]
+    # mirrored repeat on 2 texels: ... 1 0 | 0 1 | 1 0 ...  (index -1 mirrors onto 0)
+    assert wrap_indices(i, 2, "mirror").tolist() == [1, 1, 0, 0, 1, 1, 0, 0]
+
+
+@pytest.mark.parametrize("wrap, expected", [
+    ("repeat", [0, 1, 0, 1]),   # u = -0.25 lands on texel 1 (green) under repeat
+    ("clamp", [1, 0, 0, 1]),    # clamps to texel 0 (red)
+    ("mirror", [1, 0, 0, 1]),   # mirrors onto u = 0.25: red
+])
+def test_wrap_modes_outside_the_unit_square(wrap, expected):
+    got = sample_bilinear(TEX2, np.array([[-0.25, 0.25]]), (wrap, wrap))[0]
+    np.testing.assert_allclose(got, expected, atol=1e-12)
+
+
+def test_repeat_far_outside():
+    got = sample_bilinear(TEX2, np.array([[6.25, -3.75]]), ("repeat", "repeat"))[0]
+    np.testing.assert_allclose(got, [1, 0, 0, 1], atol=1e-9)  # same texel as (0.25, 0.25)
+
+
+def one_triangle_obj(tmp_path, vt, mtl_line="map_Kd tex.png", extra_mtl=""):
+    write_png(tmp_path / "tex.png")
+    (tmp_path / "m.mtl").write_text(f"newmtl m\nKd 0.2 0.2 0.2\n{extra_mtl}{mtl_line}\n")
+    (tmp_path / "m.obj").write_text(
+        "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\n" + "".join(f"vt {u} {v}\n" for u, v in vt)
+        + "usemtl m\nf 1/1 2/2 3/3\n")
+    return tmp_path / "m.obj"
+
+
+def block_color(path):
+    return voxelize_shader(load(path), ShaderOptions(block_size=1.0)).colors[0].tolist()
+
+
+def test_obj_v_origin_is_the_image_bottom(tmp_path):
+    # OBJ v = 0.75 is near the top of the image: the top-left texel is red.
+    assert block_color(one_triangle_obj(tmp_path, [(0.25, 0.75)] * 3)) == [255, 0, 0, 255]
+    assert block_color(one_triangle_obj(tmp_path, [(0.25, 0.25)] * 3)) == [0, 0, 255, 255]
+
+
+def test_gltf_v_origin_is_the_image_top(tmp_path):
+    material, extra = textured_material()
+    for uv, expected in (((0.25, 0.25), [255, 0, 0, 255]), ((0.25, 0.75), [0, 0, 255, 255])):
+        doc = gltf_doc([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [0, 1, 2], uv=[uv] * 3, material=material, extra=extra)
+        assert block_color(write_gltf(tmp_path / "t.gltf", doc)) == expected
+
+
+def test_three_corner_samples_are_averaged(tmp_path):
+    # corners on red, green and white texels: linear mean (2/3, 2/3, 1/3) -> sRGB bytes 213, 213, 156
+    path = one_triangle_obj(tmp_path, [(0.25, 0.75), (0.75, 0.75), (0.75, 0.25)])
+    assert block_color(path) == [213, 213, 156, 255]
