@@ -53,8 +53,11 @@ def blender_probe(path: Path) -> dict:
     blender = shutil.which("blender")
     if blender is None or not BLENDER_PROBE.is_file():
         pytest.skip("Blender is not installed")
+    # Blender finds its Python through PATH; keep a pyenv or virtualenv interpreter out of its way.
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYENV", "PYTHON", "VIRTUAL_ENV"))}
+    env["PATH"] = "/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
     out = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(BLENDER_PROBE),
-                          "--", str(path)], capture_output=True, text=True, timeout=300)
+                          "--", str(path)], capture_output=True, text=True, timeout=300, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     line = next(x for x in out.stdout.splitlines() if x.startswith("PROBE "))
     return json.loads(line[len("PROBE "):])

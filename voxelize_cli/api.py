@@ -52,7 +52,7 @@ class ConvertOptions:
     diffuse_color: str | None = None
     max_blocks: int = 20_000_000
 
-    def check(self) -> "ConvertOptions":
+    def check(self) -> ConvertOptions:
         """Raise `OptionError` for impossible values; return self."""
         if self.block_size is not None and self.resolution is not None:
             raise OptionError("give --block-size or --resolution, not both")

@@ -33,7 +33,7 @@ class VoxelizeError(Exception):
             where = f"{self.path}:{self.line}: " if self.line is not None else f"{self.path}: "
         return " ".join((where + self.message).split())
 
-    def with_path(self, path: str) -> "VoxelizeError":
+    def with_path(self, path: str) -> VoxelizeError:
         """The same error, naming `path` if it named no file yet."""
         if self.path is None:
             self.path = path

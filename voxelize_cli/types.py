@@ -7,8 +7,8 @@ Grid convention everywhere: cell ``k`` (an integer triple) is the cube of edge `
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import numpy as np
 

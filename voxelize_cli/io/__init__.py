@@ -7,9 +7,9 @@ pipeline uses, and `save` is the only function that touches the output disk.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import numpy as np
 import mapbox_earcut
+import numpy as np
 
 
 def triangulate_quads(positions: np.ndarray, quads: np.ndarray) -> np.ndarray:

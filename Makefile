@@ -1,0 +1,19 @@
+PYTHON ?= python3
+
+.PHONY: install test lint samples
+
+install:
+	$(PYTHON) -m pip install -e .
+
+# Installs what the tests need (Python test extras; the Khronos glTF validator through npm), then runs them.
+test:
+	$(PYTHON) -m pip install -q -e '.[test]'
+	npm install --prefix tests/gltf_validator --no-audit --no-fund --loglevel=error \
+		|| echo "npm is missing: the glTF validator checks will be skipped"
+	$(PYTHON) -m pytest
+
+lint:
+	ruff check voxelize_cli tests samples bench
+
+samples:
+	$(PYTHON) samples/make_samples.py

@@ -1,0 +1,93 @@
+"""GLB, glTF and PLY outputs, read back by readers we did not write (trimesh, pygltflib, the Khronos validator)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pygltflib
+import pytest
+import trimesh
+from conftest import assert_valid_gltf
+
+from voxelize_cli import save
+from voxelize_cli.meshing.cubes import mesh_cubes
+from voxelize_cli.types import BlockList
+
+
+def two_blocks() -> BlockList:
+    return BlockList(
+        centers=np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),
+        cells=np.array([[0, 0, 0], [1, 0, 0]]),
+        colors=np.array([[188, 188, 188, 255], [255, 0, 0, 255]], dtype=np.uint8),
+        block_size=1.0,
+    )
+
+
+@pytest.mark.parametrize("name", ["out.glb", "out.gltf", "out.ply"])
+def test_trimesh_reloads_counts_and_colours(tmp_path, name):
+    written = save(mesh_cubes(two_blocks()), tmp_path / name)
+    assert written[0] == tmp_path / name
+    scene = trimesh.load(str(tmp_path / name), process=False)
+    mesh = scene if isinstance(scene, trimesh.Trimesh) else next(iter(scene.geometry.values()))
+    assert len(mesh.vertices) == 48 and len(mesh.faces) == 24
+    np.testing.assert_allclose(mesh.bounds, [[-0.5, -0.5, -0.5], [1.5, 0.5, 0.5]])
+    if name.endswith(".ply"):  # PLY stores the sRGB bytes as they are
+        colors = np.asarray(mesh.visual.vertex_colors)[:, :3]
+        assert (colors[:24] == 188).all() and (colors[24:] == [255, 0, 0]).all()
+    else:  # trimesh keeps COLOR_0 beside the material as the raw linear floats; sRGB 188 is linear 0.50289
+        colors = np.asarray(mesh.visual.vertex_attributes["color"])[:, :3]
+        np.testing.assert_allclose(colors[:24], 0.50289, atol=1e-5)
+        np.testing.assert_allclose(colors[24:], np.tile([1, 0, 0], (24, 1)))
+
+
+def test_gltf_color_0_is_linear_float(tmp_path):
+    save(mesh_cubes(two_blocks()), tmp_path / "out.glb")
+    doc = pygltflib.GLTF2().load(str(tmp_path / "out.glb"))
+    prim = doc.meshes[0].primitives[0]
+    acc = doc.accessors[prim.attributes.COLOR_0]
+    assert (acc.componentType, acc.type) == (5126, "VEC3")
+    view = doc.bufferViews[acc.bufferView]
+    blob = doc.binary_blob()
+    values = np.frombuffer(blob, "<f4", count=acc.count * 3, offset=view.byteOffset).reshape(-1, 3)
+    # sRGB byte 188 decodes to ((188/255 + 0.055) / 1.055) ** 2.4 = 0.50289 in linear light
+    np.testing.assert_allclose(values[0], [0.50289] * 3, atol=1e-5)
+    assert doc.materials[prim.material].pbrMetallicRoughness.baseColorFactor == [1.0, 1.0, 1.0, 1.0]
+    assert doc.accessors[prim.indices].componentType == 5123  # 48 vertices fit in uint16
+
+
+def test_gltf_writes_its_bin_beside_it(tmp_path):
+    written = save(mesh_cubes(two_blocks()), tmp_path / "out.gltf")
+    assert [p.name for p in written] == ["out.gltf", "out.bin"]
+    assert '"uri":"out.bin"' in (tmp_path / "out.gltf").read_text()
+
+
+def test_validator_accepts_every_format(tmp_path):
+    save(mesh_cubes(two_blocks()), tmp_path / "a.glb")
+    save(mesh_cubes(two_blocks()), tmp_path / "b.gltf")
+    assert_valid_gltf(tmp_path / "a.glb", tmp_path / "b.gltf")
+
+
+def test_ply_header_and_layout(tmp_path):
+    save(mesh_cubes(two_blocks()), tmp_path / "out.ply")
+    data = (tmp_path / "out.ply").read_bytes()
+    header, body = data.split(b"end_header\n", 1)
+    assert b"format binary_little_endian 1.0" in header
+    assert b"element vertex 48" in header and b"element face 24" in header
+    assert b"property list uchar uint vertex_indices" in header
+    assert len(body) == 48 * (6 * 4 + 3) + 24 * (1 + 3 * 4)
+
+
+def test_outputs_are_byte_identical_across_runs(tmp_path):
+    for name in ("a.glb", "b.glb", "a.ply", "b.ply"):
+        save(mesh_cubes(two_blocks()), tmp_path / name)
+    assert (tmp_path / "a.glb").read_bytes() == (tmp_path / "b.glb").read_bytes()
+    assert (tmp_path / "a.ply").read_bytes() == (tmp_path / "b.ply").read_bytes()
+
+
+def test_large_meshes_use_uint32_indices(tmp_path):
+    k = 3000  # 72,000 vertices
+    blocks = BlockList(centers=np.arange(k * 3, dtype=float).reshape(k, 3), cells=np.zeros((k, 3), int),
+                       colors=np.full((k, 4), 200, np.uint8), block_size=1.0)
+    save(mesh_cubes(blocks), tmp_path / "big.glb")
+    doc = pygltflib.GLTF2().load(str(tmp_path / "big.glb"))
+    assert doc.accessors[doc.meshes[0].primitives[0].indices].componentType == 5125
+    assert_valid_gltf(tmp_path / "big.glb")
