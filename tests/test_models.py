@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ import trimesh
 from conftest import MODELS, assert_valid_gltf, blender_probe, need_models
 from test_shader import seed_formula
 
-from voxelize_cli import convert
+from voxelize_cli import VoxelizeWarning, convert
 
 # path under ../shared/models -> triangles, from the models' README table (computed there with trimesh)
 LOADABLE = {
@@ -78,8 +79,10 @@ def converted(tmp_path_factory):
     results = {}
     for i, name in enumerate(sorted(LOADABLE)):
         s = block_size_for(root / name)
-        ply = convert(root / name, out / f"{i}.ply", mode="shader", block_size=s)
-        glb = convert(root / name, out / f"{i}.glb", mode="shader", block_size=s)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", VoxelizeWarning)  # checked from the reports below
+            ply = convert(root / name, out / f"{i}.ply", mode="shader", block_size=s)
+            glb = convert(root / name, out / f"{i}.glb", mode="shader", block_size=s)
         results[name] = (ply, glb, s)
     return results
 

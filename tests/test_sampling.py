@@ -85,3 +85,18 @@ def test_three_corner_samples_are_averaged(tmp_path):
     # corners on red, green and white texels: linear mean (2/3, 2/3, 1/3) -> sRGB bytes 213, 213, 156
     path = one_triangle_obj(tmp_path, [(0.25, 0.75), (0.75, 0.75), (0.75, 0.25)])
     assert block_color(path) == [213, 213, 156, 255]
+
+
+def test_diffuse_colour_replaces_only_untextured_materials(tmp_path):
+    from voxelize_cli.colors import parse_hex_color
+    path = one_triangle_obj(tmp_path, [(0.25, 0.75)] * 3)
+    orange = tuple(parse_hex_color("#ff8800"))
+    textured = voxelize_shader(load(path), ShaderOptions(block_size=1.0, diffuse_color=orange))
+    assert textured.colors[0].tolist() == [255, 0, 0, 255]  # the red texel, not tinted
+    flat = voxelize_shader(load(path), ShaderOptions(block_size=1.0, diffuse_color=orange, use_texture=False))
+    assert flat.colors[0].tolist() == [255, 136, 0, 255]
+
+
+def test_non_finite_uvs_do_not_crash_sampling():
+    got = sample_bilinear(TEX2, np.array([[np.nan, np.inf], [-np.inf, 0.25]]), ("repeat", "repeat"))
+    assert np.isfinite(got).all()

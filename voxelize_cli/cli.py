@@ -49,7 +49,7 @@ Exit codes: 0 success, 1 a file failed, 2 usage error.
               help="Nudge each block by this fraction of its triangle's off-grid offset (0: off).")
 @click.option("--no-texture", is_flag=True,
               help="Ignore textures and vertex colours: every block gets its material's diffuse colour.")
-@click.option("--diffuse-color", metavar="#RRGGBB", help="Diffuse colour (sRGB hex) replacing every material's.")
+@click.option("--diffuse-color", metavar="#RRGGBB", help="Diffuse colour (sRGB hex) for every untextured material (every material with --no-texture).")
 @click.option("--max-blocks", type=int, default=20_000_000, show_default=True,
               help="Refuse a result with more blocks than this.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=str),

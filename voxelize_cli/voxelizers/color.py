@@ -49,6 +49,7 @@ def sample_bilinear(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, str] =
     for start in range(0, len(uv), _CHUNK):
         part = uv[start: start + _CHUNK]
         # Clip so that absurd coordinates cannot overflow the integer texel index.
+        part = np.nan_to_num(part, nan=0.0, posinf=0.0, neginf=0.0)
         x = np.clip(part[:, 0] * w - 0.5, -2.0**40, 2.0**40)
         y = np.clip(part[:, 1] * h - 0.5, -2.0**40, 2.0**40)
         x0 = np.floor(x)
@@ -78,7 +79,8 @@ def corner_colors(mesh: SourceMesh, *, use_texture: bool = True, diffuse: np.nda
 
     The colour is texture x material base colour x vertex colour (glTF's rule). With
     `use_texture` False, textures and vertex colours are ignored and every corner gets its
-    material's base colour (or `diffuse`, which replaces every base colour).
+    material's base colour. `diffuse` replaces the base colour wherever no texture is sampled
+    (every material when `use_texture` is False), as the seed's diffuse colour does.
 
     Parameters
     ----------
@@ -96,7 +98,8 @@ def corner_colors(mesh: SourceMesh, *, use_texture: bool = True, diffuse: np.nda
     mat_of_face = mesh.face_material[face_ids]
     bases = np.array([m.base_color for m in mesh.materials], dtype=np.float64)
     if diffuse is not None:
-        bases[:] = diffuse
+        untextured = [not use_texture or m.texture is None or mesh.uv is None for m in mesh.materials]
+        bases[np.array(untextured)] = diffuse
     out = np.repeat(bases[mat_of_face][:, None, :], 3, axis=1)
     if not use_texture:
         return out
@@ -111,5 +114,5 @@ def corner_colors(mesh: SourceMesh, *, use_texture: bool = True, diffuse: np.nda
             uv = mesh.uv[corners[sel]].reshape(-1, 2)
             out[sel] *= sample_bilinear(material.texture, uv, material.wrap).reshape(-1, 3, 4)
     if mesh.vertex_colors is not None:
-        out *= mesh.vertex_colors[corners]
+        out *= np.nan_to_num(mesh.vertex_colors[corners], nan=1.0, posinf=1.0, neginf=0.0)
     return out
