@@ -18,8 +18,8 @@ from ..types import CubeMesh, LoadOptions, SourceMesh
 from .atomic import write_files_atomically
 
 Reader = Callable[[Path, LoadOptions], SourceMesh]
-#: A writer turns a mesh into {file name: bytes}; the first entry is the main file.
-Writer = Callable[[CubeMesh, str], dict[str, bytes]]
+#: A writer turns a mesh into {file name: bytes or list of bytes-like chunks}; the first entry is the main file.
+Writer = Callable[[CubeMesh, str], dict[str, bytes | list]]
 
 
 @dataclass(frozen=True)

@@ -9,8 +9,10 @@ from pathlib import Path
 from ..errors import OutputError
 
 
-def write_files_atomically(folder: Path, files: dict[str, bytes]) -> list[Path]:
+def write_files_atomically(folder: Path, files: dict[str, bytes | list]) -> list[Path]:
     """Write every `{name: data}` into `folder`, each replaced atomically.
+
+    `data` is bytes or a list of bytes-like chunks (written in order, never joined in memory).
 
     All files are written to temporary names first and renamed only when all writes succeeded, so a
     failure leaves no partial file and never replaces an existing good one. Side files are renamed
@@ -30,7 +32,8 @@ def write_files_atomically(folder: Path, files: dict[str, bytes]) -> list[Path]:
             fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
             temps.append((name, Path(tmp)))
             with os.fdopen(fd, "wb") as fh:
-                fh.write(data)
+                for chunk in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:
+                    fh.write(chunk)
                 fh.flush()
                 os.fsync(fh.fileno())
             os.chmod(tmp, 0o644)

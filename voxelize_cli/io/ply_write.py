@@ -13,7 +13,7 @@ _VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("nx", "<f4"), ("n
 _FACE = np.dtype([("n", "u1"), ("vertex_indices", "<u4", (3,))])
 
 
-def write_ply(mesh: CubeMesh, name: str) -> dict[str, bytes]:
+def write_ply(mesh: CubeMesh, name: str) -> dict[str, list]:
     """Encode `mesh` as binary PLY; colours are stored as they are shown (sRGB bytes)."""
     vertices = np.empty(len(mesh.positions), dtype=_VERTEX)
     for i, axis in enumerate("xyz"):
@@ -36,7 +36,7 @@ def write_ply(mesh: CubeMesh, name: str) -> dict[str, bytes]:
         "end_header",
         "",
     ]).encode("ascii")
-    return {name: header + vertices.tobytes() + faces.tobytes()}
+    return {name: [header, memoryview(vertices).cast("B"), memoryview(faces).cast("B")]}
 
 
 register_writer("ply", ".ply", write_ply)
