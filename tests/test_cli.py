@@ -35,7 +35,9 @@ def test_default_output_is_beside_the_input(tri, capsys):
     code, _, err = run([tri, "--block-size", "1"], capsys)
     assert code == 0, err
     assert (tri.parent / "tri.voxel.glb").is_file()
-    assert "1 blocks" in err or "1 block" in err
+    # surface mode (the default): cells (0,0,0), (1,0,0), (0,1,0), and (1,1,0), whose corner
+    # (0.5, 0.5, z) the hypotenuse x + y = 1 touches
+    assert ": 4 blocks, 48 triangles" in err
 
 
 def test_format_option_picks_the_extension(tri, capsys):
@@ -104,7 +106,7 @@ def test_max_blocks_is_checked_before_building(tmp_path, capsys):
     path = tmp_path / "many.obj"
     path.write_text("".join(f"v {i} 0 0\nv {i + 1} 0 0\nv {i} 1 0\n" for i in range(10))
                     + "".join(f"f {3 * i + 1} {3 * i + 2} {3 * i + 3}\n" for i in range(10)))
-    code, _, err = run([path, "--block-size", "1", "--max-blocks", "5"], capsys)
+    code, _, err = run([path, "--block-size", "1", "--mode", "shader", "--max-blocks", "5"], capsys)
     assert code == 1 and "--max-blocks" in one_line_error(err) and "10 blocks" in err
 
 
@@ -145,7 +147,7 @@ def test_output_may_not_overwrite_the_input(tmp_path, capsys):
 def test_report_json(tri, tmp_path, capsys):
     bad = tmp_path / "gone.obj"
     report = tmp_path / "report.json"
-    code, _, _ = run([tri, bad, "--block-size", "1", "--report", report], capsys)
+    code, _, _ = run([tri, bad, "--block-size", "1", "--mode", "shader", "--report", report], capsys)
     assert code == 1
     files = json.loads(report.read_text())["files"]
     assert [f["status"] for f in files] == ["converted", "failed"]
@@ -158,7 +160,7 @@ def test_report_json(tri, tmp_path, capsys):
 
 def test_report_to_stdout(tri, capsys):
     code, out, _ = run([tri, "--block-size", "1", "--report", "-", "-q"], capsys)
-    assert code == 0 and json.loads(out)["files"][0]["blocks"] == 1
+    assert code == 0 and json.loads(out)["files"][0]["blocks"] == 4
 
 
 def test_warnings_reach_stderr_and_the_report(tmp_path, capsys):

@@ -15,8 +15,8 @@ from .colors import parse_hex_color
 from .errors import OptionError, OutputError, VoxelizeWarning
 from .io import load, save, writer_for
 from .meshing import MESHERS
-from .types import BlockList, CubeMesh, LoadOptions, ShaderOptions, SourceMesh
-from .voxelizers import VOXELIZERS
+from .types import COLOR_MODES, BlockList, CubeMesh, GridOptions, LoadOptions, ShaderOptions, SourceMesh
+from .voxelizers import DEFAULT_MODE, VOXELIZERS
 
 DEFAULT_RESOLUTION = 64
 
@@ -33,6 +33,8 @@ class ConvertOptions:
         Blocks along the longest side of the bounding box (64 when neither is given).
     mode : str
         A name from `voxelizers.VOXELIZERS`.
+    color_mode : str
+        One of `types.COLOR_MODES` (surface and solid modes).
     mesh : str
         A name from `meshing.MESHERS`.
     format : str or None
@@ -43,7 +45,8 @@ class ConvertOptions:
 
     block_size: float | None = None
     resolution: int | None = None
-    mode: str = "shader"
+    mode: str = DEFAULT_MODE
+    color_mode: str = "average"
     mesh: str = "cubes"
     format: str | None = None
     discard: bool = True
@@ -66,6 +69,8 @@ class ConvertOptions:
             raise OptionError(f"--max-blocks must be at least 1, not {self.max_blocks}")
         if self.mode not in VOXELIZERS:
             raise OptionError(f"unknown --mode {self.mode!r}; choose one of {', '.join(VOXELIZERS)}")
+        if self.color_mode not in COLOR_MODES:
+            raise OptionError(f"unknown --color-mode {self.color_mode!r}; choose one of {', '.join(COLOR_MODES)}")
         if self.mesh not in MESHERS:
             raise OptionError(f"unknown --mesh {self.mesh!r}; choose one of {', '.join(MESHERS)}")
         if self.diffuse_color is not None:
@@ -120,15 +125,14 @@ def block_size_for(mesh: SourceMesh, options: ConvertOptions) -> float:
 
 def voxelize(mesh: SourceMesh, options: ConvertOptions) -> BlockList:
     """Run the voxelizer `options.mode` on a loaded mesh."""
-    shader = ShaderOptions(
-        block_size=block_size_for(mesh, options),
-        discard=options.discard,
-        offset_scale=options.offset_scale,
-        use_texture=options.texture,
-        diffuse_color=None if options.diffuse_color is None else tuple(parse_hex_color(options.diffuse_color)),
-        max_blocks=options.max_blocks,
-    )
-    return VOXELIZERS[options.mode](mesh, shader)
+    diffuse = None if options.diffuse_color is None else tuple(parse_hex_color(options.diffuse_color))
+    common = {"block_size": block_size_for(mesh, options), "use_texture": options.texture,
+              "diffuse_color": diffuse, "max_blocks": options.max_blocks}
+    if options.mode == "shader":
+        settings = ShaderOptions(discard=options.discard, offset_scale=options.offset_scale, **common)
+    else:
+        settings = GridOptions(color_mode=options.color_mode, **common)
+    return VOXELIZERS[options.mode](mesh, settings)
 
 
 def build_mesh(blocks: BlockList, options: ConvertOptions = ConvertOptions()) -> CubeMesh:

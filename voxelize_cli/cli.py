@@ -15,7 +15,8 @@ from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .io import writer_names
 from .io.atomic import write_files_atomically
 from .meshing import MESHERS
-from .voxelizers import VOXELIZERS
+from .types import COLOR_MODES
+from .voxelizers import DEFAULT_MODE, VOXELIZERS
 
 EXAMPLES = """
 \b
@@ -40,13 +41,17 @@ Exit codes: 0 success, 1 a file failed, 2 usage error.
 @click.option("--block-size", type=float, help="Edge of a block, in model units.")
 @click.option("--resolution", type=int,
               help=f"Blocks along the longest side of the bounding box (default {64} if no --block-size).")
-@click.option("--mode", type=click.Choice(list(VOXELIZERS)), default="shader", show_default=True,
-              help="shader: the seed's geometry-shader algorithm, one block per kept triangle.")
+@click.option("--mode", type=click.Choice(list(VOXELIZERS)), default=DEFAULT_MODE, show_default=True,
+              help="surface: one block per cell the surface passes through; solid: surface plus the inside; "
+                   "shader: the seed's geometry-shader algorithm, one block per kept triangle.")
+@click.option("--color-mode", type=click.Choice(list(COLOR_MODES)), default="average", show_default=True,
+              help="Block colour in surface/solid modes: the area-weighted mean of the surface inside the block, "
+                   "or the colour covering most of it.")
 @click.option("--mesh", type=click.Choice(list(MESHERS)), default="cubes", show_default=True,
               help="cubes: every block as 6 quads (24 vertices, 12 triangles).")
-@click.option("--no-discard", is_flag=True, help="Keep every triangle's block (turn off the seed's discard test).")
+@click.option("--no-discard", is_flag=True, help="Shader mode: keep every triangle's block (no discard test).")
 @click.option("--offset-scale", type=float, default=0.01, show_default=True,
-              help="Nudge each block by this fraction of its triangle's off-grid offset (0: off).")
+              help="Shader mode: nudge each block by this fraction of its triangle's off-grid offset (0: off).")
 @click.option("--no-texture", is_flag=True,
               help="Ignore textures and vertex colours: every block gets its material's diffuse colour.")
 @click.option("--diffuse-color", metavar="#RRGGBB", help="Diffuse colour (sRGB hex) for every untextured material (every material with --no-texture).")
@@ -58,7 +63,7 @@ Exit codes: 0 success, 1 a file failed, 2 usage error.
 @click.option("-v", "--verbose", is_flag=True, help="Print details of every file.")
 @click.version_option(__version__, "--version", prog_name="voxelize")
 def cli(inputs: tuple[str, ...], output: str | None, format_name: str | None, block_size: float | None,
-        resolution: int | None, mode: str, mesh: str, no_discard: bool, offset_scale: float, no_texture: bool,
+        resolution: int | None, mode: str, color_mode: str, mesh: str, no_discard: bool, offset_scale: float, no_texture: bool,
         diffuse_color: str | None, max_blocks: int, report_path: str | None, quiet: bool, verbose: bool) -> None:
     """Rebuild 3D models (OBJ, glTF/GLB, PLY, STL) out of coloured cubes.
 
@@ -66,7 +71,7 @@ def cli(inputs: tuple[str, ...], output: str | None, format_name: str | None, bl
     vertex colours or material colours.
     """
     options = ConvertOptions(
-        block_size=block_size, resolution=resolution, mode=mode, mesh=mesh, format=format_name,
+        block_size=block_size, resolution=resolution, mode=mode, color_mode=color_mode, mesh=mesh, format=format_name,
         discard=not no_discard, offset_scale=offset_scale, texture=not no_texture,
         diffuse_color=diffuse_color, max_blocks=max_blocks,
     )

@@ -164,3 +164,27 @@ class ShaderOptions:
     use_texture: bool = True
     diffuse_color: tuple[float, float, float, float] | None = None
     max_blocks: int = 20_000_000
+
+
+#: Colour of a grid block: the area-weighted mean, or the colour covering the largest area.
+COLOR_MODES = ("average", "dominant")
+
+
+@dataclass(frozen=True)
+class GridOptions:
+    """Exact voxelization (``--mode surface`` and ``--mode solid``).
+
+    Attributes
+    ----------
+    block_size : float
+    color_mode : str
+        One of `COLOR_MODES`.
+    use_texture, diffuse_color, max_blocks
+        As in `ShaderOptions`.
+    """
+
+    block_size: float
+    color_mode: str = "average"
+    use_texture: bool = True
+    diffuse_color: tuple[float, float, float, float] | None = None
+    max_blocks: int = 20_000_000

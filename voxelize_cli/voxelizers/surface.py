@@ -1,0 +1,134 @@
+"""Exact surface voxelization: every grid cell whose cube intersects a triangle, once.
+
+Triangle/box overlap is the separating-axis test of Akenine-Moeller (13 axes: the box's 3 face
+normals, the triangle's normal and the 9 cross products of triangle edges with box axes), run on
+every (triangle, candidate cell) pair of each triangle's bounding box at once, in chunks.
+A triangle that only touches a cell (a shared face, edge or corner) counts as intersecting it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import LimitError, OptionError
+from ..types import BlockList, GridOptions, SourceMesh
+from .color import block_colors
+
+_PAIRS_PER_CHUNK = 1 << 20
+
+
+def check_block_size(s: float, vertices: np.ndarray) -> None:
+    if not np.isfinite(s) or s <= 0:
+        raise OptionError(f"--block-size must be a positive number, not {s}")
+    if np.abs(vertices).max() / s >= 2**40:
+        raise OptionError(f"--block-size {s} is too small for a model of this size; use a larger one")
+
+
+def candidate_ranges(grid_tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First cell (m, 3) int64 and cell counts (m, 3) of each triangle's bounding box, in grid units."""
+    lo = np.floor(grid_tri.min(axis=1) + 0.5).astype(np.int64)
+    hi = np.floor(grid_tri.max(axis=1) + 0.5).astype(np.int64)
+    return lo, hi - lo + 1
+
+
+def triangle_box_overlap(v: np.ndarray) -> np.ndarray:
+    """Separating-axis test of triangles against the cube [-0.5, 0.5]^3.
+
+    Parameters
+    ----------
+    v : (p, 3, 3) float64
+        Triangle corners relative to the cell centre, in block units.
+
+    Returns
+    -------
+    (p,) bool
+        True where the triangle and the closed cube share a point.
+    """
+    half = 0.5
+    hit = ~((v.min(axis=1) > half) | (v.max(axis=1) < -half)).any(axis=1)  # the box's face normals
+    edges = (v[:, 1] - v[:, 0], v[:, 2] - v[:, 1], v[:, 0] - v[:, 2])
+    normal = np.cross(edges[0], edges[1])
+    d = np.einsum("ij,ij->i", normal, v[:, 0])
+    hit &= np.abs(d) <= half * np.abs(normal).sum(axis=1)  # the triangle's plane
+    for e in edges:  # the 9 edge x axis directions
+        for axis in range(3):
+            a = np.zeros_like(e)
+            # cross(e, unit(axis)) without building the unit vector
+            j, k = (axis + 1) % 3, (axis + 2) % 3
+            a[:, j] = e[:, k]
+            a[:, k] = -e[:, j]
+            p = np.einsum("pij,pj->pi", v, a)
+            r = half * np.abs(a).sum(axis=1)
+            hit &= ~((p.min(axis=1) > r) | (p.max(axis=1) < -r))
+    return hit
+
+
+def surface_pairs(triangles: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every (triangle, cell) pair where the triangle intersects the cell.
+
+    Returns
+    -------
+    tri : (h,) int64
+    cells : (h, 3) int64
+    """
+    grid = triangles / s
+    lo, size = candidate_ranges(grid)
+    counts = size.prod(axis=1)
+    ends = np.cumsum(counts)
+    total = int(ends[-1]) if len(ends) else 0
+    out_tri, out_cells = [], []
+    for start in range(0, total, _PAIRS_PER_CHUNK):
+        ids = np.arange(start, min(total, start + _PAIRS_PER_CHUNK), dtype=np.int64)
+        tri = np.searchsorted(ends, ids, side="right")
+        r = ids - (ends[tri] - counts[tri])
+        sz = size[tri]
+        local = np.stack([r // (sz[:, 1] * sz[:, 2]), (r // sz[:, 2]) % sz[:, 1], r % sz[:, 2]], axis=1)
+        cells = lo[tri] + local
+        hit = triangle_box_overlap(grid[tri] - cells[:, None, :])
+        out_tri.append(tri[hit])
+        out_cells.append(cells[hit])
+    if not out_tri:
+        return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
+    return np.concatenate(out_tri), np.concatenate(out_cells)
+
+
+def pack_cells(cells: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """(n, 3) int64 cells to (n,) int64 keys that sort like (x, y, z) lexicographically."""
+    c = cells - origin
+    return (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
+
+
+def unpack_keys(keys: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    z = keys % dims[2]
+    y = (keys // dims[2]) % dims[1]
+    x = keys // (dims[1] * dims[2])
+    return np.stack([x, y, z], axis=1) + origin
+
+
+def estimated_blocks(triangles: np.ndarray, s: float) -> int:
+    """A quick over-estimate of surface blocks, before any per-cell work: sqrt(3) area / s^2 + triangles."""
+    area = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1)
+    return int(np.sqrt(3) * area.sum() / (s * s)) + len(triangles)
+
+
+def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> BlockList:
+    """One block per cell that the surface passes through, coloured per `options.color_mode`."""
+    s = float(options.block_size)
+    check_block_size(s, mesh.vertices[mesh.faces])
+    triangles = mesh.triangles
+    estimate = estimated_blocks(triangles, s)
+    if estimate > 4 * options.max_blocks:
+        raise LimitError(f"the output would have about {estimate:,} blocks, more than --max-blocks "
+                         f"{options.max_blocks:,}; use a larger --block-size or raise --max-blocks")
+    tri, cells = surface_pairs(triangles, s)
+    origin = cells.min(axis=0) if len(cells) else np.zeros(3, np.int64)
+    dims = (cells.max(axis=0) - origin + 1) if len(cells) else np.ones(3, np.int64)
+    keys, first = np.unique(pack_cells(cells, origin, dims), return_index=True)
+    if len(keys) > options.max_blocks:
+        raise LimitError(f"the output would have {len(keys):,} blocks, more than --max-blocks {options.max_blocks:,}; "
+                         "use a larger --block-size or raise --max-blocks")
+    coords = unpack_keys(keys, origin, dims)
+    # np.unique's first index points at the lowest-numbered pair, hence the lowest triangle per cell
+    colors = block_colors(mesh, coords, s, options, fallback_tri=tri[first])
+    return BlockList(centers=coords * s, cells=coords, colors=colors, block_size=s,
+                     stats={"triangles": len(triangles), "surface_blocks": len(coords)})
