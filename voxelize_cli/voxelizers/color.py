@@ -184,7 +184,7 @@ def block_colors(mesh: SourceMesh, coords: np.ndarray, s: float, options: GridOp
     ``average``: the area-weighted mean colour in linear light; ``dominant``: the colour that
     covers the largest area (ties go to the smaller packed colour). Samples are a quarter block apart
     (`surface_samples`). A cell that the surface only grazes, so that no sample falls in it, takes
-    the mean corner colour of the lowest-numbered triangle touching it (`fallback_tri`).
+    the colour at the centroid of the lowest-numbered triangle touching it (`fallback_tri`).
     """
     k = len(coords)
     diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
@@ -234,8 +234,10 @@ def block_colors(mesh: SourceMesh, coords: np.ndarray, s: float, options: GridOp
         out[sampled] = linear_to_rgba_bytes(sums[sampled] / weights[sampled, None])
     missing = np.flatnonzero(~sampled)
     if len(missing):
-        corner = corner_colors(mesh, use_texture=options.use_texture, diffuse=diffuse, faces=fallback_tri[missing])
-        out[missing] = linear_to_rgba_bytes(corner.mean(axis=1))
+        centroid = np.full((len(missing), 3), 1 / 3)
+        color = surface_colors(mesh, fallback_tri[missing], centroid, use_texture=options.use_texture,
+                               diffuse=diffuse, filtered=not dominant)
+        out[missing] = linear_to_rgba_bytes(color)
     return out
 
 

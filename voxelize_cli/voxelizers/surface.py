@@ -31,6 +31,14 @@ def candidate_ranges(grid_tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi - lo + 1
 
 
+def _min3(a, b, c):
+    return np.minimum(np.minimum(a, b), c)
+
+
+def _max3(a, b, c):
+    return np.maximum(np.maximum(a, b), c)
+
+
 def triangle_box_overlap(v: np.ndarray) -> np.ndarray:
     """Separating-axis test of triangles against the cube [-0.5, 0.5]^3.
 
@@ -42,24 +50,26 @@ def triangle_box_overlap(v: np.ndarray) -> np.ndarray:
     Returns
     -------
     (p,) bool
-        True where the triangle and the closed cube share a point.
+        True where the triangle and the closed cube share a point (touching counts).
     """
     half = 0.5
-    hit = ~((v.min(axis=1) > half) | (v.max(axis=1) < -half)).any(axis=1)  # the box's face normals
-    edges = (v[:, 1] - v[:, 0], v[:, 2] - v[:, 1], v[:, 0] - v[:, 2])
-    normal = np.cross(edges[0], edges[1])
-    d = np.einsum("ij,ij->i", normal, v[:, 0])
-    hit &= np.abs(d) <= half * np.abs(normal).sum(axis=1)  # the triangle's plane
-    for e in edges:  # the 9 edge x axis directions
+    # corners as columns: c[k][axis] is an (p,) array
+    c = [[v[:, k, axis] for axis in range(3)] for k in range(3)]
+    hit = np.ones(len(v), dtype=bool)
+    for axis in range(3):  # the box's face normals
+        hit &= ~((_min3(c[0][axis], c[1][axis], c[2][axis]) > half) | (_max3(c[0][axis], c[1][axis], c[2][axis]) < -half))
+    edges = [[c[(k + 1) % 3][axis] - c[k][axis] for axis in range(3)] for k in range(3)]
+    for e in edges:  # the 9 directions edge x box axis
         for axis in range(3):
-            a = np.zeros_like(e)
-            # cross(e, unit(axis)) without building the unit vector
             j, k = (axis + 1) % 3, (axis + 2) % 3
-            a[:, j] = e[:, k]
-            a[:, k] = -e[:, j]
-            p = np.einsum("pij,pj->pi", v, a)
-            r = half * np.abs(a).sum(axis=1)
-            hit &= ~((p.min(axis=1) > r) | (p.max(axis=1) < -r))
+            # a = cross(e, unit(axis)) has a[j] = e[k], a[k] = -e[j]
+            p0, p1, p2 = (e[k] * c[i][j] - e[j] * c[i][k] for i in range(3))
+            r = half * (np.abs(e[k]) + np.abs(e[j]))
+            hit &= ~((_min3(p0, p1, p2) > r) | (_max3(p0, p1, p2) < -r))
+    e0, e1 = edges[0], edges[1]
+    normal = [e0[1] * e1[2] - e0[2] * e1[1], e0[2] * e1[0] - e0[0] * e1[2], e0[0] * e1[1] - e0[1] * e1[0]]
+    d = normal[0] * c[0][0] + normal[1] * c[0][1] + normal[2] * c[0][2]
+    hit &= np.abs(d) <= half * (np.abs(normal[0]) + np.abs(normal[1]) + np.abs(normal[2]))  # the plane
     return hit
 
 

@@ -1,0 +1,235 @@
+"""Surface and solid voxelization against independent references; block colours by area."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import trimesh
+from conftest import gltf_doc, need_models, write_gltf
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from voxelize_cli import ConvertOptions, load, voxelize
+from voxelize_cli.types import GridOptions, Material, SourceMesh
+from voxelize_cli.voxelizers.solid import voxelize_solid
+from voxelize_cli.voxelizers.surface import voxelize_surface
+
+
+def mesh_of(triangles) -> SourceMesh:
+    tri = np.asarray(triangles, dtype=np.float64).reshape(-1, 3)
+    return SourceMesh(vertices=tri, faces=np.arange(len(tri)).reshape(-1, 3), uv=None, vertex_colors=None,
+                      face_material=np.zeros(len(tri) // 3, np.int32),
+                      materials=(Material(name="", base_color=np.ones(4)),))
+
+
+def cells_of(triangles, s=1.0) -> set[tuple[int, int, int]]:
+    return set(map(tuple, voxelize_surface(mesh_of(triangles), GridOptions(block_size=s)).cells.tolist()))
+
+
+def clip_intersects(tri, lo, hi) -> bool:
+    """Independent reference: clip the triangle polygon by the box's six planes (Sutherland-Hodgman)."""
+    poly = [np.asarray(p, dtype=np.float64) for p in tri]
+    for axis, bound in itertools.product(range(3), (0, 1)):
+        limit = lo[axis] if bound == 0 else hi[axis]
+
+        def inside(p, axis=axis, bound=bound, limit=limit):
+            return p[axis] >= limit if bound == 0 else p[axis] <= limit
+        out = []
+        for i, cur in enumerate(poly):
+            prev = poly[i - 1]
+            if inside(cur):
+                if not inside(prev):
+                    t = (limit - prev[axis]) / (cur[axis] - prev[axis])
+                    out.append(prev + t * (cur - prev))
+                out.append(cur)
+            elif inside(prev):
+                t = (limit - prev[axis]) / (cur[axis] - prev[axis])
+                out.append(prev + t * (cur - prev))
+        poly = out
+        if not poly:
+            return False
+    return True
+
+
+def reference_cells(triangles, s, eps):
+    """Cells the triangles surely intersect (box shrunk by eps) and may intersect (box grown by eps)."""
+    sure, maybe = set(), set()
+    for tri in triangles:
+        t = np.asarray(tri) / s
+        lo = np.floor(t.min(axis=0) + 0.5).astype(int) - 1
+        hi = np.floor(t.max(axis=0) + 0.5).astype(int) + 1
+        for k in itertools.product(*(range(a, b + 1) for a, b in zip(lo, hi))):
+            k_arr = np.array(k, dtype=float)
+            if clip_intersects(t, k_arr - 0.5 + eps, k_arr + 0.5 - eps):
+                sure.add(k)
+            if clip_intersects(t, k_arr - 0.5 - eps, k_arr + 0.5 + eps):
+                maybe.add(k)
+    return sure, maybe
+
+
+coord = st.floats(-3, 3, allow_nan=False, width=64)
+point = st.tuples(coord, coord, coord)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(point, point, point), min_size=1, max_size=3), st.sampled_from([0.5, 1.0, 1.5]))
+def test_surface_cells_agree_with_polygon_clipping(triangles, s):
+    got = cells_of(triangles, s)
+    sure, maybe = reference_cells(triangles, s, 1e-9)
+    assert sure <= got <= maybe
+
+
+def test_triangle_spanning_five_blocks():
+    # inside the slab y in [-0.5, 0.5], z = 0.25, from x = -0.4 to 4.4: cells x = 0..4 only
+    assert cells_of([[[-0.4, -0.4, 0.25], [4.4, -0.4, 0.25], [-0.4, 0.4, 0.25]]]) == {(x, 0, 0) for x in range(5)}
+
+
+def test_long_sliver_has_no_gaps():
+    # a needle from (0.2, 0.2, 0.2) to (9.8, 0.3, 0.2): every cell x = 0..10 (round(9.8) = 10) of row y = 0, z = 0
+    got = cells_of([[[0.2, 0.2, 0.2], [9.8, 0.3, 0.2], [9.8, 0.3000001, 0.2]]])
+    assert got == {(x, 0, 0) for x in range(11)}
+
+
+def test_big_triangle_many_blocks_wide():
+    # the right triangle x, y >= 0, x + y <= 20 in the plane z = 0.1, block size 1: the square of cell (i, j)
+    # (i, j >= 0) meets it when its point nearest the origin inside x, y >= 0 has x + y <= 20
+    got = cells_of([[[0, 0, 0.1], [20, 0, 0.1], [0, 20, 0.1]]])
+    expected = {(i, j, 0) for i in range(22) for j in range(22) if max(i - 0.5, 0) + max(j - 0.5, 0) <= 20}
+    assert got == expected
+
+
+def test_vertex_on_a_cell_corner():
+    tri = [[[0.5, 0.5, 0.5], [0.9, 0.6, 0.6], [0.6, 0.9, 0.6]]]
+    got = cells_of(tri)
+    assert (1, 1, 1) in got
+    assert got <= set(itertools.product((0, 1), repeat=3))
+    assert cells_of(tri) == got  # deterministic
+
+
+def test_one_block_per_cell_sorted():
+    blocks = voxelize(load_sphere(), ConvertOptions(resolution=20))
+    cells = blocks.cells
+    assert len(np.unique(cells, axis=0)) == len(cells)
+    assert (np.lexsort(cells.T[::-1]) == np.arange(len(cells))).all()
+    np.testing.assert_allclose(blocks.centers, cells * blocks.block_size)
+
+
+def load_sphere():
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
+    return mesh_of(sphere.vertices[sphere.faces])
+
+
+def winding_inside(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Independent point-in-mesh: generalized winding number (sum of signed solid angles) > 0.5."""
+    total = np.zeros(len(points))
+    for start in range(0, len(triangles), 256):
+        t = triangles[start:start + 256][None] - points[:, None, None, :]  # (q, m, 3, 3)
+        a, b, c = t[..., 0, :], t[..., 1, :], t[..., 2, :]
+        la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
+        det = np.einsum("qmi,qmi->qm", a, np.cross(b, c))
+        den = la * lb * lc + np.einsum("qmi,qmi->qm", a, b) * lc + np.einsum("qmi,qmi->qm", b, c) * la \
+            + np.einsum("qmi,qmi->qm", c, a) * lb
+        total += (2 * np.arctan2(det, den)).sum(axis=1)
+    return total / (4 * np.pi) > 0.5
+
+
+def check_solid_against_winding(mesh: SourceMesh, s: float):
+    solid = voxelize_solid(mesh, GridOptions(block_size=s))
+    surface = voxelize_surface(mesh, GridOptions(block_size=s))
+    surface_set = set(map(tuple, surface.cells.tolist()))
+    solid_set = set(map(tuple, solid.cells.tolist()))
+    assert surface_set <= solid_set
+    lo, hi = solid.cells.min(axis=0) - 1, solid.cells.max(axis=0) + 1
+    grid = np.stack(np.meshgrid(*(np.arange(a, b + 1) for a, b in zip(lo, hi)), indexing="ij"), -1).reshape(-1, 3)
+    off_surface = np.array([tuple(c) not in surface_set for c in grid.tolist()])
+    grid = grid[off_surface]  # cells the surface passes through (within half a block of it) may differ
+    inside = winding_inside(grid * s, mesh.triangles)
+    ours = np.array([tuple(c) in solid_set for c in grid.tolist()])
+    assert (ours == inside).all(), f"{(ours != inside).sum()} cells differ"
+    assert inside.sum() > 0
+
+
+def test_solid_interior_matches_point_in_mesh_for_a_sphere():
+    check_solid_against_winding(load_sphere(), 0.1)
+
+
+def test_solid_interior_matches_point_in_mesh_for_a_shared_model():
+    mesh = load(need_models() / "stanford_armadillo_remeshed" / "armadillo.obj")
+    s = float(np.ptp(mesh.vertices, axis=0).max()) / 16
+    check_solid_against_winding(mesh, s)
+
+
+def test_interior_takes_the_nearest_surface_colour():
+    # a closed box: the left half of its faces red, the right half blue (by vertex colour per face)
+    box = trimesh.creation.box(extents=(6, 2, 2))
+    tri = box.vertices[box.faces]
+    mesh = SourceMesh(vertices=tri.reshape(-1, 3), faces=np.arange(len(tri) * 3).reshape(-1, 3), uv=None,
+                      vertex_colors=None, face_material=(tri.mean(axis=1)[:, 0] > 0).astype(np.int32),
+                      materials=(Material("red", np.array([1.0, 0, 0, 1])), Material("blue", np.array([0, 0, 1.0, 1]))))
+    # dominant colours keep the surface blocks pure, so any mix inside would come from the fill
+    solid = voxelize_solid(mesh, GridOptions(block_size=0.5, color_mode="dominant"))
+    inner = solid.colors[(np.abs(solid.cells) <= 1).all(axis=1) & (np.abs(solid.cells[:, 0]) >= 1)]
+    assert len(inner) > 0 and set(map(tuple, inner[:, :3].tolist())) <= {(255, 0, 0), (0, 0, 255)}
+
+
+def two_colour_quad(tmp_path):
+    """Quad x in [-0.5, 3.5], y in [-0.5, 0.5], z = 0, textured with red left of u = 7/16 (x = 1.25), blue right."""
+    texels = np.zeros((1, 16, 4), np.uint8)
+    texels[:, :7] = (255, 0, 0, 255)
+    texels[:, 7:] = (0, 0, 255, 255)
+    from conftest import data_uri, png_bytes
+    material = {"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}
+    extra = {"images": [{"uri": data_uri(png_bytes(texels), "image/png")}], "textures": [{"source": 0, "sampler": 0}],
+             "samplers": [{"wrapS": 33071, "wrapT": 33071}]}
+    pos = [[-0.5, -0.5, 0], [3.5, -0.5, 0], [3.5, 0.5, 0], [-0.5, 0.5, 0]]
+    uv = [[0, 1], [1, 1], [1, 0], [0, 0]]
+    doc = gltf_doc(pos, [0, 1, 2, 0, 2, 3], uv=uv, material=material, extra=extra)
+    return load(write_gltf(tmp_path / "quad.gltf", doc))
+
+
+def test_average_colour_is_the_area_weighted_mix(tmp_path):
+    blocks = voxelize_surface(two_colour_quad(tmp_path), GridOptions(block_size=1.0))
+    # the quad's edges lie on cell faces (y = +-0.5, x = 3.5), so cells that it only touches may be there
+    # too (rows y = -1 and 1, cell x = 4): look at cells 0..3 of row y = 0
+    row = {tuple(c): col for c, col in zip(blocks.cells.tolist(), blocks.colors.tolist()) if c[1] == 0}
+    assert {(x, 0, 0) for x in range(4)} <= set(row) <= {(x, 0, 0) for x in range(5)}
+    assert row[(0, 0, 0)] == [255, 0, 0, 255] and row[(2, 0, 0)] == row[(3, 0, 0)] == [0, 0, 255, 255]
+    # cell 1 spans x 0.5..1.5: 3/4 red, 1/4 blue in linear light (the bilinear ramp is symmetric about 1.25)
+    from voxelize_cli.colors import SRGB_BYTE_TO_LINEAR
+    linear = SRGB_BYTE_TO_LINEAR[row[(1, 0, 0)][:3]]
+    np.testing.assert_allclose(linear, [0.75, 0, 0.25], atol=0.04)
+
+
+def test_dominant_colour_never_mixes(tmp_path):
+    blocks = voxelize_surface(two_colour_quad(tmp_path), GridOptions(block_size=1.0, color_mode="dominant"))
+    colours = set(map(tuple, blocks.colors.tolist()))
+    assert colours <= {(255, 0, 0, 255), (0, 0, 255, 255)}
+    row = {tuple(c): col for c, col in zip(blocks.cells.tolist(), blocks.colors.tolist()) if c[1] == 0}
+    assert row[(1, 0, 0)] == [255, 0, 0, 255]  # 3/4 of it is red
+
+
+def test_colours_are_deterministic(tmp_path):
+    a = voxelize_surface(two_colour_quad(tmp_path), GridOptions(block_size=0.3))
+    b = voxelize_surface(two_colour_quad(tmp_path), GridOptions(block_size=0.3))
+    assert (a.colors == b.colors).all() and (a.cells == b.cells).all()
+
+
+@pytest.mark.parametrize("mode", ["surface", "solid"])
+def test_every_mode_on_every_loadable_model_gives_a_valid_glb(tmp_path, mode):
+    import warnings
+
+    from conftest import assert_valid_gltf
+    from test_models import LOADABLE
+
+    from voxelize_cli import VoxelizeWarning, convert
+    root = need_models()
+    outputs = []
+    for i, name in enumerate(sorted(LOADABLE)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", VoxelizeWarning)
+            report = convert(root / name, tmp_path / f"{i}.glb", mode=mode, resolution=24)
+        assert report.blocks > 0
+        outputs.append(tmp_path / f"{i}.glb")
+    assert_valid_gltf(*outputs)
