@@ -91,3 +91,11 @@ def test_large_meshes_use_uint32_indices(tmp_path):
     doc = pygltflib.GLTF2().load(str(tmp_path / "big.glb"))
     assert doc.accessors[doc.meshes[0].primitives[0].indices].componentType == 5125
     assert_valid_gltf(tmp_path / "big.glb")
+
+
+def test_glb_over_4_gib_is_refused_with_advice():
+    from voxelize_cli.errors import FormatLimitError
+    from voxelize_cli.io.gltf_write import check_glb_length
+    check_glb_length(2**32 - 1)
+    with pytest.raises(FormatLimitError, match="4 GiB limit.*--format ply"):
+        check_glb_length(2**32)

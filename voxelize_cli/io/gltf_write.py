@@ -10,6 +10,7 @@ import pygltflib as g
 
 from .. import __version__
 from ..colors import SRGB_BYTE_TO_LINEAR
+from ..errors import FormatLimitError
 from ..types import CubeMesh
 from . import register_writer
 
@@ -70,6 +71,13 @@ def _json_bytes(doc: g.GLTF2) -> bytes:
     return doc.gltf_to_json(separators=(",", ":"), indent=None).encode("utf-8")
 
 
+def check_glb_length(length: int) -> None:
+    """GLB stores its length in 32 bits: refuse (with what to do) a file of 4 GiB or more."""
+    if length >= 2**32:
+        raise FormatLimitError(f"the GLB would be {length / 2**30:.1f} GiB, over the format's 4 GiB limit; "
+                               "use a larger --block-size, or --format ply")
+
+
 def write_glb(mesh: CubeMesh, name: str) -> dict[str, list[bytes | memoryview]]:
     """Encode `mesh` as one .glb file: 12-byte header, JSON chunk, BIN chunk, each 4-byte aligned."""
     doc, blob = _document(mesh, bin_uri=None)
@@ -77,6 +85,7 @@ def write_glb(mesh: CubeMesh, name: str) -> dict[str, list[bytes | memoryview]]:
     body += b" " * (-len(body) % 4)
     blob_size = sum(len(memoryview(c)) for c in blob)
     length = 12 + 8 + len(body) + 8 + blob_size
+    check_glb_length(length)
     return {name: [
         struct.pack("<4sII", b"glTF", 2, length),
         struct.pack("<I4s", len(body), b"JSON"), body,
