@@ -6,6 +6,7 @@ import numpy as np
 
 from ..colors import SRGB_BYTE_TO_LINEAR, linear_to_rgba_bytes
 from ..types import GridOptions, SourceMesh
+from .grid import pack_cells
 
 _CHUNK = 1 << 18  # samples per batch: bounds the temporary texel gathers to a few tens of MB
 
@@ -190,7 +191,7 @@ def block_colors(mesh: SourceMesh, coords: np.ndarray, s: float, options: GridOp
     diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
     origin = coords.min(axis=0)
     dims = coords.max(axis=0) - origin + 1
-    keys = ((coords[:, 0] - origin[0]) * dims[1] + (coords[:, 1] - origin[1])) * dims[2] + (coords[:, 2] - origin[2])
+    keys = pack_cells(coords, origin, dims)
     dominant = options.color_mode == "dominant"
     sums = np.zeros((k, 4))
     weights = np.zeros(k)
@@ -198,9 +199,9 @@ def block_colors(mesh: SourceMesh, coords: np.ndarray, s: float, options: GridOp
     triangles = mesh.triangles
     for tri, bary, w in surface_samples(triangles, s / 4):
         points = np.einsum("qk,qkj->qj", bary, triangles[tri])
-        cell = np.rint(points / s).astype(np.int64) - origin
-        inside = ((cell >= 0) & (cell < dims)).all(axis=1)
-        key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+        cell = np.rint(points / s).astype(np.int64)
+        inside = ((cell >= origin) & (cell < origin + dims)).all(axis=1)
+        key = pack_cells(cell, origin, dims)
         idx = np.minimum(np.searchsorted(keys, key), k - 1)
         found = inside & (keys[idx] == key)  # a sample on a cell face may round into a cell the SAT kept or not
         idx, w = idx[found], w[found]

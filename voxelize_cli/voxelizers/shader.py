@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..colors import linear_to_rgba_bytes
-from ..errors import LimitError, OptionError
+from ..errors import LimitError
 from ..types import BlockList, ShaderOptions, SourceMesh
 from .color import corner_colors
+from .grid import check_block_size
 
 
 def discard_mask(triangles: np.ndarray, block_size: float) -> np.ndarray:
@@ -52,13 +53,10 @@ def voxelize_shader(mesh: SourceMesh, options: ShaderOptions) -> BlockList:
     blocks never share a plane. Duplicate blocks in one cell are kept: that is what the shader draws.
     """
     s = float(options.block_size)
-    if not np.isfinite(s) or s <= 0:
-        raise OptionError(f"--block-size must be a positive number, not {s}")
     triangles = mesh.triangles
+    check_block_size(s, triangles.reshape(-1, 3))
     centre = triangles.mean(axis=1)
     cells_f = np.round(centre / s)
-    if np.abs(cells_f).max() >= 2**62:
-        raise OptionError(f"--block-size {s} is too small for a model of this size; use a larger one")
     discarded = discard_mask(triangles, s) if options.discard else np.zeros(len(triangles), bool)
     kept = np.flatnonzero(~discarded)
     if len(kept) > options.max_blocks:

@@ -10,18 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import LimitError, OptionError
+from ..errors import LimitError
 from ..types import BlockList, GridOptions, SourceMesh
 from .color import block_colors
+from .grid import check_block_size, pack_cells, unpack_keys
 
 _PAIRS_PER_CHUNK = 1 << 20
-
-
-def check_block_size(s: float, vertices: np.ndarray) -> None:
-    if not np.isfinite(s) or s <= 0:
-        raise OptionError(f"--block-size must be a positive number, not {s}")
-    if np.abs(vertices).max() / s >= 2**40:
-        raise OptionError(f"--block-size {s} is too small for a model of this size; use a larger one")
 
 
 def candidate_ranges(grid_tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -100,19 +94,6 @@ def surface_pairs(triangles: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarr
     if not out_tri:
         return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
     return np.concatenate(out_tri), np.concatenate(out_cells)
-
-
-def pack_cells(cells: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    """(n, 3) int64 cells to (n,) int64 keys that sort like (x, y, z) lexicographically."""
-    c = cells - origin
-    return (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
-
-
-def unpack_keys(keys: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    z = keys % dims[2]
-    y = (keys // dims[2]) % dims[1]
-    x = keys // (dims[1] * dims[2])
-    return np.stack([x, y, z], axis=1) + origin
 
 
 def estimated_blocks(triangles: np.ndarray, s: float) -> int:

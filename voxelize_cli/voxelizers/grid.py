@@ -1,0 +1,39 @@
+"""The block grid shared by every mode: block-size checks and packing cells into sortable keys."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import OptionError
+
+
+def check_block_size(s: float, vertices: np.ndarray) -> None:
+    """Refuse a block size that is not positive and finite, or so small that cell indices would overflow.
+
+    Parameters
+    ----------
+    s : float
+    vertices : (n, 3) float64
+        The positions that will be snapped to the grid.
+    """
+    if not np.isfinite(s) or s <= 0:
+        raise OptionError(f"--block-size must be a positive number, not {s}")
+    if np.abs(vertices).max() / s >= 2**40:
+        raise OptionError(f"--block-size {s} is too small for a model of this size; use a larger one")
+
+
+def pack_cells(cells: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """(n, 3) int64 cells to (n,) int64 keys that sort like (x, y, z) lexicographically.
+
+    `origin` (3,) is the smallest cell and `dims` (3,) the extent of the box the cells lie in.
+    """
+    c = cells - origin
+    return (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
+
+
+def unpack_keys(keys: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """The inverse of `pack_cells`: (n,) keys to (n, 3) int64 cells."""
+    z = keys % dims[2]
+    y = (keys // dims[2]) % dims[1]
+    x = keys // (dims[1] * dims[2])
+    return np.stack([x, y, z], axis=1) + origin
