@@ -368,7 +368,7 @@ def _read_primitive(gltf: _Document, prim: dict, matrix: np.ndarray, table: _Mat
         colors = gltf.accessor(attrs["COLOR_0"]).astype(np.float64)
         if colors.shape[1] == 3:
             colors = np.concatenate([colors, np.ones((len(colors), 1))], axis=1)
-    if len(uv if uv is not None else []) not in (0, len(local)) or (colors is not None and len(colors) != len(local)):
+    if any(a is not None and len(a) != len(local) for a in (uv, colors)):
         raise ParseError("a primitive's attributes have different counts; the file is corrupt")
     return {"positions": positions, "faces": faces, "uv": uv, "colors": colors, "material": material,
             "untextured": uv is None}
@@ -383,12 +383,15 @@ def _merge(parts: list[dict], materials: tuple[Material, ...]) -> SourceMesh:
     any_color = any(p["colors"] is not None for p in parts)
     # A primitive whose textured material it cannot sample (no UVs) uses the material without texture.
     mats = list(materials)
+    untextured_copy: dict[int, int] = {}
     face_material = []
     for p in parts:
         m = p["material"]
         if p["untextured"] and mats[m].texture is not None:
-            mats.append(Material(name=mats[m].name, base_color=mats[m].base_color))
-            m = len(mats) - 1
+            if m not in untextured_copy:
+                untextured_copy[m] = len(mats)
+                mats.append(Material(name=mats[m].name, base_color=mats[m].base_color))
+            m = untextured_copy[m]
         face_material.append(np.full(len(p["faces"]), m, np.int32))
     return SourceMesh(
         vertices=np.concatenate([p["positions"] for p in parts]),
