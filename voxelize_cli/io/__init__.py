@@ -121,9 +121,9 @@ def validate_source(mesh: SourceMesh, path: str) -> SourceMesh:
             "the file is corrupt, re-export it",
             path=path,
         )
-    used = mesh.vertices[mesh.faces]
-    if not np.isfinite(used).all():
-        bad = int((~np.isfinite(used)).any(axis=(1, 2)).sum())
+    finite = np.isfinite(mesh.vertices).all(axis=1)
+    if not finite.all() and not finite[mesh.faces].all():  # unused vertices may be anything
+        bad = int((~finite[mesh.faces]).any(axis=1).sum())
         raise ParseError(
             f"{bad} triangle(s) have non-finite (NaN or infinite) coordinates; the file is corrupt, re-export it",
             path=path,
@@ -145,4 +145,4 @@ def save(mesh: CubeMesh, output: str | os.PathLike, format_name: str | None = No
 
 
 # Import the format modules so they register themselves.
-from . import gltf_read, gltf_write, obj, ply_write, trimesh_read  # noqa: E402,F401
+from . import gltf_read, gltf_write, obj, ply_read, ply_write, trimesh_read  # noqa: E402,F401

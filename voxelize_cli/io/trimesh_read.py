@@ -1,4 +1,7 @@
-"""PLY (ASCII and binary) and STL readers, through trimesh; vertex or face colours kept."""
+"""STL reader, and PLY files other than plain binary triangle meshes (`ply_read`), through trimesh.
+
+Vertex or face colours are kept.
+"""
 
 from __future__ import annotations
 
@@ -47,4 +50,4 @@ def read_with_trimesh(path: Path, options: LoadOptions) -> SourceMesh:
     )
 
 
-register_reader("trimesh", (".ply", ".stl"), read_with_trimesh)
+register_reader("stl", (".stl",), read_with_trimesh)

@@ -6,9 +6,9 @@ import numpy as np
 
 from ..colors import SRGB_BYTE_TO_LINEAR, linear_to_rgba_bytes
 from ..types import GridOptions, SourceMesh
-from .grid import pack_cells
+from . import kernels
 
-_CHUNK = 1 << 18  # samples per batch: bounds the temporary texel gathers to a few tens of MB
+_CHUNK = 1 << 18  # texture samples per batch: bounds the temporary texel gathers to a few tens of MB
 
 
 def wrap_indices(i: np.ndarray, size: int, mode: str) -> np.ndarray:
@@ -139,106 +139,110 @@ def surface_colors(mesh: SourceMesh, tri: np.ndarray, bary: np.ndarray, *, use_t
     return out
 
 
-def barycentric_pattern(n: int) -> np.ndarray:
-    """(n*n, 3) float64: centroids of the n*n equal sub-triangles of a triangle split n times per edge."""
-    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    up = (i + j <= n - 1)
-    down = (i + j <= n - 2)
-    b1 = np.concatenate([(i[up] + 1 / 3) / n, (i[down] + 2 / 3) / n])
-    b2 = np.concatenate([(j[up] + 1 / 3) / n, (j[down] + 2 / 3) / n])
-    return np.stack([1 - b1 - b2, b1, b2], axis=1)
+_PIECES_PER_CHUNK = 1 << 21  # bounds the per-piece temporaries (colours, samples) to ~200 MB
 
 
-_SAMPLES_PER_BATCH = 1 << 21
+def _textured(mesh: SourceMesh, use_texture: bool) -> np.ndarray:
+    """(materials,) bool: which materials sample a texture."""
+    return np.array([use_texture and mesh.uv is not None and m.texture is not None for m in mesh.materials])
 
 
-def surface_samples(triangles: np.ndarray, spacing: float):
-    """Deterministic stratified samples of the surface, at most `spacing` apart along every edge.
-
-    Each triangle is split into n*n equal sub-triangles (n = ceil(longest edge / spacing)) and
-    sampled at their centroids, each sample carrying an equal share of the triangle's area.
-
-    Yields
-    ------
-    tri : (q,) int64
-    bary : (q, 3) float64
-    weight : (q,) float64
-        Area per sample.
-    """
-    edges = np.linalg.norm(triangles - np.roll(triangles, -1, axis=1), axis=2).max(axis=1)
-    n = np.maximum(1, np.ceil(edges / spacing)).astype(np.int64)
-    area = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1)
-    for level in np.unique(n):
-        members = np.flatnonzero(n == level)
-        pattern = barycentric_pattern(int(level))
-        per_batch = max(1, _SAMPLES_PER_BATCH // len(pattern))
-        for start in range(0, len(members), per_batch):
-            tri = np.repeat(members[start: start + per_batch], len(pattern))
-            bary = np.tile(pattern, (len(tri) // len(pattern), 1))
-            yield tri, bary, area[tri] / len(pattern)
+def _bary(b12: np.ndarray) -> np.ndarray:
+    """(q, 2) barycentric (b1, b2) to (q, 3) (b0, b1, b2)."""
+    return np.column_stack([1.0 - b12[:, 0] - b12[:, 1], b12])
 
 
-def block_colors(mesh: SourceMesh, coords: np.ndarray, s: float, options: GridOptions,
-                 fallback_tri: np.ndarray) -> np.ndarray:
+def _pack_rgba(color: np.ndarray) -> np.ndarray:
+    rgba = linear_to_rgba_bytes(color).astype(np.uint64)
+    return (rgba[:, 0] << 24) | (rgba[:, 1] << 16) | (rgba[:, 2] << 8) | rgba[:, 3]
+
+
+def _unpack_rgba(packed: np.ndarray) -> np.ndarray:
+    return np.stack([(packed >> np.uint64(sh)) & np.uint64(255) for sh in (24, 16, 8, 0)], axis=1).astype(np.uint8)
+
+
+def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.ndarray:
     """sRGB RGBA (k, 4) uint8 per surface cell, from the part of the surface inside it.
 
-    ``average``: the area-weighted mean colour in linear light; ``dominant``: the colour that
-    covers the largest area (ties go to the smaller packed colour). Samples are a quarter block apart
-    (`surface_samples`). A cell that the surface only grazes, so that no sample falls in it, takes
-    the colour at the centroid of the lowest-numbered triangle touching it (`fallback_tri`).
+    Each piece (a triangle clipped exactly to a cell) weighs its area. ``average``: the
+    area-weighted mean colour in linear light. An untextured piece's mean colour is the colour at
+    its centroid (material colour times linearly interpolated vertex colour: exact); a textured
+    piece is sampled on a stratified pattern a quarter block apart (`kernels.piece_samples`).
+    ``dominant``: the colour covering the largest area (ties go to the smaller packed colour),
+    from nearest texels and nearest-corner vertex colours, so no colour is invented. A cell that
+    the surface only touches (area 0) takes the colour of its lowest-numbered triangle's piece.
+
+    Parameters
+    ----------
+    mesh : SourceMesh
+    pieces : surface.SurfacePieces
+    k : int
+        Number of blocks.
+    options : GridOptions
     """
-    k = len(coords)
     diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
-    origin = coords.min(axis=0)
-    dims = coords.max(axis=0) - origin + 1
-    keys = pack_cells(coords, origin, dims)
     dominant = options.color_mode == "dominant"
-    sums = np.zeros((k, 4))
-    weights = np.zeros(k)
-    votes: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    triangles = mesh.triangles
-    for tri, bary, w in surface_samples(triangles, s / 4):
-        points = np.einsum("qk,qkj->qj", bary, triangles[tri])
-        cell = np.rint(points / s).astype(np.int64)
-        inside = ((cell >= origin) & (cell < origin + dims)).all(axis=1)
-        key = pack_cells(cell, origin, dims)
-        idx = np.minimum(np.searchsorted(keys, key), k - 1)
-        found = inside & (keys[idx] == key)  # a sample on a cell face may round into a cell the SAT kept or not
-        idx, w = idx[found], w[found]
-        color = surface_colors(mesh, tri[found], bary[found], use_texture=options.use_texture, diffuse=diffuse,
-                               filtered=not dominant)
-        weights += np.bincount(idx, weights=w, minlength=k)
+    use_texture = options.use_texture
+
+    def colors_at(tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        return surface_colors(mesh, tri, bary, use_texture=use_texture, diffuse=diffuse, filtered=not dominant)
+
+    textured = _textured(mesh, use_texture)
+    # pieces whose colour varies in a way the centroid does not capture are sampled
+    varies = textured.copy()
+    if dominant and use_texture and mesh.vertex_colors is not None:
+        varies[:] = True  # the nearest corner's colour changes inside a piece
+    sampled_tri = varies[mesh.face_material]
+    if dominant:
+        sums, weights = np.zeros((k, 4)), np.zeros(k)
+    else:  # the untextured pieces in one compiled pass; the textured ones are sampled below
+        vc = np.zeros((0, 4)) if mesh.vertex_colors is None or not use_texture else \
+            np.nan_to_num(mesh.vertex_colors, nan=1.0, posinf=1.0, neginf=0.0)
+        sums, weights = kernels.accumulate_plain(pieces.tri, pieces.block, pieces.area, pieces.centroid,
+                                                 mesh.face_material, mesh.faces, base_colors(mesh, use_texture, diffuse),
+                                                 varies, vc, k)
+    votes: list[tuple[np.ndarray, np.ndarray]] = []  # (block << 32 | colour, area) reduced per chunk
+
+    def add(block: np.ndarray, weight: np.ndarray, color: np.ndarray) -> None:
+        weights[:] += np.bincount(block, weights=weight, minlength=k)
         if dominant:
-            rgba = linear_to_rgba_bytes(color).astype(np.uint64)
-            packed = (rgba[:, 0] << 24) | (rgba[:, 1] << 16) | (rgba[:, 2] << 8) | rgba[:, 3]
-            votes.append((idx, packed, w))
+            pair, inverse = np.unique((block.astype(np.uint64) << np.uint64(32)) | _pack_rgba(color),
+                                      return_inverse=True)
+            votes.append((pair, np.bincount(inverse.ravel(), weights=weight)))
         else:
             for c in range(4):
-                sums[:, c] += np.bincount(idx, weights=w * color[:, c], minlength=k)
+                sums[:, c] += np.bincount(block, weights=weight * color[:, c], minlength=k)
+
+    for start in range(0, len(pieces.tri), _PIECES_PER_CHUNK):
+        part = slice(start, start + _PIECES_PER_CHUNK)
+        tri, block = pieces.tri[part], pieces.block[part]
+        sampled = sampled_tri[tri]
+        plain = np.flatnonzero(~sampled) if dominant else []
+        if len(plain):
+            add(block[plain], pieces.area[part][plain], colors_at(tri[plain], _bary(pieces.centroid[part][plain])))
+        chosen = np.flatnonzero(sampled)
+        if len(chosen):
+            which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, tri[chosen], pieces.key[part][chosen],
+                                                        pieces.origin, pieces.dims, 0.25)
+            add(block[chosen][which], weight, colors_at(tri[chosen][which], bary))
     out = np.empty((k, 4), np.uint8)
-    sampled = weights > 0
     if dominant and votes:
-        idx = np.concatenate([v[0] for v in votes]).astype(np.uint64)
-        packed = np.concatenate([v[1] for v in votes])
-        w = np.concatenate([v[2] for v in votes])
-        pair, inverse = np.unique((idx << np.uint64(32)) | packed, return_inverse=True)
-        area = np.bincount(inverse.ravel(), weights=w)
+        pair = np.concatenate([v[0] for v in votes])
+        area = np.concatenate([v[1] for v in votes])
+        pair, inverse = np.unique(pair, return_inverse=True)
+        area = np.bincount(inverse.ravel(), weights=area)
         cell_of_pair = (pair >> np.uint64(32)).astype(np.int64)
         colour_of_pair = pair & np.uint64(0xFFFFFFFF)
         order = np.lexsort((colour_of_pair, -area, cell_of_pair))  # per cell: largest area first
         first = order[np.r_[True, cell_of_pair[order][1:] != cell_of_pair[order][:-1]]]
-        best = colour_of_pair[first]
-        cells_with_votes = cell_of_pair[first]
-        out[cells_with_votes] = np.stack([(best >> np.uint64(sh)) & np.uint64(255) for sh in (24, 16, 8, 0)],
-                                         axis=1).astype(np.uint8)
+        out[cell_of_pair[first]] = _unpack_rgba(colour_of_pair[first])
     elif not dominant:
-        out[sampled] = linear_to_rgba_bytes(sums[sampled] / weights[sampled, None])
-    missing = np.flatnonzero(~sampled)
-    if len(missing):
-        centroid = np.full((len(missing), 3), 1 / 3)
-        color = surface_colors(mesh, fallback_tri[missing], centroid, use_texture=options.use_texture,
-                               diffuse=diffuse, filtered=not dominant)
-        out[missing] = linear_to_rgba_bytes(color)
+        covered = weights > 0
+        out[covered] = linear_to_rgba_bytes(sums[covered] / weights[covered, None])
+    touched = np.flatnonzero(weights <= 0)
+    if len(touched):
+        first = pieces.first[touched]
+        out[touched] = linear_to_rgba_bytes(colors_at(pieces.tri[first], _bary(pieces.centroid[first])))
     return out
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from ..errors import OptionError
@@ -22,6 +24,13 @@ def check_block_size(s: float, vertices: np.ndarray) -> None:
         raise OptionError(f"--block-size {s} is too small for a model of this size; use a larger one")
 
 
+def used_vertices(mesh) -> np.ndarray:
+    """(n,) bool: the vertices that faces use (the others may be anything, even NaN)."""
+    used = np.zeros(len(mesh.vertices), bool)
+    used[mesh.faces.ravel()] = True
+    return used
+
+
 def pack_cells(cells: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
     """(n, 3) int64 cells to (n,) int64 keys that sort like (x, y, z) lexicographically.
 
@@ -37,3 +46,11 @@ def unpack_keys(keys: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.nd
     y = (keys // dims[2]) % dims[1]
     x = keys // (dims[1] * dims[2])
     return np.stack([x, y, z], axis=1) + origin
+
+
+def worker_threads() -> int:
+    """Threads the compiled kernels may use: the CPUs this process may run on, or ``VOXELIZE_THREADS``."""
+    wanted = os.environ.get("VOXELIZE_THREADS", "")
+    if wanted.isdigit() and int(wanted) > 0:
+        return int(wanted)
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 from ..errors import LimitError
 from ..types import BlockList, GridOptions, SourceMesh
@@ -11,9 +10,6 @@ from .surface import voxelize_surface
 
 _MAX_DENSE_CELLS = 1 << 30
 
-# 6-connectivity: empty cells connect through faces only, so a closed shell of blocks (which may
-# touch only along edges diagonally) still keeps the outside out.
-_FACES = ndimage.generate_binary_structure(3, 1)
 
 
 def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
@@ -23,6 +19,8 @@ def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
     does not reach it; this works on meshes that are not watertight as long as the block shell
     is closed.
     """
+    from scipy import ndimage  # imported here: it takes a fifth of a second and only this mode needs it
+
     surface = voxelize_surface(mesh, options)
     s = surface.block_size
     origin = surface.cells.min(axis=0) - 1  # one empty cell of margin all round: the outside
@@ -34,7 +32,9 @@ def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
     local = surface.cells - origin
     occupied = np.zeros(tuple(dims), dtype=bool)
     occupied[tuple(local.T)] = True
-    labels, _ = ndimage.label(~occupied, structure=_FACES)
+    # 6-connectivity: empty cells connect through faces only, so a closed shell of blocks (which may
+    # touch only along edges diagonally) still keeps the outside out.
+    labels, _ = ndimage.label(~occupied, structure=ndimage.generate_binary_structure(3, 1))
     outside = labels[0, 0, 0]  # the margin corner is always empty and outside
     interior = (labels != outside) & ~occupied
     del labels

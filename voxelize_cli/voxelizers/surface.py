@@ -1,125 +1,139 @@
 """Exact surface voxelization: every grid cell whose cube intersects a triangle, once.
 
 Triangle/box overlap is the separating-axis test of Akenine-Moeller (13 axes: the box's 3 face
-normals, the triangle's normal and the 9 cross products of triangle edges with box axes), run on
-every (triangle, candidate cell) pair of each triangle's bounding box at once, in chunks.
-A triangle that only touches a cell (a shared face, edge or corner) counts as intersecting it.
+normals, the triangle's normal and the 9 cross products of triangle edges with box axes), run in
+compiled code (`kernels`) on the cells of each triangle's bounding box that lie near its plane.
+A triangle that only touches a cell (a shared face, edge or corner) counts as intersecting it,
+unless the cell lies outside the triangle's box (``floor(corner + 0.5)`` per axis): a vertex exactly
+on a cell face belongs to the cell above.
 """
 
 from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import LimitError
 from ..types import BlockList, GridOptions, SourceMesh
+from . import kernels
 from .color import block_colors
-from .grid import check_block_size, pack_cells, unpack_keys
+from .grid import check_block_size, unpack_keys, used_vertices, worker_threads
 
-_PAIRS_PER_CHUNK = 1 << 20
-
-
-def candidate_ranges(grid_tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """First cell (m, 3) int64 and cell counts (m, 3) of each triangle's bounding box, in grid units."""
-    lo = np.floor(grid_tri.min(axis=1) + 0.5).astype(np.int64)
-    hi = np.floor(grid_tri.max(axis=1) + 0.5).astype(np.int64)
-    return lo, hi - lo + 1
+_FACES_PER_THREAD = 50_000  # below this, starting threads costs more than it saves
 
 
-def _min3(a, b, c):
-    return np.minimum(np.minimum(a, b), c)
-
-
-def _max3(a, b, c):
-    return np.maximum(np.maximum(a, b), c)
-
-
-def triangle_box_overlap(v: np.ndarray) -> np.ndarray:
-    """Separating-axis test of triangles against the cube [-0.5, 0.5]^3.
+def grid_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest cell (3,) and extent (3,) of the cells that any triangle's bounding box covers.
 
     Parameters
     ----------
-    v : (p, 3, 3) float64
-        Triangle corners relative to the cell centre, in block units.
-
-    Returns
-    -------
-    (p,) bool
-        True where the triangle and the closed cube share a point (touching counts).
+    points : (n, 3) float64
+        The vertices that faces use, in grid units.
     """
-    half = 0.5
-    # corners as columns: c[k][axis] is an (p,) array
-    c = [[v[:, k, axis] for axis in range(3)] for k in range(3)]
-    hit = np.ones(len(v), dtype=bool)
-    for axis in range(3):  # the box's face normals
-        hit &= ~((_min3(c[0][axis], c[1][axis], c[2][axis]) > half) | (_max3(c[0][axis], c[1][axis], c[2][axis]) < -half))
-    edges = [[c[(k + 1) % 3][axis] - c[k][axis] for axis in range(3)] for k in range(3)]
-    for e in edges:  # the 9 directions edge x box axis
-        for axis in range(3):
-            j, k = (axis + 1) % 3, (axis + 2) % 3
-            # a = cross(e, unit(axis)) has a[j] = e[k], a[k] = -e[j]
-            p0, p1, p2 = (e[k] * c[i][j] - e[j] * c[i][k] for i in range(3))
-            r = half * (np.abs(e[k]) + np.abs(e[j]))
-            hit &= ~((_min3(p0, p1, p2) > r) | (_max3(p0, p1, p2) < -r))
-    e0, e1 = edges[0], edges[1]
-    normal = [e0[1] * e1[2] - e0[2] * e1[1], e0[2] * e1[0] - e0[0] * e1[2], e0[0] * e1[1] - e0[1] * e1[0]]
-    d = normal[0] * c[0][0] + normal[1] * c[0][1] + normal[2] * c[0][2]
-    hit &= np.abs(d) <= half * (np.abs(normal[0]) + np.abs(normal[1]) + np.abs(normal[2]))  # the plane
-    return hit
+    origin = np.floor(points.min(axis=0) + 0.5).astype(np.int64)
+    dims = np.floor(points.max(axis=0) + 0.5).astype(np.int64) - origin + 1
+    if np.prod(dims.astype(np.float64)) >= 2.0**62:
+        raise LimitError(f"the model spans {dims[0]:,} x {dims[1]:,} x {dims[2]:,} blocks, too many to index; "
+                         "use a larger --block-size (or remove stray far-away geometry)")
+    return origin, dims
 
 
-def surface_pairs(triangles: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Every (triangle, cell) pair where the triangle intersects the cell.
+@dataclass(frozen=True, eq=False)
+class SurfacePieces:
+    """The parts of the surface inside each cell: one piece per (triangle, cell) pair that meet.
 
-    Returns
-    -------
+    Attributes
+    ----------
+    points : (n, 3) float64
+        Vertices in grid units (block size 1).
+    faces : (m, 3) integer
     tri : (h,) int64
-    cells : (h, 3) int64
+        Triangle of each piece, non-decreasing.
+    key : (h,) int64
+        Packed cell of each piece (`pack_cells` with `origin`, `dims`).
+    area : (h,) float64
+        Area of the piece in grid units (0: the triangle only touches the cell).
+    centroid : (h, 2) float64
+        Barycentric (b1, b2) of the piece's centroid in its triangle.
+    block : (h,) int64
+        Index of each piece's cell among the distinct cells, which are sorted by key.
+    first : (k,) int64
+        The first (lowest-triangle) piece of each block.
+    origin, dims : (3,) int64
     """
-    grid = triangles / s
-    lo, size = candidate_ranges(grid)
-    counts = size.prod(axis=1)
-    ends = np.cumsum(counts)
-    total = int(ends[-1]) if len(ends) else 0
-    out_tri, out_cells = [], []
-    for start in range(0, total, _PAIRS_PER_CHUNK):
-        ids = np.arange(start, min(total, start + _PAIRS_PER_CHUNK), dtype=np.int64)
-        tri = np.searchsorted(ends, ids, side="right")
-        r = ids - (ends[tri] - counts[tri])
-        sz = size[tri]
-        local = np.stack([r // (sz[:, 1] * sz[:, 2]), (r // sz[:, 2]) % sz[:, 1], r % sz[:, 2]], axis=1)
-        cells = lo[tri] + local
-        hit = triangle_box_overlap(grid[tri] - cells[:, None, :])
-        out_tri.append(tri[hit])
-        out_cells.append(cells[hit])
-    if not out_tri:
-        return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
-    return np.concatenate(out_tri), np.concatenate(out_cells)
+
+    points: np.ndarray
+    faces: np.ndarray
+    tri: np.ndarray
+    key: np.ndarray
+    area: np.ndarray
+    centroid: np.ndarray
+    block: np.ndarray
+    first: np.ndarray
+    origin: np.ndarray
+    dims: np.ndarray
 
 
-def estimated_blocks(triangles: np.ndarray, s: float) -> int:
+def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray):
+    """`kernels.surface_hits` on consecutive slices of the faces in threads, joined in face order.
+
+    The output does not depend on the number of threads.
+    """
+    threads = min(worker_threads(), max(1, len(faces) // _FACES_PER_THREAD))
+    points, faces = np.ascontiguousarray(points, np.float64), np.ascontiguousarray(faces, np.int64)
+    if threads == 1:
+        return kernels.surface_hits(points, faces, origin, dims)
+    bounds = np.linspace(0, len(faces), threads + 1).astype(np.int64)
+    with ThreadPoolExecutor(threads) as pool:  # the kernel releases the GIL
+        parts = list(pool.map(lambda i: kernels.surface_hits(points, faces, origin, dims, bounds[i], bounds[i + 1]),
+                              range(threads)))
+    return tuple(np.concatenate([part[j] for part in parts]) for j in range(4))
+
+
+def surface_pieces(mesh: SourceMesh, s: float) -> tuple[SurfacePieces, np.ndarray]:
+    """Every (triangle, cell) pair where the triangle meets the cell, and the distinct cells.
+
+    Parameters
+    ----------
+    mesh : SourceMesh
+    s : float
+        Block size.
+
+    Returns
+    -------
+    pieces : SurfacePieces
+    cells : (k, 3) int64
+        The distinct cells in (x, y, z) order.
+    """
+    points = mesh.vertices / s
+    origin, dims = grid_frame(points[used_vertices(mesh)])
+    tri, key, area, centroid = _hits_in_parallel(points, mesh.faces, origin, dims)
+    unique = np.unique(key)  # sorting plain keys is fast; the rank of each key comes from a hash table
+    block, first = kernels.block_index(key, unique)
+    pieces = SurfacePieces(points=points, faces=mesh.faces, tri=tri, key=key, area=area, centroid=centroid,
+                           block=block, first=first, origin=origin, dims=dims)
+    return pieces, unpack_keys(unique, origin, dims)
+
+
+def estimated_blocks(mesh: SourceMesh, s: float) -> int:
     """A quick over-estimate of surface blocks, before any per-cell work: sqrt(3) area / s^2 + triangles."""
-    area = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1)
-    return int(np.sqrt(3) * area.sum() / (s * s)) + len(triangles)
+    return int(np.sqrt(3) * kernels.total_area(mesh.vertices, mesh.faces) / (s * s)) + len(mesh.faces)
 
 
 def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> BlockList:
     """One block per cell that the surface passes through, coloured per `options.color_mode`."""
     s = float(options.block_size)
-    check_block_size(s, mesh.vertices[mesh.faces])
-    triangles = mesh.triangles
-    estimate = estimated_blocks(triangles, s)
+    check_block_size(s, mesh.vertices[used_vertices(mesh)])
+    estimate = estimated_blocks(mesh, s)
     if estimate > 4 * options.max_blocks:
         raise LimitError(f"the output would have about {estimate:,} blocks, more than --max-blocks "
                          f"{options.max_blocks:,}; use a larger --block-size or raise --max-blocks")
-    tri, cells = surface_pairs(triangles, s)
-    origin = cells.min(axis=0) if len(cells) else np.zeros(3, np.int64)
-    dims = (cells.max(axis=0) - origin + 1) if len(cells) else np.ones(3, np.int64)
-    keys, first = np.unique(pack_cells(cells, origin, dims), return_index=True)
-    if len(keys) > options.max_blocks:
-        raise LimitError(f"the output would have {len(keys):,} blocks, more than --max-blocks {options.max_blocks:,}; "
+    pieces, cells = surface_pieces(mesh, s)
+    if len(cells) > options.max_blocks:
+        raise LimitError(f"the output would have {len(cells):,} blocks, more than --max-blocks {options.max_blocks:,}; "
                          "use a larger --block-size or raise --max-blocks")
-    coords = unpack_keys(keys, origin, dims)
-    # np.unique's first index points at the lowest-numbered pair, hence the lowest triangle per cell
-    colors = block_colors(mesh, coords, s, options, fallback_tri=tri[first])
-    return BlockList(centers=coords * s, cells=coords, colors=colors, block_size=s,
-                     stats={"triangles": len(triangles), "surface_blocks": len(coords)})
+    colors = block_colors(mesh, pieces, len(cells), options)
+    return BlockList(centers=cells * s, cells=cells, colors=colors, block_size=s,
+                     stats={"triangles": len(mesh.faces), "surface_blocks": len(cells)})

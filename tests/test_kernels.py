@@ -1,0 +1,105 @@
+"""The compiled kernels against independent references: clipped areas and centroids, keys, threads."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from voxelize_cli.types import GridOptions, Material, SourceMesh
+from voxelize_cli.voxelizers import kernels, surface
+
+
+def clip_polygon(tri, cell):
+    """Reference Sutherland-Hodgman clip of a triangle to the cube of `cell` (grid units), in Python."""
+    poly = [np.asarray(p, dtype=np.float64) for p in tri]
+    for axis, sign in itertools.product(range(3), (1, -1)):
+        limit = cell[axis] + 0.5 * sign
+        inside = [sign * (p[axis] - limit) <= 0 for p in poly]
+        out = []
+        for i, cur in enumerate(poly):
+            prev, prev_in = poly[i - 1], inside[i - 1]
+            if inside[i] != prev_in:
+                t = (limit - prev[axis]) / (cur[axis] - prev[axis])
+                out.append(prev + t * (cur - prev))
+            if inside[i]:
+                out.append(cur)
+        poly = out
+        if not poly:
+            break
+    return poly
+
+
+def polygon_area_centroid(poly):
+    if len(poly) < 3:
+        return 0.0, None
+    areas = [0.5 * np.linalg.norm(np.cross(poly[i] - poly[0], poly[i + 1] - poly[0])) for i in range(1, len(poly) - 1)]
+    cents = [(poly[0] + poly[i] + poly[i + 1]) / 3 for i in range(1, len(poly) - 1)]
+    total = sum(areas)
+    return total, (sum(a * c for a, c in zip(areas, cents)) / total if total > 0 else None)
+
+
+coord = st.floats(-4, 4, allow_nan=False, width=64)
+point = st.tuples(coord, coord, coord)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.tuples(point, point, point))
+def test_pieces_match_reference_clipping(tri):
+    points = np.array(tri, dtype=np.float64)
+    faces = np.array([[0, 1, 2]])
+    origin, dims = surface.grid_frame(points)
+    t, key, area, centroid = kernels.surface_hits(points, faces, origin, dims)
+    full = 0.5 * np.linalg.norm(np.cross(points[1] - points[0], points[2] - points[0]))
+    assert np.isclose(area.sum(), full, rtol=1e-9, atol=1e-12)  # the pieces tile the triangle
+    cells = np.stack(np.unravel_index(key, dims), axis=1) + origin
+    for cell, a, b in zip(cells, area, centroid):
+        ref_area, ref_centroid = polygon_area_centroid(clip_polygon(points, cell))
+        assert np.isclose(a, ref_area, rtol=1e-7, atol=1e-9)
+        if full > 1e-9 and a > 1e-6 * full and ref_centroid is not None:  # a centroid is defined
+            got = (1 - b[0] - b[1]) * points[0] + b[0] * points[1] + b[1] * points[2]
+            np.testing.assert_allclose(got, ref_centroid, atol=1e-7)
+            assert (np.abs(got - cell) <= 0.5 + 1e-9).all()
+
+
+def test_block_index_ranks_and_first_positions():
+    keys = np.array([7, 3, 7, 10, 3, 3, 42], np.int64)
+    unique = np.unique(keys)
+    inverse, first = kernels.block_index(keys, unique)
+    np.testing.assert_array_equal(inverse, [1, 0, 1, 2, 0, 0, 3])
+    np.testing.assert_array_equal(first, [1, 0, 3, 6])
+
+
+def test_total_area_of_a_unit_cube_is_six():
+    box = trimesh.creation.box()
+    assert np.isclose(kernels.total_area(box.vertices, box.faces), 6.0)
+
+
+def test_vertex_colours_average_exactly_at_the_centroid():
+    # one triangle inside cell 0 with red, green and blue corners: the mean colour is (1/3, 1/3, 1/3)
+    # linear, which is sRGB 1.055 * (1/3)^(1/2.4) - 0.055 = 0.6105 -> byte 156
+    verts = np.array([[-0.4, -0.4, 0.1], [0.4, -0.4, 0.1], [-0.4, 0.4, 0.1]])
+    mesh = SourceMesh(vertices=verts, faces=np.array([[0, 1, 2]]), uv=None,
+                      vertex_colors=np.array([[1.0, 0, 0, 1], [0, 1.0, 0, 1], [0, 0, 1.0, 1]]),
+                      face_material=np.zeros(1, np.int32), materials=(Material(name="", base_color=np.ones(4)),))
+    blocks = surface.voxelize_surface(mesh, GridOptions(block_size=1.0))
+    assert blocks.cells.tolist() == [[0, 0, 0]]
+    assert blocks.colors.tolist() == [[156, 156, 156, 255]]
+
+
+def test_threads_do_not_change_the_result(monkeypatch):
+    sphere = trimesh.creation.icosphere(subdivisions=6)  # 81,920 faces: split over threads
+    colors = np.column_stack([np.abs(sphere.vertices), np.ones(len(sphere.vertices))])
+    mesh = SourceMesh(vertices=sphere.vertices, faces=sphere.faces, uv=None, vertex_colors=colors,
+                      face_material=np.zeros(len(sphere.faces), np.int32),
+                      materials=(Material(name="", base_color=np.ones(4)),))
+    results = []
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("VOXELIZE_THREADS", threads)
+        results.append(surface.voxelize_surface(mesh, GridOptions(block_size=0.02)))
+    for other in results[1:]:
+        np.testing.assert_array_equal(other.cells, results[0].cells)
+        np.testing.assert_array_equal(other.colors, results[0].colors)

@@ -1,0 +1,561 @@
+/*
+ * Compiled inner loops of surface voxelization: triangle/cell overlap, exact clipping, cell keys,
+ * stratified samples and colour sums. Called through voxelize_cli/voxelizers/kernels.py, which
+ * checks dtypes and shapes and wraps the results as numpy arrays; here every array is a
+ * C-contiguous buffer of float64 or int64.
+ *
+ * Everything works in grid units: a triangle's corners divided by the block size, so that cell k
+ * is the closed cube [k - 0.5, k + 0.5]^3. The build turns off floating-point contraction
+ * (-ffp-contract=off) and never uses fast-math: results are the same on every run and machine.
+ * The loops release the GIL, so callers may run them on slices of the faces in threads.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define MAX_POLY 12 /* a triangle clipped by a cube's 6 planes has at most 9 corners */
+
+/* ---------------------------------------------------------------- growable output columns */
+
+typedef struct {
+    char *data;
+    size_t item; /* bytes per row */
+    size_t len, cap;
+} column;
+
+static int column_init(column *c, size_t item, size_t cap) {
+    c->item = item;
+    c->len = 0;
+    c->cap = cap < 64 ? 64 : cap;
+    c->data = malloc(c->cap * item);
+    return c->data != NULL;
+}
+
+/* Room for `more` rows; 0 when out of memory. */
+static int column_reserve(column *c, size_t more) {
+    if (c->len + more <= c->cap) return 1;
+    size_t cap = c->cap;
+    while (cap < c->len + more) cap *= 2;
+    char *data = realloc(c->data, cap * c->item);
+    if (!data) return 0;
+    c->data = data;
+    c->cap = cap;
+    return 1;
+}
+
+/* A bytearray holding the column's rows (numpy wraps it without a copy); frees the column. */
+static PyObject *column_finish(column *c) {
+    PyObject *out = PyByteArray_FromStringAndSize(c->data, (Py_ssize_t)(c->len * c->item));
+    free(c->data);
+    c->data = NULL;
+    return out;
+}
+
+/* ---------------------------------------------------------------- buffers */
+
+typedef struct {
+    Py_buffer view;
+    int held;
+} buffer;
+
+static int get_buffer(PyObject *obj, buffer *b, int writable) {
+    b->held = 0;
+    if (PyObject_GetBuffer(obj, &b->view, PyBUF_C_CONTIGUOUS | (writable ? PyBUF_WRITABLE : 0)) < 0) return 0;
+    b->held = 1;
+    return 1;
+}
+
+static void release(buffer *b) {
+    if (b->held) PyBuffer_Release(&b->view);
+    b->held = 0;
+}
+
+#define AS(type, b) ((type *)(b).view.buf)
+#define COUNT(type, b) ((size_t)((b).view.len / (Py_ssize_t)sizeof(type)))
+
+/* ---------------------------------------------------------------- geometry */
+
+static inline double min3(double a, double b, double c) { return fmin(fmin(a, b), c); }
+static inline double max3(double a, double b, double c) { return fmax(fmax(a, b), c); }
+
+/* Whether projections p0..p2 lie wholly outside [-r, r] (NaN compares false: not separated). */
+static inline int separated(double p0, double p1, double p2, double r) {
+    double lo = p0 < p1 ? p0 : p1, hi = p0 < p1 ? p1 : p0;
+    lo = p2 < lo ? p2 : lo;
+    hi = p2 > hi ? p2 : hi;
+    return lo > r || hi < -r;
+}
+
+/*
+ * Separating-axis test (Akenine-Moeller) of a triangle, corners relative to the cell centre,
+ * against the cube [-0.5, 0.5]^3. Touching counts as meeting. Axes: the 3 box normals, the 9
+ * cross products of triangle edges with box axes, the triangle normal.
+ */
+static int triangle_meets_cell(const double v[3][3]) {
+    const double h = 0.5;
+    for (int a = 0; a < 3; a++)
+        if (separated(v[0][a], v[1][a], v[2][a], h)) return 0;
+    double e[3][3];
+    for (int k = 0; k < 3; k++)
+        for (int a = 0; a < 3; a++) e[k][a] = v[(k + 1) % 3][a] - v[k][a];
+    for (int k = 0; k < 3; k++) {
+        double ex = e[k][0], ey = e[k][1], ez = e[k][2];
+        /* edge x X axis, edge x Y axis, edge x Z axis */
+        if (separated(ez * v[0][1] - ey * v[0][2], ez * v[1][1] - ey * v[1][2], ez * v[2][1] - ey * v[2][2],
+                      h * (fabs(ez) + fabs(ey))))
+            return 0;
+        if (separated(ex * v[0][2] - ez * v[0][0], ex * v[1][2] - ez * v[1][0], ex * v[2][2] - ez * v[2][0],
+                      h * (fabs(ex) + fabs(ez))))
+            return 0;
+        if (separated(ey * v[0][0] - ex * v[0][1], ey * v[1][0] - ex * v[1][1], ey * v[2][0] - ex * v[2][1],
+                      h * (fabs(ey) + fabs(ex))))
+            return 0;
+    }
+    double nx = e[0][1] * e[1][2] - e[0][2] * e[1][1];
+    double ny = e[0][2] * e[1][0] - e[0][0] * e[1][2];
+    double nz = e[0][0] * e[1][1] - e[0][1] * e[1][0];
+    double d = nx * v[0][0] + ny * v[0][1] + nz * v[0][2];
+    return fabs(d) <= h * (fabs(nx) + fabs(ny) + fabs(nz)); /* false for NaN */
+}
+
+/*
+ * Clip a triangle (corners relative to the cell centre) to the cube [-0.5, 0.5]^3
+ * (Sutherland-Hodgman), carrying barycentric (b1, b2). Returns the corner count (0: nothing left).
+ */
+static int clip_to_cell(const double v[3][3], double pos[MAX_POLY][3], double bary[MAX_POLY][2]) {
+    double pos2[MAX_POLY][3], bary2[MAX_POLY][2];
+    memcpy(pos, v, sizeof(double) * 9);
+    bary[0][0] = 0, bary[0][1] = 0;
+    bary[1][0] = 1, bary[1][1] = 0;
+    bary[2][0] = 0, bary[2][1] = 1;
+    int k = 3;
+    for (int axis = 0; axis < 3; axis++) {
+        for (int s = 0; s < 2; s++) {
+            double sign = s == 0 ? 1.0 : -1.0; /* keep sign * x <= 0.5 */
+            int outside = 0;
+            for (int i = 0; i < k; i++) outside += sign * pos[i][axis] > 0.5;
+            if (outside == 0) continue;
+            if (outside == k) return 0;
+            int m = 0;
+            for (int i = 0; i < k; i++) {
+                int j = i + 1 < k ? i + 1 : 0;
+                double di = sign * pos[i][axis] - 0.5, dj = sign * pos[j][axis] - 0.5;
+                if (di <= 0) {
+                    memcpy(pos2[m], pos[i], sizeof(double) * 3);
+                    bary2[m][0] = bary[i][0], bary2[m][1] = bary[i][1];
+                    m++;
+                }
+                if ((di < 0 && 0 < dj) || (dj < 0 && 0 < di)) { /* the edge crosses the plane */
+                    double f = di / (di - dj);
+                    for (int c = 0; c < 3; c++) pos2[m][c] = pos[i][c] + f * (pos[j][c] - pos[i][c]);
+                    bary2[m][0] = bary[i][0] + f * (bary[j][0] - bary[i][0]);
+                    bary2[m][1] = bary[i][1] + f * (bary[j][1] - bary[i][1]);
+                    pos2[m][axis] = sign * 0.5; /* exactly on the plane */
+                    m++;
+                }
+            }
+            memcpy(pos, pos2, sizeof(double) * 3 * m);
+            memcpy(bary, bary2, sizeof(double) * 2 * m);
+            k = m;
+        }
+    }
+    return k;
+}
+
+static inline double triangle_area(const double *p0, const double *p1, const double *p2) {
+    double ux = p1[0] - p0[0], uy = p1[1] - p0[1], uz = p1[2] - p0[2];
+    double vx = p2[0] - p0[0], vy = p2[1] - p0[1], vz = p2[2] - p0[2];
+    double cx = uy * vz - uz * vy, cy = uz * vx - ux * vz, cz = ux * vy - uy * vx;
+    return 0.5 * sqrt(cx * cx + cy * cy + cz * cz);
+}
+
+/* Area and barycentric centroid (b1, b2) of a clipped polygon of k corners. */
+static double area_and_centroid(double pos[MAX_POLY][3], double bary[MAX_POLY][2], int k, double *b1, double *b2) {
+    double total = 0, s1 = 0, s2 = 0;
+    for (int i = 1; i < k - 1; i++) {
+        double a = triangle_area(pos[0], pos[i], pos[i + 1]);
+        total += a;
+        s1 += a * (bary[0][0] + bary[i][0] + bary[i + 1][0]) / 3;
+        s2 += a * (bary[0][1] + bary[i][1] + bary[i + 1][1]) / 3;
+    }
+    if (total > 0) {
+        *b1 = s1 / total, *b2 = s2 / total;
+        return total;
+    }
+    if (k > 0) { /* touching only: the mean of the corners */
+        for (int i = 0; i < k; i++) s1 += bary[i][0] / k, s2 += bary[i][1] / k;
+        *b1 = s1, *b2 = s2;
+        return 0;
+    }
+    *b1 = *b2 = 1.0 / 3; /* the overlap test said touching, clipping lost it to rounding */
+    return 0;
+}
+
+static inline int64_t pack(const int64_t cell[3], const int64_t origin[3], const int64_t dims[3]) {
+    return ((cell[0] - origin[0]) * dims[1] + (cell[1] - origin[1])) * dims[2] + (cell[2] - origin[2]);
+}
+
+static inline void unpack(int64_t key, const int64_t origin[3], const int64_t dims[3], int64_t cell[3]) {
+    cell[2] = key % dims[2] + origin[2];
+    cell[1] = (key / dims[2]) % dims[1] + origin[1];
+    cell[0] = key / (dims[1] * dims[2]) + origin[0];
+}
+
+static void corners(const double *points, const int64_t *faces, int64_t t, double out[3][3]) {
+    for (int i = 0; i < 3; i++)
+        for (int a = 0; a < 3; a++) out[i][a] = points[faces[3 * t + i] * 3 + a];
+}
+
+static int parse_frame(PyObject *origin_obj, PyObject *dims_obj, int64_t origin[3], int64_t dims[3]) {
+    return PyArg_ParseTuple(origin_obj, "LLL", &origin[0], &origin[1], &origin[2]) &&
+           PyArg_ParseTuple(dims_obj, "LLL", &dims[0], &dims[1], &dims[2]);
+}
+
+/* ---------------------------------------------------------------- surface_hits */
+
+typedef struct {
+    column tri, key, area, centroid;
+} hits;
+
+/* Append a piece; 0 when out of memory. */
+static int add_hit(hits *h, int64_t t, int64_t key, double area, double b1, double b2) {
+    if (!column_reserve(&h->tri, 1) || !column_reserve(&h->key, 1) || !column_reserve(&h->area, 1) ||
+        !column_reserve(&h->centroid, 1))
+        return 0;
+    ((int64_t *)h->tri.data)[h->tri.len++] = t;
+    ((int64_t *)h->key.data)[h->key.len++] = key;
+    ((double *)h->area.data)[h->area.len++] = area;
+    double *c = (double *)h->centroid.data + 2 * h->centroid.len++;
+    c[0] = b1, c[1] = b2;
+    return 1;
+}
+
+/* The pieces of faces[start:stop]; 0 when out of memory. Runs without the GIL. */
+static int find_hits(const double *points, const int64_t *faces, int64_t start, int64_t stop, const int64_t origin[3],
+                     const int64_t dims[3], hits *h) {
+    double v[3][3], rel[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2];
+    int64_t lo[3], hi[3], cell[3];
+    for (int64_t t = start; t < stop; t++) {
+        corners(points, faces, t, v);
+        for (int a = 0; a < 3; a++) {
+            lo[a] = (int64_t)floor(min3(v[0][a], v[1][a], v[2][a]) + 0.5);
+            hi[a] = (int64_t)floor(max3(v[0][a], v[1][a], v[2][a]) + 0.5);
+        }
+        double ax = v[1][0] - v[0][0], ay = v[1][1] - v[0][1], az = v[1][2] - v[0][2];
+        double bx = v[2][0] - v[1][0], by = v[2][1] - v[1][1], bz = v[2][2] - v[1][2];
+        double normal[3] = {ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx};
+        if (lo[0] == hi[0] && lo[1] == hi[1] && lo[2] == hi[2]) { /* inside one cell: one whole piece */
+            double area = 0.5 * sqrt(normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]);
+            if (!add_hit(h, t, pack(lo, origin, dims), area, 1.0 / 3, 1.0 / 3)) return 0;
+            continue;
+        }
+        /* Columns along the axis w where the normal is largest: per column only the cells near the
+         * plane are candidates, so the work grows with the triangle's area, not its box's volume. */
+        int w = 0;
+        if (fabs(normal[1]) > fabs(normal[w])) w = 1;
+        if (fabs(normal[2]) > fabs(normal[w])) w = 2;
+        int u = (w + 1) % 3, vv = (w + 2) % 3;
+        double nw = normal[w], nu = normal[u], nv = normal[vv];
+        double d = normal[0] * v[0][0] + normal[1] * v[0][1] + normal[2] * v[0][2];
+        double spread = nw != 0 ? 0.5 * (fabs(nu) + fabs(nv)) / fabs(nw) : INFINITY;
+        for (int64_t a = lo[u]; a <= hi[u]; a++) {
+            for (int64_t b = lo[vv]; b <= hi[vv]; b++) {
+                int64_t w0 = lo[w], w1 = hi[w];
+                if (isfinite(spread)) {
+                    double centre = (d - nu * (double)a - nv * (double)b) / nw; /* the plane over the column */
+                    /* a cell of margin either side: the separating-axis test is the judge */
+                    double first = floor(centre - spread + 0.5) - 1, last = floor(centre + spread + 0.5) + 1;
+                    if (first > (double)w0) w0 = (int64_t)fmin(first, (double)w1 + 1);
+                    if (last < (double)w1) w1 = (int64_t)fmax(last, (double)w0 - 1);
+                }
+                cell[u] = a, cell[vv] = b;
+                for (int64_t c = w0; c <= w1; c++) {
+                    cell[w] = c;
+                    for (int i = 0; i < 3; i++)
+                        for (int k = 0; k < 3; k++) rel[i][k] = v[i][k] - (double)cell[k];
+                    if (!triangle_meets_cell(rel)) continue;
+                    int n = clip_to_cell(rel, pos, bary);
+                    double b1, b2, area = area_and_centroid(pos, bary, n, &b1, &b2);
+                    if (!add_hit(h, t, pack(cell, origin, dims), area, b1, b2)) return 0;
+                }
+            }
+        }
+    }
+    return 1;
+}
+
+static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
+    PyObject *points_obj, *faces_obj, *origin_obj, *dims_obj;
+    Py_ssize_t start, stop;
+    int64_t origin[3], dims[3];
+    if (!PyArg_ParseTuple(args, "OOnnO!O!", &points_obj, &faces_obj, &start, &stop, &PyTuple_Type, &origin_obj,
+                          &PyTuple_Type, &dims_obj) ||
+        !parse_frame(origin_obj, dims_obj, origin, dims))
+        return NULL;
+    buffer points, faces;
+    if (!get_buffer(points_obj, &points, 0)) return NULL;
+    if (!get_buffer(faces_obj, &faces, 0)) {
+        release(&points);
+        return NULL;
+    }
+    hits h;
+    size_t guess = 2 * (size_t)(stop - start);
+    int ok = column_init(&h.tri, 8, guess) & column_init(&h.key, 8, guess) & column_init(&h.area, 8, guess) &
+             column_init(&h.centroid, 16, guess);
+    if (ok) {
+        Py_BEGIN_ALLOW_THREADS;
+        ok = find_hits(AS(double, points), AS(int64_t, faces), start, stop, origin, dims, &h);
+        Py_END_ALLOW_THREADS;
+    }
+    release(&points);
+    release(&faces);
+    if (!ok) {
+        free(h.tri.data), free(h.key.data), free(h.area.data), free(h.centroid.data);
+        return PyErr_NoMemory();
+    }
+    PyObject *a = column_finish(&h.tri), *b = column_finish(&h.key), *c = column_finish(&h.area),
+             *e = column_finish(&h.centroid);
+    if (!a || !b || !c || !e) {
+        Py_XDECREF(a), Py_XDECREF(b), Py_XDECREF(c), Py_XDECREF(e);
+        return NULL;
+    }
+    return Py_BuildValue("NNNN", a, b, c, e);
+}
+
+/* ---------------------------------------------------------------- block_index */
+
+static inline uint64_t slot_of(int64_t key, uint64_t mask) {
+    return ((uint64_t)key * 0x9E3779B97F4A7C15ULL >> 20) & mask;
+}
+
+static PyObject *py_block_index(PyObject *self, PyObject *args) {
+    PyObject *keys_obj, *unique_obj, *inverse_obj, *first_obj;
+    if (!PyArg_ParseTuple(args, "OOOO", &keys_obj, &unique_obj, &inverse_obj, &first_obj)) return NULL;
+    buffer keys, unique, inverse, first;
+    int got = get_buffer(keys_obj, &keys, 0);
+    got = got && get_buffer(unique_obj, &unique, 0);
+    got = got && get_buffer(inverse_obj, &inverse, 1);
+    got = got && get_buffer(first_obj, &first, 1);
+    if (!got) {
+        release(&keys), release(&unique), release(&inverse), release(&first);
+        return NULL;
+    }
+    size_t h = COUNT(int64_t, keys), k = COUNT(int64_t, unique), size = 1;
+    while (size < 2 * k) size *= 2;
+    int64_t *table_key = malloc(size * sizeof(int64_t)), *table_rank = malloc(size * sizeof(int64_t));
+    if (!table_key || !table_rank) {
+        free(table_key), free(table_rank);
+        release(&keys), release(&unique), release(&inverse), release(&first);
+        return PyErr_NoMemory();
+    }
+    const int64_t *key = AS(int64_t, keys), *uniq = AS(int64_t, unique);
+    int64_t *inv = AS(int64_t, inverse), *fst = AS(int64_t, first);
+    int missing = 0;
+    Py_BEGIN_ALLOW_THREADS;
+    uint64_t mask = size - 1;
+    for (size_t i = 0; i < size; i++) table_key[i] = -1;
+    for (size_t r = 0; r < k; r++) {
+        uint64_t s = slot_of(uniq[r], mask);
+        while (table_key[s] != -1) s = (s + 1) & mask;
+        table_key[s] = uniq[r];
+        table_rank[s] = (int64_t)r;
+    }
+    for (size_t r = 0; r < k; r++) fst[r] = -1;
+    for (size_t i = 0; i < h && !missing; i++) {
+        uint64_t s = slot_of(key[i], mask);
+        while (table_key[s] != key[i] && table_key[s] != -1) s = (s + 1) & mask;
+        if (table_key[s] == -1) {
+            missing = 1;
+            break;
+        }
+        int64_t r = table_rank[s];
+        inv[i] = r;
+        if (fst[r] == -1) fst[r] = (int64_t)i;
+    }
+    Py_END_ALLOW_THREADS;
+    free(table_key), free(table_rank);
+    release(&keys), release(&unique), release(&inverse), release(&first);
+    if (missing) {
+        PyErr_SetString(PyExc_ValueError, "a key is missing from the unique keys");
+        return NULL;
+    }
+    Py_RETURN_NONE;
+}
+
+/* ---------------------------------------------------------------- piece_samples */
+
+static PyObject *py_piece_samples(PyObject *self, PyObject *args) {
+    PyObject *points_obj, *faces_obj, *tri_obj, *key_obj, *origin_obj, *dims_obj;
+    double spacing;
+    int64_t origin[3], dims[3];
+    if (!PyArg_ParseTuple(args, "OOOOO!O!d", &points_obj, &faces_obj, &tri_obj, &key_obj, &PyTuple_Type, &origin_obj,
+                          &PyTuple_Type, &dims_obj, &spacing) ||
+        !parse_frame(origin_obj, dims_obj, origin, dims))
+        return NULL;
+    if (!(spacing > 0)) {
+        PyErr_SetString(PyExc_ValueError, "spacing must be positive");
+        return NULL;
+    }
+    buffer points, faces, tri, key;
+    int got = get_buffer(points_obj, &points, 0);
+    got = got && get_buffer(faces_obj, &faces, 0);
+    got = got && get_buffer(tri_obj, &tri, 0);
+    got = got && get_buffer(key_obj, &key, 0);
+    if (!got) {
+        release(&points), release(&faces), release(&tri), release(&key);
+        return NULL;
+    }
+    size_t h = COUNT(int64_t, tri);
+    column piece, bary_out, weight;
+    int ok = column_init(&piece, 8, 8 * h) & column_init(&bary_out, 24, 8 * h) & column_init(&weight, 8, 8 * h);
+    const double *pts = AS(double, points);
+    const int64_t *fcs = AS(int64_t, faces), *tris = AS(int64_t, tri), *keys = AS(int64_t, key);
+    Py_BEGIN_ALLOW_THREADS;
+    double v[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2];
+    int64_t cell[3];
+    for (size_t p = 0; p < h && ok; p++) {
+        corners(pts, fcs, tris[p], v);
+        unpack(keys[p], origin, dims, cell);
+        for (int i = 0; i < 3; i++)
+            for (int a = 0; a < 3; a++) v[i][a] -= (double)cell[a];
+        int k = clip_to_cell(v, pos, bary);
+        for (int f = 1; f < k - 1 && ok; f++) {
+            double area = triangle_area(pos[0], pos[f], pos[f + 1]);
+            if (!(area > 0)) continue;
+            int ends[3][2] = {{0, f}, {f, f + 1}, {f + 1, 0}};
+            double longest = 0;
+            for (int e = 0; e < 3; e++) {
+                const double *a = pos[ends[e][0]], *b = pos[ends[e][1]];
+                double dx = b[0] - a[0], dy = b[1] - a[1], dz = b[2] - a[2];
+                longest = fmax(longest, sqrt(dx * dx + dy * dy + dz * dz));
+            }
+            int64_t n = (int64_t)ceil(longest / spacing);
+            if (n < 1) n = 1;
+            size_t need = (size_t)(n * n);
+            if (!column_reserve(&piece, need) || !column_reserve(&bary_out, need) || !column_reserve(&weight, need)) {
+                ok = 0;
+                break;
+            }
+            double w = area / (double)need;
+            /* centroids of the n*n sub-triangles: "up" ones at ((i + 1/3) / n, (j + 1/3) / n),
+             * "down" ones 1/3 further; the fan triangle's corners are polygon corners 0, f, f + 1 */
+            for (int64_t i = 0; i < n; i++) {
+                for (int64_t j = 0; j < n - i; j++) {
+                    for (int down = 0; down < 2; down++) {
+                        if (down && i + j > n - 2) continue;
+                        double shift = down ? 2.0 / 3 : 1.0 / 3;
+                        double s1 = ((double)i + shift) / (double)n, s2 = ((double)j + shift) / (double)n;
+                        double s0 = 1.0 - s1 - s2;
+                        double b1 = s0 * bary[0][0] + s1 * bary[f][0] + s2 * bary[f + 1][0];
+                        double b2 = s0 * bary[0][1] + s1 * bary[f][1] + s2 * bary[f + 1][1];
+                        ((int64_t *)piece.data)[piece.len++] = (int64_t)p;
+                        double *out = (double *)bary_out.data + 3 * bary_out.len++;
+                        out[0] = 1.0 - b1 - b2, out[1] = b1, out[2] = b2;
+                        ((double *)weight.data)[weight.len++] = w;
+                    }
+                }
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS;
+    release(&points), release(&faces), release(&tri), release(&key);
+    if (!ok) {
+        free(piece.data), free(bary_out.data), free(weight.data);
+        return PyErr_NoMemory();
+    }
+    PyObject *a = column_finish(&piece), *b = column_finish(&bary_out), *c = column_finish(&weight);
+    if (!a || !b || !c) {
+        Py_XDECREF(a), Py_XDECREF(b), Py_XDECREF(c);
+        return NULL;
+    }
+    return Py_BuildValue("NNN", a, b, c);
+}
+
+/* ---------------------------------------------------------------- accumulate_plain */
+
+static PyObject *py_accumulate_plain(PyObject *self, PyObject *args) {
+    PyObject *objs[11];
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOO", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5], &objs[6],
+                          &objs[7], &objs[8], &objs[9], &objs[10]))
+        return NULL;
+    /* tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums (out), weights (out) */
+    buffer b[11];
+    int got = 1;
+    for (int i = 0; i < 11; i++) b[i].held = 0;
+    for (int i = 0; i < 11 && got; i++) got = get_buffer(objs[i], &b[i], i >= 9);
+    if (!got) {
+        for (int i = 0; i < 11; i++) release(&b[i]);
+        return NULL;
+    }
+    const int64_t *tri = AS(int64_t, b[0]), *block = AS(int64_t, b[1]), *face_material = AS(int64_t, b[4]),
+                  *faces = AS(int64_t, b[5]);
+    const double *area = AS(double, b[2]), *centroid = AS(double, b[3]), *base = AS(double, b[6]),
+                 *vc = AS(double, b[8]);
+    const uint8_t *skip = AS(uint8_t, b[7]);
+    double *sums = AS(double, b[9]), *weights = AS(double, b[10]);
+    size_t h = COUNT(int64_t, b[0]);
+    int with_vc = b[8].view.len > 0;
+    Py_BEGIN_ALLOW_THREADS;
+    for (size_t p = 0; p < h; p++) {
+        int64_t t = tri[p], mat = face_material[t];
+        if (skip[mat]) continue;
+        int64_t blk = block[p];
+        double a = area[p], b1 = centroid[2 * p], b2 = centroid[2 * p + 1], b0 = 1.0 - b1 - b2;
+        weights[blk] += a;
+        for (int c = 0; c < 4; c++) {
+            double color = base[4 * mat + c];
+            if (with_vc)
+                color *= b0 * vc[4 * faces[3 * t] + c] + b1 * vc[4 * faces[3 * t + 1] + c] +
+                         b2 * vc[4 * faces[3 * t + 2] + c];
+            sums[4 * blk + c] += a * color;
+        }
+    }
+    Py_END_ALLOW_THREADS;
+    for (int i = 0; i < 11; i++) release(&b[i]);
+    Py_RETURN_NONE;
+}
+
+/* ---------------------------------------------------------------- total_area */
+
+static PyObject *py_total_area(PyObject *self, PyObject *args) {
+    PyObject *points_obj, *faces_obj;
+    if (!PyArg_ParseTuple(args, "OO", &points_obj, &faces_obj)) return NULL;
+    buffer points, faces;
+    if (!get_buffer(points_obj, &points, 0)) return NULL;
+    if (!get_buffer(faces_obj, &faces, 0)) {
+        release(&points);
+        return NULL;
+    }
+    const double *pts = AS(double, points);
+    const int64_t *fcs = AS(int64_t, faces);
+    size_t m = COUNT(int64_t, faces) / 3;
+    double total = 0;
+    Py_BEGIN_ALLOW_THREADS;
+    for (size_t t = 0; t < m; t++)
+        total += triangle_area(pts + 3 * fcs[3 * t], pts + 3 * fcs[3 * t + 1], pts + 3 * fcs[3 * t + 2]);
+    Py_END_ALLOW_THREADS;
+    release(&points), release(&faces);
+    return PyFloat_FromDouble(total);
+}
+
+/* ---------------------------------------------------------------- module */
+
+static PyMethodDef methods[] = {
+    {"surface_hits", py_surface_hits, METH_VARARGS,
+     "surface_hits(points, faces, start, stop, origin, dims) -> (tri, key, area, centroid) bytearrays"},
+    {"block_index", py_block_index, METH_VARARGS, "block_index(keys, unique, inverse_out, first_out)"},
+    {"piece_samples", py_piece_samples, METH_VARARGS,
+     "piece_samples(points, faces, tri, key, origin, dims, spacing) -> (piece, bary, weight) bytearrays"},
+    {"accumulate_plain", py_accumulate_plain, METH_VARARGS,
+     "accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums, weights)"},
+    {"total_area", py_total_area, METH_VARARGS, "total_area(points, faces) -> float"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernels", "Compiled voxelization loops.", -1, methods,
+                                    NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__kernels(void) { return PyModule_Create(&module); }

@@ -1,0 +1,119 @@
+"""PLY reader: binary triangle meshes straight into numpy; anything else through trimesh.
+
+Binary PLY files from scanners and exporters are almost always one ``vertex`` element of scalar
+properties and one ``face`` element with a single list of three indices per face. Those are read
+here with two ``np.frombuffer`` calls (a million triangles in a few hundredths of a second,
+against trimesh's import alone taking half a second). ASCII files, polygons, face colours and
+other layouts go to the trimesh reader.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..colors import rgba_bytes_to_linear
+from ..errors import ParseError
+from ..types import LoadOptions, Material, SourceMesh
+from . import register_reader
+from .trimesh_read import read_with_trimesh
+
+_SCALARS = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
+    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+_MAX_HEADER = 1 << 16
+
+
+def _parse_header(data: bytes):
+    """(byte order '<' or '>', header length, elements) for a binary PLY, or None for any other kind.
+
+    Elements are (name, count, [(property name, dtype string) or (name, (count dtype, item dtype))]).
+    """
+    end = data.find(b"end_header", 0, _MAX_HEADER)
+    if not data.startswith(b"ply") or end < 0:
+        return None
+    newline = data.find(b"\n", end)
+    if newline < 0:
+        return None
+    lines = data[:end].decode("ascii", "replace").splitlines()
+    order = None
+    elements: list = []
+    for line in lines[1:]:
+        words = line.split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        if words[0] == "format" and len(words) >= 2:
+            order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(words[1])
+        elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
+            elements.append((words[1], int(words[2]), []))
+        elif words[0] == "property" and elements:
+            if len(words) == 3 and words[1] in _SCALARS:
+                elements[-1][2].append((words[2], _SCALARS[words[1]]))
+            elif len(words) == 5 and words[1] == "list" and words[2] in _SCALARS and words[3] in _SCALARS:
+                elements[-1][2].append((words[4], (_SCALARS[words[2]], _SCALARS[words[3]])))
+            else:
+                return None
+        else:
+            return None
+    if order is None:
+        return None
+    return order, newline + 1, elements
+
+
+def _fast_read(data: bytes) -> SourceMesh | None:
+    """The mesh of a plain binary triangle PLY, or None when the file needs the general reader."""
+    header = _parse_header(data)
+    if header is None:
+        return None
+    order, offset, elements = header
+    if [e[0] for e in elements] != ["vertex", "face"]:
+        return None
+    (_, n_vertices, vertex_props), (_, n_faces, face_props) = elements
+    if any(isinstance(kind, tuple) for _, kind in vertex_props) or len(face_props) != 1:
+        return None
+    names = [name for name, _ in vertex_props]
+    if not {"x", "y", "z"} <= set(names) or len(set(names)) != len(names):
+        return None
+    name, kind = face_props[0]
+    if name not in ("vertex_indices", "vertex_index") or not isinstance(kind, tuple):
+        return None
+    vertex_type = np.dtype([(n, order + k) for n, k in vertex_props])
+    face_type = np.dtype([("n", order + kind[0]), ("i", order + kind[1], 3)])
+    need = offset + vertex_type.itemsize * n_vertices + face_type.itemsize * n_faces
+    if len(data) < need:
+        # a short file may also be a polygon mesh (faces of other sizes); the general reader decides
+        return None
+    vertex_rows = np.frombuffer(data, vertex_type, n_vertices, offset)
+    face_rows = np.frombuffer(data, face_type, n_faces, offset + vertex_type.itemsize * n_vertices)
+    if n_faces and not (face_rows["n"] == 3).all():
+        return None  # polygons: trimesh triangulates them
+    vertices = np.column_stack([vertex_rows[a].astype(np.float64) for a in "xyz"])
+    faces = face_rows["i"].astype(np.int64)
+    colors = None
+    channels = [c for c in ("red", "green", "blue", "alpha") if c in names]
+    if channels[:3] == ["red", "green", "blue"]:
+        if any(vertex_type[c] != np.dtype("u1") for c in channels):
+            return None  # float colours: leave the conventions to trimesh
+        rgba = np.full((n_vertices, 4), 255, np.uint8)
+        for i, c in enumerate(channels):
+            rgba[:, i] = vertex_rows[c]
+        colors = rgba_bytes_to_linear(rgba)
+    return SourceMesh(vertices=vertices, faces=faces, uv=None, vertex_colors=colors,
+                      face_material=np.zeros(len(faces), np.int32),
+                      materials=(Material(name="", base_color=np.ones(4)),))
+
+
+def read_ply(path: Path, options: LoadOptions) -> SourceMesh:
+    """Read a PLY file; vertex colours (sRGB bytes) become linear."""
+    data = path.read_bytes()
+    if not data.startswith(b"ply"):
+        raise ParseError("not a PLY file (it does not start with 'ply'); check the file or its extension")
+    mesh = _fast_read(data)
+    return mesh if mesh is not None else read_with_trimesh(path, options)
+
+
+register_reader("ply", (".ply",), read_ply)

@@ -1,0 +1,156 @@
+"""Typed numpy front ends to the compiled inner loops of surface voxelization (``_kernels.c``).
+
+Everything works in grid units: vertices divided by the block size, so that cell ``k`` is the
+closed cube ``[k - 0.5, k + 0.5]^3``. Cells are packed into int64 keys
+``((x - ox) * dy + (y - oy)) * dz + (z - oz)`` for an `origin` (ox, oy, oz) and extent `dims`
+(dx, dy, dz) that cover every triangle's bounding box.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import _kernels
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _i64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.int64)
+
+
+def _frame(origin: np.ndarray, dims: np.ndarray) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    return tuple(int(x) for x in origin), tuple(int(x) for x in dims)
+
+
+def surface_hits(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray,
+                 start: int = 0, stop: int | None = None):
+    """Every (triangle, cell) pair where the triangle meets the cell, with the area inside the cell.
+
+    The overlap test is the separating-axis test of Akenine-Moeller (touching counts). Candidates
+    are the cells of a triangle's bounding box (``floor(corner + 0.5)`` per axis) near its plane:
+    per column along the axis where the normal is largest, a few cells, so the work grows with
+    the triangle's area, not its box's volume. Each hit is clipped exactly to its cell
+    (Sutherland-Hodgman) for the area and centroid of the piece inside.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+        Vertices in grid units; those that faces use are finite.
+    faces : (m, 3) int64
+    origin, dims : (3,) int64
+    start, stop : int
+        The slice of faces to work on (all by default).
+
+    Returns
+    -------
+    tri : (h,) int64
+        Face of each piece (an index into all of `faces`), non-decreasing.
+    key : (h,) int64
+        Packed cell of each piece.
+    area : (h,) float64
+        Area of the face inside the cell, in grid units; 0 where it only touches the cell.
+    centroid : (h, 2) float64
+        Barycentric (b1, b2) of the piece's centroid (the mean of its corners where the area is 0).
+    """
+    stop = len(faces) if stop is None else stop
+    tri, key, area, centroid = _kernels.surface_hits(_f64(points), _i64(faces), int(start), int(stop),
+                                                     *_frame(origin, dims))
+    return (np.frombuffer(tri, np.int64), np.frombuffer(key, np.int64), np.frombuffer(area, np.float64),
+            np.frombuffer(centroid, np.float64).reshape(-1, 2))
+
+
+def block_index(keys: np.ndarray, unique: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rank of each key among the sorted distinct keys, and the first position of each (hashing).
+
+    Parameters
+    ----------
+    keys : (h,) int64
+    unique : (k,) int64
+        ``np.unique(keys)``.
+
+    Returns
+    -------
+    inverse : (h,) int64
+        ``unique[inverse] == keys``.
+    first : (k,) int64
+        Smallest i with ``inverse[i] == j``.
+    """
+    inverse = np.empty(len(keys), np.int64)
+    first = np.empty(len(unique), np.int64)
+    _kernels.block_index(_i64(keys), _i64(unique), inverse, first)
+    return inverse, first
+
+
+def piece_samples(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: np.ndarray, origin: np.ndarray,
+                  dims: np.ndarray, spacing: float):
+    """Stratified samples of each piece (a face clipped to a cell), at most `spacing` apart.
+
+    Each fan triangle of the clipped polygon is split into n*n equal sub-triangles
+    (n = ceil(longest edge / spacing)) and sampled at their centroids, each sample weighing its
+    sub-triangle's area. Deterministic: no random numbers.
+
+    Parameters
+    ----------
+    points, faces, origin, dims
+        As for `surface_hits`.
+    tri, key : (h,) int64
+        Pieces from `surface_hits`.
+    spacing : float
+        In grid units, > 0.
+
+    Returns
+    -------
+    piece : (q,) int64
+        Index into `tri` of each sample; non-decreasing.
+    bary : (q, 3) float64
+        Barycentric coordinates in the sample's face.
+    weight : (q,) float64
+    """
+    piece, bary, weight = _kernels.piece_samples(_f64(points), _i64(faces), _i64(tri), _i64(key),
+                                                 *_frame(origin, dims), float(spacing))
+    return np.frombuffer(piece, np.int64), np.frombuffer(bary, np.float64).reshape(-1, 3), \
+        np.frombuffer(weight, np.float64)
+
+
+def accumulate_plain(tri: np.ndarray, block: np.ndarray, area: np.ndarray, centroid: np.ndarray,
+                     face_material: np.ndarray, faces: np.ndarray, base: np.ndarray, skip: np.ndarray,
+                     vertex_colors: np.ndarray | None, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Area-weighted colour sums per block of the untextured pieces (exact: the colour at the centroid).
+
+    Parameters
+    ----------
+    tri, block : (h,) int64
+    area : (h,) float64
+    centroid : (h, 2) float64
+    face_material : (m,) integer
+    faces : (m, 3) int64
+    base : (materials, 4) float64
+        Linear base colour of each material.
+    skip : (materials,) bool
+        Materials whose pieces are coloured elsewhere (sampled).
+    vertex_colors : (n, 4) float64 or None
+        Linear, finite.
+    k : int
+        Number of blocks.
+
+    Returns
+    -------
+    sums : (k, 4) float64
+        Sum of area x linear RGBA.
+    weights : (k,) float64
+        Sum of area.
+    """
+    sums = np.zeros((k, 4))
+    weights = np.zeros(k)
+    vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
+    _kernels.accumulate_plain(_i64(tri), _i64(block), _f64(area), _f64(centroid), _i64(face_material), _i64(faces),
+                              _f64(base), np.ascontiguousarray(skip, dtype=np.uint8), vc, sums, weights)
+    return sums, weights
+
+
+def total_area(points: np.ndarray, faces: np.ndarray) -> float:
+    """Sum of the areas of the faces (m, 3) int64 into points (n, 3) float64."""
+    return _kernels.total_area(_f64(points), _i64(faces))
