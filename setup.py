@@ -1,14 +1,15 @@
-"""Builds the one compiled module, voxelize_cli._kernels; everything else is in pyproject.toml."""
+"""Builds the compiled modules (voxelize_cli._kernels, voxelize_cli._meshing); the rest is in pyproject.toml."""
 
 from setuptools import Extension, setup
 
+# No fast-math and no fused multiply-add: the same results on every machine.
+FLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fno-fast-math"]
+
 setup(
     ext_modules=[
-        Extension(
-            "voxelize_cli._kernels",
-            sources=["voxelize_cli/_kernels.c"],
-            # No fast-math and no fused multiply-add: the same results on every machine.
-            extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c99"],
-        )
+        Extension("voxelize_cli._kernels", sources=["voxelize_cli/_kernels.c"], depends=["voxelize_cli/_common.h"],
+                  extra_compile_args=FLAGS),
+        Extension("voxelize_cli._meshing", sources=["voxelize_cli/_meshing.c"], depends=["voxelize_cli/_common.h"],
+                  extra_compile_args=FLAGS),
     ]
 )

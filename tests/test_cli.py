@@ -36,8 +36,9 @@ def test_default_output_is_beside_the_input(tri, capsys):
     assert code == 0, err
     assert (tri.parent / "tri.voxel.glb").is_file()
     # surface mode (the default): cells (0,0,0), (1,0,0), (0,1,0), and (1,1,0), whose corner
-    # (0.5, 0.5, z) the hypotenuse x + y = 1 touches
-    assert ": 4 blocks, 48 triangles" in err
+    # (0.5, 0.5, z) the hypotenuse x + y = 1 touches; greedy meshing (the default) makes that 2 x 2 x 1 slab
+    # of one colour a single box of 12 triangles
+    assert ": 4 blocks, 12 triangles" in err
 
 
 def test_format_option_picks_the_extension(tri, capsys):

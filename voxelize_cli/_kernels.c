@@ -9,72 +9,11 @@
  * (-ffp-contract=off) and never uses fast-math: results are the same on every run and machine.
  * The loops release the GIL, so callers may run them on slices of the faces in threads.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "_common.h"
+
 #include <math.h>
-#include <stdint.h>
-#include <stdlib.h>
-#include <string.h>
 
 #define MAX_POLY 12 /* a triangle clipped by a cube's 6 planes has at most 9 corners */
-
-/* ---------------------------------------------------------------- growable output columns */
-
-typedef struct {
-    char *data;
-    size_t item; /* bytes per row */
-    size_t len, cap;
-} column;
-
-static int column_init(column *c, size_t item, size_t cap) {
-    c->item = item;
-    c->len = 0;
-    c->cap = cap < 64 ? 64 : cap;
-    c->data = malloc(c->cap * item);
-    return c->data != NULL;
-}
-
-/* Room for `more` rows; 0 when out of memory. */
-static int column_reserve(column *c, size_t more) {
-    if (c->len + more <= c->cap) return 1;
-    size_t cap = c->cap;
-    while (cap < c->len + more) cap *= 2;
-    char *data = realloc(c->data, cap * c->item);
-    if (!data) return 0;
-    c->data = data;
-    c->cap = cap;
-    return 1;
-}
-
-/* A bytearray holding the column's rows (numpy wraps it without a copy); frees the column. */
-static PyObject *column_finish(column *c) {
-    PyObject *out = PyByteArray_FromStringAndSize(c->data, (Py_ssize_t)(c->len * c->item));
-    free(c->data);
-    c->data = NULL;
-    return out;
-}
-
-/* ---------------------------------------------------------------- buffers */
-
-typedef struct {
-    Py_buffer view;
-    int held;
-} buffer;
-
-static int get_buffer(PyObject *obj, buffer *b, int writable) {
-    b->held = 0;
-    if (PyObject_GetBuffer(obj, &b->view, PyBUF_C_CONTIGUOUS | (writable ? PyBUF_WRITABLE : 0)) < 0) return 0;
-    b->held = 1;
-    return 1;
-}
-
-static void release(buffer *b) {
-    if (b->held) PyBuffer_Release(&b->view);
-    b->held = 0;
-}
-
-#define AS(type, b) ((type *)(b).view.buf)
-#define COUNT(type, b) ((size_t)((b).view.len / (Py_ssize_t)sizeof(type)))
 
 /* ---------------------------------------------------------------- geometry */
 
@@ -327,10 +266,6 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
 
 /* ---------------------------------------------------------------- block_index */
 
-static inline uint64_t slot_of(int64_t key, uint64_t mask) {
-    return ((uint64_t)key * 0x9E3779B97F4A7C15ULL >> 20) & mask;
-}
-
 static PyObject *py_block_index(PyObject *self, PyObject *args) {
     PyObject *keys_obj, *unique_obj, *inverse_obj, *first_obj;
     if (!PyArg_ParseTuple(args, "OOOO", &keys_obj, &unique_obj, &inverse_obj, &first_obj)) return NULL;
@@ -339,44 +274,28 @@ static PyObject *py_block_index(PyObject *self, PyObject *args) {
     got = got && get_buffer(unique_obj, &unique, 0);
     got = got && get_buffer(inverse_obj, &inverse, 1);
     got = got && get_buffer(first_obj, &first, 1);
-    if (!got) {
+    table ranks = {0};
+    if (!got || !table_init(&ranks, COUNT(int64_t, unique))) {
         release(&keys), release(&unique), release(&inverse), release(&first);
-        return NULL;
+        return got ? PyErr_NoMemory() : NULL;
     }
-    size_t h = COUNT(int64_t, keys), k = COUNT(int64_t, unique), size = 1;
-    while (size < 2 * k) size *= 2;
-    int64_t *table_key = malloc(size * sizeof(int64_t)), *table_rank = malloc(size * sizeof(int64_t));
-    if (!table_key || !table_rank) {
-        free(table_key), free(table_rank);
-        release(&keys), release(&unique), release(&inverse), release(&first);
-        return PyErr_NoMemory();
-    }
+    size_t h = COUNT(int64_t, keys), k = COUNT(int64_t, unique);
     const int64_t *key = AS(int64_t, keys), *uniq = AS(int64_t, unique);
     int64_t *inv = AS(int64_t, inverse), *fst = AS(int64_t, first);
     int missing = 0;
     Py_BEGIN_ALLOW_THREADS;
-    uint64_t mask = size - 1;
-    for (size_t i = 0; i < size; i++) table_key[i] = -1;
-    for (size_t r = 0; r < k; r++) {
-        uint64_t s = slot_of(uniq[r], mask);
-        while (table_key[s] != -1) s = (s + 1) & mask;
-        table_key[s] = uniq[r];
-        table_rank[s] = (int64_t)r;
-    }
-    for (size_t r = 0; r < k; r++) fst[r] = -1;
-    for (size_t i = 0; i < h && !missing; i++) {
-        uint64_t s = slot_of(key[i], mask);
-        while (table_key[s] != key[i] && table_key[s] != -1) s = (s + 1) & mask;
-        if (table_key[s] == -1) {
+    for (size_t r = 0; r < k; r++) table_put(&ranks, uniq[r], (int64_t)r), fst[r] = -1;
+    for (size_t i = 0; i < h; i++) {
+        int64_t r = table_get(&ranks, key[i]);
+        if (r < 0) {
             missing = 1;
             break;
         }
-        int64_t r = table_rank[s];
         inv[i] = r;
         if (fst[r] == -1) fst[r] = (int64_t)i;
     }
     Py_END_ALLOW_THREADS;
-    free(table_key), free(table_rank);
+    table_free(&ranks);
     release(&keys), release(&unique), release(&inverse), release(&first);
     if (missing) {
         PyErr_SetString(PyExc_ValueError, "a key is missing from the unique keys");

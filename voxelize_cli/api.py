@@ -14,7 +14,7 @@ import numpy as np
 from .colors import parse_hex_color
 from .errors import OptionError, OutputError, VoxelizeWarning
 from .io import load, save, writer_for
-from .meshing import MESHERS
+from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
 from .types import COLOR_MODES, BlockList, CubeMesh, GridOptions, LoadOptions, ShaderOptions, SourceMesh
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 
@@ -35,8 +35,10 @@ class ConvertOptions:
         A name from `voxelizers.VOXELIZERS`.
     color_mode : str
         One of `types.COLOR_MODES` (surface and solid modes).
-    mesh : str
-        A name from `meshing.MESHERS`.
+    mesh : str or None
+        A name from `meshing.MESHERS`; None: ``greedy``, or ``cubes`` in shader mode.
+    watertight : bool
+        Write a closed 2-manifold (culled faces, shared vertices, colour per triangle).
     format : str or None
         Output format name; None picks it from the output's extension.
     discard, offset_scale, texture, diffuse_color, max_blocks
@@ -47,13 +49,23 @@ class ConvertOptions:
     resolution: int | None = None
     mode: str = DEFAULT_MODE
     color_mode: str = "average"
-    mesh: str = "cubes"
+    mesh: str | None = None
+    watertight: bool = False
     format: str | None = None
     discard: bool = True
     offset_scale: float = 0.01
     texture: bool = True
     diffuse_color: str | None = None
     max_blocks: int = 20_000_000
+
+    @property
+    def mesher(self) -> str:
+        """The mesher that runs: `mesh`, else the mode's default; ``watertight`` for `watertight`."""
+        if self.watertight:
+            return "watertight"
+        if self.mesh is not None:
+            return self.mesh
+        return "cubes" if self.mode == "shader" else "greedy"
 
     def check(self) -> ConvertOptions:
         """Raise `OptionError` for impossible values; return self."""
@@ -71,8 +83,15 @@ class ConvertOptions:
             raise OptionError(f"unknown --mode {self.mode!r}; choose one of {', '.join(VOXELIZERS)}")
         if self.color_mode not in COLOR_MODES:
             raise OptionError(f"unknown --color-mode {self.color_mode!r}; choose one of {', '.join(COLOR_MODES)}")
-        if self.mesh not in MESHERS:
+        if self.mesh is not None and self.mesh not in MESHERS:
             raise OptionError(f"unknown --mesh {self.mesh!r}; choose one of {', '.join(MESHERS)}")
+        if self.mode == "shader" and (self.mesh in ONE_BLOCK_PER_CELL or self.watertight):
+            what = "--watertight" if self.watertight else f"--mesh {self.mesh}"
+            raise OptionError(f"{what} needs one block per cell, which shader mode does not give; "
+                              "use --mode surface or solid, or --mesh cubes")
+        if self.watertight and self.mesh not in (None, "culled"):
+            raise OptionError(f"--watertight builds culled faces with shared vertices; drop --mesh {self.mesh} "
+                              "(merged rectangles would leave T-junctions)")
         if self.diffuse_color is not None:
             parse_hex_color(self.diffuse_color)
         return self
@@ -91,7 +110,10 @@ class FileReport:
     triangles: int | None = None
     blocks: int | None = None
     discarded: int | None = None
+    mesh: str | None = None
     output_triangles: int | None = None
+    #: output triangles / (12 x blocks), the seed's cube geometry
+    triangles_vs_cubes: float | None = None
     seconds: float | None = None
     warnings: list[str] = field(default_factory=list)
 
@@ -136,8 +158,8 @@ def voxelize(mesh: SourceMesh, options: ConvertOptions) -> BlockList:
 
 
 def build_mesh(blocks: BlockList, options: ConvertOptions = ConvertOptions()) -> CubeMesh:
-    """Turn blocks into triangles with the mesher `options.mesh`."""
-    return MESHERS[options.mesh](blocks)
+    """Turn blocks into triangles with the mesher `options.mesher`."""
+    return WATERTIGHT(blocks) if options.watertight else MESHERS[options.mesher](blocks)
 
 
 def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None = None,
@@ -191,7 +213,9 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         triangles=int(blocks.stats.get("triangles", len(mesh.faces))),
         blocks=len(blocks),
         discarded=int(blocks.stats.get("discarded", 0)),
+        mesh=options.mesher,
         output_triangles=len(cubes.indices),
+        triangles_vs_cubes=round(len(cubes.indices) / (12 * len(blocks)), 4),
         seconds=round(time.perf_counter() - started, 3),
         warnings=messages,
     )

@@ -47,8 +47,13 @@ Exit codes: 0 success, 1 a file failed, 2 usage error.
 @click.option("--color-mode", type=click.Choice(list(COLOR_MODES)), default="average", show_default=True,
               help="Block colour in surface/solid modes: the area-weighted mean of the surface inside the block, "
                    "or the colour covering most of it.")
-@click.option("--mesh", type=click.Choice(list(MESHERS)), default="cubes", show_default=True,
-              help="cubes: every block as 6 quads (24 vertices, 12 triangles).")
+@click.option("--mesh", type=click.Choice(list(MESHERS)), default=None,
+              help="cubes: every block as 6 quads (24 vertices, 12 triangles; the default in shader mode); "
+                   "culled: only faces next to an empty cell; greedy (the default): culled faces merged into "
+                   "one-colour rectangles.")
+@click.option("--watertight", is_flag=True,
+              help="A closed, oriented 2-manifold mesh (culled faces, shared vertices, colour per triangle) "
+                   "for slicers and boolean tools; surface and solid modes.")
 @click.option("--no-discard", is_flag=True, help="Shader mode: keep every triangle's block (no discard test).")
 @click.option("--offset-scale", type=float, default=0.01, show_default=True,
               help="Shader mode: nudge each block by this fraction of its triangle's off-grid offset (0: off).")
@@ -63,7 +68,7 @@ Exit codes: 0 success, 1 a file failed, 2 usage error.
 @click.option("-v", "--verbose", is_flag=True, help="Print details of every file.")
 @click.version_option(__version__, "--version", prog_name="voxelize")
 def cli(inputs: tuple[str, ...], output: str | None, format_name: str | None, block_size: float | None,
-        resolution: int | None, mode: str, color_mode: str, mesh: str, no_discard: bool, offset_scale: float, no_texture: bool,
+        resolution: int | None, mode: str, color_mode: str, mesh: str | None, watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
         diffuse_color: str | None, max_blocks: int, report_path: str | None, quiet: bool, verbose: bool) -> None:
     """Rebuild 3D models (OBJ, glTF/GLB, PLY, STL) out of coloured cubes.
 
@@ -71,7 +76,8 @@ def cli(inputs: tuple[str, ...], output: str | None, format_name: str | None, bl
     vertex colours or material colours.
     """
     options = ConvertOptions(
-        block_size=block_size, resolution=resolution, mode=mode, color_mode=color_mode, mesh=mesh, format=format_name,
+        block_size=block_size, resolution=resolution, mode=mode, color_mode=color_mode, mesh=mesh, watertight=watertight,
+        format=format_name,
         discard=not no_discard, offset_scale=offset_scale, texture=not no_texture,
         diffuse_color=diffuse_color, max_blocks=max_blocks,
     )
@@ -108,7 +114,8 @@ def _convert_one(path: str, output: str | None, options: ConvertOptions, *, quie
                    f"({report.seconds:.2f} s)", err=True)
     if verbose:
         click.echo(f"  mode {report.mode}, block size {report.block_size:g}, {report.triangles:,} source triangles, "
-                   f"{report.discarded:,} discarded", err=True)
+                   f"{report.discarded:,} discarded, mesh {report.mesh} "
+                   f"({report.triangles_vs_cubes:.1%} of the triangles of cubes)", err=True)
     return report
 
 

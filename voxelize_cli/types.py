@@ -108,21 +108,28 @@ class BlockList:
 class CubeMesh:
     """Triangle geometry ready for a writer.
 
+    Either every vertex carries its colour and normal (vertices split per face: `normals`,
+    `colors`), or vertices are shared and each triangle carries its colour (`face_colors`; no
+    normals: the faces are flat, and glTF readers compute flat normals).
+
     Attributes
     ----------
     positions : (p, 3) float32
-    normals : (p, 3) float32
+    normals : (p, 3) float32 or None
         Unit length, outward.
-    colors : (p, 4) uint8
+    colors : (p, 4) uint8 or None
         sRGB-encoded RGBA per vertex.
     indices : (t, 3) uint32
         Counter-clockwise seen from outside.
+    face_colors : (t, 4) uint8 or None
+        sRGB-encoded RGBA per triangle, when `colors` is None.
     """
 
     positions: np.ndarray
-    normals: np.ndarray
-    colors: np.ndarray
+    normals: np.ndarray | None
+    colors: np.ndarray | None
     indices: np.ndarray
+    face_colors: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

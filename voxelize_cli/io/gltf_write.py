@@ -19,22 +19,57 @@ _SRGB_TO_LINEAR_F4 = SRGB_BYTE_TO_LINEAR.astype("<f4")
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 
 
+def _material(name: str, rgb: list[float]) -> g.Material:
+    return g.Material(name=name, pbrMetallicRoughness=g.PbrMetallicRoughness(
+        baseColorFactor=[*rgb, 1.0], metallicFactor=0.0, roughnessFactor=1.0))
+
+
+def _primitive_faces(mesh: CubeMesh) -> list[tuple[np.ndarray, g.Material]]:
+    """(triangle indices (t, 3), material) per primitive.
+
+    Vertex colours: one primitive with a white material, so the colours show as they are.
+    Colours per triangle: one primitive per distinct colour (in packed-RGBA order), sharing the
+    vertices, each with that colour (linear) as its base colour.
+    """
+    if mesh.face_colors is None:
+        return [(mesh.indices, _material("voxels", [1.0, 1.0, 1.0]))]
+    packed = np.ascontiguousarray(mesh.face_colors, dtype=np.uint8).view(">u4").reshape(-1)
+    order = np.argsort(packed, kind="stable")
+    starts = np.flatnonzero(np.r_[True, packed[order][1:] != packed[order][:-1]])
+    out = []
+    for start, stop in zip(starts, np.r_[starts[1:], len(order)]):
+        rgba = mesh.face_colors[order[start]]
+        rgb = [float(c) for c in SRGB_BYTE_TO_LINEAR[rgba[:3]]]
+        out.append((mesh.indices[np.sort(order[start:stop])], _material("#" + bytes(rgba[:3]).hex(), rgb)))
+    return out
+
+
 def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[g.GLTF2, list[bytes | memoryview]]:
     """The glTF document for `mesh` and its binary buffer, as chunks (joining would copy it).
 
-    One mesh, one primitive: POSITION, NORMAL, COLOR_0 (VEC3 float, linear light, decoded from the
-    blocks' sRGB colours) and indices (uint16 when they fit, else uint32), with a white,
-    non-metallic material so the vertex colours show as they are.
+    One mesh: POSITION, NORMAL and COLOR_0 (VEC3 float, linear light, decoded from the blocks'
+    sRGB colours) when the mesh has them, and indices (uint16 when they fit, else uint32) per
+    primitive (`_primitive_faces`).
     """
-    colors = _SRGB_TO_LINEAR_F4[np.ascontiguousarray(mesh.colors[:, :3])]
     n_vertices = len(mesh.positions)
     index_type, index_dtype = (_USHORT, "<u2") if n_vertices < 65535 else (_UINT, "<u4")
-    arrays = [
-        (np.ascontiguousarray(mesh.positions, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER),
-        (np.ascontiguousarray(mesh.normals, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER),
-        (np.ascontiguousarray(colors, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER),
-        (np.ascontiguousarray(mesh.indices.reshape(-1), dtype=index_dtype), index_type, "SCALAR", _ELEMENT_ARRAY_BUFFER),
-    ]
+    positions = np.ascontiguousarray(mesh.positions, dtype="<f4")
+    arrays = [(positions, _FLOAT, "VEC3", _ARRAY_BUFFER)]
+    attributes = {"POSITION": 0}
+    if mesh.normals is not None:
+        attributes["NORMAL"] = len(arrays)
+        arrays.append((np.ascontiguousarray(mesh.normals, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER))
+    if mesh.colors is not None:
+        attributes["COLOR_0"] = len(arrays)
+        colors = _SRGB_TO_LINEAR_F4[np.ascontiguousarray(mesh.colors[:, :3])]
+        arrays.append((np.ascontiguousarray(colors, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER))
+    primitives, materials = [], []
+    for faces, material in _primitive_faces(mesh):
+        primitives.append(g.Primitive(attributes=g.Attributes(**attributes), indices=len(arrays),
+                                      material=len(materials), mode=4))
+        materials.append(material)
+        arrays.append((np.ascontiguousarray(faces.reshape(-1), dtype=index_dtype), index_type, "SCALAR",
+                       _ELEMENT_ARRAY_BUFFER))
     chunks: list[bytes | memoryview] = []
     size = 0
     views, accessors = [], []
@@ -56,10 +91,8 @@ def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[g.GLTF2, list[bytes 
         scene=0,
         scenes=[g.Scene(nodes=[0])],
         nodes=[g.Node(mesh=0, name="voxels")],
-        meshes=[g.Mesh(name="voxels", primitives=[g.Primitive(
-            attributes=g.Attributes(POSITION=0, NORMAL=1, COLOR_0=2), indices=3, material=0, mode=4)])],
-        materials=[g.Material(name="voxels", pbrMetallicRoughness=g.PbrMetallicRoughness(
-            baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=1.0))],
+        meshes=[g.Mesh(name="voxels", primitives=primitives)],
+        materials=materials,
         accessors=accessors,
         bufferViews=views,
         buffers=[g.Buffer(byteLength=size, uri=bin_uri)],

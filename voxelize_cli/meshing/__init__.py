@@ -5,6 +5,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from .cubes import mesh_cubes
+from .lean import mesh_culled, mesh_greedy, mesh_watertight
 
 #: mesher name -> function(blocks) -> CubeMesh
-MESHERS: dict[str, Callable] = {"cubes": mesh_cubes}
+MESHERS: dict[str, Callable] = {"cubes": mesh_cubes, "culled": mesh_culled, "greedy": mesh_greedy}
+#: the mesher for ``--watertight``
+WATERTIGHT = mesh_watertight
+#: meshers that need one block per cell (not the shader mode's overlapping blocks)
+ONE_BLOCK_PER_CELL = ("culled", "greedy")

@@ -1,0 +1,406 @@
+/*
+ * Compiled meshing of a block grid: the faces between a block and an empty cell ("culled"),
+ * merged into rectangles of one colour ("greedy"), or shared into a closed 2-manifold
+ * ("watertight"). Called through voxelize_cli/meshing/lean.py.
+ *
+ * Coordinates are doubled integers: cell c has its centre at 2c and its corners at 2c +- 1, so
+ * every face corner is an exact integer. Face directions are numbered as the cube template in
+ * meshing/cubes.py: +X, -X, +Y, -Y, +Z, -Z, each with a frame (n, u, v) where u x v is the outward
+ * normal, and corners go (-,-), (+,-), (+,+), (-,+) in (u, v): counter-clockwise from outside.
+ */
+#include "_common.h"
+
+static const int FRAME[6][4] = {/* normal axis, u axis, v axis, sign */
+                                {0, 1, 2, 1}, {0, 2, 1, -1}, {1, 2, 0, 1}, {1, 0, 2, -1}, {2, 0, 1, 1}, {2, 1, 0, -1}};
+
+typedef struct {
+    const int64_t *cells; /* (k, 3) */
+    size_t k;
+    int64_t origin[3], dims[3]; /* of the cells, with one cell of margin all round */
+    table index;                /* packed cell -> block */
+} grid;
+
+static inline int64_t pack(const grid *g, int64_t x, int64_t y, int64_t z) {
+    return ((x - g->origin[0]) * g->dims[1] + (y - g->origin[1])) * g->dims[2] + (z - g->origin[2]);
+}
+
+/* The block in cell (x, y, z), or -1. */
+static inline int64_t block_at(const grid *g, const int64_t c[3]) {
+    for (int a = 0; a < 3; a++)
+        if (c[a] < g->origin[a] || c[a] >= g->origin[a] + g->dims[a]) return -1;
+    return table_get(&g->index, pack(g, c[0], c[1], c[2]));
+}
+
+/* Index the cells; 0 when out of memory, -1 when a cell is repeated. */
+static int grid_init(grid *g, const int64_t *cells, size_t k) {
+    g->cells = cells;
+    g->k = k;
+    for (int a = 0; a < 3; a++) {
+        int64_t lo = k ? cells[a] : 0, hi = lo;
+        for (size_t i = 0; i < k; i++) {
+            lo = cells[3 * i + a] < lo ? cells[3 * i + a] : lo;
+            hi = cells[3 * i + a] > hi ? cells[3 * i + a] : hi;
+        }
+        g->origin[a] = lo - 1;
+        g->dims[a] = hi - lo + 3;
+    }
+    if (!table_init(&g->index, k)) return 0;
+    for (size_t i = 0; i < k; i++) {
+        const int64_t *c = cells + 3 * i;
+        if (table_put(&g->index, pack(g, c[0], c[1], c[2]), (int64_t)i) != (int64_t)i) return -1;
+    }
+    return 1;
+}
+
+/* ---------------------------------------------------------------- exposed faces, sorted per plane */
+
+typedef struct {
+    uint64_t key; /* (layer, v, u) packed, per direction */
+    int64_t block;
+} face;
+
+/* LSD radix sort by key, 16 bits a pass, over the bits that vary; stable, O(n). */
+static int radix_sort(face *a, size_t n) {
+    uint64_t all = 0;
+    for (size_t i = 0; i < n; i++) all |= a[i].key;
+    face *tmp = malloc(n * sizeof(face) + 1);
+    size_t *count = malloc(65536 * sizeof(size_t));
+    if (!tmp || !count) {
+        free(tmp), free(count);
+        return 0;
+    }
+    for (int shift = 0; shift < 64 && (all >> shift); shift += 16) {
+        memset(count, 0, 65536 * sizeof(size_t));
+        for (size_t i = 0; i < n; i++) count[(a[i].key >> shift) & 0xFFFF]++;
+        size_t sum = 0;
+        for (size_t b = 0; b < 65536; b++) {
+            size_t c = count[b];
+            count[b] = sum;
+            sum += c;
+        }
+        for (size_t i = 0; i < n; i++) tmp[count[(a[i].key >> shift) & 0xFFFF]++] = a[i];
+        memcpy(a, tmp, n * sizeof(face));
+    }
+    free(tmp), free(count);
+    return 1;
+}
+
+typedef struct {
+    column corners; /* (q, 4, 3) int64 doubled coordinates */
+    column dir;     /* (q,) int64 */
+    column block;   /* (q,) int64: the block whose colour the quad has */
+} quads;
+
+static int emit_quad(quads *out, int d, int64_t layer, int64_t u0, int64_t u1, int64_t v0, int64_t v1, int64_t block) {
+    if (!column_reserve(&out->corners, 1) || !column_reserve(&out->dir, 1) || !column_reserve(&out->block, 1))
+        return 0;
+    int n = FRAME[d][0], u = FRAME[d][1], v = FRAME[d][2], sign = FRAME[d][3];
+    int64_t *c = (int64_t *)out->corners.data + 12 * out->corners.len++;
+    const int64_t us[4] = {2 * u0 - 1, 2 * u1 + 1, 2 * u1 + 1, 2 * u0 - 1};
+    const int64_t vs[4] = {2 * v0 - 1, 2 * v0 - 1, 2 * v1 + 1, 2 * v1 + 1};
+    for (int i = 0; i < 4; i++) {
+        c[3 * i + n] = 2 * layer + sign;
+        c[3 * i + u] = us[i];
+        c[3 * i + v] = vs[i];
+    }
+    ((int64_t *)out->dir.data)[out->dir.len++] = d;
+    ((int64_t *)out->block.data)[out->block.len++] = block;
+    return 1;
+}
+
+typedef struct {
+    int64_t u0, u1, v0, block;
+    uint32_t color;
+} run;
+
+/*
+ * Merge the sorted faces of one direction: maximal runs of one colour along u in each row, then
+ * runs with the same extent and colour in consecutive rows of a plane into one rectangle.
+ */
+static int greedy_direction(const grid *g, face *f, size_t n, int d, const uint32_t *colors, int merge, quads *out) {
+    int u = FRAME[d][1], v = FRAME[d][2], nrm = FRAME[d][0];
+    run *open = malloc((n + 1) * sizeof(run)), *next = malloc((n + 1) * sizeof(run));
+    if (!open || !next) {
+        free(open), free(next);
+        return 0;
+    }
+    size_t n_open = 0, i = 0;
+    int64_t open_plane = -1, open_row = 0;
+    int ok = 1;
+    while (i < n && ok) {
+        /* one row: the faces with the same (layer, v) */
+        uint64_t row_key = f[i].key / (uint64_t)g->dims[u];
+        size_t j = i;
+        while (j < n && f[j].key / (uint64_t)g->dims[u] == row_key) j++;
+        int64_t plane = (int64_t)(row_key / (uint64_t)g->dims[v]);
+        int64_t row = (int64_t)(row_key % (uint64_t)g->dims[v]);
+        size_t n_next = 0;
+        for (size_t a = i; a < j;) { /* runs along u */
+            const int64_t *c = g->cells + 3 * f[a].block;
+            uint32_t color = colors[f[a].block];
+            size_t b = a + 1;
+            while (merge && b < j && f[b].key == f[b - 1].key + 1 && colors[f[b].block] == color) b++;
+            const int64_t *last = g->cells + 3 * f[b - 1].block;
+            next[n_next++] = (run){c[u], last[u], c[v], f[a].block, color};
+            a = b;
+        }
+        int continues = merge && plane == open_plane && row == open_row + 1;
+        /* runs of this row that match an open rectangle exactly extend it; the others start anew */
+        size_t p = 0;
+        for (size_t q = 0; q < n_next; q++) {
+            if (!continues) break;
+            while (p < n_open && open[p].u0 < next[q].u0) p++;
+            if (p < n_open && open[p].u0 == next[q].u0 && open[p].u1 == next[q].u1 && open[p].color == next[q].color) {
+                next[q].v0 = open[p].v0;
+                next[q].block = open[p].block;
+                open[p].color = 0, open[p].u1 = open[p].u0 - 1; /* taken: not closed below */
+            }
+        }
+        for (size_t q = 0; q < n_open && ok; q++) { /* close what did not continue */
+            if (open[q].u1 < open[q].u0) continue;
+            const int64_t *c = g->cells + 3 * open[q].block;
+            ok = emit_quad(out, d, c[nrm], open[q].u0, open[q].u1, open[q].v0, open_row + g->origin[v], open[q].block);
+        }
+        run *swap = open;
+        open = next, next = swap;
+        n_open = n_next, open_plane = plane, open_row = row;
+        i = j;
+    }
+    for (size_t q = 0; q < n_open && ok; q++) {
+        if (open[q].u1 < open[q].u0) continue;
+        const int64_t *c = g->cells + 3 * open[q].block;
+        ok = emit_quad(out, d, c[nrm], open[q].u0, open[q].u1, open[q].v0, open_row + g->origin[v], open[q].block);
+    }
+    free(open), free(next);
+    return ok;
+}
+
+/* Exposed faces of direction d, sorted by (layer, v, u); *n gets their count. NULL when out of memory. */
+static face *exposed_faces(const grid *g, int d, size_t *n) {
+    int nrm = FRAME[d][0], u = FRAME[d][1], v = FRAME[d][2], sign = FRAME[d][3];
+    face *f = malloc((g->k + 1) * sizeof(face));
+    if (!f) return NULL;
+    size_t m = 0;
+    for (size_t i = 0; i < g->k; i++) {
+        int64_t c[3] = {g->cells[3 * i], g->cells[3 * i + 1], g->cells[3 * i + 2]};
+        c[nrm] += sign;
+        if (block_at(g, c) >= 0) continue;
+        const int64_t *b = g->cells + 3 * i;
+        uint64_t key = ((uint64_t)(b[nrm] - g->origin[nrm]) * (uint64_t)g->dims[v] + (uint64_t)(b[v] - g->origin[v])) *
+                           (uint64_t)g->dims[u] +
+                       (uint64_t)(b[u] - g->origin[u]);
+        f[m++] = (face){key, (int64_t)i};
+    }
+    *n = m;
+    if (!radix_sort(f, m)) {
+        free(f);
+        return NULL;
+    }
+    return f;
+}
+
+static PyObject *finish_quads(quads *q) {
+    PyObject *a = column_finish(&q->corners), *b = column_finish(&q->dir), *c = column_finish(&q->block);
+    if (!a || !b || !c) {
+        Py_XDECREF(a), Py_XDECREF(b), Py_XDECREF(c);
+        return NULL;
+    }
+    return Py_BuildValue("NNN", a, b, c);
+}
+
+static PyObject *py_block_faces(PyObject *self, PyObject *args) {
+    PyObject *cells_obj, *colors_obj;
+    int merge;
+    if (!PyArg_ParseTuple(args, "OOp", &cells_obj, &colors_obj, &merge)) return NULL;
+    buffer cells, colors;
+    if (!get_buffer(cells_obj, &cells, 0)) return NULL;
+    if (!get_buffer(colors_obj, &colors, 0)) {
+        release(&cells);
+        return NULL;
+    }
+    grid g;
+    quads out;
+    size_t k = COUNT(int64_t, cells) / 3;
+    int ok = column_init(&out.corners, 96, k) & column_init(&out.dir, 8, k) & column_init(&out.block, 8, k);
+    int status = 1;
+    Py_BEGIN_ALLOW_THREADS;
+    status = ok ? grid_init(&g, AS(int64_t, cells), k) : 0;
+    for (int d = 0; d < 6 && status == 1; d++) {
+        size_t n;
+        face *f = exposed_faces(&g, d, &n);
+        status = f && greedy_direction(&g, f, n, d, AS(uint32_t, colors), merge, &out);
+        free(f);
+    }
+    if (ok) table_free(&g.index);
+    Py_END_ALLOW_THREADS;
+    release(&cells), release(&colors);
+    if (status != 1) {
+        free(out.corners.data), free(out.dir.data), free(out.block.data);
+        if (status < 0) {
+            PyErr_SetString(PyExc_ValueError, "two blocks share a cell");
+            return NULL;
+        }
+        return PyErr_NoMemory();
+    }
+    return finish_quads(&out);
+}
+
+/* ---------------------------------------------------------------- watertight: shared, manifold vertices */
+
+/*
+ * SHEET[mask][l][n]: around a lattice point, with `mask` the occupancy of its 8 cells (bit l for
+ * the cell at local offset l = x + 2y + 4z), the sheet (0..7) that the face of cell l towards
+ * l ^ (1 << n) belongs to, or -1 when there is no such face. Faces are in one sheet when they
+ * share an edge at the point that is manifold (two faces) or, where two blocks meet only along
+ * the edge (four faces), when they bound the same block: such blocks get separate vertices.
+ */
+static signed char SHEET[256][8][3];
+
+static int find_root(int *parent, int x) {
+    while (parent[x] != x) x = parent[x] = parent[parent[x]];
+    return x;
+}
+
+static void join(int *parent, int a, int b) {
+    a = find_root(parent, a), b = find_root(parent, b);
+    if (a != b) parent[a < b ? b : a] = a < b ? a : b;
+}
+
+static void build_sheets(void) {
+    for (int mask = 0; mask < 256; mask++) {
+        int parent[24];
+        for (int i = 0; i < 24; i++) parent[i] = i;
+#define OCC(l) ((mask >> (l)) & 1)
+        for (int b = 0; b < 3; b++) {
+            int a1 = (b + 1) % 3, a2 = (b + 2) % 3;
+            for (int side = 0; side < 2; side++) {
+                int base = side << b;
+                int cyc[4] = {base, base ^ (1 << a1), base ^ (1 << a1) ^ (1 << a2), base ^ (1 << a2)};
+                int across[4] = {a1, a2, a1, a2}; /* cyc[i] and cyc[i + 1] differ along across[i] */
+                int faces[4], n = 0;
+                for (int i = 0; i < 4; i++) {
+                    int x = cyc[i], y = cyc[(i + 1) % 4];
+                    if (OCC(x) != OCC(y)) faces[n++] = 3 * (OCC(x) ? x : y) + across[i];
+                }
+                if (n == 2) join(parent, faces[0], faces[1]);
+                if (n == 4)
+                    for (int i = 0; i < 4; i++)
+                        if (OCC(cyc[i])) join(parent, 3 * cyc[i] + a1, 3 * cyc[i] + a2);
+            }
+        }
+        int label[24], next = 0;
+        for (int i = 0; i < 24; i++) label[i] = -1;
+        for (int l = 0; l < 8; l++)
+            for (int n = 0; n < 3; n++) {
+                int is_face = OCC(l) && !OCC(l ^ (1 << n));
+                if (!is_face) {
+                    SHEET[mask][l][n] = -1;
+                    continue;
+                }
+                int r = find_root(parent, 3 * l + n);
+                if (label[r] < 0) label[r] = next++;
+                SHEET[mask][l][n] = (signed char)label[r];
+            }
+#undef OCC
+    }
+}
+
+static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
+    PyObject *cells_obj;
+    if (!PyArg_ParseTuple(args, "O", &cells_obj)) return NULL;
+    buffer cells;
+    if (!get_buffer(cells_obj, &cells, 0)) return NULL;
+    size_t k = COUNT(int64_t, cells) / 3;
+    grid g;
+    table vertex_ids = {0};
+    column points, quad_verts, dirs, blocks;
+    int ok = column_init(&points, 24, 4 * k) & column_init(&quad_verts, 32, 3 * k) & column_init(&dirs, 8, 3 * k) &
+             column_init(&blocks, 8, 3 * k);
+    int status = 1;
+    Py_BEGIN_ALLOW_THREADS;
+    status = ok ? grid_init(&g, AS(int64_t, cells), k) : 0;
+    if (status == 1 && !table_init(&vertex_ids, 6 * k)) status = 0;
+    /* lattice points in doubled coordinates, relative to the grid, packed with 3 bits of sheet */
+    int64_t lattice[3] = {0, 0, 0};
+    if (status == 1)
+        for (int a = 0; a < 3; a++) lattice[a] = 2 * g.dims[a] + 1;
+    for (size_t i = 0; i < k && status == 1; i++) {
+        const int64_t *cell = g.cells + 3 * i;
+        for (int d = 0; d < 6 && status == 1; d++) {
+            int nrm = FRAME[d][0], u = FRAME[d][1], v = FRAME[d][2], sign = FRAME[d][3];
+            int64_t nb[3] = {cell[0], cell[1], cell[2]};
+            nb[nrm] += sign;
+            if (block_at(&g, nb) >= 0) continue;
+            if (!column_reserve(&quad_verts, 1) || !column_reserve(&dirs, 1) || !column_reserve(&blocks, 1)) {
+                status = 0;
+                break;
+            }
+            int64_t *qv = (int64_t *)quad_verts.data + 4 * quad_verts.len++;
+            const int du[4] = {-1, 1, 1, -1}, dv[4] = {-1, -1, 1, 1};
+            for (int corner = 0; corner < 4; corner++) {
+                int64_t p[3];
+                p[nrm] = 2 * cell[nrm] + sign, p[u] = 2 * cell[u] + du[corner], p[v] = 2 * cell[v] + dv[corner];
+                /* the 8 cells around p: local bit a set for the cell on the + side along axis a */
+                int mask = 0;
+                for (int l = 0; l < 8; l++) {
+                    int64_t c[3];
+                    for (int a = 0; a < 3; a++) c[a] = (p[a] + (((l >> a) & 1) ? 1 : -1)) / 2;
+                    if (block_at(&g, c) >= 0) mask |= 1 << l;
+                }
+                int local = 0;
+                for (int a = 0; a < 3; a++) local |= (2 * cell[a] > p[a]) << a;
+                int sheet = SHEET[mask][local][nrm];
+                int64_t key = ((((p[0] - 2 * g.origin[0]) * lattice[1] + (p[1] - 2 * g.origin[1])) * lattice[2] +
+                                (p[2] - 2 * g.origin[2]))
+                               << 3) |
+                              sheet;
+                int64_t id = table_put(&vertex_ids, key, (int64_t)points.len);
+                if (id == (int64_t)points.len) {
+                    if (!column_reserve(&points, 1)) {
+                        status = 0;
+                        break;
+                    }
+                    memcpy((int64_t *)points.data + 3 * points.len++, p, sizeof(p));
+                }
+                qv[corner] = id;
+            }
+            ((int64_t *)dirs.data)[dirs.len++] = d;
+            ((int64_t *)blocks.data)[blocks.len++] = (int64_t)i;
+        }
+    }
+    table_free(&vertex_ids);
+    if (ok) table_free(&g.index);
+    Py_END_ALLOW_THREADS;
+    release(&cells);
+    if (status != 1) {
+        free(points.data), free(quad_verts.data), free(dirs.data), free(blocks.data);
+        if (status < 0) {
+            PyErr_SetString(PyExc_ValueError, "two blocks share a cell");
+            return NULL;
+        }
+        return PyErr_NoMemory();
+    }
+    PyObject *a = column_finish(&points), *b = column_finish(&quad_verts), *c = column_finish(&dirs),
+             *e = column_finish(&blocks);
+    if (!a || !b || !c || !e) {
+        Py_XDECREF(a), Py_XDECREF(b), Py_XDECREF(c), Py_XDECREF(e);
+        return NULL;
+    }
+    return Py_BuildValue("NNNN", a, b, c, e);
+}
+
+static PyMethodDef methods[] = {
+    {"block_faces", py_block_faces, METH_VARARGS,
+     "block_faces(cells, colors_u32, merge) -> (corners, dir, block) bytearrays: culled or greedy quads"},
+    {"watertight_faces", py_watertight_faces, METH_VARARGS,
+     "watertight_faces(cells) -> (points, quad_vertices, dir, block) bytearrays: culled quads, shared vertices"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_meshing", "Compiled block meshing.", -1, methods,
+                                    NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__meshing(void) {
+    build_sheets();
+    return PyModule_Create(&module);
+}
