@@ -103,3 +103,26 @@ def test_threads_do_not_change_the_result(monkeypatch):
     for other in results[1:]:
         np.testing.assert_array_equal(other.cells, results[0].cells)
         np.testing.assert_array_equal(other.colors, results[0].colors)
+
+
+def test_flat_colour_shortcut_equals_the_general_path():
+    from voxelize_cli.voxelizers.color import block_colors, uniform_color
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    grey = np.array([0.2, 0.3, 0.4, 1.0])
+    mesh = SourceMesh(vertices=sphere.vertices, faces=sphere.faces, uv=None, vertex_colors=None,
+                      face_material=(sphere.triangles_center[:, 0] > 0).astype(np.int32),
+                      materials=(Material("a", grey), Material("b", grey.copy())))
+    options = GridOptions(block_size=0.1)
+    assert np.array_equal(uniform_color(mesh, options), grey)  # two materials of one colour are one colour
+    flat = surface.voxelize_surface(mesh, options)
+    pieces, cells = surface.surface_pieces(mesh, 0.1)  # with areas: the general path
+    np.testing.assert_array_equal(block_colors(mesh, pieces, len(cells), options), flat.colors)
+    np.testing.assert_array_equal(cells, flat.cells)
+    other = SourceMesh(vertices=mesh.vertices, faces=mesh.faces, uv=None, vertex_colors=None,
+                       face_material=mesh.face_material, materials=(Material("a", grey), Material("b", np.ones(4))))
+    assert uniform_color(other, options) is None
+    varied = SourceMesh(vertices=mesh.vertices, faces=mesh.faces, uv=None,
+                        vertex_colors=np.column_stack([np.abs(mesh.vertices), np.ones(len(mesh.vertices))]),
+                        face_material=np.zeros(len(mesh.faces), np.int32), materials=(Material("a", grey),))
+    assert uniform_color(varied, options) is None
+    assert np.array_equal(uniform_color(varied, GridOptions(block_size=0.1, use_texture=False)), grey)

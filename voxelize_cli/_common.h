@@ -1,6 +1,6 @@
 /*
- * Helpers shared by the compiled modules: growable output columns handed to Python as bytearrays
- * (numpy wraps them without a copy), buffer-protocol access to numpy arrays, an int64 hash table.
+ * Helpers shared by the compiled modules: growable output columns handed to Python without a copy,
+ * buffer-protocol access to numpy arrays, an int64 hash table.
  */
 #ifndef VOXELIZE_COMMON_H
 #define VOXELIZE_COMMON_H
@@ -39,12 +39,96 @@ static inline int column_reserve(column *c, size_t more) {
     return 1;
 }
 
-/* A bytearray holding the column's rows (numpy wraps it without a copy); frees the column. */
+/* A Python object that owns a malloc'd block and lends it through the buffer protocol, so that
+ * numpy can wrap a column's rows without copying them (np.frombuffer keeps the object alive). */
+typedef struct {
+    PyObject_HEAD char *data;
+    Py_ssize_t len;
+    Py_ssize_t exports; /* buffers lent out: while any are, the memory must not move */
+} owned_block;
+
+static void owned_dealloc(owned_block *self) {
+    free(self->data);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int owned_getbuffer(owned_block *self, Py_buffer *view, int flags) {
+    if (PyBuffer_FillInfo(view, (PyObject *)self, self->data, self->len, 0, flags) < 0) return -1;
+    self->exports++;
+    return 0;
+}
+
+static void owned_releasebuffer(owned_block *self, Py_buffer *view) { self->exports--; }
+
+static PyBufferProcs owned_as_buffer = {(getbufferproc)owned_getbuffer, (releasebufferproc)owned_releasebuffer};
+
+static PyTypeObject owned_type = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "voxelize_cli.owned_block",
+    .tp_basicsize = sizeof(owned_block),
+    .tp_dealloc = (destructor)owned_dealloc,
+    .tp_as_buffer = &owned_as_buffer,
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Memory from a compiled loop, lent to numpy.",
+};
+
+/* Append the memory of `rest` (a sequence of owned blocks) to `first`, emptying them: realloc grows
+ * `first` in place where it can, so only the appended bytes are new memory. */
+static inline PyObject *py_join(PyObject *self, PyObject *args) {
+    PyObject *first, *rest;
+    if (!PyArg_ParseTuple(args, "O!O", &owned_type, &first, &rest)) return NULL;
+    PyObject *seq = PySequence_Fast(rest, "join needs a sequence of blocks");
+    if (!seq) return NULL;
+    owned_block *a = (owned_block *)first;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq), total = a->len;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *b = PySequence_Fast_GET_ITEM(seq, i);
+        if (!PyObject_TypeCheck(b, &owned_type) || ((owned_block *)b)->exports || b == first) {
+            Py_DECREF(seq);
+            PyErr_SetString(PyExc_ValueError, "join takes distinct owned blocks that nothing views");
+            return NULL;
+        }
+        total += ((owned_block *)b)->len;
+    }
+    if (a->exports) {
+        Py_DECREF(seq);
+        PyErr_SetString(PyExc_ValueError, "the first block is viewed: it cannot move");
+        return NULL;
+    }
+    char *data = realloc(a->data, (size_t)total + 1);
+    if (!data) {
+        Py_DECREF(seq);
+        return PyErr_NoMemory();
+    }
+    a->data = data;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        owned_block *b = (owned_block *)PySequence_Fast_GET_ITEM(seq, i);
+        memcpy(a->data + a->len, b->data, (size_t)b->len);
+        a->len += b->len;
+        free(b->data);
+        b->data = NULL, b->len = 0;
+    }
+    Py_DECREF(seq);
+    Py_INCREF(first);
+    return first;
+}
+
+/* Call once from the module's init; 0 on failure (with the Python error set). */
+static inline int owned_ready(void) { return PyType_Ready(&owned_type) == 0; }
+
+/* The column's rows as an owned_block (no copy); the column gives up its memory. */
 static inline PyObject *column_finish(column *c) {
-    PyObject *out = PyByteArray_FromStringAndSize(c->data, (Py_ssize_t)(c->len * c->item));
-    free(c->data);
+    owned_block *out = PyObject_New(owned_block, &owned_type);
+    if (!out) {
+        free(c->data);
+        c->data = NULL;
+        return NULL;
+    }
+    out->len = (Py_ssize_t)(c->len * c->item);
+    out->exports = 0;
+    char *shrunk = realloc(c->data, c->len * c->item + 1); /* give back the unused capacity */
+    out->data = shrunk ? shrunk : c->data;
     c->data = NULL;
-    return out;
+    return (PyObject *)out;
 }
 
 /* ---------------------------------------------------------------- buffers */

@@ -174,7 +174,7 @@ static int add_hit(hits *h, int64_t t, int64_t key, double area, double b1, doub
 
 /* The pieces of faces[start:stop]; 0 when out of memory. Runs without the GIL. */
 static int find_hits(const double *points, const int64_t *faces, int64_t start, int64_t stop, const int64_t origin[3],
-                     const int64_t dims[3], hits *h) {
+                     const int64_t dims[3], int clip, hits *h) {
     double v[3][3], rel[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2];
     int64_t lo[3], hi[3], cell[3];
     for (int64_t t = start; t < stop; t++) {
@@ -216,8 +216,8 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
                     for (int i = 0; i < 3; i++)
                         for (int k = 0; k < 3; k++) rel[i][k] = v[i][k] - (double)cell[k];
                     if (!triangle_meets_cell(rel)) continue;
-                    int n = clip_to_cell(rel, pos, bary);
-                    double b1, b2, area = area_and_centroid(pos, bary, n, &b1, &b2);
+                    double b1 = 1.0 / 3, b2 = 1.0 / 3, area = 0;
+                    if (clip) area = area_and_centroid(pos, bary, clip_to_cell(rel, pos, bary), &b1, &b2);
                     if (!add_hit(h, t, pack(cell, origin, dims), area, b1, b2)) return 0;
                 }
             }
@@ -229,9 +229,10 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
 static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
     PyObject *points_obj, *faces_obj, *origin_obj, *dims_obj;
     Py_ssize_t start, stop;
+    int clip;
     int64_t origin[3], dims[3];
-    if (!PyArg_ParseTuple(args, "OOnnO!O!", &points_obj, &faces_obj, &start, &stop, &PyTuple_Type, &origin_obj,
-                          &PyTuple_Type, &dims_obj) ||
+    if (!PyArg_ParseTuple(args, "OOnnO!O!p", &points_obj, &faces_obj, &start, &stop, &PyTuple_Type, &origin_obj,
+                          &PyTuple_Type, &dims_obj, &clip) ||
         !parse_frame(origin_obj, dims_obj, origin, dims))
         return NULL;
     buffer points, faces;
@@ -246,7 +247,7 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
              column_init(&h.centroid, 16, guess);
     if (ok) {
         Py_BEGIN_ALLOW_THREADS;
-        ok = find_hits(AS(double, points), AS(int64_t, faces), start, stop, origin, dims, &h);
+        ok = find_hits(AS(double, points), AS(int64_t, faces), start, stop, origin, dims, clip, &h);
         Py_END_ALLOW_THREADS;
     }
     release(&points);
@@ -464,17 +465,18 @@ static PyObject *py_total_area(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"surface_hits", py_surface_hits, METH_VARARGS,
-     "surface_hits(points, faces, start, stop, origin, dims) -> (tri, key, area, centroid) bytearrays"},
+     "surface_hits(points, faces, start, stop, origin, dims, clip) -> (tri, key, area, centroid) buffers"},
     {"block_index", py_block_index, METH_VARARGS, "block_index(keys, unique, inverse_out, first_out)"},
     {"piece_samples", py_piece_samples, METH_VARARGS,
-     "piece_samples(points, faces, tri, key, origin, dims, spacing) -> (piece, bary, weight) bytearrays"},
+     "piece_samples(points, faces, tri, key, origin, dims, spacing) -> (piece, bary, weight) buffers"},
     {"accumulate_plain", py_accumulate_plain, METH_VARARGS,
      "accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums, weights)"},
     {"total_area", py_total_area, METH_VARARGS, "total_area(points, faces) -> float"},
+    {"join", py_join, METH_VARARGS, "join(first, rest) -> first, with the memory of the blocks in rest appended"},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernels", "Compiled voxelization loops.", -1, methods,
                                     NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit__kernels(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__kernels(void) { return owned_ready() ? PyModule_Create(&module) : NULL; }

@@ -108,70 +108,53 @@ static int emit_quad(quads *out, int d, int64_t layer, int64_t u0, int64_t u1, i
     return 1;
 }
 
-typedef struct {
-    int64_t u0, u1, v0, block;
-    uint32_t color;
-} run;
+/* Index of `key` in the sorted faces f[0:n], or -1. */
+static int64_t find_face(const face *f, size_t n, uint64_t key) {
+    size_t lo = 0, hi = n;
+    while (lo < hi) {
+        size_t mid = lo + (hi - lo) / 2;
+        if (f[mid].key < key) lo = mid + 1;
+        else hi = mid;
+    }
+    return lo < n && f[lo].key == key ? (int64_t)lo : -1;
+}
 
 /*
- * Merge the sorted faces of one direction: maximal runs of one colour along u in each row, then
- * runs with the same extent and colour in consecutive rows of a plane into one rectangle.
+ * The classic greedy meshing of block games, on the sorted faces of one direction: the first
+ * face not yet covered, in (plane, v, u) order, starts a rectangle; it grows along u over the
+ * uncovered faces of its colour, then along v while the next row holds all of that span,
+ * uncovered and of its colour. With merge = 0 every face is its own quad (culled).
  */
 static int greedy_direction(const grid *g, face *f, size_t n, int d, const uint32_t *colors, int merge, quads *out) {
     int u = FRAME[d][1], v = FRAME[d][2], nrm = FRAME[d][0];
-    run *open = malloc((n + 1) * sizeof(run)), *next = malloc((n + 1) * sizeof(run));
-    if (!open || !next) {
-        free(open), free(next);
-        return 0;
-    }
-    size_t n_open = 0, i = 0;
-    int64_t open_plane = -1, open_row = 0;
+    uint64_t du = (uint64_t)g->dims[u], dv = (uint64_t)g->dims[v];
+    unsigned char *covered = calloc(n + 1, 1);
+    if (!covered) return 0;
     int ok = 1;
-    while (i < n && ok) {
-        /* one row: the faces with the same (layer, v) */
-        uint64_t row_key = f[i].key / (uint64_t)g->dims[u];
-        size_t j = i;
-        while (j < n && f[j].key / (uint64_t)g->dims[u] == row_key) j++;
-        int64_t plane = (int64_t)(row_key / (uint64_t)g->dims[v]);
-        int64_t row = (int64_t)(row_key % (uint64_t)g->dims[v]);
-        size_t n_next = 0;
-        for (size_t a = i; a < j;) { /* runs along u */
-            const int64_t *c = g->cells + 3 * f[a].block;
-            uint32_t color = colors[f[a].block];
-            size_t b = a + 1;
-            while (merge && b < j && f[b].key == f[b - 1].key + 1 && colors[f[b].block] == color) b++;
-            const int64_t *last = g->cells + 3 * f[b - 1].block;
-            next[n_next++] = (run){c[u], last[u], c[v], f[a].block, color};
-            a = b;
+    for (size_t i = 0; i < n && ok; i++) {
+        if (covered[i]) continue;
+        uint32_t color = colors[f[i].block];
+        uint64_t row = f[i].key / du;
+        size_t w = 1;
+        while (merge && i + w < n && f[i + w].key == f[i].key + w && f[i + w].key / du == row && !covered[i + w] &&
+               colors[f[i + w].block] == color)
+            w++;
+        memset(covered + i, 1, w);
+        size_t h = 1;
+        while (merge && (row % dv) + h < dv) { /* the next row of the same plane */
+            int64_t j = find_face(f, n, f[i].key + h * du);
+            if (j < 0 || (size_t)j + w > n) break;
+            size_t t = 0;
+            while (t < w && f[j + t].key == f[i].key + h * du + t && !covered[j + t] && colors[f[j + t].block] == color)
+                t++;
+            if (t < w) break;
+            memset(covered + j, 1, w);
+            h++;
         }
-        int continues = merge && plane == open_plane && row == open_row + 1;
-        /* runs of this row that match an open rectangle exactly extend it; the others start anew */
-        size_t p = 0;
-        for (size_t q = 0; q < n_next; q++) {
-            if (!continues) break;
-            while (p < n_open && open[p].u0 < next[q].u0) p++;
-            if (p < n_open && open[p].u0 == next[q].u0 && open[p].u1 == next[q].u1 && open[p].color == next[q].color) {
-                next[q].v0 = open[p].v0;
-                next[q].block = open[p].block;
-                open[p].color = 0, open[p].u1 = open[p].u0 - 1; /* taken: not closed below */
-            }
-        }
-        for (size_t q = 0; q < n_open && ok; q++) { /* close what did not continue */
-            if (open[q].u1 < open[q].u0) continue;
-            const int64_t *c = g->cells + 3 * open[q].block;
-            ok = emit_quad(out, d, c[nrm], open[q].u0, open[q].u1, open[q].v0, open_row + g->origin[v], open[q].block);
-        }
-        run *swap = open;
-        open = next, next = swap;
-        n_open = n_next, open_plane = plane, open_row = row;
-        i = j;
+        const int64_t *c = g->cells + 3 * f[i].block;
+        ok = emit_quad(out, d, c[nrm], c[u], c[u] + (int64_t)w - 1, c[v], c[v] + (int64_t)h - 1, f[i].block);
     }
-    for (size_t q = 0; q < n_open && ok; q++) {
-        if (open[q].u1 < open[q].u0) continue;
-        const int64_t *c = g->cells + 3 * open[q].block;
-        ok = emit_quad(out, d, c[nrm], open[q].u0, open[q].u1, open[q].v0, open_row + g->origin[v], open[q].block);
-    }
-    free(open), free(next);
+    free(covered);
     return ok;
 }
 
@@ -391,9 +374,9 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"block_faces", py_block_faces, METH_VARARGS,
-     "block_faces(cells, colors_u32, merge) -> (corners, dir, block) bytearrays: culled or greedy quads"},
+     "block_faces(cells, colors_u32, merge) -> (corners, dir, block) buffers: culled or greedy quads"},
     {"watertight_faces", py_watertight_faces, METH_VARARGS,
-     "watertight_faces(cells) -> (points, quad_vertices, dir, block) bytearrays: culled quads, shared vertices"},
+     "watertight_faces(cells) -> (points, quad_vertices, dir, block) buffers: culled quads, shared vertices"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -402,5 +385,5 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_meshing", "Compiled
 
 PyMODINIT_FUNC PyInit__meshing(void) {
     build_sheets();
-    return PyModule_Create(&module);
+    return owned_ready() ? PyModule_Create(&module) : NULL;
 }

@@ -7,6 +7,7 @@ import numpy as np
 from ..colors import SRGB_BYTE_TO_LINEAR, linear_to_rgba_bytes
 from ..types import GridOptions, SourceMesh
 from . import kernels
+from .grid import used_vertices
 
 _CHUNK = 1 << 18  # texture samples per batch: bounds the temporary texel gathers to a few tens of MB
 
@@ -159,6 +160,24 @@ def _pack_rgba(color: np.ndarray) -> np.ndarray:
 
 def _unpack_rgba(packed: np.ndarray) -> np.ndarray:
     return np.stack([(packed >> np.uint64(sh)) & np.uint64(255) for sh in (24, 16, 8, 0)], axis=1).astype(np.uint8)
+
+
+def uniform_color(mesh: SourceMesh, options: GridOptions) -> np.ndarray | None:
+    """(4,) linear RGBA when every face has the same flat colour (no texture, one colour everywhere), else None."""
+    diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
+    used = np.flatnonzero(np.bincount(mesh.face_material, minlength=len(mesh.materials)))
+    if _textured(mesh, options.use_texture)[used].any():
+        return None
+    bases = base_colors(mesh, options.use_texture, diffuse)[used]
+    if not (bases == bases[0]).all():
+        return None
+    color = bases[0].copy()
+    if options.use_texture and mesh.vertex_colors is not None:
+        vc = np.nan_to_num(mesh.vertex_colors[used_vertices(mesh)], nan=1.0, posinf=1.0, neginf=0.0)
+        if not (vc == vc[0]).all():
+            return None
+        color *= vc[0]
+    return color
 
 
 def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.ndarray:

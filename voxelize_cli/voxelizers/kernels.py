@@ -26,7 +26,7 @@ def _frame(origin: np.ndarray, dims: np.ndarray) -> tuple[tuple[int, ...], tuple
 
 
 def surface_hits(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray,
-                 start: int = 0, stop: int | None = None):
+                 start: int = 0, stop: int | None = None, clip: bool = True):
     """Every (triangle, cell) pair where the triangle meets the cell, with the area inside the cell.
 
     The overlap test is the separating-axis test of Akenine-Moeller (touching counts). Candidates
@@ -43,6 +43,8 @@ def surface_hits(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims
     origin, dims : (3,) int64
     start, stop : int
         The slice of faces to work on (all by default).
+    clip : bool
+        False skips the clipping (when nothing depends on the areas): area 0, centroid (1/3, 1/3).
 
     Returns
     -------
@@ -55,9 +57,24 @@ def surface_hits(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims
     centroid : (h, 2) float64
         Barycentric (b1, b2) of the piece's centroid (the mean of its corners where the area is 0).
     """
+    return wrap_hits(surface_hits_raw(points, faces, origin, dims, start, stop, clip))
+
+
+def surface_hits_raw(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray,
+                     start: int = 0, stop: int | None = None, clip: bool = True) -> tuple:
+    """`surface_hits` as the compiled loop returns it: four blocks of memory, for `join_hits`."""
     stop = len(faces) if stop is None else stop
-    tri, key, area, centroid = _kernels.surface_hits(_f64(points), _i64(faces), int(start), int(stop),
-                                                     *_frame(origin, dims))
+    return _kernels.surface_hits(_f64(points), _i64(faces), int(start), int(stop), *_frame(origin, dims), clip)
+
+
+def join_hits(parts: list[tuple]) -> tuple:
+    """Raw hits of consecutive face slices, joined in order (growing the first part's memory in place)."""
+    return tuple(_kernels.join(parts[0][j], [part[j] for part in parts[1:]]) for j in range(4))
+
+
+def wrap_hits(raw: tuple):
+    """Raw hits as the arrays that `surface_hits` documents."""
+    tri, key, area, centroid = raw
     return (np.frombuffer(tri, np.int64), np.frombuffer(key, np.int64), np.frombuffer(area, np.float64),
             np.frombuffer(centroid, np.float64).reshape(-1, 2))
 

@@ -15,10 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..colors import linear_to_rgba_bytes
 from ..errors import LimitError
 from ..types import BlockList, GridOptions, SourceMesh
 from . import kernels
-from .color import block_colors
+from .color import block_colors, uniform_color
 from .grid import check_block_size, unpack_keys, used_vertices, worker_threads
 
 _FACES_PER_THREAD = 50_000  # below this, starting threads costs more than it saves
@@ -76,7 +77,7 @@ class SurfacePieces:
     dims: np.ndarray
 
 
-def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray):
+def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray, clip: bool):
     """`kernels.surface_hits` on consecutive slices of the faces in threads, joined in face order.
 
     The output does not depend on the number of threads.
@@ -84,15 +85,15 @@ def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray,
     threads = min(worker_threads(), max(1, len(faces) // _FACES_PER_THREAD))
     points, faces = np.ascontiguousarray(points, np.float64), np.ascontiguousarray(faces, np.int64)
     if threads == 1:
-        return kernels.surface_hits(points, faces, origin, dims)
+        return kernels.surface_hits(points, faces, origin, dims, clip=clip)
     bounds = np.linspace(0, len(faces), threads + 1).astype(np.int64)
     with ThreadPoolExecutor(threads) as pool:  # the kernel releases the GIL
-        parts = list(pool.map(lambda i: kernels.surface_hits(points, faces, origin, dims, bounds[i], bounds[i + 1]),
+        parts = list(pool.map(lambda i: kernels.surface_hits_raw(points, faces, origin, dims, bounds[i], bounds[i + 1], clip),
                               range(threads)))
-    return tuple(np.concatenate([part[j] for part in parts]) for j in range(4))
+    return kernels.wrap_hits(kernels.join_hits(parts))
 
 
-def surface_pieces(mesh: SourceMesh, s: float) -> tuple[SurfacePieces, np.ndarray]:
+def surface_pieces(mesh: SourceMesh, s: float, with_areas: bool = True) -> tuple[SurfacePieces, np.ndarray]:
     """Every (triangle, cell) pair where the triangle meets the cell, and the distinct cells.
 
     Parameters
@@ -100,6 +101,8 @@ def surface_pieces(mesh: SourceMesh, s: float) -> tuple[SurfacePieces, np.ndarra
     mesh : SourceMesh
     s : float
         Block size.
+    with_areas : bool
+        False leaves out the clipping (areas 0, centroids 1/3): for a model of one flat colour.
 
     Returns
     -------
@@ -109,8 +112,9 @@ def surface_pieces(mesh: SourceMesh, s: float) -> tuple[SurfacePieces, np.ndarra
     """
     points = mesh.vertices / s
     origin, dims = grid_frame(points[used_vertices(mesh)])
-    tri, key, area, centroid = _hits_in_parallel(points, mesh.faces, origin, dims)
-    unique = np.unique(key)  # sorting plain keys is fast; the rank of each key comes from a hash table
+    tri, key, area, centroid = _hits_in_parallel(points, mesh.faces, origin, dims, with_areas)
+    ordered = np.sort(key)  # a plain sort is fast (SIMD); the rank of each key comes from a hash table
+    unique = ordered[np.r_[True, ordered[1:] != ordered[:-1]]] if len(ordered) else ordered
     block, first = kernels.block_index(key, unique)
     pieces = SurfacePieces(points=points, faces=mesh.faces, tri=tri, key=key, area=area, centroid=centroid,
                            block=block, first=first, origin=origin, dims=dims)
@@ -130,10 +134,14 @@ def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> BlockList:
     if estimate > 4 * options.max_blocks:
         raise LimitError(f"the output would have about {estimate:,} blocks, more than --max-blocks "
                          f"{options.max_blocks:,}; use a larger --block-size or raise --max-blocks")
-    pieces, cells = surface_pieces(mesh, s)
+    flat = uniform_color(mesh, options)  # one colour everywhere: the pieces' areas cannot matter
+    pieces, cells = surface_pieces(mesh, s, with_areas=flat is None)
     if len(cells) > options.max_blocks:
         raise LimitError(f"the output would have {len(cells):,} blocks, more than --max-blocks {options.max_blocks:,}; "
                          "use a larger --block-size or raise --max-blocks")
-    colors = block_colors(mesh, pieces, len(cells), options)
+    if flat is None:
+        colors = block_colors(mesh, pieces, len(cells), options)
+    else:
+        colors = np.repeat(linear_to_rgba_bytes(flat[None]), len(cells), axis=0)
     return BlockList(centers=cells * s, cells=cells, colors=colors, block_size=s,
                      stats={"triangles": len(mesh.faces), "surface_blocks": len(cells)})
