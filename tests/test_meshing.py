@@ -105,6 +105,12 @@ def test_culled_and_greedy_cover_the_same_squares(cells, palette):
         outside[n] += sign
         assert inside in occupied and colour_of[inside] == colour and tuple(outside) not in occupied
     assert len(MESHERS["greedy"](blocks).indices) <= len(MESHERS["culled"](blocks).indices)
+    for name in ("culled", "greedy"):  # counter-clockwise from outside: the winding's normal is the stored one
+        mesh = MESHERS[name](blocks)
+        tri = mesh.positions[mesh.indices].astype(np.float64)
+        winding = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        winding /= np.linalg.norm(winding, axis=1, keepdims=True)
+        np.testing.assert_allclose(winding, mesh.normals[mesh.indices[:, 0]], atol=1e-6)
 
 
 def check_watertight(blocks: BlockList) -> None:
