@@ -14,7 +14,9 @@ import numpy as np
 from .colors import parse_hex_color
 from .errors import OptionError, OutputError, VoxelizeWarning
 from .io import load, save, writer_for
+from .io.atomic import write_files_atomically
 from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
+from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
 from .types import COLOR_MODES, BlockList, CubeMesh, GridOptions, LoadOptions, ShaderOptions, SourceMesh
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 
@@ -112,6 +114,9 @@ class FileReport:
     discarded: int | None = None
     mesh: str | None = None
     output_triangles: int | None = None
+    preview: str | None = None
+    #: why the preview could not be made (the mesh was written all the same)
+    preview_error: str | None = None
     #: output triangles / (12 x blocks), the seed's cube geometry
     triangles_vs_cubes: float | None = None
     seconds: float | None = None
@@ -119,8 +124,9 @@ class FileReport:
 
     def to_dict(self) -> dict:
         out = asdict(self)
-        if self.error is None:
-            del out["error"]
+        for key in ("error", "preview", "preview_error"):
+            if out[key] is None:
+                del out[key]
         return out
 
 
@@ -163,7 +169,9 @@ def build_mesh(blocks: BlockList, options: ConvertOptions = ConvertOptions()) ->
 
 
 def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None = None,
-            options: ConvertOptions | None = None, **overrides) -> FileReport:
+            options: ConvertOptions | None = None, *, preview: str | os.PathLike | None = None,
+            preview_options: PreviewOptions | None = None, preview_compare: bool = False,
+            **overrides) -> FileReport:
     """Convert one model file to a voxel mesh file.
 
     Parameters
@@ -173,6 +181,12 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
     output_path : path or None
         Where to write; None writes ``<stem>.voxel.glb`` beside the input.
     options : ConvertOptions or None
+    preview : path or None
+        Also render the result to this PNG (needs the ``preview`` extra and OpenGL; when they are
+        missing the mesh is still written and ``preview_error`` says why).
+    preview_options : PreviewOptions or None
+    preview_compare : bool
+        The preview shows the source model (left) beside the voxels (right).
     **overrides
         Fields of `ConvertOptions`, e.g. ``block_size=0.1``.
 
@@ -188,6 +202,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         On any user error; nothing is written then, and an existing output is left untouched.
     """
     options = replace(options or ConvertOptions(), **overrides).check()
+    preview_options = (preview_options or PreviewOptions()).check()
     started = time.perf_counter()
     output = Path(output_path) if output_path is not None else default_output(input_path, options.format)
     writer_for(output, options.format)  # fail on an unknown output format before any work
@@ -202,6 +217,13 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
                               "use --no-discard or a smaller --block-size", path=str(input_path))
         cubes = build_mesh(blocks, options)
         save(cubes, output, options.format)
+    preview_error = None
+    if preview is not None:
+        try:
+            image = preview_image(cubes, preview_options, source=mesh if preview_compare else None)
+            write_files_atomically(Path(preview).parent, {Path(preview).name: png_bytes(image)})
+        except PreviewUnavailable as err:
+            preview_error = err.one_line()
     messages = [str(w.message) for w in caught if issubclass(w.category, VoxelizeWarning)]
     for message in messages:
         warnings.warn(message, VoxelizeWarning, stacklevel=2)
@@ -216,6 +238,8 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         mesh=options.mesher,
         output_triangles=len(cubes.indices),
         triangles_vs_cubes=round(len(cubes.indices) / (12 * len(blocks)), 4),
+        preview=None if preview is None or preview_error else str(preview),
+        preview_error=preview_error,
         seconds=round(time.perf_counter() - started, 3),
         warnings=messages,
     )

@@ -11,10 +11,12 @@ import click
 
 from . import __version__
 from .api import ConvertOptions, FileReport, convert
+from .colors import parse_hex_color
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .io import writer_names
 from .io.atomic import write_files_atomically
 from .meshing import MESHERS
+from .preview import VIEWS, PreviewOptions, PreviewUnavailable
 from .types import COLOR_MODES
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 
@@ -26,9 +28,63 @@ Examples:
   voxelize scene.glb --resolution 128 -o scene.ply
   voxelize model.obj --no-texture --diffuse-color '#ff8800' -o orange.glb
   voxelize a.obj b.glb --report report.json
+  voxelize model.obj --preview model.png   # the mesh and a rendered picture of it
+  voxelize preview model.voxel.glb         # render any model to a PNG (voxelize preview --help)
 \b
-Exit codes: 0 success, 1 a file failed, 2 usage error.
+Exit codes: 0 success, 1 a file failed, 2 usage error, 3 the mesh was written but the
+preview could not be rendered (no moderngl or no OpenGL).
 """
+
+PREVIEW_EXAMPLES = """
+\b
+Examples:
+  voxelize preview model.voxel.glb                 # -> model.voxel.png
+  voxelize preview model.obj -o original.png --preview-view front
+\b
+Exit codes: 0 success, 1 the model could not be read, 2 usage error, 3 no moderngl or no OpenGL.
+"""
+
+
+def _floats(text: str, n: int, name: str, sep: str = ",") -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(sep))
+    except ValueError:
+        values = ()
+    if len(values) != n:
+        raise OptionError(f"{name} takes {n} numbers separated by '{sep}', not {text!r}")
+    return values
+
+
+def preview_options_from(size: str, view: str, light_dir: str, specular_color: str, shininess: float,
+                         background: str) -> PreviewOptions:
+    """The preview options from their command-line spellings (`OptionError` for bad ones)."""
+    w, h = _floats(size.lower(), 2, "--preview-size", sep="x")
+    if w != int(w) or h != int(h):
+        raise OptionError(f"--preview-size takes whole pixels, like 800x600, not {size!r}")
+    return PreviewOptions(size=(int(w), int(h)), view=view, light_dir=_floats(light_dir, 3, "--light-dir"),
+                          specular_color=tuple(float(c) for c in parse_hex_color(specular_color)[:3]),
+                          shininess=shininess,
+                          background=tuple(float(c) for c in parse_hex_color(background)[:3])).check()
+
+
+def preview_look_options(command):
+    """The look of the picture, shared by ``--preview`` and ``voxelize preview``."""
+    decorators = [
+        click.option("--preview-size", default="800x800", show_default=True, metavar="WxH",
+                     help="Picture size in pixels (each half, with --preview-compare)."),
+        click.option("--preview-view", type=click.Choice(list(VIEWS)), default="iso", show_default=True,
+                     help="Camera: three-quarter view (iso), or from the front (+z), side (+x) or top (+y)."),
+        click.option("--light-dir", default="-0.4,-1,-0.7", show_default=True, metavar="X,Y,Z",
+                     help="Direction the light travels."),
+        click.option("--specular-color", default="#898989", show_default=True, metavar="#RRGGBB",
+                     help="Colour of the Blinn highlights (sRGB)."),
+        click.option("--shininess", type=float, default=32.0, show_default=True, help="Blinn exponent."),
+        click.option("--preview-background", default="#2d3035", show_default=True, metavar="#RRGGBB",
+                     help="Background colour (sRGB)."),
+    ]
+    for decorator in reversed(decorators):
+        command = decorator(command)
+    return command
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
@@ -64,12 +120,20 @@ Exit codes: 0 success, 1 a file failed, 2 usage error.
               help="Refuse a result with more blocks than this.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=str),
               help="Write a JSON report of every file to this path ('-' for stdout).")
+@click.option("--preview", "preview_path", type=click.Path(dir_okay=False, path_type=str),
+              help="Also render the result to this PNG, lit as the seed's pixel shader lights it "
+                   "(needs the preview extra: pip install 'voxelize-cli[preview]'). One input only.")
+@click.option("--preview-compare", is_flag=True,
+              help="The preview shows the original model (left) beside the voxels (right), same camera and light.")
+@preview_look_options
 @click.option("-q", "--quiet", is_flag=True, help="Print only warnings and errors.")
 @click.option("-v", "--verbose", is_flag=True, help="Print details of every file.")
 @click.version_option(__version__, "--version", prog_name="voxelize")
 def cli(inputs: tuple[str, ...], output: str | None, format_name: str | None, block_size: float | None,
         resolution: int | None, mode: str, color_mode: str, mesh: str | None, watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
-        diffuse_color: str | None, max_blocks: int, report_path: str | None, quiet: bool, verbose: bool) -> None:
+        diffuse_color: str | None, max_blocks: int, report_path: str | None, preview_path: str | None,
+        preview_compare: bool, preview_size: str, preview_view: str, light_dir: str, specular_color: str,
+        shininess: float, preview_background: str, quiet: bool, verbose: bool) -> None:
     """Rebuild 3D models (OBJ, glTF/GLB, PLY, STL) out of coloured cubes.
 
     Writes the blocks as a mesh (GLB, glTF or PLY), coloured from the model's textures,
@@ -85,23 +149,31 @@ def cli(inputs: tuple[str, ...], output: str | None, format_name: str | None, bl
         options.check()
         if output is not None and len(inputs) > 1:
             raise OptionError("-o names one output, but several inputs were given")
+        if preview_path is not None and len(inputs) > 1:
+            raise OptionError("--preview names one picture, but several inputs were given")
+        if preview_compare and preview_path is None:
+            raise OptionError("--preview-compare needs --preview FILE.png")
+        look = preview_options_from(preview_size, preview_view, light_dir, specular_color, shininess,
+                                    preview_background)
     except VoxelizeError as err:
         raise click.UsageError(err.one_line()) from None
 
-    reports = [_convert_one(path, output, options, quiet=quiet, verbose=verbose) for path in inputs]
+    preview = {"preview": preview_path, "preview_options": look, "preview_compare": preview_compare}
+    reports = [_convert_one(path, output, options, preview, quiet=quiet, verbose=verbose) for path in inputs]
     if report_path is not None:
         _write_report(reports, report_path)
     failed = sum(r.status == "failed" for r in reports)
     if len(reports) > 1 and not quiet:
         click.echo(f"{len(reports) - failed} converted, {failed} failed", err=True)
-    sys.exit(1 if failed else 0)
+    sys.exit(1 if failed else PreviewUnavailable.exit_code if any(r.preview_error for r in reports) else 0)
 
 
-def _convert_one(path: str, output: str | None, options: ConvertOptions, *, quiet: bool, verbose: bool) -> FileReport:
+def _convert_one(path: str, output: str | None, options: ConvertOptions, preview: dict, *, quiet: bool,
+                 verbose: bool) -> FileReport:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VoxelizeWarning)  # printed below, from the report
         try:
-            report = convert(path, output, options)
+            report = convert(path, output, options, **preview)
         except VoxelizeError as err:
             if isinstance(err, OptionError):
                 err.with_path(path)
@@ -109,6 +181,8 @@ def _convert_one(path: str, output: str | None, options: ConvertOptions, *, quie
             return FileReport(input=path, output=output, status="failed", error=err.one_line(), mode=options.mode)
     for message in report.warnings:
         click.echo(f"voxelize: warning: {path}: {message}", err=True)
+    if report.preview_error:
+        click.echo(f"voxelize: error: {report.preview_error} (the mesh {report.output} was written)", err=True)
     if not quiet:
         click.echo(f"{path} -> {report.output}: {report.blocks:,} blocks, {report.output_triangles:,} triangles "
                    f"({report.seconds:.2f} s)", err=True)
@@ -133,10 +207,46 @@ def _write_report(reports: list[FileReport], report_path: str) -> None:
         sys.exit(1)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Console entry point: click's parsing with one-line usage errors and no tracebacks for user errors."""
+@click.command(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
+               epilog=PREVIEW_EXAMPLES)
+@click.argument("model", type=click.Path(path_type=str))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=str),
+              help="The PNG to write (default: <model stem>.png beside the model).")
+@preview_look_options
+def preview_cli(model: str, output: str | None, preview_size: str, preview_view: str, light_dir: str,
+                specular_color: str, shininess: float, preview_background: str) -> None:
+    """Render a model (a voxelize output, or any model voxelize reads) to a PNG with the seed's lighting."""
+    from .io import load
+    from .preview import batches_of_source, png_bytes, render
+
     try:
-        cli.main(args=argv, prog_name="voxelize", standalone_mode=False)
+        look = preview_options_from(preview_size, preview_view, light_dir, specular_color, shininess,
+                                    preview_background)
+    except VoxelizeError as err:
+        raise click.UsageError(err.one_line()) from None
+    target = Path(output) if output is not None else Path(model).with_suffix(".png")
+    try:
+        image = render(batches_of_source(load(model)), look)
+        write_files_atomically(target.parent, {target.name: png_bytes(image)})
+    except VoxelizeError as err:
+        err.with_path(model)
+        click.echo(f"voxelize: error: {err.one_line()}", err=True)
+        sys.exit(err.exit_code)
+    click.echo(f"{model} -> {target}", err=True)
+    sys.exit(0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point: click's parsing with one-line usage errors and no tracebacks for user errors.
+
+    ``voxelize preview ...`` goes to the preview command; anything else converts.
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    command, prog = (preview_cli, "voxelize preview") if args[:1] == ["preview"] else (cli, "voxelize")
+    if command is preview_cli:
+        args = args[1:]
+    try:
+        command.main(args=args, prog_name=prog, standalone_mode=False)
     except click.UsageError as err:
         hint = " (see voxelize --help)"
         click.echo(f"voxelize: error: {' '.join(err.format_message().split())}{hint}", err=True)
