@@ -176,7 +176,7 @@ def test_warnings_reach_stderr_and_the_report(tmp_path, capsys):
 
 def test_quiet_and_verbose(tri, capsys):
     assert run([tri, "--block-size", "1", "-q"], capsys)[2] == ""
-    err = run([tri, "--block-size", "1", "-v"], capsys)[2]
+    err = run([tri, "--block-size", "1", "-v", "--force"], capsys)[2]  # the first run's output is up to date
     assert "discarded" in err and "block size 1" in err
 
 

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from . import __version__
 from .colors import parse_hex_color
 from .errors import OptionError, OutputError, VoxelizeWarning
 from .io import load, save, writer_for
@@ -168,10 +172,28 @@ def build_mesh(blocks: BlockList, options: ConvertOptions = ConvertOptions()) ->
     return WATERTIGHT(blocks) if options.watertight else MESHERS[options.mesher](blocks)
 
 
+def options_fingerprint(options: ConvertOptions) -> str:
+    """A short hash of the options and the version: equal fingerprints make equal outputs from equal inputs."""
+    text = json.dumps({"version": __version__, **asdict(options)}, sort_keys=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def output_metadata(input_path: str | os.PathLike, mesh: SourceMesh, options: ConvertOptions) -> dict:
+    """What the output records about how it was made (for incremental batches): the options'
+    fingerprint and the companion files read or missed, relative to the input's folder."""
+    base = os.path.dirname(os.path.abspath(input_path))
+
+    def relative(paths) -> list[str]:
+        return sorted({Path(os.path.relpath(os.path.abspath(p), base)).as_posix() for p in paths})
+
+    return {"generator": "voxelize", "options": options_fingerprint(options),
+            "companions": relative(mesh.companions), "missing": relative(mesh.missing_companions)}
+
+
 def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None = None,
             options: ConvertOptions | None = None, *, preview: str | os.PathLike | None = None,
             preview_options: PreviewOptions | None = None, preview_compare: bool = False,
-            **overrides) -> FileReport:
+            on_stage: Callable[[str], None] | None = None, **overrides) -> FileReport:
     """Convert one model file to a voxel mesh file.
 
     Parameters
@@ -187,6 +209,8 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
     preview_options : PreviewOptions or None
     preview_compare : bool
         The preview shows the source model (left) beside the voxels (right).
+    on_stage : callable or None
+        Called with "reading", "voxelizing", "meshing", "writing", "rendering" as each begins.
     **overrides
         Fields of `ConvertOptions`, e.g. ``block_size=0.1``.
 
@@ -210,15 +234,21 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         raise OutputError("the output would overwrite the input; choose another -o", path=str(output))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", VoxelizeWarning)
+        stage = on_stage or (lambda name: None)
+        stage("reading")
         mesh = load(input_path, LoadOptions(load_textures=options.texture))
+        stage("voxelizing")
         blocks = voxelize(mesh, options)
         if len(blocks) == 0:
             raise OutputError(f"no blocks to write: the discard test removed all {len(mesh.faces)} triangles; "
                               "use --no-discard or a smaller --block-size", path=str(input_path))
-        cubes = build_mesh(blocks, options)
+        stage("meshing")
+        cubes = replace(build_mesh(blocks, options), metadata=output_metadata(input_path, mesh, options))
+        stage("writing")
         save(cubes, output, options.format)
     preview_error = None
     if preview is not None:
+        stage("rendering")
         try:
             image = preview_image(cubes, preview_options, source=mesh if preview_compare else None)
             write_files_atomically(Path(preview).parent, {Path(preview).name: png_bytes(image)})

@@ -4,21 +4,23 @@ from __future__ import annotations
 
 import json
 import sys
-import warnings
 from pathlib import Path
 
 import click
 
 from . import __version__
-from .api import ConvertOptions, FileReport, convert
+from .api import ConvertOptions, FileReport, options_fingerprint
+from .batch import plan, run_jobs, skipped_report, up_to_date
 from .colors import parse_hex_color
-from .errors import OptionError, VoxelizeError, VoxelizeWarning
-from .io import writer_names
+from .errors import OptionError, VoxelizeError
+from .io import reader_extensions, writer_names
 from .io.atomic import write_files_atomically
 from .meshing import MESHERS
 from .preview import VIEWS, PreviewOptions, PreviewUnavailable
+from .progress import Progress
 from .types import COLOR_MODES
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
+from .voxelizers.grid import worker_threads
 
 EXAMPLES = """
 \b
@@ -91,7 +93,15 @@ def preview_look_options(command):
                epilog=EXAMPLES)
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=str))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=str),
-              help="Output file (default: <input stem>.voxel.glb beside the input). Its extension picks the format.")
+              help="Output file (default: <input stem>.voxel.glb beside the input). Its extension picks the format. "
+                   "One input only.")
+@click.option("--out-dir", type=click.Path(file_okay=False, path_type=str),
+              help="Write outputs here, mirroring each file's place below the folder it was found in.")
+@click.option("-j", "--jobs", type=int, default=None,
+              help="Files converted in parallel processes (default: the number of CPUs).")
+@click.option("--force", is_flag=True,
+              help="Convert every file, even those whose output is up to date (same options, newer than the "
+                   "input and its MTL, textures and buffers).")
 @click.option("--format", "format_name", type=click.Choice(writer_names()),
               help="Output format, overriding the extension: glb, gltf (+ .bin) or ply (binary).")
 @click.option("--block-size", type=float, help="Edge of a block, in model units.")
@@ -129,7 +139,8 @@ def preview_look_options(command):
 @click.option("-q", "--quiet", is_flag=True, help="Print only warnings and errors.")
 @click.option("-v", "--verbose", is_flag=True, help="Print details of every file.")
 @click.version_option(__version__, "--version", prog_name="voxelize")
-def cli(inputs: tuple[str, ...], output: str | None, format_name: str | None, block_size: float | None,
+def cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None, force: bool,
+        format_name: str | None, block_size: float | None,
         resolution: int | None, mode: str, color_mode: str, mesh: str | None, watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
         diffuse_color: str | None, max_blocks: int, report_path: str | None, preview_path: str | None,
         preview_compare: bool, preview_size: str, preview_view: str, light_dir: str, specular_color: str,
@@ -147,50 +158,53 @@ def cli(inputs: tuple[str, ...], output: str | None, format_name: str | None, bl
     )
     try:
         options.check()
-        if output is not None and len(inputs) > 1:
-            raise OptionError("-o names one output, but several inputs were given")
-        if preview_path is not None and len(inputs) > 1:
+        if jobs is not None and jobs < 1:
+            raise OptionError(f"--jobs must be at least 1, not {jobs}")
+        if output is not None and out_dir is not None:
+            raise OptionError("give -o or --out-dir, not both")
+        work = plan(list(inputs), output, out_dir, format_name)
+        if preview_path is not None and len(work) > 1:
             raise OptionError("--preview names one picture, but several inputs were given")
         if preview_compare and preview_path is None:
             raise OptionError("--preview-compare needs --preview FILE.png")
         look = preview_options_from(preview_size, preview_view, light_dir, specular_color, shininess,
                                     preview_background)
+        if out_dir is not None:
+            Path(out_dir).mkdir(parents=True, exist_ok=True)
+            for job in work:
+                job.output.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise click.UsageError(f"cannot create --out-dir {out_dir}: {err.strerror or err}") from None
     except VoxelizeError as err:
         raise click.UsageError(err.one_line()) from None
+    if not work:
+        raise click.UsageError("no model files found in the inputs "
+                               f"(looked for {', '.join(reader_extensions())})")
 
     preview = {"preview": preview_path, "preview_options": look, "preview_compare": preview_compare}
-    reports = [_convert_one(path, output, options, preview, quiet=quiet, verbose=verbose) for path in inputs]
+    fingerprint = options_fingerprint(options)
+    extra = (Path(preview_path),) if preview_path else ()
+    todo = [i for i, job in enumerate(work) if force or not up_to_date(job, fingerprint, extra)]
+    reports = [skipped_report(job, options) for job in work]
+    progress = Progress([str(job.input) for job in work], quiet=quiet, verbose=verbose)
+    for i in range(len(work)):
+        if i not in set(todo):
+            progress.file_done(i, reports[i])
+    progress.start()
+    workers = min(jobs or worker_threads(), max(1, len(todo)))
+
+    def done(k: int, report: FileReport) -> None:
+        reports[todo[k]] = report
+        progress.file_done(todo[k], report)
+
+    try:
+        run_jobs([work[i] for i in todo], options, preview, workers, on_done=done, on_stage=progress.stage)
+    finally:
+        progress.finish(reports)
     if report_path is not None:
         _write_report(reports, report_path)
     failed = sum(r.status == "failed" for r in reports)
-    if len(reports) > 1 and not quiet:
-        click.echo(f"{len(reports) - failed} converted, {failed} failed", err=True)
     sys.exit(1 if failed else PreviewUnavailable.exit_code if any(r.preview_error for r in reports) else 0)
-
-
-def _convert_one(path: str, output: str | None, options: ConvertOptions, preview: dict, *, quiet: bool,
-                 verbose: bool) -> FileReport:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", VoxelizeWarning)  # printed below, from the report
-        try:
-            report = convert(path, output, options, **preview)
-        except VoxelizeError as err:
-            if isinstance(err, OptionError):
-                err.with_path(path)
-            click.echo(f"voxelize: error: {err.one_line()}", err=True)
-            return FileReport(input=path, output=output, status="failed", error=err.one_line(), mode=options.mode)
-    for message in report.warnings:
-        click.echo(f"voxelize: warning: {path}: {message}", err=True)
-    if report.preview_error:
-        click.echo(f"voxelize: error: {report.preview_error} (the mesh {report.output} was written)", err=True)
-    if not quiet:
-        click.echo(f"{path} -> {report.output}: {report.blocks:,} blocks, {report.output_triangles:,} triangles "
-                   f"({report.seconds:.2f} s)", err=True)
-    if verbose:
-        click.echo(f"  mode {report.mode}, block size {report.block_size:g}, {report.triangles:,} source triangles, "
-                   f"{report.discarded:,} discarded, mesh {report.mesh} "
-                   f"({report.triangles_vs_cubes:.1%} of the triangles of cubes)", err=True)
-    return report
 
 
 def _write_report(reports: list[FileReport], report_path: str) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -69,6 +70,9 @@ class SourceMesh:
     vertex_colors: np.ndarray | None
     face_material: np.ndarray
     materials: tuple[Material, ...]
+    #: companion files the model was read from (MTL, textures, buffers), and those it named but lacked
+    companions: tuple[Path, ...] = ()
+    missing_companions: tuple[Path, ...] = ()
 
     @property
     def triangles(self) -> np.ndarray:
@@ -130,6 +134,8 @@ class CubeMesh:
     colors: np.ndarray | None
     indices: np.ndarray
     face_colors: np.ndarray | None = None
+    #: written into the file where the format has room (glTF ``asset.extras``, a PLY comment)
+    metadata: Mapping | None = None
 
 
 @dataclass(frozen=True)

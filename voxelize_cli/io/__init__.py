@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +16,7 @@ import numpy as np
 from ..errors import EmptyMeshError, InputError, OutputError, ParseError, UnknownFormatError
 from ..types import CubeMesh, LoadOptions, SourceMesh
 from .atomic import write_files_atomically
+from .dependencies import recording
 
 Reader = Callable[[Path, LoadOptions], SourceMesh]
 #: A writer turns a mesh into {file name: bytes or list of bytes-like chunks}; the first entry is the main file.
@@ -102,7 +103,9 @@ def load(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> Sourc
     if not path.is_file():
         raise InputError("not a regular file; give a model file", path=str(path))
     try:
-        mesh = _READERS[ext].read(path, options)
+        with recording() as deps:
+            mesh = _READERS[ext].read(path, options)
+        mesh = replace(mesh, companions=tuple(deps.found), missing_companions=tuple(deps.missing))
     except InputError as err:
         raise err.with_path(str(path)) from None
     except (OSError, MemoryError) as err:

@@ -87,7 +87,8 @@ def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[g.GLTF2, list[bytes 
     chunks.append(b"\0" * (-size % 4))
     size += len(chunks[-1])
     doc = g.GLTF2(
-        asset=g.Asset(version="2.0", generator=f"voxelize {__version__}"),
+        asset=g.Asset(version="2.0", generator=f"voxelize {__version__}",
+                      extras=dict(mesh.metadata) if mesh.metadata else None),
         scene=0,
         scenes=[g.Scene(nodes=[0])],
         nodes=[g.Node(mesh=0, name="voxels")],

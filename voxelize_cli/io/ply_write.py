@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from .. import __version__
@@ -35,6 +37,8 @@ def write_ply(mesh: CubeMesh, name: str) -> dict[str, list]:
         "ply",
         "format binary_little_endian 1.0",
         f"comment made by voxelize {__version__}",
+        *([f"comment voxelize-metadata {json.dumps(mesh.metadata, sort_keys=True, separators=(',', ':'))}"]
+          if mesh.metadata else []),
         f"element vertex {len(vertices)}",
         *(f"property {_PLY_TYPES[t]} {p}" for p, t in vertex_fields),
         f"element face {len(faces)}",

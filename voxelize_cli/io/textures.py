@@ -10,6 +10,7 @@ import numpy as np
 from PIL import Image
 
 from ..errors import VoxelizeWarning
+from .dependencies import note
 
 
 def decode_image(data: bytes) -> np.ndarray:
@@ -30,12 +31,7 @@ def decode_image(data: bytes) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8))
 
 
-def find_file(folder: Path, raw: str) -> Path | None:
-    """Find the file a model names, forgiving Windows separators and case mismatches.
-
-    Tries, in order: the path as written (``\\`` read as ``/``) relative to `folder`, the same
-    path matched case-insensitively component by component, and the bare file name in `folder`.
-    """
+def _find_file(folder: Path, raw: str) -> Path | None:
     cleaned = raw.strip().strip('"').replace("\\", "/")
     if not cleaned:
         return None
@@ -49,6 +45,21 @@ def find_file(folder: Path, raw: str) -> Path | None:
     if bare.is_file():
         return bare
     return _match_case_insensitively(folder, Path(Path(cleaned).name))
+
+
+def find_file(folder: Path, raw: str) -> Path | None:
+    """Find the file a model names, forgiving Windows separators and case mismatches.
+
+    Tries, in order: the path as written (``\\`` read as ``/``) relative to `folder`, the same
+    path matched case-insensitively component by component, and the bare file name in `folder`.
+    Each lookup is noted in `dependencies` (for incremental batches).
+    """
+    found = _find_file(folder, raw)
+    cleaned = raw.strip().strip('"').replace("\\", "/")
+    if cleaned:
+        note(found if found is not None else (Path(cleaned) if Path(cleaned).is_absolute() else folder / cleaned),
+             found is not None)
+    return found
 
 
 def _match_case_insensitively(folder: Path, relative: Path) -> Path | None:

@@ -1,0 +1,178 @@
+"""Batches: folders mirrored under --out-dir, incremental skips, failures, determinism, Ctrl-C, Makefiles."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import ROOT, need_models
+
+from voxelize_cli.cli import main
+from voxelize_cli.progress import Progress
+
+SAMPLES = ROOT / "samples"
+CUBE_OBJ = "".join(f"v {x} {y} {z}\n" for x in (0, 1) for y in (0, 1) for z in (0, 1)) + (
+    "f 1 3 4 2\nf 5 6 8 7\nf 1 2 6 5\nf 3 7 8 4\nf 1 5 7 3\nf 2 4 8 6\n")
+
+
+def run(argv, capsys):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def statuses(out: str) -> dict[str, str]:
+    return {Path(f["input"]).name: f["status"] for f in json.loads(out)["files"]}
+
+
+@pytest.fixture
+def assets(tmp_path) -> Path:
+    """assets/crate.obj (+ .mtl, .png), assets/sub/deeper/cube.obj, assets/sub/globe.glb, and an old output."""
+    root = tmp_path / "assets"
+    (root / "sub" / "deeper").mkdir(parents=True)
+    for name in ("crate.obj", "crate.mtl", "crate.png"):
+        shutil.copy(SAMPLES / name, root / name)
+    shutil.copy(SAMPLES / "globe.glb", root / "sub" / "globe.glb")
+    (root / "sub" / "deeper" / "cube.obj").write_text(CUBE_OBJ)
+    (root / "crate.voxel.glb").write_bytes(b"an output of an earlier run, not an input")
+    return root
+
+
+def outputs(folder: Path) -> list[str]:
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file())
+
+
+def test_folders_are_walked_and_mirrored(assets, tmp_path, capsys):
+    out = tmp_path / "out"
+    code, report, err = run([assets, "--out-dir", out, "--resolution", "8", "--report", "-"], capsys)
+    assert code == 0, err
+    assert outputs(out) == ["crate.voxel.glb", "sub/deeper/cube.voxel.glb", "sub/globe.voxel.glb"]
+    assert set(statuses(report).values()) == {"converted"}
+    assert run([assets / "sub", "--out-dir", tmp_path / "ply", "--format", "ply", "-q", "--resolution", "8"],
+               capsys)[0] == 0
+    assert outputs(tmp_path / "ply") == ["deeper/cube.voxel.ply", "globe.voxel.ply"]
+
+
+def test_up_to_date_outputs_are_skipped_and_changes_rebuilt(assets, tmp_path, capsys):
+    out = tmp_path / "out"
+    args = [assets, "--out-dir", out, "--resolution", "8", "--report", "-"]
+    assert set(statuses(run(args, capsys)[1]).values()) == {"converted"}
+    code, report, err = run(args, capsys)
+    assert code == 0 and set(statuses(report).values()) == {"skipped"}
+    assert "0 converted, 3 skipped" in err
+
+    def touch(path: Path) -> None:
+        """Make `path` newer than every output, as an edit after the last run would."""
+        now = time.time()
+        for source in assets.rglob("*"):
+            os.utime(source, (now - 120, now - 120))
+        for made in out.rglob("*.glb"):
+            os.utime(made, (now - 60, now - 60))
+        os.utime(path, (now, now))
+
+    touch(assets / "crate.png")  # a texture changed: only its model is rebuilt
+    assert statuses(run(args, capsys)[1]) == {"crate.obj": "converted", "cube.obj": "skipped", "globe.glb": "skipped"}
+    touch(assets / "sub" / "deeper" / "cube.obj")
+    assert statuses(run(args, capsys)[1]) == {"crate.obj": "skipped", "cube.obj": "converted", "globe.glb": "skipped"}
+    assert set(statuses(run([*args, "--force"], capsys)[1]).values()) == {"converted"}
+    assert set(statuses(run([*args[:3], "--resolution", "9", "--report", "-"], capsys)[1]).values()) == {"converted"}
+
+
+def test_a_texture_that_appears_triggers_a_rebuild(tmp_path, capsys):
+    (tmp_path / "m.mtl").write_text("newmtl wood\nKd 1 0 0\nmap_Kd later.png\n")
+    (tmp_path / "m.obj").write_text("mtllib m.mtl\nusemtl wood\n" + CUBE_OBJ)
+    args = [tmp_path / "m.obj", "--resolution", "4", "--report", "-"]
+    code, report, err = run(args, capsys)
+    assert code == 0 and "later.png" in err  # the loud warning
+    assert statuses(run(args, capsys)[1]) == {"m.obj": "skipped"}
+    shutil.copy(SAMPLES / "crate.png", tmp_path / "later.png")
+    assert statuses(run(args, capsys)[1]) == {"m.obj": "converted"}
+
+
+def test_broken_files_do_not_stop_the_batch(tmp_path, capsys):
+    models = need_models()
+    broken = sorted(p for p in models.glob("broken_*/*") if p.suffix.lower() in {".obj", ".gltf", ".glb"})
+    good = tmp_path / "cube.obj"
+    good.write_text(CUBE_OBJ)
+    code, report, err = run([good, *broken, "--out-dir", tmp_path / "out", "--resolution", "4", "--report", "-"],
+                            capsys)
+    assert code == 1
+    files = {Path(f["input"]).name: f for f in json.loads(report)["files"]}
+    assert files["cube.obj"]["status"] == "converted" and (tmp_path / "out" / "cube.voxel.glb").is_file()
+    failed = [f for f in files.values() if f["status"] == "failed"]
+    assert failed and all(f["error"] and "\n" not in f["error"] for f in failed)
+    summary = err[err.index(" converted, "):]
+    assert all(f["error"] in summary for f in failed)  # the summary repeats every reason
+    assert "Traceback" not in err
+
+
+def test_outputs_are_byte_identical_across_runs_and_jobs(assets, tmp_path, capsys):
+    runs = {}
+    for name, jobs in (("a", "1"), ("b", "2"), ("c", "2")):
+        assert run([assets, "--out-dir", tmp_path / name, "--resolution", "12", "--jobs", jobs, "-q"], capsys)[0] == 0
+        runs[name] = {p: (tmp_path / name / p).read_bytes() for p in outputs(tmp_path / name)}
+    assert runs["a"] == runs["b"] == runs["c"] and len(runs["a"]) == 3
+
+
+def test_ctrl_c_leaves_no_partial_files(tmp_path):
+    folder = tmp_path / "many"
+    folder.mkdir()
+    for i in range(8):
+        shutil.copy(SAMPLES / "globe.glb", folder / f"g{i}.glb")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "voxelize_cli.cli", str(folder), "--out-dir", str(out),
+                             "--resolution", "160", "--jobs", "2"], stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    time.sleep(2.5)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    leftovers = [p for p in out.rglob("*") if p.is_file()]
+    assert not [p for p in leftovers if p.name.startswith(".") or p.suffix == ".tmp"]
+    for p in leftovers:  # whatever was finished is whole
+        assert p.read_bytes()[:4] == b"glTF"
+
+
+def test_progress_bar_on_a_terminal_and_lines_elsewhere():
+    from voxelize_cli.api import FileReport
+    done = FileReport(input="a.obj", output="a.voxel.glb", blocks=5, output_triangles=12, seconds=0.1)
+    bar = io.StringIO()
+    progress = Progress(["a.obj", "b.obj"], stream=bar, tty=True)
+    progress.start()
+    progress.file_done(0, done)
+    assert re.search(r"\[#+-+\] 1/2 ETA \d+:\d\d b\.obj", bar.getvalue())
+    lines = io.StringIO()
+    progress = Progress(["a.obj", "b.obj"], stream=lines, tty=False)
+    progress.file_done(0, done)
+    assert lines.getvalue() == "a.obj -> a.voxel.glb: 5 blocks, 12 triangles (0.10 s)\n"
+    quiet = io.StringIO()
+    Progress(["a.obj"], stream=quiet, tty=True, quiet=True).file_done(0, done)
+    assert quiet.getvalue() == ""
+
+
+def test_the_readme_makefile_runs_with_make_j2(tmp_path):
+    if shutil.which("make") is None:
+        pytest.skip("make is not installed")
+    readme = (ROOT / "README.md").read_text()
+    makefile = re.search(r"```make\n(.*?)```", readme, re.S).group(1)
+    (tmp_path / "Makefile").write_text(makefile)
+    (tmp_path / "models").mkdir()
+    for name in ("a", "b", "c"):
+        (tmp_path / "models" / f"{name}.obj").write_text(CUBE_OBJ)
+    env = dict(os.environ, PATH=str(Path(sys.executable).parent) + os.pathsep + os.environ["PATH"])
+    done = subprocess.run(["make", "-j2"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in (tmp_path / "models").glob("*.voxel.glb")) == [
+        "a.voxel.glb", "b.voxel.glb", "c.voxel.glb"]
+    again = subprocess.run(["make", "-j2"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    assert "Nothing to be done" in again.stdout

@@ -1,0 +1,182 @@
+"""Batches: which files to convert and where to, what is already up to date, and parallel workers.
+
+The plan is deterministic (folders walked in sorted order), every job is independent (so the
+output of a file does not depend on ``--jobs``), and the reports come back in plan order.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import warnings
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+
+from .api import ConvertOptions, FileReport, convert, default_output, options_fingerprint
+from .errors import OptionError, VoxelizeError, VoxelizeWarning
+from .io import reader_extensions, writer_for
+from .io.metadata import read_metadata
+from .voxelizers.grid import worker_threads
+
+
+@dataclass(frozen=True)
+class Job:
+    """One input file and the output it goes to."""
+
+    input: Path
+    output: Path
+
+
+def _is_our_output(path: Path) -> bool:
+    return ".voxel." in path.name
+
+
+def _walk(folder: Path) -> Iterator[Path]:
+    """Supported model files under `folder`, recursively, in sorted order (symlinked folders not followed)."""
+    extensions = set(reader_extensions())
+    for root, dirs, files in os.walk(folder):
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        for name in sorted(files):
+            path = Path(root) / name
+            if path.suffix.lower() in extensions and not _is_our_output(path):
+                yield path
+
+
+def plan(inputs: list[str], output: str | None = None, out_dir: str | None = None,
+         format_name: str | None = None) -> list[Job]:
+    """The jobs for the command line's inputs: files as given, folders walked for model files.
+
+    Outputs: `output` (one input only), else under `out_dir` mirroring each file's place below
+    the folder it was found in (a file given directly goes to the top of `out_dir`), else beside
+    the input as ``<stem>.voxel.<ext>``. Files inside `out_dir` are never inputs.
+
+    Raises
+    ------
+    OptionError
+        ``-o`` with several inputs, or two inputs that would write the same output.
+    """
+    extension = writer_for(Path("x.glb"), format_name).extension
+    target_dir = Path(out_dir).resolve() if out_dir is not None else None
+    found: list[tuple[Path, Path | None]] = []  # (file, the folder it was found in)
+    for raw in inputs:
+        path = Path(raw)
+        if path.is_dir():
+            found += [(p, path) for p in _walk(path)]
+        else:
+            found.append((path, None))
+    if target_dir is not None:
+        found = [(p, root) for p, root in found if target_dir not in p.resolve().parents]
+    unique, seen_inputs = [], set()
+    for path, root in found:  # a file named twice (or found twice) is converted once
+        key = os.path.normcase(os.path.abspath(path))
+        if key not in seen_inputs:
+            seen_inputs.add(key)
+            unique.append((path, root))
+    found = unique
+    if output is not None:
+        if len(inputs) > 1 or len(found) != 1:
+            raise OptionError(f"-o names one output, but several inputs were given ({len(found)} model files); "
+                              "use --out-dir")
+        return [Job(found[0][0], Path(output))]
+    jobs, seen = [], {}
+    for path, root in found:
+        if target_dir is None:
+            target = default_output(path, format_name)
+        else:
+            relative = path.relative_to(root).parent if root is not None else Path()
+            target = target_dir / relative / (path.stem + ".voxel" + extension)
+        key = os.path.normcase(os.path.abspath(target))
+        if key in seen:
+            raise OptionError(f"{seen[key]} and {path} would both write {target}; rename one or convert them apart")
+        seen[key] = path
+        jobs.append(Job(path, target))
+    return jobs
+
+
+def up_to_date(job: Job, fingerprint: str, extra_outputs: tuple[Path, ...] = ()) -> bool:
+    """Whether `job.output` was made by these options from the input and companions as they are now.
+
+    The output must exist, record the same options fingerprint, be no older than the input and
+    every companion file it records (MTL, textures, buffers), and none of the files it recorded as
+    missing may have appeared since. `extra_outputs` (a preview picture) must exist too.
+    """
+    try:
+        made = job.output.stat().st_mtime_ns
+        if any(not p.is_file() for p in extra_outputs):
+            return False
+        meta = read_metadata(job.output)
+        if meta is None or meta.get("options") != fingerprint:
+            return False
+        folder = job.input.parent
+        if job.input.stat().st_mtime_ns > made:
+            return False
+        for name in meta.get("companions", []):
+            if (folder / name).stat().st_mtime_ns > made:
+                return False
+        return not any((folder / name).exists() for name in meta.get("missing", []))
+    except (OSError, TypeError):
+        return False
+
+
+def _convert_job(job: Job, options: ConvertOptions, preview: dict) -> FileReport:
+    """Convert one job; user errors become a failed report (so one bad file does not stop a batch)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", VoxelizeWarning)  # the report lists them
+        try:
+            return convert(job.input, job.output, options, **preview)
+        except VoxelizeError as err:
+            if isinstance(err, OptionError):
+                err.with_path(str(job.input))
+            return FileReport(input=str(job.input), output=str(job.output), status="failed", error=err.one_line(),
+                              mode=options.mode)
+
+
+def _worker_init(threads: int) -> None:
+    os.environ["VOXELIZE_THREADS"] = str(threads)  # the cores are shared among the workers
+
+
+def run_jobs(jobs: list[Job], options: ConvertOptions, preview: dict, workers: int,
+             on_done: Callable[[int, FileReport], None] | None = None,
+             on_stage: Callable[[str], None] | None = None) -> list[FileReport]:
+    """Convert `jobs` with up to `workers` processes; reports in job order.
+
+    `on_done(i, report)` is called in this process as each job finishes; `on_stage(name)` (one
+    process only) as a conversion moves from stage to stage. Ctrl-C (KeyboardInterrupt) cancels
+    what has not started and propagates; the workers get it too, and the atomic writer leaves no
+    partial file.
+    """
+    reports: list[FileReport | None] = [None] * len(jobs)
+    if workers <= 1 or len(jobs) <= 1:
+        for i, job in enumerate(jobs):
+            reports[i] = _convert_job(job, options, dict(preview, on_stage=on_stage))
+            if on_done:
+                on_done(i, reports[i])
+        return reports  # type: ignore[return-value]
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    threads = max(1, worker_threads() // workers)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init,
+                               initargs=(threads,))
+    try:
+        futures = {pool.submit(_convert_job, job, options, preview): i for i, job in enumerate(jobs)}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in sorted(done, key=futures.get):
+                reports[futures[future]] = future.result()
+                if on_done:
+                    on_done(futures[future], reports[futures[future]])
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    return reports  # type: ignore[return-value]
+
+
+def skipped_report(job: Job, options: ConvertOptions) -> FileReport:
+    return FileReport(input=str(job.input), output=str(job.output), status="skipped", mode=options.mode)
+
+
+__all__ = ["Job", "plan", "up_to_date", "run_jobs", "skipped_report", "options_fingerprint"]
