@@ -45,6 +45,10 @@ class ConvertOptions:
         A name from `meshing.MESHERS`; None: ``greedy``, or ``cubes`` in shader mode.
     watertight : bool
         Write a closed 2-manifold (culled faces, shared vertices, colour per triangle).
+    palette : int or None
+        Reduce the block colours to at most this many (`palette.reduce_colors`).
+    palette_file : str or None
+        Map every block to the nearest colour of this image's colours (exclusive with `palette`).
     format : str or None
         Output format name; None picks it from the output's extension.
     discard, offset_scale, texture, diffuse_color, max_blocks
@@ -57,6 +61,8 @@ class ConvertOptions:
     color_mode: str = "average"
     mesh: str | None = None
     watertight: bool = False
+    palette: int | None = None
+    palette_file: str | None = None
     format: str | None = None
     discard: bool = True
     offset_scale: float = 0.01
@@ -100,6 +106,10 @@ class ConvertOptions:
                               "(merged rectangles would leave T-junctions)")
         if self.diffuse_color is not None:
             parse_hex_color(self.diffuse_color)
+        if self.palette is not None and self.palette_file is not None:
+            raise OptionError("give --palette or --palette-file, not both")
+        if self.palette is not None and not 1 <= self.palette <= 65536:
+            raise OptionError(f"--palette must be between 1 and 65536 colours, not {self.palette}")
         return self
 
 
@@ -118,6 +128,9 @@ class FileReport:
     discarded: int | None = None
     mesh: str | None = None
     output_triangles: int | None = None
+    #: distinct block colours written, and (with a palette) the mean OKLab error x 100 it caused
+    colors: int | None = None
+    color_error: float | None = None
     preview: str | None = None
     #: why the preview could not be made (the mesh was written all the same)
     preview_error: str | None = None
@@ -128,7 +141,7 @@ class FileReport:
 
     def to_dict(self) -> dict:
         out = asdict(self)
-        for key in ("error", "preview", "preview_error"):
+        for key in ("error", "preview", "preview_error", "color_error"):
             if out[key] is None:
                 del out[key]
         return out
@@ -170,6 +183,19 @@ def voxelize(mesh: SourceMesh, options: ConvertOptions) -> BlockList:
 def build_mesh(blocks: BlockList, options: ConvertOptions = ConvertOptions()) -> CubeMesh:
     """Turn blocks into triangles with the mesher `options.mesher`."""
     return WATERTIGHT(blocks) if options.watertight else MESHERS[options.mesher](blocks)
+
+
+def apply_palette(blocks: BlockList, options: ConvertOptions) -> tuple[BlockList, float | None]:
+    """The blocks with colours reduced (`options.palette`) or mapped (`options.palette_file`), and the error."""
+    if options.palette is None and options.palette_file is None:
+        return blocks, None
+    from .palette import map_to_palette, read_palette_file, reduce_colors
+
+    if options.palette is not None:
+        colors, _, error = reduce_colors(blocks.colors, options.palette)
+    else:
+        colors, _, error = map_to_palette(blocks.colors, read_palette_file(options.palette_file))
+    return replace(blocks, colors=colors), error
 
 
 def options_fingerprint(options: ConvertOptions) -> str:
@@ -242,10 +268,13 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         if len(blocks) == 0:
             raise OutputError(f"no blocks to write: the discard test removed all {len(mesh.faces)} triangles; "
                               "use --no-discard or a smaller --block-size", path=str(input_path))
+        blocks, color_error = apply_palette(blocks, options)
         stage("meshing")
-        cubes = replace(build_mesh(blocks, options), metadata=output_metadata(input_path, mesh, options))
+        metadata = output_metadata(input_path, mesh, options)
+        cubes = replace(build_mesh(blocks, options), metadata=metadata)
         stage("writing")
-        save(cubes, output, options.format)
+        fmt = writer_for(output, options.format)
+        save(replace(blocks, metadata=metadata) if fmt.takes == "blocks" else cubes, output, options.format)
     preview_error = None
     if preview is not None:
         stage("rendering")
@@ -265,9 +294,11 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         triangles=int(blocks.stats.get("triangles", len(mesh.faces))),
         blocks=len(blocks),
         discarded=int(blocks.stats.get("discarded", 0)),
-        mesh=options.mesher,
-        output_triangles=len(cubes.indices),
-        triangles_vs_cubes=round(len(cubes.indices) / (12 * len(blocks)), 4),
+        mesh=options.mesher if fmt.takes == "mesh" else None,
+        output_triangles=len(cubes.indices) if fmt.takes == "mesh" else None,
+        triangles_vs_cubes=round(len(cubes.indices) / (12 * len(blocks)), 4) if fmt.takes == "mesh" else None,
+        colors=int(len(np.unique(blocks.colors.view(np.uint32)))),
+        color_error=None if color_error is None else round(color_error, 3),
         preview=None if preview is None or preview_error else str(preview),
         preview_error=preview_error,
         seconds=round(time.perf_counter() - started, 3),

@@ -103,7 +103,8 @@ def preview_look_options(command):
               help="Convert every file, even those whose output is up to date (same options, newer than the "
                    "input and its MTL, textures and buffers).")
 @click.option("--format", "format_name", type=click.Choice(writer_names()),
-              help="Output format, overriding the extension: glb, gltf (+ .bin) or ply (binary).")
+              help="Output format, overriding the extension: glb, gltf (+ .bin), ply (binary), obj (+ .mtl + palette "
+                   "PNG), vox (MagicaVoxel), binvox, npz.")
 @click.option("--block-size", type=float, help="Edge of a block, in model units.")
 @click.option("--resolution", type=int,
               help=f"Blocks along the longest side of the bounding box (default {64} if no --block-size).")
@@ -126,6 +127,9 @@ def preview_look_options(command):
 @click.option("--no-texture", is_flag=True,
               help="Ignore textures and vertex colours: every block gets its material's diffuse colour.")
 @click.option("--diffuse-color", metavar="#RRGGBB", help="Diffuse colour (sRGB hex) for every untextured material (every material with --no-texture).")
+@click.option("--palette", type=int, help="Reduce the block colours to at most N (median cut + k-means in OKLab).")
+@click.option("--palette-file", type=click.Path(dir_okay=False, path_type=str),
+              help="Map every block to the nearest colour (in OKLab) of this image's colours, a house palette.")
 @click.option("--max-blocks", type=int, default=20_000_000, show_default=True,
               help="Refuse a result with more blocks than this.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=str),
@@ -142,7 +146,7 @@ def preview_look_options(command):
 def cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None, force: bool,
         format_name: str | None, block_size: float | None,
         resolution: int | None, mode: str, color_mode: str, mesh: str | None, watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
-        diffuse_color: str | None, max_blocks: int, report_path: str | None, preview_path: str | None,
+        diffuse_color: str | None, palette: int | None, palette_file: str | None, max_blocks: int, report_path: str | None, preview_path: str | None,
         preview_compare: bool, preview_size: str, preview_view: str, light_dir: str, specular_color: str,
         shininess: float, preview_background: str, quiet: bool, verbose: bool) -> None:
     """Rebuild 3D models (OBJ, glTF/GLB, PLY, STL) out of coloured cubes.
@@ -154,7 +158,7 @@ def cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: 
         block_size=block_size, resolution=resolution, mode=mode, color_mode=color_mode, mesh=mesh, watertight=watertight,
         format=format_name,
         discard=not no_discard, offset_scale=offset_scale, texture=not no_texture,
-        diffuse_color=diffuse_color, max_blocks=max_blocks,
+        diffuse_color=diffuse_color, palette=palette, palette_file=palette_file, max_blocks=max_blocks,
     )
     try:
         options.check()
@@ -275,6 +279,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         click.echo("voxelize: interrupted", err=True)
         return 130
+    except Exception as err:  # a bug, not a user error: still one line, and a way to report it
+        click.echo(f"voxelize: internal error: {err.__class__.__name__}: {str(err)[:200]} "
+                   "(please report it with the command and the file)", err=True)
+        return 1
     return 0
 
 

@@ -86,9 +86,11 @@ class Progress:
         if not self.quiet and not self.tty and report.status != "failed":
             self._print(self.line(report))
         if self.verbose and report.status == "converted":
+            mesh = (f", mesh {report.mesh} ({report.triangles_vs_cubes:.1%} of the triangles of cubes)"
+                    if report.mesh else "")
+            error = f" (palette error {report.color_error:.1f})" if report.color_error is not None else ""
             self._print(f"  mode {report.mode}, block size {report.block_size:g}, {report.triangles:,} source triangles, "
-                        f"{report.discarded:,} discarded, mesh {report.mesh} "
-                        f"({report.triangles_vs_cubes:.1%} of the triangles of cubes)")
+                        f"{report.discarded:,} discarded{mesh}, {report.colors:,} colours{error}")
         self.file_started = time.monotonic()
         self._draw()
 
@@ -96,8 +98,9 @@ class Progress:
     def line(report: FileReport) -> str:
         if report.status == "skipped":
             return f"{report.input} -> {report.output}: up to date, skipped"
-        return (f"{report.input} -> {report.output}: {report.blocks:,} blocks, {report.output_triangles:,} triangles "
-                f"({report.seconds:.2f} s)")
+        what = (f"{report.output_triangles:,} triangles" if report.output_triangles is not None
+                else f"{report.colors:,} colours")
+        return f"{report.input} -> {report.output}: {report.blocks:,} blocks, {what} ({report.seconds:.2f} s)"
 
     def finish(self, reports: list[FileReport]) -> None:
         """The summary (for more than one file): counts, and every failure with its reason."""

@@ -103,6 +103,8 @@ class BlockList:
     colors: np.ndarray
     block_size: float
     stats: Mapping[str, int] = field(default_factory=dict)
+    #: written into voxel files where the format has room (as `CubeMesh.metadata`)
+    metadata: Mapping | None = None
 
     def __len__(self) -> int:
         return len(self.centers)

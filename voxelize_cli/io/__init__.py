@@ -35,6 +35,8 @@ class WriterFormat:
     name: str
     extension: str
     write: Writer
+    #: "mesh": the writer takes a CubeMesh; "blocks": a BlockList (voxel formats)
+    takes: str = "mesh"
 
 
 _READERS: dict[str, ReaderFormat] = {}
@@ -51,11 +53,14 @@ def register_reader(name: str, extensions: tuple[str, ...], read: Reader) -> Non
         _READERS[ext] = fmt
 
 
-def register_writer(name: str, extension: str, write: Writer) -> None:
-    """Register a writer under `name`, the format that files ending in `extension` get."""
+def register_writer(name: str, extension: str, write: Writer, takes: str = "mesh") -> None:
+    """Register a writer under `name`, the format that files ending in `extension` get.
+
+    `takes` is "mesh" (the writer gets a CubeMesh) or "blocks" (a BlockList: voxel formats).
+    """
     if name in _WRITERS:
         raise ValueError(f"a writer named {name} is registered already")
-    _WRITERS[name] = WriterFormat(name, extension, write)
+    _WRITERS[name] = WriterFormat(name, extension, write, takes)
 
 
 def reader_extensions() -> list[str]:
@@ -136,8 +141,9 @@ def validate_source(mesh: SourceMesh, path: str) -> SourceMesh:
     return mesh
 
 
-def save(mesh: CubeMesh, output: str | os.PathLike, format_name: str | None = None) -> list[Path]:
-    """Write `mesh` to `output` atomically (and any side files beside it); return the paths written."""
+def save(mesh, output: str | os.PathLike, format_name: str | None = None) -> list[Path]:
+    """Write `mesh` (a CubeMesh, or a BlockList for voxel formats) to `output` atomically, with any
+    side files beside it; return the paths written."""
     output = Path(output)
     fmt = writer_for(output, format_name)
     try:
@@ -148,4 +154,4 @@ def save(mesh: CubeMesh, output: str | os.PathLike, format_name: str | None = No
 
 
 # Import the format modules so they register themselves.
-from . import gltf_read, gltf_write, obj, ply_read, ply_write, trimesh_read  # noqa: E402,F401
+from . import gltf_read, gltf_write, obj, obj_write, ply_read, ply_write, trimesh_read, voxel_write  # noqa: E402,F401

@@ -1,6 +1,8 @@
 """What voxelize recorded inside an output it wrote (options fingerprint, companion files).
 
-Read without decoding the mesh: the GLB's JSON chunk, the .gltf JSON, or the PLY header.
+Read without decoding the mesh: the GLB's JSON chunk, the .gltf JSON, the PLY header, the OBJ's
+first lines, or the .npz's ``metadata`` array. (.vox and .binvox have no room for it: their
+outputs are always rebuilt.)
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import struct
 from pathlib import Path
 
 _PLY_TAG = "comment voxelize-metadata "
+OBJ_TAG = "# voxelize-metadata "
 
 
 def read_metadata(path: Path) -> dict | None:
@@ -34,9 +37,22 @@ def read_metadata(path: Path) -> dict | None:
                         found = json.loads(line[len(_PLY_TAG):])
                         return found if isinstance(found, dict) else None
                 return None
+            elif suffix == ".obj":
+                fh.seek(0)
+                for line in fh.read(1 << 16).decode("utf-8", "replace").splitlines()[:8]:
+                    if line.startswith(OBJ_TAG):
+                        found = json.loads(line[len(OBJ_TAG):])
+                        return found if isinstance(found, dict) else None
+                return None
+            elif suffix == ".npz":
+                import numpy as np
+
+                with np.load(path, allow_pickle=False) as data:
+                    found = json.loads(str(data["metadata"])) if "metadata" in data.files else None
+                return found if isinstance(found, dict) else None
             else:
                 return None
-    except (OSError, ValueError, UnicodeDecodeError):
+    except (OSError, ValueError, UnicodeDecodeError, KeyError):
         return None
     extras = doc.get("asset", {}).get("extras") if isinstance(doc, dict) else None
     return extras if isinstance(extras, dict) else None
