@@ -49,6 +49,8 @@ class ConvertOptions:
         Reduce the block colours to at most this many (`palette.reduce_colors`).
     palette_file : str or None
         Map every block to the nearest colour of this image's colours (exclusive with `palette`).
+    allow_external_paths, max_texture_pixels, max_triangles
+        See `LoadOptions`.
     format : str or None
         Output format name; None picks it from the output's extension.
     discard, offset_scale, texture, diffuse_color, max_blocks
@@ -63,6 +65,9 @@ class ConvertOptions:
     watertight: bool = False
     palette: int | None = None
     palette_file: str | None = None
+    allow_external_paths: bool = False
+    max_texture_pixels: int = 64_000_000
+    max_triangles: int = 50_000_000
     format: str | None = None
     discard: bool = True
     offset_scale: float = 0.01
@@ -89,6 +94,8 @@ class ConvertOptions:
             raise OptionError(f"--resolution must be at least 1, not {self.resolution}")
         if not math.isfinite(self.offset_scale):
             raise OptionError(f"--offset-scale must be a finite number, not {self.offset_scale}")
+        if self.max_texture_pixels < 1 or self.max_triangles < 1:
+            raise OptionError("--max-texture-pixels and --max-triangles must be at least 1")
         if self.max_blocks < 1:
             raise OptionError(f"--max-blocks must be at least 1, not {self.max_blocks}")
         if self.mode not in VOXELIZERS:
@@ -262,7 +269,10 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         warnings.simplefilter("always", VoxelizeWarning)
         stage = on_stage or (lambda name: None)
         stage("reading")
-        mesh = load(input_path, LoadOptions(load_textures=options.texture))
+        mesh = load(input_path, LoadOptions(load_textures=options.texture,
+                                            allow_external_paths=options.allow_external_paths,
+                                            max_texture_pixels=options.max_texture_pixels,
+                                            max_triangles=options.max_triangles))
         stage("voxelizing")
         blocks = voxelize(mesh, options)
         if len(blocks) == 0:

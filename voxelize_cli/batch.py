@@ -87,6 +87,8 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
         else:
             relative = path.relative_to(root).parent if root is not None else Path()
             target = target_dir / relative / (path.stem + ".voxel" + extension)
+        if target_dir is not None and target_dir not in target.resolve().parents:
+            raise OptionError(f"{path} would be written outside --out-dir ({target}); refusing")
         key = os.path.normcase(os.path.abspath(target))
         if key in seen:
             raise OptionError(f"{seen[key]} and {path} would both write {target}; rename one or convert them apart")

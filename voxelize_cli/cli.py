@@ -132,6 +132,13 @@ def preview_look_options(command):
               help="Map every block to the nearest colour (in OKLab) of this image's colours, a house palette.")
 @click.option("--max-blocks", type=int, default=20_000_000, show_default=True,
               help="Refuse a result with more blocks than this.")
+@click.option("--max-triangles", type=int, default=50_000_000, show_default=True,
+              help="Refuse a model with more triangles than this.")
+@click.option("--max-texture-pixels", type=int, default=64_000_000, show_default=True,
+              help="Skip (with a warning, using the material colour) a texture with more pixels than this.")
+@click.option("--allow-external-paths", is_flag=True,
+              help="Read textures, MTL files and buffers that a model names outside its own folder "
+                   "(absolute paths, '..', file: URIs); refused with a warning by default.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=str),
               help="Write a JSON report of every file to this path ('-' for stdout).")
 @click.option("--preview", "preview_path", type=click.Path(dir_okay=False, path_type=str),
@@ -146,7 +153,8 @@ def preview_look_options(command):
 def cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None, force: bool,
         format_name: str | None, block_size: float | None,
         resolution: int | None, mode: str, color_mode: str, mesh: str | None, watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
-        diffuse_color: str | None, palette: int | None, palette_file: str | None, max_blocks: int, report_path: str | None, preview_path: str | None,
+        diffuse_color: str | None, palette: int | None, palette_file: str | None, max_blocks: int,
+        max_triangles: int, max_texture_pixels: int, allow_external_paths: bool, report_path: str | None, preview_path: str | None,
         preview_compare: bool, preview_size: str, preview_view: str, light_dir: str, specular_color: str,
         shininess: float, preview_background: str, quiet: bool, verbose: bool) -> None:
     """Rebuild 3D models (OBJ, glTF/GLB, PLY, STL) out of coloured cubes.
@@ -159,6 +167,7 @@ def cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: 
         format=format_name,
         discard=not no_discard, offset_scale=offset_scale, texture=not no_texture,
         diffuse_color=diffuse_color, palette=palette, palette_file=palette_file, max_blocks=max_blocks,
+        max_triangles=max_triangles, max_texture_pixels=max_texture_pixels, allow_external_paths=allow_external_paths,
     )
     try:
         options.check()

@@ -148,9 +148,20 @@ class LoadOptions:
     ----------
     load_textures : bool
         False skips decoding images (``--no-texture``).
+    allow_external_paths : bool
+        Follow references to files outside the model's folder (absolute, ``..``, ``file:`` URIs);
+        by default they are refused with a warning (``--allow-external-paths``).
+    max_texture_pixels : int
+        Refuse (with a warning and the material colour) a texture of more pixels than this,
+        before decoding it (``--max-texture-pixels``).
+    max_triangles : int
+        Refuse a model of more triangles than this (``--max-triangles``).
     """
 
     load_textures: bool = True
+    allow_external_paths: bool = False
+    max_texture_pixels: int = 64_000_000
+    max_triangles: int = 50_000_000
 
 
 @dataclass(frozen=True)

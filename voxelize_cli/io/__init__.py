@@ -13,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import EmptyMeshError, InputError, OutputError, ParseError, UnknownFormatError
+from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseError, UnknownFormatError
 from ..types import CubeMesh, LoadOptions, SourceMesh
 from .atomic import write_files_atomically
 from .dependencies import recording
+from .policy import applying
 
 Reader = Callable[[Path, LoadOptions], SourceMesh]
 #: A writer turns a mesh into {file name: bytes or list of bytes-like chunks}; the first entry is the main file.
@@ -108,13 +109,16 @@ def load(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> Sourc
     if not path.is_file():
         raise InputError("not a regular file; give a model file", path=str(path))
     try:
-        with recording() as deps:
+        with recording() as deps, applying(options):
             mesh = _READERS[ext].read(path, options)
         mesh = replace(mesh, companions=tuple(deps.found), missing_companions=tuple(deps.missing))
     except InputError as err:
         raise err.with_path(str(path)) from None
     except (OSError, MemoryError) as err:
         raise InputError(f"cannot read the file ({err.__class__.__name__}: {err})", path=str(path)) from None
+    if len(mesh.faces) > options.max_triangles:
+        raise LimitError(f"the model has {len(mesh.faces):,} triangles, more than --max-triangles "
+                         f"{options.max_triangles:,}; raise it if the machine has the memory", path=str(path))
     return validate_source(mesh, str(path))
 
 

@@ -11,9 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MissingResourceError, ParseError, VoxelizeWarning
+from ..errors import InputError, MissingResourceError, ParseError, VoxelizeWarning
 from ..types import LoadOptions, Material, SourceMesh
 from . import register_reader
+from .policy import external_reason
 from .textures import decode_texture_bytes, find_file
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
@@ -52,6 +53,10 @@ class _Document:
                 return urllib.parse.unquote_to_bytes(payload)
             except ValueError as err:
                 raise ParseError(f"{what} has a malformed data URI ({err})") from None
+        refused = external_reason(self.path.parent, urllib.parse.unquote(uri))
+        if refused is not None:  # a buffer cannot fall back (an error); an image can (a warning)
+            error = InputError if what.startswith("buffer") else MissingResourceError
+            raise error(f"{what}: {refused}; use --allow-external-paths to read it")
         found = find_file(self.path.parent, urllib.parse.unquote(uri))
         if found is None:
             raise MissingResourceError(f"{what} {uri!r} not found beside the file; copy it there or re-export as .glb")
@@ -85,8 +90,9 @@ class _Document:
     def accessor(self, index: int) -> np.ndarray:
         """Read accessor `index` as (count, width); normalised integers become float64 in [0, 1]/[-1, 1]."""
         acc = self.get("accessors", index)
-        dtype = _COMPONENT.get(acc.get("componentType"))
-        width = _WIDTH.get(acc.get("type"))
+        component, kind = acc.get("componentType"), acc.get("type")
+        dtype = _COMPONENT.get(component) if isinstance(component, int) else None
+        width = _WIDTH.get(kind) if isinstance(kind, str) else None
         count = acc.get("count")
         if dtype is None or width is None or not isinstance(count, int) or count < 0:
             raise ParseError(f"accessor {index} has an invalid componentType, type or count")
@@ -170,6 +176,13 @@ def _parse_json(raw: bytes) -> dict:
 
 def _node_matrix(node: dict) -> np.ndarray:
     """(4, 4) local transform of a node: its matrix, or T * R * S."""
+    try:
+        return _node_matrix_unchecked(node)
+    except (TypeError, ValueError):  # numbers that are not numbers: lists of dicts, strings, ...
+        raise ParseError("a node transform holds something other than numbers; the file is corrupt") from None
+
+
+def _node_matrix_unchecked(node: dict) -> np.ndarray:
     if "matrix" in node:
         m = np.asarray(node["matrix"], dtype=np.float64)
         if m.shape != (16,):
@@ -346,7 +359,9 @@ def _read_primitive(gltf: _Document, prim: dict, matrix: np.ndarray, table: _Mat
     attrs = prim.get("attributes", {})
     if "POSITION" not in attrs:
         return None
-    local = gltf.accessor(attrs["POSITION"])[:, :3].astype(np.float64)
+    local = gltf.accessor(attrs["POSITION"]).astype(np.float64)
+    if local.shape[1] != 3:
+        raise ParseError(f"POSITION must be VEC3, not {local.shape[1]} components; the file is corrupt")
     faces = _primitive_faces(gltf, prim, len(local))
     if faces is None:
         warnings.warn(f"a primitive of mode {prim.get('mode')} (points or lines) has no surface and was skipped",
@@ -358,7 +373,9 @@ def _read_primitive(gltf: _Document, prim: dict, matrix: np.ndarray, table: _Mat
     material, uv_matrix, tex_coord = table.lookup(prim.get("material"))
     uv = None
     if f"TEXCOORD_{tex_coord}" in attrs:
-        raw = gltf.accessor(attrs[f"TEXCOORD_{tex_coord}"])[:, :2].astype(np.float64)
+        raw = gltf.accessor(attrs[f"TEXCOORD_{tex_coord}"]).astype(np.float64)
+        if raw.shape[1] != 2:
+            raise ParseError(f"TEXCOORD_{tex_coord} must be VEC2, not {raw.shape[1]} components; the file is corrupt")
         uv = raw @ uv_matrix[:2, :2].T + uv_matrix[:2, 2]
     elif table.materials[material].texture is not None:
         warnings.warn(f"material {table.materials[material].name!r} has a texture but its primitive has no "
@@ -366,6 +383,8 @@ def _read_primitive(gltf: _Document, prim: dict, matrix: np.ndarray, table: _Mat
     colors = None
     if "COLOR_0" in attrs:
         colors = gltf.accessor(attrs["COLOR_0"]).astype(np.float64)
+        if colors.shape[1] not in (3, 4):
+            raise ParseError(f"COLOR_0 must be VEC3 or VEC4, not {colors.shape[1]} components; the file is corrupt")
         if colors.shape[1] == 3:
             colors = np.concatenate([colors, np.ones((len(colors), 1))], axis=1)
     if any(a is not None and len(a) != len(local) for a in (uv, colors)):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import warnings
 from pathlib import Path
 
@@ -14,6 +15,8 @@ from . import register_reader
 from .mtl import MtlMaterial, read_mtl
 from .textures import find_file, load_texture
 from .triangulate import triangulate_polygon, triangulate_quads
+
+_MAX_LIBRARIES = 1000  # distinct mtllib names read per OBJ
 
 
 def _parse_rows(rows: list[str], linenos: list[int], path: Path, what: str, widths: tuple[int, ...]) -> np.ndarray:
@@ -56,6 +59,9 @@ class _Faces:
 
 def _resolve(idx: int, count: int, path: Path, lineno: int, what: str) -> int:
     """1-based (or negative, relative) OBJ index to a 0-based one."""
+    if abs(idx) > 2**62:  # later arrays are int64: an absurd index is corruption, not an overflow
+        raise ParseError(f"{what} index {idx} is far beyond any real model; the file is corrupt",
+                         path=str(path), line=lineno)
     if idx > 0:
         return idx - 1
     if idx < 0:
@@ -72,11 +78,13 @@ def read_obj(path: Path, options: LoadOptions) -> SourceMesh:
     vt_lines: list[int] = []
     faces = _Faces()
     library: dict[str, MtlMaterial] = {}
+    libraries_seen: set[str] = set()
     used: dict[str, int] = {}  # material name -> index in order of first use
     current = used.setdefault("", 0)
     n_v = n_vt = 0
     pending = ""
-    for lineno, raw in enumerate(text.splitlines(), 1):
+    for lineno, raw in enumerate(io.StringIO(text, newline=None), 1):  # lazily: no list of every line
+        raw = raw.rstrip("\n")
         if raw.endswith("\\"):
             pending += raw[:-1] + " "
             continue
@@ -118,7 +126,15 @@ def read_obj(path: Path, options: LoadOptions) -> SourceMesh:
         elif key == "usemtl":
             current = used.setdefault(rest.strip(), len(used))
         elif key == "mtllib":
-            library.update(_read_libraries(path, rest.strip()))
+            name = rest.strip()
+            if name not in libraries_seen:  # a library named again is read once (files repeat it, hostile ones
+                libraries_seen.add(name)     # millions of times)
+                if len(libraries_seen) > _MAX_LIBRARIES:
+                    if len(libraries_seen) == _MAX_LIBRARIES + 1:
+                        warnings.warn(f"more than {_MAX_LIBRARIES} different mtllib names; the rest are ignored",
+                                      VoxelizeWarning, stacklevel=2)
+                    continue
+                library.update(_read_libraries(path, name))
     vertices6 = _parse_rows(v_rows, v_lines, path, "v", (3, 4, 6, 7)) if v_rows else np.zeros((0, 7))
     vt = _parse_rows(vt_rows, vt_lines, path, "vt", (1, 2, 3))[:, :2] if vt_rows else np.zeros((0, 2))
     vt = np.nan_to_num(vt, nan=0.0)
@@ -139,7 +155,7 @@ def _read_libraries(obj_path: Path, rest: str) -> dict[str, MtlMaterial]:
     for name in names:
         found = find_file(obj_path.parent, name)
         if found is None:
-            warnings.warn(f"{obj_path}: material library not found: {obj_path.parent / name}; "
+            warnings.warn(f"material library not found: {obj_path.parent / name}; "
                           "materials fall back to white", VoxelizeWarning, stacklevel=3)
             continue
         out.update(read_mtl(found))

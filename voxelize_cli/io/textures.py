@@ -11,6 +11,7 @@ from PIL import Image
 
 from ..errors import VoxelizeWarning
 from .dependencies import note
+from .policy import current, external_reason
 
 
 def decode_image(data: bytes) -> np.ndarray:
@@ -21,7 +22,14 @@ def decode_image(data: bytes) -> np.ndarray:
     OSError, ValueError, Image.DecompressionBombError
         When Pillow cannot decode the data.
     """
-    with Image.open(io.BytesIO(data)) as img:
+    limit = current().max_texture_pixels
+    try:
+        opened = Image.open(io.BytesIO(data))
+    except Image.DecompressionBombError:  # Pillow's own guard, far above ours: the same message
+        raise ValueError(f"the image is larger than --max-texture-pixels {limit:,}") from None
+    with opened as img:
+        if img.width * img.height > limit:  # before decoding: the header alone tells
+            raise ValueError(f"{img.width} x {img.height} pixels, more than --max-texture-pixels {limit:,}")
         img.load()
         if img.mode in ("I;16", "I;16B", "I;16L", "I"):
             # 16-bit grey: keep the high byte rather than let convert() clip to white.
@@ -54,6 +62,12 @@ def find_file(folder: Path, raw: str) -> Path | None:
     path matched case-insensitively component by component, and the bare file name in `folder`.
     Each lookup is noted in `dependencies` (for incremental batches).
     """
+    if "\0" in raw:  # no file system takes it; a corrupt name is a file not found
+        return None
+    refused = external_reason(folder, raw)
+    if refused is not None:
+        warnings.warn(f"{refused}; use --allow-external-paths to read it", VoxelizeWarning, stacklevel=2)
+        return None
     found = _find_file(folder, raw)
     cleaned = raw.strip().strip('"').replace("\\", "/")
     if cleaned:
@@ -94,6 +108,8 @@ def load_texture(folder: Path, raw: str, material: str) -> tuple[np.ndarray | No
     """
     found = find_file(folder, raw)
     tried = str(found if found is not None else folder / raw.replace("\\", "/"))
+    if found is None and external_reason(folder, raw) is not None:
+        return None, tried  # find_file has said why
     if found is None:
         warnings.warn(
             f"texture not found for material {material!r}: {tried}; using the material colour instead",
