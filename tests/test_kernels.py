@@ -126,3 +126,25 @@ def test_flat_colour_shortcut_equals_the_general_path():
                         face_material=np.zeros(len(mesh.faces), np.int32), materials=(Material("a", grey),))
     assert uniform_color(varied, options) is None
     assert np.array_equal(uniform_color(varied, GridOptions(block_size=0.1, use_texture=False)), grey)
+
+
+def test_compiled_texture_sampling_equals_the_numpy_sampler():
+    """Average colours of a textured model: the compiled pass against piece_samples + surface_colors."""
+    from pathlib import Path
+
+    from voxelize_cli import load
+    from voxelize_cli.colors import linear_to_rgba_bytes
+    from voxelize_cli.voxelizers.color import block_colors, surface_colors
+    mesh = load(Path(__file__).resolve().parent.parent / "samples" / "globe.glb")
+    s = float(np.ptp(mesh.vertices, axis=0).max()) / 24
+    pieces, cells = surface.surface_pieces(mesh, s)
+    got = block_colors(mesh, pieces, len(cells), GridOptions(block_size=s))
+    which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, pieces.tri, pieces.key,
+                                                pieces.origin, pieces.dims, 0.25)
+    color = surface_colors(mesh, pieces.tri[which], bary)
+    block = pieces.block[which]
+    total = np.bincount(block, weights=weight, minlength=len(cells))
+    mean = np.stack([np.bincount(block, weights=weight * color[:, c], minlength=len(cells)) for c in range(4)], 1)
+    covered = total > 0
+    want = linear_to_rgba_bytes(mean[covered] / total[covered, None])
+    assert np.abs(got[covered].astype(int) - want.astype(int)).max() <= 1

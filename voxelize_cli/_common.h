@@ -150,6 +150,21 @@ static inline void release(buffer *b) {
     b->held = 0;
 }
 
+/* Views of objs[0:n], the ones from `first_writable` on writable; 0 (all released) on failure. */
+static inline int get_buffers(PyObject **objs, buffer *b, int n, int first_writable) {
+    for (int i = 0; i < n; i++) b[i].held = 0;
+    for (int i = 0; i < n; i++)
+        if (!get_buffer(objs[i], &b[i], i >= first_writable)) {
+            for (int j = 0; j < n; j++) release(&b[j]);
+            return 0;
+        }
+    return 1;
+}
+
+static inline void release_all(buffer *b, int n) {
+    for (int i = 0; i < n; i++) release(&b[i]);
+}
+
 #define AS(type, b) ((type *)(b).view.buf)
 #define COUNT(type, b) ((size_t)((b).view.len / (Py_ssize_t)sizeof(type)))
 

@@ -305,6 +305,72 @@ static PyObject *py_block_index(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ---------------------------------------------------------------- stratified samples of a piece */
+
+typedef struct {
+    double *b1, *b2, *w; /* barycentric (b1, b2) in the face, and the area each sample weighs */
+    size_t len, cap;
+} pattern;
+
+static int pattern_reserve(pattern *pt, size_t more) {
+    if (pt->len + more <= pt->cap) return 1;
+    size_t cap = pt->cap ? pt->cap : 64;
+    while (cap < pt->len + more) cap *= 2;
+    double *b1 = realloc(pt->b1, cap * sizeof(double)), *b2 = b1 ? realloc(pt->b2, cap * sizeof(double)) : NULL;
+    double *w = b2 ? realloc(pt->w, cap * sizeof(double)) : NULL;
+    if (b1) pt->b1 = b1;
+    if (b2) pt->b2 = b2;
+    if (w) pt->w = w;
+    if (!w) return 0;
+    pt->cap = cap;
+    return 1;
+}
+
+/*
+ * The samples of face t clipped to the cell of `key`: each fan triangle of the clipped polygon is
+ * split into n*n equal sub-triangles (n = ceil(longest edge / spacing)) and sampled at their
+ * centroids ("up" ones at ((i + 1/3) / n, (j + 1/3) / n), "down" ones 1/3 further), each weighing
+ * its sub-triangle's area. Replaces pt's contents; 0 when out of memory.
+ */
+static int piece_pattern(const double *points, const int64_t *faces, int64_t t, int64_t key, const int64_t origin[3],
+                         const int64_t dims[3], double spacing, pattern *pt) {
+    double v[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2];
+    int64_t cell[3];
+    corners(points, faces, t, v);
+    unpack(key, origin, dims, cell);
+    for (int i = 0; i < 3; i++)
+        for (int a = 0; a < 3; a++) v[i][a] -= (double)cell[a];
+    int k = clip_to_cell(v, pos, bary);
+    pt->len = 0;
+    for (int f = 1; f < k - 1; f++) {
+        double area = triangle_area(pos[0], pos[f], pos[f + 1]);
+        if (!(area > 0)) continue;
+        int ends[3][2] = {{0, f}, {f, f + 1}, {f + 1, 0}};
+        double longest = 0;
+        for (int e = 0; e < 3; e++) {
+            const double *a = pos[ends[e][0]], *b = pos[ends[e][1]];
+            double dx = b[0] - a[0], dy = b[1] - a[1], dz = b[2] - a[2];
+            longest = fmax(longest, sqrt(dx * dx + dy * dy + dz * dz));
+        }
+        int64_t n = (int64_t)ceil(longest / spacing);
+        if (n < 1) n = 1;
+        if (!pattern_reserve(pt, (size_t)(n * n))) return 0;
+        double w = area / (double)(n * n);
+        for (int64_t i = 0; i < n; i++)
+            for (int64_t j = 0; j < n - i; j++)
+                for (int down = 0; down < 2; down++) {
+                    if (down && i + j > n - 2) continue;
+                    double shift = down ? 2.0 / 3 : 1.0 / 3;
+                    double s1 = ((double)i + shift) / (double)n, s2 = ((double)j + shift) / (double)n;
+                    double s0 = 1.0 - s1 - s2; /* the fan triangle's corners are polygon corners 0, f, f + 1 */
+                    pt->b1[pt->len] = s0 * bary[0][0] + s1 * bary[f][0] + s2 * bary[f + 1][0];
+                    pt->b2[pt->len] = s0 * bary[0][1] + s1 * bary[f][1] + s2 * bary[f + 1][1];
+                    pt->w[pt->len++] = w;
+                }
+    }
+    return 1;
+}
+
 /* ---------------------------------------------------------------- piece_samples */
 
 static PyObject *py_piece_samples(PyObject *self, PyObject *args) {
@@ -334,52 +400,22 @@ static PyObject *py_piece_samples(PyObject *self, PyObject *args) {
     const double *pts = AS(double, points);
     const int64_t *fcs = AS(int64_t, faces), *tris = AS(int64_t, tri), *keys = AS(int64_t, key);
     Py_BEGIN_ALLOW_THREADS;
-    double v[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2];
-    int64_t cell[3];
+    pattern pt = {0};
     for (size_t p = 0; p < h && ok; p++) {
-        corners(pts, fcs, tris[p], v);
-        unpack(keys[p], origin, dims, cell);
-        for (int i = 0; i < 3; i++)
-            for (int a = 0; a < 3; a++) v[i][a] -= (double)cell[a];
-        int k = clip_to_cell(v, pos, bary);
-        for (int f = 1; f < k - 1 && ok; f++) {
-            double area = triangle_area(pos[0], pos[f], pos[f + 1]);
-            if (!(area > 0)) continue;
-            int ends[3][2] = {{0, f}, {f, f + 1}, {f + 1, 0}};
-            double longest = 0;
-            for (int e = 0; e < 3; e++) {
-                const double *a = pos[ends[e][0]], *b = pos[ends[e][1]];
-                double dx = b[0] - a[0], dy = b[1] - a[1], dz = b[2] - a[2];
-                longest = fmax(longest, sqrt(dx * dx + dy * dy + dz * dz));
-            }
-            int64_t n = (int64_t)ceil(longest / spacing);
-            if (n < 1) n = 1;
-            size_t need = (size_t)(n * n);
-            if (!column_reserve(&piece, need) || !column_reserve(&bary_out, need) || !column_reserve(&weight, need)) {
-                ok = 0;
-                break;
-            }
-            double w = area / (double)need;
-            /* centroids of the n*n sub-triangles: "up" ones at ((i + 1/3) / n, (j + 1/3) / n),
-             * "down" ones 1/3 further; the fan triangle's corners are polygon corners 0, f, f + 1 */
-            for (int64_t i = 0; i < n; i++) {
-                for (int64_t j = 0; j < n - i; j++) {
-                    for (int down = 0; down < 2; down++) {
-                        if (down && i + j > n - 2) continue;
-                        double shift = down ? 2.0 / 3 : 1.0 / 3;
-                        double s1 = ((double)i + shift) / (double)n, s2 = ((double)j + shift) / (double)n;
-                        double s0 = 1.0 - s1 - s2;
-                        double b1 = s0 * bary[0][0] + s1 * bary[f][0] + s2 * bary[f + 1][0];
-                        double b2 = s0 * bary[0][1] + s1 * bary[f][1] + s2 * bary[f + 1][1];
-                        ((int64_t *)piece.data)[piece.len++] = (int64_t)p;
-                        double *out = (double *)bary_out.data + 3 * bary_out.len++;
-                        out[0] = 1.0 - b1 - b2, out[1] = b1, out[2] = b2;
-                        ((double *)weight.data)[weight.len++] = w;
-                    }
-                }
-            }
+        ok = piece_pattern(pts, fcs, tris[p], keys[p], origin, dims, spacing, &pt);
+        if (!ok || !column_reserve(&piece, pt.len) || !column_reserve(&bary_out, pt.len) ||
+            !column_reserve(&weight, pt.len)) {
+            ok = 0;
+            break;
+        }
+        for (size_t i = 0; i < pt.len; i++) {
+            ((int64_t *)piece.data)[piece.len++] = (int64_t)p;
+            double *out = (double *)bary_out.data + 3 * bary_out.len++;
+            out[0] = 1.0 - pt.b1[i] - pt.b2[i], out[1] = pt.b1[i], out[2] = pt.b2[i];
+            ((double *)weight.data)[weight.len++] = pt.w[i];
         }
     }
+    free(pt.b1), free(pt.b2), free(pt.w);
     Py_END_ALLOW_THREADS;
     release(&points), release(&faces), release(&tri), release(&key);
     if (!ok) {
@@ -403,13 +439,7 @@ static PyObject *py_accumulate_plain(PyObject *self, PyObject *args) {
         return NULL;
     /* tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums (out), weights (out) */
     buffer b[11];
-    int got = 1;
-    for (int i = 0; i < 11; i++) b[i].held = 0;
-    for (int i = 0; i < 11 && got; i++) got = get_buffer(objs[i], &b[i], i >= 9);
-    if (!got) {
-        for (int i = 0; i < 11; i++) release(&b[i]);
-        return NULL;
-    }
+    if (!get_buffers(objs, b, 11, 9)) return NULL;
     const int64_t *tri = AS(int64_t, b[0]), *block = AS(int64_t, b[1]), *face_material = AS(int64_t, b[4]),
                   *faces = AS(int64_t, b[5]);
     const double *area = AS(double, b[2]), *centroid = AS(double, b[3]), *base = AS(double, b[6]),
@@ -434,7 +464,102 @@ static PyObject *py_accumulate_plain(PyObject *self, PyObject *args) {
         }
     }
     Py_END_ALLOW_THREADS;
-    for (int i = 0; i < 11; i++) release(&b[i]);
+    release_all(b, 11);
+    Py_RETURN_NONE;
+}
+
+/* ---------------------------------------------------------------- accumulate_textured */
+
+typedef struct {
+    const uint8_t *texels; /* all textures, one after another, RGBA rows from the top */
+    const int64_t *offset, *width, *height, *wrap_u, *wrap_v; /* per material; wrap 0 repeat, 1 clamp, 2 mirror */
+    const double *lut;     /* sRGB byte -> linear */
+} texture_table;
+
+static inline int64_t wrap_index(int64_t i, int64_t size, int64_t mode) {
+    if (mode == 1) return i < 0 ? 0 : (i >= size ? size - 1 : i);
+    if (mode == 2) {
+        int64_t j = ((i % (2 * size)) + 2 * size) % (2 * size);
+        return j >= size ? 2 * size - 1 - j : j;
+    }
+    return ((i % size) + size) % size;
+}
+
+/* Bilinear sample of material m's texture at uv (image convention), filtered in linear light: as
+ * color.sample_bilinear does it. */
+static void sample_texture(const texture_table *tt, int64_t m, double u, double v, double out[4]) {
+    int64_t w = tt->width[m], h = tt->height[m];
+    const uint8_t *tex = tt->texels + tt->offset[m];
+    if (!isfinite(u)) u = 0;
+    if (!isfinite(v)) v = 0;
+    double x = fmin(fmax(u * (double)w - 0.5, -1099511627776.0), 1099511627776.0);
+    double y = fmin(fmax(v * (double)h - 0.5, -1099511627776.0), 1099511627776.0);
+    double x0 = floor(x), y0 = floor(y), fx = x - x0, fy = y - y0;
+    int64_t xa = wrap_index((int64_t)x0, w, tt->wrap_u[m]), xb = wrap_index((int64_t)x0 + 1, w, tt->wrap_u[m]);
+    int64_t ya = wrap_index((int64_t)y0, h, tt->wrap_v[m]), yb = wrap_index((int64_t)y0 + 1, h, tt->wrap_v[m]);
+    const uint8_t *t00 = tex + 4 * (ya * w + xa), *t01 = tex + 4 * (ya * w + xb);
+    const uint8_t *t10 = tex + 4 * (yb * w + xa), *t11 = tex + 4 * (yb * w + xb);
+    for (int c = 0; c < 4; c++) {
+        double a = c < 3 ? tt->lut[t00[c]] : t00[c] / 255.0, b = c < 3 ? tt->lut[t01[c]] : t01[c] / 255.0;
+        double d = c < 3 ? tt->lut[t10[c]] : t10[c] / 255.0, e = c < 3 ? tt->lut[t11[c]] : t11[c] / 255.0;
+        double top = a * (1 - fx) + b * fx, bottom = d * (1 - fx) + e * fx;
+        out[c] = top * (1 - fy) + bottom * fy;
+    }
+}
+
+static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
+    PyObject *objs[19], *origin_obj, *dims_obj;
+    double spacing;
+    int64_t origin[3], dims[3];
+    /* points, faces, tri, key, block, face_material, uv, skip, base, vertex_colors, texels, offset, width,
+       height, wrap_u, wrap_v, lut, sums (out), weights (out) */
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOO!O!d", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
+                          &objs[5], &objs[6], &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &objs[12], &objs[13],
+                          &objs[14], &objs[15], &objs[16], &objs[17], &objs[18], &PyTuple_Type, &origin_obj,
+                          &PyTuple_Type, &dims_obj, &spacing) ||
+        !parse_frame(origin_obj, dims_obj, origin, dims))
+        return NULL;
+    if (!(spacing > 0)) {
+        PyErr_SetString(PyExc_ValueError, "spacing must be positive");
+        return NULL;
+    }
+    buffer b[19];
+    if (!get_buffers(objs, b, 19, 17)) return NULL;
+    const double *pts = AS(double, b[0]), *uv = AS(double, b[6]), *base = AS(double, b[8]), *vc = AS(double, b[9]);
+    const int64_t *fcs = AS(int64_t, b[1]), *tris = AS(int64_t, b[2]), *keys = AS(int64_t, b[3]),
+                  *blocks = AS(int64_t, b[4]), *material = AS(int64_t, b[5]);
+    const uint8_t *skip = AS(uint8_t, b[7]);
+    texture_table tt = {AS(uint8_t, b[10]), AS(int64_t, b[11]), AS(int64_t, b[12]), AS(int64_t, b[13]),
+                        AS(int64_t, b[14]), AS(int64_t, b[15]), AS(double, b[16])};
+    double *sums = AS(double, b[17]), *weights = AS(double, b[18]);
+    size_t h = COUNT(int64_t, b[2]);
+    int with_vc = b[9].view.len > 0;
+    int ok = 1;
+    Py_BEGIN_ALLOW_THREADS;
+    pattern pt = {0};
+    double color[4];
+    for (size_t p = 0; p < h && ok; p++) {
+        int64_t t = tris[p], m = material[t], blk = blocks[p];
+        if (skip[m]) continue;
+        if (!(ok = piece_pattern(pts, fcs, t, keys[p], origin, dims, spacing, &pt))) break;
+        const int64_t *f = fcs + 3 * t;
+        for (size_t i = 0; i < pt.len; i++) {
+            double b1 = pt.b1[i], b2 = pt.b2[i], b0 = 1.0 - b1 - b2, w = pt.w[i];
+            double su = b0 * uv[2 * f[0]] + b1 * uv[2 * f[1]] + b2 * uv[2 * f[2]];
+            double sv = b0 * uv[2 * f[0] + 1] + b1 * uv[2 * f[1] + 1] + b2 * uv[2 * f[2] + 1];
+            sample_texture(&tt, m, su, sv, color);
+            weights[blk] += w;
+            for (int c = 0; c < 4; c++) {
+                double value = base[4 * m + c] * color[c];
+                if (with_vc) value *= b0 * vc[4 * f[0] + c] + b1 * vc[4 * f[1] + c] + b2 * vc[4 * f[2] + c];
+                sums[4 * blk + c] += w * value;
+            }
+        }
+    }
+    free(pt.b1), free(pt.b2), free(pt.w);
+    Py_END_ALLOW_THREADS;
+    release_all(b, 19);
+    if (!ok) return PyErr_NoMemory();
     Py_RETURN_NONE;
 }
 
@@ -472,6 +597,9 @@ static PyMethodDef methods[] = {
     {"accumulate_plain", py_accumulate_plain, METH_VARARGS,
      "accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums, weights)"},
     {"total_area", py_total_area, METH_VARARGS, "total_area(points, faces) -> float"},
+    {"accumulate_textured", py_accumulate_textured, METH_VARARGS,
+     "accumulate_textured(points, faces, tri, key, block, face_material, uv, skip, base, vertex_colors, texels, "
+     "offset, width, height, wrap_u, wrap_v, lut, sums, weights, origin, dims, spacing)"},
     {"join", py_join, METH_VARARGS, "join(first, rest) -> first, with the memory of the blocks in rest appended"},
     {NULL, NULL, 0, NULL},
 };

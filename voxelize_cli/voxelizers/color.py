@@ -186,7 +186,8 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.n
     Each piece (a triangle clipped exactly to a cell) weighs its area. ``average``: the
     area-weighted mean colour in linear light. An untextured piece's mean colour is the colour at
     its centroid (material colour times linearly interpolated vertex colour: exact); a textured
-    piece is sampled on a stratified pattern a quarter block apart (`kernels.piece_samples`).
+    piece is sampled on a stratified pattern a quarter block apart (`kernels.accumulate_textured`;
+    `kernels.piece_samples` for dominant colours).
     ``dominant``: the colour covering the largest area (ties go to the smaller packed colour),
     from nearest texels and nearest-corner vertex colours, so no colour is invented. A cell that
     the surface only touches (area 0) takes the colour of its lowest-numbered triangle's piece.
@@ -217,9 +218,13 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.n
     else:  # the untextured pieces in one compiled pass; the textured ones are sampled below
         vc = np.zeros((0, 4)) if mesh.vertex_colors is None or not use_texture else \
             np.nan_to_num(mesh.vertex_colors, nan=1.0, posinf=1.0, neginf=0.0)
+        bases = base_colors(mesh, use_texture, diffuse)
         sums, weights = kernels.accumulate_plain(pieces.tri, pieces.block, pieces.area, pieces.centroid,
-                                                 mesh.face_material, mesh.faces, base_colors(mesh, use_texture, diffuse),
-                                                 varies, vc, k)
+                                                 mesh.face_material, mesh.faces, bases, varies, vc, k)
+        if textured.any():  # sampled in the same compiled pass, straight into the sums
+            kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block,
+                                        pieces.origin, pieces.dims, 0.25, mesh.face_material, mesh.uv,
+                                        mesh.materials, bases, textured, None if len(vc) == 0 else vc, sums, weights)
     votes: list[tuple[np.ndarray, np.ndarray]] = []  # (block << 32 | colour, area) reduced per chunk
 
     def add(block: np.ndarray, weight: np.ndarray, color: np.ndarray) -> None:
@@ -236,7 +241,9 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.n
         part = slice(start, start + _PIECES_PER_CHUNK)
         tri, block = pieces.tri[part], pieces.block[part]
         sampled = sampled_tri[tri]
-        plain = np.flatnonzero(~sampled) if dominant else []
+        if not dominant:
+            break  # average: all done in the compiled passes above
+        plain = np.flatnonzero(~sampled)
         if len(plain):
             add(block[plain], pieces.area[part][plain], colors_at(tri[plain], _bary(pieces.centroid[part][plain])))
         chosen = np.flatnonzero(sampled)

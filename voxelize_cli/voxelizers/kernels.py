@@ -168,6 +168,58 @@ def accumulate_plain(tri: np.ndarray, block: np.ndarray, area: np.ndarray, centr
     return sums, weights
 
 
+_WRAP_CODES = {"repeat": 0, "clamp": 1, "mirror": 2}
+
+
+def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: np.ndarray, block: np.ndarray,
+                        origin: np.ndarray, dims: np.ndarray, spacing: float, face_material: np.ndarray,
+                        uv: np.ndarray, materials, base: np.ndarray, textured: np.ndarray,
+                        vertex_colors: np.ndarray | None, sums: np.ndarray, weights: np.ndarray) -> None:
+    """Add the textured pieces' stratified samples (as `piece_samples`) into `sums` and `weights`.
+
+    Each sample's colour is the material's texture, sampled bilinearly in linear light with its
+    wrap modes (as `color.sample_bilinear`), times the material colour and the interpolated
+    vertex colour; it weighs its share of the piece's area.
+
+    Parameters
+    ----------
+    points, faces, tri, key, origin, dims, spacing
+        As for `piece_samples`.
+    block : (h,) int64
+        Block of each piece.
+    face_material : (m,) integer
+    uv : (n, 2) float64
+        Per vertex, image convention.
+    materials : sequence of Material
+    base : (materials, 4) float64
+    textured : (materials,) bool
+        The materials to sample; pieces of the others are left alone.
+    vertex_colors : (n, 4) float64 or None
+        Linear, finite.
+    sums : (k, 4) float64, weights : (k,) float64
+        Added to in place.
+    """
+    from ..colors import SRGB_BYTE_TO_LINEAR
+
+    chunks, offset, width, height, wrap_u, wrap_v = [], [], [], [], [], []
+    size = 0
+    for material, sampled in zip(materials, textured):
+        texture = np.ascontiguousarray(material.texture, np.uint8) if sampled else np.zeros((1, 1, 4), np.uint8)
+        chunks.append(texture.reshape(-1))
+        offset.append(size)
+        size += texture.size
+        height.append(texture.shape[0])
+        width.append(texture.shape[1])
+        wrap_u.append(_WRAP_CODES.get(material.wrap[0], 0))
+        wrap_v.append(_WRAP_CODES.get(material.wrap[1], 0))
+    vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
+    _kernels.accumulate_textured(
+        _f64(points), _i64(faces), _i64(tri), _i64(key), _i64(block), _i64(face_material), _f64(uv),
+        np.ascontiguousarray(~np.asarray(textured, bool), dtype=np.uint8), _f64(base), vc,
+        np.concatenate(chunks), _i64(offset), _i64(width), _i64(height), _i64(wrap_u), _i64(wrap_v),
+        _f64(SRGB_BYTE_TO_LINEAR), sums, weights, *_frame(origin, dims), float(spacing))
+
+
 def total_area(points: np.ndarray, faces: np.ndarray) -> float:
     """Sum of the areas of the faces (m, 3) int64 into points (n, 3) float64."""
     return _kernels.total_area(_f64(points), _i64(faces))
