@@ -123,16 +123,17 @@ def test_outputs_are_byte_identical_across_runs_and_jobs(assets, tmp_path, capsy
     assert runs["a"] == runs["b"] == runs["c"] and len(runs["a"]) == 3
 
 
-def test_ctrl_c_leaves_no_partial_files(tmp_path):
+@pytest.mark.parametrize("delay", [0.8, 1.6, 2.4, 3.2])
+def test_ctrl_c_leaves_no_partial_files(tmp_path, delay):
     folder = tmp_path / "many"
     folder.mkdir()
-    for i in range(8):
+    for i in range(12):
         shutil.copy(SAMPLES / "globe.glb", folder / f"g{i}.glb")
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "voxelize_cli.cli", str(folder), "--out-dir", str(out),
-                             "--resolution", "160", "--jobs", "2"], stderr=subprocess.PIPE, text=True,
+                             "--resolution", "200", "--jobs", "2"], stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
-    time.sleep(2.5)
+    time.sleep(delay)  # several moments: while starting, while converting, between files
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import warnings
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -122,8 +123,20 @@ def up_to_date(job: Job, fingerprint: str, extra_outputs: tuple[Path, ...] = ())
         return False
 
 
+_busy = False  # in a worker: whether a conversion is running (see _on_interrupt)
+
+
 def _convert_job(job: Job, options: ConvertOptions, preview: dict) -> FileReport:
     """Convert one job; user errors become a failed report (so one bad file does not stop a batch)."""
+    global _busy
+    _busy = True
+    try:
+        return _convert_job_now(job, options, preview)
+    finally:
+        _busy = False
+
+
+def _convert_job_now(job: Job, options: ConvertOptions, preview: dict) -> FileReport:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VoxelizeWarning)  # the report lists them
         try:
@@ -135,8 +148,16 @@ def _convert_job(job: Job, options: ConvertOptions, preview: dict) -> FileReport
                               mode=options.mode)
 
 
+def _on_interrupt(signum, frame) -> None:
+    """Ctrl-C in a worker: stop the conversion at work (its atomic writes clean up after themselves);
+    an idle worker just waits for the pool to send it home, without a traceback."""
+    if _busy:
+        raise KeyboardInterrupt
+
+
 def _worker_init(threads: int) -> None:
     os.environ["VOXELIZE_THREADS"] = str(threads)  # the cores are shared among the workers
+    signal.signal(signal.SIGINT, _on_interrupt)
 
 
 def run_jobs(jobs: list[Job], options: ConvertOptions, preview: dict, workers: int,
