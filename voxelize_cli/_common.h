@@ -131,6 +131,24 @@ static inline PyObject *column_finish(column *c) {
     return (PyObject *)out;
 }
 
+/* The columns' rows as a tuple of owned blocks, or (ok = 0, or on failure) NULL with MemoryError
+ * set; the columns give up their memory either way. */
+static inline PyObject *finish_columns(column **cols, int n, int ok) {
+    PyObject *out = ok ? PyTuple_New(n) : NULL;
+    for (int i = 0; i < n; i++) {
+        PyObject *item = out ? column_finish(cols[i]) : NULL;
+        if (!item) {
+            free(cols[i]->data);
+            cols[i]->data = NULL;
+            Py_CLEAR(out);
+            continue;
+        }
+        PyTuple_SET_ITEM(out, i, item);
+    }
+    if (!out && !PyErr_Occurred()) PyErr_NoMemory();
+    return out;
+}
+
 /* ---------------------------------------------------------------- buffers */
 
 typedef struct {

@@ -252,17 +252,8 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
     }
     release(&points);
     release(&faces);
-    if (!ok) {
-        free(h.tri.data), free(h.key.data), free(h.area.data), free(h.centroid.data);
-        return PyErr_NoMemory();
-    }
-    PyObject *a = column_finish(&h.tri), *b = column_finish(&h.key), *c = column_finish(&h.area),
-             *e = column_finish(&h.centroid);
-    if (!a || !b || !c || !e) {
-        Py_XDECREF(a), Py_XDECREF(b), Py_XDECREF(c), Py_XDECREF(e);
-        return NULL;
-    }
-    return Py_BuildValue("NNNN", a, b, c, e);
+    column *cols[4] = {&h.tri, &h.key, &h.area, &h.centroid};
+    return finish_columns(cols, 4, ok);
 }
 
 /* ---------------------------------------------------------------- block_index */
@@ -270,19 +261,17 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
 static PyObject *py_block_index(PyObject *self, PyObject *args) {
     PyObject *keys_obj, *unique_obj, *inverse_obj, *first_obj;
     if (!PyArg_ParseTuple(args, "OOOO", &keys_obj, &unique_obj, &inverse_obj, &first_obj)) return NULL;
-    buffer keys, unique, inverse, first;
-    int got = get_buffer(keys_obj, &keys, 0);
-    got = got && get_buffer(unique_obj, &unique, 0);
-    got = got && get_buffer(inverse_obj, &inverse, 1);
-    got = got && get_buffer(first_obj, &first, 1);
+    PyObject *objs[4] = {keys_obj, unique_obj, inverse_obj, first_obj};
+    buffer b[4]; /* keys, unique, inverse (out), first (out) */
+    if (!get_buffers(objs, b, 4, 2)) return NULL;
     table ranks = {0};
-    if (!got || !table_init(&ranks, COUNT(int64_t, unique))) {
-        release(&keys), release(&unique), release(&inverse), release(&first);
-        return got ? PyErr_NoMemory() : NULL;
+    if (!table_init(&ranks, COUNT(int64_t, b[1]))) {
+        release_all(b, 4);
+        return PyErr_NoMemory();
     }
-    size_t h = COUNT(int64_t, keys), k = COUNT(int64_t, unique);
-    const int64_t *key = AS(int64_t, keys), *uniq = AS(int64_t, unique);
-    int64_t *inv = AS(int64_t, inverse), *fst = AS(int64_t, first);
+    size_t h = COUNT(int64_t, b[0]), k = COUNT(int64_t, b[1]);
+    const int64_t *key = AS(int64_t, b[0]), *uniq = AS(int64_t, b[1]);
+    int64_t *inv = AS(int64_t, b[2]), *fst = AS(int64_t, b[3]);
     int missing = 0;
     Py_BEGIN_ALLOW_THREADS;
     for (size_t r = 0; r < k; r++) table_put(&ranks, uniq[r], (int64_t)r), fst[r] = -1;
@@ -297,7 +286,7 @@ static PyObject *py_block_index(PyObject *self, PyObject *args) {
     }
     Py_END_ALLOW_THREADS;
     table_free(&ranks);
-    release(&keys), release(&unique), release(&inverse), release(&first);
+    release_all(b, 4);
     if (missing) {
         PyErr_SetString(PyExc_ValueError, "a key is missing from the unique keys");
         return NULL;
@@ -385,20 +374,14 @@ static PyObject *py_piece_samples(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "spacing must be positive");
         return NULL;
     }
-    buffer points, faces, tri, key;
-    int got = get_buffer(points_obj, &points, 0);
-    got = got && get_buffer(faces_obj, &faces, 0);
-    got = got && get_buffer(tri_obj, &tri, 0);
-    got = got && get_buffer(key_obj, &key, 0);
-    if (!got) {
-        release(&points), release(&faces), release(&tri), release(&key);
-        return NULL;
-    }
-    size_t h = COUNT(int64_t, tri);
+    PyObject *objs[4] = {points_obj, faces_obj, tri_obj, key_obj};
+    buffer b[4];
+    if (!get_buffers(objs, b, 4, 4)) return NULL;
+    size_t h = COUNT(int64_t, b[2]);
     column piece, bary_out, weight;
     int ok = column_init(&piece, 8, 8 * h) & column_init(&bary_out, 24, 8 * h) & column_init(&weight, 8, 8 * h);
-    const double *pts = AS(double, points);
-    const int64_t *fcs = AS(int64_t, faces), *tris = AS(int64_t, tri), *keys = AS(int64_t, key);
+    const double *pts = AS(double, b[0]);
+    const int64_t *fcs = AS(int64_t, b[1]), *tris = AS(int64_t, b[2]), *keys = AS(int64_t, b[3]);
     Py_BEGIN_ALLOW_THREADS;
     pattern pt = {0};
     for (size_t p = 0; p < h && ok; p++) {
@@ -417,17 +400,9 @@ static PyObject *py_piece_samples(PyObject *self, PyObject *args) {
     }
     free(pt.b1), free(pt.b2), free(pt.w);
     Py_END_ALLOW_THREADS;
-    release(&points), release(&faces), release(&tri), release(&key);
-    if (!ok) {
-        free(piece.data), free(bary_out.data), free(weight.data);
-        return PyErr_NoMemory();
-    }
-    PyObject *a = column_finish(&piece), *b = column_finish(&bary_out), *c = column_finish(&weight);
-    if (!a || !b || !c) {
-        Py_XDECREF(a), Py_XDECREF(b), Py_XDECREF(c);
-        return NULL;
-    }
-    return Py_BuildValue("NNN", a, b, c);
+    release_all(b, 4);
+    column *cols[3] = {&piece, &bary_out, &weight};
+    return finish_columns(cols, 3, ok);
 }
 
 /* ---------------------------------------------------------------- accumulate_plain */

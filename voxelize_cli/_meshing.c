@@ -182,13 +182,10 @@ static face *exposed_faces(const grid *g, int d, size_t *n) {
     return f;
 }
 
-static PyObject *finish_quads(quads *q) {
-    PyObject *a = column_finish(&q->corners), *b = column_finish(&q->dir), *c = column_finish(&q->block);
-    if (!a || !b || !c) {
-        Py_XDECREF(a), Py_XDECREF(b), Py_XDECREF(c);
-        return NULL;
-    }
-    return Py_BuildValue("NNN", a, b, c);
+/* The result columns as a tuple; status 1 done, 0 out of memory, -1 a repeated cell (see grid_init). */
+static PyObject *finish(column **cols, int n, int status) {
+    if (status < 0) PyErr_SetString(PyExc_ValueError, "two blocks share a cell");
+    return finish_columns(cols, n, status == 1);
 }
 
 static PyObject *py_block_faces(PyObject *self, PyObject *args) {
@@ -217,15 +214,8 @@ static PyObject *py_block_faces(PyObject *self, PyObject *args) {
     if (ok) table_free(&g.index);
     Py_END_ALLOW_THREADS;
     release(&cells), release(&colors);
-    if (status != 1) {
-        free(out.corners.data), free(out.dir.data), free(out.block.data);
-        if (status < 0) {
-            PyErr_SetString(PyExc_ValueError, "two blocks share a cell");
-            return NULL;
-        }
-        return PyErr_NoMemory();
-    }
-    return finish_quads(&out);
+    column *cols[3] = {&out.corners, &out.dir, &out.block};
+    return finish(cols, 3, status);
 }
 
 /* ---------------------------------------------------------------- watertight: shared, manifold vertices */
@@ -355,21 +345,8 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
     if (ok) table_free(&g.index);
     Py_END_ALLOW_THREADS;
     release(&cells);
-    if (status != 1) {
-        free(points.data), free(quad_verts.data), free(dirs.data), free(blocks.data);
-        if (status < 0) {
-            PyErr_SetString(PyExc_ValueError, "two blocks share a cell");
-            return NULL;
-        }
-        return PyErr_NoMemory();
-    }
-    PyObject *a = column_finish(&points), *b = column_finish(&quad_verts), *c = column_finish(&dirs),
-             *e = column_finish(&blocks);
-    if (!a || !b || !c || !e) {
-        Py_XDECREF(a), Py_XDECREF(b), Py_XDECREF(c), Py_XDECREF(e);
-        return NULL;
-    }
-    return Py_BuildValue("NNNN", a, b, c, e);
+    column *cols[4] = {&points, &quad_verts, &dirs, &blocks};
+    return finish(cols, 4, status);
 }
 
 static PyMethodDef methods[] = {

@@ -262,7 +262,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
     preview_options = (preview_options or PreviewOptions()).check()
     started = time.perf_counter()
     output = Path(output_path) if output_path is not None else default_output(input_path, options.format)
-    writer_for(output, options.format)  # fail on an unknown output format before any work
+    fmt = writer_for(output, options.format)  # fail on an unknown output format before any work
     if Path(input_path).exists() and output.exists() and output.resolve() == Path(input_path).resolve():
         raise OutputError("the output would overwrite the input; choose another -o", path=str(output))
     with warnings.catch_warnings(record=True) as caught:
@@ -283,7 +283,6 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         metadata = output_metadata(input_path, mesh, options)
         cubes = replace(build_mesh(blocks, options), metadata=metadata)
         stage("writing")
-        fmt = writer_for(output, options.format)
         save(replace(blocks, metadata=metadata) if fmt.takes == "blocks" else cubes, output, options.format)
     preview_error = None
     if preview is not None:

@@ -23,7 +23,7 @@ import numpy as np
 
 from .colors import SRGB_BYTE_TO_LINEAR
 from .errors import MissingDependencyError, OptionError
-from .types import CubeMesh, SourceMesh
+from .types import WRAP_CODES, CubeMesh, SourceMesh
 
 
 class PreviewUnavailable(MissingDependencyError):
@@ -183,7 +183,6 @@ void main() {
 }
 """
 
-_WRAP_CODES = {"repeat": 0, "clamp": 1, "mirror": 2}
 _GL_SRGB8_ALPHA8 = 0x8C43
 
 
@@ -281,7 +280,7 @@ def _render(moderngl, ctx, batches, options, bounds) -> np.ndarray:
             texture.repeat_x = texture.repeat_y = False  # wrapping is done in the shader (mirror too)
             texture.use(0)
             program["tex"].value = 0
-            program["wrap"].value = tuple(_WRAP_CODES.get(mode, 0) for mode in batch.wrap)
+            program["wrap"].value = tuple(WRAP_CODES.get(mode, 0) for mode in batch.wrap)
         vao.render(moderngl.TRIANGLES)
         vao.release()
         vbo.release()

@@ -15,6 +15,8 @@ import numpy as np
 
 #: Texture wrap modes, as glTF samplers name them.
 WRAP_MODES = ("repeat", "clamp", "mirror")
+#: their numbers in compiled code and shaders (0 repeat, 1 clamp, 2 mirror)
+WRAP_CODES = {mode: i for i, mode in enumerate(WRAP_MODES)}
 
 
 @dataclass(frozen=True, eq=False)

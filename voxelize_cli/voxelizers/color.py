@@ -140,7 +140,7 @@ def surface_colors(mesh: SourceMesh, tri: np.ndarray, bary: np.ndarray, *, use_t
     return out
 
 
-_PIECES_PER_CHUNK = 1 << 21  # bounds the per-piece temporaries (colours, samples) to ~200 MB
+_PIECES_PER_CHUNK = 1 << 21  # dominant colours: bounds the per-piece temporaries (colours, samples) to ~200 MB
 
 
 def _textured(mesh: SourceMesh, use_texture: bool) -> np.ndarray:
@@ -212,45 +212,39 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.n
     varies = textured.copy()
     if dominant and use_texture and mesh.vertex_colors is not None:
         varies[:] = True  # the nearest corner's colour changes inside a piece
-    sampled_tri = varies[mesh.face_material]
+    weights = np.zeros(k)
+    votes: list[tuple[np.ndarray, np.ndarray]] = []  # dominant: (block << 32 | colour, area), reduced per chunk
     if dominant:
-        sums, weights = np.zeros((k, 4)), np.zeros(k)
-    else:  # the untextured pieces in one compiled pass; the textured ones are sampled below
+        sampled_tri = varies[mesh.face_material]
+
+        def vote(block: np.ndarray, weight: np.ndarray, color: np.ndarray) -> None:
+            weights[:] += np.bincount(block, weights=weight, minlength=k)
+            pair, inverse = np.unique((block.astype(np.uint64) << np.uint64(32)) | _pack_rgba(color),
+                                      return_inverse=True)
+            votes.append((pair, np.bincount(inverse.ravel(), weights=weight)))
+
+        for start in range(0, len(pieces.tri), _PIECES_PER_CHUNK):
+            part = slice(start, start + _PIECES_PER_CHUNK)
+            tri, block = pieces.tri[part], pieces.block[part]
+            sampled = sampled_tri[tri]
+            plain = np.flatnonzero(~sampled)
+            if len(plain):
+                vote(block[plain], pieces.area[part][plain], colors_at(tri[plain], _bary(pieces.centroid[part][plain])))
+            chosen = np.flatnonzero(sampled)
+            if len(chosen):
+                which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, tri[chosen],
+                                                            pieces.key[part][chosen], pieces.origin, pieces.dims, 0.25)
+                vote(block[chosen][which], weight, colors_at(tri[chosen][which], bary))
+    else:  # average: untextured pieces at their centroids, textured ones sampled, all in compiled passes
         vc = np.zeros((0, 4)) if mesh.vertex_colors is None or not use_texture else \
             np.nan_to_num(mesh.vertex_colors, nan=1.0, posinf=1.0, neginf=0.0)
         bases = base_colors(mesh, use_texture, diffuse)
         sums, weights = kernels.accumulate_plain(pieces.tri, pieces.block, pieces.area, pieces.centroid,
                                                  mesh.face_material, mesh.faces, bases, varies, vc, k)
-        if textured.any():  # sampled in the same compiled pass, straight into the sums
+        if textured.any():
             kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block,
                                         pieces.origin, pieces.dims, 0.25, mesh.face_material, mesh.uv,
                                         mesh.materials, bases, textured, None if len(vc) == 0 else vc, sums, weights)
-    votes: list[tuple[np.ndarray, np.ndarray]] = []  # (block << 32 | colour, area) reduced per chunk
-
-    def add(block: np.ndarray, weight: np.ndarray, color: np.ndarray) -> None:
-        weights[:] += np.bincount(block, weights=weight, minlength=k)
-        if dominant:
-            pair, inverse = np.unique((block.astype(np.uint64) << np.uint64(32)) | _pack_rgba(color),
-                                      return_inverse=True)
-            votes.append((pair, np.bincount(inverse.ravel(), weights=weight)))
-        else:
-            for c in range(4):
-                sums[:, c] += np.bincount(block, weights=weight * color[:, c], minlength=k)
-
-    for start in range(0, len(pieces.tri), _PIECES_PER_CHUNK):
-        part = slice(start, start + _PIECES_PER_CHUNK)
-        tri, block = pieces.tri[part], pieces.block[part]
-        sampled = sampled_tri[tri]
-        if not dominant:
-            break  # average: all done in the compiled passes above
-        plain = np.flatnonzero(~sampled)
-        if len(plain):
-            add(block[plain], pieces.area[part][plain], colors_at(tri[plain], _bary(pieces.centroid[part][plain])))
-        chosen = np.flatnonzero(sampled)
-        if len(chosen):
-            which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, tri[chosen], pieces.key[part][chosen],
-                                                        pieces.origin, pieces.dims, 0.25)
-            add(block[chosen][which], weight, colors_at(tri[chosen][which], bary))
     out = np.empty((k, 4), np.uint8)
     if dominant and votes:
         pair = np.concatenate([v[0] for v in votes])

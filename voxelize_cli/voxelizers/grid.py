@@ -1,4 +1,4 @@
-"""The block grid shared by every mode: block-size checks and packing cells into sortable keys."""
+"""The block grid shared by every mode: block-size checks, unpacking cell keys, used vertices, threads."""
 
 from __future__ import annotations
 
@@ -31,17 +31,9 @@ def used_vertices(mesh) -> np.ndarray:
     return used
 
 
-def pack_cells(cells: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    """(n, 3) int64 cells to (n,) int64 keys that sort like (x, y, z) lexicographically.
-
-    `origin` (3,) is the smallest cell and `dims` (3,) the extent of the box the cells lie in.
-    """
-    c = cells - origin
-    return (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
-
-
 def unpack_keys(keys: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    """The inverse of `pack_cells`: (n,) keys to (n, 3) int64 cells."""
+    """(n,) int64 keys ``((x - ox) * dy + (y - oy)) * dz + (z - oz)``, as the compiled kernels pack them, to
+    (n, 3) int64 cells, for `origin` (ox, oy, oz) and extent `dims` (dx, dy, dz)."""
     z = keys % dims[2]
     y = (keys // dims[2]) % dims[1]
     x = keys // (dims[1] * dims[2])

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _kernels
+from ..types import WRAP_CODES
 
 
 def _f64(a: np.ndarray) -> np.ndarray:
@@ -168,7 +169,6 @@ def accumulate_plain(tri: np.ndarray, block: np.ndarray, area: np.ndarray, centr
     return sums, weights
 
 
-_WRAP_CODES = {"repeat": 0, "clamp": 1, "mirror": 2}
 
 
 def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: np.ndarray, block: np.ndarray,
@@ -210,8 +210,8 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
         size += texture.size
         height.append(texture.shape[0])
         width.append(texture.shape[1])
-        wrap_u.append(_WRAP_CODES.get(material.wrap[0], 0))
-        wrap_v.append(_WRAP_CODES.get(material.wrap[1], 0))
+        wrap_u.append(WRAP_CODES.get(material.wrap[0], 0))
+        wrap_v.append(WRAP_CODES.get(material.wrap[1], 0))
     vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
     _kernels.accumulate_textured(
         _f64(points), _i64(faces), _i64(tri), _i64(key), _i64(block), _i64(face_material), _f64(uv),

@@ -53,7 +53,7 @@ class SurfacePieces:
     tri : (h,) int64
         Triangle of each piece, non-decreasing.
     key : (h,) int64
-        Packed cell of each piece (`pack_cells` with `origin`, `dims`).
+        Packed cell of each piece (see `grid.unpack_keys`).
     area : (h,) float64
         Area of the piece in grid units (0: the triangle only touches the cell).
     centroid : (h, 2) float64
