@@ -1,4 +1,4 @@
-"""Builds the compiled modules (voxelize_cli._kernels, voxelize_cli._meshing); the rest is in pyproject.toml."""
+"""Builds the compiled modules (voxelize_cli._kernels, voxelize_cli._meshing, voxelize_cli._parsers); the rest is in pyproject.toml."""
 
 from setuptools import Extension, setup
 
@@ -10,6 +10,8 @@ setup(
         Extension("voxelize_cli._kernels", sources=["voxelize_cli/_kernels.c"], depends=["voxelize_cli/_common.h"],
                   extra_compile_args=FLAGS),
         Extension("voxelize_cli._meshing", sources=["voxelize_cli/_meshing.c"], depends=["voxelize_cli/_common.h"],
+                  extra_compile_args=FLAGS),
+        Extension("voxelize_cli._parsers", sources=["voxelize_cli/_parsers.c"], depends=["voxelize_cli/_common.h"],
                   extra_compile_args=FLAGS),
     ]
 )

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import io
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from .. import _parsers
 from ..colors import srgb_to_linear
 from ..errors import ParseError, VoxelizeWarning
 from ..types import LoadOptions, Material, SourceMesh
@@ -17,135 +17,78 @@ from .textures import find_file, load_texture
 from .triangulate import triangulate_polygon, triangulate_quads
 
 _MAX_LIBRARIES = 1000  # distinct mtllib names read per OBJ
+_SKIP_WARNINGS = 100  # faces of fewer than 3 corners warned about one by one (the parser keeps this many)
 
 
-def _parse_rows(rows: list[str], linenos: list[int], path: Path, what: str, widths: tuple[int, ...]) -> np.ndarray:
-    """Parse whitespace-separated float rows; each row must have one of `widths` values.
-
-    Returns (len(rows), max(widths)) float64 with missing trailing values NaN.
-    """
-    width = max(widths)
-    out = np.full((len(rows), width), np.nan)
-    split = [r.split() for r in rows]
-    lengths = np.fromiter((len(s) for s in split), dtype=np.int64, count=len(split))
-    for n in np.unique(lengths):
-        sel = np.flatnonzero(lengths == n)
-        if n not in widths:
-            raise ParseError(f"a '{what}' line has {n} numbers (expected {' or '.join(map(str, widths))})",
-                             path=str(path), line=linenos[sel[0]])
-        try:
-            out[sel, :n] = np.array([split[i] for i in sel], dtype=np.float64)
-        except ValueError:
-            for i in sel:  # slow path, only to name the bad line
-                try:
-                    [float(t) for t in split[i]]
-                except ValueError:
-                    raise ParseError(f"cannot read the numbers of this '{what}' line: {rows[i].strip()!r}",
-                                     path=str(path), line=linenos[i]) from None
-            raise
-    return out
-
-
-class _Faces:
-    """Face corners as the file lists them, before triangulation."""
-
-    def __init__(self) -> None:
-        self.v: list[int] = []
-        self.vt: list[int] = []
-        self.sizes: list[int] = []
-        self.material: list[int] = []
-        self.lines: list[int] = []
-
-
-def _resolve(idx: int, count: int, path: Path, lineno: int, what: str) -> int:
-    """1-based (or negative, relative) OBJ index to a 0-based one."""
-    if abs(idx) > 2**62:  # later arrays are int64: an absurd index is corruption, not an overflow
-        raise ParseError(f"{what} index {idx} is far beyond any real model; the file is corrupt",
-                         path=str(path), line=lineno)
-    if idx > 0:
-        return idx - 1
-    if idx < 0:
-        return count + idx
-    raise ParseError(f"{what} index 0 is not valid (OBJ indices start at 1)", path=str(path), line=lineno)
+def _error(kind: str, line: int, what: str | None, value: int, count: int, text: bytes | None,
+           path: Path) -> ParseError:
+    """The one-line error for the first problem the compiled parser found."""
+    where = {"path": str(path), "line": line}
+    shown = None if text is None else text.decode("utf-8", errors="replace")
+    if kind == "count":
+        widths = "3 or 4 or 6 or 7" if what == "v" else "1 or 2 or 3"
+        return ParseError(f"a '{what}' line has {value} numbers (expected {widths})", **where)
+    if kind == "number":
+        return ParseError(f"cannot read the numbers of this '{what}' line: {shown.strip()!r}", **where)
+    if kind == "corner":
+        return ParseError(f"cannot read the face corner {shown!r}", **where)
+    if kind == "zero":
+        return ParseError(f"{what} index 0 is not valid (OBJ indices start at 1)", **where)
+    if kind == "huge":
+        return ParseError(f"{what} index {int(shown)} is far beyond any real model; the file is corrupt", **where)
+    if kind == "range":
+        return ParseError(f"a face refers to {what} {value + 1} (counting from 1) but only {count} are defined; "
+                          "the file is corrupt, re-export it", **where)
+    return ParseError(f"more than {value:,} different materials; the file is corrupt", **where)
 
 
 def read_obj(path: Path, options: LoadOptions) -> SourceMesh:
-    """Read an OBJ file and its MTL libraries into a `SourceMesh`."""
-    text = path.read_bytes().decode("utf-8", errors="replace")
-    v_rows: list[str] = []
-    v_lines: list[int] = []
-    vt_rows: list[str] = []
-    vt_lines: list[int] = []
-    faces = _Faces()
+    """Read an OBJ file and its MTL libraries into a `SourceMesh`.
+
+    The statements are parsed in compiled code (`voxelize_cli._parsers.parse_obj`); the MTL libraries,
+    textures and polygon triangulation are read and done here.
+    """
+    data = path.read_bytes()
+    result = _parsers.parse_obj(data, _MAX_LIBRARIES)
+    del data
+    error, skipped_count, skipped, libraries = result[:4]
+    # Warnings and MTL libraries in file order, as a reader going line by line meets them; all of them come
+    # before an error (the parser stops at a bad face line; v and vt lines are judged at the end).
+    events = sorted([(line, corners, None) for line, corners in skipped] +
+                    [(line, 0, raw) for line, raw in libraries], key=lambda event: event[0])
     library: dict[str, MtlMaterial] = {}
-    libraries_seen: set[str] = set()
-    used: dict[str, int] = {}  # material name -> index in order of first use
-    current = used.setdefault("", 0)
-    n_v = n_vt = 0
-    pending = ""
-    for lineno, raw in enumerate(io.StringIO(text, newline=None), 1):  # lazily: no list of every line
-        raw = raw.rstrip("\n")
-        if raw.endswith("\\"):
-            pending += raw[:-1] + " "
-            continue
-        line = pending + raw
-        pending = ""
-        hash_at = line.find("#")
-        if hash_at >= 0:
-            line = line[:hash_at]
-        parts = line.split(None, 1)
-        if not parts:
-            continue
-        key = parts[0]
-        rest = parts[1] if len(parts) > 1 else ""
-        if key == "v":
-            v_rows.append(rest)
-            v_lines.append(lineno)
-            n_v += 1
-        elif key == "vt":
-            vt_rows.append(rest)
-            vt_lines.append(lineno)
-            n_vt += 1
-        elif key == "f":
-            corners = rest.split()
-            if len(corners) < 3:
-                warnings.warn(f"line {lineno}: a face with {len(corners)} corner(s) was skipped", VoxelizeWarning, stacklevel=2)
-                continue
-            for corner in corners:
-                fields = corner.split("/")
-                try:
-                    vi = int(fields[0])
-                    ti = int(fields[1]) if len(fields) > 1 and fields[1] else None
-                except ValueError:
-                    raise ParseError(f"cannot read the face corner {corner!r}", path=str(path), line=lineno) from None
-                faces.v.append(_resolve(vi, n_v, path, lineno, "vertex"))
-                faces.vt.append(-1 if ti is None else _resolve(ti, n_vt, path, lineno, "texture coordinate"))
-            faces.sizes.append(len(corners))
-            faces.material.append(current)
-            faces.lines.append(lineno)
-        elif key == "usemtl":
-            current = used.setdefault(rest.strip(), len(used))
-        elif key == "mtllib":
-            name = rest.strip()
-            if name not in libraries_seen:  # a library named again is read once (files repeat it, hostile ones
-                libraries_seen.add(name)     # millions of times)
-                if len(libraries_seen) > _MAX_LIBRARIES:
-                    if len(libraries_seen) == _MAX_LIBRARIES + 1:
-                        warnings.warn(f"more than {_MAX_LIBRARIES} different mtllib names; the rest are ignored",
-                                      VoxelizeWarning, stacklevel=2)
-                    continue
-                library.update(_read_libraries(path, name))
-    vertices6 = _parse_rows(v_rows, v_lines, path, "v", (3, 4, 6, 7)) if v_rows else np.zeros((0, 7))
-    vt = _parse_rows(vt_rows, vt_lines, path, "vt", (1, 2, 3))[:, :2] if vt_rows else np.zeros((0, 2))
+    libraries_read = 0
+    for line, corners, raw in events:
+        if raw is None:
+            warnings.warn(f"line {line}: a face with {corners} corner(s) was skipped", VoxelizeWarning, stacklevel=2)
+        elif libraries_read == _MAX_LIBRARIES:  # the parser keeps one name past the cap, to say so
+            warnings.warn(f"more than {_MAX_LIBRARIES} different mtllib names; the rest are ignored",
+                          VoxelizeWarning, stacklevel=2)
+        else:
+            libraries_read += 1
+            library.update(_read_libraries(path, raw.decode("utf-8", errors="replace")))
+    if skipped_count > len(skipped):
+        warnings.warn(f"{skipped_count - len(skipped):,} more faces with fewer than 3 corners were skipped",
+                      VoxelizeWarning, stacklevel=2)
+    if error is not None:
+        raise _error(*error, path)
+    blocks, names, has_colors = result[4:]
+    positions, rgb, vt, corners, sizes, face_mat, uniq_v, uniq_vt, uniq_mat = (
+        np.frombuffer(block, dtype=dtype).reshape(shape)
+        for block, dtype, shape in zip(blocks, _COLUMNS, _SHAPES))
+    used = {raw.decode("utf-8", errors="replace"): i for i, raw in enumerate(names)}
     vt = np.nan_to_num(vt, nan=0.0)
-    positions = vertices6[:, :3]
     colors = None
     # 'v x y z r g b [a]': colours are 0..1 sRGB (as MeshLab and Blender write them).
-    has_rgb = ~np.isnan(vertices6[:, 5]) if len(vertices6) else np.zeros(0, bool)
-    if has_rgb.any():
-        rgb = np.where(has_rgb[:, None], vertices6[:, 3:6], 1.0)
+    if has_colors:
         colors = np.concatenate([srgb_to_linear(np.clip(rgb, 0, 1)), np.ones((len(rgb), 1))], axis=1)
-    return _assemble(path, positions, vt, colors, faces, used, library, options)
+    return _assemble(positions, vt, colors, corners, sizes, face_mat, uniq_v, uniq_vt, uniq_mat, used, library,
+                     options)
+
+
+#: dtypes and row shapes of the parser's columns, in its order
+_COLUMNS = (np.float64, np.float64, np.float64, np.int64, np.int64, np.int32, np.int64, np.int64, np.int32)
+_SHAPES = ((-1, 3), (-1, 3), (-1, 2), (-1,), (-1,), (-1,), (-1,), (-1,), (-1,))
 
 
 def _read_libraries(obj_path: Path, rest: str) -> dict[str, MtlMaterial]:
@@ -162,47 +105,42 @@ def _read_libraries(obj_path: Path, rest: str) -> dict[str, MtlMaterial]:
     return out
 
 
-def _assemble(path: Path, positions: np.ndarray, vt: np.ndarray, colors: np.ndarray | None,
-              faces: _Faces, used: dict[str, int], library: dict[str, MtlMaterial],
+def _assemble(positions: np.ndarray, vt: np.ndarray, colors: np.ndarray | None, corners: np.ndarray,
+              sizes: np.ndarray, face_mat: np.ndarray, uniq_v: np.ndarray, uniq_vt: np.ndarray,
+              uniq_mat: np.ndarray, used: dict[str, int], library: dict[str, MtlMaterial],
               options: LoadOptions) -> SourceMesh:
-    corner_v = np.asarray(faces.v, dtype=np.int64)
-    corner_vt = np.asarray(faces.vt, dtype=np.int64)
-    sizes = np.asarray(faces.sizes, dtype=np.int64)
-    face_mat = np.asarray(faces.material, dtype=np.int64)
-    line_of_face = np.asarray(faces.lines, dtype=np.int64)
+    """The `SourceMesh` from the parser's unwelded corners.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64
+    vt : (t, 2) float64
+        OBJ texture coordinates (v = 0 at the image bottom).
+    colors : (n, 4) float64 or None
+        Linear RGBA per OBJ vertex.
+    corners : (c,) int64
+        Each face corner's output vertex, faces end to end.
+    sizes : (f,) int64
+        Corners per face.
+    face_mat : (f,) int32
+        Material per face, an index into `used`.
+    uniq_v, uniq_vt, uniq_mat : (k,) int64, int64, int32
+        Each output vertex's position, texture coordinate (-1: none) and material.
+    """
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
-    corner_face = np.repeat(np.arange(len(sizes)), sizes)
-
-    for idx, count, lowest, what in ((corner_v, len(positions), 0, "vertex"),
-                                     (corner_vt, len(vt), -1, "texture coordinate")):
-        bad = (idx >= count) | (idx < lowest)
-        if bad.any():
-            first = int(np.flatnonzero(bad)[0])
-            raise ParseError(f"a face refers to {what} {int(idx[first]) + 1} (counting from 1) but only {count} are defined; "
-                             "the file is corrupt, re-export it", path=str(path), line=int(line_of_face[corner_face[first]]))
-
-    # Unweld: one output vertex per distinct (position, uv, material) corner, in first-use order.
-    has_uv = len(vt) > 0 and bool((corner_vt >= 0).any())
-    key = np.stack([corner_v, corner_vt if has_uv else np.zeros_like(corner_v), face_mat[corner_face]], axis=1)
-    uniq, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(first, kind="stable")
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    uniq = uniq[order]
-    corner_out = rank[inverse.reshape(-1)]
-
-    vertices = positions[uniq[:, 0]]
+    has_uv = len(vt) > 0 and bool((uniq_vt >= 0).any())
+    vertices = positions[uniq_v]
     uv = None
     materials = _materials(used, library, options)
     if has_uv:
-        uv_obj = np.where(uniq[:, 1:2] >= 0, vt[np.maximum(uniq[:, 1], 0)], 0.0)
-        scale = np.array([m.uv_scale for m in materials[1]])[uniq[:, 2]]
-        offset = np.array([m.uv_offset for m in materials[1]])[uniq[:, 2]]
+        uv_obj = np.where(uniq_vt[:, None] >= 0, vt[np.maximum(uniq_vt, 0)], 0.0)
+        scale = np.array([m.uv_scale for m in materials[1]])[uniq_mat]
+        offset = np.array([m.uv_offset for m in materials[1]])[uniq_mat]
         uv_obj = uv_obj * scale + offset
         uv = np.stack([uv_obj[:, 0], 1.0 - uv_obj[:, 1]], axis=1)  # OBJ v=0 is the image bottom
-    vcolors = colors[uniq[:, 0]] if colors is not None else None
+    vcolors = colors[uniq_v] if colors is not None else None
 
-    tris, tri_face = _triangulate(vertices, corner_out, sizes, starts)
+    tris, tri_face = _triangulate(vertices, corners, sizes, starts)
     return SourceMesh(
         vertices=vertices,
         faces=tris,
@@ -214,24 +152,31 @@ def _assemble(path: Path, positions: np.ndarray, vt: np.ndarray, colors: np.ndar
 
 
 def _triangulate(vertices: np.ndarray, corners: np.ndarray, sizes: np.ndarray, starts: np.ndarray):
-    """Triangles (t, 3) and the polygon each came from (t,), in the file's face order."""
-    pieces: list[tuple[np.ndarray, np.ndarray]] = []
+    """Triangles (t, 3) and the polygon each came from (t,), in the file's face order.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    corners : (c,) int64
+        Corner vertex indices, faces end to end.
+    sizes, starts : (f,) int64
+        Each face's corner count and first corner.
+    """
+    if len(sizes) and (sizes == 3).all():  # the common case: the corners are the triangles
+        return corners.reshape(-1, 3), np.arange(len(sizes))
+    counts = sizes - 2
+    first = np.cumsum(counts) - counts  # each face's first triangle
+    tris = np.empty((int(counts.sum()), 3), dtype=np.int64)
     tri_sel = np.flatnonzero(sizes == 3)
-    if len(tri_sel):
-        pieces.append((corners[starts[tri_sel, None] + np.arange(3)], tri_sel))
+    tris[first[tri_sel]] = corners[starts[tri_sel, None] + np.arange(3)]
     quad_sel = np.flatnonzero(sizes == 4)
     if len(quad_sel):
-        quads = corners[starts[quad_sel, None] + np.arange(4)]
-        pieces.append((triangulate_quads(vertices, quads), np.repeat(quad_sel, 2)))
+        halves = triangulate_quads(vertices, corners[starts[quad_sel, None] + np.arange(4)]).reshape(-1, 2, 3)
+        tris[first[quad_sel]] = halves[:, 0]
+        tris[first[quad_sel] + 1] = halves[:, 1]
     for f in np.flatnonzero(sizes > 4):  # n-gons are rare; ear clipping each one is fine
-        poly = corners[starts[f]: starts[f] + sizes[f]]
-        pieces.append((triangulate_polygon(vertices, poly), np.full(sizes[f] - 2, f)))
-    if not pieces:
-        return np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
-    tris = np.concatenate([p[0] for p in pieces])
-    src = np.concatenate([p[1] for p in pieces])
-    order = np.argsort(src, kind="stable")
-    return tris[order], src[order]
+        tris[first[f]: first[f] + counts[f]] = triangulate_polygon(vertices, corners[starts[f]: starts[f] + sizes[f]])
+    return tris, np.repeat(np.arange(len(sizes)), counts)
 
 
 def _materials(used: dict[str, int], library: dict[str, MtlMaterial], options: LoadOptions):

@@ -1,0 +1,760 @@
+/*
+ * Compiled text-format parsers. `parse_obj` reads a Wavefront OBJ file's geometry in one pass over its
+ * bytes (the MTL libraries, textures and triangulation stay in Python: voxelize_cli/io/obj.py).
+ *
+ * It reproduces the Python reader it replaces, statement for statement: universal newlines, `\`
+ * continuation lines, `#` comments, Python's whitespace (str.split() with no argument, so also
+ * \x1c-\x1f and the Unicode spaces in their UTF-8 form), numbers as Python's float() and int() read
+ * them (a strict fast path, correctly rounded; anything else goes to float()/int() themselves), negative
+ * indices relative to the vertices defined so far, and forward references checked once the file is read.
+ * Corners are unwelded into one output vertex per distinct (position, texture coordinate, material), in
+ * order of first use, with a hash table instead of a sort.
+ */
+#include "_common.h"
+
+#include <math.h>
+
+/* ---------------------------------------------------------------- characters */
+
+/* Byte classes: 1 an ASCII whitespace byte of Python's str.split() (lines never hold \n or \r), 2 the
+ * first byte of a multi-byte UTF-8 whitespace character (maybe), 0 anything else. */
+static const unsigned char BYTE_CLASS[256] = {
+    ['\t'] = 1, ['\v'] = 1, ['\f'] = 1, [0x1c] = 1, [0x1d] = 1, [0x1e] = 1, [0x1f] = 1, [' '] = 1,
+    [0xc2] = 2, [0xe1] = 2, [0xe2] = 2, [0xe3] = 2,
+};
+
+/* Bytes of the multi-byte whitespace character at p (0: none): NEL, NBSP, U+1680, U+2000-200A, U+2028,
+ * U+2029, U+202F, U+205F, U+3000 in UTF-8. */
+static int wide_space_len(const unsigned char *p, const unsigned char *end) {
+    unsigned char c = *p;
+    if (c == 0xc2) return p + 1 < end && (p[1] == 0x85 || p[1] == 0xa0) ? 2 : 0;
+    if (p + 2 >= end) return 0;
+    if (c == 0xe1) return p[1] == 0x9a && p[2] == 0x80 ? 3 : 0;
+    if (c == 0xe3) return p[1] == 0x80 && p[2] == 0x80 ? 3 : 0;
+    if (p[1] == 0x80) return (p[2] >= 0x80 && p[2] <= 0x8a) || p[2] == 0xa8 || p[2] == 0xa9 || p[2] == 0xaf ? 3 : 0;
+    return p[1] == 0x81 && p[2] == 0x9f ? 3 : 0;
+}
+
+/* Bytes of the Python whitespace character at p (0: none). */
+static inline int space_len(const unsigned char *p, const unsigned char *end) {
+    unsigned char k = BYTE_CLASS[*p];
+    return k == 1 ? 1 : (k == 2 ? wide_space_len(p, end) : 0);
+}
+
+static inline const unsigned char *skip_space(const unsigned char *p, const unsigned char *end) {
+    int n;
+    while (p < end && (n = space_len(p, end))) p += n;
+    return p;
+}
+
+static inline const unsigned char *skip_token(const unsigned char *p, const unsigned char *end) {
+    for (; p < end; p++) {
+        unsigned char k = BYTE_CLASS[*p];
+        if (k == 1 || (k == 2 && wide_space_len(p, end))) break;
+    }
+    return p;
+}
+
+/* The end of [p, end) with trailing whitespace removed. */
+static const unsigned char *strip_end(const unsigned char *p, const unsigned char *end) {
+    const unsigned char *last = p; /* just past the last non-space character */
+    while (p < end) {
+        int n = space_len(p, end);
+        if (n) {
+            p += n;
+        } else {
+            p++;
+            last = p;
+        }
+    }
+    return last;
+}
+
+/* ---------------------------------------------------------------- numbers */
+
+static const double POW10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
+                                 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+
+/* Python's float() of the token, through Python itself (rare tokens: underscores, non-ASCII digits,
+ * inf/nan spellings, long mantissas). 0 when float() refuses it. Needs the GIL. */
+static int python_float(const unsigned char *s, size_t n, double *out) {
+    PyObject *text = PyUnicode_DecodeUTF8((const char *)s, (Py_ssize_t)n, "replace");
+    if (!text) return -1;
+    PyObject *value = PyFloat_FromString(text);
+    Py_DECREF(text);
+    if (!value) {
+        if (!PyErr_ExceptionMatches(PyExc_ValueError)) return -1;
+        PyErr_Clear();
+        return 0;
+    }
+    *out = PyFloat_AS_DOUBLE(value);
+    Py_DECREF(value);
+    return 1;
+}
+
+/* float() of the token [s, s + n): 1 read, 0 not a number, -1 Python error. The fast path takes
+ * [sign] digits [. digits] [e [sign] digits] with at most 19 significant digits whose value and power
+ * of ten are exact in a double (Clinger): the result is then the correctly rounded one, as float()'s. */
+static int read_float(const unsigned char *s, size_t n, double *out) {
+    const unsigned char *p = s, *end = s + n;
+    int negative = 0;
+    if (p < end && (*p == '+' || *p == '-')) negative = *p++ == '-';
+    uint64_t mantissa = 0;
+    int digits = 0, any = 0, exponent = 0;
+    while (p < end && *p == '0') p++, any = 1;
+    while (p < end && *p >= '0' && *p <= '9') {
+        if (digits < 19) mantissa = mantissa * 10 + (uint64_t)(*p - '0');
+        else exponent++;
+        digits++, any = 1, p++;
+    }
+    if (p < end && *p == '.') {
+        p++;
+        if (!digits)
+            while (p < end && *p == '0') p++, exponent--, any = 1;
+        while (p < end && *p >= '0' && *p <= '9') {
+            if (digits < 19) mantissa = mantissa * 10 + (uint64_t)(*p - '0'), exponent--;
+            digits++, any = 1, p++;
+        }
+    }
+    if (any && p < end && (*p == 'e' || *p == 'E')) {
+        p++;
+        int eneg = 0, e = 0, edigits = 0;
+        if (p < end && (*p == '+' || *p == '-')) eneg = *p++ == '-';
+        while (p < end && *p >= '0' && *p <= '9') {
+            if (e < 100000) e = e * 10 + (*p - '0');
+            edigits++, p++;
+        }
+        if (!edigits) any = 0; /* "1e": not a number (float() agrees); let Python say so */
+        exponent += eneg ? -e : e;
+    }
+    if (any && p == end && digits <= 19 && mantissa <= (1ULL << 53) && exponent >= -22 && exponent <= 22) {
+        double v = (double)mantissa;
+        v = exponent < 0 ? v / POW10[-exponent] : v * POW10[exponent];
+        *out = negative ? -v : v;
+        return 1;
+    }
+    return python_float(s, n, out);
+}
+
+/* Python's int() of the token through Python: 1 read (*out saturated to +-2^63 - 1 with *huge set
+ * when beyond int64), 0 not an integer, -1 Python error. */
+static int python_int(const unsigned char *s, size_t n, int64_t *out, int *huge) {
+    PyObject *text = PyUnicode_DecodeUTF8((const char *)s, (Py_ssize_t)n, "replace");
+    if (!text) return -1;
+    PyObject *value = PyLong_FromUnicodeObject(text, 10);
+    Py_DECREF(text);
+    if (!value) {
+        if (!PyErr_ExceptionMatches(PyExc_ValueError)) return -1;
+        PyErr_Clear();
+        return 0;
+    }
+    int overflow = 0;
+    long long v = PyLong_AsLongLongAndOverflow(value, &overflow);
+    Py_DECREF(value);
+    if (overflow) v = overflow > 0 ? INT64_MAX : -INT64_MAX;
+    *huge = overflow != 0;
+    *out = v;
+    return 1;
+}
+
+/* int() of the token: [sign] ASCII digits fast, anything else through Python. */
+static int read_int(const unsigned char *s, size_t n, int64_t *out, int *huge) {
+    const unsigned char *p = s, *end = s + n;
+    int negative = 0;
+    *huge = 0;
+    if (p < end && (*p == '+' || *p == '-')) negative = *p++ == '-';
+    if (p == end) return python_int(s, n, out, huge);
+    uint64_t v = 0;
+    while (p < end && *p >= '0' && *p <= '9') {
+        if (v > (UINT64_MAX - 9) / 10) return python_int(s, n, out, huge);
+        v = v * 10 + (uint64_t)(*p++ - '0');
+    }
+    if (p != end || v > (uint64_t)INT64_MAX) return python_int(s, n, out, huge);
+    *out = negative ? -(int64_t)v : (int64_t)v;
+    return 1;
+}
+
+/* ---------------------------------------------------------------- interned names */
+
+/* Distinct byte strings in order of first appearance, found again through a hash table. */
+typedef struct {
+    column bytes;   /* the names, end to end */
+    column offsets; /* int64 start of name i; name i ends where i + 1 starts (or at bytes.len) */
+    int64_t *slots; /* name index + 1, 0 empty */
+    size_t mask;
+} names;
+
+static int names_init(names *t) {
+    t->slots = calloc(64, sizeof(int64_t));
+    t->mask = 63;
+    if (!column_init(&t->bytes, 1, 256) || !column_init(&t->offsets, sizeof(int64_t), 16) || !t->slots) return 0;
+    return 1;
+}
+
+static void names_free(names *t) {
+    free(t->bytes.data), free(t->offsets.data), free(t->slots);
+    t->bytes.data = t->offsets.data = NULL, t->slots = NULL;
+}
+
+static inline size_t names_count(const names *t) { return t->offsets.len; }
+
+static inline void name_at(const names *t, size_t i, const char **s, size_t *n) {
+    int64_t start = ((int64_t *)t->offsets.data)[i];
+    int64_t stop = i + 1 < t->offsets.len ? ((int64_t *)t->offsets.data)[i + 1] : (int64_t)t->bytes.len;
+    *s = t->bytes.data + start, *n = (size_t)(stop - start);
+}
+
+static inline uint64_t hash_bytes(const unsigned char *s, size_t n) {
+    uint64_t h = 1469598103934665603ULL;
+    for (size_t i = 0; i < n; i++) h = (h ^ s[i]) * 1099511628211ULL;
+    return h;
+}
+
+/* The index of the name [s, s + n), added if new; -1 when out of memory. */
+static int64_t names_put(names *t, const unsigned char *s, size_t n) {
+    size_t slot = hash_bytes(s, n) & t->mask;
+    while (t->slots[slot]) {
+        const char *have;
+        size_t len;
+        name_at(t, (size_t)(t->slots[slot] - 1), &have, &len);
+        if (len == n && memcmp(have, s, n) == 0) return t->slots[slot] - 1;
+        slot = (slot + 1) & t->mask;
+    }
+    if (!column_reserve(&t->bytes, n + 1) || !column_reserve(&t->offsets, 1)) return -1;
+    int64_t index = (int64_t)t->offsets.len;
+    ((int64_t *)t->offsets.data)[t->offsets.len++] = (int64_t)t->bytes.len;
+    memcpy(t->bytes.data + t->bytes.len, s, n);
+    t->bytes.len += n;
+    t->slots[slot] = index + 1;
+    if (2 * names_count(t) > t->mask) { /* grow to keep the load under 1/2 */
+        size_t mask = 2 * t->mask + 1;
+        int64_t *slots = calloc(mask + 1, sizeof(int64_t));
+        if (!slots) return -1;
+        for (size_t i = 0; i < names_count(t); i++) {
+            const char *have;
+            size_t len;
+            name_at(t, i, &have, &len);
+            size_t k = hash_bytes((const unsigned char *)have, len) & mask;
+            while (slots[k]) k = (k + 1) & mask;
+            slots[k] = (int64_t)i + 1;
+        }
+        free(t->slots);
+        t->slots = slots, t->mask = mask;
+    }
+    return index;
+}
+
+static PyObject *names_list(const names *t) {
+    PyObject *out = PyList_New((Py_ssize_t)names_count(t));
+    for (size_t i = 0; out && i < names_count(t); i++) {
+        const char *s;
+        size_t n;
+        name_at(t, i, &s, &n);
+        PyObject *item = PyBytes_FromStringAndSize(s, (Py_ssize_t)n);
+        if (!item) Py_CLEAR(out);
+        else PyList_SET_ITEM(out, (Py_ssize_t)i, item);
+    }
+    return out;
+}
+
+/* ---------------------------------------------------------------- the OBJ parser */
+
+enum { E_NONE, E_COUNT, E_NUMBER, E_CORNER, E_ZERO, E_HUGE, E_RANGE, E_MATERIALS };
+
+#define MAX_SKIPPED 100 /* faces of < 3 corners reported one by one; the rest are counted */
+#define MAX_TOKENS 8 /* a v line has at most 7 numbers */
+
+/* Problems in `v` or `vt` lines, which the Python reader found only after the whole file (by number
+ * count, smallest first, then in file order): per count, its first line and the first line whose numbers
+ * do not read. Line 0: none. */
+#define COUNTS 9
+typedef struct {
+    int64_t first_line[COUNTS], bad_line[COUNTS];
+    PyObject *bad_text[COUNTS];
+    int64_t big_count, big_line; /* the smallest count >= COUNTS */
+} row_errors;
+
+typedef struct {
+    /* geometry as read */
+    column positions; /* float64 x3 */
+    column colors;    /* float64 x3, rows without colours 1.0; allocated at the first coloured vertex */
+    column uvs;       /* float64 x2, NaN where the line had one value */
+    column corner_v;  /* int64: 0-based vertex index (unchecked: forward references allowed) */
+    column corner_t;  /* int64: 0-based texture coordinate index, -1 for none */
+    column sizes;     /* int64 corners per face */
+    column material;  /* int32 material per face */
+    column face_line; /* int64 line of each face */
+    names materials, libraries;
+    int64_t current, max_libraries;
+    int64_t *library_line; /* the line naming each library (max_libraries + 1 of them at most) */
+    int64_t skipped, skipped_line[MAX_SKIPPED], skipped_size[MAX_SKIPPED];
+    row_errors v_errors, vt_errors;
+    /* the first error */
+    int error;
+    int64_t error_line;
+    const char *what;           /* "v", "vt", "vertex", "texture coordinate" */
+    int64_t error_value;        /* E_COUNT: numbers; E_RANGE: index */
+    int64_t error_count;        /* E_RANGE: how many are defined */
+    PyObject *error_text;       /* bytes: the line's rest (E_NUMBER) or corner (E_CORNER, E_HUGE) */
+    char *scratch;              /* a continued line, joined */
+    size_t scratch_len, scratch_cap;
+} obj_state;
+
+static int set_error(obj_state *s, int kind, int64_t line, const char *what, int64_t value, const unsigned char *text,
+                     size_t n) {
+    s->error = kind, s->error_line = line, s->what = what, s->error_value = value;
+    if (text) {
+        s->error_text = PyBytes_FromStringAndSize((const char *)text, (Py_ssize_t)n);
+        if (!s->error_text) return -1;
+    }
+    return 0;
+}
+
+/* Split [p, end) into at most MAX_TOKENS token spans; the return is the number of tokens in all. */
+static int64_t tokens_of(const unsigned char *p, const unsigned char *end, const unsigned char **start,
+                         size_t *len) {
+    int64_t count = 0;
+    for (p = skip_space(p, end); p < end; p = skip_space(p, end)) {
+        const unsigned char *q = skip_token(p, end);
+        if (count < MAX_TOKENS) start[count] = p, len[count] = (size_t)(q - p);
+        count++;
+        p = q;
+    }
+    return count;
+}
+
+static int valid_count(int64_t count, int is_v) {
+    return is_v ? (count == 3 || count == 4 || count == 6 || count == 7) : (count >= 1 && count <= 3);
+}
+
+/* A `v` or `vt` statement: a row is stored whatever its problems (they are reported after the whole
+ * file, and negative indices count every row). 0 fine, -1 Python error or out of memory. */
+static int vertex_line(obj_state *s, const unsigned char *rest, const unsigned char *end, int64_t line, int is_v) {
+    const unsigned char *tok[MAX_TOKENS];
+    size_t len[MAX_TOKENS];
+    int64_t count = tokens_of(rest, end, tok, len);
+    row_errors *errors = is_v ? &s->v_errors : &s->vt_errors;
+    if (count < COUNTS) {
+        if (!errors->first_line[count]) errors->first_line[count] = line;
+    } else if (!errors->big_count || count < errors->big_count) {
+        errors->big_count = count, errors->big_line = line;
+    }
+    double value[MAX_TOKENS];
+    for (int i = 0; i < MAX_TOKENS; i++) value[i] = NAN;
+    if (valid_count(count, is_v))
+        for (int64_t i = 0; i < count; i++) {
+            int r = read_float(tok[i], len[i], &value[i]);
+            if (r < 0) return -1;
+            if (r == 0) {
+                if (!errors->bad_line[count]) {
+                    const unsigned char *text = skip_space(rest, end);
+                    errors->bad_line[count] = line;
+                    errors->bad_text[count] =
+                        PyBytes_FromStringAndSize((const char *)text, (Py_ssize_t)(strip_end(text, end) - text));
+                    if (!errors->bad_text[count]) return -1;
+                }
+                break;
+            }
+        }
+    if (!is_v) {
+        if (!column_reserve(&s->uvs, 1)) return -1;
+        double *uv = (double *)s->uvs.data + 2 * s->uvs.len++;
+        uv[0] = value[0], uv[1] = value[1];
+        return 0;
+    }
+    size_t row = s->positions.len;
+    if (!column_reserve(&s->positions, 1)) return -1;
+    memcpy((double *)s->positions.data + 3 * row, value, 3 * sizeof(double));
+    s->positions.len++;
+    /* a row has a colour where its blue reads as a number (as the Python reader tested it); others are white */
+    int colored = count >= 6 && !isnan(value[5]);
+    if (colored && !s->colors.data) { /* the first coloured vertex: the ones before it are white */
+        if (!column_init(&s->colors, 3 * sizeof(double), row + 64)) return -1;
+        for (size_t i = 0; i < 3 * row; i++) ((double *)s->colors.data)[i] = 1.0;
+        s->colors.len = row;
+    }
+    if (s->colors.data) {
+        if (!column_reserve(&s->colors, 1)) return -1;
+        double *rgb = (double *)s->colors.data + 3 * s->colors.len++;
+        for (int k = 0; k < 3; k++) rgb[k] = colored ? value[3 + k] : 1.0;
+    }
+    return 0;
+}
+
+/* The Python reader's first complaint about v (then vt) rows, recorded as the error; 1 if there was one. */
+static int row_error(obj_state *s, row_errors *errors, int is_v) {
+    const char *what = is_v ? "v" : "vt";
+    for (int64_t n = 0; n < COUNTS; n++) {
+        if (!errors->first_line[n]) continue;
+        if (!valid_count(n, is_v)) {
+            s->error = E_COUNT, s->error_line = errors->first_line[n], s->what = what, s->error_value = n;
+            return 1;
+        }
+        if (errors->bad_line[n]) {
+            s->error = E_NUMBER, s->error_line = errors->bad_line[n], s->what = what;
+            s->error_text = errors->bad_text[n];
+            errors->bad_text[n] = NULL;
+            return 1;
+        }
+    }
+    if (errors->big_count) {
+        s->error = E_COUNT, s->error_line = errors->big_line, s->what = what, s->error_value = errors->big_count;
+        return 1;
+    }
+    return 0;
+}
+
+/* One index of a corner, already read: resolved to 0-based, or an error recorded (returns 1). */
+static int resolve(obj_state *s, int64_t index, int huge, int64_t count, int64_t line, const char *what,
+                   const unsigned char *corner, size_t n, int64_t *out) {
+    const int64_t limit = (int64_t)1 << 62;
+    if (huge || index > limit || index < -limit) {
+        if (set_error(s, E_HUGE, line, what, 0, corner, n) < 0) return -1;
+        return 1;
+    }
+    if (index == 0) {
+        s->error = E_ZERO, s->error_line = line, s->what = what;
+        return 1;
+    }
+    *out = index > 0 ? index - 1 : count + index;
+    return 0;
+}
+
+/* An `f` statement. 0 fine (or an error recorded), -1 Python error or out of memory. */
+static int face_line(obj_state *s, const unsigned char *rest, const unsigned char *end, int64_t line) {
+    int64_t corners = 0;
+    for (const unsigned char *p = skip_space(rest, end); p < end; p = skip_space(skip_token(p, end), end)) corners++;
+    if (corners < 3) {
+        if (s->skipped < MAX_SKIPPED) s->skipped_line[s->skipped] = line, s->skipped_size[s->skipped] = corners;
+        s->skipped++;
+        return 0;
+    }
+    if (!column_reserve(&s->corner_v, (size_t)corners) ||
+        (s->corner_t.data && !column_reserve(&s->corner_t, (size_t)corners)) || !column_reserve(&s->sizes, 1) ||
+        !column_reserve(&s->material, 1) || !column_reserve(&s->face_line, 1))
+        return -1;
+    int64_t *cv = (int64_t *)s->corner_v.data + s->corner_v.len;
+    int64_t *ct = s->corner_t.data ? (int64_t *)s->corner_t.data + s->corner_t.len : NULL;
+    int64_t n_v = (int64_t)s->positions.len, n_vt = (int64_t)s->uvs.len, k = 0;
+    for (const unsigned char *p = skip_space(rest, end); p < end; p = skip_space(p, end), k++) {
+        const unsigned char *q = skip_token(p, end);
+        const unsigned char *slash = memchr(p, '/', (size_t)(q - p));
+        const unsigned char *v_end = slash ? slash : q;
+        const unsigned char *t_start = slash ? slash + 1 : q, *t_end = t_start;
+        while (t_end < q && *t_end != '/') t_end++;
+        int64_t vi = 0, ti = 0;
+        int v_huge = 0, t_huge = 0, has_t = t_end > t_start, r;
+        if ((r = read_int(p, (size_t)(v_end - p), &vi, &v_huge)) <= 0 ||
+            (has_t && (r = read_int(t_start, (size_t)(t_end - t_start), &ti, &t_huge)) <= 0)) {
+            if (r < 0) return -1;
+            return set_error(s, E_CORNER, line, NULL, 0, p, (size_t)(q - p));
+        }
+        if ((r = resolve(s, vi, v_huge, n_v, line, "vertex", p, (size_t)(v_end - p), &cv[k])) != 0)
+            return r < 0 ? -1 : 0;
+        if (has_t && !ct) { /* the first texture coordinate: the corners before it have none */
+            size_t before = s->corner_v.len + (size_t)k;
+            if (!column_init(&s->corner_t, sizeof(int64_t), before + (size_t)corners + 1024)) return -1;
+            for (size_t i = 0; i < before; i++) ((int64_t *)s->corner_t.data)[i] = -1;
+            s->corner_t.len = s->corner_v.len;
+            ct = (int64_t *)s->corner_t.data + s->corner_t.len;
+        }
+        if (ct) ct[k] = -1;
+        if (has_t && (r = resolve(s, ti, t_huge, n_vt, line, "texture coordinate", t_start,
+                                  (size_t)(t_end - t_start), &ct[k])) != 0)
+            return r < 0 ? -1 : 0;
+        p = q;
+    }
+    s->corner_v.len += (size_t)corners;
+    if (ct) s->corner_t.len += (size_t)corners;
+    ((int64_t *)s->sizes.data)[s->sizes.len++] = corners;
+    ((int32_t *)s->material.data)[s->material.len++] = (int32_t)s->current;
+    ((int64_t *)s->face_line.data)[s->face_line.len++] = line;
+    return 0;
+}
+
+/* One logical line (continuations joined, no newline). 0 fine, -1 Python error or out of memory. */
+static int statement(obj_state *s, const unsigned char *p, const unsigned char *end, int64_t line) {
+    const unsigned char *hash = memchr(p, '#', (size_t)(end - p));
+    if (hash) end = hash;
+    p = skip_space(p, end);
+    if (p == end) return 0;
+    const unsigned char *key_end = skip_token(p, end);
+    size_t key = (size_t)(key_end - p);
+    const unsigned char *rest = skip_space(key_end, end);
+    if (key == 1 && p[0] == 'v') return vertex_line(s, rest, end, line, 1);
+    if (key == 1 && p[0] == 'f') return face_line(s, rest, end, line);
+    if (key == 2 && p[0] == 'v' && p[1] == 't') return vertex_line(s, rest, end, line, 0);
+    if (key == 6 && memcmp(p, "usemtl", 6) == 0) {
+        int64_t index = names_put(&s->materials, rest, (size_t)(strip_end(rest, end) - rest));
+        if (index < 0) return -1;
+        if (index > INT32_MAX) return set_error(s, E_MATERIALS, line, "usemtl", index, NULL, 0);
+        s->current = index;
+    } else if (key == 6 && memcmp(p, "mtllib", 6) == 0) {
+        /* a library named again is read once; past the cap the names are only counted as one more */
+        size_t before = names_count(&s->libraries);
+        if ((int64_t)before <= s->max_libraries) {
+            if (names_put(&s->libraries, rest, (size_t)(strip_end(rest, end) - rest)) < 0) return -1;
+            if (names_count(&s->libraries) > before) s->library_line[before] = line;
+        }
+    }
+    return 0;
+}
+
+static int joined_append(obj_state *s, const unsigned char *p, size_t n, int space) {
+    if (s->scratch_len + n + 1 > s->scratch_cap) {
+        size_t cap = s->scratch_cap ? s->scratch_cap : 256;
+        while (cap < s->scratch_len + n + 1) cap *= 2;
+        char *grown = realloc(s->scratch, cap);
+        if (!grown) return 0;
+        s->scratch = grown, s->scratch_cap = cap;
+    }
+    memcpy(s->scratch + s->scratch_len, p, n);
+    s->scratch_len += n;
+    if (space) s->scratch[s->scratch_len++] = ' ';
+    return 1;
+}
+
+/* Walk the lines; 0 done (maybe with s->error), -1 Python error or out of memory. */
+static int parse_lines(obj_state *s, const unsigned char *p, const unsigned char *end) {
+    int64_t line = 0;
+    while (p < end && !s->error) {
+        const unsigned char *stop = p;
+        while (stop < end && *stop != '\n' && *stop != '\r') stop++;
+        const unsigned char *next = stop;
+        if (next < end) next += (*next == '\r' && next + 1 < end && next[1] == '\n') ? 2 : 1;
+        line++;
+        if (stop > p && stop[-1] == '\\') { /* continued: joined with a space, handled with the last part */
+            if (!joined_append(s, p, (size_t)(stop - p - 1), 1)) return -1;
+        } else if (s->scratch_len) {
+            if (!joined_append(s, p, (size_t)(stop - p), 0)) return -1;
+            int r = statement(s, (unsigned char *)s->scratch, (unsigned char *)s->scratch + s->scratch_len, line);
+            s->scratch_len = 0;
+            if (r < 0) return -1;
+        } else if (statement(s, p, stop, line) < 0) {
+            return -1;
+        }
+        p = next;
+    }
+    return 0; /* a continuation at the very end is dropped, as the Python reader dropped it */
+}
+
+/* ---------------------------------------------------------------- unwelding */
+
+static inline uint64_t corner_hash(int64_t v, int64_t t, int64_t m) {
+    uint64_t h = (uint64_t)v * 0x9E3779B97F4A7C15ULL;
+    h ^= ((uint64_t)(t + 1) + 0x632BE59BD9B4E019ULL + (h << 6) + (h >> 2)) * 0xC2B2AE3D27D4EB4FULL;
+    h ^= ((uint64_t)m + 0x165667B19E3779F9ULL + (h << 6) + (h >> 2)) * 0x27D4EB2F165667C5ULL;
+    return h ^ (h >> 29);
+}
+
+/* Check every index against the final counts (vertices first, as the Python reader did). 0 fine or
+ * an error recorded. */
+static void check_ranges(obj_state *s) {
+    const int64_t *sizes = (const int64_t *)s->sizes.data, *lines = (const int64_t *)s->face_line.data;
+    for (int pass = 0; pass < 2 && !s->error; pass++) {
+        const int64_t *idx = (const int64_t *)(pass ? s->corner_t.data : s->corner_v.data);
+        if (!idx) break; /* no corner has a texture coordinate */
+        int64_t count = (int64_t)(pass ? s->uvs.len : s->positions.len), lowest = pass ? -1 : 0;
+        size_t c = 0;
+        for (size_t f = 0; f < s->sizes.len && !s->error; f++)
+            for (int64_t k = 0; k < sizes[f]; k++, c++)
+                if (idx[c] >= count || idx[c] < lowest) {
+                    s->error = E_RANGE, s->error_line = lines[f], s->error_value = idx[c], s->error_count = count;
+                    s->what = pass ? "texture coordinate" : "vertex";
+                    s->error_text = NULL;
+                    break;
+                }
+    }
+}
+
+static inline int append_vertex(column *out_v, column *out_t, column *out_m, int64_t v, int64_t t, int64_t m) {
+    if (!column_reserve(out_v, 1) || !column_reserve(out_t, 1) || !column_reserve(out_m, 1)) return 0;
+    ((int64_t *)out_v->data)[out_v->len++] = v;
+    ((int64_t *)out_t->data)[out_t->len++] = t;
+    ((int32_t *)out_m->data)[out_m->len++] = (int32_t)m;
+    return 1;
+}
+
+/* One output vertex per distinct (v, vt, material) corner, in order of first use: the unique corners
+ * go to out_v/out_t/out_m, and corner_v is overwritten with each corner's output vertex. Each position's
+ * first corner is found through `first` (most positions have just one); the others through a hash
+ * table. 0 on success, -1 out of memory. */
+static int unweld(obj_state *s, column *out_v, column *out_t, column *out_m) {
+    size_t n_v = s->positions.len, cap = 64, mask = cap - 1, c = 0;
+    if (!column_init(out_v, sizeof(int64_t), n_v + 1) || !column_init(out_t, sizeof(int64_t), n_v + 1) ||
+        !column_init(out_m, sizeof(int32_t), n_v + 1))
+        return -1;
+    int64_t *first = malloc((n_v + 1) * sizeof(int64_t)), *slots = calloc(cap, sizeof(int64_t)); /* slots: +1 */
+    if (!first || !slots) {
+        free(first), free(slots);
+        return -1;
+    }
+    for (size_t i = 0; i < n_v; i++) first[i] = -1;
+    size_t in_table = 0;
+    int64_t *cv = (int64_t *)s->corner_v.data;
+    const int64_t *ct = (const int64_t *)s->corner_t.data, *sizes = (const int64_t *)s->sizes.data;
+    const int32_t *mat = (const int32_t *)s->material.data;
+    int ok = 1;
+    for (size_t f = 0; f < s->sizes.len && ok; f++) {
+        int64_t m = mat[f];
+        for (int64_t k = 0; k < sizes[f]; k++, c++) {
+            int64_t v = cv[c], t = ct ? ct[c] : -1, found = first[v];
+            int64_t *uv = (int64_t *)out_v->data, *ut = (int64_t *)out_t->data;
+            int32_t *um = (int32_t *)out_m->data;
+            if (found >= 0 && !(ut[found] == t && um[found] == m)) { /* another corner of this position */
+                size_t slot = corner_hash(v, t, m) & mask;
+                found = -1;
+                while (slots[slot]) {
+                    int64_t i = slots[slot] - 1;
+                    if (uv[i] == v && ut[i] == t && um[i] == m) {
+                        found = i;
+                        break;
+                    }
+                    slot = (slot + 1) & mask;
+                }
+                if (found < 0) {
+                    if (!append_vertex(out_v, out_t, out_m, v, t, m)) {
+                        ok = 0;
+                        break;
+                    }
+                    found = (int64_t)out_v->len - 1;
+                    uv = (int64_t *)out_v->data, ut = (int64_t *)out_t->data, um = (int32_t *)out_m->data;
+                    slots[slot] = found + 1;
+                    if (2 * ++in_table > cap) { /* keep the load under 1/2 */
+                        size_t grown = 2 * cap;
+                        int64_t *more = calloc(grown, sizeof(int64_t));
+                        if (!more) {
+                            ok = 0;
+                            break;
+                        }
+                        for (size_t j = 0; j < cap; j++) {
+                            if (!slots[j]) continue;
+                            int64_t i = slots[j] - 1;
+                            size_t to = corner_hash(uv[i], ut[i], um[i]) & (grown - 1);
+                            while (more[to]) to = (to + 1) & (grown - 1);
+                            more[to] = i + 1;
+                        }
+                        free(slots);
+                        slots = more, cap = grown, mask = cap - 1;
+                    }
+                }
+            } else if (found < 0) { /* the position's first corner */
+                if (!append_vertex(out_v, out_t, out_m, v, t, m)) {
+                    ok = 0;
+                    break;
+                }
+                found = first[v] = (int64_t)out_v->len - 1;
+            }
+            cv[c] = found;
+        }
+    }
+    free(first), free(slots);
+    return ok ? 0 : -1;
+}
+
+/* ---------------------------------------------------------------- entry point */
+
+static void state_free(obj_state *s) {
+    column *cols[] = {&s->positions, &s->colors, &s->uvs, &s->corner_v, &s->corner_t, &s->sizes, &s->material,
+                      &s->face_line};
+    for (size_t i = 0; i < sizeof cols / sizeof *cols; i++) free(cols[i]->data), cols[i]->data = NULL;
+    names_free(&s->materials), names_free(&s->libraries);
+    free(s->scratch);
+    free(s->library_line);
+    Py_CLEAR(s->error_text);
+    for (int i = 0; i < COUNTS; i++) {
+        Py_CLEAR(s->v_errors.bad_text[i]);
+        Py_CLEAR(s->vt_errors.bad_text[i]);
+    }
+}
+
+static PyObject *error_tuple(obj_state *s) {
+    static const char *kinds[] = {"", "count", "number", "corner", "zero", "huge", "range", "materials"};
+    PyObject *text = s->error_text ? s->error_text : Py_None;
+    return Py_BuildValue("(sLzLLO)", kinds[s->error], (long long)s->error_line, s->what, (long long)s->error_value,
+                         (long long)s->error_count, text);
+}
+
+static PyObject *py_parse_obj(PyObject *self, PyObject *args) {
+    Py_buffer data;
+    long long max_libraries;
+    if (!PyArg_ParseTuple(args, "y*L", &data, &max_libraries)) return NULL;
+    if (max_libraries < 0) {
+        PyBuffer_Release(&data);
+        PyErr_SetString(PyExc_ValueError, "max_libraries must be >= 0");
+        return NULL;
+    }
+    obj_state s;
+    memset(&s, 0, sizeof s);
+    s.max_libraries = max_libraries;
+    PyObject *out = NULL;
+    column uv_out = {0}, ut_out = {0}, um_out = {0};
+    int ok = column_init(&s.positions, 3 * sizeof(double), 1024) && column_init(&s.uvs, 2 * sizeof(double), 64) &&
+             column_init(&s.corner_v, sizeof(int64_t), 1024) &&
+             column_init(&s.sizes, sizeof(int64_t), 256) && column_init(&s.material, sizeof(int32_t), 256) &&
+             column_init(&s.face_line, sizeof(int64_t), 256) && names_init(&s.materials) &&
+             names_init(&s.libraries) && names_put(&s.materials, (const unsigned char *)"", 0) == 0 &&
+             (s.library_line = malloc(((size_t)max_libraries + 1) * sizeof(int64_t))) != NULL;
+    if (!ok) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    const unsigned char *p = data.buf, *end = p + data.len;
+    if (parse_lines(&s, p, end) < 0) {
+        if (!PyErr_Occurred()) PyErr_NoMemory();
+        goto done;
+    }
+    if (!s.error && !row_error(&s, &s.v_errors, 1) && !row_error(&s, &s.vt_errors, 0)) check_ranges(&s);
+    /* faces skipped before the end (or before the error: the Python reader warned as it went) */
+    PyObject *skipped = PyList_New(0);
+    for (int64_t i = 0; skipped && i < s.skipped && i < MAX_SKIPPED; i++) {
+        PyObject *item = Py_BuildValue("(LL)", (long long)s.skipped_line[i], (long long)s.skipped_size[i]);
+        if (!item || PyList_Append(skipped, item) < 0) Py_CLEAR(skipped);
+        Py_XDECREF(item);
+    }
+    PyObject *libraries = skipped ? names_list(&s.libraries) : NULL;
+    for (Py_ssize_t i = 0; libraries && i < PyList_GET_SIZE(libraries); i++) {
+        PyObject *pair = Py_BuildValue("(LO)", (long long)s.library_line[i], PyList_GET_ITEM(libraries, i));
+        if (!pair) Py_CLEAR(libraries);
+        else PyList_SetItem(libraries, i, pair);
+    }
+    if (!libraries) {
+        Py_XDECREF(skipped);
+        goto done;
+    }
+    if (s.error) {
+        out = Py_BuildValue("(NLNN)", error_tuple(&s), (long long)s.skipped, skipped, libraries);
+        goto done;
+    }
+    if (unweld(&s, &uv_out, &ut_out, &um_out) < 0) {
+        Py_DECREF(skipped), Py_DECREF(libraries);
+        PyErr_NoMemory();
+        goto done;
+    }
+    PyObject *materials = names_list(&s.materials);
+    PyObject *has_colors = PyBool_FromLong(s.colors.data != NULL);
+    column *cols[] = {&s.positions, &s.colors, &s.uvs, &s.corner_v, &s.sizes, &s.material, &uv_out, &ut_out, &um_out};
+    PyObject *blocks = finish_columns(cols, 9, 1);
+    if (blocks && materials)
+        out = Py_BuildValue("(OLNNNNN)", Py_None, (long long)s.skipped, skipped, libraries, blocks, materials,
+                            has_colors);
+    else
+        Py_XDECREF(blocks), Py_XDECREF(skipped), Py_XDECREF(materials), Py_XDECREF(libraries), Py_XDECREF(has_colors);
+done:
+    free(uv_out.data), free(ut_out.data), free(um_out.data);
+    state_free(&s);
+    PyBuffer_Release(&data);
+    return out;
+}
+
+static PyMethodDef methods[] = {
+    {"parse_obj", py_parse_obj, METH_VARARGS,
+     "parse_obj(data: bytes, max_libraries) -> (error, skipped_count, skipped, libraries) or (None, skipped_count, "
+     "skipped, libraries, columns, materials, has_colors)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_parsers", "Compiled text-format parsers.", -1, methods,
+                                    NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__parsers(void) { return owned_ready() ? PyModule_Create(&module) : NULL; }
