@@ -128,7 +128,9 @@ def test_a_failed_write_leaves_no_partial_file(tri, tmp_path, capsys, monkeypatc
     def refuse(src, dst):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(cli_module.__dict__["write_files_atomically"].__globals__["os"], "replace", refuse)
+    from voxelize_cli.io import atomic
+
+    monkeypatch.setattr(atomic.os, "replace", refuse)
     code, _, err = run([tri, "-o", out, "--block-size", "1"], capsys)
     assert code == 1 and "No space left" in one_line_error(err)
     assert out.read_text() == "good old output"

@@ -6,9 +6,9 @@ import numpy as np
 import pygltflib
 import pytest
 import trimesh
-from conftest import assert_valid_gltf
+from conftest import ROOT, assert_valid_gltf
 
-from voxelize_cli import save
+from voxelize_cli import load, save
 from voxelize_cli.meshing.cubes import mesh_cubes
 from voxelize_cli.types import BlockList
 
@@ -99,3 +99,25 @@ def test_glb_over_4_gib_is_refused_with_advice():
     check_glb_length(2**32 - 1)
     with pytest.raises(FormatLimitError, match="4 GiB limit.*--format ply"):
         check_glb_length(2**32)
+
+
+@pytest.mark.parametrize("mesher", ["greedy", "watertight", "cubes"])
+@pytest.mark.parametrize("metadata", [None, {"generator": "voxelize", "options": "0123456789abcdef",
+                                             "companions": ["t\u00fcr.png"], "missing": [], "x": {"a": None}}])
+def test_gltf_json_is_what_pygltflib_wrote(mesher, metadata):
+    # The writer builds its JSON by hand; the pygltflib-based writer it replaced is the oracle, byte for byte.
+    from dataclasses import replace
+
+    from oracles import gltf_pygltflib
+
+    from voxelize_cli.api import ConvertOptions, build_mesh, voxelize
+    from voxelize_cli.io import gltf_write
+
+    options = ConvertOptions(resolution=12, mode="shader" if mesher == "cubes" else "surface",
+                             watertight=mesher == "watertight")
+    mesh = replace(build_mesh(voxelize(load(ROOT / "samples" / "globe.glb"), options), options), metadata=metadata)
+    for write in ("write_glb", "write_gltf"):
+        ours, theirs = getattr(gltf_write, write)(mesh, "o.gltf"), getattr(gltf_pygltflib, write)(mesh, "o.gltf")
+        assert list(ours) == list(theirs)
+        for name in ours:
+            assert b"".join(map(bytes, ours[name])) == b"".join(map(bytes, theirs[name]))

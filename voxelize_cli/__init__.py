@@ -6,15 +6,34 @@ The library does what the CLI does::
     report = convert("model.obj", "model.voxel.glb", block_size=0.05)
 
 or step by step: ``load`` -> ``voxelize`` -> ``build_mesh`` -> ``save``.
+
+The names below are imported on first use (PEP 562), so that ``voxelize --version`` and ``--help``
+start without numpy.
 """
+
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
 
-from .api import ConvertOptions, FileReport, build_mesh, convert, voxelize  # noqa: E402
-from .errors import VoxelizeError, VoxelizeWarning  # noqa: E402
-from .io import load, save  # noqa: E402
+#: public name -> the module that defines it
+_PUBLIC = {
+    "ConvertOptions": ".api", "FileReport": ".api", "build_mesh": ".api", "convert": ".api", "voxelize": ".api",
+    "VoxelizeError": ".errors", "VoxelizeWarning": ".errors",
+    "load": ".io", "save": ".io",
+}
 
-__all__ = [
-    "ConvertOptions", "FileReport", "VoxelizeError", "VoxelizeWarning",
-    "build_mesh", "convert", "load", "save", "voxelize", "__version__",
-]
+__all__ = [*_PUBLIC, "__version__"]
+
+
+def __getattr__(name: str):
+    if name not in _PUBLIC:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_PUBLIC[name], __name__), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -5,22 +5,18 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from . import __version__
-from .api import ConvertOptions, FileReport, options_fingerprint
-from .batch import plan, run_jobs, skipped_report, up_to_date
-from .colors import parse_hex_color
+from .choices import COLOR_MODES, DEFAULT_MODE, INPUT_EXTENSIONS, MESHERS, MODES, OUTPUT_FORMATS, VIEWS
 from .errors import OptionError, VoxelizeError
-from .io import reader_extensions, writer_names
-from .io.atomic import write_files_atomically
-from .meshing import MESHERS
-from .preview import VIEWS, PreviewOptions, PreviewUnavailable
-from .progress import Progress
-from .types import COLOR_MODES
-from .voxelizers import DEFAULT_MODE, VOXELIZERS
-from .voxelizers.grid import worker_threads
+
+# Everything else is imported where it is used: --help and --version must not pay for numpy.
+if TYPE_CHECKING:
+    from .api import FileReport
+    from .preview import PreviewOptions
 
 EXAMPLES = """
 \b
@@ -60,6 +56,9 @@ def _floats(text: str, n: int, name: str, sep: str = ",") -> tuple[float, ...]:
 def preview_options_from(size: str, view: str, light_dir: str, specular_color: str, shininess: float,
                          background: str) -> PreviewOptions:
     """The preview options from their command-line spellings (`OptionError` for bad ones)."""
+    from .colors import parse_hex_color
+    from .preview import PreviewOptions
+
     w, h = _floats(size.lower(), 2, "--preview-size", sep="x")
     if w != int(w) or h != int(h):
         raise OptionError(f"--preview-size takes whole pixels, like 800x600, not {size!r}")
@@ -74,7 +73,7 @@ def preview_look_options(command):
     decorators = [
         click.option("--preview-size", default="800x800", show_default=True, metavar="WxH",
                      help="Picture size in pixels (each half, with --preview-compare)."),
-        click.option("--preview-view", type=click.Choice(list(VIEWS)), default="iso", show_default=True,
+        click.option("--preview-view", type=click.Choice(VIEWS), default="iso", show_default=True,
                      help="Camera: three-quarter view (iso), or from the front (+z), side (+x) or top (+y)."),
         click.option("--light-dir", default="-0.4,-1,-0.7", show_default=True, metavar="X,Y,Z",
                      help="Direction the light travels."),
@@ -102,19 +101,19 @@ def preview_look_options(command):
 @click.option("--force", is_flag=True,
               help="Convert every file, even those whose output is up to date (same options, newer than the "
                    "input and its MTL, textures and buffers).")
-@click.option("--format", "format_name", type=click.Choice(writer_names()),
+@click.option("--format", "format_name", type=click.Choice(OUTPUT_FORMATS),
               help="Output format, overriding the extension: glb, gltf (+ .bin), ply (binary), obj (+ .mtl + palette "
                    "PNG), vox (MagicaVoxel), binvox, npz.")
 @click.option("--block-size", type=float, help="Edge of a block, in model units.")
 @click.option("--resolution", type=int,
               help=f"Blocks along the longest side of the bounding box (default {64} if no --block-size).")
-@click.option("--mode", type=click.Choice(list(VOXELIZERS)), default=DEFAULT_MODE, show_default=True,
+@click.option("--mode", type=click.Choice(MODES), default=DEFAULT_MODE, show_default=True,
               help="surface: one block per cell the surface passes through; solid: surface plus the inside; "
                    "shader: the seed's geometry-shader algorithm, one block per kept triangle.")
-@click.option("--color-mode", type=click.Choice(list(COLOR_MODES)), default="average", show_default=True,
+@click.option("--color-mode", type=click.Choice(COLOR_MODES), default="average", show_default=True,
               help="Block colour in surface/solid modes: the area-weighted mean of the surface inside the block, "
                    "or the colour covering most of it.")
-@click.option("--mesh", type=click.Choice(list(MESHERS)), default=None,
+@click.option("--mesh", type=click.Choice(MESHERS), default=None,
               help="cubes: every block as 6 quads (24 vertices, 12 triangles; the default in shader mode); "
                    "culled: only faces next to an empty cell; greedy (the default): culled faces merged into "
                    "one-colour rectangles.")
@@ -162,6 +161,12 @@ def cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: 
     Writes the blocks as a mesh (GLB, glTF or PLY), coloured from the model's textures,
     vertex colours or material colours.
     """
+    from .api import ConvertOptions, options_fingerprint
+    from .batch import plan, run_jobs, skipped_report, up_to_date
+    from .preview import PreviewUnavailable
+    from .progress import Progress
+    from .voxelizers.grid import worker_threads
+
     options = ConvertOptions(
         block_size=block_size, resolution=resolution, mode=mode, color_mode=color_mode, mesh=mesh, watertight=watertight,
         format=format_name,
@@ -192,7 +197,7 @@ def cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: 
         raise click.UsageError(err.one_line()) from None
     if not work:
         raise click.UsageError("no model files found in the inputs "
-                               f"(looked for {', '.join(reader_extensions())})")
+                               f"(looked for {', '.join(INPUT_EXTENSIONS)})")
 
     preview = {"preview": preview_path, "preview_options": look, "preview_compare": preview_compare}
     fingerprint = options_fingerprint(options)
@@ -221,6 +226,8 @@ def cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: 
 
 
 def _write_report(reports: list[FileReport], report_path: str) -> None:
+    from .io.atomic import write_files_atomically
+
     data = (json.dumps({"files": [r.to_dict() for r in reports]}, indent=2) + "\n").encode("utf-8")
     if report_path == "-":
         sys.stdout.buffer.write(data)
@@ -244,6 +251,7 @@ def preview_cli(model: str, output: str | None, preview_size: str, preview_view:
                 specular_color: str, shininess: float, preview_background: str) -> None:
     """Render a model (a voxelize output, or any model voxelize reads) to a PNG with the seed's lighting."""
     from .io import load
+    from .io.atomic import write_files_atomically
     from .preview import batches_of_source, png_bytes, render
 
     try:

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .choices import COLOR_MODES  # noqa: F401  (re-exported: the colour modes of `GridOptions`)
+
 #: Texture wrap modes, as glTF samplers name them.
 WRAP_MODES = ("repeat", "clamp", "mirror")
 #: their numbers in compiled code and shaders (0 repeat, 1 clamp, 2 mirror)
@@ -194,8 +196,6 @@ class ShaderOptions:
     max_blocks: int = 20_000_000
 
 
-#: Colour of a grid block: the area-weighted mean, or the colour covering the largest area.
-COLOR_MODES = ("average", "dominant")
 
 
 @dataclass(frozen=True)

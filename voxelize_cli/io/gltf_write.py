@@ -1,12 +1,18 @@
-"""glTF 2.0 writers: binary .glb and .gltf with a .bin beside it (Khronos glTF 2.0 spec)."""
+"""glTF 2.0 writers: binary .glb and .gltf with a .bin beside it (Khronos glTF 2.0 spec).
+
+The JSON is built from plain dicts: importing pygltflib (and dataclasses_json, marshmallow) cost 70 ms of
+every conversion. Keys come in pygltflib's order with its defaults, so the bytes are what voxelize wrote
+with pygltflib before (tests/oracles/gltf_pygltflib.py is the oracle).
+"""
 
 from __future__ import annotations
 
+import copy
+import json
 import struct
 from pathlib import PurePath
 
 import numpy as np
-import pygltflib as g
 
 from .. import __version__
 from ..colors import SRGB_BYTE_TO_LINEAR
@@ -19,12 +25,12 @@ _SRGB_TO_LINEAR_F4 = SRGB_BYTE_TO_LINEAR.astype("<f4")
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 
 
-def _material(name: str, rgb: list[float]) -> g.Material:
-    return g.Material(name=name, pbrMetallicRoughness=g.PbrMetallicRoughness(
-        baseColorFactor=[*rgb, 1.0], metallicFactor=0.0, roughnessFactor=1.0))
+def _material(name: str, rgb: list[float]) -> dict:
+    return {"pbrMetallicRoughness": {"baseColorFactor": [*rgb, 1.0], "metallicFactor": 0.0, "roughnessFactor": 1.0},
+            "emissiveFactor": [0.0, 0.0, 0.0], "alphaMode": "OPAQUE", "doubleSided": False, "name": name}
 
 
-def _primitive_faces(mesh: CubeMesh) -> list[tuple[np.ndarray, g.Material]]:
+def _primitive_faces(mesh: CubeMesh) -> list[tuple[np.ndarray, dict]]:
     """(triangle indices (t, 3), material) per primitive.
 
     Vertex colours: one primitive with a white material, so the colours show as they are.
@@ -44,7 +50,7 @@ def _primitive_faces(mesh: CubeMesh) -> list[tuple[np.ndarray, g.Material]]:
     return out
 
 
-def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[g.GLTF2, list[bytes | memoryview]]:
+def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[dict, list[bytes | memoryview]]:
     """The glTF document for `mesh` and its binary buffer, as chunks (joining would copy it).
 
     One mesh: POSITION, NORMAL and COLOR_0 (VEC3 float, linear light, decoded from the blocks'
@@ -65,8 +71,8 @@ def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[g.GLTF2, list[bytes 
         arrays.append((np.ascontiguousarray(colors, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER))
     primitives, materials = [], []
     for faces, material in _primitive_faces(mesh):
-        primitives.append(g.Primitive(attributes=g.Attributes(**attributes), indices=len(arrays),
-                                      material=len(materials), mode=4))
+        primitives.append({"attributes": dict(attributes), "indices": len(arrays), "mode": 4,
+                           "material": len(materials)})
         materials.append(material)
         arrays.append((np.ascontiguousarray(faces.reshape(-1), dtype=index_dtype), index_type, "SCALAR",
                        _ELEMENT_ARRAY_BUFFER))
@@ -76,33 +82,49 @@ def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[g.GLTF2, list[bytes 
     for i, (arr, component, kind, target) in enumerate(arrays):
         chunks.append(b"\0" * (-size % 4))
         size += len(chunks[-1])
-        views.append(g.BufferView(buffer=0, byteOffset=size, byteLength=arr.nbytes, target=target))
+        views.append({"buffer": 0, "byteOffset": size, "byteLength": arr.nbytes, "target": target})
         chunks.append(memoryview(arr).cast("B"))
         size += arr.nbytes
-        accessor = g.Accessor(bufferView=i, componentType=component, count=len(arr), type=kind)
+        accessor = {"bufferView": i, "byteOffset": 0, "componentType": component, "normalized": False,
+                    "count": len(arr), "type": kind}
         if i == 0:
-            accessor.min = [float(v) for v in arr.min(axis=0)]
-            accessor.max = [float(v) for v in arr.max(axis=0)]
+            accessor["max"] = [float(v) for v in arr.max(axis=0)]
+            accessor["min"] = [float(v) for v in arr.min(axis=0)]
         accessors.append(accessor)
     chunks.append(b"\0" * (-size % 4))
     size += len(chunks[-1])
-    doc = g.GLTF2(
-        asset=g.Asset(version="2.0", generator=f"voxelize {__version__}",
-                      extras=dict(mesh.metadata) if mesh.metadata else None),
-        scene=0,
-        scenes=[g.Scene(nodes=[0])],
-        nodes=[g.Node(mesh=0, name="voxels")],
-        meshes=[g.Mesh(name="voxels", primitives=primitives)],
-        materials=materials,
-        accessors=accessors,
-        bufferViews=views,
-        buffers=[g.Buffer(byteLength=size, uri=bin_uri)],
-    )
+    doc = {
+        "accessors": accessors,
+        "asset": {"extras": copy.deepcopy(mesh.metadata) if mesh.metadata else None, "generator": f"voxelize {__version__}",
+                  "version": "2.0"},
+        "bufferViews": views,
+        "buffers": [{"uri": bin_uri, "byteLength": size}],
+        "materials": materials,
+        "meshes": [{"primitives": primitives, "name": "voxels"}],
+        "nodes": [{"mesh": 0, "name": "voxels"}],
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+    }
     return doc, chunks
 
 
-def _json_bytes(doc: g.GLTF2) -> bytes:
-    return doc.gltf_to_json(separators=(",", ":"), indent=None).encode("utf-8")
+def _drop_empty(values: dict) -> dict:
+    """Remove keys whose value is None or empty, in nested dicts and in dicts inside lists (a dict emptied
+    this way stays): what pygltflib did before writing, so metadata such as ``"missing": []`` is left out."""
+    for key, value in list(values.items()):
+        if value is None or (hasattr(value, "__iter__") and len(value) == 0):
+            del values[key]
+        elif isinstance(value, dict):
+            _drop_empty(value)
+        elif isinstance(value, list):
+            for item in value:
+                if isinstance(item, dict):
+                    _drop_empty(item)
+    return values
+
+
+def _json_bytes(doc: dict) -> bytes:
+    return json.dumps(_drop_empty(doc), separators=(",", ":"), allow_nan=False).encode("utf-8")
 
 
 def check_glb_length(length: int) -> None:

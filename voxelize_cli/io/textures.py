@@ -7,7 +7,6 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from ..errors import VoxelizeWarning
 from .dependencies import note
@@ -22,6 +21,8 @@ def decode_image(data: bytes) -> np.ndarray:
     OSError, ValueError, Image.DecompressionBombError
         When Pillow cannot decode the data.
     """
+    from PIL import Image  # only models with textures pay for Pillow
+
     limit = current().max_texture_pixels
     try:
         opened = Image.open(io.BytesIO(data))

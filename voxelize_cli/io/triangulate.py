@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import mapbox_earcut
 import numpy as np
 
 
@@ -57,6 +56,8 @@ def triangulate_polygon(positions: np.ndarray, polygon: np.ndarray) -> np.ndarra
     fan = np.stack([np.zeros(len(polygon) - 2, np.int64), np.arange(1, len(polygon) - 1), np.arange(2, len(polygon))], axis=1)
     if not np.isfinite(normal).all() or not normal.any():
         return polygon[fan]
+    import mapbox_earcut  # only files with n-gons need it
+
     drop = int(np.argmax(np.abs(normal)))
     flat = np.delete(pts, drop, axis=1)
     local = mapbox_earcut.triangulate_float64(np.ascontiguousarray(flat), np.array([len(polygon)], dtype=np.uint32))

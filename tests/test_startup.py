@@ -1,0 +1,88 @@
+"""Start-up and stages: --help and --version without numpy, a conversion imports only what it uses, voxel
+formats skip meshing, and the names --help offers are exactly the registries' names."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from voxelize_cli import choices, convert
+
+PROBE = r"""
+import json, sys
+from voxelize_cli.cli import main
+try:
+    main(sys.argv[1:])
+finally:
+    heavy = ("numpy", "PIL", "pygltflib", "trimesh", "scipy", "moderngl", "mapbox_earcut", "manifold3d")
+    sys.stderr.write("\nMODULES " + json.dumps(sorted(m for m in heavy if m in sys.modules)) + "\n")
+"""
+
+
+def imported(*args: str, cwd=None) -> list[str]:
+    """Which heavy modules a `voxelize ...` run in a fresh interpreter imported."""
+    done = subprocess.run([sys.executable, "-c", PROBE, *args], capture_output=True, text=True, timeout=120,
+                          cwd=cwd)
+    line = [ln for ln in done.stderr.splitlines() if ln.startswith("MODULES ")][-1]
+    return json.loads(line[len("MODULES "):])
+
+
+@pytest.mark.parametrize("args", [["--version"], ["--help"], ["preview", "--help"]])
+def test_help_and_version_import_no_numpy(args):
+    assert imported(*args) == []
+
+
+def test_an_untextured_conversion_imports_only_numpy(tmp_path):
+    (tmp_path / "t.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    assert imported("t.obj", "-o", "t.glb", "-q", cwd=tmp_path) == ["numpy"]
+    assert (tmp_path / "t.glb").read_bytes()[:4] == b"glTF"
+
+
+def test_a_textured_conversion_adds_only_pillow(tmp_path):
+    assert imported(str(ROOT / "samples" / "crate.obj"), "-o", str(tmp_path / "c.glb"), "-q",
+                    "--resolution", "8") == ["PIL", "numpy"]
+
+
+def test_voxel_formats_skip_meshing(tmp_path):
+    for suffix in (".vox", ".binvox", ".npz"):
+        stages = []
+        convert(ROOT / "samples" / "crate.obj", tmp_path / ("c" + suffix), resolution=8, on_stage=stages.append)
+        assert stages == ["reading", "voxelizing", "writing"]
+    stages = []
+    convert(ROOT / "samples" / "crate.obj", tmp_path / "c.glb", resolution=8, on_stage=stages.append)
+    assert stages == ["reading", "voxelizing", "meshing", "writing"]
+
+
+def test_the_offered_names_are_the_registered_ones():
+    from voxelize_cli.io import reader_extensions, writer_names
+    from voxelize_cli.meshing import MESHERS
+    from voxelize_cli.preview import VIEWS
+    from voxelize_cli.types import COLOR_MODES
+    from voxelize_cli.voxelizers import DEFAULT_MODE, VOXELIZERS
+
+    assert choices.MODES == tuple(VOXELIZERS) and choices.DEFAULT_MODE == DEFAULT_MODE == "surface"
+    assert choices.MESHERS == tuple(MESHERS)
+    assert choices.OUTPUT_FORMATS == tuple(writer_names())
+    assert choices.INPUT_EXTENSIONS == tuple(reader_extensions())
+    assert choices.VIEWS == tuple(VIEWS)
+    assert choices.COLOR_MODES == COLOR_MODES
+
+
+def test_textured_colours_do_not_depend_on_the_threads(monkeypatch):
+    from voxelize_cli import load, voxelize
+    from voxelize_cli.api import ConvertOptions
+
+    mesh = load(ROOT / "samples" / "globe.glb")
+    results = []
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("VOXELIZE_THREADS", threads)
+        results.append(voxelize(mesh, ConvertOptions(resolution=48)))
+    assert len(results[0]) > 3 * 2000  # enough textured pieces for three threads
+    for other in results[1:]:
+        np.testing.assert_array_equal(other.cells, results[0].cells)
+        np.testing.assert_array_equal(other.colors, results[0].colors)
