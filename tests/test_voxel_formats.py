@@ -244,3 +244,16 @@ def test_voxel_formats_refuse_shader_mode(tmp_path):
     with pytest.raises(VoxelizeError, match="one block per cell"):
         convert(samples / "globe.glb", tmp_path / "g.vox", resolution=12, mode="shader")
     assert not (tmp_path / "g.vox").exists()
+
+
+@pytest.mark.parametrize("cells, body", [
+    # side 2, y fastest then z then x: (0,0,0) is voxel 0, (1,0,0) voxel 4; runs 1x1 0x3 1x1 0x3
+    ([(0, 0, 0), (1, 0, 0)], bytes([1, 1, 0, 3, 1, 1, 0, 3])),
+    # side 17: voxel 0 and the last (4912); the 4911 empty ones between as 19 runs of 255 and one of 66
+    ([(0, 0, 0), (16, 16, 16)], bytes([1, 1] + [0, 255] * 19 + [0, 66, 1, 1])),
+    # side 3, the whole first x slab (voxels 0-8) and nothing else: 1x9 0x18
+    ([(0, y, z) for y in range(3) for z in range(3)] + [(2, 2, 2)], bytes([1, 9, 0, 17, 1, 1])),
+])
+def test_binvox_run_lengths_by_hand(tmp_path, cells, body):
+    save(blocks_of(cells, [RED] * len(cells)), tmp_path / "h.binvox")
+    assert (tmp_path / "h.binvox").read_bytes().split(b"data\n", 1)[1] == body

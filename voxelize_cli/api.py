@@ -279,9 +279,11 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             raise OutputError(f"no blocks to write: the discard test removed all {len(mesh.faces)} triangles; "
                               "use --no-discard or a smaller --block-size", path=str(input_path))
         blocks, color_error = apply_palette(blocks, options)
-        stage("meshing")
         metadata = output_metadata(input_path, mesh, options)
-        cubes = replace(build_mesh(blocks, options), metadata=metadata)
+        cubes = None  # voxel formats store the blocks: no triangles unless a preview shows them
+        if fmt.takes == "mesh" or preview is not None:
+            stage("meshing")
+            cubes = replace(build_mesh(blocks, options), metadata=metadata)
         stage("writing")
         save(replace(blocks, metadata=metadata) if fmt.takes == "blocks" else cubes, output, options.format)
     preview_error = None

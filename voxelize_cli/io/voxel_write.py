@@ -132,19 +132,12 @@ def write_binvox(blocks: BlockList, name: str) -> dict[str, bytes]:
     breaks = np.flatnonzero(np.diff(linear) != 1) + 1
     run_starts = linear[np.r_[0, breaks]]
     run_ends = linear[np.r_[breaks - 1, len(linear) - 1]] + 1
-    values, counts = [], []
-    position = 0
-    for start, end in zip(run_starts.tolist(), run_ends.tolist()):  # one iteration per run, not per voxel
-        if start > position:
-            values.append(0)
-            counts.append(start - position)
-        values.append(1)
-        counts.append(end - start)
-        position = end
-    if position < total:
-        values.append(0)
-        counts.append(total - position)
-    values, counts = np.array(values, np.int64), np.array(counts, np.int64)
+    # each full run follows the empty gap before it (dropped where it is empty), then the gap after the last
+    gaps = run_starts - np.r_[0, run_ends[:-1]]
+    values = np.tile(np.array([0, 1], np.int64), len(run_starts))
+    counts = np.column_stack([gaps, run_ends - run_starts]).reshape(-1)
+    values, counts = np.r_[values, 0], np.r_[counts, total - run_ends[-1]]
+    values, counts = values[counts > 0], counts[counts > 0]
     pieces = (counts + 254) // 255  # runs longer than 255 split into pieces of 255
     value = np.repeat(values, pieces)
     count = np.full(int(pieces.sum()), 255, np.int64)
