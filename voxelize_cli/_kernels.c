@@ -452,6 +452,7 @@ typedef struct {
 } texture_table;
 
 static inline int64_t wrap_index(int64_t i, int64_t size, int64_t mode) {
+    if (i >= 0 && i < size) return i; /* inside: every mode agrees */
     if (mode == 1) return i < 0 ? 0 : (i >= size ? size - 1 : i);
     if (mode == 2) {
         int64_t j = ((i % (2 * size)) + 2 * size) % (2 * size);
@@ -488,14 +489,19 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     int64_t origin[3], dims[3];
     /* points, faces, tri, key, block, face_material, uv, skip, base, vertex_colors, texels, offset, width,
        height, wrap_u, wrap_v, lut, sums (out), weights (out) */
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOO!O!d", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
+    long long block_lo, block_hi; /* only the pieces of blocks in [block_lo, block_hi): one thread's share */
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOO!O!dLL", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
                           &objs[5], &objs[6], &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &objs[12], &objs[13],
                           &objs[14], &objs[15], &objs[16], &objs[17], &objs[18], &PyTuple_Type, &origin_obj,
-                          &PyTuple_Type, &dims_obj, &spacing) ||
+                          &PyTuple_Type, &dims_obj, &spacing, &block_lo, &block_hi) ||
         !parse_frame(origin_obj, dims_obj, origin, dims))
         return NULL;
     if (!(spacing > 0)) {
         PyErr_SetString(PyExc_ValueError, "spacing must be positive");
+        return NULL;
+    }
+    if (block_lo < 0 || block_hi < block_lo) {
+        PyErr_SetString(PyExc_ValueError, "the block range must satisfy 0 <= lo <= hi");
         return NULL;
     }
     buffer b[19];
@@ -515,7 +521,7 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     double color[4];
     for (size_t p = 0; p < h && ok; p++) {
         int64_t t = tris[p], m = material[t], blk = blocks[p];
-        if (skip[m]) continue;
+        if (blk < block_lo || blk >= block_hi || skip[m]) continue;
         if (!(ok = piece_pattern(pts, fcs, t, keys[p], origin, dims, spacing, &pt))) break;
         const int64_t *f = fcs + 3 * t;
         for (size_t i = 0; i < pt.len; i++) {
@@ -574,7 +580,7 @@ static PyMethodDef methods[] = {
     {"total_area", py_total_area, METH_VARARGS, "total_area(points, faces) -> float"},
     {"accumulate_textured", py_accumulate_textured, METH_VARARGS,
      "accumulate_textured(points, faces, tri, key, block, face_material, uv, skip, base, vertex_colors, texels, "
-     "offset, width, height, wrap_u, wrap_v, lut, sums, weights, origin, dims, spacing)"},
+     "offset, width, height, wrap_u, wrap_v, lut, sums, weights, origin, dims, spacing, block_lo, block_hi)"},
     {"join", py_join, METH_VARARGS, "join(first, rest) -> first, with the memory of the blocks in rest appended"},
     {NULL, NULL, 0, NULL},
 };

@@ -7,7 +7,7 @@ import numpy as np
 from ..colors import SRGB_BYTE_TO_LINEAR, linear_to_rgba_bytes
 from ..types import GridOptions, SourceMesh
 from . import kernels
-from .grid import used_vertices
+from .grid import used_vertices, worker_threads
 
 _CHUNK = 1 << 18  # texture samples per batch: bounds the temporary texel gathers to a few tens of MB
 
@@ -244,7 +244,8 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.n
         if textured.any():
             kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block,
                                         pieces.origin, pieces.dims, 0.25, mesh.face_material, mesh.uv,
-                                        mesh.materials, bases, textured, None if len(vc) == 0 else vc, sums, weights)
+                                        mesh.materials, bases, textured, None if len(vc) == 0 else vc, sums, weights,
+                                        threads=worker_threads())
     out = np.empty((k, 4), np.uint8)
     if dominant and votes:
         pair = np.concatenate([v[0] for v in votes])

@@ -8,10 +8,15 @@ closed cube ``[k - 0.5, k + 0.5]^3``. Cells are packed into int64 keys
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from .. import _kernels
 from ..types import WRAP_CODES
+
+#: textured pieces below which a second thread costs more than it saves
+_PIECES_PER_THREAD = 2000
 
 
 def _f64(a: np.ndarray) -> np.ndarray:
@@ -174,7 +179,8 @@ def accumulate_plain(tri: np.ndarray, block: np.ndarray, area: np.ndarray, centr
 def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: np.ndarray, block: np.ndarray,
                         origin: np.ndarray, dims: np.ndarray, spacing: float, face_material: np.ndarray,
                         uv: np.ndarray, materials, base: np.ndarray, textured: np.ndarray,
-                        vertex_colors: np.ndarray | None, sums: np.ndarray, weights: np.ndarray) -> None:
+                        vertex_colors: np.ndarray | None, sums: np.ndarray, weights: np.ndarray,
+                        threads: int = 1) -> None:
     """Add the textured pieces' stratified samples (as `piece_samples`) into `sums` and `weights`.
 
     Each sample's colour is the material's texture, sampled bilinearly in linear light with its
@@ -198,6 +204,8 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
         Linear, finite.
     sums : (k, 4) float64, weights : (k,) float64
         Added to in place.
+    threads : int
+        Threads to share the work (the result is the same for any number).
     """
     from ..colors import SRGB_BYTE_TO_LINEAR
 
@@ -213,11 +221,23 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
         wrap_u.append(WRAP_CODES.get(material.wrap[0], 0))
         wrap_v.append(WRAP_CODES.get(material.wrap[1], 0))
     vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
-    _kernels.accumulate_textured(
-        _f64(points), _i64(faces), _i64(tri), _i64(key), _i64(block), _i64(face_material), _f64(uv),
+    block = _i64(block)
+    arguments = (
+        _f64(points), _i64(faces), _i64(tri), _i64(key), block, _i64(face_material), _f64(uv),
         np.ascontiguousarray(~np.asarray(textured, bool), dtype=np.uint8), _f64(base), vc,
         np.concatenate(chunks), _i64(offset), _i64(width), _i64(height), _i64(wrap_u), _i64(wrap_v),
         _f64(SRGB_BYTE_TO_LINEAR), sums, weights, *_frame(origin, dims), float(spacing))
+    # Threads take ranges of blocks with about as many pieces each. Every thread walks the pieces in order
+    # and sums only its own blocks, so each block adds its samples in the same order as one thread would:
+    # the colours do not depend on the number of threads.
+    threads = min(threads, max(1, len(block) // _PIECES_PER_THREAD))
+    per_block = np.cumsum(np.bincount(block, minlength=len(weights)))
+    bounds = [0, *np.searchsorted(per_block, np.arange(1, threads) * len(block) / threads).tolist(), len(weights)]
+    if threads == 1:
+        _kernels.accumulate_textured(*arguments, 0, len(weights))
+        return
+    with ThreadPoolExecutor(threads) as pool:  # the kernel releases the GIL
+        list(pool.map(lambda i: _kernels.accumulate_textured(*arguments, bounds[i], bounds[i + 1]), range(threads)))
 
 
 def total_area(points: np.ndarray, faces: np.ndarray) -> float:
