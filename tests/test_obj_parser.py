@@ -274,3 +274,29 @@ def test_arbitrary_bytes_read_as_the_python_reader_read_them(tmp_path, data):
     path = tmp_path / "b.obj"
     path.write_bytes(b"v 0 0 0\nv 1 0 0\nv 0 1 0\n" + data + b"\nf 1 2 3\n")
     assert_agrees_with_python_reader(path)
+
+
+def parsed(data: bytes, threads: int, min_chunk: int = 1) -> tuple:
+    """parse_obj's answer with its buffers as bytes, comparable with ==."""
+    result = _parsers.parse_obj(data, 10, threads, min_chunk)
+    if result[0] is not None:
+        return result
+    return (*result[:4], [bytes(b) for b in result[4]], *result[5:])
+
+
+@settings(max_examples=EXAMPLES, deadline=None)
+@given(text=obj_text(), threads=st.integers(2, 5))
+def test_chunks_in_threads_parse_as_one_pass(text, threads):
+    # min_chunk=1 cuts even tiny files into as many chunks as there are lines that do not continue
+    data = text.encode("utf-8")
+    assert parsed(data, threads) == parsed(data, 1)
+
+
+def test_chunks_carry_materials_relative_indices_and_line_numbers():
+    head = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 1\nusemtl a\n"
+    body = "f 1/1 2/2 3/1\n" * 50 + "f -3/-2 -2/-1 -1/-1\n" * 50 + "v 5 5 5\nf -1 -2 -3\nusemtl b\nf 1 2 3\n" * 20
+    data = (head + body + "f 1 2 99\n").encode()
+    one, four = parsed(data, 1), parsed(data, 4)
+    assert four == one and one[0][0] == "range" and one[0][1] == data.count(b"\n")
+    ok = (head + body).encode()
+    assert parsed(ok, 4) == parsed(ok, 1)

@@ -13,6 +13,7 @@
 #include "_common.h"
 
 #include <math.h>
+#include <pthread.h>
 
 /* ---------------------------------------------------------------- characters */
 
@@ -75,27 +76,55 @@ static const unsigned char *strip_end(const unsigned char *p, const unsigned cha
 static const double POW10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
                                  1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
 
-/* Python's float() of the token, through Python itself (rare tokens: underscores, non-ASCII digits,
- * inf/nan spellings, long mantissas). 0 when float() refuses it. Needs the GIL. */
-static int python_float(const unsigned char *s, size_t n, double *out) {
+/* A Python error raised in a parsing thread, kept to be raised again by the caller. */
+typedef struct {
+    PyObject *type, *value, *traceback;
+} kept_error;
+
+/* With the GIL held: keep the current Python error (the first one only). */
+static void keep_error(kept_error *kept) {
+    if (!kept->type) PyErr_Fetch(&kept->type, &kept->value, &kept->traceback);
+    else PyErr_Clear();
+}
+
+/* Python's float() (number = 1) or int() (number = 0) of the token, through Python itself, for the rare
+ * tokens the fast paths leave (underscores, non-ASCII digits, inf/nan spellings, long mantissas). Takes
+ * the GIL, so parsing threads may call it. 1 read, 0 refused (ValueError), -1 another error (kept). */
+static int python_number(kept_error *kept, const unsigned char *s, size_t n, int number, PyObject **out) {
+    PyGILState_STATE gil = PyGILState_Ensure();
+    int r = 1;
     PyObject *text = PyUnicode_DecodeUTF8((const char *)s, (Py_ssize_t)n, "replace");
-    if (!text) return -1;
-    PyObject *value = PyFloat_FromString(text);
-    Py_DECREF(text);
-    if (!value) {
-        if (!PyErr_ExceptionMatches(PyExc_ValueError)) return -1;
-        PyErr_Clear();
-        return 0;
+    *out = !text ? NULL : number ? PyFloat_FromString(text) : PyLong_FromUnicodeObject(text, 10);
+    if (!*out) {
+        if (text && PyErr_ExceptionMatches(PyExc_ValueError)) {
+            PyErr_Clear();
+            r = 0;
+        } else {
+            keep_error(kept);
+            r = -1;
+        }
     }
-    *out = PyFloat_AS_DOUBLE(value);
-    Py_DECREF(value);
-    return 1;
+    Py_XDECREF(text);
+    PyGILState_Release(gil);
+    return r;
+}
+
+static int python_float(kept_error *kept, const unsigned char *s, size_t n, double *out) {
+    PyObject *value;
+    int r = python_number(kept, s, n, 1, &value);
+    if (r == 1) {
+        PyGILState_STATE gil = PyGILState_Ensure();
+        *out = PyFloat_AS_DOUBLE(value);
+        Py_DECREF(value);
+        PyGILState_Release(gil);
+    }
+    return r;
 }
 
 /* float() of the token [s, s + n): 1 read, 0 not a number, -1 Python error. The fast path takes
  * [sign] digits [. digits] [e [sign] digits] with at most 19 significant digits whose value and power
  * of ten are exact in a double (Clinger): the result is then the correctly rounded one, as float()'s. */
-static int read_float(const unsigned char *s, size_t n, double *out) {
+static int read_float(kept_error *kept, const unsigned char *s, size_t n, double *out) {
     const unsigned char *p = s, *end = s + n;
     int negative = 0;
     if (p < end && (*p == '+' || *p == '-')) negative = *p++ == '-';
@@ -133,45 +162,62 @@ static int read_float(const unsigned char *s, size_t n, double *out) {
         *out = negative ? -v : v;
         return 1;
     }
-    return python_float(s, n, out);
+    return python_float(kept, s, n, out);
 }
 
-/* Python's int() of the token through Python: 1 read (*out saturated to +-2^63 - 1 with *huge set
- * when beyond int64), 0 not an integer, -1 Python error. */
-static int python_int(const unsigned char *s, size_t n, int64_t *out, int *huge) {
-    PyObject *text = PyUnicode_DecodeUTF8((const char *)s, (Py_ssize_t)n, "replace");
-    if (!text) return -1;
-    PyObject *value = PyLong_FromUnicodeObject(text, 10);
-    Py_DECREF(text);
-    if (!value) {
-        if (!PyErr_ExceptionMatches(PyExc_ValueError)) return -1;
-        PyErr_Clear();
-        return 0;
+/* Python's int() of the token through Python: as python_number, *out saturated to +-(2^63 - 1) with
+ * *huge set when beyond int64. */
+static int python_int(kept_error *kept, const unsigned char *s, size_t n, int64_t *out, int *huge) {
+    PyObject *value;
+    int r = python_number(kept, s, n, 0, &value);
+    if (r == 1) {
+        PyGILState_STATE gil = PyGILState_Ensure();
+        int overflow = 0;
+        long long v = PyLong_AsLongLongAndOverflow(value, &overflow);
+        Py_DECREF(value);
+        PyGILState_Release(gil);
+        if (overflow) v = overflow > 0 ? INT64_MAX : -INT64_MAX;
+        *huge = overflow != 0;
+        *out = v;
     }
-    int overflow = 0;
-    long long v = PyLong_AsLongLongAndOverflow(value, &overflow);
-    Py_DECREF(value);
-    if (overflow) v = overflow > 0 ? INT64_MAX : -INT64_MAX;
-    *huge = overflow != 0;
-    *out = v;
-    return 1;
+    return r;
 }
 
 /* int() of the token: [sign] ASCII digits fast, anything else through Python. */
-static int read_int(const unsigned char *s, size_t n, int64_t *out, int *huge) {
+static int read_int(kept_error *kept, const unsigned char *s, size_t n, int64_t *out, int *huge) {
     const unsigned char *p = s, *end = s + n;
     int negative = 0;
     *huge = 0;
     if (p < end && (*p == '+' || *p == '-')) negative = *p++ == '-';
-    if (p == end) return python_int(s, n, out, huge);
+    if (p == end) return python_int(kept, s, n, out, huge);
     uint64_t v = 0;
     while (p < end && *p >= '0' && *p <= '9') {
-        if (v > (UINT64_MAX - 9) / 10) return python_int(s, n, out, huge);
+        if (v > (UINT64_MAX - 9) / 10) return python_int(kept, s, n, out, huge);
         v = v * 10 + (uint64_t)(*p++ - '0');
     }
-    if (p != end || v > (uint64_t)INT64_MAX) return python_int(s, n, out, huge);
+    if (p != end || v > (uint64_t)INT64_MAX) return python_int(kept, s, n, out, huge);
     *out = negative ? -(int64_t)v : (int64_t)v;
     return 1;
+}
+
+/* ---------------------------------------------------------------- copied text */
+
+typedef struct {
+    char *data; /* NULL: none */
+    size_t len;
+} text;
+
+static int text_copy(text *t, const unsigned char *p, size_t n) {
+    t->data = malloc(n + 1);
+    if (!t->data) return 0;
+    memcpy(t->data, p, n);
+    t->len = n;
+    return 1;
+}
+
+static void text_free(text *t) {
+    free(t->data);
+    t->data = NULL;
 }
 
 /* ---------------------------------------------------------------- interned names */
@@ -270,7 +316,7 @@ enum { E_NONE, E_COUNT, E_NUMBER, E_CORNER, E_ZERO, E_HUGE, E_RANGE, E_MATERIALS
 #define COUNTS 9
 typedef struct {
     int64_t first_line[COUNTS], bad_line[COUNTS];
-    PyObject *bad_text[COUNTS];
+    text bad_text[COUNTS];
     int64_t big_count, big_line; /* the smallest count >= COUNTS */
 } row_errors;
 
@@ -295,18 +341,28 @@ typedef struct {
     const char *what;           /* "v", "vt", "vertex", "texture coordinate" */
     int64_t error_value;        /* E_COUNT: numbers; E_RANGE: index */
     int64_t error_count;        /* E_RANGE: how many are defined */
-    PyObject *error_text;       /* bytes: the line's rest (E_NUMBER) or corner (E_CORNER, E_HUGE) */
+    text error_text;            /* the line's rest (E_NUMBER) or corner (E_CORNER, E_HUGE) */
+    kept_error python_error;    /* from float() or int() on a rare token */
     char *scratch;              /* a continued line, joined */
     size_t scratch_len, scratch_cap;
+    /* a chunk after the first: its material starts unknown (-1), and its negative indices are relative to
+     * its own rows until the chunks are merged: these columns list those corners (int64 offsets) */
+    int later_chunk;
+    column relative_v, relative_t;
+    int64_t lines; /* lines walked */
 } obj_state;
+
+static inline int column_append_i64(column *c, int64_t value) {
+    if (!c->data && !column_init(c, sizeof(int64_t), 64)) return 0;
+    if (!column_reserve(c, 1)) return 0;
+    ((int64_t *)c->data)[c->len++] = value;
+    return 1;
+}
 
 static int set_error(obj_state *s, int kind, int64_t line, const char *what, int64_t value, const unsigned char *text,
                      size_t n) {
     s->error = kind, s->error_line = line, s->what = what, s->error_value = value;
-    if (text) {
-        s->error_text = PyBytes_FromStringAndSize((const char *)text, (Py_ssize_t)n);
-        if (!s->error_text) return -1;
-    }
+    if (text && !text_copy(&s->error_text, text, n)) return -1;
     return 0;
 }
 
@@ -343,15 +399,13 @@ static int vertex_line(obj_state *s, const unsigned char *rest, const unsigned c
     for (int i = 0; i < MAX_TOKENS; i++) value[i] = NAN;
     if (valid_count(count, is_v))
         for (int64_t i = 0; i < count; i++) {
-            int r = read_float(tok[i], len[i], &value[i]);
+            int r = read_float(&s->python_error, tok[i], len[i], &value[i]);
             if (r < 0) return -1;
             if (r == 0) {
                 if (!errors->bad_line[count]) {
-                    const unsigned char *text = skip_space(rest, end);
+                    const unsigned char *start = skip_space(rest, end);
                     errors->bad_line[count] = line;
-                    errors->bad_text[count] =
-                        PyBytes_FromStringAndSize((const char *)text, (Py_ssize_t)(strip_end(text, end) - text));
-                    if (!errors->bad_text[count]) return -1;
+                    if (!text_copy(&errors->bad_text[count], start, (size_t)(strip_end(start, end) - start))) return -1;
                 }
                 break;
             }
@@ -393,7 +447,7 @@ static int row_error(obj_state *s, row_errors *errors, int is_v) {
         if (errors->bad_line[n]) {
             s->error = E_NUMBER, s->error_line = errors->bad_line[n], s->what = what;
             s->error_text = errors->bad_text[n];
-            errors->bad_text[n] = NULL;
+            errors->bad_text[n].data = NULL;
             return 1;
         }
     }
@@ -444,8 +498,8 @@ static int face_line(obj_state *s, const unsigned char *rest, const unsigned cha
         while (t_end < q && *t_end != '/') t_end++;
         int64_t vi = 0, ti = 0;
         int v_huge = 0, t_huge = 0, has_t = t_end > t_start, r;
-        if ((r = read_int(p, (size_t)(v_end - p), &vi, &v_huge)) <= 0 ||
-            (has_t && (r = read_int(t_start, (size_t)(t_end - t_start), &ti, &t_huge)) <= 0)) {
+        if ((r = read_int(&s->python_error, p, (size_t)(v_end - p), &vi, &v_huge)) <= 0 ||
+            (has_t && (r = read_int(&s->python_error, t_start, (size_t)(t_end - t_start), &ti, &t_huge)) <= 0)) {
             if (r < 0) return -1;
             return set_error(s, E_CORNER, line, NULL, 0, p, (size_t)(q - p));
         }
@@ -462,6 +516,9 @@ static int face_line(obj_state *s, const unsigned char *rest, const unsigned cha
         if (has_t && (r = resolve(s, ti, t_huge, n_vt, line, "texture coordinate", t_start,
                                   (size_t)(t_end - t_start), &ct[k])) != 0)
             return r < 0 ? -1 : 0;
+        if (s->later_chunk && ((vi < 0 && !column_append_i64(&s->relative_v, (int64_t)s->corner_v.len + k)) ||
+                               (has_t && ti < 0 && !column_append_i64(&s->relative_t, (int64_t)s->corner_v.len + k))))
+            return -1;
         p = q;
     }
     s->corner_v.len += (size_t)corners;
@@ -535,6 +592,7 @@ static int parse_lines(obj_state *s, const unsigned char *p, const unsigned char
         }
         p = next;
     }
+    s->lines = line;
     return 0; /* a continuation at the very end is dropped, as the Python reader dropped it */
 }
 
@@ -561,7 +619,6 @@ static void check_ranges(obj_state *s) {
                 if (idx[c] >= count || idx[c] < lowest) {
                     s->error = E_RANGE, s->error_line = lines[f], s->error_value = idx[c], s->error_count = count;
                     s->what = pass ? "texture coordinate" : "vertex";
-                    s->error_text = NULL;
                     break;
                 }
     }
@@ -661,60 +718,227 @@ static void state_free(obj_state *s) {
     names_free(&s->materials), names_free(&s->libraries);
     free(s->scratch);
     free(s->library_line);
-    Py_CLEAR(s->error_text);
-    for (int i = 0; i < COUNTS; i++) {
-        Py_CLEAR(s->v_errors.bad_text[i]);
-        Py_CLEAR(s->vt_errors.bad_text[i]);
-    }
+    free(s->relative_v.data), free(s->relative_t.data);
+    text_free(&s->error_text);
+    for (int i = 0; i < COUNTS; i++) text_free(&s->v_errors.bad_text[i]), text_free(&s->vt_errors.bad_text[i]);
+    Py_XDECREF(s->python_error.type), Py_XDECREF(s->python_error.value), Py_XDECREF(s->python_error.traceback);
 }
 
 static PyObject *error_tuple(obj_state *s) {
     static const char *kinds[] = {"", "count", "number", "corner", "zero", "huge", "range", "materials"};
-    PyObject *text = s->error_text ? s->error_text : Py_None;
-    return Py_BuildValue("(sLzLLO)", kinds[s->error], (long long)s->error_line, s->what, (long long)s->error_value,
+    PyObject *text = s->error_text.data ? PyBytes_FromStringAndSize(s->error_text.data, (Py_ssize_t)s->error_text.len)
+                                        : (Py_INCREF(Py_None), Py_None);
+    if (!text) return NULL;
+    return Py_BuildValue("(sLzLLN)", kinds[s->error], (long long)s->error_line, s->what, (long long)s->error_value,
                          (long long)s->error_count, text);
 }
 
+static int state_init(obj_state *s, int64_t max_libraries, int later_chunk) {
+    memset(s, 0, sizeof *s);
+    s->max_libraries = max_libraries;
+    s->later_chunk = later_chunk;
+    s->current = later_chunk ? -1 : 0; /* -1: whatever material the chunks before end with */
+    return column_init(&s->positions, 3 * sizeof(double), 1024) && column_init(&s->uvs, 2 * sizeof(double), 64) &&
+           column_init(&s->corner_v, sizeof(int64_t), 1024) && column_init(&s->sizes, sizeof(int64_t), 256) &&
+           column_init(&s->material, sizeof(int32_t), 256) && column_init(&s->face_line, sizeof(int64_t), 256) &&
+           names_init(&s->materials) && names_init(&s->libraries) &&
+           names_put(&s->materials, (const unsigned char *)"", 0) == 0 &&
+           (s->library_line = malloc(((size_t)max_libraries + 1) * sizeof(int64_t))) != NULL;
+}
+
+/* Append column b's rows to a (rows of b->item bytes); 0 when out of memory. */
+static int column_extend(column *a, const column *b) {
+    if (!column_reserve(a, b->len)) return 0;
+    memcpy(a->data + a->len * a->item, b->data, b->len * b->item);
+    a->len += b->len;
+    return 1;
+}
+
+/* A lazily made column (colours, texture coordinate indices) for `rows` rows, filled with `fill` where
+ * the chunk had none: make it in a, fill a's rows, then extend with b's (or the fill). */
+static int lazy_extend(column *a, size_t a_rows, const column *b, size_t b_rows, size_t item, const void *fill) {
+    if (!a->data && !b->data) return 1;
+    if (!a->data) {
+        if (!column_init(a, item, a_rows + b_rows)) return 0;
+        for (size_t i = 0; i < a_rows; i++) memcpy(a->data + i * item, fill, item);
+        a->len = a_rows;
+    }
+    if (b->data) return column_extend(a, b);
+    if (!column_reserve(a, b_rows)) return 0;
+    for (size_t i = 0; i < b_rows; i++) memcpy(a->data + (a->len + i) * item, fill, item);
+    a->len += b_rows;
+    return 1;
+}
+
+/* Merge chunk b (the lines right after a's) into a, as if one pass had read both. 0 when out of memory. */
+static int merge_chunks(obj_state *a, obj_state *b) {
+    int64_t lines = a->lines;
+    if (a->error) return 1; /* a single pass would have stopped there */
+    /* what a line-by-line reader meets on the way: skipped faces and libraries */
+    for (int64_t i = 0; i < b->skipped && i < MAX_SKIPPED; i++)
+        if (a->skipped + i < MAX_SKIPPED)
+            a->skipped_line[a->skipped + i] = b->skipped_line[i] + lines, a->skipped_size[a->skipped + i] = b->skipped_size[i];
+    a->skipped += b->skipped;
+    for (size_t i = 0; i < names_count(&b->libraries); i++) {
+        const char *name;
+        size_t n, before = names_count(&a->libraries);
+        if ((int64_t)before > a->max_libraries) break;
+        name_at(&b->libraries, i, &name, &n);
+        if (names_put(&a->libraries, (const unsigned char *)name, n) < 0) return 0;
+        if (names_count(&a->libraries) > before) a->library_line[before] = b->library_line[i] + lines;
+    }
+    a->lines += b->lines;
+    if (b->error) {
+        a->error = b->error, a->error_line = b->error_line + lines, a->what = b->what;
+        a->error_value = b->error_value, a->error_text = b->error_text;
+        b->error_text.data = NULL;
+        return 1;
+    }
+    row_errors *mine[2] = {&a->v_errors, &a->vt_errors}, *theirs[2] = {&b->v_errors, &b->vt_errors};
+    for (int k = 0; k < 2; k++) {
+        for (int n = 0; n < COUNTS; n++) {
+            if (!mine[k]->first_line[n] && theirs[k]->first_line[n]) mine[k]->first_line[n] = theirs[k]->first_line[n] + lines;
+            if (!mine[k]->bad_line[n] && theirs[k]->bad_line[n]) {
+                mine[k]->bad_line[n] = theirs[k]->bad_line[n] + lines;
+                mine[k]->bad_text[n] = theirs[k]->bad_text[n];
+                theirs[k]->bad_text[n].data = NULL;
+            }
+        }
+        if (theirs[k]->big_count && (!mine[k]->big_count || theirs[k]->big_count < mine[k]->big_count))
+            mine[k]->big_count = theirs[k]->big_count, mine[k]->big_line = theirs[k]->big_line + lines;
+    }
+    /* b's materials by name among a's, b's unknown starting material as a's last */
+    size_t n_names = names_count(&b->materials);
+    int64_t *to = malloc((n_names + 1) * sizeof(int64_t));
+    if (!to) return 0;
+    for (size_t i = 0; i < n_names; i++) {
+        const char *name;
+        size_t n;
+        name_at(&b->materials, i, &name, &n);
+        if ((to[i] = names_put(&a->materials, (const unsigned char *)name, n)) < 0) {
+            free(to);
+            return 0;
+        }
+    }
+    size_t faces_before = a->sizes.len, corners_before = a->corner_v.len;
+    size_t v_before = a->positions.len, vt_before = a->uvs.len;
+    const double white[3] = {1.0, 1.0, 1.0};
+    const int64_t none = -1;
+    int ok = lazy_extend(&a->colors, a->positions.len, &b->colors, b->positions.len, 3 * sizeof(double), white) &&
+             lazy_extend(&a->corner_t, a->corner_v.len, &b->corner_t, b->corner_v.len, sizeof(int64_t), &none) &&
+             column_extend(&a->positions, &b->positions) && column_extend(&a->uvs, &b->uvs) &&
+             column_extend(&a->corner_v, &b->corner_v) && column_extend(&a->sizes, &b->sizes) &&
+             column_extend(&a->material, &b->material) && column_extend(&a->face_line, &b->face_line);
+    if (ok) {
+        int32_t *mat = (int32_t *)a->material.data;
+        for (size_t f = faces_before; f < a->material.len; f++)
+            mat[f] = mat[f] < 0 ? (int32_t)a->current : (int32_t)to[mat[f]];
+        if (b->current >= 0) a->current = to[b->current];
+        int64_t *line = (int64_t *)a->face_line.data;
+        for (size_t f = faces_before; f < a->face_line.len; f++) line[f] += lines;
+        int64_t *cv = (int64_t *)a->corner_v.data, *ct = (int64_t *)a->corner_t.data;
+        for (size_t i = 0; i < b->relative_v.len; i++)
+            cv[corners_before + (size_t)((int64_t *)b->relative_v.data)[i]] += (int64_t)v_before;
+        for (size_t i = 0; i < b->relative_t.len; i++)
+            ct[corners_before + (size_t)((int64_t *)b->relative_t.data)[i]] += (int64_t)vt_before;
+    }
+    free(to);
+    return ok;
+}
+
+typedef struct {
+    obj_state *state;
+    const unsigned char *p, *end;
+    int result;
+} chunk_job;
+
+static void *run_chunk(void *arg) {
+    chunk_job *job = arg;
+    job->result = parse_lines(job->state, job->p, job->end);
+    return NULL;
+}
+
+/* Where a chunk may end: just past a newline, at or after `at`, whose line does not continue. */
+static const unsigned char *chunk_end(const unsigned char *at, const unsigned char *start, const unsigned char *end) {
+    for (const unsigned char *p = at; p < end; p++) {
+        if (*p != '\n') continue;
+        const unsigned char *last = p > start && p[-1] == '\r' ? p - 1 : p; /* the line's end, before \r\n */
+        if (last > start && last[-1] == '\\') continue;
+        return p + 1;
+    }
+    return end;
+}
+
+#define MAX_CHUNKS 16
+
 static PyObject *py_parse_obj(PyObject *self, PyObject *args) {
     Py_buffer data;
-    long long max_libraries;
-    if (!PyArg_ParseTuple(args, "y*L", &data, &max_libraries)) return NULL;
-    if (max_libraries < 0) {
+    long long max_libraries, threads = 1, min_chunk = 1 << 22;
+    if (!PyArg_ParseTuple(args, "y*L|LL", &data, &max_libraries, &threads, &min_chunk)) return NULL;
+    if (max_libraries < 0 || max_libraries > (1 << 20) || threads < 1 || min_chunk < 1) {
         PyBuffer_Release(&data);
-        PyErr_SetString(PyExc_ValueError, "max_libraries must be >= 0");
+        PyErr_SetString(PyExc_ValueError, "parse_obj needs 0 <= max_libraries <= 2^20, threads >= 1, min_chunk >= 1");
         return NULL;
     }
-    obj_state s;
-    memset(&s, 0, sizeof s);
-    s.max_libraries = max_libraries;
+    const unsigned char *start = data.buf, *end = start + data.len;
+    /* chunks of at least min_chunk bytes, one per thread, cut after lines that do not continue */
+    int n = (int)(threads < MAX_CHUNKS ? threads : MAX_CHUNKS);
+    if ((long long)data.len / n < min_chunk) n = (int)((long long)data.len / min_chunk > 0 ? data.len / min_chunk : 1);
+    if (n > MAX_CHUNKS) n = MAX_CHUNKS;
+    const unsigned char *bounds[MAX_CHUNKS + 1];
+    bounds[0] = start;
+    int chunks = 1;
+    for (int i = 1; i < n; i++) {
+        const unsigned char *cut = chunk_end(start + (size_t)data.len * (size_t)i / (size_t)n, start, end);
+        if (cut > bounds[chunks - 1] && cut < end) bounds[chunks++] = cut;
+    }
+    bounds[chunks] = end;
+    obj_state states[MAX_CHUNKS];
+    int ok = 1;
+    for (int i = 0; i < chunks; i++) ok &= state_init(&states[i], max_libraries, i > 0);
+    obj_state *s = &states[0];
     PyObject *out = NULL;
     column uv_out = {0}, ut_out = {0}, um_out = {0};
-    int ok = column_init(&s.positions, 3 * sizeof(double), 1024) && column_init(&s.uvs, 2 * sizeof(double), 64) &&
-             column_init(&s.corner_v, sizeof(int64_t), 1024) &&
-             column_init(&s.sizes, sizeof(int64_t), 256) && column_init(&s.material, sizeof(int32_t), 256) &&
-             column_init(&s.face_line, sizeof(int64_t), 256) && names_init(&s.materials) &&
-             names_init(&s.libraries) && names_put(&s.materials, (const unsigned char *)"", 0) == 0 &&
-             (s.library_line = malloc(((size_t)max_libraries + 1) * sizeof(int64_t))) != NULL;
     if (!ok) {
         PyErr_NoMemory();
         goto done;
     }
-    const unsigned char *p = data.buf, *end = p + data.len;
-    if (parse_lines(&s, p, end) < 0) {
+    chunk_job jobs[MAX_CHUNKS];
+    pthread_t workers[MAX_CHUNKS];
+    int started[MAX_CHUNKS] = {0};
+    Py_BEGIN_ALLOW_THREADS;
+    for (int i = 0; i < chunks; i++) jobs[i] = (chunk_job){&states[i], bounds[i], bounds[i + 1], 0};
+    for (int i = 1; i < chunks; i++) started[i] = pthread_create(&workers[i], NULL, run_chunk, &jobs[i]) == 0;
+    run_chunk(&jobs[0]);
+    for (int i = 1; i < chunks; i++) {
+        if (started[i]) pthread_join(workers[i], NULL);
+        else run_chunk(&jobs[i]); /* no thread to be had: in this one */
+    }
+    for (int i = 0; i < chunks; i++) ok &= jobs[i].result == 0;
+    for (int i = 1; i < chunks && ok; i++) ok = merge_chunks(s, &states[i]);
+    Py_END_ALLOW_THREADS;
+    if (!ok) {
+        for (int i = 0; i < chunks; i++)
+            if (states[i].python_error.type) {
+                PyErr_Restore(states[i].python_error.type, states[i].python_error.value,
+                              states[i].python_error.traceback);
+                states[i].python_error.type = states[i].python_error.value = states[i].python_error.traceback = NULL;
+                break;
+            }
         if (!PyErr_Occurred()) PyErr_NoMemory();
         goto done;
     }
-    if (!s.error && !row_error(&s, &s.v_errors, 1) && !row_error(&s, &s.vt_errors, 0)) check_ranges(&s);
+    if (!s->error && !row_error(s, &s->v_errors, 1) && !row_error(s, &s->vt_errors, 0)) check_ranges(s);
     /* faces skipped before the end (or before the error: the Python reader warned as it went) */
     PyObject *skipped = PyList_New(0);
-    for (int64_t i = 0; skipped && i < s.skipped && i < MAX_SKIPPED; i++) {
-        PyObject *item = Py_BuildValue("(LL)", (long long)s.skipped_line[i], (long long)s.skipped_size[i]);
+    for (int64_t i = 0; skipped && i < s->skipped && i < MAX_SKIPPED; i++) {
+        PyObject *item = Py_BuildValue("(LL)", (long long)s->skipped_line[i], (long long)s->skipped_size[i]);
         if (!item || PyList_Append(skipped, item) < 0) Py_CLEAR(skipped);
         Py_XDECREF(item);
     }
-    PyObject *libraries = skipped ? names_list(&s.libraries) : NULL;
+    PyObject *libraries = skipped ? names_list(&s->libraries) : NULL;
     for (Py_ssize_t i = 0; libraries && i < PyList_GET_SIZE(libraries); i++) {
-        PyObject *pair = Py_BuildValue("(LO)", (long long)s.library_line[i], PyList_GET_ITEM(libraries, i));
+        PyObject *pair = Py_BuildValue("(LO)", (long long)s->library_line[i], PyList_GET_ITEM(libraries, i));
         if (!pair) Py_CLEAR(libraries);
         else PyList_SetItem(libraries, i, pair);
     }
@@ -722,35 +946,35 @@ static PyObject *py_parse_obj(PyObject *self, PyObject *args) {
         Py_XDECREF(skipped);
         goto done;
     }
-    if (s.error) {
-        out = Py_BuildValue("(NLNN)", error_tuple(&s), (long long)s.skipped, skipped, libraries);
+    if (s->error) {
+        out = Py_BuildValue("(NLNN)", error_tuple(s), (long long)s->skipped, skipped, libraries);
         goto done;
     }
-    if (unweld(&s, &uv_out, &ut_out, &um_out) < 0) {
+    if (unweld(s, &uv_out, &ut_out, &um_out) < 0) {
         Py_DECREF(skipped), Py_DECREF(libraries);
         PyErr_NoMemory();
         goto done;
     }
-    PyObject *materials = names_list(&s.materials);
-    PyObject *has_colors = PyBool_FromLong(s.colors.data != NULL);
-    column *cols[] = {&s.positions, &s.colors, &s.uvs, &s.corner_v, &s.sizes, &s.material, &uv_out, &ut_out, &um_out};
+    PyObject *materials = names_list(&s->materials);
+    PyObject *has_colors = PyBool_FromLong(s->colors.data != NULL);
+    column *cols[] = {&s->positions, &s->colors, &s->uvs, &s->corner_v, &s->sizes, &s->material, &uv_out, &ut_out, &um_out};
     PyObject *blocks = finish_columns(cols, 9, 1);
     if (blocks && materials)
-        out = Py_BuildValue("(OLNNNNN)", Py_None, (long long)s.skipped, skipped, libraries, blocks, materials,
+        out = Py_BuildValue("(OLNNNNN)", Py_None, (long long)s->skipped, skipped, libraries, blocks, materials,
                             has_colors);
     else
         Py_XDECREF(blocks), Py_XDECREF(skipped), Py_XDECREF(materials), Py_XDECREF(libraries), Py_XDECREF(has_colors);
 done:
     free(uv_out.data), free(ut_out.data), free(um_out.data);
-    state_free(&s);
+    state_free(s);
     PyBuffer_Release(&data);
     return out;
 }
 
 static PyMethodDef methods[] = {
     {"parse_obj", py_parse_obj, METH_VARARGS,
-     "parse_obj(data: bytes, max_libraries) -> (error, skipped_count, skipped, libraries) or (None, skipped_count, "
-     "skipped, libraries, columns, materials, has_colors)"},
+     "parse_obj(data: bytes, max_libraries, threads=1, min_chunk=4 MiB) -> (error, skipped_count, skipped, "
+     "libraries) or (None, skipped_count, skipped, libraries, columns, materials, has_colors)"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -23,6 +23,7 @@ from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
 from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
 from .types import COLOR_MODES, BlockList, CubeMesh, GridOptions, LoadOptions, ShaderOptions, SourceMesh
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
+from .voxelizers.grid import bounds, used_points
 
 DEFAULT_RESOLUTION = 64
 
@@ -165,10 +166,8 @@ def block_size_for(mesh: SourceMesh, options: ConvertOptions) -> float:
     """The block size: given, or the longest side of the used vertices' bounding box / resolution."""
     if options.block_size is not None:
         return float(options.block_size)
-    is_used = np.zeros(len(mesh.vertices), dtype=bool)
-    is_used[mesh.faces.ravel()] = True
-    used = mesh.vertices[is_used]
-    longest = float((used.max(axis=0) - used.min(axis=0)).max())
+    lo, hi = bounds(used_points(mesh))
+    longest = float((hi - lo).max())
     if not longest > 0:
         raise OptionError("the model has no extent (all its vertices coincide), so --resolution cannot "
                           "set a block size; give --block-size")

@@ -133,7 +133,8 @@ def validate_source(mesh: SourceMesh, path: str) -> SourceMesh:
             "the file is corrupt, re-export it",
             path=path,
         )
-    finite = np.isfinite(mesh.vertices).all(axis=1)
+    finite = np.isfinite(mesh.vertices)
+    finite = finite if finite.all() else finite.all(axis=1)
     if not finite.all() and not finite[mesh.faces].all():  # unused vertices may be anything
         bad = int((~finite[mesh.faces]).any(axis=1).sum())
         raise ParseError(

@@ -11,6 +11,7 @@ from .. import _parsers
 from ..colors import srgb_to_linear
 from ..errors import ParseError, VoxelizeWarning
 from ..types import LoadOptions, Material, SourceMesh
+from ..voxelizers.grid import worker_threads
 from . import register_reader
 from .mtl import MtlMaterial, read_mtl
 from .textures import find_file, load_texture
@@ -49,7 +50,7 @@ def read_obj(path: Path, options: LoadOptions) -> SourceMesh:
     textures and polygon triangulation are read and done here.
     """
     data = path.read_bytes()
-    result = _parsers.parse_obj(data, _MAX_LIBRARIES)
+    result = _parsers.parse_obj(data, _MAX_LIBRARIES, worker_threads())
     del data
     error, skipped_count, skipped, libraries = result[:4]
     # Warnings and MTL libraries in file order, as a reader going line by line meets them; all of them come

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import weakref
 
 import numpy as np
 
@@ -24,11 +25,32 @@ def check_block_size(s: float, vertices: np.ndarray) -> None:
         raise OptionError(f"--block-size {s} is too small for a model of this size; use a larger one")
 
 
+#: mesh -> its used-vertex mask, so that the stages of one conversion scatter the faces once
+_USED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def used_vertices(mesh) -> np.ndarray:
-    """(n,) bool: the vertices that faces use (the others may be anything, even NaN)."""
-    used = np.zeros(len(mesh.vertices), bool)
-    used[mesh.faces.ravel()] = True
+    """(n,) bool: the vertices that faces use (the others may be anything, even NaN). Read-only."""
+    used = _USED.get(mesh)
+    if used is None:
+        used = np.zeros(len(mesh.vertices), bool)
+        used[mesh.faces.ravel()] = True
+        used.flags.writeable = False
+        _USED[mesh] = used
     return used
+
+
+def used_points(mesh, points: np.ndarray | None = None) -> np.ndarray:
+    """The rows of `points` (default: the mesh's vertices) that faces use; no copy when they all are."""
+    points = mesh.vertices if points is None else points
+    used = used_vertices(mesh)
+    return points if used.all() else points[used]
+
+
+def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis minimum and maximum of (n, 3) points: one contiguous pass per column, faster than axis=0."""
+    columns = [np.ascontiguousarray(points[:, i]) for i in range(points.shape[1])]
+    return np.array([c.min() for c in columns]), np.array([c.max() for c in columns])
 
 
 def unpack_keys(keys: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:

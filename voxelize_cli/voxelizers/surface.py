@@ -20,7 +20,7 @@ from ..errors import LimitError
 from ..types import BlockList, GridOptions, SourceMesh
 from . import kernels
 from .color import block_colors, uniform_color
-from .grid import check_block_size, unpack_keys, used_vertices, worker_threads
+from .grid import bounds, check_block_size, unpack_keys, used_points, worker_threads
 
 _FACES_PER_THREAD = 50_000  # below this, starting threads costs more than it saves
 
@@ -33,8 +33,9 @@ def grid_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     points : (n, 3) float64
         The vertices that faces use, in grid units.
     """
-    origin = np.floor(points.min(axis=0) + 0.5).astype(np.int64)
-    dims = np.floor(points.max(axis=0) + 0.5).astype(np.int64) - origin + 1
+    lo, hi = bounds(points)
+    origin = np.floor(lo + 0.5).astype(np.int64)
+    dims = np.floor(hi + 0.5).astype(np.int64) - origin + 1
     if np.prod(dims.astype(np.float64)) >= 2.0**62:
         raise LimitError(f"the model spans {dims[0]:,} x {dims[1]:,} x {dims[2]:,} blocks, too many to index; "
                          "use a larger --block-size (or remove stray far-away geometry)")
@@ -111,7 +112,7 @@ def surface_pieces(mesh: SourceMesh, s: float, with_areas: bool = True) -> tuple
         The distinct cells in (x, y, z) order.
     """
     points = mesh.vertices / s
-    origin, dims = grid_frame(points[used_vertices(mesh)])
+    origin, dims = grid_frame(used_points(mesh, points))
     tri, key, area, centroid = _hits_in_parallel(points, mesh.faces, origin, dims, with_areas)
     ordered = np.sort(key)  # a plain sort is fast (SIMD); the rank of each key comes from a hash table
     unique = ordered[np.r_[True, ordered[1:] != ordered[:-1]]] if len(ordered) else ordered
@@ -129,7 +130,7 @@ def estimated_blocks(mesh: SourceMesh, s: float) -> int:
 def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> BlockList:
     """One block per cell that the surface passes through, coloured per `options.color_mode`."""
     s = float(options.block_size)
-    check_block_size(s, mesh.vertices[used_vertices(mesh)])
+    check_block_size(s, used_points(mesh))
     estimate = estimated_blocks(mesh, s)
     if estimate > 4 * options.max_blocks:
         raise LimitError(f"the output would have about {estimate:,} blocks, more than --max-blocks "
