@@ -159,4 +159,4 @@ def save(mesh, output: str | os.PathLike, format_name: str | None = None) -> lis
 
 
 # Import the format modules so they register themselves.
-from . import gltf_read, gltf_write, obj, obj_write, ply_read, ply_write, trimesh_read, voxel_write  # noqa: E402,F401
+from . import gltf_read, gltf_write, obj, obj_write, ply_read, ply_write, stl_read, voxel_write  # noqa: E402,F401

@@ -1,10 +1,11 @@
-"""PLY reader: binary triangle meshes straight into numpy; anything else through trimesh.
+"""PLY reader: triangle meshes straight into numpy, binary or ASCII; anything else through trimesh.
 
-Binary PLY files from scanners and exporters are almost always one ``vertex`` element of scalar
-properties and one ``face`` element with a single list of three indices per face. Those are read
-here with two ``np.frombuffer`` calls (a million triangles in a few hundredths of a second,
-against trimesh's import alone taking half a second). ASCII files, polygons, face colours and
-other layouts go to the trimesh reader.
+PLY files from scanners and exporters are almost always one ``vertex`` element of scalar properties
+and one ``face`` element with a single list of three indices per face. Binary ones are read here with
+two ``np.frombuffer`` calls (a million triangles in a few hundredths of a second, against trimesh's
+import alone taking half a second); ASCII ones with the compiled line reader
+(`voxelize_cli._parsers.ascii_rows`), which gives trimesh's values: each number correctly rounded, then
+to the property's type. Polygons, face colours, odd spellings and other layouts go to the trimesh reader.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import _parsers
 from ..colors import rgba_bytes_to_linear
 from ..errors import ParseError
 from ..types import LoadOptions, Material, SourceMesh
@@ -29,7 +31,7 @@ _MAX_HEADER = 1 << 16
 
 
 def _parse_header(data: bytes):
-    """(byte order '<' or '>', header length, elements) for a binary PLY, or None for any other kind.
+    """(byte order '<' or '>', or 'ascii'; header length; elements) for a PLY, or None when it is odd.
 
     Elements are (name, count, [(property name, dtype string) or (name, (count dtype, item dtype))]).
     """
@@ -47,7 +49,7 @@ def _parse_header(data: bytes):
         if not words or words[0] in ("comment", "obj_info"):
             continue
         if words[0] == "format" and len(words) >= 2:
-            order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(words[1])
+            order = {"binary_little_endian": "<", "binary_big_endian": ">", "ascii": "ascii"}.get(words[1])
         elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
             elements.append((words[1], int(words[2]), []))
         elif words[0] == "property" and elements:
@@ -65,7 +67,7 @@ def _parse_header(data: bytes):
 
 
 def _fast_read(data: bytes) -> SourceMesh | None:
-    """The mesh of a plain binary triangle PLY, or None when the file needs the general reader."""
+    """The mesh of a plain triangle PLY (binary or ASCII), or None when the file needs the general reader."""
     header = _parse_header(data)
     if header is None:
         return None
@@ -81,14 +83,21 @@ def _fast_read(data: bytes) -> SourceMesh | None:
     name, kind = face_props[0]
     if name not in ("vertex_indices", "vertex_index") or not isinstance(kind, tuple):
         return None
-    vertex_type = np.dtype([(n, order + k) for n, k in vertex_props])
-    face_type = np.dtype([("n", order + kind[0]), ("i", order + kind[1], 3)])
-    need = offset + vertex_type.itemsize * n_vertices + face_type.itemsize * n_faces
-    if len(data) < need:
-        # a short file may also be a polygon mesh (faces of other sizes); the general reader decides
-        return None
-    vertex_rows = np.frombuffer(data, vertex_type, n_vertices, offset)
-    face_rows = np.frombuffer(data, face_type, n_faces, offset + vertex_type.itemsize * n_vertices)
+    if order == "ascii":
+        rows = _ascii_rows(data, offset, vertex_props, n_vertices, n_faces, kind)
+        if rows is None:
+            return None
+        vertex_rows, face_rows = rows
+        vertex_type = vertex_rows.dtype
+    else:
+        vertex_type = np.dtype([(n, order + k) for n, k in vertex_props])
+        face_type = np.dtype([("n", order + kind[0]), ("i", order + kind[1], 3)])
+        need = offset + vertex_type.itemsize * n_vertices + face_type.itemsize * n_faces
+        if len(data) < need:
+            # a short file may also be a polygon mesh (faces of other sizes); the general reader decides
+            return None
+        vertex_rows = np.frombuffer(data, vertex_type, n_vertices, offset)
+        face_rows = np.frombuffer(data, face_type, n_faces, offset + vertex_type.itemsize * n_vertices)
     if n_faces and not (face_rows["n"] == 3).all():
         return None  # polygons: trimesh triangulates them
     vertices = np.column_stack([vertex_rows[a].astype(np.float64) for a in "xyz"])
@@ -105,6 +114,34 @@ def _fast_read(data: bytes) -> SourceMesh | None:
     return SourceMesh(vertices=vertices, faces=faces, uv=None, vertex_colors=colors,
                       face_material=np.zeros(len(faces), np.int32),
                       materials=(Material(name="", base_color=np.ones(4)),))
+
+
+def _ascii_rows(data: bytes, offset: int, vertex_props, n_vertices: int, n_faces: int, kind):
+    """The vertex and face rows of an ASCII triangle PLY as structured arrays of the declared types, or None
+    when a line is not plain (another count, a blank line, a number the fast reader leaves to Python)."""
+    width = len(vertex_props)
+    vertices = _parsers.ascii_rows(data, offset, n_vertices, width)
+    faces = None if vertices is None else _parsers.ascii_rows(data, vertices[1], n_faces, 4)
+    if faces is None:
+        return None
+    values = np.frombuffer(vertices[0], np.float64).reshape(n_vertices, width)
+    corners = np.frombuffer(faces[0], np.float64).reshape(n_faces, 4)
+    integer = [i for i, (_, k) in enumerate(vertex_props) if k[0] in "iu"]
+    if (values[:, integer] != np.trunc(values[:, integer])).any() or (corners != np.trunc(corners)).any():
+        return None  # fractions where integers belong: the general reader's conventions
+    vertex_rows = np.empty(n_vertices, np.dtype([(n, k) for n, k in vertex_props]))
+    for i, (name, k) in enumerate(vertex_props):
+        limits = np.iinfo(k) if k[0] in "iu" else None
+        if limits is not None and len(values) and (values[:, i].min() < limits.min or values[:, i].max() > limits.max):
+            return None
+        vertex_rows[name] = values[:, i]  # a float property is rounded to its type, as trimesh casts it
+    limits = np.iinfo(kind[1])
+    if len(corners) and (corners[:, 1:].min() < limits.min or corners[:, 1:].max() > limits.max):
+        return None
+    face_rows = np.empty(n_faces, np.dtype([("n", np.int64), ("i", np.int64, 3)]))
+    face_rows["n"] = corners[:, 0]
+    face_rows["i"] = corners[:, 1:]
+    return vertex_rows, face_rows
 
 
 def read_ply(path: Path, options: LoadOptions) -> SourceMesh:

@@ -1,4 +1,4 @@
-"""STL reader, and PLY files other than plain binary triangle meshes (`ply_read`), through trimesh.
+"""PLY files other than plain triangle meshes (`ply_read`), through trimesh: the general fallback.
 
 Vertex or face colours are kept.
 """
@@ -13,11 +13,10 @@ import numpy as np
 from ..colors import rgba_bytes_to_linear
 from ..errors import ParseError
 from ..types import LoadOptions, Material, SourceMesh
-from . import register_reader
 
 
 def read_with_trimesh(path: Path, options: LoadOptions) -> SourceMesh:
-    """Read a PLY or STL file; colours (sRGB bytes in the file) become linear vertex colours."""
+    """Read a PLY file (or any trimesh reads); colours (sRGB bytes in the file) become linear vertex colours."""
     import trimesh  # imported here: it is slow to import and only these formats need it
 
     logging.getLogger("trimesh").setLevel(logging.ERROR)
@@ -49,5 +48,3 @@ def read_with_trimesh(path: Path, options: LoadOptions) -> SourceMesh:
         materials=(Material(name="", base_color=np.ones(4)),),
     )
 
-
-register_reader("stl", (".stl",), read_with_trimesh)
