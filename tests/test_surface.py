@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import time
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from voxelize_cli import ConvertOptions, load, voxelize
+from voxelize_cli.errors import LimitError
 from voxelize_cli.types import GridOptions, Material, SourceMesh
 from voxelize_cli.voxelizers.solid import voxelize_solid
 from voxelize_cli.voxelizers.surface import voxelize_surface
@@ -233,3 +235,41 @@ def test_every_mode_on_every_loadable_model_gives_a_valid_glb(tmp_path, mode):
         assert report.blocks > 0
         outputs.append(tmp_path / f"{i}.glb")
     assert_valid_gltf(*outputs)
+
+
+def box_mesh(open_top: bool = False) -> SourceMesh:
+    box = trimesh.creation.box(extents=(1, 1, 1))
+    faces = box.faces[box.face_normals[:, 2] < 0.5] if open_top else box.faces
+    return SourceMesh(vertices=box.vertices, faces=faces, uv=None, vertex_colors=None,
+                      face_material=np.zeros(len(faces), np.int32), materials=(Material("", np.ones(4)),))
+
+
+def test_enclosed_volume_of_closed_meshes_only():
+    from voxelize_cli.voxelizers.solid import enclosed_volume
+
+    assert enclosed_volume(box_mesh()) == pytest.approx(1.0, abs=1e-12)
+    assert enclosed_volume(box_mesh(open_top=True)) is None
+    flipped = box_mesh()
+    flipped = SourceMesh(vertices=flipped.vertices, faces=np.r_[flipped.faces[:1, ::-1], flipped.faces[1:]], uv=None,
+                         vertex_colors=None, face_material=flipped.face_material, materials=flipped.materials)
+    assert enclosed_volume(flipped) is None  # one triangle wound the other way: not consistent
+
+
+def test_solid_over_max_blocks_is_refused_before_the_work():
+    # a closed unit cube in blocks of 0.01 encloses 10^6 blocks (its 60,000-block surface alone would fit)
+    started = time.process_time()
+    with pytest.raises(LimitError, match=r"at least 999,999 blocks \(the closed model encloses 1 cubic units\)"):
+        voxelize_solid(box_mesh(), GridOptions(block_size=0.01, max_blocks=500_000))
+    assert time.process_time() - started < 3  # refused up front: the cube's fill takes longer than that
+    # the same box without its top is not closed: no bound up front, and its fill leaks out (surface only)
+    blocks = voxelize_solid(box_mesh(open_top=True), GridOptions(block_size=0.05, max_blocks=5_000))
+    assert blocks.stats["interior_blocks"] == 0
+
+
+def test_solid_over_the_dense_grid_is_refused_before_the_work():
+    tiny = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]])
+    vertices = np.r_[tiny, tiny + 1100]
+    mesh = SourceMesh(vertices=vertices, faces=np.array([[0, 1, 2], [3, 4, 5]]), uv=None, vertex_colors=None,
+                      face_material=np.zeros(2, np.int32), materials=(Material("", np.ones(4)),))
+    with pytest.raises(LimitError, match=r"needs a 1103 x 1103 x 1103 grid"):
+        voxelize_solid(mesh, GridOptions(block_size=1.0))

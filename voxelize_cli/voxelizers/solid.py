@@ -6,9 +6,59 @@ import numpy as np
 
 from ..errors import LimitError
 from ..types import BlockList, GridOptions, SourceMesh
+from .grid import bounds, check_block_size, used_points
 from .surface import voxelize_surface
 
 _MAX_DENSE_CELLS = 1 << 30
+
+
+def _dense_grid_error(dims) -> LimitError:
+    volume = int(np.prod(dims))
+    return LimitError(f"--mode solid needs a {dims[0]} x {dims[1]} x {dims[2]} grid ({volume:,} cells), "
+                      f"more than {_MAX_DENSE_CELLS:,}; use a larger --block-size or --mode surface")
+
+
+def enclosed_volume(mesh: SourceMesh) -> float | None:
+    """The volume a closed, consistently wound mesh encloses (divergence theorem), or None for any other mesh.
+
+    Closed and consistent: every directed edge a -> b appears exactly once, and so does b -> a.
+    """
+    faces = mesh.faces
+    n = np.int64(len(mesh.vertices))
+    edges = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    forward = np.sort(edges[:, 0] * n + edges[:, 1])
+    if len(forward) == 0 or (forward[1:] == forward[:-1]).any():
+        return None
+    backward = edges[:, 1] * n + edges[:, 0]
+    at = np.searchsorted(forward, backward)
+    if (at >= len(forward)).any() or (forward[np.minimum(at, len(forward) - 1)] != backward).any():
+        return None
+    a, b, c = (mesh.vertices[faces[:, i]] for i in range(3))
+    return abs(float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0)
+
+
+def check_solid_limits(mesh: SourceMesh, options: GridOptions) -> None:
+    """Refuse, before any voxel work, a solid run that must exceed the dense-grid limit or --max-blocks.
+
+    The grid is bounded by the cells of the model's bounding box (plus a margin); the block count from
+    below by the enclosed volume / s^3 when the mesh is closed (every point inside lies in a surface or an
+    interior block). Open meshes are judged after the fill, as before.
+    """
+    s = float(options.block_size)
+    points = used_points(mesh)
+    check_block_size(s, points)
+    lo, hi = bounds(points / s)
+    origin = np.floor(lo + 0.5).astype(np.int64) - 1
+    dims = np.floor(hi + 0.5).astype(np.int64) - origin + 2
+    if np.prod(dims.astype(np.float64)) > _MAX_DENSE_CELLS:
+        raise _dense_grid_error(dims)
+    if np.prod(dims.astype(np.float64)) <= options.max_blocks:
+        return  # even a full grid would fit
+    volume = enclosed_volume(mesh)
+    if volume is not None and volume / s**3 > options.max_blocks:
+        raise LimitError(f"the output would have at least {int(volume / s**3):,} blocks (the closed model encloses "
+                         f"{volume:.4g} cubic units), more than --max-blocks {options.max_blocks:,}; use a larger "
+                         "--block-size or raise --max-blocks")
 
 
 
@@ -21,14 +71,13 @@ def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
     """
     from scipy import ndimage  # imported here: it takes a fifth of a second and only this mode needs it
 
+    check_solid_limits(mesh, options)
     surface = voxelize_surface(mesh, options)
     s = surface.block_size
     origin = surface.cells.min(axis=0) - 1  # one empty cell of margin all round: the outside
     dims = surface.cells.max(axis=0) - origin + 2
-    volume = int(np.prod(dims))
-    if volume > _MAX_DENSE_CELLS:
-        raise LimitError(f"--mode solid needs a {dims[0]} x {dims[1]} x {dims[2]} grid ({volume:,} cells), "
-                         f"more than {_MAX_DENSE_CELLS:,}; use a larger --block-size or --mode surface")
+    if int(np.prod(dims)) > _MAX_DENSE_CELLS:
+        raise _dense_grid_error(dims)
     local = surface.cells - origin
     occupied = np.zeros(tuple(dims), dtype=bool)
     occupied[tuple(local.T)] = True
