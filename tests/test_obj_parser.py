@@ -8,6 +8,7 @@ warnings and the same errors on every shared model and on generated OBJ text.
 from __future__ import annotations
 
 import os
+import time
 import warnings
 from pathlib import Path
 
@@ -300,3 +301,73 @@ def test_chunks_carry_materials_relative_indices_and_line_numbers():
     assert four == one and one[0][0] == "range" and one[0][1] == data.count(b"\n")
     ok = (head + body).encode()
     assert parsed(ok, 4) == parsed(ok, 1)
+
+
+# ---------------------------------------------------------------- polygons
+
+
+@st.composite
+def polygon_batch(draw):
+    """k-gons of every kind: convex and not, planar and warped, in any plane, either winding, degenerate."""
+    k = draw(st.integers(5, 8))
+    m = draw(st.integers(1, 40))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    angles = np.sort(rng.uniform(0, 2 * np.pi, size=(m, k)), axis=1)
+    radius = np.where(rng.random((m, 1)) < 0.5, 1.0, rng.uniform(0.3, 1.5, size=(m, k)))
+    z = np.where(rng.random((m, 1)) < 0.5, 0.0, rng.normal(size=(m, k)) * 0.2)
+    pts = np.stack([radius * np.cos(angles), radius * np.sin(angles), z], axis=2)
+    if draw(st.booleans()):
+        pts = np.round(pts * 4) / 4  # collinear and repeated corners
+    axes = draw(st.permutations([0, 1, 2]))
+    pts = pts[:, :, axes] * draw(st.sampled_from([1e-6, 1.0, 1e6]))
+    if draw(st.booleans()):
+        pts = pts[:, ::-1]
+    if draw(st.booleans()):
+        pts[0] = pts[0, :1]  # a polygon with no area
+    return pts.reshape(-1, 3), np.arange(m * k).reshape(m, k)
+
+
+@settings(max_examples=EXAMPLES, deadline=None)
+@given(batch=polygon_batch())
+def test_batched_polygons_triangulate_as_one_by_one(batch):
+    from voxelize_cli.io.triangulate import triangulate_polygon, triangulate_polygons
+
+    positions, polygons = batch
+    want = np.concatenate([triangulate_polygon(positions, p) for p in polygons])  # mapbox-earcut, one each
+    np.testing.assert_array_equal(triangulate_polygons(positions, polygons), want)
+
+
+def test_regular_polygons_take_the_batched_path():
+    from voxelize_cli.io import triangulate
+
+    k = 6
+    angles = np.linspace(0, 2 * np.pi, k + 1)[:k]
+    positions = np.c_[np.cos(angles), np.sin(angles), np.zeros(k)]
+    got = triangulate.triangulate_polygons(positions, np.arange(k)[None])
+    # earcut's ears of a convex hexagon linked forward: from the last corner on, each next one
+    assert got.tolist() == [[4, 5, 0], [4, 0, 1], [4, 1, 2], [4, 2, 3]]
+    assert got.tolist() == triangulate.triangulate_polygon(positions, np.arange(k)).tolist()
+
+
+def huge_face(tmp_path, n: int, star: bool) -> Path:
+    angles = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    radius = np.where(np.arange(n) % 2, 1.0, 0.5) if star else np.ones(n)
+    lines = [f"v {r * np.cos(a):.7f} {r * np.sin(a):.7f} 0\n" for r, a in zip(radius, angles)]
+    return write(tmp_path, "".join(lines) + "f " + " ".join(map(str, range(1, n + 1))) + "\n", "big.obj")
+
+
+def test_a_huge_convex_face_is_a_fan(tmp_path):
+    started = time.process_time()
+    mesh = read_obj(huge_face(tmp_path, 150_000, star=False), OPTIONS)
+    assert len(mesh.faces) == 149_998 and (mesh.faces[:, 0] == mesh.faces[0, 0]).all()
+    t = mesh.triangles
+    area = 0.5 * np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])[:, 2].sum()
+    assert area == pytest.approx(np.pi, rel=1e-6)  # the circle, counter-clockwise: every triangle faces +z
+    assert time.process_time() - started < 30  # ear clipping it took minutes at a million corners
+
+
+def test_a_huge_concave_face_is_refused_in_one_line(tmp_path):
+    with pytest.raises(ParseError, match="a concave face with 150,000 corners: voxelize ear-clips faces of up to "
+                                         "100,000 corners"):
+        read_obj(huge_face(tmp_path, 150_000, star=True), OPTIONS)

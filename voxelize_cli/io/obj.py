@@ -15,7 +15,7 @@ from ..voxelizers.grid import worker_threads
 from . import register_reader
 from .mtl import MtlMaterial, read_mtl
 from .textures import find_file, load_texture
-from .triangulate import triangulate_polygon, triangulate_quads
+from .triangulate import BATCH_SIZES, triangulate_polygon, triangulate_polygons, triangulate_quads
 
 _MAX_LIBRARIES = 1000  # distinct mtllib names read per OBJ
 _SKIP_WARNINGS = 100  # faces of fewer than 3 corners warned about one by one (the parser keeps this many)
@@ -175,7 +175,12 @@ def _triangulate(vertices: np.ndarray, corners: np.ndarray, sizes: np.ndarray, s
         halves = triangulate_quads(vertices, corners[starts[quad_sel, None] + np.arange(4)]).reshape(-1, 2, 3)
         tris[first[quad_sel]] = halves[:, 0]
         tris[first[quad_sel] + 1] = halves[:, 1]
-    for f in np.flatnonzero(sizes > 4):  # n-gons are rare; ear clipping each one is fine
+    for k in BATCH_SIZES:  # 5 to 8 corners: all the faces of one size at once
+        sel = np.flatnonzero(sizes == k)
+        if len(sel):
+            pieces = triangulate_polygons(vertices, corners[starts[sel, None] + np.arange(k)]).reshape(-1, k - 2, 3)
+            tris[first[sel, None] + np.arange(k - 2)] = pieces
+    for f in np.flatnonzero(sizes > BATCH_SIZES[-1]):  # larger n-gons are rare: one at a time
         tris[first[f]: first[f] + counts[f]] = triangulate_polygon(vertices, corners[starts[f]: starts[f] + sizes[f]])
     return tris, np.repeat(np.arange(len(sizes)), counts)
 
