@@ -66,12 +66,13 @@ def test_vertex_colours_are_srgb_bytes_made_linear(tmp_path):
     np.testing.assert_allclose(other.vertex_colors, mesh.vertex_colors)
 
 
-def test_polygons_and_ascii_go_to_the_general_reader(tmp_path):
+def test_polygons_go_to_the_general_reader_and_ascii_triangles_are_read_here(tmp_path):
     quads = binary_ply(counts=[3, 4, 3])  # a 4 in the count column: not a triangle mesh
     assert _fast_read(quads) is None
     ascii_ply = (b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
                  b"element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
-    assert _fast_read(ascii_ply) is None
+    mesh = _fast_read(ascii_ply)  # ASCII triangles: the compiled line reader (tests/test_stl_ascii_ply.py)
+    assert mesh is not None and mesh.faces.tolist() == [[0, 1, 2]]
     path = tmp_path / "a.ply"
     path.write_bytes(ascii_ply)
     assert len(load(path).faces) == 1
