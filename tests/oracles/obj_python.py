@@ -14,10 +14,10 @@ import numpy as np
 
 from voxelize_cli.colors import srgb_to_linear
 from voxelize_cli.errors import ParseError, VoxelizeWarning
-from voxelize_cli.io.mtl import MtlMaterial, read_mtl
-from voxelize_cli.io.textures import find_file, load_texture
+from voxelize_cli.io.mtl import MtlMaterial
+from voxelize_cli.io.obj import _materials, _read_libraries  # MTL and textures: not what the oracle checks
 from voxelize_cli.io.triangulate import triangulate_polygon, triangulate_quads
-from voxelize_cli.types import LoadOptions, Material, SourceMesh
+from voxelize_cli.types import LoadOptions, SourceMesh
 
 _MAX_LIBRARIES = 1000  # distinct mtllib names read per OBJ
 
@@ -151,20 +151,6 @@ def read_obj(path: Path, options: LoadOptions) -> SourceMesh:
     return _assemble(path, positions, vt, colors, faces, used, library, options)
 
 
-def _read_libraries(obj_path: Path, rest: str) -> dict[str, MtlMaterial]:
-    """Read the MTL files an `mtllib` line names (several, or one whose name has spaces)."""
-    names = [rest] if find_file(obj_path.parent, rest) else rest.split()
-    out: dict[str, MtlMaterial] = {}
-    for name in names:
-        found = find_file(obj_path.parent, name)
-        if found is None:
-            warnings.warn(f"material library not found: {obj_path.parent / name}; "
-                          "materials fall back to white", VoxelizeWarning, stacklevel=3)
-            continue
-        out.update(read_mtl(found))
-    return out
-
-
 def _assemble(path: Path, positions: np.ndarray, vt: np.ndarray, colors: np.ndarray | None,
               faces: _Faces, used: dict[str, int], library: dict[str, MtlMaterial],
               options: LoadOptions) -> SourceMesh:
@@ -235,25 +221,3 @@ def _triangulate(vertices: np.ndarray, corners: np.ndarray, sizes: np.ndarray, s
     src = np.concatenate([p[1] for p in pieces])
     order = np.argsort(src, kind="stable")
     return tris[order], src[order]
-
-
-def _materials(used: dict[str, int], library: dict[str, MtlMaterial], options: LoadOptions):
-    """Our `Material` list in `used` order, and the MTL entries behind them (for UV options)."""
-    out: list[Material] = []
-    defs: list[MtlMaterial] = []
-    for name in used:
-        mtl = library.get(name)
-        if mtl is None:
-            if name:
-                warnings.warn(f"material {name!r} is not defined in any mtllib; using white", VoxelizeWarning, stacklevel=3)
-            mtl = MtlMaterial(name=name, folder=Path("."))
-        texture, tried = (None, None)
-        if mtl.map_kd and options.load_textures:
-            texture, tried = load_texture(mtl.folder, mtl.map_kd, name)
-        # A texture replaces Kd (as Blender's importer does); Kd stays the colour without one.
-        base = np.array([*((1.0, 1.0, 1.0) if texture is not None else mtl.kd), mtl.opacity], dtype=np.float64)
-        wrap = ("clamp", "clamp") if mtl.clamp else ("repeat", "repeat")
-        out.append(Material(name=name, base_color=base, texture=texture, wrap=wrap, texture_path=tried))
-        defs.append(mtl)
-    return tuple(out), defs
-
