@@ -182,6 +182,9 @@ def main() -> None:
                   f"{ratio(o3d, ours)} |", flush=True)
             stage = run_timed([sys.executable, "-c", STAGES, str(path), str(res), str(tmp / "s.glb")], args.timeout)
             stages.append((label, res, stage))
+        floor = [run_timed([sys.executable, "-c", "pass"], 60) for _ in range(5)]
+        print(f"\nThe interpreter alone (`python -c pass`, median of 5): {median(floor, 'seconds'):.2f} s, part of "
+              "every row above (voxelize's and the peers' alike).")
         print("\nWhere voxelize's time goes (one in-process run; seconds):\n")
         print("| input | resolution | import | reading | voxelizing | meshing | writing |")
         print("| --- | --- | --- | --- | --- | --- | --- |")
