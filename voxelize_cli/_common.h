@@ -10,6 +10,21 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#ifdef __linux__
+#include <sys/mman.h>
+#endif
+
+/* Ask for transparent huge pages on a large block, as numpy does for its arrays: far fewer page faults
+ * and TLB misses when a column of hundreds of megabytes is written and read. A hint; no effect elsewhere. */
+static inline void huge_pages(void *data, size_t bytes) {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (bytes < ((size_t)4 << 20)) return;
+    uintptr_t start = ((uintptr_t)data + 4095) & ~(uintptr_t)4095, end = ((uintptr_t)data + bytes) & ~(uintptr_t)4095;
+    if (end > start) madvise((void *)start, end - start, MADV_HUGEPAGE);
+#else
+    (void)data, (void)bytes;
+#endif
+}
 
 /* ---------------------------------------------------------------- growable output columns */
 
@@ -24,6 +39,7 @@ static inline int column_init(column *c, size_t item, size_t cap) {
     c->len = 0;
     c->cap = cap < 64 ? 64 : cap;
     c->data = malloc(c->cap * item);
+    if (c->data) huge_pages(c->data, c->cap * item);
     return c->data != NULL;
 }
 
@@ -36,6 +52,7 @@ static inline int column_reserve(column *c, size_t more) {
     if (!data) return 0;
     c->data = data;
     c->cap = cap;
+    huge_pages(data, cap * c->item);
     return 1;
 }
 

@@ -86,7 +86,8 @@ static int radix_sort(face *a, size_t n) {
 }
 
 typedef struct {
-    column corners; /* (q, 4, 3) int64 doubled coordinates */
+    column corners; /* (q, 4, 3) int64 doubled coordinates, or float32 positions when scale > 0 */
+    double scale;   /* > 0: corners are written as float32 (doubled coordinate x scale), as numpy rounds them */
     column dir;     /* (q,) int64 */
     column block;   /* (q,) int64: the block whose colour the quad has */
 } quads;
@@ -95,13 +96,19 @@ static int emit_quad(quads *out, int d, int64_t layer, int64_t u0, int64_t u1, i
     if (!column_reserve(&out->corners, 1) || !column_reserve(&out->dir, 1) || !column_reserve(&out->block, 1))
         return 0;
     int n = FRAME[d][0], u = FRAME[d][1], v = FRAME[d][2], sign = FRAME[d][3];
-    int64_t *c = (int64_t *)out->corners.data + 12 * out->corners.len++;
     const int64_t us[4] = {2 * u0 - 1, 2 * u1 + 1, 2 * u1 + 1, 2 * u0 - 1};
     const int64_t vs[4] = {2 * v0 - 1, 2 * v0 - 1, 2 * v1 + 1, 2 * v1 + 1};
+    int64_t c[12];
     for (int i = 0; i < 4; i++) {
         c[3 * i + n] = 2 * layer + sign;
         c[3 * i + u] = us[i];
         c[3 * i + v] = vs[i];
+    }
+    if (out->scale > 0) { /* (corner * scale) in double, then the nearest float32: numpy's astype */
+        float *pos = (float *)out->corners.data + 12 * out->corners.len++;
+        for (int i = 0; i < 12; i++) pos[i] = (float)((double)c[i] * out->scale);
+    } else {
+        memcpy((int64_t *)out->corners.data + 12 * out->corners.len++, c, sizeof c);
     }
     ((int64_t *)out->dir.data)[out->dir.len++] = d;
     ((int64_t *)out->block.data)[out->block.len++] = block;
@@ -191,7 +198,12 @@ static PyObject *finish(column **cols, int n, int status) {
 static PyObject *py_block_faces(PyObject *self, PyObject *args) {
     PyObject *cells_obj, *colors_obj;
     int merge;
-    if (!PyArg_ParseTuple(args, "OOp", &cells_obj, &colors_obj, &merge)) return NULL;
+    double scale = 0;
+    if (!PyArg_ParseTuple(args, "OOp|d", &cells_obj, &colors_obj, &merge, &scale)) return NULL;
+    if (!(scale >= 0)) {
+        PyErr_SetString(PyExc_ValueError, "scale must be >= 0 (0: integer corners)");
+        return NULL;
+    }
     buffer cells, colors;
     if (!get_buffer(cells_obj, &cells, 0)) return NULL;
     if (!get_buffer(colors_obj, &colors, 0)) {
@@ -201,7 +213,9 @@ static PyObject *py_block_faces(PyObject *self, PyObject *args) {
     grid g;
     quads out;
     size_t k = COUNT(int64_t, cells) / 3;
-    int ok = column_init(&out.corners, 96, k) & column_init(&out.dir, 8, k) & column_init(&out.block, 8, k);
+    out.scale = scale;
+    int ok = column_init(&out.corners, scale > 0 ? 48 : 96, k) & column_init(&out.dir, 8, k) &
+             column_init(&out.block, 8, k);
     int status = 1;
     Py_BEGIN_ALLOW_THREADS;
     status = ok ? grid_init(&g, AS(int64_t, cells), k) : 0;

@@ -39,10 +39,9 @@ def _packed_colors(colors: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(colors, dtype=np.uint8).view(np.uint32).reshape(-1)
 
 
-def _quads_to_mesh(corners: np.ndarray, dirs: np.ndarray, colors: np.ndarray, s: float) -> CubeMesh:
-    """Quads (q, 4, 3) in doubled integer coordinates, each with its own 4 vertices."""
-    q = len(corners)
-    positions = (corners.reshape(-1, 3) * (s / 2)).astype(np.float32)
+def _quads_to_mesh(positions: np.ndarray, dirs: np.ndarray, colors: np.ndarray) -> CubeMesh:
+    """Quads with their own 4 vertices each: positions (4 q, 3) float32, directions (q,), colours (q, 4)."""
+    q = len(dirs)
     normals = np.repeat(FACE_NORMALS[dirs], 4, axis=0)
     indices = (QUAD_TRIANGLES[None] + (4 * np.arange(q, dtype=np.uint32))[:, None, None]).reshape(-1, 3)
     return CubeMesh(positions=positions, normals=normals, colors=np.repeat(colors, 4, axis=0), indices=indices)
@@ -65,16 +64,23 @@ def block_quads(blocks: BlockList, merge: bool) -> tuple[np.ndarray, np.ndarray,
             np.frombuffer(block, np.int64))
 
 
+def _mesh_quads(blocks: BlockList, merge: bool) -> CubeMesh:
+    # The compiled mesher writes float32 positions itself (corner x s / 2, rounded as numpy rounds), so
+    # the int64 corners and a float64 copy of them (192 bytes a quad) are never made.
+    positions, dirs, block = _meshing.block_faces(_cells(blocks), _packed_colors(blocks.colors), merge,
+                                                   blocks.block_size / 2)
+    return _quads_to_mesh(np.frombuffer(positions, np.float32).reshape(-1, 3), np.frombuffer(dirs, np.int64),
+                          blocks.colors[np.frombuffer(block, np.int64)])
+
+
 def mesh_culled(blocks: BlockList) -> CubeMesh:
     """Only the faces between a block and an empty cell; 4 vertices and 2 triangles each."""
-    corners, dirs, block = block_quads(blocks, merge=False)
-    return _quads_to_mesh(corners, dirs, blocks.colors[block], blocks.block_size)
+    return _mesh_quads(blocks, merge=False)
 
 
 def mesh_greedy(blocks: BlockList) -> CubeMesh:
     """Culled faces merged into maximal one-colour rectangles, plane by plane."""
-    corners, dirs, block = block_quads(blocks, merge=True)
-    return _quads_to_mesh(corners, dirs, blocks.colors[block], blocks.block_size)
+    return _mesh_quads(blocks, merge=True)
 
 
 def mesh_watertight(blocks: BlockList) -> CubeMesh:
