@@ -226,6 +226,7 @@ static inline int table_init(table *t, size_t n) {
         t->keys = t->values = NULL;
         return 0;
     }
+    huge_pages(t->keys, size * sizeof(int64_t)), huge_pages(t->values, size * sizeof(int64_t));
     for (size_t i = 0; i < size; i++) t->keys[i] = -1;
     return 1;
 }

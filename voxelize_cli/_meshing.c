@@ -17,24 +17,32 @@ typedef struct {
     const int64_t *cells; /* (k, 3) */
     size_t k;
     int64_t origin[3], dims[3]; /* of the cells, with one cell of margin all round */
-    table index;                /* packed cell -> block */
+    uint64_t *bits;             /* occupancy, one bit a cell, where that is smaller than a hash table */
+    table index;                /* packed cell -> block, otherwise */
 } grid;
 
 static inline int64_t pack(const grid *g, int64_t x, int64_t y, int64_t z) {
     return ((x - g->origin[0]) * g->dims[1] + (y - g->origin[1])) * g->dims[2] + (z - g->origin[2]);
 }
 
-/* The block in cell (x, y, z), or -1. */
-static inline int64_t block_at(const grid *g, const int64_t c[3]) {
+/* Whether a block fills cell c. */
+static inline int occupied(const grid *g, const int64_t c[3]) {
     for (int a = 0; a < 3; a++)
-        if (c[a] < g->origin[a] || c[a] >= g->origin[a] + g->dims[a]) return -1;
-    return table_get(&g->index, pack(g, c[0], c[1], c[2]));
+        if (c[a] < g->origin[a] || c[a] >= g->origin[a] + g->dims[a]) return 0;
+    int64_t key = pack(g, c[0], c[1], c[2]);
+    if (g->bits) return (int)((g->bits[key >> 6] >> (key & 63)) & 1);
+    return table_get(&g->index, key) >= 0;
 }
 
-/* Index the cells; 0 when out of memory, -1 when a cell is repeated. */
+/* Index the cells: a bitmap of the grid when it takes no more memory than a hash table of the cells
+ * (it is read in the cells' own order, so it streams through the cache), else the table. 0 when out of
+ * memory, -1 when a cell is repeated. */
 static int grid_init(grid *g, const int64_t *cells, size_t k) {
     g->cells = cells;
     g->k = k;
+    g->bits = NULL;
+    g->index.keys = g->index.values = NULL;
+    double volume = 1;
     for (int a = 0; a < 3; a++) {
         int64_t lo = k ? cells[a] : 0, hi = lo;
         for (size_t i = 0; i < k; i++) {
@@ -43,6 +51,22 @@ static int grid_init(grid *g, const int64_t *cells, size_t k) {
         }
         g->origin[a] = lo - 1;
         g->dims[a] = hi - lo + 3;
+        volume *= (double)g->dims[a];
+    }
+    double table_bytes = 16.0 * 2 * (double)(k + 16);
+    if (volume / 8 <= table_bytes) {
+        size_t words = (size_t)(volume / 64) + 1;
+        g->bits = calloc(words, sizeof(uint64_t));
+        if (!g->bits) return 0;
+        huge_pages(g->bits, words * sizeof(uint64_t));
+        for (size_t i = 0; i < k; i++) {
+            const int64_t *c = cells + 3 * i;
+            int64_t key = pack(g, c[0], c[1], c[2]);
+            uint64_t bit = (uint64_t)1 << (key & 63);
+            if (g->bits[key >> 6] & bit) return -1;
+            g->bits[key >> 6] |= bit;
+        }
+        return 1;
     }
     if (!table_init(&g->index, k)) return 0;
     for (size_t i = 0; i < k; i++) {
@@ -50,6 +74,12 @@ static int grid_init(grid *g, const int64_t *cells, size_t k) {
         if (table_put(&g->index, pack(g, c[0], c[1], c[2]), (int64_t)i) != (int64_t)i) return -1;
     }
     return 1;
+}
+
+static void grid_free(grid *g) {
+    free(g->bits);
+    g->bits = NULL;
+    table_free(&g->index);
 }
 
 /* ---------------------------------------------------------------- exposed faces, sorted per plane */
@@ -174,7 +204,7 @@ static face *exposed_faces(const grid *g, int d, size_t *n) {
     for (size_t i = 0; i < g->k; i++) {
         int64_t c[3] = {g->cells[3 * i], g->cells[3 * i + 1], g->cells[3 * i + 2]};
         c[nrm] += sign;
-        if (block_at(g, c) >= 0) continue;
+        if (occupied(g, c)) continue;
         const int64_t *b = g->cells + 3 * i;
         uint64_t key = ((uint64_t)(b[nrm] - g->origin[nrm]) * (uint64_t)g->dims[v] + (uint64_t)(b[v] - g->origin[v])) *
                            (uint64_t)g->dims[u] +
@@ -225,7 +255,7 @@ static PyObject *py_block_faces(PyObject *self, PyObject *args) {
         status = f && greedy_direction(&g, f, n, d, AS(uint32_t, colors), merge, &out);
         free(f);
     }
-    if (ok) table_free(&g.index);
+    if (ok) grid_free(&g);
     Py_END_ALLOW_THREADS;
     release(&cells), release(&colors);
     column *cols[3] = {&out.corners, &out.dir, &out.block};
@@ -317,7 +347,7 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
             int nrm = FRAME[d][0], u = FRAME[d][1], v = FRAME[d][2], sign = FRAME[d][3];
             int64_t nb[3] = {cell[0], cell[1], cell[2]};
             nb[nrm] += sign;
-            if (block_at(&g, nb) >= 0) continue;
+            if (occupied(&g, nb)) continue;
             if (!column_reserve(&quad_verts, 1) || !column_reserve(&dirs, 1) || !column_reserve(&blocks, 1)) {
                 status = 0;
                 break;
@@ -332,7 +362,7 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
                 for (int l = 0; l < 8; l++) {
                     int64_t c[3];
                     for (int a = 0; a < 3; a++) c[a] = (p[a] + (((l >> a) & 1) ? 1 : -1)) / 2;
-                    if (block_at(&g, c) >= 0) mask |= 1 << l;
+                    if (occupied(&g, c)) mask |= 1 << l;
                 }
                 int local = 0;
                 for (int a = 0; a < 3; a++) local |= (2 * cell[a] > p[a]) << a;
@@ -356,7 +386,7 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
         }
     }
     table_free(&vertex_ids);
-    if (ok) table_free(&g.index);
+    if (ok) grid_free(&g);
     Py_END_ALLOW_THREADS;
     release(&cells);
     column *cols[4] = {&points, &quad_verts, &dirs, &blocks};

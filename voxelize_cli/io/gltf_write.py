@@ -87,9 +87,9 @@ def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[dict, list[bytes | m
         size += arr.nbytes
         accessor = {"bufferView": i, "byteOffset": 0, "componentType": component, "normalized": False,
                     "count": len(arr), "type": kind}
-        if i == 0:
-            accessor["max"] = [float(v) for v in arr.max(axis=0)]
-            accessor["min"] = [float(v) for v in arr.min(axis=0)]
+        if i == 0:  # per column: an axis-0 reduction of millions of rows is several times slower
+            accessor["max"] = [float(arr[:, a].max()) for a in range(3)]
+            accessor["min"] = [float(arr[:, a].min()) for a in range(3)]
         accessors.append(accessor)
     chunks.append(b"\0" * (-size % 4))
     size += len(chunks[-1])
