@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+import pytest
 import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -148,3 +149,17 @@ def test_compiled_texture_sampling_equals_the_numpy_sampler():
     covered = total > 0
     want = linear_to_rgba_bytes(mean[covered] / total[covered, None])
     assert np.abs(got[covered].astype(int) - want.astype(int)).max() <= 1
+
+
+def test_unpack_keys_inverts_the_packing_and_checks_its_input():
+    from voxelize_cli import _kernels
+    from voxelize_cli.voxelizers.grid import unpack_keys
+
+    origin, dims = np.array([-5, 3, -100]), np.array([7, 11, 13])
+    cells = np.stack(np.meshgrid(*[np.arange(o, o + d) for o, d in zip(origin, dims)], indexing="ij"), -1).reshape(-1, 3)
+    keys = ((cells[:, 0] - origin[0]) * dims[1] + (cells[:, 1] - origin[1])) * dims[2] + (cells[:, 2] - origin[2])
+    np.testing.assert_array_equal(unpack_keys(keys, origin, dims), cells)
+    with pytest.raises(ValueError, match="outside the frame"):
+        unpack_keys(np.array([7 * 11 * 13]), origin, dims)
+    with pytest.raises(ValueError, match="int64"):
+        _kernels.unpack_keys(keys.astype(np.int32), (0, 0, 0), (7, 11, 13), np.empty((len(keys), 3), np.int64))

@@ -567,6 +567,49 @@ static PyObject *py_total_area(PyObject *self, PyObject *args) {
     return PyFloat_FromDouble(total);
 }
 
+/* ---------------------------------------------------------------- unpack_keys */
+
+/* unpack_keys(keys (n,) int64, origin, dims, out (n, 3) int64): the cells of packed keys, as `unpack`. */
+static PyObject *py_unpack_keys(PyObject *self, PyObject *args) {
+    PyObject *keys_obj, *out_obj, *origin_obj, *dims_obj;
+    int64_t origin[3], dims[3];
+    if (!PyArg_ParseTuple(args, "OO!O!O", &keys_obj, &PyTuple_Type, &origin_obj, &PyTuple_Type, &dims_obj, &out_obj) ||
+        !parse_frame(origin_obj, dims_obj, origin, dims))
+        return NULL;
+    if (dims[0] < 1 || dims[1] < 1 || dims[2] < 1) {
+        PyErr_SetString(PyExc_ValueError, "dims must be positive");
+        return NULL;
+    }
+    PyObject *objs[2] = {keys_obj, out_obj};
+    buffer b[2];
+    if (!get_buffers(objs, b, 2, 1)) return NULL;
+    size_t n = COUNT(int64_t, b[0]);
+    if (b[0].view.itemsize != 8 || b[1].view.itemsize != 8 || COUNT(int64_t, b[1]) != 3 * n) {
+        release_all(b, 2);
+        PyErr_SetString(PyExc_ValueError, "unpack_keys takes (n,) int64 keys and an (n, 3) int64 output");
+        return NULL;
+    }
+    const int64_t *keys = AS(int64_t, b[0]);
+    int64_t *out = AS(int64_t, b[1]);
+    double volume = (double)dims[0] * (double)dims[1] * (double)dims[2];
+    int bad = 0;
+    Py_BEGIN_ALLOW_THREADS;
+    for (size_t i = 0; i < n; i++) {
+        if (keys[i] < 0 || (double)keys[i] >= volume) {
+            bad = 1;
+            break;
+        }
+        unpack(keys[i], origin, dims, out + 3 * i);
+    }
+    Py_END_ALLOW_THREADS;
+    release_all(b, 2);
+    if (bad) {
+        PyErr_SetString(PyExc_ValueError, "a key lies outside the frame");
+        return NULL;
+    }
+    Py_RETURN_NONE;
+}
+
 /* ---------------------------------------------------------------- module */
 
 static PyMethodDef methods[] = {
@@ -578,6 +621,7 @@ static PyMethodDef methods[] = {
     {"accumulate_plain", py_accumulate_plain, METH_VARARGS,
      "accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums, weights)"},
     {"total_area", py_total_area, METH_VARARGS, "total_area(points, faces) -> float"},
+    {"unpack_keys", py_unpack_keys, METH_VARARGS, "unpack_keys(keys, origin, dims, out): (n, 3) cells into out"},
     {"accumulate_textured", py_accumulate_textured, METH_VARARGS,
      "accumulate_textured(points, faces, tri, key, block, face_material, uv, skip, base, vertex_colors, texels, "
      "offset, width, height, wrap_u, wrap_v, lut, sums, weights, origin, dims, spacing, block_lo, block_hi)"},

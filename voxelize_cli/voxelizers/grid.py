@@ -56,10 +56,12 @@ def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def unpack_keys(keys: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
     """(n,) int64 keys ``((x - ox) * dy + (y - oy)) * dz + (z - oz)``, as the compiled kernels pack them, to
     (n, 3) int64 cells, for `origin` (ox, oy, oz) and extent `dims` (dx, dy, dz)."""
-    z = keys % dims[2]
-    y = (keys // dims[2]) % dims[1]
-    x = keys // (dims[1] * dims[2])
-    return np.stack([x, y, z], axis=1) + origin
+    from .. import _kernels
+
+    out = np.empty((len(keys), 3), np.int64)
+    _kernels.unpack_keys(np.ascontiguousarray(keys, np.int64), tuple(int(v) for v in origin),
+                         tuple(int(v) for v in dims), out)
+    return out
 
 
 def worker_threads() -> int:
