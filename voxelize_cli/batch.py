@@ -6,12 +6,10 @@ output of a file does not depend on ``--jobs``), and the reports come back in pl
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import signal
 import warnings
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -177,6 +175,9 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: dict, workers: i
             if on_done:
                 on_done(i, reports[i])
         return reports  # type: ignore[return-value]
+    import multiprocessing  # only batches of several files pay for the pool's imports
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
     threads = max(1, worker_threads() // workers)
