@@ -18,7 +18,6 @@ from .textures import find_file, load_texture
 from .triangulate import BATCH_SIZES, triangulate_polygon, triangulate_polygons, triangulate_quads
 
 _MAX_LIBRARIES = 1000  # distinct mtllib names read per OBJ
-_SKIP_WARNINGS = 100  # faces of fewer than 3 corners warned about one by one (the parser keeps this many)
 
 
 def _error(kind: str, line: int, what: str | None, value: int, count: int, text: bytes | None,
