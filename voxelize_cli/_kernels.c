@@ -159,13 +159,14 @@ typedef struct {
     column tri, key, area, centroid;
 } hits;
 
-/* Append a piece; 0 when out of memory. */
-static int add_hit(hits *h, int64_t t, int64_t key, double area, double b1, double b2) {
-    if (!column_reserve(&h->tri, 1) || !column_reserve(&h->key, 1) || !column_reserve(&h->area, 1) ||
-        !column_reserve(&h->centroid, 1))
-        return 0;
+/* Append a piece (its area and centroid only when `clip`: nothing reads them otherwise); 0 when out of
+ * memory. */
+static int add_hit(hits *h, int clip, int64_t t, int64_t key, double area, double b1, double b2) {
+    if (!column_reserve(&h->tri, 1) || !column_reserve(&h->key, 1)) return 0;
     ((int64_t *)h->tri.data)[h->tri.len++] = t;
     ((int64_t *)h->key.data)[h->key.len++] = key;
+    if (!clip) return 1;
+    if (!column_reserve(&h->area, 1) || !column_reserve(&h->centroid, 1)) return 0;
     ((double *)h->area.data)[h->area.len++] = area;
     double *c = (double *)h->centroid.data + 2 * h->centroid.len++;
     c[0] = b1, c[1] = b2;
@@ -188,7 +189,7 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
         double normal[3] = {ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx};
         if (lo[0] == hi[0] && lo[1] == hi[1] && lo[2] == hi[2]) { /* inside one cell: one whole piece */
             double area = 0.5 * sqrt(normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]);
-            if (!add_hit(h, t, pack(lo, origin, dims), area, 1.0 / 3, 1.0 / 3)) return 0;
+            if (!add_hit(h, clip, t, pack(lo, origin, dims), area, 1.0 / 3, 1.0 / 3)) return 0;
             continue;
         }
         /* Columns along the axis w where the normal is largest: per column only the cells near the
@@ -218,7 +219,7 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
                     if (!triangle_meets_cell(rel)) continue;
                     double b1 = 1.0 / 3, b2 = 1.0 / 3, area = 0;
                     if (clip) area = area_and_centroid(pos, bary, clip_to_cell(rel, pos, bary), &b1, &b2);
-                    if (!add_hit(h, t, pack(cell, origin, dims), area, b1, b2)) return 0;
+                    if (!add_hit(h, clip, t, pack(cell, origin, dims), area, b1, b2)) return 0;
                 }
             }
         }
@@ -242,9 +243,9 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
         return NULL;
     }
     hits h;
-    size_t guess = 2 * (size_t)(stop - start);
-    int ok = column_init(&h.tri, 8, guess) & column_init(&h.key, 8, guess) & column_init(&h.area, 8, guess) &
-             column_init(&h.centroid, 16, guess);
+    size_t guess = 2 * (size_t)(stop - start), with = clip ? guess : 0;
+    int ok = column_init(&h.tri, 8, guess) & column_init(&h.key, 8, guess) & column_init(&h.area, 8, with) &
+             column_init(&h.centroid, 16, with);
     if (ok) {
         Py_BEGIN_ALLOW_THREADS;
         ok = find_hits(AS(double, points), AS(int64_t, faces), start, stop, origin, dims, clip, &h);

@@ -50,7 +50,7 @@ def surface_hits(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims
     start, stop : int
         The slice of faces to work on (all by default).
     clip : bool
-        False skips the clipping (when nothing depends on the areas): area 0, centroid (1/3, 1/3).
+        False skips the clipping and leaves `area` and `centroid` empty (when nothing depends on them).
 
     Returns
     -------
@@ -58,9 +58,9 @@ def surface_hits(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims
         Face of each piece (an index into all of `faces`), non-decreasing.
     key : (h,) int64
         Packed cell of each piece.
-    area : (h,) float64
+    area : (h,) float64, or (0,) without `clip`
         Area of the face inside the cell, in grid units; 0 where it only touches the cell.
-    centroid : (h, 2) float64
+    centroid : (h, 2) float64, or (0, 2) without `clip`
         Barycentric (b1, b2) of the piece's centroid (the mean of its corners where the area is 0).
     """
     return wrap_hits(surface_hits_raw(points, faces, origin, dims, start, stop, clip))

@@ -55,9 +55,9 @@ class SurfacePieces:
         Triangle of each piece, non-decreasing.
     key : (h,) int64
         Packed cell of each piece (see `grid.unpack_keys`).
-    area : (h,) float64
+    area : (h,) float64, or (0,) when made without areas
         Area of the piece in grid units (0: the triangle only touches the cell).
-    centroid : (h, 2) float64
+    centroid : (h, 2) float64, or (0, 2) when made without areas
         Barycentric (b1, b2) of the piece's centroid in its triangle.
     block : (h,) int64
         Index of each piece's cell among the distinct cells, which are sorted by key.
@@ -103,7 +103,8 @@ def surface_pieces(mesh: SourceMesh, s: float, with_areas: bool = True) -> tuple
     s : float
         Block size.
     with_areas : bool
-        False leaves out the clipping (areas 0, centroids 1/3): for a model of one flat colour.
+        False leaves out the clipping, and the areas and centroids stay empty: for a model of one flat
+        colour, whose blocks' colours cannot depend on them.
 
     Returns
     -------
