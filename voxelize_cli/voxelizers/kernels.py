@@ -231,13 +231,13 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     # and sums only its own blocks, so each block adds its samples in the same order as one thread would:
     # the colours do not depend on the number of threads.
     threads = min(threads, max(1, len(block) // _PIECES_PER_THREAD))
-    per_block = np.cumsum(np.bincount(block, minlength=len(weights)))
-    bounds = [0, *np.searchsorted(per_block, np.arange(1, threads) * len(block) / threads).tolist(), len(weights)]
     if threads == 1:
         _kernels.accumulate_textured(*arguments, 0, len(weights))
         return
+    per_block = np.cumsum(np.bincount(block, minlength=len(weights)))
+    ranges = [0, *np.searchsorted(per_block, np.arange(1, threads) * len(block) / threads).tolist(), len(weights)]
     with ThreadPoolExecutor(threads) as pool:  # the kernel releases the GIL
-        list(pool.map(lambda i: _kernels.accumulate_textured(*arguments, bounds[i], bounds[i + 1]), range(threads)))
+        list(pool.map(lambda i: _kernels.accumulate_textured(*arguments, ranges[i], ranges[i + 1]), range(threads)))
 
 
 def total_area(points: np.ndarray, faces: np.ndarray) -> float:

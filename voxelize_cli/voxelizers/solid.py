@@ -6,8 +6,8 @@ import numpy as np
 
 from ..errors import LimitError
 from ..types import BlockList, GridOptions, SourceMesh
-from .grid import bounds, check_block_size, used_points
-from .surface import voxelize_surface
+from .grid import check_block_size, used_points
+from .surface import grid_frame, voxelize_surface
 
 _MAX_DENSE_CELLS = 1 << 30
 
@@ -47,9 +47,7 @@ def check_solid_limits(mesh: SourceMesh, options: GridOptions) -> None:
     s = float(options.block_size)
     points = used_points(mesh)
     check_block_size(s, points)
-    lo, hi = bounds(points / s)
-    origin = np.floor(lo + 0.5).astype(np.int64) - 1
-    dims = np.floor(hi + 0.5).astype(np.int64) - origin + 2
+    dims = grid_frame(points / s)[1] + 2  # the surface's cells lie in the frame; one cell of margin all round
     if np.prod(dims.astype(np.float64)) > _MAX_DENSE_CELLS:
         raise _dense_grid_error(dims)
     if np.prod(dims.astype(np.float64)) <= options.max_blocks:
@@ -59,7 +57,6 @@ def check_solid_limits(mesh: SourceMesh, options: GridOptions) -> None:
         raise LimitError(f"the output would have at least {int(volume / s**3):,} blocks (the closed model encloses "
                          f"{volume:.4g} cubic units), more than --max-blocks {options.max_blocks:,}; use a larger "
                          "--block-size or raise --max-blocks")
-
 
 
 def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
