@@ -65,13 +65,13 @@ def test_hollow_shell():
 
 def unit_squares(blocks: BlockList, merge: bool) -> Counter:
     """Every unit square the quads cover: (direction, doubled centre (x, y, z), colour), counted (overlaps show)."""
-    corners, dirs, block = block_quads(blocks, merge)
+    corners, dirs, colours = block_quads(blocks, merge)
     frames = [(0, 1, 2), (0, 2, 1), (1, 2, 0), (1, 0, 2), (2, 0, 1), (2, 1, 0)]
     out = Counter()
-    for quad, d, b in zip(corners, dirs, block):
+    for quad, d, rgba in zip(corners, dirs, colours):
         n, u, v = frames[d]
         lo, hi = quad.min(axis=0), quad.max(axis=0)
-        colour = tuple(blocks.colors[b])
+        colour = tuple(int(c) for c in rgba)
         for cu in range(lo[u] + 1, hi[u], 2):  # centres of the unit squares, doubled
             for cv in range(lo[v] + 1, hi[v], 2):
                 centre = [0, 0, 0]

@@ -115,7 +115,8 @@ def test_one_block_per_cell_sorted():
     cells = blocks.cells
     assert len(np.unique(cells, axis=0)) == len(cells)
     assert (np.lexsort(cells.T[::-1]) == np.arange(len(cells))).all()
-    np.testing.assert_allclose(blocks.centers, cells * blocks.block_size)
+    assert blocks.centers is None  # at the cells' centres
+    np.testing.assert_allclose(blocks.center_points(), cells * blocks.block_size)
 
 
 def load_sphere():

@@ -121,3 +121,35 @@ def test_gltf_json_is_what_pygltflib_wrote(mesher, metadata):
         assert list(ours) == list(theirs)
         for name in ours:
             assert b"".join(map(bytes, ours[name])) == b"".join(map(bytes, theirs[name]))
+
+
+@pytest.mark.parametrize("mesher", ["greedy", "cubes"])
+def test_streamed_gltf_chunks_join_to_the_whole_arrays(mesher, monkeypatch):
+    # The writer makes NORMAL, COLOR_0 and the indices a few quads at a time: with 7 quads a chunk (uneven
+    # pieces, a short last one) the bytes are still those of the whole arrays (the pygltflib oracle).
+    from oracles import gltf_pygltflib
+
+    from voxelize_cli.api import ConvertOptions, build_mesh, voxelize
+    from voxelize_cli.io import gltf_write
+
+    monkeypatch.setattr(gltf_write, "STREAM_ROWS", 11)
+    options = ConvertOptions(resolution=9, mode="shader" if mesher == "cubes" else "surface")
+    mesh = build_mesh(voxelize(load(ROOT / "samples" / "globe.glb"), options), options)
+    assert mesh.quad_count % 11 != 0
+    for write in ("write_glb", "write_gltf"):
+        ours, theirs = getattr(gltf_write, write)(mesh, "o.gltf"), getattr(gltf_pygltflib, write)(mesh, "o.gltf")
+        for name in theirs:
+            assert b"".join(map(bytes, ours[name])) == b"".join(map(bytes, theirs[name]))
+
+
+def test_quad_mesh_expands_to_four_vertices_a_quad():
+    # by hand: two quads, directions -X and +Z, colours red and blue
+    from voxelize_cli.types import QuadMesh
+
+    mesh = QuadMesh(positions=np.zeros((8, 3), np.float32), directions=np.array([1, 4], np.uint8),
+                    quad_colors=np.array([[255, 0, 0, 255], [0, 0, 255, 255]], np.uint8))
+    assert mesh.triangle_count == 4
+    np.testing.assert_array_equal(mesh.indices, [[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    np.testing.assert_array_equal(mesh.normals, [[-1, 0, 0]] * 4 + [[0, 0, 1]] * 4)
+    np.testing.assert_array_equal(mesh.colors, [[255, 0, 0, 255]] * 4 + [[0, 0, 255, 255]] * 4)
+    np.testing.assert_array_equal(mesh.indices_of(1, 2), [[4, 5, 6], [4, 6, 7]])

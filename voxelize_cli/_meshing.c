@@ -85,45 +85,65 @@ static void grid_free(grid *g) {
 /* ---------------------------------------------------------------- exposed faces, sorted per plane */
 
 typedef struct {
-    uint64_t key; /* (layer, v, u) packed, per direction */
-    int64_t block;
+    uint64_t key;   /* (layer, v, u) packed, per direction */
+    uint32_t color; /* of its block */
 } face;
 
-/* LSD radix sort by key, 16 bits a pass, over the bits that vary; stable, O(n). */
-static int radix_sort(face *a, size_t n) {
+/* LSD radix sort by key, RADIX_BITS a pass (2048 buckets: the scatter stays within the cache), over
+ * the bits that vary; stable, O(n). Sorts between a and tmp (n faces each) and returns the one that
+ * holds the result; count has RADIX_BUCKETS entries. */
+#define RADIX_BITS 11
+#define RADIX_BUCKETS (1 << RADIX_BITS)
+static face *radix_sort(face *a, face *tmp, size_t *count, size_t n) {
     uint64_t all = 0;
     for (size_t i = 0; i < n; i++) all |= a[i].key;
-    face *tmp = malloc(n * sizeof(face) + 1);
-    size_t *count = malloc(65536 * sizeof(size_t));
-    if (!tmp || !count) {
-        free(tmp), free(count);
-        return 0;
-    }
-    for (int shift = 0; shift < 64 && (all >> shift); shift += 16) {
-        memset(count, 0, 65536 * sizeof(size_t));
-        for (size_t i = 0; i < n; i++) count[(a[i].key >> shift) & 0xFFFF]++;
+    for (int shift = 0; shift < 64 && (all >> shift); shift += RADIX_BITS) {
+        memset(count, 0, RADIX_BUCKETS * sizeof(size_t));
+        for (size_t i = 0; i < n; i++) count[(a[i].key >> shift) & (RADIX_BUCKETS - 1)]++;
         size_t sum = 0;
-        for (size_t b = 0; b < 65536; b++) {
+        for (size_t b = 0; b < RADIX_BUCKETS; b++) {
             size_t c = count[b];
             count[b] = sum;
             sum += c;
         }
-        for (size_t i = 0; i < n; i++) tmp[count[(a[i].key >> shift) & 0xFFFF]++] = a[i];
-        memcpy(a, tmp, n * sizeof(face));
+        for (size_t i = 0; i < n; i++) tmp[count[(a[i].key >> shift) & (RADIX_BUCKETS - 1)]++] = a[i];
+        face *t = a;
+        a = tmp;
+        tmp = t;
     }
-    free(tmp), free(count);
-    return 1;
+    return a;
+}
+
+/* Working memory of the greedy mesher, allocated once for all six directions: fresh pages cost more
+ * than the work on them (the kernel zeroes each one), and a buffer freed between directions is
+ * returned to the system and faulted in again. */
+typedef struct {
+    face *faces, *tmp;     /* k + 1 each */
+    size_t *count;         /* RADIX_BUCKETS */
+    unsigned char *covered; /* k + 1 */
+} scratch;
+
+static int scratch_init(scratch *w, size_t k) {
+    w->faces = malloc((k + 1) * sizeof(face));
+    w->tmp = malloc((k + 1) * sizeof(face));
+    w->count = malloc(RADIX_BUCKETS * sizeof(size_t));
+    w->covered = malloc(k + 1);
+    return w->faces && w->tmp && w->count && w->covered;
+}
+
+static void scratch_free(scratch *w) {
+    free(w->faces), free(w->tmp), free(w->count), free(w->covered);
 }
 
 typedef struct {
     column corners; /* (q, 4, 3) int64 doubled coordinates, or float32 positions when scale > 0 */
     double scale;   /* > 0: corners are written as float32 (doubled coordinate x scale), as numpy rounds them */
-    column dir;     /* (q,) int64 */
-    column block;   /* (q,) int64: the block whose colour the quad has */
+    column dir;     /* (q,) uint8: face direction 0..5 */
+    column color;   /* (q,) uint32: the packed colour of the quad's blocks */
 } quads;
 
-static int emit_quad(quads *out, int d, int64_t layer, int64_t u0, int64_t u1, int64_t v0, int64_t v1, int64_t block) {
-    if (!column_reserve(&out->corners, 1) || !column_reserve(&out->dir, 1) || !column_reserve(&out->block, 1))
+static int emit_quad(quads *out, int d, int64_t layer, int64_t u0, int64_t u1, int64_t v0, int64_t v1, uint32_t color) {
+    if (!column_reserve(&out->corners, 1) || !column_reserve(&out->dir, 1) || !column_reserve(&out->color, 1))
         return 0;
     int n = FRAME[d][0], u = FRAME[d][1], v = FRAME[d][2], sign = FRAME[d][3];
     const int64_t us[4] = {2 * u0 - 1, 2 * u1 + 1, 2 * u1 + 1, 2 * u0 - 1};
@@ -140,14 +160,21 @@ static int emit_quad(quads *out, int d, int64_t layer, int64_t u0, int64_t u1, i
     } else {
         memcpy((int64_t *)out->corners.data + 12 * out->corners.len++, c, sizeof c);
     }
-    ((int64_t *)out->dir.data)[out->dir.len++] = d;
-    ((int64_t *)out->block.data)[out->block.len++] = block;
+    ((uint8_t *)out->dir.data)[out->dir.len++] = (uint8_t)d;
+    ((uint32_t *)out->color.data)[out->color.len++] = color;
     return 1;
 }
 
-/* Index of `key` in the sorted faces f[0:n], or -1. */
-static int64_t find_face(const face *f, size_t n, uint64_t key) {
-    size_t lo = 0, hi = n;
+/* Index of `key` in the sorted faces f[lo:n], or -1: galloping from lo, since the face sought (the
+ * next row of a rectangle) lies a short way after the current one. */
+static int64_t find_face(const face *f, size_t lo, size_t n, uint64_t key) {
+    size_t step = 1, hi = lo;
+    while (hi < n && f[hi].key < key) {
+        lo = hi + 1;
+        hi += step;
+        step *= 2;
+    }
+    hi = hi < n ? hi + 1 : n;
     while (lo < hi) {
         size_t mid = lo + (hi - lo) / 2;
         if (f[mid].key < key) lo = mid + 1;
@@ -161,45 +188,51 @@ static int64_t find_face(const face *f, size_t n, uint64_t key) {
  * face not yet covered, in (plane, v, u) order, starts a rectangle; it grows along u over the
  * uncovered faces of its colour, then along v while the next row holds all of that span,
  * uncovered and of its colour. With merge = 0 every face is its own quad (culled).
+ * A face's colour and cell come from the face itself (its colour, and its key decoded), not from
+ * the block arrays: faces are in plane order, blocks in cell order, and reading those at random
+ * would miss the cache on every face.
  */
-static int greedy_direction(const grid *g, face *f, size_t n, int d, const uint32_t *colors, int merge, quads *out) {
+static int greedy_direction(const grid *g, const face *f, size_t n, int d, int merge, unsigned char *covered,
+                            quads *out) {
     int u = FRAME[d][1], v = FRAME[d][2], nrm = FRAME[d][0];
     uint64_t du = (uint64_t)g->dims[u], dv = (uint64_t)g->dims[v];
-    unsigned char *covered = calloc(n + 1, 1);
-    if (!covered) return 0;
+    memset(covered, 0, n + 1);
     int ok = 1;
     for (size_t i = 0; i < n && ok; i++) {
         if (covered[i]) continue;
-        uint32_t color = colors[f[i].block];
-        uint64_t row = f[i].key / du;
+        uint32_t color = f[i].color;
+        uint64_t row = f[i].key / du, row_end = (row + 1) * du; /* row: (plane, v) */
         size_t w = 1;
-        while (merge && i + w < n && f[i + w].key == f[i].key + w && f[i + w].key / du == row && !covered[i + w] &&
-               colors[f[i + w].block] == color)
+        while (merge && i + w < n && f[i + w].key == f[i].key + w && f[i + w].key < row_end && !covered[i + w] &&
+               f[i + w].color == color)
             w++;
         memset(covered + i, 1, w);
+        uint64_t plane = row / dv, v_off = row - plane * dv, u_off = f[i].key - row * du;
         size_t h = 1;
-        while (merge && (row % dv) + h < dv) { /* the next row of the same plane */
-            int64_t j = find_face(f, n, f[i].key + h * du);
+        size_t next = i + w;
+        while (merge && v_off + h < dv) { /* the next row of the same plane */
+            uint64_t start = f[i].key + h * du;
+            int64_t j = find_face(f, next, n, start);
             if (j < 0 || (size_t)j + w > n) break;
             size_t t = 0;
-            while (t < w && f[j + t].key == f[i].key + h * du + t && !covered[j + t] && colors[f[j + t].block] == color)
-                t++;
+            while (t < w && f[j + t].key == start + t && !covered[j + t] && f[j + t].color == color) t++;
             if (t < w) break;
             memset(covered + j, 1, w);
+            next = (size_t)j + w;
             h++;
         }
-        const int64_t *c = g->cells + 3 * f[i].block;
-        ok = emit_quad(out, d, c[nrm], c[u], c[u] + (int64_t)w - 1, c[v], c[v] + (int64_t)h - 1, f[i].block);
+        int64_t c_n = (int64_t)plane + g->origin[nrm], c_u = (int64_t)u_off + g->origin[u],
+                c_v = (int64_t)v_off + g->origin[v];
+        ok = emit_quad(out, d, c_n, c_u, c_u + (int64_t)w - 1, c_v, c_v + (int64_t)h - 1, color);
     }
-    free(covered);
     return ok;
 }
 
-/* Exposed faces of direction d, sorted by (layer, v, u); *n gets their count. NULL when out of memory. */
-static face *exposed_faces(const grid *g, int d, size_t *n) {
+/* Exposed faces of direction d, sorted by (layer, v, u), in w->faces or w->tmp: *sorted says which;
+ * returns their count. */
+static size_t exposed_faces(const grid *g, int d, const uint32_t *colors, scratch *w, face **sorted) {
     int nrm = FRAME[d][0], u = FRAME[d][1], v = FRAME[d][2], sign = FRAME[d][3];
-    face *f = malloc((g->k + 1) * sizeof(face));
-    if (!f) return NULL;
+    face *f = w->faces;
     size_t m = 0;
     for (size_t i = 0; i < g->k; i++) {
         int64_t c[3] = {g->cells[3 * i], g->cells[3 * i + 1], g->cells[3 * i + 2]};
@@ -209,14 +242,10 @@ static face *exposed_faces(const grid *g, int d, size_t *n) {
         uint64_t key = ((uint64_t)(b[nrm] - g->origin[nrm]) * (uint64_t)g->dims[v] + (uint64_t)(b[v] - g->origin[v])) *
                            (uint64_t)g->dims[u] +
                        (uint64_t)(b[u] - g->origin[u]);
-        f[m++] = (face){key, (int64_t)i};
+        f[m++] = (face){key, colors[i]};
     }
-    *n = m;
-    if (!radix_sort(f, m)) {
-        free(f);
-        return NULL;
-    }
-    return f;
+    *sorted = radix_sort(f, w->tmp, w->count, m);
+    return m;
 }
 
 /* The result columns as a tuple; status 1 done, 0 out of memory, -1 a repeated cell (see grid_init). */
@@ -243,22 +272,29 @@ static PyObject *py_block_faces(PyObject *self, PyObject *args) {
     grid g;
     quads out;
     size_t k = COUNT(int64_t, cells) / 3;
+    if (COUNT(uint32_t, colors) != k) {
+        PyErr_SetString(PyExc_ValueError, "block_faces needs one packed colour per cell");
+        release(&cells), release(&colors);
+        return NULL;
+    }
     out.scale = scale;
-    int ok = column_init(&out.corners, scale > 0 ? 48 : 96, k) & column_init(&out.dir, 8, k) &
-             column_init(&out.block, 8, k);
+    int ok = column_init(&out.corners, scale > 0 ? 48 : 96, k) & column_init(&out.dir, 1, k) &
+             column_init(&out.color, 4, k);
     int status = 1;
     Py_BEGIN_ALLOW_THREADS;
+    scratch w;
+    ok = scratch_init(&w, k) & ok;
     status = ok ? grid_init(&g, AS(int64_t, cells), k) : 0;
     for (int d = 0; d < 6 && status == 1; d++) {
-        size_t n;
-        face *f = exposed_faces(&g, d, &n);
-        status = f && greedy_direction(&g, f, n, d, AS(uint32_t, colors), merge, &out);
-        free(f);
+        face *f;
+        size_t n = exposed_faces(&g, d, AS(uint32_t, colors), &w, &f);
+        status = greedy_direction(&g, f, n, d, merge, w.covered, &out);
     }
     if (ok) grid_free(&g);
+    scratch_free(&w);
     Py_END_ALLOW_THREADS;
     release(&cells), release(&colors);
-    column *cols[3] = {&out.corners, &out.dir, &out.block};
+    column *cols[3] = {&out.corners, &out.dir, &out.color};
     return finish(cols, 3, status);
 }
 
@@ -395,7 +431,7 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"block_faces", py_block_faces, METH_VARARGS,
-     "block_faces(cells, colors_u32, merge) -> (corners, dir, block) buffers: culled or greedy quads"},
+     "block_faces(cells, colors_u32, merge[, scale]) -> (corners, dir_u8, color_u32) buffers: culled or greedy quads"},
     {"watertight_faces", py_watertight_faces, METH_VARARGS,
      "watertight_faces(cells) -> (points, quad_vertices, dir, block) buffers: culled quads, shared vertices"},
     {NULL, NULL, 0, NULL},

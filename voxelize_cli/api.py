@@ -279,12 +279,20 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
                               "use --no-discard or a smaller --block-size", path=str(input_path))
         blocks, color_error = apply_palette(blocks, options)
         metadata = output_metadata(input_path, mesh, options)
+        counts = {"block_size": blocks.block_size, "blocks": len(blocks),
+                  "triangles": int(blocks.stats.get("triangles", len(mesh.faces))),
+                  "discarded": int(blocks.stats.get("discarded", 0)),
+                  "colors": int(len(np.unique(blocks.colors.view(np.uint32))))}
         cubes = None  # voxel formats store the blocks: no triangles unless a preview shows them
         if fmt.takes == "mesh" or preview is not None:
             stage("meshing")
             cubes = replace(build_mesh(blocks, options), metadata=metadata)
         stage("writing")
-        save(replace(blocks, metadata=metadata) if fmt.takes == "blocks" else cubes, output, options.format)
+        if fmt.takes == "mesh":
+            del blocks  # the mesh is all that is left to write: its memory, not both, while the file is made
+            save(cubes, output, options.format)
+        else:
+            save(replace(blocks, metadata=metadata), output, options.format)
     preview_error = None
     if preview is not None:
         stage("rendering")
@@ -300,14 +308,14 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         input=str(input_path),
         output=str(output),
         mode=options.mode,
-        block_size=blocks.block_size,
-        triangles=int(blocks.stats.get("triangles", len(mesh.faces))),
-        blocks=len(blocks),
-        discarded=int(blocks.stats.get("discarded", 0)),
+        block_size=counts["block_size"],
+        triangles=counts["triangles"],
+        blocks=counts["blocks"],
+        discarded=counts["discarded"],
         mesh=options.mesher if fmt.takes == "mesh" else None,
-        output_triangles=len(cubes.indices) if fmt.takes == "mesh" else None,
-        triangles_vs_cubes=round(len(cubes.indices) / (12 * len(blocks)), 4) if fmt.takes == "mesh" else None,
-        colors=int(len(np.unique(blocks.colors.view(np.uint32)))),
+        output_triangles=cubes.triangle_count if fmt.takes == "mesh" else None,
+        triangles_vs_cubes=round(cubes.triangle_count / (12 * counts["blocks"]), 4) if fmt.takes == "mesh" else None,
+        colors=counts["colors"],
         color_error=None if color_error is None else round(color_error, 3),
         preview=None if preview is None or preview_error else str(preview),
         preview_error=preview_error,

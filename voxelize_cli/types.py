@@ -1,4 +1,4 @@
-"""The data that flows through the pipeline: SourceMesh -> BlockList -> CubeMesh.
+"""The data that flows through the pipeline: SourceMesh -> BlockList -> QuadMesh or CubeMesh.
 
 All arrays are numpy arrays; nothing here mutates its input.
 Grid convention everywhere: cell ``k`` (an integer triple) is the cube of edge ``s`` centred on
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -90,8 +91,9 @@ class BlockList:
 
     Attributes
     ----------
-    centers : (k, 3) float64
-        Where each cube is drawn (grid centre plus the anti-z-fighting nudge).
+    centers : (k, 3) float64 or None
+        Where each cube is drawn (grid centre plus the anti-z-fighting nudge); None: at the centres of
+        the cells (the grid modes), made on demand by `center_points`.
     cells : (k, 3) int64
         The grid cell of each block.
     colors : (k, 4) uint8
@@ -102,7 +104,7 @@ class BlockList:
         Counts for the report (``triangles``, ``discarded``).
     """
 
-    centers: np.ndarray
+    centers: np.ndarray | None
     cells: np.ndarray
     colors: np.ndarray
     block_size: float
@@ -111,7 +113,11 @@ class BlockList:
     metadata: Mapping | None = None
 
     def __len__(self) -> int:
-        return len(self.centers)
+        return len(self.cells)
+
+    def center_points(self) -> np.ndarray:
+        """(k, 3) float64: `centers`, or the cells' centres (cells x block_size) when it is None."""
+        return self.cells * self.block_size if self.centers is None else self.centers
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,6 +148,82 @@ class CubeMesh:
     face_colors: np.ndarray | None = None
     #: written into the file where the format has room (glTF ``asset.extras``, a PLY comment)
     metadata: Mapping | None = None
+
+    @property
+    def triangle_count(self) -> int:
+        return len(self.indices)
+
+
+#: the outward unit normal of each face direction 0..5: +X, -X, +Y, -Y, +Z, -Z (an axis times the sign, so the
+#: negative ones have -0.0 components: the bytes voxelize has always written)
+FACE_NORMALS = (np.repeat(np.eye(3), 2, axis=0) * np.array([1.0, -1.0] * 3)[:, None]).astype(np.float32)
+#: the two triangles of a quad whose corners go counter-clockwise from outside
+QUAD_TRIANGLES = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
+
+
+@dataclass(frozen=True, eq=False)
+class QuadMesh:
+    """Quads with four vertices of their own, one face direction and one colour each: the layout of
+    the cubes, culled and greedy meshes (a `CubeMesh` with normals and colours per vertex, in a
+    fraction of its memory).
+
+    The per-vertex arrays of that layout (`normals`, `colors`, `indices`) are made on first use;
+    a writer that streams takes them a slice of quads at a time (`normals_of`, ...) instead.
+
+    Attributes
+    ----------
+    positions : (4 q, 3) float32
+        Quad i's corners are rows 4 i .. 4 i + 3, counter-clockwise seen from outside.
+    directions : (q,) uint8
+        Face direction 0..5 (`FACE_NORMALS`).
+    quad_colors : (q, 4) uint8
+        sRGB-encoded RGBA per quad.
+    metadata : mapping or None
+        As `CubeMesh.metadata`.
+    """
+
+    positions: np.ndarray
+    directions: np.ndarray
+    quad_colors: np.ndarray
+    metadata: Mapping | None = None
+    #: the layout has no colours per triangle
+    face_colors = None
+
+    @property
+    def quad_count(self) -> int:
+        return len(self.directions)
+
+    @property
+    def triangle_count(self) -> int:
+        return 2 * len(self.directions)
+
+    def normals_of(self, start: int, stop: int) -> np.ndarray:
+        """(4 (stop - start), 3) float32: the normal at each corner of quads start..stop."""
+        return np.repeat(FACE_NORMALS[self.directions[start:stop]], 4, axis=0)
+
+    def colors_of(self, start: int, stop: int) -> np.ndarray:
+        """(4 (stop - start), 4) uint8: the colour at each corner of quads start..stop."""
+        return np.repeat(self.quad_colors[start:stop], 4, axis=0)
+
+    def indices_of(self, start: int, stop: int) -> np.ndarray:
+        """(2 (stop - start), 3) uint32: the triangles of quads start..stop, into all of `positions`."""
+        first = 4 * np.arange(start, stop, dtype=np.uint32)
+        return (QUAD_TRIANGLES[None] + first[:, None, None]).reshape(-1, 3)
+
+    @cached_property
+    def normals(self) -> np.ndarray:
+        """(4 q, 3) float32, unit length, outward."""
+        return self.normals_of(0, self.quad_count)
+
+    @cached_property
+    def colors(self) -> np.ndarray:
+        """(4 q, 4) uint8 sRGB-encoded RGBA per vertex."""
+        return self.colors_of(0, self.quad_count)
+
+    @cached_property
+    def indices(self) -> np.ndarray:
+        """(2 q, 3) uint32."""
+        return self.indices_of(0, self.quad_count)
 
 
 @dataclass(frozen=True)

@@ -7,21 +7,22 @@ pipeline uses, and `save` is the only function that touches the output disk.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseError, UnknownFormatError
-from ..types import CubeMesh, LoadOptions, SourceMesh
+from ..types import CubeMesh, LoadOptions, QuadMesh, SourceMesh
 from .atomic import write_files_atomically
 from .dependencies import recording
 from .policy import applying
 
 Reader = Callable[[Path, LoadOptions], SourceMesh]
-#: A writer turns a mesh into {file name: bytes or list of bytes-like chunks}; the first entry is the main file.
-Writer = Callable[[CubeMesh, str], dict[str, bytes | list]]
+#: A writer turns a mesh into {file name: bytes, or an iterable of bytes-like chunks}; the first entry is the
+#: main file. Chunks may be made as they are asked for (the file is written as they come).
+Writer = Callable[[CubeMesh | QuadMesh, str], dict[str, bytes | Iterable]]
 
 
 @dataclass(frozen=True)
@@ -151,11 +152,10 @@ def save(mesh, output: str | os.PathLike, format_name: str | None = None) -> lis
     side files beside it; return the paths written."""
     output = Path(output)
     fmt = writer_for(output, format_name)
-    try:
-        files = fmt.write(mesh, output.name)
+    try:  # writers may encode lazily, while the file is written
+        return write_files_atomically(output.parent, fmt.write(mesh, output.name))
     except MemoryError:
         raise OutputError("not enough memory to encode the output; use a larger --block-size", path=str(output)) from None
-    return write_files_atomically(output.parent, files)
 
 
 # Import the format modules so they register themselves.

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 from ..errors import OutputError
 
 
-def write_files_atomically(folder: Path, files: dict[str, bytes | list]) -> list[Path]:
+def write_files_atomically(folder: Path, files: dict[str, bytes | Iterable]) -> list[Path]:
     """Write every `{name: data}` into `folder`, each replaced atomically.
 
-    `data` is bytes or a list of bytes-like chunks (written in order, never joined in memory).
+    `data` is bytes or an iterable of bytes-like chunks (written in order as they come, never joined in memory).
 
     All files are written to temporary names first and renamed only when all writes succeeded, so a
     failure leaves no partial file and never replaces an existing good one. Side files are renamed

@@ -10,6 +10,8 @@ from __future__ import annotations
 import copy
 import json
 import struct
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import PurePath
 
 import numpy as np
@@ -17,7 +19,7 @@ import numpy as np
 from .. import __version__
 from ..colors import SRGB_BYTE_TO_LINEAR
 from ..errors import FormatLimitError
-from ..types import CubeMesh
+from ..types import CubeMesh, QuadMesh
 from . import register_writer
 
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
@@ -30,13 +32,63 @@ def _material(name: str, rgb: list[float]) -> dict:
             "emissiveFactor": [0.0, 0.0, 0.0], "alphaMode": "OPAQUE", "doubleSided": False, "name": name}
 
 
-def _primitive_faces(mesh: CubeMesh) -> list[tuple[np.ndarray, dict]]:
-    """(triangle indices (t, 3), material) per primitive.
+#: quads (or colour rows) a streamed chunk holds: a few MB, so an attribute is never made whole
+STREAM_ROWS = 1 << 18
+
+
+@dataclass(frozen=True)
+class _Stream:
+    """An array made and written a chunk at a time: `chunks()` yields its bytes, `count` rows in all."""
+
+    count: int
+    nbytes: int
+    chunks: Callable[[], Iterator[np.ndarray]]
+
+
+def _slices(total: int) -> Iterator[tuple[int, int]]:
+    for start in range(0, total, STREAM_ROWS):
+        yield start, min(start + STREAM_ROWS, total)
+
+
+def _vertex_attributes(mesh: CubeMesh | QuadMesh) -> list[tuple[str, np.ndarray | _Stream]]:
+    """NORMAL and COLOR_0 (VEC3 float32, linear light, decoded from the sRGB colours), when the mesh has them.
+
+    A QuadMesh's per-vertex arrays, and the linear colours of either mesh, are made in chunks as they
+    are written (at 2048 blocks a side, each would take about 440 MB).
+    """
+    out: list[tuple[str, np.ndarray | _Stream]] = []
+    if isinstance(mesh, QuadMesh):
+        q = mesh.quad_count
+        out.append(("NORMAL", _Stream(4 * q, 48 * q, lambda: (mesh.normals_of(a, b) for a, b in _slices(q)))))
+        out.append(("COLOR_0", _Stream(4 * q, 48 * q, lambda: (
+            np.repeat(_SRGB_TO_LINEAR_F4[mesh.quad_colors[a:b, :3]], 4, axis=0) for a, b in _slices(q)))))
+        return out
+    if mesh.normals is not None:
+        out.append(("NORMAL", np.ascontiguousarray(mesh.normals, dtype="<f4")))
+    if mesh.colors is not None:
+        n = len(mesh.colors)
+        out.append(("COLOR_0", _Stream(n, 12 * n, lambda: (
+            _SRGB_TO_LINEAR_F4[np.ascontiguousarray(mesh.colors[a:b, :3])] for a, b in _slices(n)))))
+    return out
+
+
+def _indices(mesh: CubeMesh | QuadMesh, faces: np.ndarray | None, dtype: str) -> np.ndarray | _Stream:
+    """The indices of one primitive as `dtype`: `faces` (t, 3), or all of a QuadMesh's triangles, streamed."""
+    if faces is not None:
+        return np.ascontiguousarray(faces.reshape(-1), dtype=dtype)
+    q, size = mesh.quad_count, np.dtype(dtype).itemsize
+    return _Stream(6 * q, 6 * q * size, lambda: (mesh.indices_of(a, b).astype(dtype) for a, b in _slices(q)))
+
+
+def _primitive_faces(mesh: CubeMesh | QuadMesh) -> list[tuple[np.ndarray | None, dict]]:
+    """(triangle indices (t, 3), material) per primitive; None: all of a QuadMesh's triangles.
 
     Vertex colours: one primitive with a white material, so the colours show as they are.
     Colours per triangle: one primitive per distinct colour (in packed-RGBA order), sharing the
     vertices, each with that colour (linear) as its base colour.
     """
+    if isinstance(mesh, QuadMesh):
+        return [(None, _material("voxels", [1.0, 1.0, 1.0]))]
     if mesh.face_colors is None:
         return [(mesh.indices, _material("voxels", [1.0, 1.0, 1.0]))]
     packed = np.ascontiguousarray(mesh.face_colors, dtype=np.uint8).view(">u4").reshape(-1)
@@ -50,11 +102,10 @@ def _primitive_faces(mesh: CubeMesh) -> list[tuple[np.ndarray, dict]]:
     return out
 
 
-def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[dict, list[bytes | memoryview]]:
-    """The glTF document for `mesh` and its binary buffer, as chunks (joining would copy it).
+def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None) -> tuple[dict, list[bytes | memoryview | _Stream], int]:
+    """The glTF document for `mesh`, its binary buffer as chunks (joining would copy it), and the buffer's size.
 
-    One mesh: POSITION, NORMAL and COLOR_0 (VEC3 float, linear light, decoded from the blocks'
-    sRGB colours) when the mesh has them, and indices (uint16 when they fit, else uint32) per
+    One mesh: POSITION, then `_vertex_attributes`, and indices (uint16 when they fit, else uint32) per
     primitive (`_primitive_faces`).
     """
     n_vertices = len(mesh.positions)
@@ -62,31 +113,26 @@ def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[dict, list[bytes | m
     positions = np.ascontiguousarray(mesh.positions, dtype="<f4")
     arrays = [(positions, _FLOAT, "VEC3", _ARRAY_BUFFER)]
     attributes = {"POSITION": 0}
-    if mesh.normals is not None:
-        attributes["NORMAL"] = len(arrays)
-        arrays.append((np.ascontiguousarray(mesh.normals, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER))
-    if mesh.colors is not None:
-        attributes["COLOR_0"] = len(arrays)
-        colors = _SRGB_TO_LINEAR_F4[np.ascontiguousarray(mesh.colors[:, :3])]
-        arrays.append((np.ascontiguousarray(colors, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER))
+    for name, values in _vertex_attributes(mesh):
+        attributes[name] = len(arrays)
+        arrays.append((values, _FLOAT, "VEC3", _ARRAY_BUFFER))
     primitives, materials = [], []
     for faces, material in _primitive_faces(mesh):
         primitives.append({"attributes": dict(attributes), "indices": len(arrays), "mode": 4,
                            "material": len(materials)})
         materials.append(material)
-        arrays.append((np.ascontiguousarray(faces.reshape(-1), dtype=index_dtype), index_type, "SCALAR",
-                       _ELEMENT_ARRAY_BUFFER))
-    chunks: list[bytes | memoryview] = []
+        arrays.append((_indices(mesh, faces, index_dtype), index_type, "SCALAR", _ELEMENT_ARRAY_BUFFER))
+    chunks: list[bytes | memoryview | _Stream] = []
     size = 0
     views, accessors = [], []
     for i, (arr, component, kind, target) in enumerate(arrays):
         chunks.append(b"\0" * (-size % 4))
         size += len(chunks[-1])
         views.append({"buffer": 0, "byteOffset": size, "byteLength": arr.nbytes, "target": target})
-        chunks.append(memoryview(arr).cast("B"))
+        chunks.append(arr if isinstance(arr, _Stream) else memoryview(arr).cast("B"))
         size += arr.nbytes
         accessor = {"bufferView": i, "byteOffset": 0, "componentType": component, "normalized": False,
-                    "count": len(arr), "type": kind}
+                    "count": arr.count if isinstance(arr, _Stream) else len(arr), "type": kind}
         if i == 0:  # per column: an axis-0 reduction of millions of rows is several times slower
             accessor["max"] = [float(arr[:, a].max()) for a in range(3)]
             accessor["min"] = [float(arr[:, a].min()) for a in range(3)]
@@ -105,7 +151,17 @@ def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[dict, list[bytes | m
         "scene": 0,
         "scenes": [{"nodes": [0]}],
     }
-    return doc, chunks
+    return doc, chunks, size
+
+
+def _flatten(chunks: list) -> Iterator[bytes | memoryview]:
+    """The bytes of `chunks` in order, streams made a chunk at a time."""
+    for chunk in chunks:
+        if isinstance(chunk, _Stream):
+            for part in chunk.chunks():
+                yield memoryview(np.ascontiguousarray(part)).cast("B")
+        else:
+            yield chunk
 
 
 def _drop_empty(values: dict) -> dict:
@@ -134,26 +190,26 @@ def check_glb_length(length: int) -> None:
                                "use a larger --block-size, or --format ply")
 
 
-def write_glb(mesh: CubeMesh, name: str) -> dict[str, list[bytes | memoryview]]:
-    """Encode `mesh` as one .glb file: 12-byte header, JSON chunk, BIN chunk, each 4-byte aligned."""
-    doc, blob = _document(mesh, bin_uri=None)
+def write_glb(mesh: CubeMesh | QuadMesh, name: str) -> dict[str, Iterator[bytes | memoryview]]:
+    """Encode `mesh` as one .glb file: 12-byte header, JSON chunk, BIN chunk, each 4-byte aligned.
+
+    The BIN chunk is streamed (`_flatten`): its large arrays are made while the file is written.
+    """
+    doc, blob, blob_size = _document(mesh, bin_uri=None)
     body = _json_bytes(doc)
     body += b" " * (-len(body) % 4)
-    blob_size = sum(len(memoryview(c)) for c in blob)
     length = 12 + 8 + len(body) + 8 + blob_size
     check_glb_length(length)
-    return {name: [
-        struct.pack("<4sII", b"glTF", 2, length),
-        struct.pack("<I4s", len(body), b"JSON"), body,
-        struct.pack("<I4s", blob_size, b"BIN\x00"), *blob,
-    ]}
+    head = [struct.pack("<4sII", b"glTF", 2, length), struct.pack("<I4s", len(body), b"JSON"), body,
+            struct.pack("<I4s", blob_size, b"BIN\x00")]
+    return {name: _flatten(head + blob)}
 
 
-def write_gltf(mesh: CubeMesh, name: str) -> dict[str, list[bytes | memoryview]]:
-    """Encode `mesh` as a .gltf JSON file plus a .bin buffer named after it."""
+def write_gltf(mesh: CubeMesh | QuadMesh, name: str) -> dict[str, list[bytes] | Iterator[bytes | memoryview]]:
+    """Encode `mesh` as a .gltf JSON file plus a .bin buffer named after it (streamed, as for .glb)."""
     bin_name = PurePath(name).with_suffix(".bin").name
-    doc, blob = _document(mesh, bin_uri=bin_name)
-    return {name: [_json_bytes(doc)], bin_name: blob}
+    doc, blob, _ = _document(mesh, bin_uri=bin_name)
+    return {name: [_json_bytes(doc)], bin_name: _flatten(blob)}
 
 
 register_writer("glb", ".glb", write_glb)

@@ -17,12 +17,7 @@ import numpy as np
 
 from .. import _meshing
 from ..errors import LimitError
-from ..types import BlockList, CubeMesh
-from .cubes import CUBE_NORMALS
-
-# the outward normal of each face direction, in the cube template's order (+X, -X, +Y, -Y, +Z, -Z)
-FACE_NORMALS = CUBE_NORMALS[::4].astype(np.float32)
-QUAD_TRIANGLES = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
+from ..types import BlockList, CubeMesh, QuadMesh
 
 
 def _cells(blocks: BlockList) -> np.ndarray:
@@ -39,12 +34,9 @@ def _packed_colors(colors: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(colors, dtype=np.uint8).view(np.uint32).reshape(-1)
 
 
-def _quads_to_mesh(positions: np.ndarray, dirs: np.ndarray, colors: np.ndarray) -> CubeMesh:
-    """Quads with their own 4 vertices each: positions (4 q, 3) float32, directions (q,), colours (q, 4)."""
-    q = len(dirs)
-    normals = np.repeat(FACE_NORMALS[dirs], 4, axis=0)
-    indices = (QUAD_TRIANGLES[None] + (4 * np.arange(q, dtype=np.uint32))[:, None, None]).reshape(-1, 3)
-    return CubeMesh(positions=positions, normals=normals, colors=np.repeat(colors, 4, axis=0), indices=indices)
+def _unpacked(packed: bytes) -> np.ndarray:
+    """`_packed_colors` undone: (q,) uint32 bytes as (q, 4) uint8."""
+    return np.frombuffer(packed, np.uint8).reshape(-1, 4)
 
 
 def block_quads(blocks: BlockList, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -54,31 +46,30 @@ def block_quads(blocks: BlockList, merge: bool) -> tuple[np.ndarray, np.ndarray,
     -------
     corners : (q, 4, 3) int64
         Corners in doubled coordinates (cell c spans 2c - 1 .. 2c + 1), counter-clockwise from outside.
-    dirs : (q,) int64
+    dirs : (q,) uint8
         Face direction, 0..5 for +X, -X, +Y, -Y, +Z, -Z.
-    block : (q,) int64
-        A block whose colour the quad has.
+    colors : (q, 4) uint8
+        The colour of the quad's blocks.
     """
-    corners, dirs, block = _meshing.block_faces(_cells(blocks), _packed_colors(blocks.colors), merge)
-    return (np.frombuffer(corners, np.int64).reshape(-1, 4, 3), np.frombuffer(dirs, np.int64),
-            np.frombuffer(block, np.int64))
+    corners, dirs, colors = _meshing.block_faces(_cells(blocks), _packed_colors(blocks.colors), merge)
+    return np.frombuffer(corners, np.int64).reshape(-1, 4, 3), np.frombuffer(dirs, np.uint8), _unpacked(colors)
 
 
-def _mesh_quads(blocks: BlockList, merge: bool) -> CubeMesh:
+def _mesh_quads(blocks: BlockList, merge: bool) -> QuadMesh:
     # The compiled mesher writes float32 positions itself (corner x s / 2, rounded as numpy rounds), so
     # the int64 corners and a float64 copy of them (192 bytes a quad) are never made.
-    positions, dirs, block = _meshing.block_faces(_cells(blocks), _packed_colors(blocks.colors), merge,
+    positions, dirs, colors = _meshing.block_faces(_cells(blocks), _packed_colors(blocks.colors), merge,
                                                    blocks.block_size / 2)
-    return _quads_to_mesh(np.frombuffer(positions, np.float32).reshape(-1, 3), np.frombuffer(dirs, np.int64),
-                          blocks.colors[np.frombuffer(block, np.int64)])
+    return QuadMesh(positions=np.frombuffer(positions, np.float32).reshape(-1, 3),
+                    directions=np.frombuffer(dirs, np.uint8), quad_colors=_unpacked(colors))
 
 
-def mesh_culled(blocks: BlockList) -> CubeMesh:
+def mesh_culled(blocks: BlockList) -> QuadMesh:
     """Only the faces between a block and an empty cell; 4 vertices and 2 triangles each."""
     return _mesh_quads(blocks, merge=False)
 
 
-def mesh_greedy(blocks: BlockList) -> CubeMesh:
+def mesh_greedy(blocks: BlockList) -> QuadMesh:
     """Culled faces merged into maximal one-colour rectangles, plane by plane."""
     return _mesh_quads(blocks, merge=True)
 

@@ -100,5 +100,5 @@ def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
     cells = np.concatenate([surface.cells, inner + origin])
     order = np.lexsort((cells[:, 2], cells[:, 1], cells[:, 0]))  # canonical (x, y, z) order
     cells, colors = cells[order], colors[order]
-    return BlockList(centers=cells * s, cells=cells, colors=colors, block_size=s,
+    return BlockList(centers=None, cells=cells, colors=colors, block_size=s,
                      stats={**surface.stats, "interior_blocks": len(inner)})

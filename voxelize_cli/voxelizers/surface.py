@@ -115,12 +115,26 @@ def surface_pieces(mesh: SourceMesh, s: float, with_areas: bool = True) -> tuple
     points = mesh.vertices / s
     origin, dims = grid_frame(used_points(mesh, points))
     tri, key, area, centroid = _hits_in_parallel(points, mesh.faces, origin, dims, with_areas)
-    ordered = np.sort(key)  # a plain sort is fast (SIMD); the rank of each key comes from a hash table
-    unique = ordered[np.r_[True, ordered[1:] != ordered[:-1]]] if len(ordered) else ordered
-    block, first = kernels.block_index(key, unique)
+    unique = _distinct(key)
+    block, first = kernels.block_index(key, unique)  # the rank of each key comes from a hash table
     pieces = SurfacePieces(points=points, faces=mesh.faces, tri=tri, key=key, area=area, centroid=centroid,
                            block=block, first=first, origin=origin, dims=dims)
     return pieces, unpack_keys(unique, origin, dims)
+
+
+def surface_cells(mesh: SourceMesh, s: float) -> np.ndarray:
+    """The distinct cells (k, 3) int64, in (x, y, z) order, that the surface meets: `surface_pieces`
+    without the pieces, for a model of one flat colour (no clipping, no rank of each piece)."""
+    points = mesh.vertices / s
+    origin, dims = grid_frame(used_points(mesh, points))
+    _, key, _, _ = _hits_in_parallel(points, mesh.faces, origin, dims, False)
+    return unpack_keys(_distinct(key), origin, dims)
+
+
+def _distinct(keys: np.ndarray) -> np.ndarray:
+    """Sorted distinct values of (h,) int64 (a plain sort is fast: SIMD)."""
+    ordered = np.sort(keys)
+    return ordered[np.r_[True, ordered[1:] != ordered[:-1]]] if len(ordered) else ordered
 
 
 def estimated_blocks(mesh: SourceMesh, s: float) -> int:
@@ -137,7 +151,10 @@ def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> BlockList:
         raise LimitError(f"the output would have about {estimate:,} blocks, more than --max-blocks "
                          f"{options.max_blocks:,}; use a larger --block-size or raise --max-blocks")
     flat = uniform_color(mesh, options)  # one colour everywhere: the pieces' areas cannot matter
-    pieces, cells = surface_pieces(mesh, s, with_areas=flat is None)
+    if flat is None:
+        pieces, cells = surface_pieces(mesh, s)
+    else:
+        cells = surface_cells(mesh, s)
     if len(cells) > options.max_blocks:
         raise LimitError(f"the output would have {len(cells):,} blocks, more than --max-blocks {options.max_blocks:,}; "
                          "use a larger --block-size or raise --max-blocks")
@@ -145,5 +162,5 @@ def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> BlockList:
         colors = block_colors(mesh, pieces, len(cells), options)
     else:
         colors = np.repeat(linear_to_rgba_bytes(flat[None]), len(cells), axis=0)
-    return BlockList(centers=cells * s, cells=cells, colors=colors, block_size=s,
+    return BlockList(centers=None, cells=cells, colors=colors, block_size=s,
                      stats={"triangles": len(mesh.faces), "surface_blocks": len(cells)})
