@@ -163,3 +163,51 @@ def test_unpack_keys_inverts_the_packing_and_checks_its_input():
         unpack_keys(np.array([7 * 11 * 13]), origin, dims)
     with pytest.raises(ValueError, match="int64"):
         _kernels.unpack_keys(keys.astype(np.int32), (0, 0, 0), (7, 11, 13), np.empty((len(keys), 3), np.int64))
+
+
+# ---------------------------------------------------------------- the solid mode's flood fill
+
+def flood_by_labels(walls: np.ndarray) -> np.ndarray:
+    """Oracle: scipy's connected components (6-connected) of the empty cells; the one holding (0, 0, 0)."""
+    from scipy import ndimage
+
+    labels, _ = ndimage.label(~walls, structure=ndimage.generate_binary_structure(3, 1))
+    return (labels == labels[0, 0, 0]) & ~walls
+
+
+def test_flood_outside_by_hand():
+    # a 5^3 grid holding a closed 3^3 shell around one cell: everything but the shell (26) and the
+    # enclosed centre (1) is outside: 125 - 27 = 98 cells
+    grid = np.zeros((5, 5, 5), np.uint8)
+    grid[1:4, 1:4, 1:4] = 1
+    grid[2, 2, 2] = 0
+    assert kernels.flood_outside(grid, grid.shape) == 98
+    assert grid[2, 2, 2] == 0 and (grid[1:4, 1:4, 1:4] != 2).all() and (grid == 2).sum() == 98
+    # a hole through one face lets the outside in
+    grid = np.zeros((5, 5, 5), np.uint8)
+    grid[1:4, 1:4, 1:4] = 1
+    grid[2, 2, 2] = grid[2, 2, 3] = 0
+    assert kernels.flood_outside(grid, grid.shape) == 100
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.tuples(st.integers(1, 7), st.integers(1, 7), st.integers(1, 9)), st.floats(0, 0.8), st.integers(0, 2**32 - 1))
+def test_flood_outside_matches_connected_components(shape, density, seed):
+    walls = np.random.default_rng(seed).random(shape) < density
+    walls[0, 0, 0] = False
+    grid = walls.astype(np.uint8)
+    count = kernels.flood_outside(grid, shape)
+    expected = flood_by_labels(walls)
+    np.testing.assert_array_equal(grid == 2, expected)
+    assert count == expected.sum()
+
+
+@pytest.mark.parametrize("grid, dims", [
+    (np.zeros((2, 2, 2), np.int64), (2, 2, 2)),       # not bytes
+    (np.zeros((2, 2, 2), np.uint8), (2, 2, 3)),       # dims that do not match
+    (np.zeros((2, 2, 2), np.uint8), (2, 2, 0)),       # empty dims
+    (np.zeros((2, 2, 2), np.uint8)[:, :, ::-1], (2, 2, 2)),  # not contiguous
+])
+def test_flood_outside_checks_what_it_is_given(grid, dims):
+    with pytest.raises((ValueError, BufferError)):
+        kernels.flood_outside(grid, dims)

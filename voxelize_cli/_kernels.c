@@ -611,6 +611,90 @@ static PyObject *py_unpack_keys(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ---------------------------------------------------------------- flood_outside */
+
+/*
+ * flood_outside(grid (X, Y, Z) uint8, dims) -> int: every empty cell (0) that 6-connected empty cells join
+ * to cell (0, 0, 0) becomes 2 ("outside"); returns how many did. Cells that are not 0 or 2 are walls.
+ * A scanline fill: runs along z (contiguous in memory) are filled whole, and each run seeds the runs
+ * of empty cells beside it in the four neighbouring rows. Memory: the grid and a stack of runs.
+ */
+typedef struct {
+    int64_t *items; /* flat index of a seed cell */
+    size_t len, cap;
+} seeds;
+
+static int seeds_push(seeds *s, int64_t v) {
+    if (s->len == s->cap) {
+        size_t cap = s->cap ? 2 * s->cap : 4096;
+        int64_t *items = realloc(s->items, cap * sizeof(int64_t));
+        if (!items) return 0;
+        s->items = items, s->cap = cap;
+    }
+    s->items[s->len++] = v;
+    return 1;
+}
+
+/* Push the start of every run of empty cells of row `row` (flat index of its z = 0) within [z0, z1]. */
+static int seed_row(seeds *s, const uint8_t *g, int64_t row, int64_t z0, int64_t z1) {
+    for (int64_t z = z0; z <= z1; z++) {
+        if (g[row + z] != 0) continue;
+        if (!seeds_push(s, row + z)) return 0;
+        while (z <= z1 && g[row + z] == 0) z++;
+    }
+    return 1;
+}
+
+static PyObject *py_flood_outside(PyObject *self, PyObject *args) {
+    PyObject *grid_obj, *dims_obj;
+    if (!PyArg_ParseTuple(args, "OO!", &grid_obj, &PyTuple_Type, &dims_obj)) return NULL;
+    int64_t dims[3];
+    if (PyTuple_GET_SIZE(dims_obj) != 3) {
+        PyErr_SetString(PyExc_ValueError, "dims must be 3 integers");
+        return NULL;
+    }
+    for (int a = 0; a < 3; a++) {
+        dims[a] = PyLong_AsLongLong(PyTuple_GET_ITEM(dims_obj, a));
+        if (dims[a] == -1 && PyErr_Occurred()) return NULL;
+        if (dims[a] < 1) {
+            PyErr_SetString(PyExc_ValueError, "dims must be positive");
+            return NULL;
+        }
+    }
+    buffer grid;
+    if (!get_buffer(grid_obj, &grid, 1)) return NULL;
+    if (grid.view.itemsize != 1 || (double)grid.view.len != (double)dims[0] * (double)dims[1] * (double)dims[2]) {
+        release(&grid);
+        PyErr_SetString(PyExc_ValueError, "flood_outside takes a C-contiguous uint8 grid of the given dims");
+        return NULL;
+    }
+    uint8_t *g = AS(uint8_t, grid);
+    const int64_t dy = dims[2], dx = dims[1] * dims[2], nz = dims[2];
+    seeds s = {NULL, 0, 0};
+    int64_t filled = 0;
+    int ok = 1;
+    Py_BEGIN_ALLOW_THREADS;
+    if (g[0] == 0) ok = seeds_push(&s, 0);
+    while (ok && s.len) {
+        int64_t at = s.items[--s.len];
+        if (g[at] != 0) continue; /* filled since it was pushed */
+        int64_t x = at / dx, y = (at - x * dx) / dy, row = at - at % nz, z0 = at % nz, z1 = z0;
+        while (z0 > 0 && g[row + z0 - 1] == 0) z0--;
+        while (z1 + 1 < nz && g[row + z1 + 1] == 0) z1++;
+        memset(g + row + z0, 2, (size_t)(z1 - z0 + 1));
+        filled += z1 - z0 + 1;
+        if (x > 0) ok = ok && seed_row(&s, g, row - dx, z0, z1);
+        if (x + 1 < dims[0]) ok = ok && seed_row(&s, g, row + dx, z0, z1);
+        if (y > 0) ok = ok && seed_row(&s, g, row - dy, z0, z1);
+        if (y + 1 < dims[1]) ok = ok && seed_row(&s, g, row + dy, z0, z1);
+    }
+    free(s.items);
+    Py_END_ALLOW_THREADS;
+    release(&grid);
+    if (!ok) return PyErr_NoMemory();
+    return PyLong_FromLongLong(filled);
+}
+
 /* ---------------------------------------------------------------- module */
 
 static PyMethodDef methods[] = {
@@ -627,6 +711,8 @@ static PyMethodDef methods[] = {
      "accumulate_textured(points, faces, tri, key, block, face_material, uv, skip, base, vertex_colors, texels, "
      "offset, width, height, wrap_u, wrap_v, lut, sums, weights, origin, dims, spacing, block_lo, block_hi)"},
     {"join", py_join, METH_VARARGS, "join(first, rest) -> first, with the memory of the blocks in rest appended"},
+    {"flood_outside", py_flood_outside, METH_VARARGS,
+     "flood_outside(grid_u8, dims) -> int: empty cells (0) joined to cell (0, 0, 0) become 2; their count"},
     {NULL, NULL, 0, NULL},
 };
 

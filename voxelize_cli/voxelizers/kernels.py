@@ -243,3 +243,20 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
 def total_area(points: np.ndarray, faces: np.ndarray) -> float:
     """Sum of the areas of the faces (m, 3) int64 into points (n, 3) float64."""
     return _kernels.total_area(_f64(points), _i64(faces))
+
+
+def flood_outside(grid: np.ndarray, dims: tuple[int, int, int]) -> int:
+    """Turn every empty cell (0) of `grid` that 6-connected empty cells join to cell (0, 0, 0) into 2, in place.
+
+    Parameters
+    ----------
+    grid : (X, Y, Z) uint8, C-contiguous
+        0 empty; any other value but 2 is a wall.
+    dims : (X, Y, Z)
+
+    Returns
+    -------
+    int
+        How many cells became 2.
+    """
+    return _kernels.flood_outside(grid, tuple(int(d) for d in dims))

@@ -6,10 +6,12 @@ import numpy as np
 
 from ..errors import LimitError
 from ..types import BlockList, GridOptions, SourceMesh
+from . import kernels
 from .grid import check_block_size, used_points
 from .surface import grid_frame, voxelize_surface
 
 _MAX_DENSE_CELLS = 1 << 30
+SURFACE, OUTSIDE = 1, 2  # cells of the fill's grid (0: empty)
 
 
 def _dense_grid_error(dims) -> LimitError:
@@ -64,10 +66,9 @@ def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
 
     A cell is interior when a flood of empty cells from outside the bounding box (6-connected)
     does not reach it; this works on meshes that are not watertight as long as the block shell
-    is closed.
+    is closed. The flood runs on a byte a cell (`kernels.flood_outside`), and the blocks are counted
+    (and refused past --max-blocks) before any of them is made.
     """
-    from scipy import ndimage  # imported here: it takes a fifth of a second and only this mode needs it
-
     check_solid_limits(mesh, options)
     surface = voxelize_surface(mesh, options)
     s = surface.block_size
@@ -76,29 +77,35 @@ def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
     if int(np.prod(dims)) > _MAX_DENSE_CELLS:
         raise _dense_grid_error(dims)
     local = surface.cells - origin
-    occupied = np.zeros(tuple(dims), dtype=bool)
-    occupied[tuple(local.T)] = True
+    grid = np.zeros(tuple(dims), dtype=np.uint8)  # 0 empty, 1 surface, 2 outside
+    grid[tuple(local.T)] = SURFACE
     # 6-connectivity: empty cells connect through faces only, so a closed shell of blocks (which may
     # touch only along edges diagonally) still keeps the outside out.
-    labels, _ = ndimage.label(~occupied, structure=ndimage.generate_binary_structure(3, 1))
-    outside = labels[0, 0, 0]  # the margin corner is always empty and outside
-    interior = (labels != outside) & ~occupied
-    del labels
-    inner = np.argwhere(interior)
-    if len(inner) + len(surface) > options.max_blocks:
-        raise LimitError(f"the output would have {len(inner) + len(surface):,} blocks, more than --max-blocks "
+    outside = kernels.flood_outside(grid, tuple(dims))
+    total = grid.size - outside
+    if total > options.max_blocks:
+        raise LimitError(f"the output would have {total:,} blocks, more than --max-blocks "
                          f"{options.max_blocks:,}; use a larger --block-size or raise --max-blocks")
-    index = np.full(tuple(dims), -1, dtype=np.int64)
-    index[tuple(local.T)] = np.arange(len(surface))
-    colors = surface.colors
-    if len(inner):
-        # nearest surface block of every cell (exact Euclidean distance transform)
-        nearest = ndimage.distance_transform_edt(~occupied, return_distances=False, return_indices=True)
-        near = nearest[:, inner[:, 0], inner[:, 1], inner[:, 2]].T
-        del nearest
-        colors = np.concatenate([colors, surface.colors[index[tuple(near.T)]]])
-    cells = np.concatenate([surface.cells, inner + origin])
-    order = np.lexsort((cells[:, 2], cells[:, 1], cells[:, 0]))  # canonical (x, y, z) order
-    cells, colors = cells[order], colors[order]
+    solid = np.flatnonzero(grid.reshape(-1) != OUTSIDE)  # in (x, y, z) order, as the cells are sorted
+    cells = np.column_stack(np.unravel_index(solid, tuple(dims))) + origin
+    colors = _solid_colors(surface, grid, local, solid)
     return BlockList(centers=None, cells=cells, colors=colors, block_size=s,
-                     stats={**surface.stats, "interior_blocks": len(inner)})
+                     stats={**surface.stats, "interior_blocks": total - len(surface)})
+
+
+def _solid_colors(surface: BlockList, grid: np.ndarray, local: np.ndarray, solid: np.ndarray) -> np.ndarray:
+    """(k, 4) uint8: the colour of each solid cell (flat indices `solid` into `grid`): its surface block's,
+    or, inside, its nearest surface block's (exact Euclidean distance; one colour everywhere needs none)."""
+    colors = surface.colors
+    if len(solid) == len(surface):  # nothing inside: the surface blocks, in their (sorted) order
+        return colors
+    if (colors == colors[0]).all():
+        return np.repeat(colors[:1], len(solid), axis=0)
+    from scipy import ndimage  # imported here: it takes a fifth of a second and only this case needs it
+
+    index = np.full(grid.shape, -1, dtype=np.int64)
+    index[tuple(local.T)] = np.arange(len(surface))
+    nearest = ndimage.distance_transform_edt(grid != SURFACE, return_distances=False, return_indices=True)
+    near = nearest.reshape(3, -1)[:, solid]
+    del nearest
+    return colors[index[tuple(near)]]
