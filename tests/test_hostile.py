@@ -248,3 +248,20 @@ def test_out_dir_is_never_left(tmp_path, capsys):
     written = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file()
                      and "loop" not in p.parts)
     assert written == ["assets/sub/a.obj", "b.obj", "out/b.voxel.glb", "out/sub/a.voxel.glb"]
+
+
+@pytest.mark.parametrize("image", [
+    b"\x89PNG\r\n\x1a\n",                      # the signature alone
+    b"\x89PNG\r\n\x1a\ngarbage",               # a signature, then no chunk
+    png_header_only(4, 4)[:40],                # cut inside the first chunks
+], ids=["signature", "garbage", "cut"])
+def test_a_broken_png_texture_is_a_loud_warning_and_the_material_colour(tmp_path, capsys, image):
+    # PNGs are opened by Pillow's PNG plugin directly (not Image.open): its errors must still be a warning
+    from voxelize_cli.cli import main
+
+    path = textured_obj(tmp_path, "t.png", image)
+    assert main([str(path), "-o", str(tmp_path / "o.glb")]) == 0
+    err = capsys.readouterr().err
+    assert "cannot read the texture of material 'skin'" in err and "t.png" in err and "material colour" in err
+    assert "Traceback" not in err
+    assert (tmp_path / "o.glb").exists()

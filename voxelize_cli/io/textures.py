@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import struct
 import warnings
 from pathlib import Path
 
@@ -25,7 +26,7 @@ def decode_image(data: bytes) -> np.ndarray:
 
     limit = current().max_texture_pixels
     try:
-        opened = Image.open(io.BytesIO(data))
+        opened = _open_image(data)
     except Image.DecompressionBombError:  # Pillow's own guard, far above ours: the same message
         raise ValueError(f"the image is larger than --max-texture-pixels {limit:,}") from None
     with opened as img:
@@ -38,6 +39,24 @@ def decode_image(data: bytes) -> np.ndarray:
             img = Image.fromarray(grey, mode="L")
         rgba = img.convert("RGBA")
     return np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8))
+
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _open_image(data: bytes):
+    """A lazily decoded Pillow image of `data`. PNG (what most textures are) is opened by its own plugin:
+    `Image.open` of bytes first imports five format plugins (a tenth of a run on a small model)."""
+    from PIL import Image
+
+    if not data.startswith(_PNG_SIGNATURE):
+        return Image.open(io.BytesIO(data))
+    from PIL import PngImagePlugin
+
+    try:
+        return PngImagePlugin.PngImageFile(io.BytesIO(data))
+    except (SyntaxError, IndexError, TypeError, struct.error) as err:  # what Image.open reports as unidentified
+        raise OSError(f"cannot identify the PNG image ({err})") from None
 
 
 def _find_file(folder: Path, raw: str) -> Path | None:

@@ -22,7 +22,7 @@ from . import kernels
 from .color import block_colors, uniform_color
 from .grid import bounds, check_block_size, unpack_keys, used_points, worker_threads
 
-_FACES_PER_THREAD = 50_000  # below this, starting threads costs more than it saves
+_FACES_PER_THREAD = 2000  # below this, starting threads costs more than it saves
 
 
 def grid_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
