@@ -452,6 +452,8 @@ typedef struct {
     const double *lut;     /* sRGB byte -> linear */
 } texture_table;
 
+static double ALPHA[256]; /* byte / 255.0, filled when the module loads */
+
 static inline int64_t wrap_index(int64_t i, int64_t size, int64_t mode) {
     if (i >= 0 && i < size) return i; /* inside: every mode agrees */
     if (mode == 1) return i < 0 ? 0 : (i >= size ? size - 1 : i);
@@ -476,11 +478,11 @@ static void sample_texture(const texture_table *tt, int64_t m, double u, double 
     int64_t ya = wrap_index((int64_t)y0, h, tt->wrap_v[m]), yb = wrap_index((int64_t)y0 + 1, h, tt->wrap_v[m]);
     const uint8_t *t00 = tex + 4 * (ya * w + xa), *t01 = tex + 4 * (ya * w + xb);
     const uint8_t *t10 = tex + 4 * (yb * w + xa), *t11 = tex + 4 * (yb * w + xb);
+    const double gx = 1 - fx, gy = 1 - fy;
     for (int c = 0; c < 4; c++) {
-        double a = c < 3 ? tt->lut[t00[c]] : t00[c] / 255.0, b = c < 3 ? tt->lut[t01[c]] : t01[c] / 255.0;
-        double d = c < 3 ? tt->lut[t10[c]] : t10[c] / 255.0, e = c < 3 ? tt->lut[t11[c]] : t11[c] / 255.0;
-        double top = a * (1 - fx) + b * fx, bottom = d * (1 - fx) + e * fx;
-        out[c] = top * (1 - fy) + bottom * fy;
+        const double *lut = c < 3 ? tt->lut : ALPHA; /* alpha is linear: byte / 255 */
+        double top = lut[t00[c]] * gx + lut[t01[c]] * fx, bottom = lut[t10[c]] * gx + lut[t11[c]] * fx;
+        out[c] = top * gy + bottom * fy;
     }
 }
 
@@ -719,4 +721,7 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernels", "Compiled voxelization loops.", -1, methods,
                                     NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit__kernels(void) { return owned_ready() ? PyModule_Create(&module) : NULL; }
+PyMODINIT_FUNC PyInit__kernels(void) {
+    for (int i = 0; i < 256; i++) ALPHA[i] = i / 255.0;
+    return owned_ready() ? PyModule_Create(&module) : NULL;
+}
