@@ -86,3 +86,27 @@ def test_textured_colours_do_not_depend_on_the_threads(monkeypatch):
     for other in results[1:]:
         np.testing.assert_array_equal(other.cells, results[0].cells)
         np.testing.assert_array_equal(other.colors, results[0].colors)
+
+
+BLAS_PROBE = r"""
+import os, sys
+from voxelize_cli.cli import main
+main(["--version"])
+import numpy  # what a conversion imports after main has started
+print("BLAS", os.environ.get("OPENBLAS_NUM_THREADS"), len(os.listdir("/proc/self/task")) if os.path.isdir("/proc/self/task") else -1)
+"""
+
+
+@pytest.mark.parametrize("preset, expected", [(None, "1"), ("2", "2")])
+def test_the_command_keeps_openblas_to_one_thread_unless_told(preset, expected):
+    # OpenBLAS's threads cost a conversion 30 ms of start-up and a busy core; a user's own setting is kept
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    done = subprocess.run([sys.executable, "-c", BLAS_PROBE], capture_output=True, text=True, timeout=120, env=env)
+    line = [ln for ln in done.stdout.splitlines() if ln.startswith("BLAS ")][-1].split()
+    assert line[1] == expected
+    if preset is None and line[2] != "-1":
+        assert line[2] == "1"  # no thread besides the main one

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -276,6 +277,9 @@ def main(argv: list[str] | None = None) -> int:
 
     ``voxelize preview ...`` goes to the preview command; anything else converts.
     """
+    # numpy's OpenBLAS starts a thread per core at import (30 ms and a busy core on a small machine); voxelize
+    # multiplies only 4 x 4 matrices, and its own kernels take the cores. A user's own setting wins.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     args = list(sys.argv[1:] if argv is None else argv)
     command, prog = (preview_cli, "voxelize preview") if args[:1] == ["preview"] else (cli, "voxelize")
     if command is preview_cli:
