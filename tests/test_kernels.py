@@ -211,3 +211,28 @@ def test_flood_outside_matches_connected_components(shape, density, seed):
 def test_flood_outside_checks_what_it_is_given(grid, dims):
     with pytest.raises((ValueError, BufferError)):
         kernels.flood_outside(grid, dims)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 400), st.integers(0, 2**32 - 1), st.floats(0.05, 3.0))
+def test_surface_keys_are_the_distinct_cells_of_the_hits(n, seed, scale):
+    # the keys-only mode drops repeats through a small cache: the distinct cells must be exactly the pieces'
+    rng = np.random.default_rng(seed)
+    points = rng.random((3 * n, 3)) * 12 * scale
+    points[1::3] = points[::3] + rng.normal(0, scale, (n, 3))  # small and large triangles, some slivers
+    faces = np.arange(3 * n, dtype=np.int64).reshape(-1, 3)
+    origin, dims = surface.grid_frame(points)
+    _, key, _, _ = kernels.surface_hits(points, faces, origin, dims, clip=False)
+    got = kernels.surface_keys(points, faces, origin, dims)
+    assert len(got) <= len(key)
+    np.testing.assert_array_equal(np.unique(got), np.unique(key))
+    half = n // 2  # a slice of the faces, as a thread takes it
+    part = kernels.surface_keys(points, faces, origin, dims, half, n)
+    np.testing.assert_array_equal(np.unique(part), np.unique(kernels.surface_hits(points, faces, origin, dims, half, n,
+                                                                                     clip=False)[1]))
+
+
+def test_surface_hits_refuses_an_unknown_mode():
+    points, faces = np.zeros((3, 3)), np.array([[0, 1, 2]], np.int64)
+    with pytest.raises(ValueError, match="mode"):
+        kernels.surface_hits_raw(points, faces, np.zeros(3, np.int64), np.ones(3, np.int64), mode=7)

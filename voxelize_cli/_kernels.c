@@ -155,17 +155,32 @@ static int parse_frame(PyObject *origin_obj, PyObject *dims_obj, int64_t origin[
 
 /* ---------------------------------------------------------------- surface_hits */
 
+/* What surface_hits records of each (triangle, cell) pair that meet. */
+enum { KEYS_ONLY = 0, PIECES = 1, CLIPPED = 2 };
+
+#define RECENT_KEYS 4096 /* KEYS_ONLY: a direct-mapped cache of keys just written, to skip repeats */
+
 typedef struct {
     column tri, key, area, centroid;
+    int mode;
+    int64_t recent[RECENT_KEYS];
 } hits;
 
-/* Append a piece (its area and centroid only when `clip`: nothing reads them otherwise); 0 when out of
- * memory. */
-static int add_hit(hits *h, int clip, int64_t t, int64_t key, double area, double b1, double b2) {
-    if (!column_reserve(&h->tri, 1) || !column_reserve(&h->key, 1)) return 0;
-    ((int64_t *)h->tri.data)[h->tri.len++] = t;
+/* Append a piece: the key always; the triangle unless KEYS_ONLY (which also drops a key met a moment ago:
+ * neighbouring triangles share cells, and only the distinct cells are wanted); the area and centroid when
+ * CLIPPED. 0 when out of memory. */
+static int add_hit(hits *h, int64_t t, int64_t key, double area, double b1, double b2) {
+    if (h->mode == KEYS_ONLY) {
+        int64_t *slot = &h->recent[((uint64_t)key * 0x9E3779B97F4A7C15ULL) >> (64 - 12)];
+        if (*slot == key) return 1;
+        *slot = key;
+    }
+    if (!column_reserve(&h->key, 1)) return 0;
     ((int64_t *)h->key.data)[h->key.len++] = key;
-    if (!clip) return 1;
+    if (h->mode == KEYS_ONLY) return 1;
+    if (!column_reserve(&h->tri, 1)) return 0;
+    ((int64_t *)h->tri.data)[h->tri.len++] = t;
+    if (h->mode != CLIPPED) return 1;
     if (!column_reserve(&h->area, 1) || !column_reserve(&h->centroid, 1)) return 0;
     ((double *)h->area.data)[h->area.len++] = area;
     double *c = (double *)h->centroid.data + 2 * h->centroid.len++;
@@ -175,7 +190,8 @@ static int add_hit(hits *h, int clip, int64_t t, int64_t key, double area, doubl
 
 /* The pieces of faces[start:stop]; 0 when out of memory. Runs without the GIL. */
 static int find_hits(const double *points, const int64_t *faces, int64_t start, int64_t stop, const int64_t origin[3],
-                     const int64_t dims[3], int clip, hits *h) {
+                     const int64_t dims[3], hits *h) {
+    int clip = h->mode == CLIPPED;
     double v[3][3], rel[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2];
     int64_t lo[3], hi[3], cell[3];
     for (int64_t t = start; t < stop; t++) {
@@ -189,7 +205,7 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
         double normal[3] = {ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx};
         if (lo[0] == hi[0] && lo[1] == hi[1] && lo[2] == hi[2]) { /* inside one cell: one whole piece */
             double area = 0.5 * sqrt(normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]);
-            if (!add_hit(h, clip, t, pack(lo, origin, dims), area, 1.0 / 3, 1.0 / 3)) return 0;
+            if (!add_hit(h, t, pack(lo, origin, dims), area, 1.0 / 3, 1.0 / 3)) return 0;
             continue;
         }
         /* Columns along the axis w where the normal is largest: per column only the cells near the
@@ -219,7 +235,7 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
                     if (!triangle_meets_cell(rel)) continue;
                     double b1 = 1.0 / 3, b2 = 1.0 / 3, area = 0;
                     if (clip) area = area_and_centroid(pos, bary, clip_to_cell(rel, pos, bary), &b1, &b2);
-                    if (!add_hit(h, clip, t, pack(cell, origin, dims), area, b1, b2)) return 0;
+                    if (!add_hit(h, t, pack(cell, origin, dims), area, b1, b2)) return 0;
                 }
             }
         }
@@ -230,31 +246,45 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
 static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
     PyObject *points_obj, *faces_obj, *origin_obj, *dims_obj;
     Py_ssize_t start, stop;
-    int clip;
+    int mode;
     int64_t origin[3], dims[3];
-    if (!PyArg_ParseTuple(args, "OOnnO!O!p", &points_obj, &faces_obj, &start, &stop, &PyTuple_Type, &origin_obj,
-                          &PyTuple_Type, &dims_obj, &clip) ||
+    if (!PyArg_ParseTuple(args, "OOnnO!O!i", &points_obj, &faces_obj, &start, &stop, &PyTuple_Type, &origin_obj,
+                          &PyTuple_Type, &dims_obj, &mode) ||
         !parse_frame(origin_obj, dims_obj, origin, dims))
         return NULL;
+    if (mode != KEYS_ONLY && mode != PIECES && mode != CLIPPED) {
+        PyErr_SetString(PyExc_ValueError, "mode must be 0 (keys only), 1 (pieces) or 2 (clipped pieces)");
+        return NULL;
+    }
     buffer points, faces;
     if (!get_buffer(points_obj, &points, 0)) return NULL;
     if (!get_buffer(faces_obj, &faces, 0)) {
         release(&points);
         return NULL;
     }
-    hits h;
-    size_t guess = 2 * (size_t)(stop - start), with = clip ? guess : 0;
-    int ok = column_init(&h.tri, 8, guess) & column_init(&h.key, 8, guess) & column_init(&h.area, 8, with) &
-             column_init(&h.centroid, 16, with);
+    static hits zero;
+    hits *h = malloc(sizeof(hits)); /* 32 kB of recent keys: not on the stack */
+    if (!h) {
+        release(&points), release(&faces);
+        return PyErr_NoMemory();
+    }
+    *h = zero;
+    h->mode = mode;
+    for (int i = 0; i < RECENT_KEYS; i++) h->recent[i] = -1; /* keys are never negative */
+    size_t guess = 2 * (size_t)(stop - start), with = mode == CLIPPED ? guess : 0;
+    int ok = column_init(&h->tri, 8, mode == KEYS_ONLY ? 0 : guess) & column_init(&h->key, 8, guess) &
+             column_init(&h->area, 8, with) & column_init(&h->centroid, 16, with);
     if (ok) {
         Py_BEGIN_ALLOW_THREADS;
-        ok = find_hits(AS(double, points), AS(int64_t, faces), start, stop, origin, dims, clip, &h);
+        ok = find_hits(AS(double, points), AS(int64_t, faces), start, stop, origin, dims, h);
         Py_END_ALLOW_THREADS;
     }
     release(&points);
     release(&faces);
-    column *cols[4] = {&h.tri, &h.key, &h.area, &h.centroid};
-    return finish_columns(cols, 4, ok);
+    column *cols[4] = {&h->tri, &h->key, &h->area, &h->centroid};
+    PyObject *out = finish_columns(cols, 4, ok);
+    free(h);
+    return out;
 }
 
 /* ---------------------------------------------------------------- block_index */
@@ -701,7 +731,8 @@ static PyObject *py_flood_outside(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"surface_hits", py_surface_hits, METH_VARARGS,
-     "surface_hits(points, faces, start, stop, origin, dims, clip) -> (tri, key, area, centroid) buffers"},
+     "surface_hits(points, faces, start, stop, origin, dims, mode) -> (tri, key, area, centroid) buffers; mode 0 "
+     "keys only (some repeats dropped), 1 pieces, 2 clipped pieces"},
     {"block_index", py_block_index, METH_VARARGS, "block_index(keys, unique, inverse_out, first_out)"},
     {"piece_samples", py_piece_samples, METH_VARARGS,
      "piece_samples(points, faces, tri, key, origin, dims, spacing) -> (piece, bary, weight) buffers"},

@@ -66,11 +66,30 @@ def surface_hits(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims
     return wrap_hits(surface_hits_raw(points, faces, origin, dims, start, stop, clip))
 
 
+#: what the compiled loop records of each piece (its ``mode``)
+KEYS_ONLY, PIECES, CLIPPED = 0, 1, 2
+
+
 def surface_hits_raw(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray,
-                     start: int = 0, stop: int | None = None, clip: bool = True) -> tuple:
-    """`surface_hits` as the compiled loop returns it: four blocks of memory, for `join_hits`."""
+                     start: int = 0, stop: int | None = None, clip: bool = True, mode: int | None = None) -> tuple:
+    """`surface_hits` as the compiled loop returns it: four blocks of memory, for `join_hits`.
+
+    `mode` (default: CLIPPED, or PIECES without `clip`) KEYS_ONLY records the keys alone and drops some
+    repeats (see `surface_keys`); the other three blocks are then empty.
+    """
     stop = len(faces) if stop is None else stop
-    return _kernels.surface_hits(_f64(points), _i64(faces), int(start), int(stop), *_frame(origin, dims), clip)
+    mode = (CLIPPED if clip else PIECES) if mode is None else mode
+    return _kernels.surface_hits(_f64(points), _i64(faces), int(start), int(stop), *_frame(origin, dims), mode)
+
+
+def surface_keys(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray,
+                 start: int = 0, stop: int | None = None) -> np.ndarray:
+    """(h,) int64: the packed cells that faces[start:stop] meet, each at least once, in no useful order.
+
+    `surface_hits` without the pieces: a key written a moment before is not written again (neighbouring
+    triangles share cells), so there are far fewer than pieces; ``np.unique`` of them is the distinct cells.
+    """
+    return np.frombuffer(surface_hits_raw(points, faces, origin, dims, start, stop, mode=KEYS_ONLY)[1], np.int64)
 
 
 def join_hits(parts: list[tuple]) -> tuple:

@@ -78,20 +78,25 @@ class SurfacePieces:
     dims: np.ndarray
 
 
+def _in_parallel(work, faces: np.ndarray) -> list:
+    """`work(start, stop)` on consecutive slices of the faces, in threads (the kernels release the GIL); the
+    results in face order. The slices do not depend on the machine beyond the number of threads."""
+    threads = min(worker_threads(), max(1, len(faces) // _FACES_PER_THREAD))
+    bounds = np.linspace(0, len(faces), threads + 1).astype(np.int64)
+    if threads == 1:
+        return [work(0, len(faces))]
+    with ThreadPoolExecutor(threads) as pool:
+        return list(pool.map(lambda i: work(bounds[i], bounds[i + 1]), range(threads)))
+
+
 def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray, clip: bool):
     """`kernels.surface_hits` on consecutive slices of the faces in threads, joined in face order.
 
     The output does not depend on the number of threads.
     """
-    threads = min(worker_threads(), max(1, len(faces) // _FACES_PER_THREAD))
     points, faces = np.ascontiguousarray(points, np.float64), np.ascontiguousarray(faces, np.int64)
-    if threads == 1:
-        return kernels.surface_hits(points, faces, origin, dims, clip=clip)
-    bounds = np.linspace(0, len(faces), threads + 1).astype(np.int64)
-    with ThreadPoolExecutor(threads) as pool:  # the kernel releases the GIL
-        parts = list(pool.map(lambda i: kernels.surface_hits_raw(points, faces, origin, dims, bounds[i], bounds[i + 1], clip),
-                              range(threads)))
-    return kernels.wrap_hits(kernels.join_hits(parts))
+    parts = _in_parallel(lambda a, b: kernels.surface_hits_raw(points, faces, origin, dims, a, b, clip), faces)
+    return kernels.wrap_hits(parts[0] if len(parts) == 1 else kernels.join_hits(parts))
 
 
 def surface_pieces(mesh: SourceMesh, s: float, with_areas: bool = True) -> tuple[SurfacePieces, np.ndarray]:
@@ -127,8 +132,9 @@ def surface_cells(mesh: SourceMesh, s: float) -> np.ndarray:
     without the pieces, for a model of one flat colour (no clipping, no rank of each piece)."""
     points = mesh.vertices / s
     origin, dims = grid_frame(used_points(mesh, points))
-    _, key, _, _ = _hits_in_parallel(points, mesh.faces, origin, dims, False)
-    return unpack_keys(_distinct(key), origin, dims)
+    faces = np.ascontiguousarray(mesh.faces, np.int64)
+    parts = _in_parallel(lambda a, b: kernels.surface_keys(points, faces, origin, dims, a, b), faces)
+    return unpack_keys(_distinct(parts[0] if len(parts) == 1 else np.concatenate(parts)), origin, dims)
 
 
 def _distinct(keys: np.ndarray) -> np.ndarray:
