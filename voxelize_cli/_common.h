@@ -173,31 +173,97 @@ typedef struct {
     int held;
 } buffer;
 
-static inline int get_buffer(PyObject *obj, buffer *b, int writable) {
-    b->held = 0;
-    if (PyObject_GetBuffer(obj, &b->view, PyBUF_C_CONTIGUOUS | (writable ? PyBUF_WRITABLE : 0)) < 0) return 0;
-    b->held = 1;
-    return 1;
-}
-
 static inline void release(buffer *b) {
     if (b->held) PyBuffer_Release(&b->view);
     b->held = 0;
 }
 
-/* Views of objs[0:n], the ones from `first_writable` on writable; 0 (all released) on failure. */
-static inline int get_buffers(PyObject **objs, buffer *b, int n, int first_writable) {
+static inline void release_all(buffer *b, int n) {
+    for (int i = 0; i < n; i++) release(&b[i]);
+}
+
+/* ---------------------------------------------------------------- checked arguments
+ *
+ * Every entry point takes its arrays through these: the element type (buffer format), the row width and
+ * the index ranges are checked, and a mismatch is a ValueError, never a misread. */
+
+typedef enum { F64, I64, U8, U32 } elem_type;
+
+static const char *const ELEM_NAME[] = {"float64", "int64", "uint8", "uint32"};
+
+/* Whether a view holds elements of type t (its format, less any byte-order mark, and its item size). */
+static inline int holds(const Py_buffer *v, elem_type t) {
+    const char *f = v->format ? v->format : "B";
+    while (*f == '@' || *f == '=' || *f == '<') f++;
+    if (f[0] == '\0' || f[1] != '\0') return 0;
+    switch (t) {
+    case F64: return f[0] == 'd' && v->itemsize == 8;
+    case I64: return (f[0] == 'q' || f[0] == 'l') && v->itemsize == 8;
+    case U8: return (f[0] == 'B' || f[0] == 'c') && v->itemsize == 1;
+    case U32: return (f[0] == 'I' || f[0] == 'L') && v->itemsize == 4;
+    }
+    return 0;
+}
+
+/* A C-contiguous view of obj holding elements of type t (writable when asked); ValueError naming the
+ * argument otherwise. */
+static inline int get_array(PyObject *obj, buffer *b, elem_type t, int writable, const char *name) {
+    b->held = 0;
+    if (PyObject_GetBuffer(obj, &b->view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0) {
+        PyObject *type, *value, *trace;
+        PyErr_Fetch(&type, &value, &trace);
+        PyErr_Format(PyExc_ValueError, "%s must be a C-contiguous%s %s array", name, writable ? ", writable" : "",
+                     ELEM_NAME[t]);
+        Py_XDECREF(type), Py_XDECREF(value), Py_XDECREF(trace);
+        return 0;
+    }
+    b->held = 1;
+    if (!holds(&b->view, t)) {
+        PyErr_Format(PyExc_ValueError, "%s must hold %s, not format '%s' of %zd bytes", name, ELEM_NAME[t],
+                     b->view.format ? b->view.format : "B", b->view.itemsize);
+        PyBuffer_Release(&b->view);
+        b->held = 0;
+        return 0;
+    }
+    return 1;
+}
+
+/* get_array for objs[0:n] (types[i], names[i]; writable from `first_writable` on); 0, all released, on failure. */
+static inline int get_arrays(PyObject **objs, buffer *b, const elem_type *types, const char *const *names, int n,
+                             int first_writable) {
     for (int i = 0; i < n; i++) b[i].held = 0;
     for (int i = 0; i < n; i++)
-        if (!get_buffer(objs[i], &b[i], i >= first_writable)) {
-            for (int j = 0; j < n; j++) release(&b[j]);
+        if (!get_array(objs[i], &b[i], types[i], i >= first_writable, names[i])) {
+            release_all(b, n);
             return 0;
         }
     return 1;
 }
 
-static inline void release_all(buffer *b, int n) {
-    for (int i = 0; i < n; i++) release(&b[i]);
+/* ValueError unless the array `name` has `want` rows of `width` elements (want: (size_t)-1 for any number;
+ * *rows gets the count). */
+static inline int check_rows(const buffer *b, size_t width, size_t want, const char *name, size_t *rows) {
+    size_t n = (size_t)(b->view.len / b->view.itemsize);
+    if (n % width != 0 || (want != (size_t)-1 && n / width != want)) {
+        if (want == (size_t)-1)
+            PyErr_Format(PyExc_ValueError, "%s must have rows of %zu, not %zu elements in all", name, width, n);
+        else
+            PyErr_Format(PyExc_ValueError, "%s must have %zu rows of %zu, not %zu elements", name, want, width, n);
+        return 0;
+    }
+    if (rows) *rows = n / width;
+    return 1;
+}
+
+/* ValueError unless every one of v[0:n] lies in [0, bound). */
+static inline int check_indices(const int64_t *v, size_t n, int64_t bound, const char *name) {
+    for (size_t i = 0; i < n; i++)
+        if (v[i] < 0 || v[i] >= bound) {
+            PyErr_Format(PyExc_ValueError, "%s holds %lld at %zu, outside 0 .. %lld", name, (long long)v[i], i,
+                         (long long)bound - 1);
+            return 0;
+        }
+    return 1;
 }
 
 #define AS(type, b) ((type *)(b).view.buf)

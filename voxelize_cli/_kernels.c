@@ -148,6 +148,27 @@ static void corners(const double *points, const int64_t *faces, int64_t t, doubl
         for (int a = 0; a < 3; a++) out[i][a] = points[faces[3 * t + i] * 3 + a];
 }
 
+/* ValueError unless 0 <= start <= stop <= m. */
+static int check_slice(Py_ssize_t start, Py_ssize_t stop, size_t m) {
+    if (start < 0 || stop < start || (size_t)stop > m) {
+        PyErr_Format(PyExc_ValueError, "start %zd and stop %zd must satisfy 0 <= start <= stop <= %zu faces", start,
+                     stop, m);
+        return 0;
+    }
+    return 1;
+}
+
+/* ValueError unless every key of v[0:n] lies in the frame of `dims`. */
+static int check_keys(const int64_t *v, size_t n, const int64_t dims[3]) {
+    double volume = (double)dims[0] * (double)dims[1] * (double)dims[2];
+    for (size_t i = 0; i < n; i++)
+        if (v[i] < 0 || (double)v[i] >= volume) {
+            PyErr_Format(PyExc_ValueError, "key %lld at %zu lies outside the frame", (long long)v[i], i);
+            return 0;
+        }
+    return 1;
+}
+
 static int parse_frame(PyObject *origin_obj, PyObject *dims_obj, int64_t origin[3], int64_t dims[3]) {
     return PyArg_ParseTuple(origin_obj, "LLL", &origin[0], &origin[1], &origin[2]) &&
            PyArg_ParseTuple(dims_obj, "LLL", &dims[0], &dims[1], &dims[2]);
@@ -256,16 +277,23 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "mode must be 0 (keys only), 1 (pieces) or 2 (clipped pieces)");
         return NULL;
     }
-    buffer points, faces;
-    if (!get_buffer(points_obj, &points, 0)) return NULL;
-    if (!get_buffer(faces_obj, &faces, 0)) {
-        release(&points);
+    PyObject *objs[2] = {points_obj, faces_obj};
+    static const elem_type types[2] = {F64, I64};
+    static const char *const names[2] = {"points", "faces"};
+    buffer b[2];
+    if (!get_arrays(objs, b, types, names, 2, 2)) return NULL;
+    const buffer points = b[0], faces = b[1];
+    size_t n, m;
+    if (!check_rows(&points, 3, (size_t)-1, "points", &n) || !check_rows(&faces, 3, (size_t)-1, "faces", &m) ||
+        !check_slice(start, stop, m) ||
+        !check_indices(AS(int64_t, faces) + 3 * start, 3 * (size_t)(stop - start), (int64_t)n, "faces")) {
+        release_all(b, 2);
         return NULL;
     }
     static hits zero;
     hits *h = malloc(sizeof(hits)); /* 32 kB of recent keys: not on the stack */
     if (!h) {
-        release(&points), release(&faces);
+        release_all(b, 2);
         return PyErr_NoMemory();
     }
     *h = zero;
@@ -279,8 +307,7 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
         ok = find_hits(AS(double, points), AS(int64_t, faces), start, stop, origin, dims, h);
         Py_END_ALLOW_THREADS;
     }
-    release(&points);
-    release(&faces);
+    release_all(b, 2);
     column *cols[4] = {&h->tri, &h->key, &h->area, &h->centroid};
     PyObject *out = finish_columns(cols, 4, ok);
     free(h);
@@ -293,8 +320,15 @@ static PyObject *py_block_index(PyObject *self, PyObject *args) {
     PyObject *keys_obj, *unique_obj, *inverse_obj, *first_obj;
     if (!PyArg_ParseTuple(args, "OOOO", &keys_obj, &unique_obj, &inverse_obj, &first_obj)) return NULL;
     PyObject *objs[4] = {keys_obj, unique_obj, inverse_obj, first_obj};
+    static const elem_type types[4] = {I64, I64, I64, I64};
+    static const char *const names[4] = {"keys", "unique", "inverse", "first"};
     buffer b[4]; /* keys, unique, inverse (out), first (out) */
-    if (!get_buffers(objs, b, 4, 2)) return NULL;
+    if (!get_arrays(objs, b, types, names, 4, 2)) return NULL;
+    if (!check_rows(&b[2], 1, COUNT(int64_t, b[0]), "inverse", NULL) ||
+        !check_rows(&b[3], 1, COUNT(int64_t, b[1]), "first", NULL)) {
+        release_all(b, 4);
+        return NULL;
+    }
     table ranks = {0};
     if (!table_init(&ranks, COUNT(int64_t, b[1]))) {
         release_all(b, 4);
@@ -406,9 +440,17 @@ static PyObject *py_piece_samples(PyObject *self, PyObject *args) {
         return NULL;
     }
     PyObject *objs[4] = {points_obj, faces_obj, tri_obj, key_obj};
+    static const elem_type types[4] = {F64, I64, I64, I64};
+    static const char *const names[4] = {"points", "faces", "tri", "key"};
     buffer b[4];
-    if (!get_buffers(objs, b, 4, 4)) return NULL;
-    size_t h = COUNT(int64_t, b[2]);
+    if (!get_arrays(objs, b, types, names, 4, 4)) return NULL;
+    size_t h = COUNT(int64_t, b[2]), n, m;
+    if (!check_rows(&b[0], 3, (size_t)-1, "points", &n) || !check_rows(&b[1], 3, (size_t)-1, "faces", &m) ||
+        !check_rows(&b[3], 1, h, "key", NULL) || !check_indices(AS(int64_t, b[1]), 3 * m, (int64_t)n, "faces") ||
+        !check_indices(AS(int64_t, b[2]), h, (int64_t)m, "tri") || !check_keys(AS(int64_t, b[3]), h, dims)) {
+        release_all(b, 4);
+        return NULL;
+    }
     column piece, bary_out, weight;
     int ok = column_init(&piece, 8, 8 * h) & column_init(&bary_out, 24, 8 * h) & column_init(&weight, 8, 8 * h);
     const double *pts = AS(double, b[0]);
@@ -444,16 +486,31 @@ static PyObject *py_accumulate_plain(PyObject *self, PyObject *args) {
                           &objs[7], &objs[8], &objs[9], &objs[10]))
         return NULL;
     /* tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums (out), weights (out) */
+    static const elem_type types[11] = {I64, I64, F64, F64, I64, I64, F64, U8, F64, F64, F64};
+    static const char *const names[11] = {"tri", "block", "area", "centroid", "face_material", "faces", "base", "skip",
+                                          "vertex_colors", "sums", "weights"};
     buffer b[11];
-    if (!get_buffers(objs, b, 11, 9)) return NULL;
+    if (!get_arrays(objs, b, types, names, 11, 9)) return NULL;
+    size_t h = COUNT(int64_t, b[0]), m, n_mat, k, n_vc;
+    if (!check_rows(&b[1], 1, h, "block", NULL) || !check_rows(&b[2], 1, h, "area", NULL) ||
+        !check_rows(&b[3], 2, h, "centroid", NULL) || !check_rows(&b[5], 3, (size_t)-1, "faces", &m) ||
+        !check_rows(&b[4], 1, m, "face_material", NULL) || !check_rows(&b[6], 4, (size_t)-1, "base", &n_mat) ||
+        !check_rows(&b[7], 1, n_mat, "skip", NULL) || !check_rows(&b[8], 4, (size_t)-1, "vertex_colors", &n_vc) ||
+        !check_rows(&b[9], 4, (size_t)-1, "sums", &k) || !check_rows(&b[10], 1, k, "weights", NULL) ||
+        !check_indices(AS(int64_t, b[0]), h, (int64_t)m, "tri") ||
+        !check_indices(AS(int64_t, b[1]), h, (int64_t)k, "block") ||
+        !check_indices(AS(int64_t, b[4]), m, (int64_t)n_mat, "face_material") ||
+        (n_vc > 0 && !check_indices(AS(int64_t, b[5]), 3 * m, (int64_t)n_vc, "faces"))) {
+        release_all(b, 11);
+        return NULL;
+    }
     const int64_t *tri = AS(int64_t, b[0]), *block = AS(int64_t, b[1]), *face_material = AS(int64_t, b[4]),
                   *faces = AS(int64_t, b[5]);
     const double *area = AS(double, b[2]), *centroid = AS(double, b[3]), *base = AS(double, b[6]),
                  *vc = AS(double, b[8]);
     const uint8_t *skip = AS(uint8_t, b[7]);
     double *sums = AS(double, b[9]), *weights = AS(double, b[10]);
-    size_t h = COUNT(int64_t, b[0]);
-    int with_vc = b[8].view.len > 0;
+    int with_vc = n_vc > 0;
     Py_BEGIN_ALLOW_THREADS;
     for (size_t p = 0; p < h; p++) {
         int64_t t = tri[p], mat = face_material[t];
@@ -537,8 +594,46 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "the block range must satisfy 0 <= lo <= hi");
         return NULL;
     }
+    static const elem_type types[19] = {F64, I64, I64, I64, I64, I64, F64, U8,  F64, F64,
+                                        U8,  I64, I64, I64, I64, I64, F64, F64, F64};
+    static const char *const names[19] = {"points", "faces", "tri", "key", "block", "face_material", "uv",
+                                          "skip", "base", "vertex_colors", "texels", "offset", "width", "height",
+                                          "wrap_u", "wrap_v", "lut", "sums", "weights"};
     buffer b[19];
-    if (!get_buffers(objs, b, 19, 17)) return NULL;
+    if (!get_arrays(objs, b, types, names, 19, 17)) return NULL;
+    size_t n, m, h = COUNT(int64_t, b[2]), n_mat, n_vc, k;
+    int valid = check_rows(&b[0], 3, (size_t)-1, "points", &n) && check_rows(&b[1], 3, (size_t)-1, "faces", &m) &&
+                check_rows(&b[3], 1, h, "key", NULL) && check_rows(&b[4], 1, h, "block", NULL) &&
+                check_rows(&b[5], 1, m, "face_material", NULL) && check_rows(&b[6], 2, n, "uv", NULL) &&
+                check_rows(&b[8], 4, (size_t)-1, "base", &n_mat) && check_rows(&b[7], 1, n_mat, "skip", NULL) &&
+                check_rows(&b[9], 4, (size_t)-1, "vertex_colors", &n_vc) &&
+                (n_vc == 0 || check_rows(&b[9], 4, n, "vertex_colors", NULL)) &&
+                check_rows(&b[11], 1, n_mat, "offset", NULL) && check_rows(&b[12], 1, n_mat, "width", NULL) &&
+                check_rows(&b[13], 1, n_mat, "height", NULL) && check_rows(&b[14], 1, n_mat, "wrap_u", NULL) &&
+                check_rows(&b[15], 1, n_mat, "wrap_v", NULL) && check_rows(&b[16], 1, 256, "lut", NULL) &&
+                check_rows(&b[17], 4, (size_t)-1, "sums", &k) && check_rows(&b[18], 1, k, "weights", NULL) &&
+                check_indices(AS(int64_t, b[1]), 3 * m, (int64_t)n, "faces") &&
+                check_indices(AS(int64_t, b[2]), h, (int64_t)m, "tri") && check_keys(AS(int64_t, b[3]), h, dims) &&
+                check_indices(AS(int64_t, b[4]), h, (int64_t)k, "block") &&
+                check_indices(AS(int64_t, b[5]), m, (int64_t)n_mat, "face_material") &&
+                check_indices(AS(int64_t, b[14]), n_mat, 3, "wrap_u") &&
+                check_indices(AS(int64_t, b[15]), n_mat, 3, "wrap_v");
+    for (size_t i = 0; valid && i < n_mat; i++) { /* each texture lies inside `texels` */
+        int64_t off = AS(int64_t, b[11])[i], w = AS(int64_t, b[12])[i], ht = AS(int64_t, b[13])[i];
+        if (off < 0 || w < 1 || ht < 1 || (double)off + 4.0 * (double)w * (double)ht > (double)b[10].view.len) {
+            PyErr_Format(PyExc_ValueError, "texture %zu (offset %lld, %lld x %lld) does not lie inside texels", i,
+                         (long long)off, (long long)w, (long long)ht);
+            valid = 0;
+        }
+    }
+    if (valid && (size_t)block_hi > k) {
+        PyErr_Format(PyExc_ValueError, "block_hi %lld is past the %zu blocks", block_hi, k);
+        valid = 0;
+    }
+    if (!valid) {
+        release_all(b, 19);
+        return NULL;
+    }
     const double *pts = AS(double, b[0]), *uv = AS(double, b[6]), *base = AS(double, b[8]), *vc = AS(double, b[9]);
     const int64_t *fcs = AS(int64_t, b[1]), *tris = AS(int64_t, b[2]), *keys = AS(int64_t, b[3]),
                   *blocks = AS(int64_t, b[4]), *material = AS(int64_t, b[5]);
@@ -546,8 +641,7 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     texture_table tt = {AS(uint8_t, b[10]), AS(int64_t, b[11]), AS(int64_t, b[12]), AS(int64_t, b[13]),
                         AS(int64_t, b[14]), AS(int64_t, b[15]), AS(double, b[16])};
     double *sums = AS(double, b[17]), *weights = AS(double, b[18]);
-    size_t h = COUNT(int64_t, b[2]);
-    int with_vc = b[9].view.len > 0;
+    int with_vc = n_vc > 0;
     int ok = 1;
     Py_BEGIN_ALLOW_THREADS;
     pattern pt = {0};
@@ -580,23 +674,26 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
 /* ---------------------------------------------------------------- total_area */
 
 static PyObject *py_total_area(PyObject *self, PyObject *args) {
-    PyObject *points_obj, *faces_obj;
-    if (!PyArg_ParseTuple(args, "OO", &points_obj, &faces_obj)) return NULL;
-    buffer points, faces;
-    if (!get_buffer(points_obj, &points, 0)) return NULL;
-    if (!get_buffer(faces_obj, &faces, 0)) {
-        release(&points);
+    PyObject *objs[2];
+    if (!PyArg_ParseTuple(args, "OO", &objs[0], &objs[1])) return NULL;
+    static const elem_type types[2] = {F64, I64};
+    static const char *const names[2] = {"points", "faces"};
+    buffer b[2];
+    if (!get_arrays(objs, b, types, names, 2, 2)) return NULL;
+    size_t n, m;
+    if (!check_rows(&b[0], 3, (size_t)-1, "points", &n) || !check_rows(&b[1], 3, (size_t)-1, "faces", &m) ||
+        !check_indices(AS(int64_t, b[1]), 3 * m, (int64_t)n, "faces")) {
+        release_all(b, 2);
         return NULL;
     }
-    const double *pts = AS(double, points);
-    const int64_t *fcs = AS(int64_t, faces);
-    size_t m = COUNT(int64_t, faces) / 3;
+    const double *pts = AS(double, b[0]);
+    const int64_t *fcs = AS(int64_t, b[1]);
     double total = 0;
     Py_BEGIN_ALLOW_THREADS;
     for (size_t t = 0; t < m; t++)
         total += triangle_area(pts + 3 * fcs[3 * t], pts + 3 * fcs[3 * t + 1], pts + 3 * fcs[3 * t + 2]);
     Py_END_ALLOW_THREADS;
-    release(&points), release(&faces);
+    release_all(b, 2);
     return PyFloat_FromDouble(total);
 }
 
@@ -614,12 +711,13 @@ static PyObject *py_unpack_keys(PyObject *self, PyObject *args) {
         return NULL;
     }
     PyObject *objs[2] = {keys_obj, out_obj};
+    static const elem_type types[2] = {I64, I64};
+    static const char *const names[2] = {"keys", "out"};
     buffer b[2];
-    if (!get_buffers(objs, b, 2, 1)) return NULL;
+    if (!get_arrays(objs, b, types, names, 2, 1)) return NULL;
     size_t n = COUNT(int64_t, b[0]);
-    if (b[0].view.itemsize != 8 || b[1].view.itemsize != 8 || COUNT(int64_t, b[1]) != 3 * n) {
+    if (!check_rows(&b[1], 3, n, "out", NULL)) {
         release_all(b, 2);
-        PyErr_SetString(PyExc_ValueError, "unpack_keys takes (n,) int64 keys and an (n, 3) int64 output");
         return NULL;
     }
     const int64_t *keys = AS(int64_t, b[0]);
@@ -694,8 +792,8 @@ static PyObject *py_flood_outside(PyObject *self, PyObject *args) {
         }
     }
     buffer grid;
-    if (!get_buffer(grid_obj, &grid, 1)) return NULL;
-    if (grid.view.itemsize != 1 || (double)grid.view.len != (double)dims[0] * (double)dims[1] * (double)dims[2]) {
+    if (!get_array(grid_obj, &grid, U8, 1, "grid")) return NULL;
+    if ((double)grid.view.len != (double)dims[0] * (double)dims[1] * (double)dims[2]) {
         release(&grid);
         PyErr_SetString(PyExc_ValueError, "flood_outside takes a C-contiguous uint8 grid of the given dims");
         return NULL;

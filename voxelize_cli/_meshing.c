@@ -263,18 +263,17 @@ static PyObject *py_block_faces(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "scale must be >= 0 (0: integer corners)");
         return NULL;
     }
-    buffer cells, colors;
-    if (!get_buffer(cells_obj, &cells, 0)) return NULL;
-    if (!get_buffer(colors_obj, &colors, 0)) {
-        release(&cells);
-        return NULL;
-    }
+    PyObject *objs[2] = {cells_obj, colors_obj};
+    static const elem_type types[2] = {I64, U32};
+    static const char *const names[2] = {"cells", "colors"};
+    buffer b[2];
+    if (!get_arrays(objs, b, types, names, 2, 2)) return NULL;
+    buffer cells = b[0], colors = b[1];
     grid g;
     quads out;
-    size_t k = COUNT(int64_t, cells) / 3;
-    if (COUNT(uint32_t, colors) != k) {
-        PyErr_SetString(PyExc_ValueError, "block_faces needs one packed colour per cell");
-        release(&cells), release(&colors);
+    size_t k;
+    if (!check_rows(&cells, 3, (size_t)-1, "cells", &k) || !check_rows(&colors, 1, k, "colors", NULL)) {
+        release_all(b, 2);
         return NULL;
     }
     out.scale = scale;
@@ -293,7 +292,7 @@ static PyObject *py_block_faces(PyObject *self, PyObject *args) {
     if (ok) grid_free(&g);
     scratch_free(&w);
     Py_END_ALLOW_THREADS;
-    release(&cells), release(&colors);
+    release_all(b, 2);
     column *cols[3] = {&out.corners, &out.dir, &out.color};
     return finish(cols, 3, status);
 }
@@ -362,8 +361,12 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
     PyObject *cells_obj;
     if (!PyArg_ParseTuple(args, "O", &cells_obj)) return NULL;
     buffer cells;
-    if (!get_buffer(cells_obj, &cells, 0)) return NULL;
-    size_t k = COUNT(int64_t, cells) / 3;
+    if (!get_array(cells_obj, &cells, I64, 0, "cells")) return NULL;
+    size_t k;
+    if (!check_rows(&cells, 3, (size_t)-1, "cells", &k)) {
+        release(&cells);
+        return NULL;
+    }
     grid g;
     table vertex_ids = {0};
     column points, quad_verts, dirs, blocks;

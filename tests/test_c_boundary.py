@@ -1,0 +1,155 @@
+"""Every compiled entry point checks what it is given: wrong dtypes, short arrays and out-of-range indices
+are a ValueError, never a silent misread or a crash (issue 13, item 7). Each call below is a valid call
+with one thing broken."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from voxelize_cli import _kernels, _meshing
+
+ORIGIN, DIMS = (0, 0, 0), (4, 4, 4)
+POINTS = np.array([[0.2, 0.2, 0.2], [2.5, 0.3, 0.1], [0.4, 2.6, 0.2]])
+FACES = np.array([[0, 1, 2]], np.int64)
+
+
+def surface_hits(points=POINTS, faces=FACES, start=0, stop=1, mode=2):
+    return _kernels.surface_hits(points, faces, start, stop, ORIGIN, DIMS, mode)
+
+
+def test_the_valid_calls_work():
+    assert len(np.frombuffer(surface_hits()[1], np.int64)) > 0
+    assert _kernels.total_area(POINTS, FACES) == pytest.approx(0.5 * np.linalg.norm(
+        np.cross(POINTS[1] - POINTS[0], POINTS[2] - POINTS[0])))
+    sums, weights = np.zeros((2, 4)), np.zeros(2)
+    _kernels.accumulate_plain(*plain_args(), sums, weights)
+    assert weights[1] == 1.0 and sums[1, 0] == 0.5
+
+
+@pytest.mark.parametrize("call, words", [
+    (lambda: surface_hits(points=POINTS.astype(np.float32)), "points must hold float64"),  # was read as float64
+    (lambda: surface_hits(faces=FACES.astype(np.int32)), "faces must hold int64"),
+    (lambda: surface_hits(points=POINTS.reshape(-1)[:8].copy()), "points must have rows of 3"),
+    (lambda: surface_hits(faces=np.array([[0, 1, 5]], np.int64)), "faces holds 5"),
+    (lambda: surface_hits(faces=np.array([[0, -1, 2]], np.int64)), "faces holds -1"),
+    (lambda: surface_hits(stop=2), "stop"),
+    (lambda: surface_hits(start=-1), "start"),
+    (lambda: surface_hits(points=POINTS[::2]), "C-contiguous"),
+    (lambda: surface_hits(mode=3), "mode"),
+    (lambda: _kernels.total_area(POINTS, np.array([[0, 1, 10**12]], np.int64)), "faces holds 1000000000000"),
+    (lambda: _kernels.total_area(POINTS.astype(np.float32), FACES), "float64"),
+    (lambda: _kernels.total_area(POINTS, [[0, 1, 2]]), "array"),
+], ids=lambda v: v if isinstance(v, str) else "")
+def test_surface_hits_and_total_area(call, words):
+    with pytest.raises(ValueError, match=words):
+        call()
+
+
+def plain_args(**changes):
+    """accumulate_plain's inputs but for sums and weights: two pieces of one face, blocks 0 and 1."""
+    args = {"tri": np.array([0, 0], np.int64), "block": np.array([0, 1], np.int64), "area": np.array([0.0, 1.0]),
+            "centroid": np.full((2, 2), 1 / 3), "face_material": np.array([0], np.int64), "faces": FACES,
+            "base": np.array([[0.5, 0.5, 0.5, 1.0]]), "skip": np.zeros(1, np.uint8),
+            "vertex_colors": np.zeros((0, 4))}
+    args.update(changes)
+    return list(args.values())
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"block": np.array([0, 10**6], np.int64)}, "block holds 1000000"),  # was a segfault
+    ({"tri": np.array([0, 3], np.int64)}, "tri holds 3"),
+    ({"face_material": np.array([2], np.int64)}, "face_material holds 2"),
+    ({"area": np.array([1.0])}, "area must have 2 rows"),
+    ({"centroid": np.zeros((2, 3))}, "centroid must have 2 rows of 2"),
+    ({"skip": np.zeros(1, bool)}, "skip must hold uint8"),
+    ({"vertex_colors": np.ones((2, 4))}, "faces holds 2"),  # the face's corner 2 has no vertex colour
+    ({"base": np.ones((1, 3))}, "base must have rows of 4"),
+])
+def test_accumulate_plain(changes, words):
+    with pytest.raises(ValueError, match=words):
+        _kernels.accumulate_plain(*plain_args(**changes), np.zeros((2, 4)), np.zeros(2))
+
+
+def test_accumulate_plain_outputs():
+    with pytest.raises(ValueError, match="weights must have 2 rows"):
+        _kernels.accumulate_plain(*plain_args(), np.zeros((2, 4)), np.zeros(3))
+    read_only = np.zeros(2)
+    read_only.setflags(write=False)
+    with pytest.raises(ValueError, match="writable"):
+        _kernels.accumulate_plain(*plain_args(), np.zeros((2, 4)), read_only)
+
+
+def textured_args(**changes):
+    """accumulate_textured's inputs: one face, one material with a 1 x 1 texture, one piece in block 0."""
+    key = np.frombuffer(surface_hits()[1], np.int64)[:1].copy()
+    args = {"points": POINTS, "faces": FACES, "tri": np.array([0], np.int64), "key": key,
+            "block": np.array([0], np.int64), "face_material": np.array([0], np.int64), "uv": np.zeros((3, 2)),
+            "skip": np.zeros(1, np.uint8), "base": np.ones((1, 4)), "vertex_colors": np.zeros((0, 4)),
+            "texels": np.full(4, 255, np.uint8), "offset": np.zeros(1, np.int64), "width": np.ones(1, np.int64),
+            "height": np.ones(1, np.int64), "wrap_u": np.zeros(1, np.int64), "wrap_v": np.zeros(1, np.int64),
+            "lut": np.linspace(0, 1, 256)}
+    args.update(changes)
+    return list(args.values())
+
+
+def accumulate_textured(block_hi=1, k=1, **changes):
+    sums, weights = np.zeros((k, 4)), np.zeros(k)
+    _kernels.accumulate_textured(*textured_args(**changes), sums, weights, ORIGIN, DIMS, 0.25, 0, block_hi)
+    return sums, weights
+
+
+def test_accumulate_textured_valid():
+    sums, weights = accumulate_textured()
+    assert weights[0] > 0 and sums[0] == pytest.approx(weights[0])  # white texels, white material
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"block": np.array([5], np.int64)}, "block holds 5"),
+    ({"key": np.array([10**9], np.int64)}, "outside the frame"),
+    ({"uv": np.zeros((2, 2))}, "uv must have 3 rows"),
+    ({"texels": np.zeros(3, np.uint8)}, "does not lie inside texels"),
+    ({"width": np.full(1, 2, np.int64)}, "does not lie inside texels"),
+    ({"wrap_u": np.full(1, 7, np.int64)}, "wrap_u holds 7"),
+    ({"lut": np.zeros(255)}, "lut must have 256 rows"),
+    ({"points": POINTS.astype(np.float32)}, "float64"),
+    ({"faces": np.array([[0, 1, 3]], np.int64)}, "faces holds 3"),
+])
+def test_accumulate_textured(changes, words):
+    with pytest.raises(ValueError, match=words):
+        accumulate_textured(**changes)
+    with pytest.raises(ValueError, match="block_hi 2"):
+        accumulate_textured(block_hi=2)
+
+
+def test_piece_samples_block_index_unpack_keys():
+    key = np.frombuffer(surface_hits()[1], np.int64).copy()
+    tri = np.zeros(len(key), np.int64)
+    _kernels.piece_samples(POINTS, FACES, tri, key, ORIGIN, DIMS, 0.5)  # valid
+    with pytest.raises(ValueError, match="tri holds 1"):
+        _kernels.piece_samples(POINTS, FACES, tri + 1, key, ORIGIN, DIMS, 0.5)
+    with pytest.raises(ValueError, match="key must have"):
+        _kernels.piece_samples(POINTS, FACES, tri, key[:-1], ORIGIN, DIMS, 0.5)
+    unique = np.unique(key)
+    with pytest.raises(ValueError, match="inverse must have"):
+        _kernels.block_index(key, unique, np.empty(len(key) - 1, np.int64), np.empty(len(unique), np.int64))
+    with pytest.raises(ValueError, match="int64"):
+        _kernels.block_index(key.astype(np.float64), unique, np.empty(len(key), np.int64),
+                             np.empty(len(unique), np.int64))
+    with pytest.raises(ValueError, match="out must have"):
+        _kernels.unpack_keys(key, ORIGIN, DIMS, np.empty((len(key), 2), np.int64))
+
+
+def test_meshing_entry_points():
+    cells = np.array([[0, 0, 0], [1, 0, 0]], np.int64)
+    colors = np.zeros(2, np.uint32)
+    _meshing.block_faces(cells, colors, True)  # valid
+    _meshing.watertight_faces(cells)
+    with pytest.raises(ValueError, match="colors must have 2 rows"):
+        _meshing.block_faces(cells, colors[:1], True)
+    with pytest.raises(ValueError, match="colors must hold uint32"):
+        _meshing.block_faces(cells, np.zeros((2, 4), np.uint8), True)
+    with pytest.raises(ValueError, match="cells must hold int64"):
+        _meshing.block_faces(cells.astype(np.float64), colors, True)
+    with pytest.raises(ValueError, match="cells must have rows of 3"):
+        _meshing.watertight_faces(np.zeros(4, np.int64))
