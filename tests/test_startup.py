@@ -110,3 +110,17 @@ def test_the_command_keeps_openblas_to_one_thread_unless_told(preset, expected):
     assert line[1] == expected
     if preset is None and line[2] != "-1":
         assert line[2] == "1"  # no thread besides the main one
+
+
+def test_python_dash_m_runs_the_command(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "voxelize_cli", "--version"], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0 and done.stdout.startswith("voxelize, version ")
+    (tmp_path / "t.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    done = subprocess.run([sys.executable, "-m", "voxelize_cli", "t.obj", "--resolution", "4", "-q"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "t.voxel.glb").read_bytes()[:4] == b"glTF"
+    missing = subprocess.run([sys.executable, "-m", "voxelize_cli", "nope.obj"], cwd=tmp_path, capture_output=True,
+                             text=True, timeout=120)
+    assert missing.returncode != 0 and "nope.obj" in missing.stderr and "Traceback" not in missing.stderr
