@@ -195,7 +195,7 @@ def help_text(capsys) -> str:
 
 
 def cli_options() -> list[str]:
-    return sorted({opt for p in cli_module.cli.params for opt in p.opts if opt.startswith("--")})
+    return sorted({opt for p in cli_module.convert_cli.params for opt in p.opts if opt.startswith("--")})
 
 
 def test_help_lists_every_option_and_examples(capsys):
@@ -266,3 +266,34 @@ def test_samples_convert_to_valid_gltf(tmp_path):
     globe = convert(ROOT / "samples" / "globe.glb", tmp_path / "globe.glb", resolution=40)
     assert crate.triangles == 6 * 16 * 16 * 2 and crate.warnings == [] and globe.warnings == []
     assert_valid_gltf(tmp_path / "crate.glb", tmp_path / "globe.glb")
+
+
+def test_help_lists_the_preview_command_and_convert_is_the_default(capsys, tmp_path):
+    text = help_text(capsys)
+    assert text.startswith("Usage: voxelize [OPTIONS] INPUTS...")
+    assert "Commands:" in text and "preview" in text.split("Commands:")[1]
+    model = tmp_path / "t.obj"
+    model.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    code, _, _ = run(["convert", str(model), "--resolution", "4", "-q"], capsys)  # named explicitly, too
+    assert code == 0 and (tmp_path / "t.voxel.glb").exists()
+    code, _, err = run(["preview"], capsys)
+    assert code == 2 and "see voxelize preview --help" in err
+
+
+@pytest.mark.parametrize("ask", [[], ["-v"], ["VOXELIZE_TRACEBACK"]])
+def test_a_bug_is_one_line_and_its_traceback_on_request(capsys, monkeypatch, tmp_path, ask):
+    import voxelize_cli.batch
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("a bug in voxelize")
+
+    monkeypatch.setattr(voxelize_cli.batch, "run_jobs", broken)  # stands for any bug past the user's input
+    monkeypatch.delenv("VOXELIZE_TRACEBACK", raising=False)
+    if ask == ["VOXELIZE_TRACEBACK"]:
+        monkeypatch.setenv("VOXELIZE_TRACEBACK", "1")
+    model = tmp_path / "t.obj"
+    model.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    code, _, err = run([str(model), "-q", *[a for a in ask if a.startswith("-")]], capsys)
+    assert code == 1
+    assert err.strip().splitlines()[-1].startswith("voxelize: internal error: RuntimeError: a bug in voxelize")
+    assert ("Traceback" in err) == bool(ask)

@@ -89,8 +89,44 @@ def preview_look_options(command):
     return command
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
-               epilog=EXAMPLES)
+class _ConvertCommand(click.Command):
+    """The conversion, the group's default command: its usage and help read as the top-level command's
+    (``voxelize [OPTIONS] INPUTS...``), and its help lists the other commands."""
+
+    def format_usage(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        top = ctx.find_root().command_path
+        formatter.write_usage(top, " ".join(self.collect_usage_pieces(ctx)))
+
+    def format_epilog(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        group = ctx.find_root().command
+        rows = [(name, command.get_short_help_str(80)) for name, command in group.commands.items()
+                if command is not self]
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+        super().format_epilog(ctx, formatter)
+
+
+class _DefaultGroup(click.Group):
+    """``voxelize``: converts unless the first argument names another command (``voxelize preview ...``);
+    ``voxelize --help`` is the conversion's help, which lists the commands."""
+
+    default_command = "convert"
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        if not args or (args[0] not in self.commands and args[0] != "--version"):
+            args = [self.default_command, *args]
+        return super().parse_args(ctx, args)
+
+
+@click.group(cls=_DefaultGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, "--version", prog_name="voxelize")
+def cli() -> None:
+    """Rebuild 3D models out of coloured cubes (the conversion is the default command)."""
+
+
+@cli.command("convert", cls=_ConvertCommand, epilog=EXAMPLES,
+             context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=str))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=str),
               help="Output file (default: <input stem>.voxel.glb beside the input). Its extension picks the format. "
@@ -148,9 +184,10 @@ def preview_look_options(command):
               help="The preview shows the original model (left) beside the voxels (right), same camera and light.")
 @preview_look_options
 @click.option("-q", "--quiet", is_flag=True, help="Print only warnings and errors.")
-@click.option("-v", "--verbose", is_flag=True, help="Print details of every file.")
+@click.option("-v", "--verbose", is_flag=True,
+              help="Print details of every file (and, should voxelize itself fail, the traceback to report).")
 @click.version_option(__version__, "--version", prog_name="voxelize")
-def cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None, force: bool,
+def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None, force: bool,
         format_name: str | None, block_size: float | None,
         resolution: int | None, mode: str, color_mode: str, mesh: str | None, watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
         diffuse_color: str | None, palette: int | None, palette_file: str | None, max_blocks: int,
@@ -223,7 +260,8 @@ def cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: 
     if report_path is not None:
         _write_report(reports, report_path)
     failed = sum(r.status == "failed" for r in reports)
-    sys.exit(1 if failed else PreviewUnavailable.exit_code if any(r.preview_error for r in reports) else 0)
+    click.get_current_context().exit(1 if failed else PreviewUnavailable.exit_code
+                                     if any(r.preview_error for r in reports) else 0)
 
 
 def _write_report(reports: list[FileReport], report_path: str) -> None:
@@ -239,11 +277,11 @@ def _write_report(reports: list[FileReport], report_path: str) -> None:
         write_files_atomically(path.parent, {path.name: data})
     except VoxelizeError as err:
         click.echo(f"voxelize: error: {err.one_line()}", err=True)
-        sys.exit(1)
+        click.get_current_context().exit(err.exit_code)
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
-               epilog=PREVIEW_EXAMPLES)
+@cli.command("preview", epilog=PREVIEW_EXAMPLES, short_help="Render a model (a voxelize output or any model) to a PNG.",
+             context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.argument("model", type=click.Path(path_type=str))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=str),
               help="The PNG to write (default: <model stem>.png beside the model).")
@@ -267,28 +305,26 @@ def preview_cli(model: str, output: str | None, preview_size: str, preview_view:
     except VoxelizeError as err:
         err.with_path(model)
         click.echo(f"voxelize: error: {err.one_line()}", err=True)
-        sys.exit(err.exit_code)
+        click.get_current_context().exit(err.exit_code)
     click.echo(f"{model} -> {target}", err=True)
-    sys.exit(0)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: click's parsing with one-line usage errors and no tracebacks for user errors.
 
-    ``voxelize preview ...`` goes to the preview command; anything else converts.
+    A bug in voxelize itself is one line too ("internal error"), with its traceback first when asked for
+    (``-v`` or ``VOXELIZE_TRACEBACK=1``).
     """
     # numpy's OpenBLAS starts a thread per core at import (30 ms and a busy core on a small machine); voxelize
     # multiplies only 4 x 4 matrices, and its own kernels take the cores. A user's own setting wins.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     args = list(sys.argv[1:] if argv is None else argv)
-    command, prog = (preview_cli, "voxelize preview") if args[:1] == ["preview"] else (cli, "voxelize")
-    if command is preview_cli:
-        args = args[1:]
     try:
-        command.main(args=args, prog_name=prog, standalone_mode=False)
+        # without standalone mode, click returns the code that a command exits with (ctx.exit)
+        code = cli.main(args=args, prog_name="voxelize", standalone_mode=False)
     except click.UsageError as err:
-        hint = " (see voxelize --help)"
-        click.echo(f"voxelize: error: {' '.join(err.format_message().split())}{hint}", err=True)
+        command = err.ctx.command_path if err.ctx is not None and err.ctx.command is not convert_cli else "voxelize"
+        click.echo(f"voxelize: error: {' '.join(err.format_message().split())} (see {command} --help)", err=True)
         return 2
     except click.Abort:
         click.echo("voxelize: interrupted", err=True)
@@ -301,10 +337,14 @@ def main(argv: list[str] | None = None) -> int:
         click.echo("voxelize: interrupted", err=True)
         return 130
     except Exception as err:  # a bug, not a user error: still one line, and a way to report it
+        if os.environ.get("VOXELIZE_TRACEBACK") or "-v" in args or "--verbose" in args:
+            import traceback
+
+            traceback.print_exc()
         click.echo(f"voxelize: internal error: {err.__class__.__name__}: {str(err)[:200]} "
-                   "(please report it with the command and the file)", err=True)
+                   "(please report it with the command and the file; -v shows the traceback)", err=True)
         return 1
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":
