@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .colors import parse_hex_color
+from .colors import parse_hex_color, rgba_keys
 from .errors import OptionError, OutputError, VoxelizeWarning
 from .io import load, save, writer_for
 from .io.atomic import write_files_atomically
@@ -282,7 +282,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         counts = {"block_size": blocks.block_size, "blocks": len(blocks),
                   "triangles": int(blocks.stats.get("triangles", len(mesh.faces))),
                   "discarded": int(blocks.stats.get("discarded", 0)),
-                  "colors": int(len(np.unique(blocks.colors.view(np.uint32))))}
+                  "colors": int(len(np.unique(rgba_keys(blocks.colors))))}
         cubes = None  # voxel formats store the blocks: no triangles unless a preview shows them
         if fmt.takes == "mesh" or preview is not None:
             stage("meshing")

@@ -41,6 +41,23 @@ def linear_to_rgba_bytes(rgba: np.ndarray) -> np.ndarray:
     return out
 
 
+def rgba_keys(rgba: np.ndarray) -> np.ndarray:
+    """(..., 4) uint8 RGBA as (...) uint32 keys R << 24 | G << 16 | B << 8 | A: one number a colour, ordered
+    by red, then green, blue and alpha (the order of glTF primitives and of dominant-colour ties)."""
+    rgba = np.ascontiguousarray(rgba, dtype=np.uint8)
+    return rgba.view(">u4").reshape(rgba.shape[:-1]).astype(np.uint32)
+
+
+def rgba_of_keys(keys: np.ndarray) -> np.ndarray:
+    """`rgba_keys` undone: (...) integer keys to (..., 4) uint8 RGBA."""
+    return np.ascontiguousarray(np.asarray(keys).astype(">u4")).view(np.uint8).reshape(*np.shape(keys), 4)
+
+
+def finite_vertex_colors(colors: np.ndarray) -> np.ndarray:
+    """Vertex colours with NaN and +inf read as 1 (no tint) and -inf as 0, as every consumer reads them."""
+    return np.nan_to_num(colors, nan=1.0, posinf=1.0, neginf=0.0)
+
+
 _HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .colors import SRGB_BYTE_TO_LINEAR
+from .colors import SRGB_BYTE_TO_LINEAR, finite_vertex_colors, linear_to_srgb
 from .errors import MissingDependencyError, OptionError
 from .types import WRAP_CODES, CubeMesh, SourceMesh
 
@@ -127,7 +127,7 @@ def batches_of_source(mesh: SourceMesh, use_texture: bool = True) -> list[Batch]
         corners = mesh.faces[faces].reshape(-1)
         colors = np.tile(np.asarray(material.base_color, np.float32), (len(corners), 1))
         if use_texture and mesh.vertex_colors is not None:
-            colors *= np.nan_to_num(mesh.vertex_colors[corners], nan=1.0).astype(np.float32)
+            colors *= finite_vertex_colors(mesh.vertex_colors[corners]).astype(np.float32)
         textured = use_texture and material.texture is not None and mesh.uv is not None
         out.append(Batch(positions=np.ascontiguousarray(mesh.vertices[corners], np.float32), colors=colors,
                          uv=np.ascontiguousarray(mesh.uv[corners], np.float32) if textured else None,
@@ -296,10 +296,8 @@ def _render(moderngl, ctx, batches, options, bounds) -> np.ndarray:
 
 
 def encode_srgb(linear: np.ndarray) -> np.ndarray:
-    """Linear values (any shape) clipped to [0, 1] and encoded as sRGB bytes."""
-    c = np.clip(linear, 0.0, 1.0)
-    srgb = np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055)
-    return np.round(srgb * 255).astype(np.uint8)
+    """Linear values (any shape) clipped to [0, 1] and encoded as sRGB bytes (`colors.linear_to_srgb`)."""
+    return np.rint(linear_to_srgb(linear) * 255.0).astype(np.uint8)
 
 
 def png_bytes(image: np.ndarray) -> bytes:

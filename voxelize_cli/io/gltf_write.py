@@ -17,7 +17,7 @@ from pathlib import PurePath
 import numpy as np
 
 from .. import __version__
-from ..colors import SRGB_BYTE_TO_LINEAR
+from ..colors import SRGB_BYTE_TO_LINEAR, rgba_keys
 from ..errors import FormatLimitError
 from ..types import CubeMesh, QuadMesh
 from . import register_writer
@@ -91,7 +91,7 @@ def _primitive_faces(mesh: CubeMesh | QuadMesh) -> list[tuple[np.ndarray | None,
         return [(None, _material("voxels", [1.0, 1.0, 1.0]))]
     if mesh.face_colors is None:
         return [(mesh.indices, _material("voxels", [1.0, 1.0, 1.0]))]
-    packed = np.ascontiguousarray(mesh.face_colors, dtype=np.uint8).view(">u4").reshape(-1)
+    packed = rgba_keys(mesh.face_colors)
     order = np.argsort(packed, kind="stable")
     starts = np.flatnonzero(np.r_[True, packed[order][1:] != packed[order][:-1]])
     out = []

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..colors import SRGB_BYTE_TO_LINEAR, linear_to_rgba_bytes
+from ..colors import SRGB_BYTE_TO_LINEAR, finite_vertex_colors, linear_to_rgba_bytes, rgba_keys, rgba_of_keys
 from ..types import GridOptions, SourceMesh
 from . import kernels
 from .grid import used_vertices, worker_threads
@@ -132,7 +132,7 @@ def surface_colors(mesh: SourceMesh, tri: np.ndarray, bary: np.ndarray, *, use_t
             if len(sel):
                 out[sel] *= sample(material.texture, uv[sel], material.wrap)
     if mesh.vertex_colors is not None:
-        vc = np.nan_to_num(mesh.vertex_colors[corners], nan=1.0, posinf=1.0, neginf=0.0)
+        vc = finite_vertex_colors(mesh.vertex_colors[corners])
         if filtered:
             out *= np.einsum("qk,qkj->qj", bary, vc)
         else:
@@ -154,12 +154,8 @@ def _bary(b12: np.ndarray) -> np.ndarray:
 
 
 def _pack_rgba(color: np.ndarray) -> np.ndarray:
-    rgba = linear_to_rgba_bytes(color).astype(np.uint64)
-    return (rgba[:, 0] << 24) | (rgba[:, 1] << 16) | (rgba[:, 2] << 8) | rgba[:, 3]
-
-
-def _unpack_rgba(packed: np.ndarray) -> np.ndarray:
-    return np.stack([(packed >> np.uint64(sh)) & np.uint64(255) for sh in (24, 16, 8, 0)], axis=1).astype(np.uint8)
+    """(q, 4) linear RGBA to the (q,) uint64 keys of their sRGB bytes (`colors.rgba_keys`)."""
+    return rgba_keys(linear_to_rgba_bytes(color)).astype(np.uint64)
 
 
 def uniform_color(mesh: SourceMesh, options: GridOptions) -> np.ndarray | None:
@@ -173,7 +169,7 @@ def uniform_color(mesh: SourceMesh, options: GridOptions) -> np.ndarray | None:
         return None
     color = bases[0].copy()
     if options.use_texture and mesh.vertex_colors is not None:
-        vc = np.nan_to_num(mesh.vertex_colors[used_vertices(mesh)], nan=1.0, posinf=1.0, neginf=0.0)
+        vc = finite_vertex_colors(mesh.vertex_colors[used_vertices(mesh)])
         if not (vc == vc[0]).all():
             return None
         color *= vc[0]
@@ -237,7 +233,7 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.n
                 vote(block[chosen][which], weight, colors_at(tri[chosen][which], bary))
     else:  # average: untextured pieces at their centroids, textured ones sampled, all in compiled passes
         vc = np.zeros((0, 4)) if mesh.vertex_colors is None or not use_texture else \
-            np.nan_to_num(mesh.vertex_colors, nan=1.0, posinf=1.0, neginf=0.0)
+            finite_vertex_colors(mesh.vertex_colors)
         bases = base_colors(mesh, use_texture, diffuse)
         sums, weights = kernels.accumulate_plain(pieces.tri, pieces.block, pieces.area, pieces.centroid,
                                                  mesh.face_material, mesh.faces, bases, varies, vc, k)
@@ -256,7 +252,7 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.n
         colour_of_pair = pair & np.uint64(0xFFFFFFFF)
         order = np.lexsort((colour_of_pair, -area, cell_of_pair))  # per cell: largest area first
         first = order[np.r_[True, cell_of_pair[order][1:] != cell_of_pair[order][:-1]]]
-        out[cell_of_pair[first]] = _unpack_rgba(colour_of_pair[first])
+        out[cell_of_pair[first]] = rgba_of_keys(colour_of_pair[first])
     elif not dominant:
         covered = weights > 0
         out[covered] = linear_to_rgba_bytes(sums[covered] / weights[covered, None])
@@ -304,5 +300,5 @@ def corner_colors(mesh: SourceMesh, *, use_texture: bool = True, diffuse: np.nda
             uv = mesh.uv[corners[sel]].reshape(-1, 2)
             out[sel] *= sample_bilinear(material.texture, uv, material.wrap).reshape(-1, 3, 4)
     if mesh.vertex_colors is not None:
-        out *= np.nan_to_num(mesh.vertex_colors[corners], nan=1.0, posinf=1.0, neginf=0.0)
+        out *= finite_vertex_colors(mesh.vertex_colors[corners])
     return out

@@ -7,7 +7,7 @@ import weakref
 
 import numpy as np
 
-from ..errors import OptionError
+from ..errors import LimitError, OptionError
 
 
 def check_block_size(s: float, vertices: np.ndarray) -> None:
@@ -70,3 +70,11 @@ def worker_threads() -> int:
     if wanted.isdigit() and int(wanted) > 0:
         return int(wanted)
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def check_max_blocks(count: float, max_blocks: int, prefix: str = "", detail: str = "") -> None:
+    """Refuse a result of `count` blocks over `max_blocks` (``--max-blocks``), in one wording everywhere:
+    "the output would have {prefix}{count} blocks{detail}, more than --max-blocks ..."."""
+    if count > max_blocks:
+        raise LimitError(f"the output would have {prefix}{int(count):,} blocks{detail}, more than --max-blocks "
+                         f"{max_blocks:,}; use a larger --block-size or raise --max-blocks")

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..colors import linear_to_rgba_bytes
-from ..errors import LimitError
 from ..types import BlockList, ShaderOptions, SourceMesh
 from .color import corner_colors
-from .grid import check_block_size
+from .grid import check_block_size, check_max_blocks
 
 
 def discard_mask(triangles: np.ndarray, block_size: float) -> np.ndarray:
@@ -59,9 +58,7 @@ def voxelize_shader(mesh: SourceMesh, options: ShaderOptions) -> BlockList:
     cells_f = np.round(centre / s)
     discarded = discard_mask(triangles, s) if options.discard else np.zeros(len(triangles), bool)
     kept = np.flatnonzero(~discarded)
-    if len(kept) > options.max_blocks:
-        raise LimitError(f"the output would have {len(kept):,} blocks, more than --max-blocks {options.max_blocks:,}; "
-                         "use a larger --block-size or raise --max-blocks")
+    check_max_blocks(len(kept), options.max_blocks)
     cells = cells_f[kept].astype(np.int64)
     snapped = cells * s
     centers = snapped + (centre[kept] - snapped) * options.offset_scale

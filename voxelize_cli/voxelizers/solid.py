@@ -7,7 +7,7 @@ import numpy as np
 from ..errors import LimitError
 from ..types import BlockList, GridOptions, SourceMesh
 from . import kernels
-from .grid import check_block_size, used_points
+from .grid import check_block_size, check_max_blocks, used_points
 from .surface import grid_frame, voxelize_surface
 
 _MAX_DENSE_CELLS = 1 << 30
@@ -55,10 +55,9 @@ def check_solid_limits(mesh: SourceMesh, options: GridOptions) -> None:
     if np.prod(dims.astype(np.float64)) <= options.max_blocks:
         return  # even a full grid would fit
     volume = enclosed_volume(mesh)
-    if volume is not None and volume / s**3 > options.max_blocks:
-        raise LimitError(f"the output would have at least {int(volume / s**3):,} blocks (the closed model encloses "
-                         f"{volume:.4g} cubic units), more than --max-blocks {options.max_blocks:,}; use a larger "
-                         "--block-size or raise --max-blocks")
+    if volume is not None:
+        check_max_blocks(volume / s**3, options.max_blocks, prefix="at least ",
+                         detail=f" (the closed model encloses {volume:.4g} cubic units)")
 
 
 def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
@@ -83,9 +82,7 @@ def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
     # touch only along edges diagonally) still keeps the outside out.
     outside = kernels.flood_outside(grid, tuple(dims))
     total = grid.size - outside
-    if total > options.max_blocks:
-        raise LimitError(f"the output would have {total:,} blocks, more than --max-blocks "
-                         f"{options.max_blocks:,}; use a larger --block-size or raise --max-blocks")
+    check_max_blocks(total, options.max_blocks)
     solid = np.flatnonzero(grid.reshape(-1) != OUTSIDE)  # in (x, y, z) order, as the cells are sorted
     cells = np.column_stack(np.unravel_index(solid, tuple(dims))) + origin
     colors = _solid_colors(surface, grid, local, solid)

@@ -20,7 +20,7 @@ from ..errors import LimitError
 from ..types import BlockList, GridOptions, SourceMesh
 from . import kernels
 from .color import block_colors, uniform_color
-from .grid import bounds, check_block_size, unpack_keys, used_points, worker_threads
+from .grid import bounds, check_block_size, check_max_blocks, unpack_keys, used_points, worker_threads
 
 _FACES_PER_THREAD = 2000  # below this, starting threads costs more than it saves
 
@@ -153,17 +153,14 @@ def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> BlockList:
     s = float(options.block_size)
     check_block_size(s, used_points(mesh))
     estimate = estimated_blocks(mesh, s)
-    if estimate > 4 * options.max_blocks:
-        raise LimitError(f"the output would have about {estimate:,} blocks, more than --max-blocks "
-                         f"{options.max_blocks:,}; use a larger --block-size or raise --max-blocks")
+    if estimate > 4 * options.max_blocks:  # an over-estimate: refuse only far past the limit
+        check_max_blocks(estimate, options.max_blocks, prefix="about ")
     flat = uniform_color(mesh, options)  # one colour everywhere: the pieces' areas cannot matter
     if flat is None:
         pieces, cells = surface_pieces(mesh, s)
     else:
         cells = surface_cells(mesh, s)
-    if len(cells) > options.max_blocks:
-        raise LimitError(f"the output would have {len(cells):,} blocks, more than --max-blocks {options.max_blocks:,}; "
-                         "use a larger --block-size or raise --max-blocks")
+    check_max_blocks(len(cells), options.max_blocks)
     if flat is None:
         colors = block_colors(mesh, pieces, len(cells), options)
     else:
