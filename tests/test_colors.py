@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from voxelize_cli.colors import finite_vertex_colors, linear_to_rgba_bytes, rgba_bytes_to_linear, rgba_keys, rgba_of_keys
+from voxelize_cli.colors import (
+    finite_vertex_colors,
+    linear_to_rgba_bytes,
+    rgba_bytes_to_linear,
+    rgba_keys,
+    rgba_of_keys,
+)
 from voxelize_cli.errors import LimitError
 from voxelize_cli.voxelizers.grid import check_max_blocks
 

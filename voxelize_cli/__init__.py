@@ -5,7 +5,13 @@ The library does what the CLI does::
     from voxelize_cli import convert
     report = convert("model.obj", "model.voxel.glb", block_size=0.05)
 
-or step by step: ``load`` -> ``voxelize`` -> ``build_mesh`` -> ``save``.
+or step by step, each stage with its own options (every other option at its default)::
+
+    from voxelize_cli import GridOptions, build_mesh, load, save, voxelize
+    mesh = load("model.obj")
+    grid = voxelize(mesh, GridOptions(block_size=0.1))
+    cubes = build_mesh(grid)
+    save(cubes, "model.voxel.glb")
 
 The names below are imported on first use (PEP 562), so that ``voxelize --version`` and ``--help``
 start without numpy.
@@ -22,6 +28,7 @@ _PUBLIC = {
     "ConvertOptions": ".api", "FileReport": ".api", "build_mesh": ".api", "convert": ".api", "voxelize": ".api",
     "VoxelizeError": ".errors", "VoxelizeWarning": ".errors",
     "load": ".io", "save": ".io",
+    "GridOptions": ".types", "ShaderOptions": ".types", "MeshOptions": ".types", "LoadOptions": ".types",
 }
 
 __all__ = [*_PUBLIC, "__version__"]

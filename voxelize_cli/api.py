@@ -15,17 +15,34 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .choices import (
+    DEFAULT_MAX_BLOCKS,
+    DEFAULT_MAX_TEXTURE_PIXELS,
+    DEFAULT_MAX_TRIANGLES,
+    DEFAULT_MESHER,
+    DEFAULT_OFFSET_SCALE,
+    DEFAULT_RESOLUTION,
+    DEFAULT_SHADER_MESHER,
+)
 from .colors import parse_hex_color, rgba_keys
 from .errors import OptionError, OutputError, VoxelizeWarning
 from .io import load, save, writer_for
 from .io.atomic import write_files_atomically
 from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
 from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
-from .types import COLOR_MODES, BlockList, CubeMesh, GridOptions, LoadOptions, ShaderOptions, SourceMesh
+from .types import (
+    COLOR_MODES,
+    BlockList,
+    CubeMesh,
+    GridOptions,
+    LoadOptions,
+    MeshOptions,
+    QuadMesh,
+    ShaderOptions,
+    SourceMesh,
+)
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 from .voxelizers.grid import bounds, used_points
-
-DEFAULT_RESOLUTION = 64
 
 
 @dataclass(frozen=True)
@@ -67,14 +84,14 @@ class ConvertOptions:
     palette: int | None = None
     palette_file: str | None = None
     allow_external_paths: bool = False
-    max_texture_pixels: int = 64_000_000
-    max_triangles: int = 50_000_000
+    max_texture_pixels: int = DEFAULT_MAX_TEXTURE_PIXELS
+    max_triangles: int = DEFAULT_MAX_TRIANGLES
     format: str | None = None
     discard: bool = True
-    offset_scale: float = 0.01
+    offset_scale: float = DEFAULT_OFFSET_SCALE
     texture: bool = True
     diffuse_color: str | None = None
-    max_blocks: int = 20_000_000
+    max_blocks: int = DEFAULT_MAX_BLOCKS
 
     @property
     def mesher(self) -> str:
@@ -83,7 +100,25 @@ class ConvertOptions:
             return "watertight"
         if self.mesh is not None:
             return self.mesh
-        return "cubes" if self.mode == "shader" else "greedy"
+        return DEFAULT_SHADER_MESHER if self.mode == "shader" else DEFAULT_MESHER
+
+    def load_options(self) -> LoadOptions:
+        """The reading stage's options."""
+        return LoadOptions(load_textures=self.texture, allow_external_paths=self.allow_external_paths,
+                           max_texture_pixels=self.max_texture_pixels, max_triangles=self.max_triangles)
+
+    def voxelize_options(self, mesh: SourceMesh) -> GridOptions | ShaderOptions:
+        """The voxelizing stage's options for `mesh` (whose extent sets the block size from `resolution`)."""
+        diffuse = None if self.diffuse_color is None else tuple(parse_hex_color(self.diffuse_color))
+        common = {"block_size": block_size_for(mesh, self), "use_texture": self.texture,
+                  "diffuse_color": diffuse, "max_blocks": self.max_blocks}
+        if self.mode == "shader":
+            return ShaderOptions(discard=self.discard, offset_scale=self.offset_scale, **common)
+        return GridOptions(mode=self.mode, color_mode=self.color_mode, **common)
+
+    def mesh_options(self) -> MeshOptions:
+        """The meshing stage's options."""
+        return MeshOptions(mesher=None if self.watertight else self.mesher, watertight=self.watertight)
 
     def check(self) -> ConvertOptions:
         """Raise `OptionError` for impossible values; return self."""
@@ -174,21 +209,32 @@ def block_size_for(mesh: SourceMesh, options: ConvertOptions) -> float:
     return longest / (options.resolution or DEFAULT_RESOLUTION)
 
 
-def voxelize(mesh: SourceMesh, options: ConvertOptions) -> BlockList:
-    """Run the voxelizer `options.mode` on a loaded mesh."""
-    diffuse = None if options.diffuse_color is None else tuple(parse_hex_color(options.diffuse_color))
-    common = {"block_size": block_size_for(mesh, options), "use_texture": options.texture,
-              "diffuse_color": diffuse, "max_blocks": options.max_blocks}
-    if options.mode == "shader":
-        settings = ShaderOptions(discard=options.discard, offset_scale=options.offset_scale, **common)
-    else:
-        settings = GridOptions(color_mode=options.color_mode, **common)
-    return VOXELIZERS[options.mode](mesh, settings)
+def voxelize(mesh: SourceMesh, options: GridOptions | ShaderOptions | ConvertOptions) -> BlockList:
+    """Blocks of a loaded mesh: surface or solid mode for `GridOptions` (its ``mode``), the seed's shader
+    mode for `ShaderOptions`; a `ConvertOptions` gives its own (`ConvertOptions.voxelize_options`)."""
+    if isinstance(options, ConvertOptions):
+        options = options.voxelize_options(mesh)
+    if isinstance(options, ShaderOptions):
+        return VOXELIZERS["shader"](mesh, options)
+    if options.mode not in ("surface", "solid"):
+        raise OptionError(f"GridOptions.mode is 'surface' or 'solid', not {options.mode!r} (shader mode takes "
+                          "ShaderOptions)")
+    return VOXELIZERS[options.mode](mesh, options)
 
 
-def build_mesh(blocks: BlockList, options: ConvertOptions = ConvertOptions()) -> CubeMesh:
-    """Turn blocks into triangles with the mesher `options.mesher`."""
-    return WATERTIGHT(blocks) if options.watertight else MESHERS[options.mesher](blocks)
+def build_mesh(blocks: BlockList, options: MeshOptions | ConvertOptions | None = None) -> QuadMesh | CubeMesh:
+    """Turn blocks into triangles: `MeshOptions.mesher` (by default greedy, or cubes for shader-mode blocks,
+    which may share cells), or a closed 2-manifold with `MeshOptions.watertight`."""
+    if isinstance(options, ConvertOptions):
+        options = options.mesh_options()
+    options = options or MeshOptions()
+    if options.watertight:
+        return WATERTIGHT(blocks)
+    if options.mesher is not None and options.mesher not in MESHERS:
+        raise OptionError(f"unknown mesher {options.mesher!r}; choose one of {', '.join(MESHERS)}")
+    # Until blocks say their kind in their type: only the shader mode's blocks carry centres of their own.
+    shader_blocks = blocks.centers is not None
+    return MESHERS[options.mesher or (DEFAULT_SHADER_MESHER if shader_blocks else DEFAULT_MESHER)](blocks)
 
 
 def apply_palette(blocks: BlockList, options: ConvertOptions) -> tuple[BlockList, float | None]:
@@ -268,10 +314,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         warnings.simplefilter("always", VoxelizeWarning)
         stage = on_stage or (lambda name: None)
         stage("reading")
-        mesh = load(input_path, LoadOptions(load_textures=options.texture,
-                                            allow_external_paths=options.allow_external_paths,
-                                            max_texture_pixels=options.max_texture_pixels,
-                                            max_triangles=options.max_triangles))
+        mesh = load(input_path, options.load_options())
         stage("voxelizing")
         blocks = voxelize(mesh, options)
         if len(blocks) == 0:

@@ -1,4 +1,5 @@
-"""The names the command line offers, importable without numpy (so ``--help`` and ``--version`` start fast).
+"""The names and defaults the command line offers, importable without numpy (so ``--help`` and ``--version``
+start fast). Each default lives here once: the option dataclasses and click read it from here.
 
 The registries behind them (`voxelizers.VOXELIZERS`, `meshing.MESHERS`, the writers in `io`,
 `preview.VIEWS`) are checked against these tuples by the tests, so ``--help`` lists exactly what works.
@@ -17,3 +18,14 @@ OUTPUT_FORMATS = ("binvox", "glb", "gltf", "npz", "obj", "ply", "vox")
 INPUT_EXTENSIONS = (".glb", ".gltf", ".obj", ".ply", ".stl")
 #: ``--preview-view``
 VIEWS = ("iso", "front", "side", "top")
+
+#: blocks along the longest side when neither --resolution nor --block-size is given
+DEFAULT_RESOLUTION = 64
+#: the default meshers: one block per cell (surface, solid), and the seed's overlapping blocks (shader)
+DEFAULT_MESHER, DEFAULT_SHADER_MESHER = "greedy", "cubes"
+#: ``--max-blocks``, ``--max-triangles``, ``--max-texture-pixels``
+DEFAULT_MAX_BLOCKS = 20_000_000
+DEFAULT_MAX_TRIANGLES = 50_000_000
+DEFAULT_MAX_TEXTURE_PIXELS = 64_000_000
+#: ``--offset-scale``: the seed's anti-z-fighting nudge
+DEFAULT_OFFSET_SCALE = 0.01

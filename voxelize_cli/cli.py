@@ -11,7 +11,20 @@ from typing import TYPE_CHECKING
 import click
 
 from . import __version__
-from .choices import COLOR_MODES, DEFAULT_MODE, INPUT_EXTENSIONS, MESHERS, MODES, OUTPUT_FORMATS, VIEWS
+from .choices import (
+    COLOR_MODES,
+    DEFAULT_MAX_BLOCKS,
+    DEFAULT_MAX_TEXTURE_PIXELS,
+    DEFAULT_MAX_TRIANGLES,
+    DEFAULT_MODE,
+    DEFAULT_OFFSET_SCALE,
+    DEFAULT_RESOLUTION,
+    INPUT_EXTENSIONS,
+    MESHERS,
+    MODES,
+    OUTPUT_FORMATS,
+    VIEWS,
+)
 from .errors import OptionError, VoxelizeError
 
 # Everything else is imported where it is used: --help and --version must not pay for numpy.
@@ -143,7 +156,7 @@ def cli() -> None:
                    "PNG), vox (MagicaVoxel), binvox, npz.")
 @click.option("--block-size", type=float, help="Edge of a block, in model units.")
 @click.option("--resolution", type=int,
-              help=f"Blocks along the longest side of the bounding box (default {64} if no --block-size).")
+              help=f"Blocks along the longest side of the bounding box (default {DEFAULT_RESOLUTION} if no --block-size).")
 @click.option("--mode", type=click.Choice(MODES), default=DEFAULT_MODE, show_default=True,
               help="surface: one block per cell the surface passes through; solid: surface plus the inside; "
                    "shader: the seed's geometry-shader algorithm, one block per kept triangle.")
@@ -158,7 +171,7 @@ def cli() -> None:
               help="A closed, oriented 2-manifold mesh (culled faces, shared vertices, colour per triangle) "
                    "for slicers and boolean tools; surface and solid modes.")
 @click.option("--no-discard", is_flag=True, help="Shader mode: keep every triangle's block (no discard test).")
-@click.option("--offset-scale", type=float, default=0.01, show_default=True,
+@click.option("--offset-scale", type=float, default=DEFAULT_OFFSET_SCALE, show_default=True,
               help="Shader mode: nudge each block by this fraction of its triangle's off-grid offset (0: off).")
 @click.option("--no-texture", is_flag=True,
               help="Ignore textures and vertex colours: every block gets its material's diffuse colour.")
@@ -166,11 +179,11 @@ def cli() -> None:
 @click.option("--palette", type=int, help="Reduce the block colours to at most N (median cut + k-means in OKLab).")
 @click.option("--palette-file", type=click.Path(dir_okay=False, path_type=str),
               help="Map every block to the nearest colour (in OKLab) of this image's colours, a house palette.")
-@click.option("--max-blocks", type=int, default=20_000_000, show_default=True,
+@click.option("--max-blocks", type=int, default=DEFAULT_MAX_BLOCKS, show_default=True,
               help="Refuse a result with more blocks than this.")
-@click.option("--max-triangles", type=int, default=50_000_000, show_default=True,
+@click.option("--max-triangles", type=int, default=DEFAULT_MAX_TRIANGLES, show_default=True,
               help="Refuse a model with more triangles than this.")
-@click.option("--max-texture-pixels", type=int, default=64_000_000, show_default=True,
+@click.option("--max-texture-pixels", type=int, default=DEFAULT_MAX_TEXTURE_PIXELS, show_default=True,
               help="Skip (with a warning, using the material colour) a texture with more pixels than this.")
 @click.option("--allow-external-paths", is_flag=True,
               help="Read textures, MTL files and buffers that a model names outside its own folder "

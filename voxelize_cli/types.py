@@ -14,7 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .choices import COLOR_MODES  # noqa: F401  (re-exported: the colour modes of `GridOptions`)
+from .choices import (  # noqa: F401  (COLOR_MODES re-exported: the colour modes of `GridOptions`)
+    COLOR_MODES,
+    DEFAULT_MAX_BLOCKS,
+    DEFAULT_MAX_TEXTURE_PIXELS,
+    DEFAULT_MAX_TRIANGLES,
+    DEFAULT_OFFSET_SCALE,
+)
 
 #: Texture wrap modes, as glTF samplers name them.
 WRAP_MODES = ("repeat", "clamp", "mirror")
@@ -246,8 +252,8 @@ class LoadOptions:
 
     load_textures: bool = True
     allow_external_paths: bool = False
-    max_texture_pixels: int = 64_000_000
-    max_triangles: int = 50_000_000
+    max_texture_pixels: int = DEFAULT_MAX_TEXTURE_PIXELS
+    max_triangles: int = DEFAULT_MAX_TRIANGLES
 
 
 @dataclass(frozen=True)
@@ -272,10 +278,10 @@ class ShaderOptions:
 
     block_size: float
     discard: bool = True
-    offset_scale: float = 0.01
+    offset_scale: float = DEFAULT_OFFSET_SCALE
     use_texture: bool = True
     diffuse_color: tuple[float, float, float, float] | None = None
-    max_blocks: int = 20_000_000
+    max_blocks: int = DEFAULT_MAX_BLOCKS
 
 
 
@@ -287,6 +293,8 @@ class GridOptions:
     Attributes
     ----------
     block_size : float
+    mode : str
+        ``surface`` (the cells the surface passes through) or ``solid`` (and the cells it encloses).
     color_mode : str
         One of `COLOR_MODES`.
     use_texture, diffuse_color, max_blocks
@@ -294,7 +302,25 @@ class GridOptions:
     """
 
     block_size: float
+    mode: str = "surface"
     color_mode: str = "average"
     use_texture: bool = True
     diffuse_color: tuple[float, float, float, float] | None = None
-    max_blocks: int = 20_000_000
+    max_blocks: int = DEFAULT_MAX_BLOCKS
+
+
+@dataclass(frozen=True)
+class MeshOptions:
+    """How blocks become triangles (`api.build_mesh`).
+
+    Attributes
+    ----------
+    mesher : str or None
+        One of `MESHERS` (``cubes``, ``culled``, ``greedy``); None: ``greedy`` for one block per cell,
+        ``cubes`` for the shader mode's blocks.
+    watertight : bool
+        A closed, oriented 2-manifold instead (culled faces with shared vertices, colour per triangle).
+    """
+
+    mesher: str | None = None
+    watertight: bool = False
