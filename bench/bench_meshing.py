@@ -37,10 +37,9 @@ def status(field):  # kB from /proc/self/status (a child's ru_maxrss may start a
 
 
 from voxelize_cli.meshing import MESHERS, WATERTIGHT
-from voxelize_cli.types import BlockList
+from voxelize_cli.types import VoxelGrid
 data = np.load(sys.argv[1])
-blocks = BlockList(centers=data["cells"] * float(data["s"]), cells=data["cells"], colors=data["colors"],
-                   block_size=float(data["s"]))
+blocks = VoxelGrid(cells=data["cells"], colors=data["colors"], block_size=float(data["s"]))
 mesher = WATERTIGHT if sys.argv[2] == "watertight" else MESHERS[sys.argv[2]]
 before = status("VmRSS")
 start = time.perf_counter()

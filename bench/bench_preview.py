@@ -21,10 +21,10 @@ import json, sys, time
 import numpy as np
 from voxelize_cli.meshing.cubes import mesh_cubes
 from voxelize_cli.preview import PreviewOptions, batches_of_blocks, png_bytes, render
-from voxelize_cli.types import BlockList
+from voxelize_cli.types import VoxelGrid
 data = np.load(sys.argv[1])
 w, h = (int(v) for v in sys.argv[2].split("x"))
-blocks = BlockList(centers=data["cells"] * 1.0, cells=data["cells"], colors=data["colors"], block_size=1.0)
+blocks = VoxelGrid(cells=data["cells"], colors=data["colors"], block_size=1.0)
 mesh = mesh_cubes(blocks)
 start = time.perf_counter()
 image = render(batches_of_blocks(mesh), PreviewOptions(size=(w, h)))

@@ -18,18 +18,18 @@ from voxelize_cli import ConvertOptions, convert, save
 from voxelize_cli.errors import OptionError
 from voxelize_cli.meshing import MESHERS, WATERTIGHT
 from voxelize_cli.meshing.lean import block_quads
-from voxelize_cli.types import BlockList
+from voxelize_cli.types import VoxelGrid
 
 RED, BLUE = (255, 0, 0, 255), (0, 0, 255, 255)
 
 
-def blocks_of(cells, colors=None, s=1.0) -> BlockList:
+def blocks_of(cells, colors=None, s=1.0) -> VoxelGrid:
     cells = np.array(sorted(map(tuple, cells)), dtype=np.int64).reshape(-1, 3)
     colors = np.tile(np.array([RED], np.uint8), (len(cells), 1)) if colors is None else np.asarray(colors, np.uint8)
-    return BlockList(centers=cells * s, cells=cells, colors=colors, block_size=s)
+    return VoxelGrid(cells=cells, colors=colors, block_size=s)
 
 
-def triangles(blocks: BlockList) -> dict[str, int]:
+def triangles(blocks: VoxelGrid) -> dict[str, int]:
     out = {name: len(mesher(blocks).indices) for name, mesher in MESHERS.items()}
     out["watertight"] = len(WATERTIGHT(blocks).indices)
     return out
@@ -63,7 +63,7 @@ def test_hollow_shell():
     assert counts["greedy"] == 2 * 12
 
 
-def unit_squares(blocks: BlockList, merge: bool) -> Counter:
+def unit_squares(blocks: VoxelGrid, merge: bool) -> Counter:
     """Every unit square the quads cover: (direction, doubled centre (x, y, z), colour), counted (overlaps show)."""
     corners, dirs, colours = block_quads(blocks, merge)
     frames = [(0, 1, 2), (0, 2, 1), (1, 2, 0), (1, 0, 2), (2, 0, 1), (2, 1, 0)]
@@ -113,7 +113,7 @@ def test_culled_and_greedy_cover_the_same_squares(cells, palette):
         np.testing.assert_allclose(winding, mesh.normals[mesh.indices[:, 0]], atol=1e-6)
 
 
-def check_watertight(blocks: BlockList) -> None:
+def check_watertight(blocks: VoxelGrid) -> None:
     mesh = WATERTIGHT(blocks)
     s = blocks.block_size
     edges = np.sort(mesh.indices[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
@@ -178,3 +178,40 @@ def test_lean_meshers_refuse_shader_mode():
         with pytest.raises(OptionError):
             options.check()
     assert ConvertOptions(mode="shader").mesher == "cubes" and ConvertOptions().mesher == "greedy"
+
+
+def test_a_voxel_grid_checks_its_cells():
+    # by hand: distinct, sorted (x, then y, then z) int64 cells, one RGBA byte row each
+    red = np.array([RED, RED], np.uint8)
+    VoxelGrid(cells=np.array([[0, 0, 1], [0, 1, 0]], np.int64), colors=red, block_size=1.0)
+    for cells, words in [([[0, 1, 0], [0, 0, 1]], "order"), ([[2, 0, 0], [2, 0, 0]], "distinct"),
+                         ([[1, 0, 0], [0, 9, 9]], "order")]:
+        with pytest.raises(ValueError, match=words):
+            VoxelGrid(cells=np.array(cells, np.int64), colors=red, block_size=1.0)
+    with pytest.raises(ValueError, match="int64"):
+        VoxelGrid(cells=np.array([[0, 0, 0], [0, 0, 1]], np.int32), colors=red, block_size=1.0)
+    with pytest.raises(ValueError, match="uint8"):
+        VoxelGrid(cells=np.array([[0, 0, 0], [0, 0, 1]], np.int64), colors=red[:1], block_size=1.0)
+    with pytest.raises(ValueError, match="block_size"):
+        VoxelGrid(cells=np.zeros((0, 3), np.int64), colors=np.zeros((0, 4), np.uint8), block_size=0.0)
+    # across the check's slices of 2^20 rows: a line of cells, one out of order near the end
+    line = np.zeros(((1 << 20) + 5, 3), np.int64)
+    line[:, 2] = np.arange(len(line))
+    VoxelGrid(cells=line, colors=np.zeros((len(line), 4), np.uint8), block_size=1.0)
+    line[-2:, 2] = line[-2:, 2][::-1]
+    with pytest.raises(ValueError, match="order"):
+        VoxelGrid(cells=line, colors=np.zeros((len(line), 4), np.uint8), block_size=1.0)
+
+
+def test_one_block_per_cell_meshes_take_a_voxel_grid_only():
+    from voxelize_cli.api import build_mesh
+    from voxelize_cli.errors import OptionError
+    from voxelize_cli.types import BlockList, MeshOptions
+
+    grid = blocks_of([(0, 0, 0), (1, 0, 0)])
+    shader = BlockList(centers=grid.center_points(), cells=grid.cells, colors=grid.colors, block_size=1.0)
+    assert build_mesh(shader).triangle_count == 24  # cubes, the shader mode's default
+    assert build_mesh(grid).triangle_count == 12  # greedy: one rectangle per side of the 2 x 1 x 1 box
+    for options in (MeshOptions(mesher="greedy"), MeshOptions(mesher="culled"), MeshOptions(watertight=True)):
+        with pytest.raises(OptionError, match="one block per cell"):
+            build_mesh(shader, options)

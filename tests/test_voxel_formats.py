@@ -15,7 +15,7 @@ from voxelize_cli.api import ConvertOptions, apply_palette, convert
 from voxelize_cli.errors import FormatLimitError
 from voxelize_cli.meshing import MESHERS
 from voxelize_cli.palette import map_to_palette, reduce_colors
-from voxelize_cli.types import BlockList
+from voxelize_cli.types import VoxelGrid
 
 RED, GREEN, BLUE = (255, 0, 0, 255), (0, 200, 0, 255), (0, 0, 255, 255)
 # an asymmetric "L" of arms along +x (3 blocks), +y (up, 3 blocks) and +z (2 blocks), each arm its own colour
@@ -23,11 +23,10 @@ L_CELLS = [(0, 0, 0), (1, 0, 0), (2, 0, 0), (0, 1, 0), (0, 2, 0), (0, 0, 1)]
 L_COLORS = [RED, RED, RED, GREEN, GREEN, BLUE]
 
 
-def blocks_of(cells, colors, s=0.5) -> BlockList:
+def blocks_of(cells, colors, s=0.5) -> VoxelGrid:
     order = sorted(range(len(cells)), key=lambda i: cells[i])
     cells = np.array([cells[i] for i in order], np.int64) + np.array([5, -3, 7])  # away from the origin
-    return BlockList(centers=cells * s, cells=cells, colors=np.array([colors[i] for i in order], np.uint8),
-                     block_size=s)
+    return VoxelGrid(cells=cells, colors=np.array([colors[i] for i in order], np.uint8), block_size=s)
 
 
 def read_vox(path: Path):
@@ -163,7 +162,7 @@ def test_binvox_lands_where_the_model_was(tmp_path):
     ijk, centres = read_binvox_by_the_spec(tmp_path / "l.binvox")
     got = {tuple(np.round(c / blocks.block_size).astype(int).tolist()) for c in centres}
     assert got == {tuple(c) for c in blocks.cells.tolist()}
-    np.testing.assert_allclose(np.sort(centres, axis=0), np.sort(blocks.centers, axis=0), atol=1e-9)
+    np.testing.assert_allclose(np.sort(centres, axis=0), np.sort(blocks.center_points(), axis=0), atol=1e-9)
     grid = trimesh.load(tmp_path / "l.binvox")  # and trimesh agrees on which voxels are full
     local = blocks.cells - blocks.cells.min(axis=0)
     assert {tuple(p) for p in np.argwhere(grid.matrix).tolist()} == {tuple(p) for p in local.tolist()}
@@ -182,7 +181,7 @@ def test_npz_arrays_and_determinism(tmp_path):
     assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
     with np.load(tmp_path / "a.npz") as data:
         centres = data["origin"] + data["coords"] * data["block_size"]
-        np.testing.assert_allclose(centres, blocks.centers)
+        np.testing.assert_allclose(centres, blocks.center_points())
         np.testing.assert_array_equal(data["colors"], blocks.colors)
         assert data["coords"].min() == 0
 

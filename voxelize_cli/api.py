@@ -40,6 +40,7 @@ from .types import (
     QuadMesh,
     ShaderOptions,
     SourceMesh,
+    VoxelGrid,
 )
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 from .voxelizers.grid import bounds, used_points
@@ -209,7 +210,7 @@ def block_size_for(mesh: SourceMesh, options: ConvertOptions) -> float:
     return longest / (options.resolution or DEFAULT_RESOLUTION)
 
 
-def voxelize(mesh: SourceMesh, options: GridOptions | ShaderOptions | ConvertOptions) -> BlockList:
+def voxelize(mesh: SourceMesh, options: GridOptions | ShaderOptions | ConvertOptions) -> VoxelGrid | BlockList:
     """Blocks of a loaded mesh: surface or solid mode for `GridOptions` (its ``mode``), the seed's shader
     mode for `ShaderOptions`; a `ConvertOptions` gives its own (`ConvertOptions.voxelize_options`)."""
     if isinstance(options, ConvertOptions):
@@ -222,19 +223,20 @@ def voxelize(mesh: SourceMesh, options: GridOptions | ShaderOptions | ConvertOpt
     return VOXELIZERS[options.mode](mesh, options)
 
 
-def build_mesh(blocks: BlockList, options: MeshOptions | ConvertOptions | None = None) -> QuadMesh | CubeMesh:
+def build_mesh(blocks: VoxelGrid | BlockList, options: MeshOptions | ConvertOptions | None = None) -> QuadMesh | CubeMesh:
     """Turn blocks into triangles: `MeshOptions.mesher` (by default greedy, or cubes for shader-mode blocks,
     which may share cells), or a closed 2-manifold with `MeshOptions.watertight`."""
     if isinstance(options, ConvertOptions):
         options = options.mesh_options()
     options = options or MeshOptions()
-    if options.watertight:
-        return WATERTIGHT(blocks)
-    if options.mesher is not None and options.mesher not in MESHERS:
-        raise OptionError(f"unknown mesher {options.mesher!r}; choose one of {', '.join(MESHERS)}")
-    # Until blocks say their kind in their type: only the shader mode's blocks carry centres of their own.
-    shader_blocks = blocks.centers is not None
-    return MESHERS[options.mesher or (DEFAULT_SHADER_MESHER if shader_blocks else DEFAULT_MESHER)](blocks)
+    grid = isinstance(blocks, VoxelGrid)
+    mesher = "watertight" if options.watertight else options.mesher or (DEFAULT_MESHER if grid else DEFAULT_SHADER_MESHER)
+    if mesher != "watertight" and mesher not in MESHERS:
+        raise OptionError(f"unknown mesher {mesher!r}; choose one of {', '.join(MESHERS)}")
+    if not grid and (mesher == "watertight" or mesher in ONE_BLOCK_PER_CELL):
+        raise OptionError(f"the {mesher} mesh needs one block per cell (a VoxelGrid, from surface or solid mode), "
+                          "which shader mode does not give; use --mesh cubes")
+    return WATERTIGHT(blocks) if mesher == "watertight" else MESHERS[mesher](blocks)
 
 
 def apply_palette(blocks: BlockList, options: ConvertOptions) -> tuple[BlockList, float | None]:

@@ -1,4 +1,5 @@
-"""The data that flows through the pipeline: SourceMesh -> BlockList -> QuadMesh or CubeMesh.
+"""The data that flows through the pipeline: SourceMesh -> VoxelGrid (or the shader mode's BlockList) ->
+QuadMesh or CubeMesh.
 
 All arrays are numpy arrays; nothing here mutates its input.
 Grid convention everywhere: cell ``k`` (an integer triple) is the cube of edge ``s`` centred on
@@ -99,7 +100,7 @@ class BlockList:
     ----------
     centers : (k, 3) float64 or None
         Where each cube is drawn (grid centre plus the anti-z-fighting nudge); None: at the centres of
-        the cells (the grid modes), made on demand by `center_points`.
+        the cells, made on demand by `center_points`.
     cells : (k, 3) int64
         The grid cell of each block.
     colors : (k, 4) uint8
@@ -124,6 +125,63 @@ class BlockList:
     def center_points(self) -> np.ndarray:
         """(k, 3) float64: `centers`, or the cells' centres (cells x block_size) when it is None."""
         return self.cells * self.block_size if self.centers is None else self.centers
+
+
+def _strictly_increasing(cells: np.ndarray, rows: int = 1 << 20) -> bool:
+    """Whether (k, 3) int64 cells are distinct and in (x, y, z) order: each row later than the one before, in
+    slices of `rows`, so the temporaries stay a few MB."""
+    for start in range(0, len(cells) - 1, rows):
+        part = cells[start:start + rows + 1]
+        d = part[1:] - part[:-1]
+        if not ((d[:, 0] > 0) | ((d[:, 0] == 0) & ((d[:, 1] > 0) | ((d[:, 1] == 0) & (d[:, 2] > 0))))).all():
+            return False
+    return True
+
+
+@dataclass(frozen=True, eq=False)
+class VoxelGrid:
+    """One block per grid cell, as the surface and solid modes make them (the shader mode's blocks, which
+    may share cells, are a `BlockList`). Checked on construction, so what takes a VoxelGrid need not check.
+
+    Attributes
+    ----------
+    cells : (k, 3) int64
+        Distinct cells in (x, y, z) order; cell c is the cube of edge `block_size` centred on c x block_size.
+    colors : (k, 4) uint8
+        sRGB-encoded RGBA per block.
+    block_size : float
+        Edge length ``s`` of every block (> 0).
+    stats : mapping of str to int
+        Counts for the report (``triangles``, ``surface_blocks``, ...).
+    metadata : mapping or None
+        Written into voxel files where the format has room (as `CubeMesh.metadata`).
+    """
+
+    cells: np.ndarray
+    colors: np.ndarray
+    block_size: float
+    stats: Mapping[str, int] = field(default_factory=dict)
+    metadata: Mapping | None = None
+    #: a grid's blocks sit at their cells' centres (`BlockList.centers` holds the shader mode's nudges)
+    centers = None
+
+    def __post_init__(self) -> None:
+        cells, colors = self.cells, self.colors
+        if cells.dtype != np.int64 or cells.ndim != 2 or cells.shape[1] != 3:
+            raise ValueError(f"VoxelGrid cells must be (k, 3) int64, not {cells.shape} {cells.dtype}")
+        if colors.dtype != np.uint8 or colors.shape != (len(cells), 4):
+            raise ValueError(f"VoxelGrid colors must be ({len(cells)}, 4) uint8, not {colors.shape} {colors.dtype}")
+        if not (np.isfinite(self.block_size) and self.block_size > 0):
+            raise ValueError(f"VoxelGrid block_size must be positive, not {self.block_size}")
+        if len(cells) > 1 and not _strictly_increasing(cells):
+            raise ValueError("VoxelGrid cells must be distinct and in (x, y, z) order")
+
+    def __len__(self) -> int:
+        return len(self.cells)
+
+    def center_points(self) -> np.ndarray:
+        """(k, 3) float64: the centres of the cells, cells x block_size."""
+        return self.cells * self.block_size
 
 
 @dataclass(frozen=True, eq=False)

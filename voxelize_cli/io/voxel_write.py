@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import FormatLimitError, VoxelizeWarning
 from ..palette import reduce_colors
-from ..types import BlockList
+from ..types import BlockList, VoxelGrid
 from . import register_writer
 
 VOX_MAX_SIDE = 256
@@ -33,7 +33,10 @@ VOX_WORLD = (-1000, 999)  # MagicaVoxel clips models placed outside this range
 BINVOX_MAX_SIDE = 2048
 
 
-def _unique_cells(blocks: BlockList) -> None:
+def _unique_cells(blocks: VoxelGrid | BlockList) -> None:
+    """A voxel file holds one block per cell: a VoxelGrid does by its type; shader-mode blocks may not."""
+    if isinstance(blocks, VoxelGrid):
+        return
     keys = np.unique(blocks.cells, axis=0)
     if len(keys) != len(blocks.cells):
         raise FormatLimitError("a voxel file holds one block per cell, but shader mode overlaps blocks; "

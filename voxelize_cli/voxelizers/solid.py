@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import LimitError
-from ..types import BlockList, GridOptions, SourceMesh
+from ..types import GridOptions, SourceMesh, VoxelGrid
 from . import kernels
 from .grid import check_block_size, check_max_blocks, used_points
 from .surface import grid_frame, voxelize_surface
@@ -60,7 +60,7 @@ def check_solid_limits(mesh: SourceMesh, options: GridOptions) -> None:
                          detail=f" (the closed model encloses {volume:.4g} cubic units)")
 
 
-def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
+def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> VoxelGrid:
     """Surface blocks plus interior cells, each interior cell coloured like its nearest surface block.
 
     A cell is interior when a flood of empty cells from outside the bounding box (6-connected)
@@ -86,11 +86,11 @@ def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> BlockList:
     solid = np.flatnonzero(grid.reshape(-1) != OUTSIDE)  # in (x, y, z) order, as the cells are sorted
     cells = np.column_stack(np.unravel_index(solid, tuple(dims))) + origin
     colors = _solid_colors(surface, grid, local, solid)
-    return BlockList(centers=None, cells=cells, colors=colors, block_size=s,
+    return VoxelGrid(cells=cells, colors=colors, block_size=s,
                      stats={**surface.stats, "interior_blocks": total - len(surface)})
 
 
-def _solid_colors(surface: BlockList, grid: np.ndarray, local: np.ndarray, solid: np.ndarray) -> np.ndarray:
+def _solid_colors(surface: VoxelGrid, grid: np.ndarray, local: np.ndarray, solid: np.ndarray) -> np.ndarray:
     """(k, 4) uint8: the colour of each solid cell (flat indices `solid` into `grid`): its surface block's,
     or, inside, its nearest surface block's (exact Euclidean distance; one colour everywhere needs none)."""
     colors = surface.colors

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..colors import linear_to_rgba_bytes
 from ..errors import LimitError
-from ..types import BlockList, GridOptions, SourceMesh
+from ..types import GridOptions, SourceMesh, VoxelGrid
 from . import kernels
 from .color import block_colors, uniform_color
 from .grid import bounds, check_block_size, check_max_blocks, unpack_keys, used_points, worker_threads
@@ -148,7 +148,7 @@ def estimated_blocks(mesh: SourceMesh, s: float) -> int:
     return int(np.sqrt(3) * kernels.total_area(mesh.vertices, mesh.faces) / (s * s)) + len(mesh.faces)
 
 
-def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> BlockList:
+def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> VoxelGrid:
     """One block per cell that the surface passes through, coloured per `options.color_mode`."""
     s = float(options.block_size)
     check_block_size(s, used_points(mesh))
@@ -165,5 +165,5 @@ def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> BlockList:
         colors = block_colors(mesh, pieces, len(cells), options)
     else:
         colors = np.repeat(linear_to_rgba_bytes(flat[None]), len(cells), axis=0)
-    return BlockList(centers=None, cells=cells, colors=colors, block_size=s,
+    return VoxelGrid(cells=cells, colors=colors, block_size=s,
                      stats={"triangles": len(mesh.faces), "surface_blocks": len(cells)})
