@@ -153,3 +153,21 @@ def test_quad_mesh_expands_to_four_vertices_a_quad():
     np.testing.assert_array_equal(mesh.normals, [[-1, 0, 0]] * 4 + [[0, 0, 1]] * 4)
     np.testing.assert_array_equal(mesh.colors, [[255, 0, 0, 255]] * 4 + [[0, 0, 255, 255]] * 4)
     np.testing.assert_array_equal(mesh.indices_of(1, 2), [[4, 5, 6], [4, 6, 7]])
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".gltf", ".ply", ".obj", ".npz", ".vox", ".binvox"])
+def test_each_format_reads_back_its_own_metadata(tmp_path, suffix):
+    # the registry asks the format that wrote a file; .vox and .binvox have no room (None: always rebuilt)
+    from voxelize_cli.api import convert
+    from voxelize_cli.io.registry import read_metadata, writer_for
+
+    convert(ROOT / "samples" / "crate.obj", tmp_path / ("c" + suffix), resolution=6)
+    found = read_metadata(tmp_path / ("c" + suffix))
+    if writer_for(tmp_path / ("c" + suffix)).read_metadata is None:
+        assert found is None
+        return
+    assert found["generator"] == "voxelize" and found["companions"] == ["crate.mtl", "crate.png"]
+    assert found.get("missing", []) == [] and len(found["options"]) == 16  # glTF leaves empty lists out
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / ("j" + suffix)).write_bytes(b"not what voxelize writes")
+    assert read_metadata(tmp_path / "junk" / ("j" + suffix)) is None

@@ -16,7 +16,7 @@ from pathlib import Path
 from .api import ConvertOptions, FileReport, convert, default_output, options_fingerprint
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .io import reader_extensions, writer_for
-from .io.metadata import read_metadata
+from .io.registry import read_metadata
 from .voxelizers.grid import worker_threads
 
 

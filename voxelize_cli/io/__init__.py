@@ -1,93 +1,27 @@
-"""File formats: a registry of readers (by extension) and writers (by format name).
-
-Each format module registers itself on import; `load` and `save` are the only entry points the
-pipeline uses, and `save` is the only function that touches the output disk.
+"""File formats: `load` and `save`, the only entry points the pipeline uses (`save` is the only function
+that touches the output disk). The formats register themselves in `registry` on import.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseError, UnknownFormatError
-from ..types import CubeMesh, LoadOptions, QuadMesh, SourceMesh
+from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseError
+from ..types import LoadOptions, SourceMesh
+
+# The format modules register themselves in the registry on import.
+from . import gltf_read, gltf_write, obj, obj_write, ply_read, ply_write, stl_read, voxel_write  # noqa: F401
 from .atomic import write_files_atomically
 from .dependencies import recording
 from .policy import applying
+from .registry import reader_extensions, reader_for, register_reader, register_writer, writer_for, writer_names
 
-Reader = Callable[[Path, LoadOptions], SourceMesh]
-#: A writer turns a mesh into {file name: bytes, or an iterable of bytes-like chunks}; the first entry is the
-#: main file. Chunks may be made as they are asked for (the file is written as they come).
-Writer = Callable[[CubeMesh | QuadMesh, str], dict[str, bytes | Iterable]]
-
-
-@dataclass(frozen=True)
-class ReaderFormat:
-    name: str
-    extensions: tuple[str, ...]
-    read: Reader
-
-
-@dataclass(frozen=True)
-class WriterFormat:
-    name: str
-    extension: str
-    write: Writer
-    #: "mesh": the writer takes a CubeMesh; "blocks": a BlockList (voxel formats)
-    takes: str = "mesh"
-
-
-_READERS: dict[str, ReaderFormat] = {}
-_WRITERS: dict[str, WriterFormat] = {}
-
-
-def register_reader(name: str, extensions: tuple[str, ...], read: Reader) -> None:
-    """Register a reader for file names ending in `extensions` (lower case, with the dot)."""
-    for ext in extensions:
-        if ext in _READERS:
-            raise ValueError(f"a reader for {ext} is registered already ({_READERS[ext].name})")
-    fmt = ReaderFormat(name, extensions, read)
-    for ext in extensions:
-        _READERS[ext] = fmt
-
-
-def register_writer(name: str, extension: str, write: Writer, takes: str = "mesh") -> None:
-    """Register a writer under `name`, the format that files ending in `extension` get.
-
-    `takes` is "mesh" (the writer gets a CubeMesh) or "blocks" (a BlockList: voxel formats).
-    """
-    if name in _WRITERS:
-        raise ValueError(f"a writer named {name} is registered already")
-    _WRITERS[name] = WriterFormat(name, extension, write, takes)
-
-
-def reader_extensions() -> list[str]:
-    return sorted(_READERS)
-
-
-def writer_names() -> list[str]:
-    return sorted(_WRITERS)
-
-
-def writer_for(output: Path, format_name: str | None = None) -> WriterFormat:
-    """The writer for `format_name`, or else for the extension of `output`."""
-    if format_name is not None:
-        if format_name not in _WRITERS:
-            raise UnknownFormatError(f"unknown output format {format_name!r}; choose one of {', '.join(writer_names())}")
-        return _WRITERS[format_name]
-    ext = output.suffix.lower()
-    for fmt in _WRITERS.values():
-        if fmt.extension == ext:
-            return fmt
-    known = ", ".join(f.extension for f in _WRITERS.values())
-    raise UnknownFormatError(
-        f"cannot tell the output format from the extension {ext or '(none)'!r}; use one of {known} or --format",
-        path=str(output),
-    )
+__all__ = ["load", "save", "validate_source", "reader_extensions", "writer_names", "writer_for", "register_reader",
+           "register_writer"]
 
 
 def load(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> SourceMesh:
@@ -99,19 +33,14 @@ def load(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> Sourc
         Missing or unreadable file, unknown extension, corrupt content, or no triangles.
     """
     path = Path(path)
-    ext = path.suffix.lower()
-    if ext not in _READERS:
-        raise UnknownFormatError(
-            f"unknown input format {ext or '(no extension)'!r}; supported: {', '.join(reader_extensions())}",
-            path=str(path),
-        )
+    fmt = reader_for(path)
     if not path.exists():
         raise InputError("no such file; check the path", path=str(path))
     if not path.is_file():
         raise InputError("not a regular file; give a model file", path=str(path))
     try:
         with recording() as deps, applying(options):
-            mesh = _READERS[ext].read(path, options)
+            mesh = fmt.read(path, options)
         mesh = replace(mesh, companions=tuple(deps.found), missing_companions=tuple(deps.missing))
     except InputError as err:
         raise err.with_path(str(path)) from None
@@ -156,7 +85,3 @@ def save(mesh, output: str | os.PathLike, format_name: str | None = None) -> lis
         return write_files_atomically(output.parent, fmt.write(mesh, output.name))
     except MemoryError:
         raise OutputError("not enough memory to encode the output; use a larger --block-size", path=str(output)) from None
-
-
-# Import the format modules so they register themselves.
-from . import gltf_read, gltf_write, obj, obj_write, ply_read, ply_write, stl_read, voxel_write  # noqa: E402,F401

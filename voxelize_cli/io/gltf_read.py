@@ -13,8 +13,8 @@ import numpy as np
 
 from ..errors import InputError, MissingResourceError, ParseError, VoxelizeWarning
 from ..types import LoadOptions, Material, SourceMesh
-from . import register_reader
 from .policy import external_reason
+from .registry import register_reader
 from .textures import decode_texture_bytes, find_file
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}

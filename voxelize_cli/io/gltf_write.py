@@ -12,7 +12,7 @@ import json
 import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from pathlib import PurePath
+from pathlib import Path, PurePath
 
 import numpy as np
 
@@ -20,7 +20,7 @@ from .. import __version__
 from ..colors import SRGB_BYTE_TO_LINEAR, rgba_keys
 from ..errors import FormatLimitError
 from ..types import CubeMesh, QuadMesh
-from . import register_writer
+from .registry import register_writer
 
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
 _SRGB_TO_LINEAR_F4 = SRGB_BYTE_TO_LINEAR.astype("<f4")
@@ -212,5 +212,28 @@ def write_gltf(mesh: CubeMesh | QuadMesh, name: str) -> dict[str, list[bytes] | 
     return {name: [_json_bytes(doc)], bin_name: _flatten(blob)}
 
 
-register_writer("glb", ".glb", write_glb)
-register_writer("gltf", ".gltf", write_gltf)
+def _extras(doc) -> dict | None:
+    extras = doc.get("asset", {}).get("extras") if isinstance(doc, dict) else None
+    return extras if isinstance(extras, dict) else None
+
+
+def read_glb_metadata(path: Path) -> dict | None:
+    """The ``asset.extras`` that `write_glb` recorded, from the JSON chunk alone (the mesh is not decoded)."""
+    with open(path, "rb") as fh:
+        head = fh.read(20)
+        if len(head) < 20 or head[:4] != b"glTF":
+            return None
+        length, kind = struct.unpack("<I4s", head[12:20])
+        if kind != b"JSON" or length > 1 << 26:
+            return None
+        return _extras(json.loads(fh.read(length)))
+
+
+def read_gltf_metadata(path: Path) -> dict | None:
+    """The ``asset.extras`` that `write_gltf` recorded."""
+    with open(path, "rb") as fh:
+        return _extras(json.loads(fh.read(1 << 26)))
+
+
+register_writer("glb", ".glb", write_glb, read_metadata=read_glb_metadata)
+register_writer("gltf", ".gltf", write_gltf, read_metadata=read_gltf_metadata)

@@ -12,8 +12,8 @@ from ..colors import srgb_to_linear
 from ..errors import ParseError, VoxelizeWarning
 from ..types import LoadOptions, Material, SourceMesh
 from ..voxelizers.grid import worker_threads
-from . import register_reader
 from .mtl import MtlMaterial, read_mtl
+from .registry import register_reader
 from .textures import find_file, load_texture
 from .triangulate import BATCH_SIZES, triangulate_polygon, triangulate_polygons, triangulate_quads
 

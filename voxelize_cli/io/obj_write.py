@@ -11,14 +11,15 @@ from __future__ import annotations
 import io
 import json
 import math
-from pathlib import PurePath
+from pathlib import Path, PurePath
 
 import numpy as np
 
 from .. import __version__
 from ..types import CubeMesh
-from . import register_writer
-from .metadata import OBJ_TAG
+from .registry import register_writer
+
+OBJ_TAG = "# voxelize-metadata "
 
 _PATCH = 4
 
@@ -75,4 +76,14 @@ def write_obj(mesh: CubeMesh, name: str) -> dict[str, bytes]:
     return {name: "".join(parts).encode("ascii"), mtl_name: mtl.encode("ascii"), png_name: png.getvalue()}
 
 
-register_writer("obj", ".obj", write_obj)
+def read_obj_metadata(path: Path) -> dict | None:
+    """The metadata comment that `write_obj` put in the first lines."""
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16).decode("utf-8", "replace")
+    for line in head.splitlines()[:8]:
+        if line.startswith(OBJ_TAG):
+            return json.loads(line[len(OBJ_TAG):])
+    return None
+
+
+register_writer("obj", ".obj", write_obj, read_metadata=read_obj_metadata)

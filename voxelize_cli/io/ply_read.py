@@ -18,7 +18,7 @@ from .. import _parsers
 from ..colors import rgba_bytes_to_linear
 from ..errors import ParseError
 from ..types import LoadOptions, Material, SourceMesh
-from . import register_reader
+from .registry import register_reader
 from .trimesh_read import read_with_trimesh
 
 _SCALARS = {

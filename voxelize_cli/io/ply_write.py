@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 
 from .. import __version__
 from ..types import CubeMesh
-from . import register_writer
+from .registry import register_writer
 
 _POSITION = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
 _NORMAL = [("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")]
@@ -37,7 +38,7 @@ def write_ply(mesh: CubeMesh, name: str) -> dict[str, list]:
         "ply",
         "format binary_little_endian 1.0",
         f"comment made by voxelize {__version__}",
-        *([f"comment voxelize-metadata {json.dumps(mesh.metadata, sort_keys=True, separators=(',', ':'))}"]
+        *([f"{_METADATA_TAG}{json.dumps(mesh.metadata, sort_keys=True, separators=(',', ':'))}"]
           if mesh.metadata else []),
         f"element vertex {len(vertices)}",
         *(f"property {_PLY_TYPES[t]} {p}" for p, t in vertex_fields),
@@ -50,4 +51,19 @@ def write_ply(mesh: CubeMesh, name: str) -> dict[str, list]:
     return {name: [header, memoryview(vertices).cast("B"), memoryview(faces).cast("B")]}
 
 
-register_writer("ply", ".ply", write_ply)
+_METADATA_TAG = "comment voxelize-metadata "
+
+
+def read_ply_metadata(path: Path) -> dict | None:
+    """The metadata comment that `write_ply` put in the header."""
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16)
+    if not head.startswith(b"ply"):
+        return None
+    for line in head.split(b"end_header", 1)[0].decode("ascii", "replace").splitlines():
+        if line.startswith(_METADATA_TAG):
+            return json.loads(line[len(_METADATA_TAG):])
+    return None
+
+
+register_writer("ply", ".ply", write_ply, read_metadata=read_ply_metadata)

@@ -16,7 +16,7 @@ import numpy as np
 from .. import _parsers
 from ..errors import ParseError
 from ..types import LoadOptions, Material, SourceMesh
-from . import register_reader
+from .registry import register_reader
 
 _FACET = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
 

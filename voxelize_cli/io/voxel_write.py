@@ -19,13 +19,14 @@ import json
 import struct
 import warnings
 import zipfile
+from pathlib import Path
 
 import numpy as np
 
 from ..errors import FormatLimitError, VoxelizeWarning
 from ..palette import reduce_colors
 from ..types import BlockList, VoxelGrid
-from . import register_writer
+from .registry import register_writer
 
 VOX_MAX_SIDE = 256
 VOX_MAX_COLORS = 255
@@ -183,4 +184,10 @@ def write_npz(blocks: BlockList, name: str) -> dict[str, bytes]:
 
 register_writer("vox", ".vox", write_vox, takes="blocks")
 register_writer("binvox", ".binvox", write_binvox, takes="blocks")
-register_writer("npz", ".npz", write_npz, takes="blocks")
+def read_npz_metadata(path: Path) -> dict | None:
+    """The ``metadata`` array that `write_npz` stored."""
+    with np.load(path, allow_pickle=False) as data:
+        return json.loads(str(data["metadata"])) if "metadata" in data.files else None
+
+
+register_writer("npz", ".npz", write_npz, takes="blocks", read_metadata=read_npz_metadata)

@@ -1,0 +1,112 @@
+"""The format registry (in the manner of Pillow's register_open / register_save): each format module
+declares its reader (by extension) or its writer (by name), what the writer consumes, and how to read
+back the metadata voxelize wrote into its files. `io.load` and `io.save` look formats up here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import UnknownFormatError
+
+#: a reader turns a path into a SourceMesh, under LoadOptions
+Reader = Callable
+#: A writer turns a mesh (or blocks) into {file name: bytes, or an iterable of bytes-like chunks}; the first
+#: entry is the main file. Chunks may be made as they are asked for (the file is written as they come).
+Writer = Callable[..., dict[str, bytes | Iterable]]
+#: reads back the metadata dict voxelize wrote into a file of the format, or None
+MetadataReader = Callable[[Path], dict | None]
+
+
+@dataclass(frozen=True)
+class ReaderFormat:
+    name: str
+    extensions: tuple[str, ...]
+    read: Reader
+
+
+@dataclass(frozen=True)
+class WriterFormat:
+    name: str
+    extension: str
+    write: Writer
+    #: "mesh": the writer takes a QuadMesh or CubeMesh; "blocks": a VoxelGrid (or shader blocks, one per cell)
+    takes: str = "mesh"
+    #: how to read back the metadata (options fingerprint, companions) from a file it wrote; None: no room
+    read_metadata: MetadataReader | None = None
+
+
+_READERS: dict[str, ReaderFormat] = {}
+_WRITERS: dict[str, WriterFormat] = {}
+
+
+def register_reader(name: str, extensions: tuple[str, ...], read: Reader) -> None:
+    """Register a reader for file names ending in `extensions` (lower case, with the dot)."""
+    for ext in extensions:
+        if ext in _READERS:
+            raise ValueError(f"a reader for {ext} is registered already ({_READERS[ext].name})")
+    fmt = ReaderFormat(name, extensions, read)
+    for ext in extensions:
+        _READERS[ext] = fmt
+
+
+def register_writer(name: str, extension: str, write: Writer, takes: str = "mesh",
+                    read_metadata: MetadataReader | None = None) -> None:
+    """Register a writer under `name`, the format that files ending in `extension` get.
+
+    `takes` is "mesh" or "blocks" (voxel formats); `read_metadata` reads back what `write` recorded.
+    """
+    if name in _WRITERS:
+        raise ValueError(f"a writer named {name} is registered already")
+    _WRITERS[name] = WriterFormat(name, extension, write, takes, read_metadata)
+
+
+def reader_extensions() -> list[str]:
+    return sorted(_READERS)
+
+
+def writer_names() -> list[str]:
+    return sorted(_WRITERS)
+
+
+def reader_for(path: Path) -> ReaderFormat:
+    """The reader for the extension of `path`."""
+    ext = path.suffix.lower()
+    if ext not in _READERS:
+        raise UnknownFormatError(
+            f"unknown input format {ext or '(no extension)'!r}; supported: {', '.join(reader_extensions())}",
+            path=str(path),
+        )
+    return _READERS[ext]
+
+
+def writer_for(output: Path, format_name: str | None = None) -> WriterFormat:
+    """The writer for `format_name`, or else for the extension of `output`."""
+    if format_name is not None:
+        if format_name not in _WRITERS:
+            raise UnknownFormatError(f"unknown output format {format_name!r}; choose one of {', '.join(writer_names())}")
+        return _WRITERS[format_name]
+    ext = output.suffix.lower()
+    for fmt in _WRITERS.values():
+        if fmt.extension == ext:
+            return fmt
+    known = ", ".join(f.extension for f in _WRITERS.values())
+    raise UnknownFormatError(
+        f"cannot tell the output format from the extension {ext or '(none)'!r}; use one of {known} or --format",
+        path=str(output),
+    )
+
+
+def read_metadata(path: Path) -> dict | None:
+    """The metadata dict that voxelize wrote into `path` (by its extension's format), or None: another
+    format, a file voxelize did not write, or one that cannot be read."""
+    for fmt in _WRITERS.values():
+        if fmt.extension == path.suffix.lower() and fmt.read_metadata is not None:
+            try:
+                found = fmt.read_metadata(path)
+            except (OSError, ValueError, UnicodeDecodeError, KeyError):
+                return None
+            return found if isinstance(found, dict) else None
+    return None
