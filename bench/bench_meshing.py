@@ -37,7 +37,7 @@ def status(field):  # kB from /proc/self/status (a child's ru_maxrss may start a
 
 
 from voxelize_cli.meshing import MESHERS, WATERTIGHT
-from voxelize_cli.types import VoxelGrid
+from voxelize_cli.data import VoxelGrid
 data = np.load(sys.argv[1])
 blocks = VoxelGrid(cells=data["cells"], colors=data["colors"], block_size=float(data["s"]))
 mesher = WATERTIGHT if sys.argv[2] == "watertight" else MESHERS[sys.argv[2]]
@@ -57,7 +57,7 @@ def sphere_blocks(path: Path, resolution: int) -> int:
     """Voxelize an icosphere (surface mode) with colour bands by height; save cells, colours, block size."""
     import trimesh
 
-    from voxelize_cli.types import GridOptions, Material, SourceMesh
+    from voxelize_cli.data import GridOptions, Material, SourceMesh
     from voxelize_cli.voxelizers.surface import voxelize_surface
 
     sphere = trimesh.creation.icosphere(subdivisions=7)  # 327,680 triangles

@@ -21,7 +21,7 @@ import json, sys, time
 import numpy as np
 from voxelize_cli.meshing.cubes import mesh_cubes
 from voxelize_cli.preview import PreviewOptions, batches_of_blocks, png_bytes, render
-from voxelize_cli.types import VoxelGrid
+from voxelize_cli.data import VoxelGrid
 data = np.load(sys.argv[1])
 w, h = (int(v) for v in sys.argv[2].split("x"))
 blocks = VoxelGrid(cells=data["cells"], colors=data["colors"], block_size=1.0)

@@ -10,7 +10,7 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from voxelize_cli.types import GridOptions, Material, SourceMesh
+from voxelize_cli.data import GridOptions, Material, SourceMesh
 from voxelize_cli.voxelizers import kernels, surface
 
 
@@ -107,7 +107,7 @@ def test_threads_do_not_change_the_result(monkeypatch):
 
 
 def test_flat_colour_shortcut_equals_the_general_path():
-    from voxelize_cli.voxelizers.color import block_colors, uniform_color
+    from voxelize_cli.voxelizers.block_colors import block_colors, uniform_color
     sphere = trimesh.creation.icosphere(subdivisions=3)
     grey = np.array([0.2, 0.3, 0.4, 1.0])
     mesh = SourceMesh(vertices=sphere.vertices, faces=sphere.faces, uv=None, vertex_colors=None,
@@ -135,7 +135,7 @@ def test_compiled_texture_sampling_equals_the_numpy_sampler():
 
     from voxelize_cli import load
     from voxelize_cli.colors import linear_to_rgba_bytes
-    from voxelize_cli.voxelizers.color import block_colors, surface_colors
+    from voxelize_cli.voxelizers.block_colors import block_colors, surface_colors
     mesh = load(Path(__file__).resolve().parent.parent / "samples" / "globe.glb")
     s = float(np.ptp(mesh.vertices, axis=0).max()) / 24
     pieces, cells = surface.surface_pieces(mesh, s)

@@ -15,10 +15,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from voxelize_cli import ConvertOptions, convert, save
+from voxelize_cli.data import VoxelGrid
 from voxelize_cli.errors import OptionError
 from voxelize_cli.meshing import MESHERS, WATERTIGHT
-from voxelize_cli.meshing.lean import block_quads
-from voxelize_cli.types import VoxelGrid
+from voxelize_cli.meshing.exposed import block_quads
 
 RED, BLUE = (255, 0, 0, 255), (0, 0, 255, 255)
 
@@ -205,8 +205,8 @@ def test_a_voxel_grid_checks_its_cells():
 
 def test_one_block_per_cell_meshes_take_a_voxel_grid_only():
     from voxelize_cli.api import build_mesh
+    from voxelize_cli.data import BlockList, MeshOptions
     from voxelize_cli.errors import OptionError
-    from voxelize_cli.types import BlockList, MeshOptions
 
     grid = blocks_of([(0, 0, 0), (1, 0, 0)])
     shader = BlockList(centers=grid.center_points(), cells=grid.cells, colors=grid.colors, block_size=1.0)

@@ -11,9 +11,9 @@ from PIL import Image
 
 from voxelize_cli.cli import main
 from voxelize_cli.colors import SRGB_BYTE_TO_LINEAR
+from voxelize_cli.data import BlockList
 from voxelize_cli.meshing.cubes import mesh_cubes
 from voxelize_cli.preview import PreviewOptions, batches_of_blocks, camera, encode_srgb, render
-from voxelize_cli.types import BlockList
 
 SAMPLES = Path(__file__).resolve().parent.parent / "samples"
 GOLDEN = Path(__file__).resolve().parent / "golden"

@@ -8,8 +8,8 @@ from conftest import TEX2, gltf_doc, textured_material, write_gltf, write_png
 
 from voxelize_cli import load
 from voxelize_cli.colors import SRGB_BYTE_TO_LINEAR
-from voxelize_cli.types import ShaderOptions
-from voxelize_cli.voxelizers.color import sample_bilinear, wrap_indices
+from voxelize_cli.data import ShaderOptions
+from voxelize_cli.voxelizers.block_colors import sample_bilinear, wrap_indices
 from voxelize_cli.voxelizers.shader import voxelize_shader
 
 

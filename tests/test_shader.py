@@ -8,8 +8,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from voxelize_cli.data import Material, ShaderOptions, SourceMesh
 from voxelize_cli.meshing.cubes import mesh_cubes
-from voxelize_cli.types import Material, ShaderOptions, SourceMesh
 from voxelize_cli.voxelizers.shader import discard_mask, voxelize_shader
 
 

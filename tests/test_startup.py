@@ -59,10 +59,10 @@ def test_voxel_formats_skip_meshing(tmp_path):
 
 
 def test_the_offered_names_are_the_registered_ones():
+    from voxelize_cli.data import COLOR_MODES
     from voxelize_cli.io import reader_extensions, writer_names
     from voxelize_cli.meshing import MESHERS
     from voxelize_cli.preview import VIEWS
-    from voxelize_cli.types import COLOR_MODES
     from voxelize_cli.voxelizers import DEFAULT_MODE, VOXELIZERS
 
     assert choices.MODES == tuple(VOXELIZERS) and choices.DEFAULT_MODE == DEFAULT_MODE == "surface"

@@ -13,8 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from voxelize_cli import ConvertOptions, load, voxelize
+from voxelize_cli.data import GridOptions, Material, SourceMesh
 from voxelize_cli.errors import LimitError
-from voxelize_cli.types import GridOptions, Material, SourceMesh
 from voxelize_cli.voxelizers.solid import voxelize_solid
 from voxelize_cli.voxelizers.surface import voxelize_surface
 

@@ -12,10 +12,10 @@ from PIL import Image
 
 from voxelize_cli import save
 from voxelize_cli.api import ConvertOptions, apply_palette, convert
+from voxelize_cli.data import VoxelGrid
 from voxelize_cli.errors import FormatLimitError
 from voxelize_cli.meshing import MESHERS
 from voxelize_cli.palette import map_to_palette, reduce_colors
-from voxelize_cli.types import VoxelGrid
 
 RED, GREEN, BLUE = (255, 0, 0, 255), (0, 200, 0, 255), (0, 0, 255, 255)
 # an asymmetric "L" of arms along +x (3 blocks), +y (up, 3 blocks) and +z (2 blocks), each arm its own colour

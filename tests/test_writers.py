@@ -9,8 +9,8 @@ import trimesh
 from conftest import ROOT, assert_valid_gltf
 
 from voxelize_cli import load, save
+from voxelize_cli.data import BlockList
 from voxelize_cli.meshing.cubes import mesh_cubes
-from voxelize_cli.types import BlockList
 
 
 def two_blocks() -> BlockList:
@@ -144,7 +144,7 @@ def test_streamed_gltf_chunks_join_to_the_whole_arrays(mesher, monkeypatch):
 
 def test_quad_mesh_expands_to_four_vertices_a_quad():
     # by hand: two quads, directions -X and +Z, colours red and blue
-    from voxelize_cli.types import QuadMesh
+    from voxelize_cli.data import QuadMesh
 
     mesh = QuadMesh(positions=np.zeros((8, 3), np.float32), directions=np.array([1, 4], np.uint8),
                     quad_colors=np.array([[255, 0, 0, 255], [0, 0, 255, 255]], np.uint8))

@@ -28,7 +28,7 @@ _PUBLIC = {
     "ConvertOptions": ".api", "FileReport": ".api", "build_mesh": ".api", "convert": ".api", "voxelize": ".api",
     "VoxelizeError": ".errors", "VoxelizeWarning": ".errors",
     "load": ".io", "save": ".io",
-    "GridOptions": ".types", "ShaderOptions": ".types", "MeshOptions": ".types", "LoadOptions": ".types",
+    "GridOptions": ".data", "ShaderOptions": ".data", "MeshOptions": ".data", "LoadOptions": ".data",
 }
 
 __all__ = [*_PUBLIC, "__version__"]

@@ -1,7 +1,7 @@
 /*
  * Compiled meshing of a block grid: the faces between a block and an empty cell ("culled"),
  * merged into rectangles of one colour ("greedy"), or shared into a closed 2-manifold
- * ("watertight"). Called through voxelize_cli/meshing/lean.py.
+ * ("watertight"). Called through voxelize_cli/meshing/exposed.py.
  *
  * Coordinates are doubled integers: cell c has its centre at 2c and its corners at 2c +- 1, so
  * every face corner is an exact integer. Face directions are numbered as the cube template in

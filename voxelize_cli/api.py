@@ -25,12 +25,7 @@ from .choices import (
     DEFAULT_SHADER_MESHER,
 )
 from .colors import parse_hex_color, rgba_keys
-from .errors import OptionError, OutputError, VoxelizeWarning
-from .io import load, save, writer_for
-from .io.atomic import write_files_atomically
-from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
-from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
-from .types import (
+from .data import (
     COLOR_MODES,
     BlockList,
     CubeMesh,
@@ -42,6 +37,11 @@ from .types import (
     SourceMesh,
     VoxelGrid,
 )
+from .errors import OptionError, OutputError, VoxelizeWarning
+from .io import load, save, writer_for
+from .io.atomic import write_files_atomically
+from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
+from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 from .voxelizers.grid import bounds, used_points
 

@@ -17,7 +17,7 @@ from .api import ConvertOptions, FileReport, convert, default_output, options_fi
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .io import reader_extensions, writer_for
 from .io.registry import read_metadata
-from .voxelizers.grid import worker_threads
+from .threads import worker_threads
 
 
 @dataclass(frozen=True)

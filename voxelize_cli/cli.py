@@ -216,7 +216,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     from .batch import plan, run_jobs, skipped_report, up_to_date
     from .preview import PreviewUnavailable
     from .progress import Progress
-    from .voxelizers.grid import worker_threads
+    from .threads import worker_threads
 
     options = ConvertOptions(
         block_size=block_size, resolution=resolution, mode=mode, color_mode=color_mode, mesh=mesh, watertight=watertight,

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .colors import SRGB_BYTE_TO_LINEAR, finite_vertex_colors, linear_to_srgb
+from .data import WRAP_CODES, CubeMesh, SourceMesh
 from .errors import MissingDependencyError, OptionError
-from .types import WRAP_CODES, CubeMesh, SourceMesh
 
 
 class PreviewUnavailable(MissingDependencyError):

@@ -14,8 +14,8 @@ import pygltflib as g
 
 from voxelize_cli import __version__
 from voxelize_cli.colors import SRGB_BYTE_TO_LINEAR
+from voxelize_cli.data import CubeMesh
 from voxelize_cli.errors import FormatLimitError
-from voxelize_cli.types import CubeMesh
 
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
 _SRGB_TO_LINEAR_F4 = SRGB_BYTE_TO_LINEAR.astype("<f4")

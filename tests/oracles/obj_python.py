@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from voxelize_cli.colors import srgb_to_linear
+from voxelize_cli.data import LoadOptions, SourceMesh
 from voxelize_cli.errors import ParseError, VoxelizeWarning
 from voxelize_cli.io.mtl import MtlMaterial
 from voxelize_cli.io.obj import _materials, _read_libraries  # MTL and textures: not what the oracle checks
 from voxelize_cli.io.triangulate import triangulate_polygon, triangulate_quads
-from voxelize_cli.types import LoadOptions, SourceMesh
 
 _MAX_LIBRARIES = 1000  # distinct mtllib names read per OBJ
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..data import LoadOptions, Material, SourceMesh
 from ..errors import InputError, MissingResourceError, ParseError, VoxelizeWarning
-from ..types import LoadOptions, Material, SourceMesh
 from .policy import external_reason
 from .registry import register_reader
 from .textures import decode_texture_bytes, find_file

@@ -18,8 +18,8 @@ import numpy as np
 
 from .. import __version__
 from ..colors import SRGB_BYTE_TO_LINEAR, rgba_keys
+from ..data import CubeMesh, QuadMesh
 from ..errors import FormatLimitError
-from ..types import CubeMesh, QuadMesh
 from .registry import register_writer
 
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125

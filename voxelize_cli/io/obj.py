@@ -9,9 +9,9 @@ import numpy as np
 
 from .. import _parsers
 from ..colors import srgb_to_linear
+from ..data import LoadOptions, Material, SourceMesh
 from ..errors import ParseError, VoxelizeWarning
-from ..types import LoadOptions, Material, SourceMesh
-from ..voxelizers.grid import worker_threads
+from ..threads import worker_threads
 from .mtl import MtlMaterial, read_mtl
 from .registry import register_reader
 from .textures import find_file, load_texture

@@ -16,7 +16,7 @@ from pathlib import Path, PurePath
 import numpy as np
 
 from .. import __version__
-from ..types import CubeMesh
+from ..data import CubeMesh
 from .registry import register_writer
 
 OBJ_TAG = "# voxelize-metadata "

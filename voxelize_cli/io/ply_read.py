@@ -16,8 +16,8 @@ import numpy as np
 
 from .. import _parsers
 from ..colors import rgba_bytes_to_linear
+from ..data import LoadOptions, Material, SourceMesh
 from ..errors import ParseError
-from ..types import LoadOptions, Material, SourceMesh
 from .registry import register_reader
 from .trimesh_read import read_with_trimesh
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..types import CubeMesh
+from ..data import CubeMesh
 from .registry import register_writer
 
 _POSITION = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]

@@ -11,7 +11,7 @@ import re
 from contextvars import ContextVar
 from pathlib import Path
 
-from ..types import LoadOptions
+from ..data import LoadOptions
 
 _DEFAULT = LoadOptions()
 _CURRENT: ContextVar[LoadOptions | None] = ContextVar("voxelize_load_policy", default=None)

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import _parsers
+from ..data import LoadOptions, Material, SourceMesh
 from ..errors import ParseError
-from ..types import LoadOptions, Material, SourceMesh
 from .registry import register_reader
 
 _FACET = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from ..colors import rgba_bytes_to_linear
+from ..data import LoadOptions, Material, SourceMesh
 from ..errors import ParseError
-from ..types import LoadOptions, Material, SourceMesh
 
 
 def read_with_trimesh(path: Path, options: LoadOptions) -> SourceMesh:

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..data import BlockList, VoxelGrid
 from ..errors import FormatLimitError, VoxelizeWarning
 from ..palette import reduce_colors
-from ..types import BlockList, VoxelGrid
 from .registry import register_writer
 
 VOX_MAX_SIDE = 256

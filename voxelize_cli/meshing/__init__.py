@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from .cubes import mesh_cubes
-from .lean import mesh_culled, mesh_greedy, mesh_watertight
+from .exposed import mesh_culled, mesh_greedy, mesh_watertight
 
 #: mesher name -> function(blocks) -> CubeMesh
 MESHERS: dict[str, Callable] = {"cubes": mesh_cubes, "culled": mesh_culled, "greedy": mesh_greedy}

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..types import BlockList, QuadMesh
+from ..data import BlockList, QuadMesh
 
 
 def _cube_corners() -> np.ndarray:

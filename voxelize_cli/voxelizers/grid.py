@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import weakref
 
 import numpy as np
@@ -62,14 +61,6 @@ def unpack_keys(keys: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.nd
     _kernels.unpack_keys(np.ascontiguousarray(keys, np.int64), tuple(int(v) for v in origin),
                          tuple(int(v) for v in dims), out)
     return out
-
-
-def worker_threads() -> int:
-    """Threads the compiled kernels may use: the CPUs this process may run on, or ``VOXELIZE_THREADS``."""
-    wanted = os.environ.get("VOXELIZE_THREADS", "")
-    if wanted.isdigit() and int(wanted) > 0:
-        return int(wanted)
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def check_max_blocks(count: float, max_blocks: int, prefix: str = "", detail: str = "") -> None:

@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .. import _kernels
-from ..types import WRAP_CODES
+from ..data import WRAP_CODES
 
 #: textured pieces below which a second thread costs more than it saves
 _PIECES_PER_THREAD = 2000

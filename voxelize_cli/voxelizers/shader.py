@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..colors import linear_to_rgba_bytes
-from ..types import BlockList, ShaderOptions, SourceMesh
-from .color import corner_colors
+from ..data import BlockList, ShaderOptions, SourceMesh
+from .block_colors import corner_colors
 from .grid import check_block_size, check_max_blocks
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..data import GridOptions, SourceMesh, VoxelGrid
 from ..errors import LimitError
-from ..types import GridOptions, SourceMesh, VoxelGrid
 from . import kernels
 from .grid import check_block_size, check_max_blocks, used_points
 from .surface import grid_frame, voxelize_surface

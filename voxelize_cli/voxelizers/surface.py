@@ -16,11 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..colors import linear_to_rgba_bytes
+from ..data import GridOptions, SourceMesh, VoxelGrid
 from ..errors import LimitError
-from ..types import GridOptions, SourceMesh, VoxelGrid
+from ..threads import worker_threads
 from . import kernels
-from .color import block_colors, uniform_color
-from .grid import bounds, check_block_size, check_max_blocks, unpack_keys, used_points, worker_threads
+from .block_colors import block_colors, uniform_color
+from .grid import bounds, check_block_size, check_max_blocks, unpack_keys, used_points
 
 _FACES_PER_THREAD = 2000  # below this, starting threads costs more than it saves
 

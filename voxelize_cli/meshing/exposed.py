@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _meshing
+from ..data import BlockList, CubeMesh, QuadMesh
 from ..errors import LimitError
-from ..types import BlockList, CubeMesh, QuadMesh
 
 
 def _cells(blocks: BlockList) -> np.ndarray:

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..colors import SRGB_BYTE_TO_LINEAR, finite_vertex_colors, linear_to_rgba_bytes, rgba_keys, rgba_of_keys
-from ..types import GridOptions, SourceMesh
+from ..data import GridOptions, SourceMesh
+from ..threads import worker_threads
 from . import kernels
-from .grid import used_vertices, worker_threads
+from .grid import used_vertices
 
 _CHUNK = 1 << 18  # texture samples per batch: bounds the temporary texel gathers to a few tens of MB
 
