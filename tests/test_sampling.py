@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import TEX2, gltf_doc, textured_material, write_gltf, write_png
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from voxelize_cli import load
 from voxelize_cli.colors import SRGB_BYTE_TO_LINEAR
@@ -100,3 +102,17 @@ def test_diffuse_colour_replaces_only_untextured_materials(tmp_path):
 def test_non_finite_uvs_do_not_crash_sampling():
     got = sample_bilinear(TEX2, np.array([[np.nan, np.inf], [-np.inf, 0.25]]), ("repeat", "repeat"))
     assert np.isfinite(got).all()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 9), st.integers(1, 9), st.sampled_from(["repeat", "clamp", "mirror"]),
+       st.sampled_from(["repeat", "clamp", "mirror"]), st.integers(0, 2**32 - 1),
+       st.lists(st.floats(-5, 5) | st.sampled_from([np.nan, np.inf, -np.inf, 1e300, -1e300]), min_size=2, max_size=40))
+def test_the_compiled_sampler_is_the_numpy_one_bit_for_bit(w, h, wrap_u, wrap_v, seed, coords):
+    # the production sampler (compiled) against the numpy sampler it replaced (tests/oracles/sampling.py)
+    from oracles.sampling import sample_bilinear as numpy_sampler
+
+    texture = np.random.default_rng(seed).integers(0, 256, (h, w, 4), dtype=np.uint8)
+    uv = np.array(coords[: len(coords) // 2 * 2], np.float64).reshape(-1, 2)
+    ours, theirs = sample_bilinear(texture, uv, (wrap_u, wrap_v)), numpy_sampler(texture, uv, (wrap_u, wrap_v))
+    assert ours.tobytes() == theirs.tobytes()

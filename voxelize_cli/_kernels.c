@@ -671,6 +671,42 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ---------------------------------------------------------------- sample_bilinear */
+
+/* sample_bilinear(texels (h, w, 4) uint8, width, height, wrap_u, wrap_v, uv (n, 2) float64, lut (256,) float64,
+ * out (n, 4) float64): `sample_texture` at every uv, the sampler of every production path. */
+static PyObject *py_sample_bilinear(PyObject *self, PyObject *args) {
+    PyObject *objs[4];
+    long long width, height, wrap_u, wrap_v;
+    if (!PyArg_ParseTuple(args, "OLLLLOOO", &objs[0], &width, &height, &wrap_u, &wrap_v, &objs[1], &objs[2], &objs[3]))
+        return NULL;
+    static const elem_type types[4] = {U8, F64, F64, F64};
+    static const char *const names[4] = {"texels", "uv", "lut", "out"};
+    buffer b[4];
+    if (!get_arrays(objs, b, types, names, 4, 3)) return NULL;
+    size_t n;
+    if (width < 1 || height < 1 || wrap_u < 0 || wrap_u > 2 || wrap_v < 0 || wrap_v > 2 ||
+        (double)b[0].view.len != 4.0 * (double)width * (double)height) {
+        PyErr_SetString(PyExc_ValueError, "sample_bilinear needs width x height x 4 texels and wrap modes 0..2");
+        release_all(b, 4);
+        return NULL;
+    }
+    if (!check_rows(&b[1], 2, (size_t)-1, "uv", &n) || !check_rows(&b[2], 1, 256, "lut", NULL) ||
+        !check_rows(&b[3], 4, n, "out", NULL)) {
+        release_all(b, 4);
+        return NULL;
+    }
+    const int64_t zero = 0, w = width, h = height, wu = wrap_u, wv = wrap_v;
+    texture_table tt = {AS(uint8_t, b[0]), &zero, &w, &h, &wu, &wv, AS(double, b[2])};
+    const double *uv = AS(double, b[1]);
+    double *out = AS(double, b[3]);
+    Py_BEGIN_ALLOW_THREADS;
+    for (size_t i = 0; i < n; i++) sample_texture(&tt, 0, uv[2 * i], uv[2 * i + 1], out + 4 * i);
+    Py_END_ALLOW_THREADS;
+    release_all(b, 4);
+    Py_RETURN_NONE;
+}
+
 /* ---------------------------------------------------------------- total_area */
 
 static PyObject *py_total_area(PyObject *self, PyObject *args) {
@@ -837,6 +873,8 @@ static PyMethodDef methods[] = {
     {"accumulate_plain", py_accumulate_plain, METH_VARARGS,
      "accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums, weights)"},
     {"total_area", py_total_area, METH_VARARGS, "total_area(points, faces) -> float"},
+    {"sample_bilinear", py_sample_bilinear, METH_VARARGS,
+     "sample_bilinear(texels, width, height, wrap_u, wrap_v, uv, lut, out): bilinear samples in linear light"},
     {"unpack_keys", py_unpack_keys, METH_VARARGS, "unpack_keys(keys, origin, dims, out): (n, 3) cells into out"},
     {"accumulate_textured", py_accumulate_textured, METH_VARARGS,
      "accumulate_textured(points, faces, tri, key, block, face_material, uv, skip, base, vertex_colors, texels, "

@@ -203,7 +203,7 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     """Add the textured pieces' stratified samples (as `piece_samples`) into `sums` and `weights`.
 
     Each sample's colour is the material's texture, sampled bilinearly in linear light with its
-    wrap modes (as `color.sample_bilinear`), times the material colour and the interpolated
+    wrap modes (as `sample_bilinear`), times the material colour and the interpolated
     vertex colour; it weighs its share of the piece's area.
 
     Parameters
@@ -279,3 +279,16 @@ def flood_outside(grid: np.ndarray, dims: tuple[int, int, int]) -> int:
         How many cells became 2.
     """
     return _kernels.flood_outside(grid, tuple(int(d) for d in dims))
+
+
+def sample_bilinear(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, str] = ("repeat", "repeat")) -> np.ndarray:
+    """(n, 4) float64 linear RGBA: the (h, w, 4) uint8 sRGB `texture` sampled bilinearly at (n, 2) `uv` (image
+    convention) with the wrap modes of u and v, exactly as `accumulate_textured` samples it."""
+    from ..colors import SRGB_BYTE_TO_LINEAR
+
+    texture = np.ascontiguousarray(texture, np.uint8)
+    uv = _f64(uv).reshape(-1, 2)
+    out = np.empty((len(uv), 4))
+    _kernels.sample_bilinear(texture, texture.shape[1], texture.shape[0], WRAP_CODES[wrap[0]], WRAP_CODES[wrap[1]],
+                             uv, _f64(SRGB_BYTE_TO_LINEAR), out)
+    return out
