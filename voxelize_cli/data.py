@@ -186,32 +186,28 @@ class VoxelGrid:
 
 @dataclass(frozen=True, eq=False)
 class CubeMesh:
-    """Triangle geometry ready for a writer.
-
-    Either every vertex carries its colour and normal (vertices split per face: `normals`,
-    `colors`), or vertices are shared and each triangle carries its colour (`face_colors`; no
-    normals: the faces are flat, and glTF readers compute flat normals).
+    """Triangles on shared vertices, each triangle with its own colour (the watertight mesh): no normals,
+    as the faces are flat and glTF readers compute flat normals. Meshes whose vertices carry colour and
+    normal are a `QuadMesh`; writers take either, and read what each has.
 
     Attributes
     ----------
     positions : (p, 3) float32
-    normals : (p, 3) float32 or None
-        Unit length, outward.
-    colors : (p, 4) uint8 or None
-        sRGB-encoded RGBA per vertex.
     indices : (t, 3) uint32
         Counter-clockwise seen from outside.
-    face_colors : (t, 4) uint8 or None
-        sRGB-encoded RGBA per triangle, when `colors` is None.
+    face_colors : (t, 4) uint8
+        sRGB-encoded RGBA per triangle.
+    metadata : mapping or None
+        Written into the file where the format has room (glTF ``asset.extras``, a PLY comment).
     """
 
     positions: np.ndarray
-    normals: np.ndarray | None
-    colors: np.ndarray | None
     indices: np.ndarray
-    face_colors: np.ndarray | None = None
-    #: written into the file where the format has room (glTF ``asset.extras``, a PLY comment)
+    face_colors: np.ndarray
     metadata: Mapping | None = None
+    #: the layout has no normals and no colours per vertex
+    normals = None
+    colors = None
 
     @property
     def triangle_count(self) -> int:
@@ -228,8 +224,8 @@ QUAD_TRIANGLES = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
 @dataclass(frozen=True, eq=False)
 class QuadMesh:
     """Quads with four vertices of their own, one face direction and one colour each: the layout of
-    the cubes, culled and greedy meshes (a `CubeMesh` with normals and colours per vertex, in a
-    fraction of its memory).
+    the cubes, culled and greedy meshes (vertices that carry their normal and colour; the shared-vertex
+    layout is `CubeMesh`).
 
     The per-vertex arrays of that layout (`normals`, `colors`, `indices`) are made on first use;
     a writer that streams takes them a slice of quads at a time (`normals_of`, ...) instead.

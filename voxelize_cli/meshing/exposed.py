@@ -85,5 +85,5 @@ def mesh_watertight(blocks: BlockList) -> CubeMesh:
     quads = np.frombuffer(quads, np.int64).reshape(-1, 4)
     block = np.frombuffer(block, np.int64)
     indices = quads[:, [0, 1, 2, 0, 2, 3]].reshape(-1, 3).astype(np.uint32)
-    return CubeMesh(positions=(points * (blocks.block_size / 2)).astype(np.float32), normals=None, colors=None,
-                    indices=indices, face_colors=np.repeat(blocks.colors[block], 2, axis=0))
+    return CubeMesh(positions=(points * (blocks.block_size / 2)).astype(np.float32), indices=indices,
+                    face_colors=np.repeat(blocks.colors[block], 2, axis=0))
