@@ -56,6 +56,14 @@ static inline int column_reserve(column *c, size_t more) {
     return 1;
 }
 
+/* Append one int64 to a column of them (started on first use when it has no memory yet); 0 when out of memory. */
+static inline int column_append_i64(column *c, int64_t value) {
+    if (!c->data && !column_init(c, sizeof(int64_t), 64)) return 0;
+    if (!column_reserve(c, 1)) return 0;
+    ((int64_t *)c->data)[c->len++] = value;
+    return 1;
+}
+
 /* A Python object that owns a malloc'd block and lends it through the buffer protocol, so that
  * numpy can wrap a column's rows without copying them (np.frombuffer keeps the object alive). */
 typedef struct {

@@ -758,22 +758,14 @@ static PyObject *py_unpack_keys(PyObject *self, PyObject *args) {
     }
     const int64_t *keys = AS(int64_t, b[0]);
     int64_t *out = AS(int64_t, b[1]);
-    double volume = (double)dims[0] * (double)dims[1] * (double)dims[2];
-    int bad = 0;
-    Py_BEGIN_ALLOW_THREADS;
-    for (size_t i = 0; i < n; i++) {
-        if (keys[i] < 0 || (double)keys[i] >= volume) {
-            bad = 1;
-            break;
-        }
-        unpack(keys[i], origin, dims, out + 3 * i);
-    }
-    Py_END_ALLOW_THREADS;
-    release_all(b, 2);
-    if (bad) {
-        PyErr_SetString(PyExc_ValueError, "a key lies outside the frame");
+    if (!check_keys(keys, n, dims)) {
+        release_all(b, 2);
         return NULL;
     }
+    Py_BEGIN_ALLOW_THREADS;
+    for (size_t i = 0; i < n; i++) unpack(keys[i], origin, dims, out + 3 * i);
+    Py_END_ALLOW_THREADS;
+    release_all(b, 2);
     Py_RETURN_NONE;
 }
 
@@ -785,27 +777,11 @@ static PyObject *py_unpack_keys(PyObject *self, PyObject *args) {
  * A scanline fill: runs along z (contiguous in memory) are filled whole, and each run seeds the runs
  * of empty cells beside it in the four neighbouring rows. Memory: the grid and a stack of runs.
  */
-typedef struct {
-    int64_t *items; /* flat index of a seed cell */
-    size_t len, cap;
-} seeds;
-
-static int seeds_push(seeds *s, int64_t v) {
-    if (s->len == s->cap) {
-        size_t cap = s->cap ? 2 * s->cap : 4096;
-        int64_t *items = realloc(s->items, cap * sizeof(int64_t));
-        if (!items) return 0;
-        s->items = items, s->cap = cap;
-    }
-    s->items[s->len++] = v;
-    return 1;
-}
-
 /* Push the start of every run of empty cells of row `row` (flat index of its z = 0) within [z0, z1]. */
-static int seed_row(seeds *s, const uint8_t *g, int64_t row, int64_t z0, int64_t z1) {
+static int seed_row(column *s, const uint8_t *g, int64_t row, int64_t z0, int64_t z1) {
     for (int64_t z = z0; z <= z1; z++) {
         if (g[row + z] != 0) continue;
-        if (!seeds_push(s, row + z)) return 0;
+        if (!column_append_i64(s, row + z)) return 0;
         while (z <= z1 && g[row + z] == 0) z++;
     }
     return 1;
@@ -836,13 +812,13 @@ static PyObject *py_flood_outside(PyObject *self, PyObject *args) {
     }
     uint8_t *g = AS(uint8_t, grid);
     const int64_t dy = dims[2], dx = dims[1] * dims[2], nz = dims[2];
-    seeds s = {NULL, 0, 0};
+    column s; /* flat indices of seed cells: a stack */
     int64_t filled = 0;
-    int ok = 1;
+    int ok = column_init(&s, sizeof(int64_t), 4096);
     Py_BEGIN_ALLOW_THREADS;
-    if (g[0] == 0) ok = seeds_push(&s, 0);
+    if (ok && g[0] == 0) ok = column_append_i64(&s, 0);
     while (ok && s.len) {
-        int64_t at = s.items[--s.len];
+        int64_t at = ((int64_t *)s.data)[--s.len];
         if (g[at] != 0) continue; /* filled since it was pushed */
         int64_t x = at / dx, y = (at - x * dx) / dy, row = at - at % nz, z0 = at % nz, z1 = z0;
         while (z0 > 0 && g[row + z0 - 1] == 0) z0--;
@@ -854,7 +830,7 @@ static PyObject *py_flood_outside(PyObject *self, PyObject *args) {
         if (y > 0) ok = ok && seed_row(&s, g, row - dy, z0, z1);
         if (y + 1 < dims[1]) ok = ok && seed_row(&s, g, row + dy, z0, z1);
     }
-    free(s.items);
+    free(s.data);
     Py_END_ALLOW_THREADS;
     release(&grid);
     if (!ok) return PyErr_NoMemory();

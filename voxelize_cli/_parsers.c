@@ -355,13 +355,6 @@ typedef struct {
     int64_t lines; /* lines walked */
 } obj_state;
 
-static inline int column_append_i64(column *c, int64_t value) {
-    if (!c->data && !column_init(c, sizeof(int64_t), 64)) return 0;
-    if (!column_reserve(c, 1)) return 0;
-    ((int64_t *)c->data)[c->len++] = value;
-    return 1;
-}
-
 static int set_error(obj_state *s, int kind, int64_t line, const char *what, int64_t value, const unsigned char *text,
                      size_t n) {
     s->error = kind, s->error_line = line, s->what = what, s->error_value = value;

@@ -98,9 +98,8 @@ class BlockList:
 
     Attributes
     ----------
-    centers : (k, 3) float64 or None
-        Where each cube is drawn (grid centre plus the anti-z-fighting nudge); None: at the centres of
-        the cells, made on demand by `center_points`.
+    centers : (k, 3) float64
+        Where each cube is drawn (grid centre plus the anti-z-fighting nudge).
     cells : (k, 3) int64
         The grid cell of each block.
     colors : (k, 4) uint8
@@ -111,7 +110,7 @@ class BlockList:
         Counts for the report (``triangles``, ``discarded``).
     """
 
-    centers: np.ndarray | None
+    centers: np.ndarray
     cells: np.ndarray
     colors: np.ndarray
     block_size: float
@@ -123,8 +122,8 @@ class BlockList:
         return len(self.cells)
 
     def center_points(self) -> np.ndarray:
-        """(k, 3) float64: `centers`, or the cells' centres (cells x block_size) when it is None."""
-        return self.cells * self.block_size if self.centers is None else self.centers
+        """(k, 3) float64: where each cube is drawn (as `VoxelGrid.center_points`)."""
+        return self.centers
 
 
 def _strictly_increasing(cells: np.ndarray, rows: int = 1 << 20) -> bool:

@@ -50,26 +50,16 @@ def _slices(total: int) -> Iterator[tuple[int, int]]:
         yield start, min(start + STREAM_ROWS, total)
 
 
-def _vertex_attributes(mesh: CubeMesh | QuadMesh) -> list[tuple[str, np.ndarray | _Stream]]:
-    """NORMAL and COLOR_0 (VEC3 float32, linear light, decoded from the sRGB colours), when the mesh has them.
-
-    A QuadMesh's per-vertex arrays, and the linear colours of either mesh, are made in chunks as they
-    are written (at 2048 blocks a side, each would take about 440 MB).
-    """
-    out: list[tuple[str, np.ndarray | _Stream]] = []
-    if isinstance(mesh, QuadMesh):
-        q = mesh.quad_count
-        out.append(("NORMAL", _Stream(4 * q, 48 * q, lambda: (mesh.normals_of(a, b) for a, b in _slices(q)))))
-        out.append(("COLOR_0", _Stream(4 * q, 48 * q, lambda: (
-            np.repeat(_SRGB_TO_LINEAR_F4[mesh.quad_colors[a:b, :3]], 4, axis=0) for a, b in _slices(q)))))
-        return out
-    if mesh.normals is not None:
-        out.append(("NORMAL", np.ascontiguousarray(mesh.normals, dtype="<f4")))
-    if mesh.colors is not None:
-        n = len(mesh.colors)
-        out.append(("COLOR_0", _Stream(n, 12 * n, lambda: (
-            _SRGB_TO_LINEAR_F4[np.ascontiguousarray(mesh.colors[a:b, :3])] for a, b in _slices(n)))))
-    return out
+def _vertex_attributes(mesh: CubeMesh | QuadMesh) -> list[tuple[str, _Stream]]:
+    """A QuadMesh's NORMAL and COLOR_0 (VEC3 float32, linear light, decoded from the sRGB colours), made in
+    chunks as they are written (at 2048 blocks a side, each would take about 440 MB); a CubeMesh has neither
+    (its faces are flat, its colours per triangle)."""
+    if not isinstance(mesh, QuadMesh):
+        return []
+    q = mesh.quad_count
+    return [("NORMAL", _Stream(4 * q, 48 * q, lambda: (mesh.normals_of(a, b) for a, b in _slices(q)))),
+            ("COLOR_0", _Stream(4 * q, 48 * q, lambda: (
+                np.repeat(_SRGB_TO_LINEAR_F4[mesh.quad_colors[a:b, :3]], 4, axis=0) for a, b in _slices(q))))]
 
 
 def _indices(mesh: CubeMesh | QuadMesh, faces: np.ndarray | None, dtype: str) -> np.ndarray | _Stream:

@@ -56,9 +56,9 @@ class SurfacePieces:
         Triangle of each piece, non-decreasing.
     key : (h,) int64
         Packed cell of each piece (see `grid.unpack_keys`).
-    area : (h,) float64, or (0,) when made without areas
+    area : (h,) float64
         Area of the piece in grid units (0: the triangle only touches the cell).
-    centroid : (h, 2) float64, or (0, 2) when made without areas
+    centroid : (h, 2) float64
         Barycentric (b1, b2) of the piece's centroid in its triangle.
     block : (h,) int64
         Index of each piece's cell among the distinct cells, which are sorted by key.
@@ -100,17 +100,15 @@ def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray,
     return kernels.wrap_hits(parts[0] if len(parts) == 1 else kernels.join_hits(parts))
 
 
-def surface_pieces(mesh: SourceMesh, s: float, with_areas: bool = True) -> tuple[SurfacePieces, np.ndarray]:
-    """Every (triangle, cell) pair where the triangle meets the cell, and the distinct cells.
+def surface_pieces(mesh: SourceMesh, s: float) -> tuple[SurfacePieces, np.ndarray]:
+    """Every (triangle, cell) pair where the triangle meets the cell, clipped to it, and the distinct cells
+    (a model of one flat colour needs only the cells: `surface_cells`).
 
     Parameters
     ----------
     mesh : SourceMesh
     s : float
         Block size.
-    with_areas : bool
-        False leaves out the clipping, and the areas and centroids stay empty: for a model of one flat
-        colour, whose blocks' colours cannot depend on them.
 
     Returns
     -------
@@ -120,7 +118,7 @@ def surface_pieces(mesh: SourceMesh, s: float, with_areas: bool = True) -> tuple
     """
     points = mesh.vertices / s
     origin, dims = grid_frame(used_points(mesh, points))
-    tri, key, area, centroid = _hits_in_parallel(points, mesh.faces, origin, dims, with_areas)
+    tri, key, area, centroid = _hits_in_parallel(points, mesh.faces, origin, dims, True)
     unique = _distinct(key)
     block, first = kernels.block_index(key, unique)  # the rank of each key comes from a hash table
     pieces = SurfacePieces(points=points, faces=mesh.faces, tri=tri, key=key, area=area, centroid=centroid,
