@@ -21,8 +21,8 @@ from oracles.obj_python import read_obj as python_read_obj
 from voxelize_cli import _parsers
 from voxelize_cli.data import LoadOptions
 from voxelize_cli.errors import ParseError, VoxelizeWarning
+from voxelize_cli.io.companions import ModelFiles
 from voxelize_cli.io.obj import read_obj
-from voxelize_cli.io.policy import applying
 
 OPTIONS = LoadOptions()
 #: generated files per run (more for a longer search: VOXELIZE_OBJ_EXAMPLES=5000)
@@ -31,13 +31,18 @@ EXAMPLES = int(os.environ.get("VOXELIZE_OBJ_EXAMPLES", "400"))
 
 def outcome(reader, path: Path):
     """What a reader makes of a file: ("mesh", mesh, warnings) or ("error", message, warnings)."""
-    with warnings.catch_warnings(record=True) as caught, applying(OPTIONS):
+    with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            result = ("mesh", reader(path, OPTIONS))
+            result = ("mesh", reader(path, ModelFiles(path, OPTIONS)))
         except ParseError as err:
             result = ("error", str(err))
     return (*result, [str(w.message) for w in caught if issubclass(w.category, VoxelizeWarning)])
+
+
+def reading(path: Path) -> tuple[Path, ModelFiles]:
+    """A reader's arguments for `path`."""
+    return path, ModelFiles(path, OPTIONS)
 
 
 def assert_same_mesh(a, b):
@@ -83,7 +88,7 @@ def test_unwelds_by_position_uv_and_material_in_order_of_first_use(tmp_path):
             "f -4 -2 -1\n"        # relative to the 4 vertices so far: v1 v3 v4, no uv
             "usemtl red\n"
             "f 1/1 2/2 3/3\n")    # the same corners in another material: new vertices
-    mesh = read_obj(write(tmp_path, text), OPTIONS)
+    mesh = read_obj(*reading(write(tmp_path, text)))
     np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [3, 4, 5], [6, 7, 8]])
     np.testing.assert_array_equal(mesh.vertices, [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 0, 0], [1, 1, 0], [0, 1, 0],
                                                   [0, 0, 0], [1, 0, 0], [1, 1, 0]])
@@ -98,7 +103,7 @@ def test_quads_and_ngons_keep_the_file_order(tmp_path):
     pent = "".join(f"v {np.cos(a):.6f} {np.sin(a):.6f} 5\n" for a in np.linspace(0, 2 * np.pi, 6)[:5])
     text = ("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n" + pent +
             "f 1 2 3\nf 1 2 3 4\nf 5 6 7 8 9\nf 2 3 4\n")
-    mesh = read_obj(write(tmp_path, text), OPTIONS)
+    mesh = read_obj(*reading(write(tmp_path, text)))
     assert len(mesh.faces) == 7
     z = mesh.vertices[mesh.faces][:, :, 2]
     np.testing.assert_array_equal(z.max(axis=1), [0, 0, 0, 5, 5, 5, 0])
@@ -107,7 +112,7 @@ def test_quads_and_ngons_keep_the_file_order(tmp_path):
 
 def test_vertex_colours_default_to_white_and_alpha_is_ignored(tmp_path):
     text = "v 0 0 0\nv 1 0 0 1 0 0\nv 0 1 0 0 0 1 0.5\nf 1 2 3\n"
-    mesh = read_obj(write(tmp_path, text), OPTIONS)
+    mesh = read_obj(*reading(write(tmp_path, text)))
     np.testing.assert_array_equal(mesh.vertex_colors, [[1, 1, 1, 1], [1, 0, 0, 1], [0, 0, 1, 1]])
 
 
@@ -144,7 +149,7 @@ def test_fast_float_path_is_correctly_rounded(value, form):
 def test_skipped_faces_are_warned_about_then_counted(tmp_path):
     text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n" + "f 1 2\n" * 150
     with pytest.warns(VoxelizeWarning) as caught:
-        read_obj(write(tmp_path, text), OPTIONS)
+        read_obj(*reading(write(tmp_path, text)))
     messages = [str(w.message) for w in caught]
     assert messages[0] == "line 5: a face with 2 corner(s) was skipped"
     assert messages[99] == "line 104: a face with 2 corner(s) was skipped"
@@ -183,7 +188,7 @@ def test_skipped_faces_are_warned_about_then_counted(tmp_path):
 def test_errors_name_the_line(tmp_path, body, message):
     path = write(tmp_path, body)
     with pytest.raises(ParseError) as err:
-        read_obj(path, OPTIONS)
+        read_obj(*reading(path))
     assert str(err.value) == f"{path.parent / message}"
     assert_agrees_with_python_reader(path)
 
@@ -359,7 +364,7 @@ def huge_face(tmp_path, n: int, star: bool) -> Path:
 
 def test_a_huge_convex_face_is_a_fan(tmp_path):
     started = time.process_time()
-    mesh = read_obj(huge_face(tmp_path, 150_000, star=False), OPTIONS)
+    mesh = read_obj(*reading(huge_face(tmp_path, 150_000, star=False)))
     assert len(mesh.faces) == 149_998 and (mesh.faces[:, 0] == mesh.faces[0, 0]).all()
     t = mesh.triangles
     area = 0.5 * np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])[:, 2].sum()
@@ -370,4 +375,4 @@ def test_a_huge_convex_face_is_a_fan(tmp_path):
 def test_a_huge_concave_face_is_refused_in_one_line(tmp_path):
     with pytest.raises(ParseError, match="a concave face with 150,000 corners: voxelize ear-clips faces of up to "
                                          "100,000 corners"):
-        read_obj(huge_face(tmp_path, 150_000, star=True), OPTIONS)
+        read_obj(*reading(huge_face(tmp_path, 150_000, star=True)))

@@ -14,13 +14,12 @@ from voxelize_cli import load
 from voxelize_cli.data import LoadOptions
 from voxelize_cli.errors import EmptyMeshError, ParseError
 from voxelize_cli.io import ply_read
-from voxelize_cli.io.policy import applying
+from voxelize_cli.io.companions import ModelFiles
 from voxelize_cli.io.trimesh_read import read_with_trimesh
 
 
 def by_trimesh(path):
-    with applying(LoadOptions()):
-        return read_with_trimesh(path, LoadOptions())
+    return read_with_trimesh(path)
 
 
 def assert_same(ours, theirs):
@@ -154,11 +153,11 @@ def test_unusual_ascii_ply_goes_to_trimesh(tmp_path, change):
         data = data[:-8]
     assert ply_read._fast_read(data) is None
     (tmp_path / "u.ply").write_bytes(data)
-    with applying(LoadOptions()):  # the reader itself (load would also refuse the NaN)
-        try:
-            theirs = by_trimesh(tmp_path / "u.ply")
-        except ParseError:
-            with pytest.raises(ParseError):
-                ply_read.read_ply(tmp_path / "u.ply", LoadOptions())
-            return
-        assert_same(ply_read.read_ply(tmp_path / "u.ply", LoadOptions()), theirs)
+    # the reader itself (load would also refuse the NaN)
+    try:
+        theirs = by_trimesh(tmp_path / "u.ply")
+    except ParseError:
+        with pytest.raises(ParseError):
+            ply_read.read_ply(tmp_path / "u.ply", ModelFiles(tmp_path / "u.ply", LoadOptions()))
+        return
+    assert_same(ply_read.read_ply(tmp_path / "u.ply", ModelFiles(tmp_path / "u.ply", LoadOptions())), theirs)

@@ -106,8 +106,6 @@ def test_glb_over_4_gib_is_refused_with_advice():
                                              "companions": ["t\u00fcr.png"], "missing": [], "x": {"a": None}}])
 def test_gltf_json_is_what_pygltflib_wrote(mesher, metadata):
     # The writer builds its JSON by hand; the pygltflib-based writer it replaced is the oracle, byte for byte.
-    from dataclasses import replace
-
     from oracles import gltf_pygltflib
 
     from voxelize_cli.api import ConvertOptions, build_mesh, voxelize
@@ -115,9 +113,10 @@ def test_gltf_json_is_what_pygltflib_wrote(mesher, metadata):
 
     options = ConvertOptions(resolution=12, mode="shader" if mesher == "cubes" else "surface",
                              watertight=mesher == "watertight")
-    mesh = replace(build_mesh(voxelize(load(ROOT / "samples" / "globe.glb"), options), options), metadata=metadata)
+    mesh = build_mesh(voxelize(load(ROOT / "samples" / "globe.glb"), options), options)
     for write in ("write_glb", "write_gltf"):
-        ours, theirs = getattr(gltf_write, write)(mesh, "o.gltf"), getattr(gltf_pygltflib, write)(mesh, "o.gltf")
+        ours = getattr(gltf_write, write)(mesh, "o.gltf", metadata)
+        theirs = getattr(gltf_pygltflib, write)(mesh, "o.gltf", metadata)
         assert list(ours) == list(theirs)
         for name in ours:
             assert b"".join(map(bytes, ours[name])) == b"".join(map(bytes, theirs[name]))

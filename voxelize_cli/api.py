@@ -38,7 +38,7 @@ from .data import (
     VoxelGrid,
 )
 from .errors import OptionError, OutputError, VoxelizeWarning
-from .io import load, save, writer_for
+from .io import LoadedModel, read_model, save, writer_for
 from .io.atomic import write_files_atomically
 from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
 from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
@@ -258,7 +258,7 @@ def options_fingerprint(options: ConvertOptions) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
 
-def output_metadata(input_path: str | os.PathLike, mesh: SourceMesh, options: ConvertOptions) -> dict:
+def output_metadata(input_path: str | os.PathLike, model: LoadedModel, options: ConvertOptions) -> dict:
     """What the output records about how it was made (for incremental batches): the options'
     fingerprint and the companion files read or missed, relative to the input's folder."""
     base = os.path.dirname(os.path.abspath(input_path))
@@ -267,7 +267,7 @@ def output_metadata(input_path: str | os.PathLike, mesh: SourceMesh, options: Co
         return sorted({Path(os.path.relpath(os.path.abspath(p), base)).as_posix() for p in paths})
 
     return {"generator": "voxelize", "options": options_fingerprint(options),
-            "companions": relative(mesh.companions), "missing": relative(mesh.missing_companions)}
+            "companions": relative(model.companions), "missing": relative(model.missing)}
 
 
 def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None = None,
@@ -316,14 +316,15 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         warnings.simplefilter("always", VoxelizeWarning)
         stage = on_stage or (lambda name: None)
         stage("reading")
-        mesh = load(input_path, options.load_options())
+        model = read_model(input_path, options.load_options())
+        mesh = model.mesh
         stage("voxelizing")
         blocks = voxelize(mesh, options)
         if len(blocks) == 0:
             raise OutputError(f"no blocks to write: the discard test removed all {len(mesh.faces)} triangles; "
                               "use --no-discard or a smaller --block-size", path=str(input_path))
         blocks, color_error = apply_palette(blocks, options)
-        metadata = output_metadata(input_path, mesh, options)
+        metadata = output_metadata(input_path, model, options)
         counts = {"block_size": blocks.block_size, "blocks": len(blocks),
                   "triangles": int(blocks.stats.get("triangles", len(mesh.faces))),
                   "discarded": int(blocks.stats.get("discarded", 0)),
@@ -331,13 +332,13 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         cubes = None  # voxel formats store the blocks: no triangles unless a preview shows them
         if fmt.takes == "mesh" or preview is not None:
             stage("meshing")
-            cubes = replace(build_mesh(blocks, options), metadata=metadata)
+            cubes = build_mesh(blocks, options)
         stage("writing")
         if fmt.takes == "mesh":
             del blocks  # the mesh is all that is left to write: its memory, not both, while the file is made
-            save(cubes, output, options.format)
+            save(cubes, output, options.format, metadata)
         else:
-            save(replace(blocks, metadata=metadata), output, options.format)
+            save(blocks, output, options.format, metadata)
     preview_error = None
     if preview is not None:
         stage("rendering")

@@ -11,7 +11,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
-from pathlib import Path
 
 import numpy as np
 
@@ -82,9 +81,6 @@ class SourceMesh:
     vertex_colors: np.ndarray | None
     face_material: np.ndarray
     materials: tuple[Material, ...]
-    #: companion files the model was read from (MTL, textures, buffers), and those it named but lacked
-    companions: tuple[Path, ...] = ()
-    missing_companions: tuple[Path, ...] = ()
 
     @property
     def triangles(self) -> np.ndarray:
@@ -115,8 +111,6 @@ class BlockList:
     colors: np.ndarray
     block_size: float
     stats: Mapping[str, int] = field(default_factory=dict)
-    #: written into voxel files where the format has room (as `CubeMesh.metadata`)
-    metadata: Mapping | None = None
 
     def __len__(self) -> int:
         return len(self.cells)
@@ -152,15 +146,12 @@ class VoxelGrid:
         Edge length ``s`` of every block (> 0).
     stats : mapping of str to int
         Counts for the report (``triangles``, ``surface_blocks``, ...).
-    metadata : mapping or None
-        Written into voxel files where the format has room (as `CubeMesh.metadata`).
     """
 
     cells: np.ndarray
     colors: np.ndarray
     block_size: float
     stats: Mapping[str, int] = field(default_factory=dict)
-    metadata: Mapping | None = None
     #: a grid's blocks sit at their cells' centres (`BlockList.centers` holds the shader mode's nudges)
     centers = None
 
@@ -196,14 +187,11 @@ class CubeMesh:
         Counter-clockwise seen from outside.
     face_colors : (t, 4) uint8
         sRGB-encoded RGBA per triangle.
-    metadata : mapping or None
-        Written into the file where the format has room (glTF ``asset.extras``, a PLY comment).
     """
 
     positions: np.ndarray
     indices: np.ndarray
     face_colors: np.ndarray
-    metadata: Mapping | None = None
     #: the layout has no normals and no colours per vertex
     normals = None
     colors = None
@@ -237,14 +225,11 @@ class QuadMesh:
         Face direction 0..5 (`FACE_NORMALS`).
     quad_colors : (q, 4) uint8
         sRGB-encoded RGBA per quad.
-    metadata : mapping or None
-        As `CubeMesh.metadata`.
     """
 
     positions: np.ndarray
     directions: np.ndarray
     quad_colors: np.ndarray
-    metadata: Mapping | None = None
     #: the layout has no colours per triangle
     face_colors = None
 

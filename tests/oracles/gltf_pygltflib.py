@@ -47,7 +47,7 @@ def _primitive_faces(mesh: CubeMesh) -> list[tuple[np.ndarray, g.Material]]:
     return out
 
 
-def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[g.GLTF2, list[bytes | memoryview]]:
+def _document(mesh: CubeMesh, bin_uri: str | None, metadata: dict | None) -> tuple[g.GLTF2, list[bytes | memoryview]]:
     """The glTF document for `mesh` and its binary buffer, as chunks (joining would copy it).
 
     One mesh: POSITION, NORMAL and COLOR_0 (VEC3 float, linear light, decoded from the blocks'
@@ -91,7 +91,7 @@ def _document(mesh: CubeMesh, bin_uri: str | None) -> tuple[g.GLTF2, list[bytes 
     size += len(chunks[-1])
     doc = g.GLTF2(
         asset=g.Asset(version="2.0", generator=f"voxelize {__version__}",
-                      extras=dict(mesh.metadata) if mesh.metadata else None),
+                      extras=dict(metadata) if metadata else None),
         scene=0,
         scenes=[g.Scene(nodes=[0])],
         nodes=[g.Node(mesh=0, name="voxels")],
@@ -115,9 +115,9 @@ def check_glb_length(length: int) -> None:
                                "use a larger --block-size, or --format ply")
 
 
-def write_glb(mesh: CubeMesh, name: str) -> dict[str, list[bytes | memoryview]]:
+def write_glb(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[str, list[bytes | memoryview]]:
     """Encode `mesh` as one .glb file: 12-byte header, JSON chunk, BIN chunk, each 4-byte aligned."""
-    doc, blob = _document(mesh, bin_uri=None)
+    doc, blob = _document(mesh, None, metadata)
     body = _json_bytes(doc)
     body += b" " * (-len(body) % 4)
     blob_size = sum(len(memoryview(c)) for c in blob)
@@ -130,9 +130,9 @@ def write_glb(mesh: CubeMesh, name: str) -> dict[str, list[bytes | memoryview]]:
     ]}
 
 
-def write_gltf(mesh: CubeMesh, name: str) -> dict[str, list[bytes | memoryview]]:
+def write_gltf(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[str, list[bytes | memoryview]]:
     """Encode `mesh` as a .gltf JSON file plus a .bin buffer named after it."""
     bin_name = PurePath(name).with_suffix(".bin").name
-    doc, blob = _document(mesh, bin_uri=bin_name)
+    doc, blob = _document(mesh, bin_name, metadata)
     return {name: [_json_bytes(doc)], bin_name: blob}
 

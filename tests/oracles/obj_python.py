@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from voxelize_cli.colors import srgb_to_linear
-from voxelize_cli.data import LoadOptions, SourceMesh
+from voxelize_cli.data import SourceMesh
 from voxelize_cli.errors import ParseError, VoxelizeWarning
+from voxelize_cli.io.companions import ModelFiles
 from voxelize_cli.io.mtl import MtlMaterial
 from voxelize_cli.io.obj import _materials, _read_libraries  # MTL and textures: not what the oracle checks
 from voxelize_cli.io.triangulate import triangulate_polygon, triangulate_quads
@@ -72,7 +73,7 @@ def _resolve(idx: int, count: int, path: Path, lineno: int, what: str) -> int:
     raise ParseError(f"{what} index 0 is not valid (OBJ indices start at 1)", path=str(path), line=lineno)
 
 
-def read_obj(path: Path, options: LoadOptions) -> SourceMesh:
+def read_obj(path: Path, files: ModelFiles) -> SourceMesh:
     """Read an OBJ file and its MTL libraries into a `SourceMesh`."""
     text = path.read_bytes().decode("utf-8", errors="replace")
     v_rows: list[str] = []
@@ -137,7 +138,7 @@ def read_obj(path: Path, options: LoadOptions) -> SourceMesh:
                         warnings.warn(f"more than {_MAX_LIBRARIES} different mtllib names; the rest are ignored",
                                       VoxelizeWarning, stacklevel=2)
                     continue
-                library.update(_read_libraries(path, name))
+                library.update(_read_libraries(files, name))
     vertices6 = _parse_rows(v_rows, v_lines, path, "v", (3, 4, 6, 7)) if v_rows else np.zeros((0, 7))
     vt = _parse_rows(vt_rows, vt_lines, path, "vt", (1, 2, 3))[:, :2] if vt_rows else np.zeros((0, 2))
     vt = np.nan_to_num(vt, nan=0.0)
@@ -148,12 +149,12 @@ def read_obj(path: Path, options: LoadOptions) -> SourceMesh:
     if has_rgb.any():
         rgb = np.where(has_rgb[:, None], vertices6[:, 3:6], 1.0)
         colors = np.concatenate([srgb_to_linear(np.clip(rgb, 0, 1)), np.ones((len(rgb), 1))], axis=1)
-    return _assemble(path, positions, vt, colors, faces, used, library, options)
+    return _assemble(path, positions, vt, colors, faces, used, library, files)
 
 
 def _assemble(path: Path, positions: np.ndarray, vt: np.ndarray, colors: np.ndarray | None,
               faces: _Faces, used: dict[str, int], library: dict[str, MtlMaterial],
-              options: LoadOptions) -> SourceMesh:
+              files: ModelFiles) -> SourceMesh:
     corner_v = np.asarray(faces.v, dtype=np.int64)
     corner_vt = np.asarray(faces.vt, dtype=np.int64)
     sizes = np.asarray(faces.sizes, dtype=np.int64)
@@ -182,7 +183,7 @@ def _assemble(path: Path, positions: np.ndarray, vt: np.ndarray, colors: np.ndar
 
     vertices = positions[uniq[:, 0]]
     uv = None
-    materials = _materials(used, library, options)
+    materials = _materials(used, library, files)
     if has_uv:
         uv_obj = np.where(uniq[:, 1:2] >= 0, vt[np.maximum(uniq[:, 1], 0)], 0.0)
         scale = np.array([m.uv_scale for m in materials[1]])[uniq[:, 2]]

@@ -5,7 +5,6 @@ that touches the output disk). The formats register themselves in `registry` on 
 from __future__ import annotations
 
 import os
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,16 +15,27 @@ from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseE
 # The format modules register themselves in the registry on import.
 from . import gltf_read, gltf_write, obj, obj_write, ply_read, ply_write, stl_read, voxel_write  # noqa: F401
 from .atomic import write_files_atomically
-from .dependencies import recording
-from .policy import applying
+from .companions import FileIdentity, LoadedModel, ModelFiles
 from .registry import reader_extensions, reader_for, register_reader, register_writer, writer_for, writer_names
 
-__all__ = ["load", "save", "validate_source", "reader_extensions", "writer_names", "writer_for", "register_reader",
+__all__ = ["load", "read_model", "save", "validate_source", "LoadedModel", "FileIdentity", "reader_extensions", "writer_names", "writer_for", "register_reader",
            "register_writer"]
 
 
 def load(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> SourceMesh:
-    """Read any supported model file into a validated `SourceMesh`.
+    """Read any supported model file into a validated `SourceMesh` (`read_model` says which files it read).
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, unknown extension, corrupt content, or no triangles.
+    """
+    return read_model(path, options).mesh
+
+
+def read_model(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> LoadedModel:
+    """Read any supported model file: the validated `SourceMesh`, and the identity of the file and of every
+    companion file it read (MTL, textures, buffers), and those it named but lacked.
 
     Raises
     ------
@@ -38,10 +48,10 @@ def load(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> Sourc
         raise InputError("no such file; check the path", path=str(path))
     if not path.is_file():
         raise InputError("not a regular file; give a model file", path=str(path))
+    files = ModelFiles(path, options)
     try:
-        with recording() as deps, applying(options):
-            mesh = fmt.read(path, options)
-        mesh = replace(mesh, companions=tuple(deps.found), missing_companions=tuple(deps.missing))
+        mesh = fmt.read(path, files)
+        identity = files.model_identity()
     except InputError as err:
         raise err.with_path(str(path)) from None
     except (OSError, MemoryError) as err:
@@ -49,7 +59,7 @@ def load(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> Sourc
     if len(mesh.faces) > options.max_triangles:
         raise LimitError(f"the model has {len(mesh.faces):,} triangles, more than --max-triangles "
                          f"{options.max_triangles:,}; raise it if the machine has the memory", path=str(path))
-    return validate_source(mesh, str(path))
+    return LoadedModel(validate_source(mesh, str(path)), identity, dict(files.read), tuple(files.missing))
 
 
 def validate_source(mesh: SourceMesh, path: str) -> SourceMesh:
@@ -76,12 +86,12 @@ def validate_source(mesh: SourceMesh, path: str) -> SourceMesh:
     return mesh
 
 
-def save(mesh, output: str | os.PathLike, format_name: str | None = None) -> list[Path]:
-    """Write `mesh` (a CubeMesh, or a BlockList for voxel formats) to `output` atomically, with any
-    side files beside it; return the paths written."""
+def save(mesh, output: str | os.PathLike, format_name: str | None = None, metadata: dict | None = None) -> list[Path]:
+    """Write `mesh` (a QuadMesh or CubeMesh, or a VoxelGrid for voxel formats) to `output` atomically, with
+    any side files beside it, and `metadata` where the format has room; return the paths written."""
     output = Path(output)
     fmt = writer_for(output, format_name)
     try:  # writers may encode lazily, while the file is written
-        return write_files_atomically(output.parent, fmt.write(mesh, output.name))
+        return write_files_atomically(output.parent, fmt.write(mesh, output.name, metadata))
     except MemoryError:
         raise OutputError("not enough memory to encode the output; use a larger --block-size", path=str(output)) from None

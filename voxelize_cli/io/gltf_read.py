@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data import LoadOptions, Material, SourceMesh
+from ..data import Material, SourceMesh
 from ..errors import InputError, MissingResourceError, ParseError, VoxelizeWarning
-from .policy import external_reason
+from .companions import ModelFiles
 from .registry import register_reader
-from .textures import decode_texture_bytes, find_file
+from .textures import decode_texture_bytes
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
@@ -26,13 +26,13 @@ _MAX_NODE_DEPTH = 256
 class _Document:
     """A parsed glTF JSON document with lazy access to its buffers."""
 
-    def __init__(self, path: Path, doc: dict, glb_bin: bytes | None):
+    def __init__(self, files: ModelFiles, doc: dict, glb_bin: bytes | None):
         if not isinstance(doc, dict) or not isinstance(doc.get("asset"), dict):
             raise ParseError("not a glTF 2.0 file (no 'asset' object)")
         version = str(doc["asset"].get("version", ""))
         if not version.startswith("2"):
             raise ParseError(f"glTF version {version!r} is not supported; convert it to glTF 2.0")
-        self.path = path
+        self.files = files
         self.doc = doc
         self.glb_bin = glb_bin
         self._buffers: dict[int, bytes] = {}
@@ -53,14 +53,13 @@ class _Document:
                 return urllib.parse.unquote_to_bytes(payload)
             except ValueError as err:
                 raise ParseError(f"{what} has a malformed data URI ({err})") from None
-        refused = external_reason(self.path.parent, urllib.parse.unquote(uri))
+        found, refused = self.files.locate(urllib.parse.unquote(uri))
         if refused is not None:  # a buffer cannot fall back (an error); an image can (a warning)
             error = InputError if what.startswith("buffer") else MissingResourceError
             raise error(f"{what}: {refused}; use --allow-external-paths to read it")
-        found = find_file(self.path.parent, urllib.parse.unquote(uri))
         if found is None:
             raise MissingResourceError(f"{what} {uri!r} not found beside the file; copy it there or re-export as .glb")
-        return found.read_bytes()
+        return self.files.read_bytes(found)
 
     def buffer(self, index: int) -> bytes:
         if index not in self._buffers:
@@ -223,9 +222,9 @@ def _texture_transform(info: dict) -> tuple[np.ndarray, int]:
 class _MaterialTable:
     """glTF materials turned into ours, with images decoded once each."""
 
-    def __init__(self, gltf: _Document, options: LoadOptions):
+    def __init__(self, gltf: _Document):
         self.gltf = gltf
-        self.options = options
+        self.options = gltf.files.options
         self.materials: list[Material] = [Material(name="", base_color=np.ones(4))]  # 0: glTF's default material
         self.by_index: dict[int, int] = {}
         self.uv_info: dict[int, tuple[np.ndarray, int]] = {}
@@ -280,7 +279,7 @@ class _MaterialTable:
                               "using the material colour instead", VoxelizeWarning, stacklevel=2)
                 self.images[index] = None
             else:
-                self.images[index] = decode_texture_bytes(raw, material, where)
+                self.images[index] = decode_texture_bytes(raw, material, where, self.options.max_texture_pixels)
         return self.images[index], where
 
 
@@ -312,17 +311,17 @@ def _primitive_faces(gltf: _Document, prim: dict, n_vertices: int) -> np.ndarray
     return None
 
 
-def read_gltf(path: Path, options: LoadOptions) -> SourceMesh:
+def read_gltf(path: Path, files: ModelFiles) -> SourceMesh:
     """Read every triangle primitive of the default scene, node transforms applied."""
-    data = path.read_bytes()
+    data = files.read_model()
     if data[:4] == b"glTF":
         doc, bin_chunk = _parse_glb(data)
     elif path.suffix.lower() == ".glb":
         raise ParseError("not a GLB file (wrong magic bytes); check the file or its extension")
     else:
         doc, bin_chunk = _parse_json(data), None
-    gltf = _Document(path, doc, bin_chunk)
-    table = _MaterialTable(gltf, options)
+    gltf = _Document(files, doc, bin_chunk)
+    table = _MaterialTable(gltf)
     parts: list[dict] = []
     for matrix, mesh_index in _scene_meshes(gltf):
         mesh = gltf.get("meshes", mesh_index)

@@ -92,7 +92,7 @@ def _primitive_faces(mesh: CubeMesh | QuadMesh) -> list[tuple[np.ndarray | None,
     return out
 
 
-def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None) -> tuple[dict, list[bytes | memoryview | _Stream], int]:
+def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | None) -> tuple[dict, list[bytes | memoryview | _Stream], int]:
     """The glTF document for `mesh`, its binary buffer as chunks (joining would copy it), and the buffer's size.
 
     One mesh: POSITION, then `_vertex_attributes`, and indices (uint16 when they fit, else uint32) per
@@ -131,7 +131,7 @@ def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None) -> tuple[dict, lis
     size += len(chunks[-1])
     doc = {
         "accessors": accessors,
-        "asset": {"extras": copy.deepcopy(mesh.metadata) if mesh.metadata else None, "generator": f"voxelize {__version__}",
+        "asset": {"extras": copy.deepcopy(metadata) if metadata else None, "generator": f"voxelize {__version__}",
                   "version": "2.0"},
         "bufferViews": views,
         "buffers": [{"uri": bin_uri, "byteLength": size}],
@@ -180,12 +180,12 @@ def check_glb_length(length: int) -> None:
                                "use a larger --block-size, or --format ply")
 
 
-def write_glb(mesh: CubeMesh | QuadMesh, name: str) -> dict[str, Iterator[bytes | memoryview]]:
+def write_glb(mesh: CubeMesh | QuadMesh, name: str, metadata: dict | None = None) -> dict[str, Iterator[bytes | memoryview]]:
     """Encode `mesh` as one .glb file: 12-byte header, JSON chunk, BIN chunk, each 4-byte aligned.
 
     The BIN chunk is streamed (`_flatten`): its large arrays are made while the file is written.
     """
-    doc, blob, blob_size = _document(mesh, bin_uri=None)
+    doc, blob, blob_size = _document(mesh, None, metadata)
     body = _json_bytes(doc)
     body += b" " * (-len(body) % 4)
     length = 12 + 8 + len(body) + 8 + blob_size
@@ -195,10 +195,10 @@ def write_glb(mesh: CubeMesh | QuadMesh, name: str) -> dict[str, Iterator[bytes 
     return {name: _flatten(head + blob)}
 
 
-def write_gltf(mesh: CubeMesh | QuadMesh, name: str) -> dict[str, list[bytes] | Iterator[bytes | memoryview]]:
+def write_gltf(mesh: CubeMesh | QuadMesh, name: str, metadata: dict | None = None) -> dict[str, list[bytes] | Iterator[bytes | memoryview]]:
     """Encode `mesh` as a .gltf JSON file plus a .bin buffer named after it (streamed, as for .glb)."""
     bin_name = PurePath(name).with_suffix(".bin").name
-    doc, blob, _ = _document(mesh, bin_uri=bin_name)
+    doc, blob, _ = _document(mesh, bin_name, metadata)
     return {name: [_json_bytes(doc)], bin_name: _flatten(blob)}
 
 

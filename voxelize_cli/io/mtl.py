@@ -70,11 +70,11 @@ def parse_map_statement(tokens: list[str]) -> tuple[dict[str, list[str]], str]:
     return options, " ".join(tokens[i:])
 
 
-def read_mtl(path: Path) -> dict[str, MtlMaterial]:
-    """Parse an MTL file; unknown statements are ignored, bad numbers warn."""
+def read_mtl(path: Path, data: bytes) -> dict[str, MtlMaterial]:
+    """Parse the MTL file `path`, which holds `data`; unknown statements are ignored, bad numbers warn."""
     materials: dict[str, MtlMaterial] = {}
     current: MtlMaterial | None = None
-    text = path.read_bytes().decode("utf-8", errors="replace")
+    text = data.decode("utf-8", errors="replace")
     for lineno, raw in enumerate(text.splitlines(), 1):
         parts = raw.split("#", 1)[0].split() if not raw.lstrip().lower().startswith("map_") else raw.split()
         if not parts:

@@ -9,12 +9,13 @@ import numpy as np
 
 from .. import _parsers
 from ..colors import srgb_to_linear
-from ..data import LoadOptions, Material, SourceMesh
+from ..data import Material, SourceMesh
 from ..errors import ParseError, VoxelizeWarning
 from ..threads import worker_threads
+from .companions import ModelFiles
 from .mtl import MtlMaterial, read_mtl
 from .registry import register_reader
-from .textures import find_file, load_texture
+from .textures import load_texture
 from .triangulate import BATCH_SIZES, triangulate_polygon, triangulate_polygons, triangulate_quads
 
 _MAX_LIBRARIES = 1000  # distinct mtllib names read per OBJ
@@ -42,13 +43,13 @@ def _error(kind: str, line: int, what: str | None, value: int, count: int, text:
     return ParseError(f"more than {value:,} different materials; the file is corrupt", **where)
 
 
-def read_obj(path: Path, options: LoadOptions) -> SourceMesh:
+def read_obj(path: Path, files: ModelFiles) -> SourceMesh:
     """Read an OBJ file and its MTL libraries into a `SourceMesh`.
 
     The statements are parsed in compiled code (`voxelize_cli._parsers.parse_obj`); the MTL libraries,
     textures and polygon triangulation are read and done here.
     """
-    data = path.read_bytes()
+    data = files.read_model()
     result = _parsers.parse_obj(data, _MAX_LIBRARIES, worker_threads())
     del data
     error, skipped_count, skipped, libraries = result[:4]
@@ -66,7 +67,7 @@ def read_obj(path: Path, options: LoadOptions) -> SourceMesh:
                           VoxelizeWarning, stacklevel=2)
         else:
             libraries_read += 1
-            library.update(_read_libraries(path, raw.decode("utf-8", errors="replace")))
+            library.update(_read_libraries(files, raw.decode("utf-8", errors="replace")))
     if skipped_count > len(skipped):
         warnings.warn(f"{skipped_count - len(skipped):,} more faces with fewer than 3 corners were skipped",
                       VoxelizeWarning, stacklevel=2)
@@ -83,7 +84,7 @@ def read_obj(path: Path, options: LoadOptions) -> SourceMesh:
     if has_colors:
         colors = np.concatenate([srgb_to_linear(np.clip(rgb, 0, 1)), np.ones((len(rgb), 1))], axis=1)
     return _assemble(positions, vt, colors, corners, sizes, face_mat, uniq_v, uniq_vt, uniq_mat, used, library,
-                     options)
+                     files)
 
 
 #: dtypes and row shapes of the parser's columns, in its order
@@ -91,24 +92,24 @@ _COLUMNS = (np.float64, np.float64, np.float64, np.int64, np.int64, np.int32, np
 _SHAPES = ((-1, 3), (-1, 3), (-1, 2), (-1,), (-1,), (-1,), (-1,), (-1,), (-1,))
 
 
-def _read_libraries(obj_path: Path, rest: str) -> dict[str, MtlMaterial]:
+def _read_libraries(files: ModelFiles, rest: str) -> dict[str, MtlMaterial]:
     """Read the MTL files an `mtllib` line names (several, or one whose name has spaces)."""
-    names = [rest] if find_file(obj_path.parent, rest) else rest.split()
+    names = [rest] if files.find(rest) else rest.split()
     out: dict[str, MtlMaterial] = {}
     for name in names:
-        found = find_file(obj_path.parent, name)
+        found = files.find(name)
         if found is None:
-            warnings.warn(f"material library not found: {obj_path.parent / name}; "
+            warnings.warn(f"material library not found: {files.folder / name}; "
                           "materials fall back to white", VoxelizeWarning, stacklevel=3)
             continue
-        out.update(read_mtl(found))
+        out.update(read_mtl(found, files.read_bytes(found)))
     return out
 
 
 def _assemble(positions: np.ndarray, vt: np.ndarray, colors: np.ndarray | None, corners: np.ndarray,
               sizes: np.ndarray, face_mat: np.ndarray, uniq_v: np.ndarray, uniq_vt: np.ndarray,
               uniq_mat: np.ndarray, used: dict[str, int], library: dict[str, MtlMaterial],
-              options: LoadOptions) -> SourceMesh:
+              files: ModelFiles) -> SourceMesh:
     """The `SourceMesh` from the parser's unwelded corners.
 
     Parameters
@@ -126,12 +127,16 @@ def _assemble(positions: np.ndarray, vt: np.ndarray, colors: np.ndarray | None, 
         Material per face, an index into `used`.
     uniq_v, uniq_vt, uniq_mat : (k,) int64, int64, int32
         Each output vertex's position, texture coordinate (-1: none) and material.
+    used, library
+        Material names in first-use order (index: material number), and the MTL definitions read.
+    files : ModelFiles
+        Where the textures are found and recorded.
     """
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
     has_uv = len(vt) > 0 and bool((uniq_vt >= 0).any())
     vertices = positions[uniq_v]
     uv = None
-    materials = _materials(used, library, options)
+    materials = _materials(used, library, files)
     if has_uv:
         uv_obj = np.where(uniq_vt[:, None] >= 0, vt[np.maximum(uniq_vt, 0)], 0.0)
         scale = np.array([m.uv_scale for m in materials[1]])[uniq_mat]
@@ -184,7 +189,7 @@ def _triangulate(vertices: np.ndarray, corners: np.ndarray, sizes: np.ndarray, s
     return tris, np.repeat(np.arange(len(sizes)), counts)
 
 
-def _materials(used: dict[str, int], library: dict[str, MtlMaterial], options: LoadOptions):
+def _materials(used: dict[str, int], library: dict[str, MtlMaterial], files: ModelFiles):
     """Our `Material` list in `used` order, and the MTL entries behind them (for UV options)."""
     out: list[Material] = []
     defs: list[MtlMaterial] = []
@@ -195,8 +200,8 @@ def _materials(used: dict[str, int], library: dict[str, MtlMaterial], options: L
                 warnings.warn(f"material {name!r} is not defined in any mtllib; using white", VoxelizeWarning, stacklevel=3)
             mtl = MtlMaterial(name=name, folder=Path("."))
         texture, tried = (None, None)
-        if mtl.map_kd and options.load_textures:
-            texture, tried = load_texture(mtl.folder, mtl.map_kd, name)
+        if mtl.map_kd and files.options.load_textures:
+            texture, tried = load_texture(files, mtl.folder, mtl.map_kd, name)
         # A texture replaces Kd (as Blender's importer does); Kd stays the colour without one.
         base = np.array([*((1.0, 1.0, 1.0) if texture is not None else mtl.kd), mtl.opacity], dtype=np.float64)
         wrap = ("clamp", "clamp") if mtl.clamp else ("repeat", "repeat")

@@ -43,7 +43,7 @@ def _lines(prefix: str, values: np.ndarray, fmt: str) -> str:
     return out.getvalue()
 
 
-def write_obj(mesh: CubeMesh, name: str) -> dict[str, bytes]:
+def write_obj(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[str, bytes]:
     """Encode `mesh` as name.obj + name.mtl + name_palette.png."""
     from PIL import Image
 
@@ -59,8 +59,8 @@ def write_obj(mesh: CubeMesh, name: str) -> dict[str, bytes]:
     v = mesh.indices.astype(np.int64) + 1
     t = np.repeat(face_palette.reshape(-1, 1) + 1, 3, axis=1)
     header = f"# made by voxelize {__version__}\n"
-    if mesh.metadata:
-        header += OBJ_TAG + json.dumps(dict(mesh.metadata), sort_keys=True, separators=(",", ":")) + "\n"
+    if metadata:
+        header += OBJ_TAG + json.dumps(dict(metadata), sort_keys=True, separators=(",", ":")) + "\n"
     header += f"mtllib {mtl_name}\nusemtl palette\n"
     parts = [header, _lines("v", mesh.positions, "%.9g %.9g %.9g"), _lines("vt", uv, "%.6f %.6f")]
     if mesh.normals is not None:

@@ -16,8 +16,9 @@ import numpy as np
 
 from .. import _parsers
 from ..colors import rgba_bytes_to_linear
-from ..data import LoadOptions, Material, SourceMesh
+from ..data import Material, SourceMesh
 from ..errors import ParseError
+from .companions import ModelFiles
 from .registry import register_reader
 from .trimesh_read import read_with_trimesh
 
@@ -144,13 +145,13 @@ def _ascii_rows(data: bytes, offset: int, vertex_props, n_vertices: int, n_faces
     return vertex_rows, face_rows
 
 
-def read_ply(path: Path, options: LoadOptions) -> SourceMesh:
+def read_ply(path: Path, files: ModelFiles) -> SourceMesh:
     """Read a PLY file; vertex colours (sRGB bytes) become linear."""
-    data = path.read_bytes()
+    data = files.read_model()
     if not data.startswith(b"ply"):
         raise ParseError("not a PLY file (it does not start with 'ply'); check the file or its extension")
     mesh = _fast_read(data)
-    return mesh if mesh is not None else read_with_trimesh(path, options)
+    return mesh if mesh is not None else read_with_trimesh(path)
 
 
 register_reader("ply", (".ply",), read_ply)

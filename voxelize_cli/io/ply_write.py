@@ -17,7 +17,7 @@ _RGB = [("red", "u1"), ("green", "u1"), ("blue", "u1")]
 _PLY_TYPES = {"<f4": "float", "u1": "uchar"}
 
 
-def write_ply(mesh: CubeMesh, name: str) -> dict[str, list]:
+def write_ply(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[str, list]:
     """Encode `mesh` as binary PLY; colours (per vertex or per face) are sRGB bytes, as shown."""
     vertex_fields = _POSITION + (_NORMAL if mesh.normals is not None else []) + (_RGB if mesh.colors is not None else [])
     vertices = np.empty(len(mesh.positions), dtype=np.dtype(vertex_fields))
@@ -38,8 +38,8 @@ def write_ply(mesh: CubeMesh, name: str) -> dict[str, list]:
         "ply",
         "format binary_little_endian 1.0",
         f"comment made by voxelize {__version__}",
-        *([f"{_METADATA_TAG}{json.dumps(mesh.metadata, sort_keys=True, separators=(',', ':'))}"]
-          if mesh.metadata else []),
+        *([f"{_METADATA_TAG}{json.dumps(metadata, sort_keys=True, separators=(',', ':'))}"]
+          if metadata else []),
         f"element vertex {len(vertices)}",
         *(f"property {_PLY_TYPES[t]} {p}" for p, t in vertex_fields),
         f"element face {len(faces)}",

@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import _parsers
-from ..data import LoadOptions, Material, SourceMesh
+from ..data import Material, SourceMesh
 from ..errors import ParseError
+from .companions import ModelFiles
 from .registry import register_reader
 
 _FACET = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
@@ -31,9 +32,9 @@ def _binary_corners(data: bytes) -> np.ndarray | None:
     return np.frombuffer(data, _FACET, count, 84)["corners"].reshape(-1, 3).astype(np.float64)
 
 
-def read_stl(path: Path, options: LoadOptions) -> SourceMesh:
+def read_stl(path: Path, files: ModelFiles) -> SourceMesh:
     """Read a binary or ASCII STL file."""
-    data = path.read_bytes()
+    data = files.read_model()
     corners = _binary_corners(data)
     if corners is None:
         if not data.lstrip()[:5].lower() == b"solid":

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from ..colors import rgba_bytes_to_linear
-from ..data import LoadOptions, Material, SourceMesh
+from ..data import Material, SourceMesh
 from ..errors import ParseError
 
 
-def read_with_trimesh(path: Path, options: LoadOptions) -> SourceMesh:
+def read_with_trimesh(path: Path) -> SourceMesh:
     """Read a PLY file (or any trimesh reads); colours (sRGB bytes in the file) become linear vertex colours."""
     import trimesh  # imported here: it is slow to import and only these formats need it
 

@@ -70,7 +70,7 @@ def _rgb_keys(rgb: np.ndarray) -> np.ndarray:
     return (rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]
 
 
-def write_vox(blocks: BlockList, name: str) -> dict[str, bytes]:
+def write_vox(blocks: VoxelGrid | BlockList, name: str, metadata: dict | None = None) -> dict[str, bytes]:
     """Encode the blocks as a MagicaVoxel .vox file (palette reduced to 255 colours if needed)."""
     _unique_cells(blocks)
     colors = blocks.colors
@@ -119,7 +119,7 @@ def write_vox(blocks: BlockList, name: str) -> dict[str, bytes]:
 
 # ---------------------------------------------------------------- .binvox
 
-def write_binvox(blocks: BlockList, name: str) -> dict[str, bytes]:
+def write_binvox(blocks: VoxelGrid | BlockList, name: str, metadata: dict | None = None) -> dict[str, bytes]:
     """Encode the blocks' occupancy as .binvox (version 1), in place in model space."""
     _unique_cells(blocks)
     s = blocks.block_size
@@ -161,7 +161,7 @@ def _npy(array: np.ndarray) -> bytes:
     return out.getvalue()
 
 
-def write_npz(blocks: BlockList, name: str) -> dict[str, bytes]:
+def write_npz(blocks: VoxelGrid | BlockList, name: str, metadata: dict | None = None) -> dict[str, bytes]:
     """Encode the blocks as .npz arrays (coords, colors, block_size, origin), deterministically."""
     _unique_cells(blocks)
     lo = blocks.cells.min(axis=0)
@@ -171,8 +171,8 @@ def write_npz(blocks: BlockList, name: str) -> dict[str, bytes]:
         "block_size": np.float64(blocks.block_size),
         "origin": (lo * blocks.block_size).astype(np.float64),
     }
-    if blocks.metadata:
-        arrays["metadata"] = np.array(json.dumps(dict(blocks.metadata), sort_keys=True))
+    if metadata:
+        arrays["metadata"] = np.array(json.dumps(dict(metadata), sort_keys=True))
     out = io.BytesIO()
     with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as archive:
         for key, array in arrays.items():
