@@ -70,18 +70,27 @@ def test_up_to_date_outputs_are_skipped_and_changes_rebuilt(assets, tmp_path, ca
     assert code == 0 and set(statuses(report).values()) == {"skipped"}
     assert "0 converted, 3 skipped" in err
 
-    def touch(path: Path) -> None:
-        """Make `path` newer than every output, as an edit after the last run would."""
-        now = time.time()
-        for source in assets.rglob("*"):
-            os.utime(source, (now - 120, now - 120))
-        for made in out.rglob("*.glb"):
-            os.utime(made, (now - 60, now - 60))
-        os.utime(path, (now, now))
+    def edit(path: Path, data: bytes, mtime_from: Path | None = None) -> None:
+        """Change the content of `path`; with `mtime_from`, give it that file's (older) times back, as
+        ``cp -p``, ``tar`` and ``rsync -a`` do."""
+        path.write_bytes(data)
+        if mtime_from is not None:
+            os.utime(path, ns=(mtime_from.stat().st_atime_ns, mtime_from.stat().st_mtime_ns))
 
-    touch(assets / "crate.png")  # a texture changed: only its model is rebuilt
+    now = time.time()
+    for path in [*assets.rglob("*"), *out.rglob("*")]:  # a touch alone is no change: still up to date
+        os.utime(path, (now + 60, now + 60))
+    assert set(statuses(run(args, capsys)[1]).values()) == {"skipped"}
+    old = tmp_path / "old"
+    old.write_bytes(b"")
+    os.utime(old, (now - 86400, now - 86400))
+    from PIL import Image
+
+    Image.new("RGBA", (4, 4), (0, 255, 0, 255)).save(tmp_path / "green.png")
+    edit(assets / "crate.png", (tmp_path / "green.png").read_bytes(), mtime_from=old)  # older, but changed
     assert statuses(run(args, capsys)[1]) == {"crate.obj": "converted", "cube.obj": "skipped", "globe.glb": "skipped"}
-    touch(assets / "sub" / "deeper" / "cube.obj")
+    cube = assets / "sub" / "deeper" / "cube.obj"
+    edit(cube, cube.read_bytes().replace(b"v 1", b"v 2", 1), mtime_from=old)
     assert statuses(run(args, capsys)[1]) == {"crate.obj": "skipped", "cube.obj": "converted", "globe.glb": "skipped"}
     assert set(statuses(run([*args, "--force"], capsys)[1]).values()) == {"converted"}
     assert set(statuses(run([*args[:3], "--resolution", "9", "--report", "-"], capsys)[1]).values()) == {"converted"}

@@ -144,3 +144,188 @@ def test_the_cli_output_holds_no_outside_colour(tmp_path, outside):
     with np.load(out) as data:
         colors = data["colors"]
     assert not (colors[:, :3] == (255, 0, 255)).all(axis=1).any()
+
+
+# -------------------------------------------------- 2. no side file of the output replaces an input
+
+def test_a_gltf_output_whose_bin_is_the_inputs_buffer_is_refused(tmp_path):
+    path, blob = gltf_with_buffer_file(tmp_path, "d.bin")
+    (tmp_path / "d.bin").write_bytes(blob)
+    run = cli(str(path), "-o", str(tmp_path / "d.gltf"))
+    assert run.returncode == 1 and "Traceback" not in run.stderr and run.stderr.count("\n") == 1
+    assert "d.bin would replace a file that the input reads" in run.stderr
+    assert (tmp_path / "d.bin").read_bytes() == blob and not (tmp_path / "d.gltf").exists()
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_an_obj_output_whose_mtl_is_the_inputs_library_is_refused(tmp_path):
+    folder = tmp_path / "m"
+    path = obj_naming(folder, mtllib="out.mtl")
+    (folder / "out.mtl").write_text("newmtl skin\nKd 1 0 0\n")
+    before = (folder / "out.mtl").read_bytes()
+    run = cli(str(path), "-o", str(folder / "out.obj"))
+    assert run.returncode == 1 and "out.mtl would replace" in run.stderr
+    assert (folder / "out.mtl").read_bytes() == before and not (folder / "out.obj").exists()
+
+
+def test_an_output_may_not_create_a_companion_the_input_looks_for(tmp_path):
+    # m.obj names out.mtl, which is missing: writing out.obj (and so out.mtl) would make the next read of
+    # m.obj take our output as its material library.
+    path = obj_naming(tmp_path, mtllib="out.mtl")
+    run = cli(str(path), "-o", str(tmp_path / "out.obj"))
+    assert run.returncode == 1 and "out.mtl would replace" in run.stderr
+    assert not (tmp_path / "out.mtl").exists()
+
+
+def test_a_hard_link_to_a_texture_is_the_same_file(tmp_path):
+    path = obj_naming(tmp_path / "m", texture="tex.png")
+    (path.parent / "tex.png").write_bytes(png_bytes(SECRET))
+    run = cli(str(path), "-o", str(tmp_path / "m" / "x.glb"), "--preview", str(tmp_path / "m" / "tex.png"))
+    assert run.returncode == 1 and "tex.png would replace" in run.stderr
+    assert (path.parent / "tex.png").read_bytes() == png_bytes(SECRET)
+    (tmp_path / "m" / "alias.png").hardlink_to(path.parent / "tex.png")
+    run = cli(str(path), "-o", str(tmp_path / "m" / "x.glb"), "--preview", str(tmp_path / "m" / "alias.png"))
+    assert run.returncode == 1 and "alias.png would replace" in run.stderr
+    assert not (tmp_path / "m" / "x.glb").exists()
+
+
+def test_unrelated_outputs_are_still_written(tmp_path):
+    path, blob = gltf_with_buffer_file(tmp_path, "d.bin")
+    (tmp_path / "d.bin").write_bytes(blob)
+    run = cli(str(path), "-o", str(tmp_path / "e.gltf"))
+    assert run.returncode == 0, run.stderr
+    assert (tmp_path / "e.bin").exists() and (tmp_path / "d.bin").read_bytes() == blob
+
+
+# -------------------------------------------------- 11. temp files a killed writer left are removed
+
+def test_a_killed_writers_temp_file_is_removed_by_the_next_write(tmp_path):
+    import os
+    import signal
+    import time
+
+    from voxelize_cli.io.atomic import _host
+
+    path, blob = gltf_with_buffer_file(tmp_path / "in", "d.bin")
+    (path.parent / "d.bin").write_bytes(blob)
+    out = tmp_path / "out"
+    out.mkdir()
+    # A real writer, killed (SIGKILL) while its temp file exists: a child that makes one the way the writer
+    # does and then waits to be killed.
+    child = subprocess.Popen([sys.executable, "-c", (
+        "import sys, tempfile, time; from voxelize_cli.io import atomic\n"
+        f"tempfile.mkstemp(prefix=atomic._temp_prefix('x.glb'), suffix='.tmp', dir={str(out)!r})\n"
+        "print('made', flush=True); time.sleep(60)")], stdout=subprocess.PIPE, text=True)
+    assert child.stdout.readline().strip() == "made"
+    child.send_signal(signal.SIGKILL)
+    child.wait()
+    killed = list(out.glob(".x.glb.*.tmp"))
+    assert len(killed) == 1
+    live = out / f".x.glb.{_host()}.{os.getpid()}.abcdefgh.tmp"  # a writer that still runs: this process
+    live.write_bytes(b"")
+    foreign = out / ".x.glb.otherhost.1234.abcdefgh.tmp"  # another machine's, 2 days old
+    foreign.write_bytes(b"")
+    os.utime(foreign, (time.time() - 2 * 86400,) * 2)
+    recent_foreign = out / ".x.glb.otherhost.1235.abcdefgh.tmp"
+    recent_foreign.write_bytes(b"")
+    run = cli(str(path), "-o", str(out / "x.glb"))
+    assert run.returncode == 0, run.stderr
+    assert not killed[0].exists() and not foreign.exists()
+    assert live.exists() and recent_foreign.exists()
+
+
+# -------------------------------------------------- 3. an output is up to date only for the same content
+
+def test_another_input_into_the_same_output_is_converted(tmp_path):
+    (tmp_path / "a.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    (tmp_path / "b.obj").write_text("v 0 0 0\nv 3 0 0\nv 0 3 0\nv 0 0 3\nf 1 2 3\nf 1 3 4\n")
+    out = tmp_path / "out.npz"
+    assert cli(str(tmp_path / "a.obj"), "-o", str(out), "--block-size", "1").returncode == 0
+    with np.load(out) as data:
+        a_cells = len(data["coords"])
+    run = cli(str(tmp_path / "b.obj"), "-o", str(out), "--block-size", "1")
+    assert run.returncode == 0 and "skipped" not in run.stderr
+    with np.load(out) as data:
+        assert len(data["coords"]) > a_cells
+    run = cli(str(tmp_path / "b.obj"), "-o", str(out), "--block-size", "1")
+    assert "up to date" in run.stderr  # the same input again: skipped
+
+
+def test_a_changed_input_with_its_old_time_restored_is_converted(tmp_path):
+    import os
+
+    path = tmp_path / "m.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    out = tmp_path / "m.glb"
+    assert cli(str(path), "-o", str(out), "--block-size", "0.5").returncode == 0
+    stat = path.stat()
+    path.write_text("v 0 0 0\nv 2 0 0\nv 0 2 0\nf 1 2 3\n")  # same size, other content
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))  # what cp -p, tar and rsync -a do
+    assert path.stat().st_size == stat.st_size
+    run = cli(str(path), "-o", str(out), "--block-size", "0.5")
+    assert run.returncode == 0 and "up to date" not in run.stderr
+    import hashlib
+
+    from voxelize_cli.io.registry import read_metadata
+
+    assert read_metadata(out)["input"]["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+# -------------------------------------------------- 4. instancing is counted before it is built
+
+def shared_children_gltf(depth: int, leaf_children: int = 2) -> dict:
+    """Node i has children [i+1] * leaf_children; the last node holds the one-triangle mesh: 2^depth instances."""
+    doc = gltf_doc(TRI, [0, 1, 2])
+    doc["nodes"] = [{"children": [i + 1] * leaf_children} for i in range(depth)] + [{"mesh": 0}]
+    doc["scenes"] = [{"nodes": [0]}]
+    doc["scene"] = 0
+    return doc
+
+
+def cpu_seconds_of(args: list[str]) -> tuple[subprocess.CompletedProcess, float]:
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    run = cli(*args)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return run, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def test_a_scene_of_2_to_the_40_instances_is_refused_at_once(tmp_path):
+    path = tmp_path / "bomb.gltf"
+    path.write_text(json.dumps(shared_children_gltf(40)))
+    assert path.stat().st_size < 3000
+    run, cpu = cpu_seconds_of([str(path), "-o", str(tmp_path / "o.glb")])
+    assert run.returncode == 1 and run.stderr.count("\n") == 1, run.stderr
+    assert "1,099,511,627,776 triangles" in run.stderr and "--max-triangles" in run.stderr
+    assert str(path) in run.stderr
+    assert cpu < 10  # about 0.3 s: the count needs no walk (10 s: a loaded machine's margin)
+
+
+def test_instances_of_empty_nodes_are_counted_too(tmp_path):
+    doc = shared_children_gltf(40)
+    doc["nodes"][-1] = {}  # no mesh anywhere: nothing to build, but 2^40 nodes to walk
+    doc["nodes"].append({"mesh": 0})
+    doc["scenes"][0]["nodes"] = [0, len(doc["nodes"]) - 1]
+    path = tmp_path / "walk.gltf"
+    path.write_text(json.dumps(doc))
+    run, cpu = cpu_seconds_of([str(path), "-o", str(tmp_path / "o.glb")])
+    assert run.returncode == 1 and "node instances" in run.stderr and cpu < 10
+
+
+def test_shared_children_within_the_limit_are_all_built(tmp_path):
+    # 2^4 = 16 instances of one triangle, each under the same (identity) transform: 16 triangles read.
+    path = tmp_path / "ok.gltf"
+    path.write_text(json.dumps(shared_children_gltf(4)))
+    assert load(path).faces.shape == (16, 3)
+    with pytest.raises(Exception, match="16 triangles .*more than --max-triangles 15"):
+        load(path, LoadOptions(max_triangles=15))
+
+
+def test_a_node_cycle_is_still_a_parse_error(tmp_path):
+    doc = shared_children_gltf(3)
+    doc["nodes"][3]["children"] = [1]
+    path = tmp_path / "cycle.gltf"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="cycle"):
+        load(path)

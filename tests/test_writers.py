@@ -165,7 +165,15 @@ def test_each_format_reads_back_its_own_metadata(tmp_path, suffix):
     if writer_for(tmp_path / ("c" + suffix)).read_metadata is None:
         assert found is None
         return
-    assert found["generator"] == "voxelize" and found["companions"] == ["crate.mtl", "crate.png"]
+    import hashlib
+
+    samples = ROOT / "samples"
+    assert found["generator"] == "voxelize" and found.get("missing", []) == []
+    assert found["input"] == {"size": (samples / "crate.obj").stat().st_size,
+                              "sha256": hashlib.sha256((samples / "crate.obj").read_bytes()).hexdigest()}
+    assert found["companions"] == [{"path": name, "size": (samples / name).stat().st_size,
+                                    "sha256": hashlib.sha256((samples / name).read_bytes()).hexdigest()}
+                                   for name in ("crate.mtl", "crate.png")]
     assert found.get("missing", []) == [] and len(found["options"]) == 16  # glTF leaves empty lists out
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / ("j" + suffix)).write_bytes(b"not what voxelize writes")

@@ -37,9 +37,9 @@ from .data import (
     SourceMesh,
     VoxelGrid,
 )
-from .errors import OptionError, OutputError, VoxelizeWarning
+from .errors import OptionError, OutputError, VoxelizeError, VoxelizeWarning
 from .io import LoadedModel, read_model, save, writer_for
-from .io.atomic import write_files_atomically
+from .io.atomic import refuse_replacing, write_files_atomically
 from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
 from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
@@ -259,15 +259,20 @@ def options_fingerprint(options: ConvertOptions) -> str:
 
 
 def output_metadata(input_path: str | os.PathLike, model: LoadedModel, options: ConvertOptions) -> dict:
-    """What the output records about how it was made (for incremental batches): the options'
-    fingerprint and the companion files read or missed, relative to the input's folder."""
+    """What the output records about how it was made (for incremental runs): the options' fingerprint,
+    the input's size and SHA-256, the same for every companion file read, and the companion files
+    looked for in vain (paths relative to the input's folder)."""
     base = os.path.dirname(os.path.abspath(input_path))
 
-    def relative(paths) -> list[str]:
-        return sorted({Path(os.path.relpath(os.path.abspath(p), base)).as_posix() for p in paths})
+    def relative(path) -> str:
+        return Path(os.path.relpath(os.path.abspath(path), base)).as_posix()
 
+    companions = {relative(p): identity for p, identity in model.companions.items()}
     return {"generator": "voxelize", "options": options_fingerprint(options),
-            "companions": relative(model.companions), "missing": relative(model.missing)}
+            "input": {"size": model.identity.size, "sha256": model.identity.sha256},
+            "companions": [{"path": name, "size": companions[name].size, "sha256": companions[name].sha256}
+                           for name in sorted(companions)],
+            "missing": sorted({relative(p) for p in model.missing})}
 
 
 def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None = None,
@@ -312,33 +317,39 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
     fmt = writer_for(output, options.format)  # fail on an unknown output format before any work
     if Path(input_path).exists() and output.exists() and output.resolve() == Path(input_path).resolve():
         raise OutputError("the output would overwrite the input; choose another -o", path=str(output))
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", VoxelizeWarning)
-        stage = on_stage or (lambda name: None)
-        stage("reading")
-        model = read_model(input_path, options.load_options())
-        mesh = model.mesh
-        stage("voxelizing")
-        blocks = voxelize(mesh, options)
-        if len(blocks) == 0:
-            raise OutputError(f"no blocks to write: the discard test removed all {len(mesh.faces)} triangles; "
-                              "use --no-discard or a smaller --block-size", path=str(input_path))
-        blocks, color_error = apply_palette(blocks, options)
-        metadata = output_metadata(input_path, model, options)
-        counts = {"block_size": blocks.block_size, "blocks": len(blocks),
-                  "triangles": int(blocks.stats.get("triangles", len(mesh.faces))),
-                  "discarded": int(blocks.stats.get("discarded", 0)),
-                  "colors": int(len(np.unique(rgba_keys(blocks.colors))))}
-        cubes = None  # voxel formats store the blocks: no triangles unless a preview shows them
-        if fmt.takes == "mesh" or preview is not None:
-            stage("meshing")
-            cubes = build_mesh(blocks, options)
-        stage("writing")
-        if fmt.takes == "mesh":
-            del blocks  # the mesh is all that is left to write: its memory, not both, while the file is made
-            save(cubes, output, options.format, metadata)
-        else:
-            save(blocks, output, options.format, metadata)
+    try:  # every error of the run names a file: the output's its own, any other the input
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", VoxelizeWarning)
+            stage = on_stage or (lambda name: None)
+            stage("reading")
+            model = read_model(input_path, options.load_options())
+            mesh = model.mesh
+            read = [Path(input_path), *model.companions, *model.missing]  # what no output may replace
+            if preview is not None:
+                refuse_replacing(Path(preview).parent, [Path(preview).name], read)
+            stage("voxelizing")
+            blocks = voxelize(mesh, options)
+            if len(blocks) == 0:
+                raise OutputError(f"no blocks to write: the discard test removed all {len(mesh.faces)} triangles; "
+                                  "use --no-discard or a smaller --block-size", path=str(input_path))
+            blocks, color_error = apply_palette(blocks, options)
+            metadata = output_metadata(input_path, model, options)
+            counts = {"block_size": blocks.block_size, "blocks": len(blocks),
+                      "triangles": int(blocks.stats.get("triangles", len(mesh.faces))),
+                      "discarded": int(blocks.stats.get("discarded", 0)),
+                      "colors": int(len(np.unique(rgba_keys(blocks.colors))))}
+            cubes = None  # voxel formats store the blocks: no triangles unless a preview shows them
+            if fmt.takes == "mesh" or preview is not None:
+                stage("meshing")
+                cubes = build_mesh(blocks, options)
+            stage("writing")
+            if fmt.takes == "mesh":
+                del blocks  # the mesh is all that is left to write: its memory, not both, while the file is made
+                save(cubes, output, options.format, metadata, read)
+            else:
+                save(blocks, output, options.format, metadata, read)
+    except VoxelizeError as err:
+        raise err.with_path(str(input_path)) from None
     preview_error = None
     if preview is not None:
         stage("rendering")

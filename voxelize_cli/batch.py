@@ -16,6 +16,7 @@ from pathlib import Path
 from .api import ConvertOptions, FileReport, convert, default_output, options_fingerprint
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .io import reader_extensions, writer_for
+from .io.companions import FileIdentity
 from .io.registry import read_metadata
 from .threads import worker_threads
 
@@ -99,26 +100,34 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
 def up_to_date(job: Job, fingerprint: str, extra_outputs: tuple[Path, ...] = ()) -> bool:
     """Whether `job.output` was made by these options from the input and companions as they are now.
 
-    The output must exist, record the same options fingerprint, be no older than the input and
-    every companion file it records (MTL, textures, buffers), and none of the files it recorded as
-    missing may have appeared since. `extra_outputs` (a preview picture) must exist too.
+    The output must record the same options fingerprint, the input's present size and SHA-256, the
+    same of every companion file it records (MTL, textures, buffers), and none of the files it recorded
+    as missing may have appeared since; file times are not trusted (``cp -p``, ``tar``, ``rsync -a`` and
+    artifact caches restore old ones). `extra_outputs` (a preview picture) must exist too.
     """
     try:
-        made = job.output.stat().st_mtime_ns
         if any(not p.is_file() for p in extra_outputs):
             return False
         meta = read_metadata(job.output)
         if meta is None or meta.get("options") != fingerprint:
             return False
         folder = job.input.parent
-        if job.input.stat().st_mtime_ns > made:
+        if not _same_content(job.input, meta["input"]):
             return False
-        for name in meta.get("companions", []):
-            if (folder / name).stat().st_mtime_ns > made:
-                return False
+        # (glTF drops empty lists from its extras, as pygltflib did)
+        if not all(_same_content(folder / c["path"], c) for c in meta.get("companions", [])):
+            return False
         return not any((folder / name).exists() for name in meta.get("missing", []))
-    except (OSError, TypeError):
+    except (OSError, TypeError, KeyError, AttributeError, ValueError):  # an older or foreign record: convert
         return False
+
+
+def _same_content(path: Path, recorded: dict) -> bool:
+    """Whether the file at `path` has the recorded size and SHA-256 (the size first: no hashing when it
+    differs)."""
+    if not isinstance(recorded, dict) or path.stat().st_size != recorded["size"]:
+        return False
+    return FileIdentity.of_file(path).sha256 == recorded["sha256"]
 
 
 _busy = False  # in a worker: whether a conversion is running (see _on_interrupt)

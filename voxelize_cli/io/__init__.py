@@ -5,16 +5,17 @@ that touches the output disk). The formats register themselves in `registry` on 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
 from ..data import LoadOptions, SourceMesh
-from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseError
+from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseError, VoxelizeError
 
 # The format modules register themselves in the registry on import.
 from . import gltf_read, gltf_write, obj, obj_write, ply_read, ply_write, stl_read, voxel_write  # noqa: F401
-from .atomic import write_files_atomically
+from .atomic import refuse_replacing, write_files_atomically
 from .companions import FileIdentity, LoadedModel, ModelFiles
 from .registry import reader_extensions, reader_for, register_reader, register_writer, writer_for, writer_names
 
@@ -52,7 +53,7 @@ def read_model(path: str | os.PathLike, options: LoadOptions = LoadOptions()) ->
     try:
         mesh = fmt.read(path, files)
         identity = files.model_identity()
-    except InputError as err:
+    except VoxelizeError as err:
         raise err.with_path(str(path)) from None
     except (OSError, MemoryError) as err:
         raise InputError(f"cannot read the file ({err.__class__.__name__}: {err})", path=str(path)) from None
@@ -86,12 +87,19 @@ def validate_source(mesh: SourceMesh, path: str) -> SourceMesh:
     return mesh
 
 
-def save(mesh, output: str | os.PathLike, format_name: str | None = None, metadata: dict | None = None) -> list[Path]:
+def save(mesh, output: str | os.PathLike, format_name: str | None = None, metadata: dict | None = None,
+         protected: Iterable[Path] = ()) -> list[Path]:
     """Write `mesh` (a QuadMesh or CubeMesh, or a VoxelGrid for voxel formats) to `output` atomically, with
-    any side files beside it, and `metadata` where the format has room; return the paths written."""
+    any side files beside it, and `metadata` where the format has room; return the paths written.
+
+    Raises `OutputError`, before anything is written, when the output or a side file (a glTF's .bin, an
+    OBJ's .mtl) would replace one of the `protected` files (the input and the files it read).
+    """
     output = Path(output)
     fmt = writer_for(output, format_name)
     try:  # writers may encode lazily, while the file is written
-        return write_files_atomically(output.parent, fmt.write(mesh, output.name, metadata))
+        files = fmt.write(mesh, output.name, metadata)
+        refuse_replacing(output.parent, files, protected)
+        return write_files_atomically(output.parent, files)
     except MemoryError:
         raise OutputError("not enough memory to encode the output; use a larger --block-size", path=str(output)) from None

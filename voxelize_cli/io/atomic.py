@@ -3,11 +3,79 @@
 from __future__ import annotations
 
 import os
+import socket
 import tempfile
+import time
 from collections.abc import Iterable
 from pathlib import Path
 
 from ..errors import OutputError
+
+#: a temp file of a writer on another machine (a shared folder) is stale only after this long
+_STALE_ELSEWHERE_SECONDS = 24 * 3600
+
+
+def refuse_replacing(folder: Path, names: Iterable[str], protected: Iterable[Path], what: str = "the input") -> None:
+    """Raise `OutputError` when writing any of `names` into `folder` would replace one of the `protected`
+    files (the input and the files it read or looked for): the same path, or the same file by another
+    name (a hard link, another case on a case-insensitive disk)."""
+    protected = [Path(p) for p in protected]
+    keys = {os.path.normcase(os.path.abspath(p)) for p in protected}
+    for name in names:
+        target = Path(folder) / name
+        same = os.path.normcase(os.path.abspath(target)) in keys
+        if not same and target.exists():
+            same = any(_same_file(target, p) for p in protected)
+        if same:
+            raise OutputError(f"writing {name} would replace a file that {what} reads; choose another -o "
+                              "(or another output folder)", path=str(target))
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _temp_prefix(name: str) -> str:
+    """Temp files are ``.<name>.<host>.<pid>.<random>.tmp``: who made one tells whether it is stale."""
+    return f".{name}.{_host()}.{os.getpid()}."
+
+
+def _host() -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in socket.gethostname())[:64] or "host"
+
+
+def remove_stale_temps(folder: Path, name: str) -> None:
+    """Remove temp files of `name` that a killed writer left (SIGKILL, power loss): made on this machine by
+    a process that no longer runs, or on any machine more than a day ago. Live writers' files stay."""
+    prefix, host = f".{name}.", _host()
+    try:
+        entries = [e for e in os.scandir(folder) if e.name.startswith(prefix) and e.name.endswith(".tmp")]
+    except OSError:
+        return
+    for entry in entries:
+        parts = entry.name[len(prefix):].split(".")
+        try:
+            age = time.time() - entry.stat(follow_symlinks=False).st_mtime
+            mine = len(parts) == 4 and parts[0] == host and parts[1].isdigit()
+            if (mine and not _running(int(parts[1]))) or age > _STALE_ELSEWHERE_SECONDS:
+                os.unlink(entry.path)
+        except OSError:
+            continue
+
+
+def _running(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # alive, another user's
+        return True
+    return True
 
 
 def write_files_atomically(folder: Path, files: dict[str, bytes | Iterable]) -> list[Path]:
@@ -17,7 +85,8 @@ def write_files_atomically(folder: Path, files: dict[str, bytes | Iterable]) -> 
 
     All files are written to temporary names first and renamed only when all writes succeeded, so a
     failure leaves no partial file and never replaces an existing good one. Side files are renamed
-    before the main (first) file, so a reader that sees the main file finds its companions.
+    before the main (first) file, so a reader that sees the main file finds its companions. Temp files
+    that a killed writer of the same names left behind are removed first (`remove_stale_temps`).
 
     Returns
     -------
@@ -30,7 +99,8 @@ def write_files_atomically(folder: Path, files: dict[str, bytes | Iterable]) -> 
     temps: list[tuple[str, Path]] = []
     try:
         for name, data in files.items():
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
+            remove_stale_temps(folder, name)
+            fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(name), suffix=".tmp", dir=folder)
             temps.append((name, Path(tmp)))
             with os.fdopen(fd, "wb") as fh:
                 for chunk in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:

@@ -148,14 +148,16 @@ class ModelFiles:
         if refused is not None:
             return None, refused
         cleaned = clean_reference(raw)
-        found = _lookup(base, cleaned) if cleaned else None
+        if not cleaned:
+            return None, None
+        written = Path(cleaned) if Path(cleaned).is_absolute() else base / cleaned
+        found = _lookup(base, cleaned)
+        if found != written and written not in self.missing:
+            # Missing as written (a fallback may stand in): should it appear, a later read would take it.
+            self.missing.append(written)
         if found is not None:
             refused = self._outside(raw, found)  # a fallback may have found another file, or a symlink out
             return (None, refused) if refused is not None else (found, None)
-        if cleaned:
-            missing = Path(cleaned) if Path(cleaned).is_absolute() else base / cleaned
-            if missing not in self.missing:
-                self.missing.append(missing)
         return None, None
 
     def find(self, raw: str, base: Path | None = None) -> Path | None:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..data import Material, SourceMesh
-from ..errors import InputError, MissingResourceError, ParseError, VoxelizeWarning
+from ..errors import InputError, LimitError, MissingResourceError, ParseError, VoxelizeWarning
 from .companions import ModelFiles
 from .registry import register_reader
 from .textures import decode_texture_bytes
@@ -86,6 +86,13 @@ class _Document:
             raise ParseError(f"bufferView {index} reaches past the end of its buffer; the file is corrupt or truncated")
         return data, start, length, view.get("byteStride")
 
+    def count(self, index) -> int:
+        """The element count of accessor `index`, checked."""
+        count = self.get("accessors", index).get("count")
+        if type(count) is not int or count < 0:
+            raise ParseError(f"accessor {index} has an invalid count")
+        return count
+
     def accessor(self, index: int) -> np.ndarray:
         """Read accessor `index` as (count, width); normalised integers become float64 in [0, 1]/[-1, 1]."""
         acc = self.get("accessors", index)
@@ -93,7 +100,7 @@ class _Document:
         dtype = _COMPONENT.get(component) if isinstance(component, int) else None
         width = _WIDTH.get(kind) if isinstance(kind, str) else None
         count = acc.get("count")
-        if dtype is None or width is None or not isinstance(count, int) or count < 0:
+        if dtype is None or width is None or type(count) is not int or count < 0:
             raise ParseError(f"accessor {index} has an invalid componentType, type or count")
         dtype = np.dtype(dtype).newbyteorder("<")
         elem = dtype.itemsize * width
@@ -323,35 +330,127 @@ def read_gltf(path: Path, files: ModelFiles) -> SourceMesh:
     gltf = _Document(files, doc, bin_chunk)
     table = _MaterialTable(gltf)
     parts: list[dict] = []
-    for matrix, mesh_index in _scene_meshes(gltf):
+    for matrix, mesh_index in _scene_meshes(gltf, files.options.max_triangles):
         mesh = gltf.get("meshes", mesh_index)
-        for prim in mesh.get("primitives", []):
+        for prim in _list(mesh, "primitives", f"mesh {mesh_index}"):
             part = _read_primitive(gltf, prim, matrix, table)
             if part is not None:
                 parts.append(part)
     return _merge(parts, tuple(table.materials))
 
 
-def _scene_meshes(gltf: _Document):
-    """Yield (world matrix (4, 4), mesh index) for each mesh instance of the default scene."""
+def _primitive_triangles(gltf: _Document, prim) -> int:
+    """How many triangles a primitive holds, from its accessors' counts (nothing decoded)."""
+    if not isinstance(prim, dict):
+        raise ParseError("a mesh primitive is not a JSON object; the file is corrupt")
+    attrs = prim.get("attributes", {})
+    if not isinstance(attrs, dict) or "POSITION" not in attrs:
+        return 0
+    count = gltf.count(prim["indices"] if "indices" in prim else attrs["POSITION"])
+    mode = prim.get("mode", 4)
+    if mode == 4:
+        return count // 3
+    return max(count - 2, 0) if mode in (5, 6) else 0
+
+
+def _list(obj: dict, key: str, what: str) -> list:
+    """`obj[key]` (default []), which must be a JSON array."""
+    value = obj.get(key, [])
+    if not isinstance(value, list):
+        raise ParseError(f"{what}'s {key!r} is not an array; the file is corrupt")
+    return value
+
+
+def _scene_roots(gltf: _Document) -> list:
+    """The root nodes of the default scene (or, with no scene, every node that is nobody's child)."""
     doc = gltf.doc
-    nodes = doc.get("nodes", [])
+    nodes = _list(doc, "nodes", "the file")
     if doc.get("scenes"):
-        roots = gltf.get("scenes", doc.get("scene", 0)).get("nodes", [])
-    else:  # no scene: every node that is nobody's child
-        children = {c for n in nodes if isinstance(n, dict) for c in n.get("children", [])}
-        roots = [i for i in range(len(nodes)) if i not in children]
-    stack = [(i, np.eye(4), 0, frozenset()) for i in reversed(roots)]
+        return _list(gltf.get("scenes", doc.get("scene", 0)), "nodes", "the scene")
+    children = {c for i in range(len(nodes)) for c in _children(gltf, i)}
+    return [i for i in range(len(nodes)) if i not in children]
+
+
+def _children(gltf: _Document, index) -> list[int]:
+    """Node `index`'s children: a JSON array of node indices."""
+    children = _list(gltf.get("nodes", index), "children", f"node {index}")
+    if not all(type(c) is int for c in children):
+        raise ParseError(f"node {index}'s children are not all node indices; the file is corrupt")
+    return children
+
+
+def _instance_counts(gltf: _Document, roots: list) -> dict[int, int]:
+    """How many times each node reachable from `roots` is instanced (nodes that share children multiply:
+    a few dozen can mean 2^40), counted over the node graph without walking the instances.
+
+    Raises ParseError for a cycle.
+    """
+    order: list[int] = []  # reachable nodes, parents before children (Kahn's algorithm)
+    seen: set[int] = set()
+    stack = list(roots)
     while stack:
-        index, parent, depth, ancestors = stack.pop()
-        if index in ancestors or depth > _MAX_NODE_DEPTH:
+        index = stack.pop()
+        if index not in seen:
+            gltf.get("nodes", index)  # exists
+            seen.add(index)
+            stack.extend(_children(gltf, index))
+    indegree = dict.fromkeys(seen, 0)
+    for index in seen:
+        for child in _children(gltf, index):
+            indegree[child] += 1
+    ready = [i for i in seen if indegree[i] == 0]
+    while ready:
+        index = ready.pop()
+        order.append(index)
+        for child in _children(gltf, index):
+            indegree[child] -= 1
+            if indegree[child] == 0:
+                ready.append(child)
+    if len(order) != len(seen):
+        raise ParseError("the node hierarchy has a cycle or is too deep; the file is corrupt")
+    counts = dict.fromkeys(seen, 0)
+    for root in roots:
+        counts[root] += 1
+    for index in order:
+        for child in _children(gltf, index):
+            counts[child] += counts[index]  # Python integers: no overflow at 2^40 or 2^4000
+    return counts
+
+
+def _scene_meshes(gltf: _Document, max_triangles: int):
+    """Yield (world matrix (4, 4), mesh index) for each mesh instance of the default scene.
+
+    The instances are counted first: a scene of more than `max_triangles` triangles over all instances,
+    or of more node instances than that, is refused before any is built.
+    """
+    roots = _scene_roots(gltf)
+    counts = _instance_counts(gltf, roots)
+    triangles, per_mesh = 0, {}
+    for index, count in counts.items():
+        node = gltf.get("nodes", index)
+        if count and "mesh" in node:
+            mesh_index = node["mesh"]
+            if mesh_index not in per_mesh:
+                mesh = gltf.get("meshes", mesh_index)
+                per_mesh[mesh_index] = sum(_primitive_triangles(gltf, prim)
+                                           for prim in _list(mesh, "primitives", f"mesh {mesh_index}"))
+            triangles += count * per_mesh[mesh_index]
+    instances = sum(counts.values())
+    if triangles > max_triangles or instances > max_triangles:
+        what = f"{triangles:,} triangles" if triangles > max_triangles else f"{instances:,} node instances"
+        raise LimitError(f"the scene has {what} (counting every instance of nodes that share children), "
+                         f"more than --max-triangles {max_triangles:,}; raise it if the machine has the memory")
+    stack = [(i, np.eye(4), 0) for i in reversed(roots)]
+    while stack:
+        index, parent, depth = stack.pop()
+        if depth > _MAX_NODE_DEPTH:
             raise ParseError("the node hierarchy has a cycle or is too deep; the file is corrupt")
         node = gltf.get("nodes", index)
         world = parent @ _node_matrix(node)
         if "mesh" in node:
             yield world, node["mesh"]
-        for child in reversed(node.get("children", [])):
-            stack.append((child, world, depth + 1, ancestors | {index}))
+        for child in reversed(_children(gltf, index)):
+            stack.append((child, world, depth + 1))
 
 
 def _read_primitive(gltf: _Document, prim: dict, matrix: np.ndarray, table: _MaterialTable) -> dict | None:
