@@ -20,8 +20,9 @@ def surface_hits(points=POINTS, faces=FACES, start=0, stop=1, mode=2):
 
 def test_the_valid_calls_work():
     assert len(np.frombuffer(surface_hits()[1], np.int64)) > 0
-    assert _kernels.total_area(POINTS, FACES) == pytest.approx(0.5 * np.linalg.norm(
-        np.cross(POINTS[1] - POINTS[0], POINTS[2] - POINTS[0])))
+    area, extent = _kernels.surface_measures(POINTS, FACES)
+    assert area == pytest.approx(0.5 * np.linalg.norm(np.cross(POINTS[1] - POINTS[0], POINTS[2] - POINTS[0])))
+    assert extent == pytest.approx(np.ptp(POINTS[FACES[0]], axis=0).max())
     sums, weights = np.zeros((2, 4)), np.zeros(2)
     _kernels.accumulate_plain(*plain_args(), sums, weights)
     assert weights[1] == 1.0 and sums[1, 0] == 0.5
@@ -37,11 +38,11 @@ def test_the_valid_calls_work():
     (lambda: surface_hits(start=-1), "start"),
     (lambda: surface_hits(points=POINTS[::2]), "C-contiguous"),
     (lambda: surface_hits(mode=3), "mode"),
-    (lambda: _kernels.total_area(POINTS, np.array([[0, 1, 10**12]], np.int64)), "faces holds 1000000000000"),
-    (lambda: _kernels.total_area(POINTS.astype(np.float32), FACES), "float64"),
-    (lambda: _kernels.total_area(POINTS, [[0, 1, 2]]), "array"),
+    (lambda: _kernels.surface_measures(POINTS, np.array([[0, 1, 10**12]], np.int64)), "faces holds 1000000000000"),
+    (lambda: _kernels.surface_measures(POINTS.astype(np.float32), FACES), "float64"),
+    (lambda: _kernels.surface_measures(POINTS, [[0, 1, 2]]), "array"),
 ], ids=lambda v: v if isinstance(v, str) else "")
-def test_surface_hits_and_total_area(call, words):
+def test_surface_hits_and_surface_measures(call, words):
     with pytest.raises(ValueError, match=words):
         call()
 

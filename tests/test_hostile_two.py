@@ -329,3 +329,47 @@ def test_a_node_cycle_is_still_a_parse_error(tmp_path):
     path.write_text(json.dumps(doc))
     with pytest.raises(InputError, match="cycle"):
         load(path)
+
+
+# -------------------------------------------------- 5. the surface pass's work is bounded by length too
+
+def sliver_obj(path: Path, count: int, lift: float) -> Path:
+    """`count` slivers along the unit cube's diagonal, their third corner `lift` off the line (0: collinear)."""
+    rng = np.random.default_rng(0)
+    lines, faces = [], []
+    for i in range(count):
+        o = rng.random(3) * 0.01
+        lines += [f"v {o[0]} {o[1]} {o[2]}", f"v {1 + o[0]} {1 + o[1]} {1 + o[2]}",
+                  f"v {0.5 + o[0]} {0.5 + o[1]} {0.5 + o[2] + lift}"]
+        faces.append(f"f {3 * i + 1} {3 * i + 2} {3 * i + 3}")
+    path.write_text("\n".join(lines + faces) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("case", ["collinear triangle, --block-size 1e-4", "1,000 collinear slivers at 1024",
+                                  "1,000 thin slivers at 1024", "2,000-corner collinear polygon"])
+def test_degenerate_geometry_finishes(tmp_path, case):
+    if case.startswith("collinear triangle"):
+        path = tmp_path / "one.obj"
+        path.write_text("v 0 0 0\nv 0.5 0.5 0.5\nv 1 1 1\nf 1 2 3\n")
+        args = ["--block-size", "1e-4"]
+    elif case.startswith("2,000"):
+        t = np.linspace(0, 1, 2000)
+        path = tmp_path / "polygon.obj"
+        path.write_text("".join(f"v {a} {2 * a} {3 * a}\n" for a in t) + "f " + " ".join(map(str, range(1, 2001))) + "\n")
+        args = []
+    else:
+        path = sliver_obj(tmp_path / "slivers.obj", 1000, 0.0 if "collinear" in case else 1e-3)
+        args = ["--resolution", "1024"]
+    run, cpu = cpu_seconds_of([str(path), "-o", str(tmp_path / "o.npz"), *args])
+    assert run.returncode == 0, run.stderr
+    assert cpu < 30  # each about 1 s of CPU here (it never finished before)
+
+
+def test_the_up_front_estimate_counts_length(tmp_path):
+    # 1,000 collinear slivers have no area; at --block-size 1e-6 each is 1.7 M cells long: refused at once,
+    # by the estimate (about 5e9 blocks of work), not after the pass.
+    path = sliver_obj(tmp_path / "slivers.obj", 1000, 0.0)
+    run, cpu = cpu_seconds_of([str(path), "-o", str(tmp_path / "o.npz"), "--block-size", "1e-6"])
+    assert run.returncode == 1 and "about" in run.stderr and "--max-blocks" in run.stderr, run.stderr
+    assert str(path) in run.stderr and cpu < 10

@@ -74,9 +74,9 @@ def test_block_index_ranks_and_first_positions():
     np.testing.assert_array_equal(first, [1, 0, 3, 6])
 
 
-def test_total_area_of_a_unit_cube_is_six():
+def test_a_unit_cube_has_area_six_and_twelve_unit_sides():
     box = trimesh.creation.box()
-    assert np.isclose(kernels.total_area(box.vertices, box.faces), 6.0)
+    assert np.allclose(kernels.surface_measures(box.vertices, box.faces), (6.0, 12.0))
 
 
 def test_vertex_colours_average_exactly_at_the_centroid():

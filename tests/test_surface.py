@@ -83,6 +83,32 @@ def test_surface_cells_agree_with_polygon_clipping(triangles, s):
     assert sure <= got <= maybe
 
 
+@st.composite
+def thin_triangles(draw):
+    """Collinear corners (a CAD export's zero-area triangle) or a sliver a hair off its line."""
+    p, q = np.array(draw(point)), np.array(draw(point))
+    t = draw(st.floats(-0.5, 1.5))
+    off = draw(st.sampled_from([0.0, 1e-12, 1e-7, 1e-3])) * np.array(draw(st.tuples(*[st.floats(-1, 1)] * 3)))
+    return [p.tolist(), q.tolist(), (p + t * (q - p) + off).tolist()]
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(thin_triangles(), min_size=1, max_size=2), st.sampled_from([0.5, 1.0]))
+def test_degenerate_and_sliver_cells_agree_with_polygon_clipping(triangles, s):
+    # The candidate search walks these along their length (issue 14, item 5): it must still find every cell.
+    got = cells_of(triangles, s)
+    sure, maybe = reference_cells(triangles, s, 1e-9)
+    assert sure <= got <= maybe
+
+
+def test_a_collinear_triangle_meets_the_cells_its_segment_touches():
+    # (0,0,0)-(1,1,1) at s = 0.25 is the diagonal t (1,1,1), t in [0, 4] in grid units: it passes through the
+    # shared corner of the 8 cells {k, k+1}^3 at t = k + 1/2, k = 0..3: 4 x 8 cells, 3 counted twice.
+    got = cells_of([[[0, 0, 0], [0.5, 0.5, 0.5], [1, 1, 1]]], 0.25)
+    assert got == {(k + a, k + b, k + c) for k in range(4) for a in (0, 1) for b in (0, 1) for c in (0, 1)}
+    assert len(got) == 29
+
+
 def test_triangle_spanning_five_blocks():
     # inside the slab y in [-0.5, 0.5], z = 0.25, from x = -0.4 to 4.4: cells x = 0..4 only
     assert cells_of([[[-0.4, -0.4, 0.25], [4.4, -0.4, 0.25], [-0.4, 0.4, 0.25]]]) == {(x, 0, 0) for x in range(5)}

@@ -56,6 +56,12 @@ static int triangle_meets_cell(const double v[3][3]) {
     double nx = e[0][1] * e[1][2] - e[0][2] * e[1][1];
     double ny = e[0][2] * e[1][0] - e[0][0] * e[1][2];
     double nz = e[0][0] * e[1][1] - e[0][1] * e[1][0];
+    /* Collinear corners (to a billionth): the "normal" is rounding noise and would separate at random;
+     * a segment is judged by the axes above alone. */
+    double n2 = nx * nx + ny * ny + nz * nz;
+    double l0 = e[0][0] * e[0][0] + e[0][1] * e[0][1] + e[0][2] * e[0][2];
+    double l1 = e[1][0] * e[1][0] + e[1][1] * e[1][1] + e[1][2] * e[1][2];
+    if (n2 <= 1e-18 * l0 * l1) return 1;
     double d = nx * v[0][0] + ny * v[0][1] + nz * v[0][2];
     return fabs(d) <= h * (fabs(nx) + fabs(ny) + fabs(nz)); /* false for NaN */
 }
@@ -209,11 +215,68 @@ static int add_hit(hits *h, int64_t t, int64_t key, double area, double b1, doub
     return 1;
 }
 
-/* The pieces of faces[start:stop]; 0 when out of memory. Runs without the GIL. */
+/* The v range [*vmin, *vmax] of the 2-D triangle p (p[i][0] = u, p[i][1] = v) over the strip
+ * lo <= u <= hi (empty: *vmin > *vmax). The triangle is convex: the range comes from its corners inside
+ * the strip and its edges' crossings of the strip's two sides. */
+static void strip_range(const double p[3][2], double lo, double hi, double *vmin, double *vmax) {
+    double a = INFINITY, b = -INFINITY;
+    for (int i = 0; i < 3; i++) {
+        if (lo <= p[i][0] && p[i][0] <= hi) a = fmin(a, p[i][1]), b = fmax(b, p[i][1]);
+        const double *q = p[(i + 1) % 3];
+        for (int side = 0; side < 2; side++) {
+            double x = side ? hi : lo;
+            if ((p[i][0] - x) * (q[0] - x) < 0) {
+                double y = p[i][1] + (x - p[i][0]) / (q[0] - p[i][0]) * (q[1] - p[i][1]);
+                a = fmin(a, y), b = fmax(b, y);
+            }
+        }
+    }
+    *vmin = a, *vmax = b;
+}
+
+/* The w range [*w0, *w1] of the segment p0 -> p1 over the column |u - cu| <= r, |v - cv| <= r
+ * (Liang-Barsky clipping; empty: *w0 > *w1). Axes: u, v, w index the coordinates. */
+static void segment_column_range(const double p0[3], const double p1[3], int u, int v, int w, double cu, double cv,
+                                 double r, double *w0, double *w1) {
+    double t0 = 0, t1 = 1;
+    const int axes[2] = {u, v};
+    const double centre[2] = {cu, cv};
+    for (int k = 0; k < 2; k++) {
+        double d = p1[axes[k]] - p0[axes[k]], lo = centre[k] - r - p0[axes[k]], hi = centre[k] + r - p0[axes[k]];
+        if (d == 0) {
+            if (lo > 0 || hi < 0) t0 = 1, t1 = 0;
+        } else {
+            double a = lo / d, b = hi / d;
+            if (a > b) { double tmp = a; a = b; b = tmp; }
+            t0 = fmax(t0, a), t1 = fmin(t1, b);
+        }
+    }
+    if (t0 > t1) {
+        *w0 = INFINITY, *w1 = -INFINITY;
+        return;
+    }
+    double a = p0[w] + t0 * (p1[w] - p0[w]), b = p0[w] + t1 * (p1[w] - p0[w]);
+    *w0 = fmin(a, b), *w1 = fmax(a, b);
+}
+
+/* Clamp a candidate index range: floor(x + 0.5) of [lo, hi] with a cell of margin either side (the
+ * separating-axis test is the judge), inside [first, last]. */
+static void candidate_range(double lo, double hi, int64_t first, int64_t last, int64_t *a, int64_t *b) {
+    double x = floor(lo + 0.5) - 1, y = floor(hi + 0.5) + 1;
+    *a = x > (double)first ? (int64_t)fmin(x, (double)last + 1) : first;
+    *b = y < (double)last ? (int64_t)fmax(y, (double)first - 1) : last;
+}
+
+/* The pieces of faces[start:stop]; 0 when out of memory. Runs without the GIL.
+ *
+ * The candidates of a triangle are bounded so that the work grows with its area and its length, not
+ * with its box's area or volume: columns along the axis w of the largest normal component; per row of
+ * columns only those under the triangle's projection; per column only the cells near its plane, or, for
+ * a degenerate (collinear) triangle, near its longest edge, a segment. */
 static int find_hits(const double *points, const int64_t *faces, int64_t start, int64_t stop, const int64_t origin[3],
                      const int64_t dims[3], hits *h) {
     int clip = h->mode == CLIPPED;
-    double v[3][3], rel[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2];
+    double v[3][3], rel[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2], flat[3][2];
     int64_t lo[3], hi[3], cell[3];
     for (int64_t t = start; t < stop; t++) {
         corners(points, faces, t, v);
@@ -229,24 +292,48 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
             if (!add_hit(h, t, pack(lo, origin, dims), area, 1.0 / 3, 1.0 / 3)) return 0;
             continue;
         }
-        /* Columns along the axis w where the normal is largest: per column only the cells near the
-         * plane are candidates, so the work grows with the triangle's area, not its box's volume. */
         int w = 0;
         if (fabs(normal[1]) > fabs(normal[w])) w = 1;
         if (fabs(normal[2]) > fabs(normal[w])) w = 2;
+        /* Degenerate: no normal to speak of (|n| < 1e-9 |e1| |e2|: the corners are collinear to within a
+         * billionth of the edges); the plane formula would divide by almost nothing. */
+        double longest2 = 0, n2 = normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2];
+        int e0 = 0;
+        for (int i = 0; i < 3; i++) {
+            const double *p = v[i], *q = v[(i + 1) % 3];
+            double l2 = (q[0] - p[0]) * (q[0] - p[0]) + (q[1] - p[1]) * (q[1] - p[1]) + (q[2] - p[2]) * (q[2] - p[2]);
+            if (l2 > longest2) longest2 = l2, e0 = i;
+        }
+        int degenerate = !(n2 > 1e-18 * longest2 * longest2);
+        if (degenerate) { /* columns across the segment's longest axis: few columns, each a short w range */
+            const double *p = v[e0], *q = v[(e0 + 1) % 3];
+            w = 0;
+            for (int k = 1; k < 3; k++)
+                if (fabs(q[k] - p[k]) > fabs(q[w] - p[w])) w = k;
+        }
         int u = (w + 1) % 3, vv = (w + 2) % 3;
         double nw = normal[w], nu = normal[u], nv = normal[vv];
         double d = normal[0] * v[0][0] + normal[1] * v[0][1] + normal[2] * v[0][2];
-        double spread = nw != 0 ? 0.5 * (fabs(nu) + fabs(nv)) / fabs(nw) : INFINITY;
+        double spread = 0.5 * (fabs(nu) + fabs(nv)) / fabs(nw);
+        for (int i = 0; i < 3; i++) flat[i][0] = v[i][u], flat[i][1] = v[i][vv];
         for (int64_t a = lo[u]; a <= hi[u]; a++) {
-            for (int64_t b = lo[vv]; b <= hi[vv]; b++) {
+            int64_t b0 = lo[vv], b1 = hi[vv];
+            if (b1 > b0) { /* only the columns under the triangle's projection onto this row */
+                double vmin, vmax;
+                strip_range(flat, (double)a - 0.5, (double)a + 0.5, &vmin, &vmax);
+                if (!(vmin <= vmax)) continue;
+                candidate_range(vmin, vmax, lo[vv], hi[vv], &b0, &b1);
+            }
+            for (int64_t b = b0; b <= b1; b++) {
                 int64_t w0 = lo[w], w1 = hi[w];
-                if (isfinite(spread)) {
+                if (degenerate) {
+                    double s0, s1;
+                    segment_column_range(v[e0], v[(e0 + 1) % 3], u, vv, w, (double)a, (double)b, 0.5, &s0, &s1);
+                    if (!(s0 <= s1)) continue;
+                    candidate_range(s0, s1, lo[w], hi[w], &w0, &w1);
+                } else {
                     double centre = (d - nu * (double)a - nv * (double)b) / nw; /* the plane over the column */
-                    /* a cell of margin either side: the separating-axis test is the judge */
-                    double first = floor(centre - spread + 0.5) - 1, last = floor(centre + spread + 0.5) + 1;
-                    if (first > (double)w0) w0 = (int64_t)fmin(first, (double)w1 + 1);
-                    if (last < (double)w1) w1 = (int64_t)fmax(last, (double)w0 - 1);
+                    candidate_range(centre - spread, centre + spread, lo[w], hi[w], &w0, &w1);
                 }
                 cell[u] = a, cell[vv] = b;
                 for (int64_t c = w0; c <= w1; c++) {
@@ -254,9 +341,9 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
                     for (int i = 0; i < 3; i++)
                         for (int k = 0; k < 3; k++) rel[i][k] = v[i][k] - (double)cell[k];
                     if (!triangle_meets_cell(rel)) continue;
-                    double b1 = 1.0 / 3, b2 = 1.0 / 3, area = 0;
-                    if (clip) area = area_and_centroid(pos, bary, clip_to_cell(rel, pos, bary), &b1, &b2);
-                    if (!add_hit(h, t, pack(cell, origin, dims), area, b1, b2)) return 0;
+                    double b1c = 1.0 / 3, b2c = 1.0 / 3, area = 0;
+                    if (clip) area = area_and_centroid(pos, bary, clip_to_cell(rel, pos, bary), &b1c, &b2c);
+                    if (!add_hit(h, t, pack(cell, origin, dims), area, b1c, b2c)) return 0;
                 }
             }
         }
@@ -707,9 +794,12 @@ static PyObject *py_sample_bilinear(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* ---------------------------------------------------------------- total_area */
+/* ---------------------------------------------------------------- surface_measures */
 
-static PyObject *py_total_area(PyObject *self, PyObject *args) {
+/* surface_measures(points, faces) -> (total area, total extent): the sum of the faces' areas and of their
+ * bounding boxes' longest sides; together they bound the cells a surface pass looks at. */
+
+static PyObject *py_surface_measures(PyObject *self, PyObject *args) {
     PyObject *objs[2];
     if (!PyArg_ParseTuple(args, "OO", &objs[0], &objs[1])) return NULL;
     static const elem_type types[2] = {F64, I64};
@@ -724,13 +814,18 @@ static PyObject *py_total_area(PyObject *self, PyObject *args) {
     }
     const double *pts = AS(double, b[0]);
     const int64_t *fcs = AS(int64_t, b[1]);
-    double total = 0;
+    double total = 0, extent = 0;
     Py_BEGIN_ALLOW_THREADS;
-    for (size_t t = 0; t < m; t++)
-        total += triangle_area(pts + 3 * fcs[3 * t], pts + 3 * fcs[3 * t + 1], pts + 3 * fcs[3 * t + 2]);
+    for (size_t t = 0; t < m; t++) {
+        const double *p0 = pts + 3 * fcs[3 * t], *p1 = pts + 3 * fcs[3 * t + 1], *p2 = pts + 3 * fcs[3 * t + 2];
+        total += triangle_area(p0, p1, p2);
+        double side = 0;
+        for (int a = 0; a < 3; a++) side = fmax(side, max3(p0[a], p1[a], p2[a]) - min3(p0[a], p1[a], p2[a]));
+        extent += side;
+    }
     Py_END_ALLOW_THREADS;
     release_all(b, 2);
-    return PyFloat_FromDouble(total);
+    return Py_BuildValue("(dd)", total, extent);
 }
 
 /* ---------------------------------------------------------------- unpack_keys */
@@ -848,7 +943,7 @@ static PyMethodDef methods[] = {
      "piece_samples(points, faces, tri, key, origin, dims, spacing) -> (piece, bary, weight) buffers"},
     {"accumulate_plain", py_accumulate_plain, METH_VARARGS,
      "accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums, weights)"},
-    {"total_area", py_total_area, METH_VARARGS, "total_area(points, faces) -> float"},
+    {"surface_measures", py_surface_measures, METH_VARARGS, "surface_measures(points, faces) -> (area, extent)"},
     {"sample_bilinear", py_sample_bilinear, METH_VARARGS,
      "sample_bilinear(texels, width, height, wrap_u, wrap_v, uv, lut, out): bilinear samples in linear light"},
     {"unpack_keys", py_unpack_keys, METH_VARARGS, "unpack_keys(keys, origin, dims, out): (n, 3) cells into out"},

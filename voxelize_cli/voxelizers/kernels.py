@@ -259,9 +259,10 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
         list(pool.map(lambda i: _kernels.accumulate_textured(*arguments, ranges[i], ranges[i + 1]), range(threads)))
 
 
-def total_area(points: np.ndarray, faces: np.ndarray) -> float:
-    """Sum of the areas of the faces (m, 3) int64 into points (n, 3) float64."""
-    return _kernels.total_area(_f64(points), _i64(faces))
+def surface_measures(points: np.ndarray, faces: np.ndarray) -> tuple[float, float]:
+    """(sum of the areas, sum of the bounding boxes' longest sides) of the faces (m, 3) int64 into points
+    (n, 3) float64."""
+    return _kernels.surface_measures(_f64(points), _i64(faces))
 
 
 def flood_outside(grid: np.ndarray, dims: tuple[int, int, int]) -> int:

@@ -143,8 +143,11 @@ def _distinct(keys: np.ndarray) -> np.ndarray:
 
 
 def estimated_blocks(mesh: SourceMesh, s: float) -> int:
-    """A quick over-estimate of surface blocks, before any per-cell work: sqrt(3) area / s^2 + triangles."""
-    return int(np.sqrt(3) * kernels.total_area(mesh.vertices, mesh.faces) / (s * s)) + len(mesh.faces)
+    """A quick over-estimate of the surface pass's work in blocks, before any per-cell work: sqrt(3) area / s^2
+    plus 3 x the triangles' lengths / s plus the triangles (a sliver or a collinear triangle has no area but
+    a length: the pass walks its cells)."""
+    area, extent = kernels.surface_measures(mesh.vertices, mesh.faces)
+    return int(np.sqrt(3) * area / (s * s) + 3 * extent / s) + len(mesh.faces)
 
 
 def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> VoxelGrid:
