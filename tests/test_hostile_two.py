@@ -373,3 +373,17 @@ def test_the_up_front_estimate_counts_length(tmp_path):
     run, cpu = cpu_seconds_of([str(path), "-o", str(tmp_path / "o.npz"), "--block-size", "1e-6"])
     assert run.returncode == 1 and "about" in run.stderr and "--max-blocks" in run.stderr, run.stderr
     assert str(path) in run.stderr and cpu < 10
+
+
+# -------------------------------------------------- 6. solid mode budgets bytes and refuses up front
+
+def test_two_tiny_coloured_triangles_far_apart_in_solid_mode_are_refused_at_once(tmp_path):
+    path = tmp_path / "two.obj"
+    path.write_text("v 0 0 0 1 0 0\nv 0.001 0 0 1 0 0\nv 0 0.001 0 1 0 0\nv 1 1 1 0 1 0\nv 0.999 1 1 0 1 0\n"
+                    "v 1 0.999 1 0 1 0\nf 1 2 3\nf 4 5 6\n")
+    assert path.stat().st_size < 250
+    run, cpu = cpu_seconds_of([str(path), "--mode", "solid", "--resolution", "1000", "-o", str(tmp_path / "o.glb")])
+    # 1003^3 cells x 20 bytes: 18.8 GiB (it was an internal MemoryError after asking for 6-15 GiB)
+    assert run.returncode == 1 and run.stderr.count("\n") == 1, run.stderr
+    assert "needs about 18.8 GiB" in run.stderr and str(path) in run.stderr and "--block-size" in run.stderr
+    assert cpu < 10 and not (tmp_path / "o.glb").exists()

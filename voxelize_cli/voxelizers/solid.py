@@ -7,17 +7,32 @@ import numpy as np
 from ..data import GridOptions, SourceMesh, VoxelGrid
 from ..errors import LimitError
 from . import kernels
+from .block_colors import uniform_color
 from .grid import check_block_size, check_max_blocks, used_points
 from .surface import grid_frame, voxelize_surface
 
-_MAX_DENSE_CELLS = 1 << 30
+#: the memory the fill may use (a third of the 24 GiB machines we test on), in bytes
+SOLID_MEMORY_BUDGET = 8 << 30
+#: bytes per cell of the dense grid: the fill's byte and a mask of it; interior colours add the nearest
+#: surface block's index (int32), the distance transform's input and its three int32 indices
+FILL_BYTES_PER_CELL, COLOR_BYTES_PER_CELL = 2, 18
 SURFACE, OUTSIDE = 1, 2  # cells of the fill's grid (0: empty)
 
 
-def _dense_grid_error(dims) -> LimitError:
-    volume = int(np.prod(dims))
-    return LimitError(f"--mode solid needs a {dims[0]} x {dims[1]} x {dims[2]} grid ({volume:,} cells), "
-                      f"more than {_MAX_DENSE_CELLS:,}; use a larger --block-size or --mode surface")
+def solid_bytes(dims, colored: bool) -> float:
+    """The bytes the fill's dense grid of `dims` cells needs (with `colored`: the interior colours too)."""
+    return float(np.prod(np.asarray(dims, np.float64))) * (FILL_BYTES_PER_CELL + (COLOR_BYTES_PER_CELL if colored else 0))
+
+
+def check_solid_memory(dims, colored: bool) -> None:
+    """Refuse a fill that would need more than `SOLID_MEMORY_BUDGET` bytes."""
+    need = solid_bytes(dims, colored)
+    if need > SOLID_MEMORY_BUDGET:
+        cells = float(np.prod(np.asarray(dims, np.float64)))
+        why = ", with its interior colours" if colored else ""
+        raise LimitError(f"--mode solid needs about {need / 2**30:,.1f} GiB for its {dims[0]:,} x {dims[1]:,} x "
+                         f"{dims[2]:,} grid ({cells:,.0f} cells{why}), more than {SOLID_MEMORY_BUDGET >> 30} GiB; "
+                         "use a larger --block-size or --mode surface")
 
 
 def enclosed_volume(mesh: SourceMesh) -> float | None:
@@ -40,7 +55,7 @@ def enclosed_volume(mesh: SourceMesh) -> float | None:
 
 
 def check_solid_limits(mesh: SourceMesh, options: GridOptions) -> None:
-    """Refuse, before any voxel work, a solid run that must exceed the dense-grid limit or --max-blocks.
+    """Refuse, before any voxel work, a solid run that must exceed the memory budget or --max-blocks.
 
     The grid is bounded by the cells of the model's bounding box (plus a margin); the block count from
     below by the enclosed volume / s^3 when the mesh is closed (every point inside lies in a surface or an
@@ -50,8 +65,7 @@ def check_solid_limits(mesh: SourceMesh, options: GridOptions) -> None:
     points = used_points(mesh)
     check_block_size(s, points)
     dims = grid_frame(points / s)[1] + 2  # the surface's cells lie in the frame; one cell of margin all round
-    if np.prod(dims.astype(np.float64)) > _MAX_DENSE_CELLS:
-        raise _dense_grid_error(dims)
+    check_solid_memory(dims, uniform_color(mesh, options) is None)
     if np.prod(dims.astype(np.float64)) <= options.max_blocks:
         return  # even a full grid would fit
     volume = enclosed_volume(mesh)
@@ -73,8 +87,7 @@ def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> VoxelGrid:
     s = surface.block_size
     origin = surface.cells.min(axis=0) - 1  # one empty cell of margin all round: the outside
     dims = surface.cells.max(axis=0) - origin + 2
-    if int(np.prod(dims)) > _MAX_DENSE_CELLS:
-        raise _dense_grid_error(dims)
+    check_solid_memory(dims, not (surface.colors == surface.colors[0]).all())
     local = surface.cells - origin
     grid = np.zeros(tuple(dims), dtype=np.uint8)  # 0 empty, 1 surface, 2 outside
     grid[tuple(local.T)] = SURFACE
@@ -100,7 +113,7 @@ def _solid_colors(surface: VoxelGrid, grid: np.ndarray, local: np.ndarray, solid
         return np.repeat(colors[:1], len(solid), axis=0)
     from scipy import ndimage  # imported here: it takes a fifth of a second and only this case needs it
 
-    index = np.full(grid.shape, -1, dtype=np.int64)
+    index = np.full(grid.shape, -1, dtype=np.int32 if len(surface) < 2**31 else np.int64)
     index[tuple(local.T)] = np.arange(len(surface))
     nearest = ndimage.distance_transform_edt(grid != SURFACE, return_distances=False, return_indices=True)
     near = nearest.reshape(3, -1)[:, solid]
