@@ -387,3 +387,23 @@ def test_two_tiny_coloured_triangles_far_apart_in_solid_mode_are_refused_at_once
     assert run.returncode == 1 and run.stderr.count("\n") == 1, run.stderr
     assert "needs about 18.8 GiB" in run.stderr and str(path) in run.stderr and "--block-size" in run.stderr
     assert cpu < 10 and not (tmp_path / "o.glb").exists()
+
+
+# -------------------------------------------------- 7. nothing a reader opens bypasses the path policy
+
+def test_a_ply_through_trimesh_opens_no_texture_file(tmp_path):
+    import os
+
+    # Quads and a TextureFile comment: the general (trimesh) reader, which would open the comment's file.
+    (tmp_path / "tex.png").mkdir()  # not even a file...
+    os.mkfifo(tmp_path / "fifo.png")  # ...and a FIFO, which blocked the run forever
+    for name in ("fifo.png", "tex.png", "/etc/hostname"):
+        path = tmp_path / "m.ply"
+        path.write_text(f"ply\nformat ascii 1.0\ncomment TextureFile {name}\nelement vertex 4\nproperty float x\n"
+                        "property float y\nproperty float z\nproperty float s\nproperty float t\nelement face 1\n"
+                        "property list uchar int vertex_indices\nend_header\n0 0 0 0 0\n1 0 0 1 0\n1 1 0 1 1\n"
+                        "0 1 0 0 1\n4 0 1 2 3\n")
+        run = subprocess.run([sys.executable, "-m", "voxelize_cli", str(path), "-o", str(tmp_path / "o.glb"),
+                              "--force"], capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        assert load(path).faces.shape == (2, 3)

@@ -61,7 +61,7 @@ def test_vertex_colours_are_srgb_bytes_made_linear(tmp_path):
     np.testing.assert_allclose(mesh.vertex_colors, rgba_bytes_to_linear(rgba))
     # the same file through trimesh gives the same mesh
     from voxelize_cli.io.trimesh_read import read_with_trimesh
-    other = read_with_trimesh(path)
+    other = read_with_trimesh(path.read_bytes(), "ply")
     np.testing.assert_array_equal(other.vertices, mesh.vertices)
     np.testing.assert_allclose(other.vertex_colors, mesh.vertex_colors)
 

@@ -19,7 +19,7 @@ from voxelize_cli.io.trimesh_read import read_with_trimesh
 
 
 def by_trimesh(path):
-    return read_with_trimesh(path)
+    return read_with_trimesh(path.read_bytes(), path.suffix[1:])
 
 
 def assert_same(ours, theirs):

@@ -151,7 +151,7 @@ def read_ply(path: Path, files: ModelFiles) -> SourceMesh:
     if not data.startswith(b"ply"):
         raise ParseError("not a PLY file (it does not start with 'ply'); check the file or its extension")
     mesh = _fast_read(data)
-    return mesh if mesh is not None else read_with_trimesh(path)
+    return mesh if mesh is not None else read_with_trimesh(data, "ply")
 
 
 register_reader("ply", (".ply",), read_ply)

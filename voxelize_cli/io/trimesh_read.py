@@ -5,8 +5,8 @@ Vertex or face colours are kept.
 
 from __future__ import annotations
 
+import io
 import logging
-from pathlib import Path
 
 import numpy as np
 
@@ -15,13 +15,18 @@ from ..data import Material, SourceMesh
 from ..errors import ParseError
 
 
-def read_with_trimesh(path: Path) -> SourceMesh:
-    """Read a PLY file (or any trimesh reads); colours (sRGB bytes in the file) become linear vertex colours."""
+def read_with_trimesh(data: bytes, file_type: str) -> SourceMesh:
+    """Read the bytes of a PLY file (or any format trimesh reads); colours (sRGB bytes in the file) become linear
+    vertex colours.
+
+    trimesh gets the bytes, not the path, and no materials: it opens no other file (a PLY's ``comment
+    TextureFile`` would otherwise be opened past the path policy; a FIFO of that name blocked forever).
+    """
     import trimesh  # imported here: it is slow to import and only these formats need it
 
     logging.getLogger("trimesh").setLevel(logging.ERROR)
     try:
-        mesh = trimesh.load(str(path), file_type=path.suffix.lower()[1:], process=False, force="mesh")
+        mesh = trimesh.load(io.BytesIO(data), file_type=file_type, process=False, force="mesh", skip_materials=True)
     except Exception as err:  # trimesh raises anything from ValueError to struct.error on bad files
         raise ParseError(f"cannot parse the file ({err.__class__.__name__}: {str(err)[:100]}); "
                          "it is corrupt or not a mesh") from None
