@@ -407,3 +407,263 @@ def test_a_ply_through_trimesh_opens_no_texture_file(tmp_path):
                               "--force"], capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, run.stderr
         assert load(path).faces.shape == (2, 3)
+
+
+# -------------------------------------------------- 12. glTF values of the wrong JSON type: one line, not a bug
+
+WRONG_TYPES = [1, -1, 2.5, True, None, "x", [], [1], {}, {"a": 1}, 10**20, -(10**20)]
+
+
+def typed_gltf() -> dict:
+    """A glTF using most fields the reader reads: a textured, vertex-coloured primitive with a sampler, a
+    KHR_texture_transform, a node hierarchy with transforms, and a sparse accessor."""
+    from conftest import textured_material
+
+    material, extra = textured_material({"texCoord": 0, "extensions": {"KHR_texture_transform": {
+        "offset": [0, 0], "rotation": 0.1, "scale": [1, 1], "texCoord": 0}}}, wrap=33071)
+    doc = gltf_doc(TRI, [0, 1, 2], uv=[[0, 0], [1, 0], [0, 1]], colors=[[1, 0, 0, 1]] * 3, material=material,
+                   nodes=[{"mesh": 0, "children": [1], "translation": [0, 0, 0]},
+                          {"mesh": 0, "scale": [1, 1, 1], "rotation": [0, 0, 0, 1]}], extra=extra)
+    doc["accessors"][0]["sparse"] = {"count": 1, "indices": {"bufferView": 1, "componentType": 5125, "byteOffset": 0},
+                                     "values": {"bufferView": 0, "byteOffset": 0}}
+    return doc
+
+
+def json_paths(value, prefix=()):
+    """Every path into a JSON document (the first three items of each array)."""
+    yield prefix
+    items = value.items() if isinstance(value, dict) else enumerate(value[:3]) if isinstance(value, list) else ()
+    for key, child in items:
+        yield from json_paths(child, (*prefix, key))
+
+
+def test_every_field_of_the_wrong_type_is_a_one_line_error(tmp_path):
+    import copy
+
+    from voxelize_cli.api import convert
+    from voxelize_cli.errors import VoxelizeError
+
+    doc = typed_gltf()
+    path = tmp_path / "t.gltf"
+    assert load(write_json(path, doc)).faces.shape == (2, 3)  # the document itself is fine
+    cases = bugs = 0
+    for where in list(json_paths(doc))[1:]:
+        for wrong in WRONG_TYPES:
+            changed = copy.deepcopy(doc)
+            parent = changed
+            for key in where[:-1]:
+                parent = parent[key]
+            parent[where[-1]] = wrong
+            write_json(path, changed)
+            cases += 1
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                try:
+                    convert(path, tmp_path / "o.glb", resolution=4)
+                except VoxelizeError:
+                    pass
+                except Exception as err:  # noqa: BLE001 - the point: any other exception is a bug
+                    bugs += 1
+                    print(where, wrong, type(err).__name__, err)
+    assert cases > 1000 and bugs == 0
+
+
+def write_json(path: Path, doc: dict) -> Path:
+    path.write_text(json.dumps(doc))
+    return path
+
+
+# -------------------------------------------------- 13-15. extreme numbers and models far from the origin
+
+UTM_CUBE = "".join(f"v {500000 + x} {5000000 + y} {100 + z}\n" for z in (0, 1) for y in (0, 1) for x in (0, 1)) + (
+    "f 1 4 2\nf 1 3 4\nf 5 6 8\nf 5 8 7\nf 1 2 6\nf 1 6 5\nf 2 4 8\nf 2 8 6\nf 4 3 7\nf 4 7 8\nf 3 1 5\nf 3 5 7\n")
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".ply", ".obj"])
+def test_a_cube_at_utm_coordinates_keeps_its_shape(tmp_path, suffix):
+    import trimesh
+
+    path = tmp_path / "utm.obj"
+    path.write_text(UTM_CUBE)
+    out = tmp_path / ("o" + suffix)
+    run = cli(str(path), "-o", str(out), "--resolution", "8")
+    assert run.returncode == 0, run.stderr
+    mesh = trimesh.load(out, force="mesh", process=False)
+    # blocks of 1/8 from the cube's corner cells: the shell spans the cube grown by half a block, exactly, with
+    # no sliver (float32 of the absolute coordinates made 82% of the triangles zero-area)
+    np.testing.assert_array_equal(mesh.bounds, [[499999.9375, 4999999.9375, 99.9375], [500001.0625, 5000001.0625,
+                                                                                      101.0625]])
+    assert mesh.area_faces.min() > 0.01
+    # a one-block shell: outside 6 x 1.125^2 plus inside 6 x 0.875^2
+    assert mesh.area == pytest.approx(6 * 1.125**2 + 6 * 0.875**2)
+    if suffix == ".glb":
+        from conftest import assert_valid_gltf
+
+        assert_valid_gltf(out)
+
+
+@pytest.mark.parametrize("corner", ["1e308", "1e-310", "3.3e38", "1e-30"])
+def test_extreme_sizes_convert_or_say_why(tmp_path, corner):
+    path = tmp_path / "m.obj"
+    path.write_text(f"v 0 0 0\nv {corner} 0 0\nv 0 {corner} 0\nf 1 2 3\n")
+    for suffix in (".glb", ".ply", ".obj", ".npz", ".vox", ".binvox"):
+        run = cli(str(path), "-o", str(tmp_path / ("o" + suffix)))
+        assert run.returncode == 0 and "internal error" not in run.stderr, (suffix, run.stderr)
+    from conftest import assert_valid_gltf
+
+    assert_valid_gltf(tmp_path / "o.glb")
+    blocks = np.load(tmp_path / "o.npz")["coords"]
+    assert np.ptp(blocks, axis=0).max() in (63, 64)  # the default 64 along the longest side
+
+
+def test_a_model_of_infinite_extent_does_not_blame_the_block_size(tmp_path):
+    path = tmp_path / "m.obj"
+    path.write_text("v -1e308 0 0\nv 1e308 0 0\nv 0 1e308 0\nf 1 2 3\n")
+    run = cli(str(path), "-o", str(tmp_path / "o.glb"))
+    assert run.returncode == 1 and run.stderr.count("\n") == 1
+    assert "spans more than 64-bit floats hold" in run.stderr and "give --block-size" in run.stderr
+    assert "must be a positive number" not in run.stderr and str(path) in run.stderr
+    assert cli(str(path), "-o", str(tmp_path / "o.glb"), "--block-size", "1e306").returncode == 0
+
+
+def test_a_limit_error_names_the_file(tmp_path):
+    path = tmp_path / "m.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    run = cli(str(path), "-o", str(tmp_path / "o.glb"), "--block-size", "1e-9")
+    assert run.returncode == 1 and run.stderr.startswith(f"voxelize: error: {path}: ") and "--max-blocks" in run.stderr
+
+
+# -------------------------------------------------- 8-10. processes and batches
+
+def slow_models(folder: Path, count: int) -> list[Path]:
+    """`count` distinct OBJ spheres of 81,920 triangles: about half a second each at --resolution 200."""
+    import trimesh
+
+    folder.mkdir(parents=True, exist_ok=True)
+    sphere = trimesh.creation.icosphere(subdivisions=6)
+    paths = []
+    for i in range(count):
+        path = folder / f"s{i}.obj"
+        path.write_text(trimesh.exchange.obj.export_obj(trimesh.Trimesh(sphere.vertices * (1 + i / 10), sphere.faces),
+                                                        include_normals=False, include_texture=False))
+        paths.append(path)
+    return paths
+
+
+def children_of(pid: int) -> list[int]:
+    try:
+        return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] not in "ZX"
+    except OSError:
+        return False
+
+
+def start_batch(tmp_path: Path, jobs: int, count: int = 6) -> tuple[subprocess.Popen, Path]:
+    import time
+
+    slow_models(tmp_path / "in", count)
+    out = tmp_path / "out"
+    process = subprocess.Popen([sys.executable, "-m", "voxelize_cli", str(tmp_path / "in"), "--out-dir", str(out),
+                                "--resolution", "200", "-j", str(jobs), "--report", str(tmp_path / "report.json")],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not list(out.glob("*.glb")) and time.monotonic() < deadline:  # one file done: the batch is under way
+        time.sleep(0.05)
+    assert list(out.glob("*.glb")), "the batch did not start"
+    return process, out
+
+
+@pytest.mark.parametrize("how, code, word", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")])
+def test_an_interrupted_batch_stops_its_workers_reports_and_leaves_no_temp_file(tmp_path, how, code, word):
+    import signal
+    import time
+
+    process, out = start_batch(tmp_path, jobs=2)
+    workers = children_of(process.pid)
+    process.send_signal(getattr(signal, how))  # to the parent only, as timeout(1) and docker stop do
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == code, err
+    assert err.strip().splitlines()[-1] == f"voxelize: {word}" and "Traceback" not in err
+    deadline = time.monotonic() + 30
+    while any(alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert workers and not any(alive(w) for w in workers)
+    assert not list(out.glob(".*.tmp"))
+    files = json.loads((tmp_path / "report.json").read_text())["files"]
+    statuses = [f["status"] for f in files]
+    assert "not run" in statuses and "skipped" not in statuses and "0 skipped (up to date)" in err
+    assert all(Path(f["output"]).exists() for f in files if f["status"] == "converted")
+    # (a file written just as the signal came may be reported "not run"; a rerun finds it up to date)
+
+
+def test_workers_exit_when_the_parent_is_killed(tmp_path):
+    import signal
+    import time
+
+    process, _ = start_batch(tmp_path, jobs=2)
+    workers = children_of(process.pid)
+    assert workers
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=30)
+    deadline = time.monotonic() + 30  # they were alive a minute or more before
+    while any(alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(alive(w) for w in workers)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_an_internal_error_fails_one_file_and_the_batch_goes_on(tmp_path, capsys, monkeypatch, jobs):
+    # A bug in voxelize (any exception but a VoxelizeError) while converting one file: that file fails with
+    # an "internal error" reason, the others are converted, and the report is written.
+    from voxelize_cli import batch
+    from voxelize_cli.cli import main
+
+    real = batch.convert
+
+    def convert(path, *args, **kwargs):
+        if Path(path).name == "b.obj":
+            raise ZeroDivisionError("a bug")
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(batch, "convert", convert)  # forked workers inherit it
+    for name in "abc":
+        (tmp_path / "in").mkdir(exist_ok=True)
+        (tmp_path / "in" / f"{name}.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    code = main([str(tmp_path / "in"), "--out-dir", str(tmp_path / "out"), "--resolution", "4", "-j", str(jobs),
+                 "--report", str(tmp_path / "r.json")])
+    err = capsys.readouterr().err
+    assert code == 1
+    files = {Path(f["input"]).name: f for f in json.loads((tmp_path / "r.json").read_text())["files"]}
+    assert files["a.obj"]["status"] == files["c.obj"]["status"] == "converted"
+    assert files["b.obj"]["status"] == "failed" and "internal error: ZeroDivisionError: a bug" in files["b.obj"]["error"]
+    assert "2 converted, 0 skipped (up to date), 1 failed" in err
+
+
+def test_ctrl_c_while_the_cli_is_still_importing_is_one_line(tmp_path):
+    # The interrupt lands inside `from .cli import main` (click's import raises it here, deterministically).
+    code = ("import sys\n"
+            "class Interrupt:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'click':\n"
+            "            raise KeyboardInterrupt\n"
+            "sys.meta_path.insert(0, Interrupt())\n"
+            "from voxelize_cli.entry import main\n"
+            "sys.exit(main(['--version']))\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert run.returncode == 130 and run.stderr == "voxelize: interrupted\n"
+
+
+def test_a_symlink_loop_in_a_folder_is_skipped_with_a_warning(tmp_path):
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "ok.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    (tmp_path / "in" / "loop.obj").symlink_to(tmp_path / "in" / "loop.obj")
+    run = cli(str(tmp_path / "in"), "--out-dir", str(tmp_path / "out"), "--resolution", "4")
+    assert run.returncode == 0, run.stderr
+    assert "voxelize: warning: " in run.stderr and "loop.obj: a symlink loop" in run.stderr
+    assert "internal error" not in run.stderr and (tmp_path / "out" / "ok.voxel.glb").exists()

@@ -1,5 +1,5 @@
 """``python -m voxelize_cli``: the same command as ``voxelize``."""
 
-from .cli import main
+from .entry import main
 
 raise SystemExit(main())

@@ -37,10 +37,11 @@ from .data import (
     SourceMesh,
     VoxelGrid,
 )
-from .errors import OptionError, OutputError, VoxelizeError, VoxelizeWarning
+from .errors import InputError, OptionError, OutputError, VoxelizeError, VoxelizeWarning
 from .io import LoadedModel, read_model, save, writer_for
 from .io.atomic import refuse_replacing, write_files_atomically
 from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
+from .meshing.frame import needs_local_frame, to_local_frame
 from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 from .voxelizers.grid import bounds, used_points
@@ -163,6 +164,7 @@ class FileReport:
 
     input: str
     output: str | None = None
+    #: "converted", "skipped" (up to date), "failed", or "not run" (the batch was interrupted first)
     status: str = "converted"
     error: str | None = None
     mode: str | None = None
@@ -203,7 +205,11 @@ def block_size_for(mesh: SourceMesh, options: ConvertOptions) -> float:
     if options.block_size is not None:
         return float(options.block_size)
     lo, hi = bounds(used_points(mesh))
-    longest = float((hi - lo).max())
+    with np.errstate(over="ignore"):
+        longest = float((hi - lo).max())
+    if longest == np.inf:
+        raise InputError(f"the model spans more than 64-bit floats hold (from {lo.min():.3g} to {hi.max():.3g}), so "
+                         "--resolution cannot set a block size; give --block-size")
     if not longest > 0:
         raise OptionError("the model has no extent (all its vertices coincide), so --resolution cannot "
                           "set a block size; give --block-size")
@@ -236,7 +242,11 @@ def build_mesh(blocks: VoxelGrid | BlockList, options: MeshOptions | ConvertOpti
     if not grid and (mesher == "watertight" or mesher in ONE_BLOCK_PER_CELL):
         raise OptionError(f"the {mesher} mesh needs one block per cell (a VoxelGrid, from surface or solid mode), "
                           "which shader mode does not give; use --mesh cubes")
-    return WATERTIGHT(blocks) if mesher == "watertight" else MESHERS[mesher](blocks)
+    make = WATERTIGHT if mesher == "watertight" else MESHERS[mesher]
+    if not needs_local_frame(blocks):
+        return make(blocks)
+    local, offset, scale = to_local_frame(blocks)  # far from the origin, or extreme sizes: exact float32
+    return replace(make(local), offset=offset, scale=scale)
 
 
 def apply_palette(blocks: BlockList, options: ConvertOptions) -> tuple[BlockList, float | None]:

@@ -40,8 +40,12 @@ def _walk(folder: Path) -> Iterator[Path]:
         dirs[:] = sorted(d for d in dirs if not d.startswith("."))
         for name in sorted(files):
             path = Path(root) / name
-            if path.suffix.lower() in extensions and not _is_our_output(path):
-                yield path
+            if path.suffix.lower() not in extensions or _is_our_output(path):
+                continue
+            if path.is_symlink() and not path.exists():  # os.walk lists a looping or dangling link as a file
+                warnings.warn(f"{path}: a symlink loop or a symlink to nothing; skipped", VoxelizeWarning, stacklevel=2)
+                continue
+            yield path
 
 
 def plan(inputs: list[str], output: str | None = None, out_dir: str | None = None,
@@ -133,12 +137,18 @@ def _same_content(path: Path, recorded: dict) -> bool:
 _busy = False  # in a worker: whether a conversion is running (see _on_interrupt)
 
 
+class _WorkerTerminated(BaseException):
+    """A worker told to stop (SIGTERM: its parent was interrupted or died) while converting."""
+
+
 def _convert_job(job: Job, options: ConvertOptions, preview: dict) -> FileReport:
     """Convert one job; user errors become a failed report (so one bad file does not stop a batch)."""
     global _busy
     _busy = True
     try:
         return _convert_job_now(job, options, preview)
+    except _WorkerTerminated:  # the atomic writer has removed its temp files on the way out
+        os._exit(143)
     finally:
         _busy = False
 
@@ -151,8 +161,20 @@ def _convert_job_now(job: Job, options: ConvertOptions, preview: dict) -> FileRe
         except VoxelizeError as err:
             if isinstance(err, OptionError):
                 err.with_path(str(job.input))
-            return FileReport(input=str(job.input), output=str(job.output), status="failed", error=err.one_line(),
-                              mode=options.mode)
+            return failed_report(job, options, err.one_line())
+        except MemoryError:
+            return failed_report(job, options, f"{job.input}: not enough memory; use a larger --block-size")
+        except Exception as err:  # a bug in voxelize: this file failed, the batch goes on
+            return failed_report(job, options, internal_error_line(err, job.input))
+
+
+def internal_error_line(err: BaseException, path) -> str:
+    return (f"{path}: internal error: {err.__class__.__name__}: {str(err)[:200]} (please report it with the "
+            "command and the file)")
+
+
+def failed_report(job: Job, options: ConvertOptions, error: str) -> FileReport:
+    return FileReport(input=str(job.input), output=str(job.output), status="failed", error=error, mode=options.mode)
 
 
 def _on_interrupt(signum, frame) -> None:
@@ -162,9 +184,35 @@ def _on_interrupt(signum, frame) -> None:
         raise KeyboardInterrupt
 
 
+def _on_terminate(signum, frame) -> None:
+    """SIGTERM in a worker (sent by its parent when the batch is interrupted, or by the kernel when the
+    parent dies): stop now; a conversion at work unwinds first, so its temp files go."""
+    if _busy:
+        raise _WorkerTerminated
+    os._exit(143)
+
+
 def _worker_init(threads: int) -> None:
     os.environ["VOXELIZE_THREADS"] = str(threads)  # the cores are shared among the workers
     signal.signal(signal.SIGINT, _on_interrupt)
+    signal.signal(signal.SIGTERM, _on_terminate)
+    _die_with_parent()
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to send this worker SIGTERM when its parent dies (even by SIGKILL), so no orphan keeps
+    converting and holding the caller's stderr open; elsewhere, nothing."""
+    parent = os.getppid()
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent died before the request took hold
+        os._exit(143)
 
 
 def run_jobs(jobs: list[Job], options: ConvertOptions, preview: dict, workers: int,
@@ -186,23 +234,42 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: dict, workers: i
         return reports  # type: ignore[return-value]
     import multiprocessing  # only batches of several files pay for the pool's imports
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
     threads = max(1, worker_threads() // workers)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init,
                                initargs=(threads,))
+    futures: dict = {}
     try:
         futures = {pool.submit(_convert_job, job, options, preview): i for i, job in enumerate(jobs)}
         pending = set(futures)
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in sorted(done, key=futures.get):
-                reports[futures[future]] = future.result()
+                i = futures[future]
+                try:
+                    reports[i] = future.result()
+                except BrokenProcessPool:  # a worker was killed (OOM killer, kill -9): its jobs fail, not the batch
+                    reports[i] = failed_report(jobs[i], options, f"{jobs[i].input}: the worker process converting "
+                                               "it died (killed, or out of memory); convert it alone to see why")
+                except Exception as err:  # a result that could not come back: still this file's failure
+                    reports[i] = failed_report(jobs[i], options, internal_error_line(err, jobs[i].input))
                 if on_done:
-                    on_done(futures[future], reports[futures[future]])
-    except BaseException:
+                    on_done(i, reports[i])
+    except BaseException:  # Ctrl-C, SIGTERM: stop the workers too (they remove their temp files), then wait
+        for process in list(getattr(pool, "_processes", {}).values()):
+            try:
+                process.terminate()
+            except (OSError, ValueError):
+                pass
         pool.shutdown(wait=True, cancel_futures=True)
+        for future, i in futures.items():  # what finished meanwhile is reported as done, not as not run
+            if reports[i] is None and future.done() and not future.cancelled() and future.exception() is None:
+                reports[i] = future.result()
+                if on_done:
+                    on_done(i, reports[i])
         raise
     pool.shutdown(wait=True)
     return reports  # type: ignore[return-value]
@@ -212,4 +279,10 @@ def skipped_report(job: Job, options: ConvertOptions) -> FileReport:
     return FileReport(input=str(job.input), output=str(job.output), status="skipped", mode=options.mode)
 
 
-__all__ = ["Job", "plan", "up_to_date", "run_jobs", "skipped_report", "options_fingerprint"]
+def not_run_report(job: Job, options: ConvertOptions) -> FileReport:
+    """The report of a job that has not reported yet (what stays of it when the batch is interrupted)."""
+    return FileReport(input=str(job.input), output=str(job.output), status="not run", mode=options.mode,
+                      error="the batch was interrupted before this file was converted")
+
+
+__all__ = ["Job", "plan", "up_to_date", "run_jobs", "skipped_report", "not_run_report", "options_fingerprint"]

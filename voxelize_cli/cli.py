@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -25,7 +26,8 @@ from .choices import (
     OUTPUT_FORMATS,
     VIEWS,
 )
-from .errors import OptionError, VoxelizeError
+from .entry import Terminated
+from .errors import OptionError, VoxelizeError, VoxelizeWarning
 
 # Everything else is imported where it is used: --help and --version must not pay for numpy.
 if TYPE_CHECKING:
@@ -213,7 +215,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     vertex colours or material colours.
     """
     from .api import ConvertOptions, options_fingerprint
-    from .batch import plan, run_jobs, skipped_report, up_to_date
+    from .batch import not_run_report, plan, run_jobs, skipped_report, up_to_date
     from .preview import PreviewUnavailable
     from .progress import Progress
     from .threads import worker_threads
@@ -231,7 +233,11 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
             raise OptionError(f"--jobs must be at least 1, not {jobs}")
         if output is not None and out_dir is not None:
             raise OptionError("give -o or --out-dir, not both")
-        work = plan(list(inputs), output, out_dir, format_name)
+        with warnings.catch_warnings(record=True) as caught:  # links that lead nowhere: one line each
+            warnings.simplefilter("always", VoxelizeWarning)
+            work = plan(list(inputs), output, out_dir, format_name)
+        for warning in caught:
+            click.echo(f"voxelize: warning: {warning.message}", err=True)
         if preview_path is not None and len(work) > 1:
             raise OptionError("--preview names one picture, but several inputs were given")
         if preview_compare and preview_path is None:
@@ -255,6 +261,8 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     extra = (Path(preview_path),) if preview_path else ()
     todo = [i for i, job in enumerate(work) if force or not up_to_date(job, fingerprint, extra)]
     reports = [skipped_report(job, options) for job in work]
+    for i in todo:  # until its conversion reports: never counted as up to date, even after Ctrl-C
+        reports[i] = not_run_report(work[i], options)
     progress = Progress([str(job.input) for job in work], quiet=quiet, verbose=verbose)
     for i in range(len(work)):
         if i not in set(todo):
@@ -266,12 +274,18 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
         reports[todo[k]] = report
         progress.file_done(todo[k], report)
 
+    interrupted: KeyboardInterrupt | None = None
     try:
         run_jobs([work[i] for i in todo], options, preview, workers, on_done=done, on_stage=progress.stage)
-    finally:
-        progress.finish(reports)
+    except KeyboardInterrupt as err:  # Ctrl-C or SIGTERM: the summary and the report still say what was done
+        interrupted = err
+    progress.finish(reports)
     if report_path is not None:
         _write_report(reports, report_path)
+    if interrupted is not None:
+        terminated = isinstance(interrupted, Terminated)
+        click.echo("voxelize: terminated" if terminated else "voxelize: interrupted", err=True)
+        click.get_current_context().exit(143 if terminated else 130)
     failed = sum(r.status == "failed" for r in reports)
     click.get_current_context().exit(1 if failed else PreviewUnavailable.exit_code
                                      if any(r.preview_error for r in reports) else 0)
@@ -339,9 +353,15 @@ def main(argv: list[str] | None = None) -> int:
         command = err.ctx.command_path if err.ctx is not None and err.ctx.command is not convert_cli else "voxelize"
         click.echo(f"voxelize: error: {' '.join(err.format_message().split())} (see {command} --help)", err=True)
         return 2
-    except click.Abort:
+    except click.Abort as err:  # click turns KeyboardInterrupt (so SIGTERM's Terminated) into Abort
+        if isinstance(err.__cause__, Terminated):
+            click.echo("voxelize: terminated", err=True)
+            return 143
         click.echo("voxelize: interrupted", err=True)
         return 130
+    except Terminated:
+        click.echo("voxelize: terminated", err=True)
+        return 143
     except click.exceptions.Exit as done:
         return done.exit_code
     except SystemExit as done:

@@ -174,8 +174,31 @@ class VoxelGrid:
         return self.cells * self.block_size
 
 
+class _InModelSpace:
+    """Where a mesh's positions sit in model space: ``offset + scale x positions``.
+
+    Positions are float32; a mesh far from the origin (or of extreme block sizes) keeps them exact in a
+    local frame, in blocks from a cell near it, and writers put the frame in the file (a glTF node's
+    translation and scale) or write model-space float64 (PLY doubles, OBJ text).
+    """
+
+    offset: tuple[float, float, float]
+    scale: float
+
+    @property
+    def framed(self) -> bool:
+        """Whether the positions are in a local frame (not model space)."""
+        return self.scale != 1.0 or any(self.offset)
+
+    def world_positions(self) -> np.ndarray:
+        """(p, 3) float64: the positions in model space."""
+        if not self.framed:
+            return self.positions.astype(np.float64)
+        return np.asarray(self.offset) + self.scale * self.positions.astype(np.float64)
+
+
 @dataclass(frozen=True, eq=False)
-class CubeMesh:
+class CubeMesh(_InModelSpace):
     """Triangles on shared vertices, each triangle with its own colour (the watertight mesh): no normals,
     as the faces are flat and glTF readers compute flat normals. Meshes whose vertices carry colour and
     normal are a `QuadMesh`; writers take either, and read what each has.
@@ -187,11 +210,15 @@ class CubeMesh:
         Counter-clockwise seen from outside.
     face_colors : (t, 4) uint8
         sRGB-encoded RGBA per triangle.
+    offset, scale
+        The positions' frame: model space is ``offset + scale x positions`` (see `_InModelSpace`).
     """
 
     positions: np.ndarray
     indices: np.ndarray
     face_colors: np.ndarray
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    scale: float = 1.0
     #: the layout has no normals and no colours per vertex
     normals = None
     colors = None
@@ -209,7 +236,7 @@ QUAD_TRIANGLES = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
 
 
 @dataclass(frozen=True, eq=False)
-class QuadMesh:
+class QuadMesh(_InModelSpace):
     """Quads with four vertices of their own, one face direction and one colour each: the layout of
     the cubes, culled and greedy meshes (vertices that carry their normal and colour; the shared-vertex
     layout is `CubeMesh`).
@@ -225,11 +252,15 @@ class QuadMesh:
         Face direction 0..5 (`FACE_NORMALS`).
     quad_colors : (q, 4) uint8
         sRGB-encoded RGBA per quad.
+    offset, scale
+        As `CubeMesh`.
     """
 
     positions: np.ndarray
     directions: np.ndarray
     quad_colors: np.ndarray
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    scale: float = 1.0
     #: the layout has no colours per triangle
     face_colors = None
 

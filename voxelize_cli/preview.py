@@ -114,7 +114,8 @@ def batches_of_blocks(mesh: CubeMesh) -> list[Batch]:
     linear = np.empty((len(corners), 4), np.float32)
     linear[:, :3] = SRGB_BYTE_TO_LINEAR[colors[:, :3]]
     linear[:, 3] = colors[:, 3] / 255.0
-    return [Batch(positions=np.ascontiguousarray(mesh.positions[corners], np.float32), colors=linear)]
+    positions = mesh.world_positions()[corners] if mesh.framed else mesh.positions[corners]
+    return [Batch(positions=np.ascontiguousarray(positions, np.float32), colors=linear)]
 
 
 def batches_of_source(mesh: SourceMesh, use_texture: bool = True) -> list[Batch]:

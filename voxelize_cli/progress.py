@@ -110,9 +110,10 @@ class Progress:
         if len(reports) <= 1 or self.quiet:
             self.stream.flush()
             return
-        counts = {s: sum(r.status == s for r in reports) for s in ("converted", "skipped", "failed")}
+        counts = {s: sum(r.status == s for r in reports) for s in ("converted", "skipped", "failed", "not run")}
+        not_run = f", {counts['not run']} not converted (interrupted)" if counts["not run"] else ""
         self._print(f"{counts['converted']} converted, {counts['skipped']} skipped (up to date), "
-                    f"{counts['failed']} failed ({_duration(time.monotonic() - self.started)})")
+                    f"{counts['failed']} failed{not_run} ({_duration(time.monotonic() - self.started)})")
         for r in reports:
             if r.status == "failed":
                 self._print(f"  failed: {r.error}")

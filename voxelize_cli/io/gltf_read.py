@@ -23,6 +23,36 @@ _WRAP = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
 _MAX_NODE_DEPTH = 256
 
 
+# JSON values are checked where they are read: a value of the wrong type is a corrupt file, one line.
+
+def _is_index(value) -> bool:
+    return type(value) is int and value >= 0  # not bool, which is an int to Python
+
+
+def _index(value, what: str) -> int:
+    """A non-negative integer (an index, a count, an offset)."""
+    if not _is_index(value):
+        raise ParseError(f"{what} is {json.dumps(value)[:40]}, not a non-negative integer; the file is corrupt")
+    return value
+
+
+def _obj(value, what: str) -> dict:
+    """A JSON object."""
+    if not isinstance(value, dict):
+        raise ParseError(f"{what} is {json.dumps(value)[:40]}, not a JSON object; the file is corrupt")
+    return value
+
+
+def _numbers(value, count: int, what: str) -> np.ndarray:
+    """(count,) float64 from a JSON array of `count` numbers (a single number for count 0)."""
+    items = [value] if count == 0 else value
+    if (not isinstance(items, list) or len(items) != max(count, 1)
+            or not all(type(x) in (int, float) for x in items)):
+        shape = "a number" if count == 0 else f"an array of {count} numbers"
+        raise ParseError(f"{what} is {json.dumps(value)[:40]}, not {shape}; the file is corrupt")
+    return np.asarray(items, dtype=np.float64)
+
+
 class _Document:
     """A parsed glTF JSON document with lazy access to its buffers."""
 
@@ -39,7 +69,7 @@ class _Document:
 
     def get(self, kind: str, index) -> dict:
         items = self.doc.get(kind, [])
-        if not isinstance(index, int) or not 0 <= index < len(items) or not isinstance(items[index], dict):
+        if not isinstance(items, list) or not _is_index(index) or index >= len(items) or not isinstance(items[index], dict):
             raise ParseError(f"refers to {kind}[{index}], which does not exist; the file is corrupt")
         return items[index]
 
@@ -62,7 +92,7 @@ class _Document:
         return self.files.read_bytes(found)
 
     def buffer(self, index: int) -> bytes:
-        if index not in self._buffers:
+        if not _is_index(index) or index not in self._buffers:
             buf = self.get("buffers", index)
             if "uri" in buf:
                 data = self.resource(str(buf["uri"]), f"buffer {index}")
@@ -71,7 +101,7 @@ class _Document:
             else:
                 raise ParseError(f"buffer {index} has no data (no uri, and no GLB binary chunk)")
             length = buf.get("byteLength", len(data))
-            if not isinstance(length, int) or len(data) < length:
+            if not _is_index(length) or len(data) < length:
                 raise ParseError(f"buffer {index} holds {len(data)} bytes but declares {length}; the file is truncated")
             self._buffers[index] = data
         return self._buffers[index]
@@ -82,9 +112,10 @@ class _Document:
         data = self.buffer(view.get("buffer", -1))
         start = view.get("byteOffset", 0)
         length = view.get("byteLength", -1)
-        if not isinstance(start, int) or not isinstance(length, int) or start < 0 or length < 0 or start + length > len(data):
+        if not _is_index(start) or not _is_index(length) or start + length > len(data):
             raise ParseError(f"bufferView {index} reaches past the end of its buffer; the file is corrupt or truncated")
-        return data, start, length, view.get("byteStride")
+        stride = view.get("byteStride")
+        return data, start, length, None if stride is None else _index(stride, f"bufferView {index}'s byteStride")
 
     def count(self, index) -> int:
         """The element count of accessor `index`, checked."""
@@ -97,7 +128,7 @@ class _Document:
         """Read accessor `index` as (count, width); normalised integers become float64 in [0, 1]/[-1, 1]."""
         acc = self.get("accessors", index)
         component, kind = acc.get("componentType"), acc.get("type")
-        dtype = _COMPONENT.get(component) if isinstance(component, int) else None
+        dtype = _COMPONENT.get(component) if type(component) is int else None
         width = _WIDTH.get(kind) if isinstance(kind, str) else None
         count = acc.get("count")
         if dtype is None or width is None or type(count) is not int or count < 0:
@@ -108,7 +139,7 @@ class _Document:
             data, start, length, stride = self.view_bytes(acc["bufferView"])
             offset = acc.get("byteOffset", 0)
             stride = stride or elem
-            if not isinstance(offset, int) or not isinstance(stride, int) or offset < 0 or stride < elem:
+            if not _is_index(offset) or stride < elem:
                 raise ParseError(f"accessor {index} has an invalid byteOffset or byteStride")
             needed = offset + stride * (count - 1) + elem if count else 0
             if needed > length:
@@ -126,13 +157,15 @@ class _Document:
         return out
 
     def _apply_sparse(self, index: int, acc: dict, out: np.ndarray, dtype: np.dtype, width: int) -> np.ndarray:
-        sparse = acc["sparse"]
+        sparse = _obj(acc["sparse"], f"accessor {index}'s sparse")
         n = sparse.get("count", 0)
-        idx_dtype = _COMPONENT.get(sparse.get("indices", {}).get("componentType"))
-        if idx_dtype is None or not isinstance(n, int) or n < 0:
+        where = _obj(sparse.get("indices", {}), f"accessor {index}'s sparse indices")
+        component = where.get("componentType")
+        idx_dtype = _COMPONENT.get(component) if type(component) is int else None
+        if idx_dtype is None or not _is_index(n):
             raise ParseError(f"accessor {index} has invalid sparse data")
-        indices = self._raw(sparse["indices"], np.dtype(idx_dtype).newbyteorder("<"), 1, n, index).ravel()
-        values = self._raw(sparse.get("values", {}), dtype, width, n, index)
+        indices = self._raw(where, np.dtype(idx_dtype).newbyteorder("<"), 1, n, index).ravel()
+        values = self._raw(_obj(sparse.get("values", {}), f"accessor {index}'s sparse values"), dtype, width, n, index)
         if len(indices) and indices.max() >= len(out):
             raise ParseError(f"accessor {index} has sparse indices past its count")
         out[indices.astype(np.int64)] = values
@@ -140,7 +173,7 @@ class _Document:
 
     def _raw(self, ref: dict, dtype: np.dtype, width: int, count: int, index: int) -> np.ndarray:
         data, start, length, _ = self.view_bytes(ref.get("bufferView", -1))
-        offset = ref.get("byteOffset", 0)
+        offset = _index(ref.get("byteOffset", 0), f"accessor {index}'s sparse byteOffset")
         nbytes = dtype.itemsize * width * count
         if offset + nbytes > length:
             raise ParseError(f"accessor {index}'s sparse data reaches past its bufferView")
@@ -212,18 +245,18 @@ def _node_matrix_unchecked(node: dict) -> np.ndarray:
 
 def _texture_transform(info: dict) -> tuple[np.ndarray, int]:
     """(3, 3) KHR_texture_transform matrix of a textureInfo, and the texCoord set it reads."""
-    ext = info.get("extensions", {}).get("KHR_texture_transform")
-    tex_coord = info.get("texCoord", 0)
+    ext = _obj(info.get("extensions", {}), "a textureInfo's extensions").get("KHR_texture_transform")
+    tex_coord = _index(info.get("texCoord", 0), "a textureInfo's texCoord")
     if not isinstance(ext, dict):
         return np.eye(3), tex_coord
-    ox, oy = ext.get("offset", [0.0, 0.0])
-    rot = float(ext.get("rotation", 0.0))
-    sx, sy = ext.get("scale", [1.0, 1.0])
+    ox, oy = _numbers(ext.get("offset", [0.0, 0.0]), 2, "KHR_texture_transform.offset")
+    rot = float(_numbers(ext.get("rotation", 0.0), 0, "KHR_texture_transform.rotation")[0])
+    sx, sy = _numbers(ext.get("scale", [1.0, 1.0]), 2, "KHR_texture_transform.scale")
     c, s = np.cos(rot), np.sin(rot)
     translation = np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]], dtype=np.float64)
     rotation = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=np.float64)  # the spec's GLSL mat3, column-major
     scale = np.diag([sx, sy, 1.0])
-    return translation @ rotation @ scale, ext.get("texCoord", tex_coord)
+    return translation @ rotation @ scale, _index(ext.get("texCoord", tex_coord), "KHR_texture_transform.texCoord")
 
 
 class _MaterialTable:
@@ -241,7 +274,7 @@ class _MaterialTable:
         """(our material index, uv transform (3, 3), texCoord set) for glTF material `index`."""
         if index is None:
             return 0, np.eye(3), 0
-        if index not in self.by_index:
+        if _index(index, "a primitive's material") not in self.by_index:
             self.by_index[index] = len(self.materials)
             material, transform = self._convert(index)
             self.materials.append(material)
@@ -251,18 +284,18 @@ class _MaterialTable:
     def _convert(self, index: int) -> tuple[Material, tuple[np.ndarray, int]]:
         mat = self.gltf.get("materials", index)
         name = str(mat.get("name", f"material {index}"))
-        pbr = mat.get("pbrMetallicRoughness", {})
-        factor = np.asarray(pbr.get("baseColorFactor", [1, 1, 1, 1]), dtype=np.float64)
-        if factor.shape != (4,):
-            raise ParseError(f"material {name!r} has a baseColorFactor without 4 numbers")
+        pbr = _obj(mat.get("pbrMetallicRoughness", {}), f"material {name!r}'s pbrMetallicRoughness")
+        factor = _numbers(pbr.get("baseColorFactor", [1, 1, 1, 1]), 4, f"material {name!r}'s baseColorFactor")
         info = pbr.get("baseColorTexture")
         if not isinstance(info, dict) or not self.options.load_textures:
             return Material(name=name, base_color=factor), (np.eye(3), 0)
         texture = self.gltf.get("textures", info.get("index"))
         sampler = self.gltf.get("samplers", texture["sampler"]) if "sampler" in texture else {}
-        wrap = (_WRAP.get(sampler.get("wrapS", 10497), "repeat"), _WRAP.get(sampler.get("wrapT", 10497), "repeat"))
+        wrap = tuple(_WRAP.get(mode, "repeat") if type(mode) is int else "repeat"
+                     for mode in (sampler.get("wrapS", 10497), sampler.get("wrapT", 10497)))
         source = texture.get("source")
-        for ext in texture.get("extensions", {}).values():  # EXT_texture_webp and the like
+        for ext in _obj(texture.get("extensions", {}), f"texture {info.get('index')}'s extensions").values():
+            # EXT_texture_webp and the like
             if isinstance(ext, dict) and "source" in ext:
                 source = ext["source"] if source is None else source
         texels, where = self._image(source, name)
@@ -295,7 +328,7 @@ def _primitive_faces(gltf: _Document, prim: dict, n_vertices: int) -> np.ndarray
     mode = prim.get("mode", 4)
     if "indices" in prim:
         idx = gltf.accessor(prim["indices"]).ravel()
-        if gltf.doc["accessors"][prim["indices"]].get("componentType") not in (5121, 5123, 5125):
+        if gltf.get("accessors", prim["indices"]).get("componentType") not in (5121, 5123, 5125):
             raise ParseError("index accessor is not of an unsigned integer type")
         idx = idx.astype(np.int64)
     else:
@@ -343,8 +376,8 @@ def _primitive_triangles(gltf: _Document, prim) -> int:
     """How many triangles a primitive holds, from its accessors' counts (nothing decoded)."""
     if not isinstance(prim, dict):
         raise ParseError("a mesh primitive is not a JSON object; the file is corrupt")
-    attrs = prim.get("attributes", {})
-    if not isinstance(attrs, dict) or "POSITION" not in attrs:
+    attrs = _obj(prim.get("attributes", {}), "a primitive's attributes")
+    if "POSITION" not in attrs:
         return 0
     count = gltf.count(prim["indices"] if "indices" in prim else attrs["POSITION"])
     mode = prim.get("mode", 4)
@@ -366,7 +399,8 @@ def _scene_roots(gltf: _Document) -> list:
     doc = gltf.doc
     nodes = _list(doc, "nodes", "the file")
     if doc.get("scenes"):
-        return _list(gltf.get("scenes", doc.get("scene", 0)), "nodes", "the scene")
+        roots = _list(gltf.get("scenes", doc.get("scene", 0)), "nodes", "the scene")
+        return [_index(root, "a scene's node") for root in roots]
     children = {c for i in range(len(nodes)) for c in _children(gltf, i)}
     return [i for i in range(len(nodes)) if i not in children]
 
@@ -429,7 +463,7 @@ def _scene_meshes(gltf: _Document, max_triangles: int):
     for index, count in counts.items():
         node = gltf.get("nodes", index)
         if count and "mesh" in node:
-            mesh_index = node["mesh"]
+            mesh_index = _index(node["mesh"], f"node {index}'s mesh")
             if mesh_index not in per_mesh:
                 mesh = gltf.get("meshes", mesh_index)
                 per_mesh[mesh_index] = sum(_primitive_triangles(gltf, prim)
@@ -454,7 +488,7 @@ def _scene_meshes(gltf: _Document, max_triangles: int):
 
 
 def _read_primitive(gltf: _Document, prim: dict, matrix: np.ndarray, table: _MaterialTable) -> dict | None:
-    attrs = prim.get("attributes", {})
+    attrs = _obj(prim.get("attributes", {}), "a primitive's attributes")
     if "POSITION" not in attrs:
         return None
     local = gltf.accessor(attrs["POSITION"]).astype(np.float64)

@@ -137,11 +137,23 @@ def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | N
         "buffers": [{"uri": bin_uri, "byteLength": size}],
         "materials": materials,
         "meshes": [{"primitives": primitives, "name": "voxels"}],
-        "nodes": [{"mesh": 0, "name": "voxels"}],
+        "nodes": [{"mesh": 0, "name": "voxels", **_node_frame(mesh)}],
         "scene": 0,
         "scenes": [{"nodes": [0]}],
     }
     return doc, chunks, size
+
+
+def _node_frame(mesh: CubeMesh | QuadMesh) -> dict:
+    """The node's translation and scale for a mesh in a local frame (`CubeMesh.offset`): glTF keeps them in
+    float64 JSON, so far-away and extreme-sized models stay exact; none for a mesh in model space."""
+    if not mesh.framed:
+        return {}
+    frame = [*mesh.offset, mesh.scale]
+    if not all(np.isfinite(frame)) or not 0 < mesh.scale < np.inf:
+        raise FormatLimitError("the model's coordinates are beyond 64-bit floats at this block size; scale the "
+                               "model down or use a larger --block-size")
+    return {"scale": [mesh.scale] * 3, "translation": list(mesh.offset)}
 
 
 def _flatten(chunks: list) -> Iterator[bytes | memoryview]:

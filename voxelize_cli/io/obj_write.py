@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import __version__
 from ..data import CubeMesh
-from .registry import register_writer
+from .registry import register_writer, world_positions
 
 OBJ_TAG = "# voxelize-metadata "
 
@@ -62,7 +62,8 @@ def write_obj(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[s
     if metadata:
         header += OBJ_TAG + json.dumps(dict(metadata), sort_keys=True, separators=(",", ":")) + "\n"
     header += f"mtllib {mtl_name}\nusemtl palette\n"
-    parts = [header, _lines("v", mesh.positions, "%.9g %.9g %.9g"), _lines("vt", uv, "%.6f %.6f")]
+    positions = (world_positions(mesh), "%.17g %.17g %.17g") if mesh.framed else (mesh.positions, "%.9g %.9g %.9g")
+    parts = [header, _lines("v", *positions), _lines("vt", uv, "%.6f %.6f")]
     if mesh.normals is not None:
         normals, normal_index = np.unique(np.round(mesh.normals, 6), axis=0, return_inverse=True)
         parts.append(_lines("vn", normals, "%.6g %.6g %.6g"))

@@ -9,20 +9,25 @@ import numpy as np
 
 from .. import __version__
 from ..data import CubeMesh
-from .registry import register_writer
+from .registry import register_writer, world_positions
 
 _POSITION = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+_POSITION_DOUBLE = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
 _NORMAL = [("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")]
 _RGB = [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-_PLY_TYPES = {"<f4": "float", "u1": "uchar"}
+_PLY_TYPES = {"<f4": "float", "<f8": "double", "u1": "uchar"}
 
 
 def write_ply(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[str, list]:
     """Encode `mesh` as binary PLY; colours (per vertex or per face) are sRGB bytes, as shown."""
-    vertex_fields = _POSITION + (_NORMAL if mesh.normals is not None else []) + (_RGB if mesh.colors is not None else [])
+    # A mesh in a local frame (far from the origin, or extreme sizes) is written in model space as doubles:
+    # PLY has no transform, and float32 would lose it.
+    positions = world_positions(mesh) if mesh.framed else mesh.positions
+    vertex_fields = ((_POSITION_DOUBLE if mesh.framed else _POSITION) + (_NORMAL if mesh.normals is not None else [])
+                     + (_RGB if mesh.colors is not None else []))
     vertices = np.empty(len(mesh.positions), dtype=np.dtype(vertex_fields))
     for i, axis in enumerate("xyz"):
-        vertices[axis] = mesh.positions[:, i]
+        vertices[axis] = positions[:, i]
         if mesh.normals is not None:
             vertices["n" + axis] = mesh.normals[:, i]
     face_fields = [("n", "u1"), ("vertex_indices", "<u4", (3,))] + (_RGB if mesh.face_colors is not None else [])

@@ -8,8 +8,12 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ..errors import UnknownFormatError
+from ..errors import FormatLimitError, UnknownFormatError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 #: a reader turns a path into a SourceMesh, under LoadOptions
 Reader = Callable
@@ -97,6 +101,18 @@ def writer_for(output: Path, format_name: str | None = None) -> WriterFormat:
         f"cannot tell the output format from the extension {ext or '(none)'!r}; use one of {known} or --format",
         path=str(output),
     )
+
+
+def world_positions(mesh) -> np.ndarray:
+    """(p, 3) float64 model-space positions of a mesh, for formats without a transform; refuses coordinates
+    that even float64 cannot hold."""
+    import numpy as np  # not at import: the registry is read by --help
+
+    positions = mesh.world_positions()
+    if not np.isfinite(positions).all():
+        raise FormatLimitError("the model's coordinates are beyond 64-bit floats at this block size; scale the "
+                               "model down or use a larger --block-size")
+    return positions
 
 
 def read_metadata(path: Path) -> dict | None:

@@ -147,7 +147,11 @@ def estimated_blocks(mesh: SourceMesh, s: float) -> int:
     plus 3 x the triangles' lengths / s plus the triangles (a sliver or a collinear triangle has no area but
     a length: the pass walks its cells)."""
     area, extent = kernels.surface_measures(mesh.vertices, mesh.faces)
-    return int(np.sqrt(3) * area / (s * s) + 3 * extent / s) + len(mesh.faces)
+    blocks = np.sqrt(3) * area / (s * s) + 3 * extent / s
+    if not np.isfinite(blocks):  # squares past float64 (1e308) or below it (1e-310): measure in grid units
+        area, extent = kernels.surface_measures(mesh.vertices / s, mesh.faces)
+        blocks = np.sqrt(3) * area + 3 * extent
+    return int(min(blocks, 2.0**62)) + len(mesh.faces)
 
 
 def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> VoxelGrid:
