@@ -61,5 +61,31 @@ def test_bad_stage_options_are_option_errors():
 
 def test_the_top_level_names():
     for name in ("load", "voxelize", "build_mesh", "save", "convert", "GridOptions", "ShaderOptions", "MeshOptions",
-                 "LoadOptions", "ConvertOptions"):
+                 "LoadOptions", "ConvertOptions", "PaletteOptions", "apply_palette", "read_model"):
         assert name in dir(voxelize_cli) and getattr(voxelize_cli, name) is not None
+
+
+def test_the_palette_stage_takes_its_own_options():
+    from voxelize_cli import PaletteOptions, apply_palette
+
+    grid = voxelize(load(CRATE), GridOptions(block_size=0.1))
+    assert apply_palette(grid) == (grid, None)  # no palette: the same blocks
+    fewer, error = apply_palette(grid, PaletteOptions(colors=2))
+    assert len(np.unique(fewer.colors, axis=0)) <= 2 and error > 0
+    same, same_error = apply_palette(grid, ConvertOptions(palette=2))
+    assert np.array_equal(same.colors, fewer.colors) and same_error == error
+    with pytest.raises(OptionError, match="not both"):
+        apply_palette(grid, PaletteOptions(colors=2, palette_file="x.png"))
+
+
+def test_read_model_says_which_files_it_read():
+    import hashlib
+
+    from voxelize_cli import read_model
+
+    model = read_model(CRATE)
+    assert sorted(p.name for p in model.companions) == ["crate.mtl", "crate.png"]
+    for path, identity in model.companions.items():
+        assert identity.size == path.stat().st_size
+        assert identity.sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert model.identity.sha256 == hashlib.sha256(CRATE.read_bytes()).hexdigest() and model.missing == ()

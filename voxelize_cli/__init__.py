@@ -29,6 +29,7 @@ _PUBLIC = {
     "VoxelizeError": ".errors", "VoxelizeWarning": ".errors",
     "load": ".io", "save": ".io",
     "GridOptions": ".data", "ShaderOptions": ".data", "MeshOptions": ".data", "LoadOptions": ".data",
+    "PaletteOptions": ".data", "apply_palette": ".api", "read_model": ".io",
 }
 
 __all__ = [*_PUBLIC, "__version__"]

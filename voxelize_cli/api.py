@@ -32,6 +32,7 @@ from .data import (
     GridOptions,
     LoadOptions,
     MeshOptions,
+    PaletteOptions,
     QuadMesh,
     ShaderOptions,
     SourceMesh,
@@ -117,6 +118,10 @@ class ConvertOptions:
         if self.mode == "shader":
             return ShaderOptions(discard=self.discard, offset_scale=self.offset_scale, **common)
         return GridOptions(mode=self.mode, color_mode=self.color_mode, **common)
+
+    def palette_options(self) -> PaletteOptions:
+        """The palette stage's options."""
+        return PaletteOptions(colors=self.palette, palette_file=self.palette_file)
 
     def mesh_options(self) -> MeshOptions:
         """The meshing stage's options."""
@@ -249,14 +254,21 @@ def build_mesh(blocks: VoxelGrid | BlockList, options: MeshOptions | ConvertOpti
     return replace(make(local), offset=offset, scale=scale)
 
 
-def apply_palette(blocks: BlockList, options: ConvertOptions) -> tuple[BlockList, float | None]:
-    """The blocks with colours reduced (`options.palette`) or mapped (`options.palette_file`), and the error."""
-    if options.palette is None and options.palette_file is None:
+def apply_palette(blocks: VoxelGrid | BlockList, options: PaletteOptions | ConvertOptions | None = None,
+                  ) -> tuple[VoxelGrid | BlockList, float | None]:
+    """The blocks with colours reduced (`PaletteOptions.colors`) or mapped (`PaletteOptions.palette_file`), and
+    the mean OKLab error x 100 that caused (None: nothing changed)."""
+    if isinstance(options, ConvertOptions):
+        options = options.palette_options()
+    options = options or PaletteOptions()
+    if options.colors is None and options.palette_file is None:
         return blocks, None
+    if options.colors is not None and options.palette_file is not None:
+        raise OptionError("give --palette or --palette-file, not both")
     from .palette import map_to_palette, read_palette_file, reduce_colors
 
-    if options.palette is not None:
-        colors, _, error = reduce_colors(blocks.colors, options.palette)
+    if options.colors is not None:
+        colors, _, error = reduce_colors(blocks.colors, options.colors)
     else:
         colors, _, error = map_to_palette(blocks.colors, read_palette_file(options.palette_file))
     return replace(blocks, colors=colors), error

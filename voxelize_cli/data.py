@@ -393,3 +393,19 @@ class MeshOptions:
 
     mesher: str | None = None
     watertight: bool = False
+
+
+@dataclass(frozen=True)
+class PaletteOptions:
+    """Fewer or given block colours (`api.apply_palette`); both None: the colours as they are.
+
+    Attributes
+    ----------
+    colors : int or None
+        Reduce to at most this many colours, 1..65536 (``--palette``: median cut + k-means in OKLab).
+    palette_file : str or None
+        Map every block to the nearest colour of this image (``--palette-file``); exclusive with `colors`.
+    """
+
+    colors: int | None = None
+    palette_file: str | None = None
