@@ -20,7 +20,7 @@ from .. import __version__
 from ..colors import SRGB_BYTE_TO_LINEAR, rgba_keys
 from ..data import CubeMesh, QuadMesh
 from ..errors import FormatLimitError
-from .registry import register_writer
+from .registry import beyond_float64, register_writer
 
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
 _SRGB_TO_LINEAR_F4 = SRGB_BYTE_TO_LINEAR.astype("<f4")
@@ -151,8 +151,7 @@ def _node_frame(mesh: CubeMesh | QuadMesh) -> dict:
         return {}
     frame = [*mesh.offset, mesh.scale]
     if not all(np.isfinite(frame)) or not 0 < mesh.scale < np.inf:
-        raise FormatLimitError("the model's coordinates are beyond 64-bit floats at this block size; scale the "
-                               "model down or use a larger --block-size")
+        raise beyond_float64()
     return {"scale": [mesh.scale] * 3, "translation": list(mesh.offset)}
 
 

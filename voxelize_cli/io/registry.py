@@ -110,9 +110,14 @@ def world_positions(mesh) -> np.ndarray:
 
     positions = mesh.world_positions()
     if not np.isfinite(positions).all():
-        raise FormatLimitError("the model's coordinates are beyond 64-bit floats at this block size; scale the "
-                               "model down or use a larger --block-size")
+        raise beyond_float64()
     return positions
+
+
+def beyond_float64() -> FormatLimitError:
+    """The error for model-space coordinates that overflow even float64."""
+    return FormatLimitError("the model's coordinates are beyond 64-bit floats at this block size; scale the "
+                            "model down or use a larger --block-size")
 
 
 def read_metadata(path: Path) -> dict | None:
