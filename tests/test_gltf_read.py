@@ -8,7 +8,7 @@ import struct
 
 import numpy as np
 import pytest
-from conftest import gltf_doc, textured_material, write_gltf
+from conftest import gltf_doc, need_models, textured_material, write_gltf
 
 from voxelize_cli import load
 from voxelize_cli.colors import linear_to_rgba_bytes
@@ -68,14 +68,39 @@ def test_texture_transform_offset(tmp_path):
     assert colour_of(write_gltf(tmp_path / "t.gltf", doc)) == [0, 255, 0, 255]  # red moved to green
 
 
-def test_texture_transform_rotation_follows_the_spec_matrix(tmp_path):
-    # The spec's rotation mat3(cos, sin, 0, -sin, cos, 0, 0, 0, 1) is column-major, so
-    # u' = cos r u - sin r v, v' = sin r u + cos r v. With r = pi/2, (0.25, 0.75) -> (-0.75, 0.25),
-    # which repeats onto (0.25, 0.25): red. Untransformed it would be blue.
+def test_texture_transform_rotation_turns_as_the_sample_model_says(tmp_path):
+    # u' = cos r u + sin r v, v' = -sin r u + cos r v (what Blender, three.js and the Khronos sample
+    # TextureTransformTest agree on; the extension's GLSL listing has it the other way, KhronosGroup/glTF#1563).
+    # With r = pi/2, (0.25, 0.75) -> (0.75, -0.25), which repeats onto (0.75, 0.75): white. The listing's
+    # way gives (-0.75, 0.25) -> red; untransformed it would be blue.
     ext = {"KHR_texture_transform": {"rotation": math.pi / 2}}
     material, extra = textured_material({"extensions": ext})
     doc = gltf_doc(TRI, [0, 1, 2], uv=[(0.25, 0.75)] * 3, material=material, extra=extra)
-    assert colour_of(write_gltf(tmp_path / "t.gltf", doc)) == [255, 0, 0, 255]
+    assert colour_of(write_gltf(tmp_path / "t.gltf", doc)) == [255, 255, 255, 255]
+
+
+def test_the_rotated_arrows_of_texturetransformtest_point_at_the_correct_markers():
+    # The sample is the arbiter, read without our renderer: on each rotated panel, the surface points whose
+    # transformed uv falls on the arrowhead of Arrow.png (uv about (0.63, 0.63)) must lie at the panel's
+    # "Correct" marker, not at its "Error" or "Not Supported" one.
+    models = need_models()
+    folder = models / "texture_transform_test"
+    doc = json.loads((folder / "TextureTransformTest.gltf").read_text())
+    nodes = {n["name"]: n for n in doc["nodes"]}
+    mesh = load(folder / "TextureTransformTest.gltf")
+    names = [m.name for m in mesh.materials]
+    for panel in ("Rotation", "All"):
+        faces = np.flatnonzero(mesh.face_material == names.index(panel))
+        bary = np.random.default_rng(0).dirichlet([1, 1, 1], size=(len(faces), 4000))
+        corners = mesh.faces[faces]
+        points = np.einsum("fsk,fkj->fsj", bary, mesh.vertices[corners]).reshape(-1, 3)
+        uv = np.einsum("fsk,fkj->fsj", bary, mesh.uv[corners]).reshape(-1, 2)
+        tip = points[np.linalg.norm(uv - (0.63, 0.63), axis=1) < 0.04].mean(axis=0)
+        origin = np.array(nodes[panel]["translation"])
+        distance = {marker: float(np.linalg.norm((origin + nodes[f"{panel} - {marker}"]["translation"])[:2] - tip[:2]))
+                    for marker in ("Correct", "Error", "Not Supported") if f"{panel} - {marker}" in nodes}
+        correct = distance.pop("Correct")
+        assert correct < 0.25 and all(correct < d / 2 for d in distance.values()), (panel, correct, distance)
 
 
 def test_texture_transform_scale_and_texcoord_override(tmp_path):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import tempfile
 import time
 from collections.abc import Iterable
@@ -44,7 +43,8 @@ def _temp_prefix(name: str) -> str:
 
 
 def _host() -> str:
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in socket.gethostname())[:64] or "host"
+    name = os.uname().nodename if hasattr(os, "uname") else os.environ.get("COMPUTERNAME", "")  # no socket import
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)[:64] or "host"
 
 
 def remove_stale_temps(folder: Path, name: str) -> None:

@@ -254,7 +254,9 @@ def _texture_transform(info: dict) -> tuple[np.ndarray, int]:
     sx, sy = _numbers(ext.get("scale", [1.0, 1.0]), 2, "KHR_texture_transform.scale")
     c, s = np.cos(rot), np.sin(rot)
     translation = np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]], dtype=np.float64)
-    rotation = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=np.float64)  # the spec's GLSL mat3, column-major
+    # u' = cos u + sin v, v' = -sin u + cos v: the turn that Blender, three.js and the Khronos sample
+    # TextureTransformTest agree on (the extension's GLSL listing has it the other way, KhronosGroup/glTF#1563)
+    rotation = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]], dtype=np.float64)
     scale = np.diag([sx, sy, 1.0])
     return translation @ rotation @ scale, _index(ext.get("texCoord", tex_coord), "KHR_texture_transform.texCoord")
 
