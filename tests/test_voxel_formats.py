@@ -256,3 +256,20 @@ def test_voxel_formats_refuse_shader_mode(tmp_path):
 def test_binvox_run_lengths_by_hand(tmp_path, cells, body):
     save(blocks_of(cells, [RED] * len(cells)), tmp_path / "h.binvox")
     assert (tmp_path / "h.binvox").read_bytes().split(b"data\n", 1)[1] == body
+
+
+def test_the_palette_error_reports_the_worst_block_too(tmp_path):
+    # 999 grey blocks and one red: two colours of palette give the red block its own colour; one colour
+    # (the weighted mean, near grey) leaves the red block far off while the mean error stays small.
+    from voxelize_cli.palette import worst_channel_error
+
+    colors = np.array([[128, 128, 128, 255]] * 999 + [[255, 0, 0, 255]], np.uint8)
+    one, _, mean = reduce_colors(colors, 1)
+    worst = worst_channel_error(colors, one)
+    assert mean < 1.0 and worst == int(np.abs(one[-1, :3].astype(int) - [255, 0, 0]).max()) and worst > 100
+    two, _, _ = reduce_colors(colors, 2)
+    assert worst_channel_error(colors, two) == 0
+    samples = Path(__file__).resolve().parent.parent / "samples"
+    report = convert(samples / "crate.obj", tmp_path / "c.glb", resolution=12, palette=1)
+    assert report.color_error_max is not None and report.color_error_max > 0
+    assert "color_error_max" in report.to_dict()

@@ -179,9 +179,11 @@ class FileReport:
     discarded: int | None = None
     mesh: str | None = None
     output_triangles: int | None = None
-    #: distinct block colours written, and (with a palette) the mean OKLab error x 100 it caused
+    #: distinct block colours written, and (with a palette) the mean OKLab error x 100 it caused and the
+    #: largest change of any block's R, G or B byte
     colors: int | None = None
     color_error: float | None = None
+    color_error_max: int | None = None
     preview: str | None = None
     #: why the preview could not be made (the mesh was written all the same)
     preview_error: str | None = None
@@ -192,7 +194,7 @@ class FileReport:
 
     def to_dict(self) -> dict:
         out = asdict(self)
-        for key in ("error", "preview", "preview_error", "color_error"):
+        for key in ("error", "preview", "preview_error", "color_error", "color_error_max"):
             if out[key] is None:
                 del out[key]
         return out
@@ -354,7 +356,13 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             if len(blocks) == 0:
                 raise OutputError(f"no blocks to write: the discard test removed all {len(mesh.faces)} triangles; "
                                   "use --no-discard or a smaller --block-size", path=str(input_path))
+            before = blocks.colors
             blocks, color_error = apply_palette(blocks, options)
+            worst = None
+            if color_error is not None:
+                from .palette import worst_channel_error
+
+                worst = worst_channel_error(before, blocks.colors)
             metadata = output_metadata(input_path, model, options)
             counts = {"block_size": blocks.block_size, "blocks": len(blocks),
                       "triangles": int(blocks.stats.get("triangles", len(mesh.faces))),
@@ -396,6 +404,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         triangles_vs_cubes=round(cubes.triangle_count / (12 * counts["blocks"]), 4) if fmt.takes == "mesh" else None,
         colors=counts["colors"],
         color_error=None if color_error is None else round(color_error, 3),
+        color_error_max=worst,
         preview=None if preview is None or preview_error else str(preview),
         preview_error=preview_error,
         seconds=round(time.perf_counter() - started, 3),

@@ -107,6 +107,14 @@ def map_to_palette(colors: np.ndarray, palette_rgb: np.ndarray) -> tuple[np.ndar
     return out, palette_rgb[first_use], error
 
 
+def worst_channel_error(before: np.ndarray, after: np.ndarray) -> int:
+    """The largest change of any block's R, G or B byte (0..255) between (k, 4) uint8 colours `before` and
+    `after`: a mean error near 0 can hide single blocks far off."""
+    if len(before) == 0:
+        return 0
+    return int(np.abs(before[:, :3].astype(np.int16) - after[:, :3].astype(np.int16)).max())
+
+
 def read_palette_file(path: str | Path) -> np.ndarray:
     """(p, 3) uint8: the distinct colours of an image, in row-major order of first appearance."""
     from PIL import Image, UnidentifiedImageError

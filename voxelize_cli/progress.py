@@ -88,7 +88,8 @@ class Progress:
         if self.verbose and report.status == "converted":
             mesh = (f", mesh {report.mesh} ({report.triangles_vs_cubes:.1%} of the triangles of cubes)"
                     if report.mesh else "")
-            error = f" (palette error {report.color_error:.1f})" if report.color_error is not None else ""
+            error = (f" (palette error {report.color_error:.1f}, the worst block {report.color_error_max}/255 off)"
+                     if report.color_error is not None else "")
             self._print(f"  mode {report.mode}, block size {report.block_size:g}, {report.triangles:,} source triangles, "
                         f"{report.discarded:,} discarded{mesh}, {report.colors:,} colours{error}")
         self.file_started = time.monotonic()

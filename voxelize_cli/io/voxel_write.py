@@ -25,7 +25,7 @@ import numpy as np
 
 from ..data import BlockList, VoxelGrid
 from ..errors import FormatLimitError, VoxelizeWarning
-from ..palette import reduce_colors
+from ..palette import reduce_colors, worst_channel_error
 from .registry import register_writer
 
 VOX_MAX_SIDE = 256
@@ -76,9 +76,11 @@ def write_vox(blocks: VoxelGrid | BlockList, name: str, metadata: dict | None = 
     colors = blocks.colors
     keys = np.unique(_rgb_keys(colors[:, :3]))
     if len(keys) > VOX_MAX_COLORS:
-        colors, _, error = reduce_colors(colors, VOX_MAX_COLORS)
+        colors, _, error = reduce_colors(blocks.colors, VOX_MAX_COLORS)
+        worst = worst_channel_error(blocks.colors, colors)
         warnings.warn(f".vox holds {VOX_MAX_COLORS} colours; the blocks' {len(keys):,} colours were reduced "
-                      f"(mean error {error:.1f}); use --palette N to choose", VoxelizeWarning, stacklevel=2)
+                      f"(mean error {error:.1f}, the worst block {worst}/255 off in a channel); use --palette N "
+                      "to choose", VoxelizeWarning, stacklevel=2)
         keys = np.unique(_rgb_keys(colors[:, :3]))
     index = np.searchsorted(keys, _rgb_keys(colors[:, :3])) + 1  # palette index 0 means empty
     cells = vox_cells(blocks)
