@@ -143,8 +143,8 @@ class _WorkerTerminated(BaseException):
 
 def _convert_job(job: Job, options: ConvertOptions, preview: dict) -> FileReport:
     """Convert one job; user errors become a failed report (so one bad file does not stop a batch)."""
-    global _busy
-    _busy = True
+    global _busy, _stopping
+    _busy, _stopping = True, False
     try:
         return _convert_job_now(job, options, preview)
     except _WorkerTerminated:  # the atomic writer has removed its temp files on the way out
@@ -180,16 +180,27 @@ def failed_report(job: Job, options: ConvertOptions, error: str) -> FileReport:
 def _on_interrupt(signum, frame) -> None:
     """Ctrl-C in a worker: stop the conversion at work (its atomic writes clean up after themselves);
     an idle worker just waits for the pool to send it home, without a traceback."""
-    if _busy:
-        raise KeyboardInterrupt
+    _stop(KeyboardInterrupt)
 
 
 def _on_terminate(signum, frame) -> None:
     """SIGTERM in a worker (sent by its parent when the batch is interrupted, or by the kernel when the
     parent dies): stop now; a conversion at work unwinds first, so its temp files go."""
-    if _busy:
-        raise _WorkerTerminated
-    os._exit(143)
+    if not _busy:
+        os._exit(143)
+    _stop(_WorkerTerminated)
+
+
+_stopping = False  # in a worker: a stop signal is unwinding the conversion
+
+
+def _stop(error: type[BaseException]) -> None:
+    """Unwind the conversion at work with `error`, once: a second signal (Ctrl-C reaches the workers and
+    the parent, which then sends SIGTERM) must not cut the first one's clean-up of temp files short."""
+    global _stopping
+    if _busy and not _stopping:
+        _stopping = True
+        raise error
 
 
 def _worker_init(threads: int) -> None:
