@@ -313,3 +313,22 @@ def test_solid_over_the_memory_budget_is_refused_before_the_work():
                                          r"\(1,341,919,727 cells, with its interior colours\)"):
         voxelize_solid(mesh(1100, two), GridOptions(block_size=1.0))
     assert time.process_time() - started < 3  # up front: no grid was made
+
+
+@pytest.mark.parametrize("x0", range(0, 61, 6))
+def test_a_thin_stripe_of_texture_counts_by_its_area(x0):
+    # A quad filling one cell's cross-section, textured 64 x 64 white with a black stripe 4 texels wide: the
+    # block is the area-weighted mean, 60/64 white in linear light, sRGB byte 248, wherever the stripe lies.
+    # (Samples a quarter block apart, 16 texels, missed it or caught it whole: off by up to 7.)
+    from voxelize_cli.colors import linear_to_rgba_bytes
+
+    texture = np.full((64, 64, 4), 255, np.uint8)
+    texture[:, x0:x0 + 4, :3] = 0
+    corners = np.array([[-0.49, -0.49, 0], [0.49, -0.49, 0], [0.49, 0.49, 0], [-0.49, 0.49, 0]], float)
+    mesh = SourceMesh(vertices=corners, faces=np.array([[0, 1, 2], [0, 2, 3]]),
+                      uv=np.array([[0, 1], [1, 1], [1, 0], [0, 0]], float), vertex_colors=None,
+                      face_material=np.zeros(2, np.int32),
+                      materials=(Material("t", np.ones(4), texture=texture, wrap=("clamp", "clamp")),))
+    grid = voxelize(mesh, GridOptions(block_size=1.0))
+    assert linear_to_rgba_bytes(np.array([[60 / 64] * 3 + [1.0]]))[0, 0] == 248
+    assert grid.colors.tolist() == [[248, 248, 248, 255]]

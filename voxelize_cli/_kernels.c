@@ -467,14 +467,16 @@ static int pattern_reserve(pattern *pt, size_t more) {
     return 1;
 }
 
+#define MAX_SPLIT 16 /* block colours: at most 16 x 16 samples per fan triangle of a piece */
+
 /*
  * The samples of face t clipped to the cell of `key`: each fan triangle of the clipped polygon is
- * split into n*n equal sub-triangles (n = ceil(longest edge / spacing)) and sampled at their
- * centroids ("up" ones at ((i + 1/3) / n, (j + 1/3) / n), "down" ones 1/3 further), each weighing
+ * split into n*n equal sub-triangles (n = ceil(longest edge / spacing), at most max_split) and sampled at
+ * their centroids ("up" ones at ((i + 1/3) / n, (j + 1/3) / n), "down" ones 1/3 further), each weighing
  * its sub-triangle's area. Replaces pt's contents; 0 when out of memory.
  */
 static int piece_pattern(const double *points, const int64_t *faces, int64_t t, int64_t key, const int64_t origin[3],
-                         const int64_t dims[3], double spacing, pattern *pt) {
+                         const int64_t dims[3], double spacing, double max_split, pattern *pt) {
     double v[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2];
     int64_t cell[3];
     corners(points, faces, t, v);
@@ -493,8 +495,8 @@ static int piece_pattern(const double *points, const int64_t *faces, int64_t t, 
             double dx = b[0] - a[0], dy = b[1] - a[1], dz = b[2] - a[2];
             longest = fmax(longest, sqrt(dx * dx + dy * dy + dz * dz));
         }
-        int64_t n = (int64_t)ceil(longest / spacing);
-        if (n < 1) n = 1;
+        double split = ceil(longest / spacing);
+        int64_t n = split < 1 ? 1 : split > max_split ? (int64_t)max_split : (int64_t)split; /* NaN: 1 */
         if (!pattern_reserve(pt, (size_t)(n * n))) return 0;
         double w = area / (double)(n * n);
         for (int64_t i = 0; i < n; i++)
@@ -545,7 +547,7 @@ static PyObject *py_piece_samples(PyObject *self, PyObject *args) {
     Py_BEGIN_ALLOW_THREADS;
     pattern pt = {0};
     for (size_t p = 0; p < h && ok; p++) {
-        ok = piece_pattern(pts, fcs, tris[p], keys[p], origin, dims, spacing, &pt);
+        ok = piece_pattern(pts, fcs, tris[p], keys[p], origin, dims, spacing, 1024, &pt);
         if (!ok || !column_reserve(&piece, pt.len) || !column_reserve(&bary_out, pt.len) ||
             !column_reserve(&weight, pt.len)) {
             ok = 0;
@@ -627,6 +629,23 @@ typedef struct {
 } texture_table;
 
 static double ALPHA[256]; /* byte / 255.0, filled when the module loads */
+
+/* The sample spacing (grid units) for face t in material m: `spacing`, or finer where the face's texture
+ * has more texels per grid unit along an edge: a sample every two texels, so that with bilinear filtering
+ * every texel the piece covers weighs in (a thin stripe or a small detail is not missed); the split of a
+ * piece stays bounded (MAX_SPLIT). */
+static double texel_spacing(const texture_table *tt, int64_t m, const double *points, const int64_t *f,
+                            const double *uv, double spacing) {
+    double density = 0, w = (double)tt->width[m], h = (double)tt->height[m];
+    for (int e = 0; e < 3; e++) {
+        const double *p = points + 3 * f[e], *q = points + 3 * f[(e + 1) % 3];
+        double length = sqrt((q[0] - p[0]) * (q[0] - p[0]) + (q[1] - p[1]) * (q[1] - p[1]) + (q[2] - p[2]) * (q[2] - p[2]));
+        double du = (uv[2 * f[(e + 1) % 3]] - uv[2 * f[e]]) * w, dv = (uv[2 * f[(e + 1) % 3] + 1] - uv[2 * f[e] + 1]) * h;
+        double texels = sqrt(du * du + dv * dv);
+        if (length > 0 && isfinite(texels)) density = fmax(density, texels / length);
+    }
+    return density * spacing > 2 ? 2 / density : spacing;
+}
 
 static inline int64_t wrap_index(int64_t i, int64_t size, int64_t mode) {
     if (i >= 0 && i < size) return i; /* inside: every mode agrees */
@@ -736,8 +755,9 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     for (size_t p = 0; p < h && ok; p++) {
         int64_t t = tris[p], m = material[t], blk = blocks[p];
         if (blk < block_lo || blk >= block_hi || skip[m]) continue;
-        if (!(ok = piece_pattern(pts, fcs, t, keys[p], origin, dims, spacing, &pt))) break;
         const int64_t *f = fcs + 3 * t;
+        double step = texel_spacing(&tt, m, pts, f, uv, spacing);
+        if (!(ok = piece_pattern(pts, fcs, t, keys[p], origin, dims, step, MAX_SPLIT, &pt))) break;
         for (size_t i = 0; i < pt.len; i++) {
             double b1 = pt.b1[i], b2 = pt.b2[i], b0 = 1.0 - b1 - b2, w = pt.w[i];
             double su = b0 * uv[2 * f[0]] + b1 * uv[2 * f[1]] + b2 * uv[2 * f[2]];
