@@ -19,6 +19,7 @@ from ..data import LoadOptions, SourceMesh
 from ..errors import VoxelizeWarning
 
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]+:")  # file:, http:, ... (two letters or more: not a drive)
+_HINT = "; use --allow-external-paths to read it"
 
 
 @dataclass(frozen=True)
@@ -108,24 +109,24 @@ class ModelFiles:
             return FileIdentity.of_file(self.model)
         return self._model_identity.result()
 
-    def refusal(self, raw: str, base: Path | None = None) -> str | None:
+    def _refusal(self, raw: str, base: Path) -> str | None:
         """Why the reference `raw` may not be read, judged as written (None: it may, if what it leads to is
         inside the folder too; see `locate`)."""
         if self.options.allow_external_paths or "\0" in raw:
             return None
         cleaned = clean_reference(raw)
         if _SCHEME.match(cleaned):
-            return f"refused {raw!r}: a URI, not a file beside the model"
+            return f"refused {raw!r}: a URI, not a file beside the model{_HINT}"
         if Path(cleaned).is_absolute() or re.match(r"^[A-Za-z]:", cleaned):
-            return f"refused {raw!r}: an absolute path, outside the model's folder"
-        return self._outside(raw, (base or self.folder) / cleaned)
+            return f"refused {raw!r}: an absolute path, outside the model's folder{_HINT}"
+        return self._outside(raw, base / cleaned)
 
     def _outside(self, raw: str, target: Path) -> str | None:
         if self.options.allow_external_paths:
             return None
         target = target.resolve()
         if target != self._root and self._root not in target.parents:
-            return f"refused {raw!r}: it leads outside the model's folder"
+            return f"refused {raw!r}: it leads outside the model's folder{_HINT}"
         return None
 
     def locate(self, raw: str, base: Path | None = None) -> tuple[Path | None, str | None]:
@@ -139,12 +140,13 @@ class ModelFiles:
         found : Path or None
             None when nothing is found or the reference is refused.
         refused : str or None
-            Why the reference, or the file a fallback found for it, may not be read.
+            Why the reference, or the file a fallback found for it, may not be read (with the option that
+            allows it).
         """
         if "\0" in raw:  # no file system takes it; a corrupt name is a file not found
             return None, None
         base = base or self.folder
-        refused = self.refusal(raw, base)
+        refused = self._refusal(raw, base)
         if refused is not None:
             return None, refused
         cleaned = clean_reference(raw)
@@ -164,7 +166,7 @@ class ModelFiles:
         """`locate`, warning when the reference is refused."""
         found, refused = self.locate(raw, base)
         if refused is not None:
-            warnings.warn(f"{refused}; use --allow-external-paths to read it", VoxelizeWarning, stacklevel=2)
+            warnings.warn(refused, VoxelizeWarning, stacklevel=2)
         return found
 
     def read_bytes(self, path: Path) -> bytes:

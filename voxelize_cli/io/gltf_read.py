@@ -44,13 +44,17 @@ def _obj(value, what: str) -> dict:
 
 
 def _numbers(value, count: int, what: str) -> np.ndarray:
-    """(count,) float64 from a JSON array of `count` numbers (a single number for count 0)."""
-    items = [value] if count == 0 else value
-    if (not isinstance(items, list) or len(items) != max(count, 1)
-            or not all(type(x) in (int, float) for x in items)):
-        shape = "a number" if count == 0 else f"an array of {count} numbers"
-        raise ParseError(f"{what} is {json.dumps(value)[:40]}, not {shape}; the file is corrupt")
-    return np.asarray(items, dtype=np.float64)
+    """(count,) float64 from a JSON array of `count` numbers."""
+    if not isinstance(value, list) or len(value) != count or not all(type(x) in (int, float) for x in value):
+        raise ParseError(f"{what} is {json.dumps(value)[:40]}, not an array of {count} numbers; the file is corrupt")
+    return np.asarray(value, dtype=np.float64)
+
+
+def _number(value, what: str) -> float:
+    """A JSON number."""
+    if type(value) not in (int, float):
+        raise ParseError(f"{what} is {json.dumps(value)[:40]}, not a number; the file is corrupt")
+    return float(value)
 
 
 class _Document:
@@ -86,7 +90,7 @@ class _Document:
         found, refused = self.files.locate(urllib.parse.unquote(uri))
         if refused is not None:  # a buffer cannot fall back (an error); an image can (a warning)
             error = InputError if what.startswith("buffer") else MissingResourceError
-            raise error(f"{what}: {refused}; use --allow-external-paths to read it")
+            raise error(f"{what}: {refused}")
         if found is None:
             raise MissingResourceError(f"{what} {uri!r} not found beside the file; copy it there or re-export as .glb")
         return self.files.read_bytes(found)
@@ -250,7 +254,7 @@ def _texture_transform(info: dict) -> tuple[np.ndarray, int]:
     if not isinstance(ext, dict):
         return np.eye(3), tex_coord
     ox, oy = _numbers(ext.get("offset", [0.0, 0.0]), 2, "KHR_texture_transform.offset")
-    rot = float(_numbers(ext.get("rotation", 0.0), 0, "KHR_texture_transform.rotation")[0])
+    rot = _number(ext.get("rotation", 0.0), "KHR_texture_transform.rotation")
     sx, sy = _numbers(ext.get("scale", [1.0, 1.0]), 2, "KHR_texture_transform.scale")
     c, s = np.cos(rot), np.sin(rot)
     translation = np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]], dtype=np.float64)
@@ -421,34 +425,33 @@ def _instance_counts(gltf: _Document, roots: list) -> dict[int, int]:
 
     Raises ParseError for a cycle.
     """
-    order: list[int] = []  # reachable nodes, parents before children (Kahn's algorithm)
-    seen: set[int] = set()
+    children: dict[int, list[int]] = {}  # of every node reachable from the roots
     stack = list(roots)
     while stack:
         index = stack.pop()
-        if index not in seen:
-            gltf.get("nodes", index)  # exists
-            seen.add(index)
-            stack.extend(_children(gltf, index))
-    indegree = dict.fromkeys(seen, 0)
-    for index in seen:
-        for child in _children(gltf, index):
+        if index not in children:
+            children[index] = _children(gltf, index)
+            stack.extend(children[index])
+    indegree = dict.fromkeys(children, 0)
+    for kids in children.values():
+        for child in kids:
             indegree[child] += 1
-    ready = [i for i in seen if indegree[i] == 0]
+    order: list[int] = []  # parents before children (Kahn's algorithm)
+    ready = [i for i in children if indegree[i] == 0]
     while ready:
         index = ready.pop()
         order.append(index)
-        for child in _children(gltf, index):
+        for child in children[index]:
             indegree[child] -= 1
             if indegree[child] == 0:
                 ready.append(child)
-    if len(order) != len(seen):
+    if len(order) != len(children):
         raise ParseError("the node hierarchy has a cycle or is too deep; the file is corrupt")
-    counts = dict.fromkeys(seen, 0)
+    counts = dict.fromkeys(children, 0)
     for root in roots:
         counts[root] += 1
     for index in order:
-        for child in _children(gltf, index):
+        for child in children[index]:
             counts[child] += counts[index]  # Python integers: no overflow at 2^40 or 2^4000
     return counts
 

@@ -72,7 +72,7 @@ def load_texture(files: ModelFiles, base: Path, raw: str, material: str) -> tupl
     found, refused = files.locate(raw, base)
     tried = str(found if found is not None else base / raw.replace("\\", "/"))
     if refused is not None:
-        warnings.warn(f"{refused}; use --allow-external-paths to read it", VoxelizeWarning, stacklevel=2)
+        warnings.warn(refused, VoxelizeWarning, stacklevel=2)
         return None, tried
     if found is None:
         warnings.warn(

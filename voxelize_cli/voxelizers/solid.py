@@ -86,8 +86,7 @@ def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> VoxelGrid:
     surface = voxelize_surface(mesh, options)
     s = surface.block_size
     origin = surface.cells.min(axis=0) - 1  # one empty cell of margin all round: the outside
-    dims = surface.cells.max(axis=0) - origin + 2
-    check_solid_memory(dims, not (surface.colors == surface.colors[0]).all())
+    dims = surface.cells.max(axis=0) - origin + 2  # inside the frame that check_solid_limits budgeted
     local = surface.cells - origin
     grid = np.zeros(tuple(dims), dtype=np.uint8)  # 0 empty, 1 surface, 2 outside
     grid[tuple(local.T)] = SURFACE
