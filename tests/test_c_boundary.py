@@ -89,7 +89,7 @@ def textured_args(**changes):
             "skip": np.zeros(1, np.uint8), "base": np.ones((1, 4)), "vertex_colors": np.zeros((0, 4)),
             "texels": np.full(4, 255, np.uint8), "offset": np.zeros(1, np.int64), "width": np.ones(1, np.int64),
             "height": np.ones(1, np.int64), "wrap_u": np.zeros(1, np.int64), "wrap_v": np.zeros(1, np.int64),
-            "lut": np.linspace(0, 1, 256)}
+            "lut": np.linspace(0, 1, 256), "use": np.zeros(0, np.uint8)}
     args.update(changes)
     return list(args.values())
 
@@ -115,12 +115,51 @@ def test_accumulate_textured_valid():
     ({"lut": np.zeros(255)}, "lut must have 256 rows"),
     ({"points": POINTS.astype(np.float32)}, "float64"),
     ({"faces": np.array([[0, 1, 3]], np.int64)}, "faces holds 3"),
+    ({"use": np.ones(2, np.uint8)}, "use must have 1 rows"),
+    ({"use": np.ones(1, bool)}, "use must hold uint8"),
 ])
 def test_accumulate_textured(changes, words):
     with pytest.raises(ValueError, match=words):
         accumulate_textured(**changes)
     with pytest.raises(ValueError, match="block_hi 2"):
         accumulate_textured(block_hi=2)
+
+
+def test_accumulate_textured_use():
+    """A piece that `use` leaves out adds nothing."""
+    sums, weights = accumulate_textured(use=np.zeros(1, np.uint8))
+    assert weights[0] == 0 and (sums == 0).all()
+    assert accumulate_textured(use=np.ones(1, np.uint8))[1][0] > 0
+
+
+def visibility_args(**changes):
+    """piece_visibility's inputs: one face, one piece of area 1/2 in block 0 (cell (0, 0, 0)), exposed above."""
+    args = {"points": POINTS, "faces": FACES, "tri": np.array([0], np.int64), "area": np.array([0.5]),
+            "centroid": np.full((1, 2), 1 / 3), "cells": np.zeros((1, 3), np.int64), "exposed": np.full(1, 32, np.uint8),
+            "order": np.zeros(1, np.int64), "start": np.array([0, 1], np.int64), "visible": np.zeros(1, np.uint8)}
+    args.update(changes)
+    return list(args.values())
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"tri": np.array([1], np.int64)}, "tri holds 1"),
+    ({"order": np.array([1], np.int64)}, "order holds 1"),
+    ({"start": np.array([0, 2], np.int64)}, "start must rise"),
+    ({"start": np.array([1, 0], np.int64)}, "start must rise"),
+    ({"start": np.zeros(3, np.int64)}, "start must have 2 rows"),
+    ({"exposed": np.zeros(2, np.uint8)}, "exposed must have 1 rows"),
+    ({"centroid": np.zeros((1, 3))}, "centroid must have 1 rows of 2"),
+    ({"cells": np.zeros((1, 2), np.int64)}, "cells must have rows of 3"),
+    ({"visible": np.zeros(1, bool)}, "visible must hold uint8"),
+])
+def test_piece_visibility(changes, words):
+    visible = visibility_args()[-1]
+    _kernels.piece_visibility(*visibility_args(visible=visible), 0, 1)  # valid: the lone piece is seen
+    assert visible[0] == 1
+    with pytest.raises(ValueError, match=words):
+        _kernels.piece_visibility(*visibility_args(**changes), 0, 1)
+    with pytest.raises(ValueError, match="block range"):
+        _kernels.piece_visibility(*visibility_args(), 0, 2)
 
 
 def test_piece_samples_block_index_unpack_keys():
@@ -154,3 +193,12 @@ def test_meshing_entry_points():
         _meshing.block_faces(cells.astype(np.float64), colors, True)
     with pytest.raises(ValueError, match="cells must have rows of 3"):
         _meshing.watertight_faces(np.zeros(4, np.int64))
+
+
+def test_group_by():
+    with pytest.raises(ValueError, match="group holds 3"):
+        _kernels.group_by(np.array([3], np.int64), np.zeros(3, np.int64), np.zeros(1, np.int64))
+    with pytest.raises(ValueError, match="start must have at least one row"):
+        _kernels.group_by(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
+    with pytest.raises(ValueError, match="order must have 1 rows"):
+        _kernels.group_by(np.zeros(1, np.int64), np.zeros(2, np.int64), np.zeros(2, np.int64))

@@ -27,6 +27,7 @@ from .choices import (
 from .colors import parse_hex_color, rgba_keys
 from .data import (
     COLOR_MODES,
+    COLOR_SOURCES,
     BlockList,
     CubeMesh,
     GridOptions,
@@ -61,7 +62,9 @@ class ConvertOptions:
     mode : str
         A name from `voxelizers.VOXELIZERS`.
     color_mode : str
-        One of `types.COLOR_MODES` (surface and solid modes).
+        One of `choices.COLOR_MODES` (surface and solid modes).
+    color_source : str
+        One of `choices.COLOR_SOURCES` (surface and solid modes): the surface seen from outside, or all.
     mesh : str or None
         A name from `meshing.MESHERS`; None: ``greedy``, or ``cubes`` in shader mode.
     watertight : bool
@@ -82,6 +85,7 @@ class ConvertOptions:
     resolution: int | None = None
     mode: str = DEFAULT_MODE
     color_mode: str = "average"
+    color_source: str = COLOR_SOURCES[0]
     mesh: str | None = None
     watertight: bool = False
     palette: int | None = None
@@ -117,7 +121,7 @@ class ConvertOptions:
                   "diffuse_color": diffuse, "max_blocks": self.max_blocks}
         if self.mode == "shader":
             return ShaderOptions(discard=self.discard, offset_scale=self.offset_scale, **common)
-        return GridOptions(mode=self.mode, color_mode=self.color_mode, **common)
+        return GridOptions(mode=self.mode, color_mode=self.color_mode, color_source=self.color_source, **common)
 
     def palette_options(self) -> PaletteOptions:
         """The palette stage's options."""
@@ -145,6 +149,8 @@ class ConvertOptions:
             raise OptionError(f"unknown --mode {self.mode!r}; choose one of {', '.join(VOXELIZERS)}")
         if self.color_mode not in COLOR_MODES:
             raise OptionError(f"unknown --color-mode {self.color_mode!r}; choose one of {', '.join(COLOR_MODES)}")
+        if self.color_source not in COLOR_SOURCES:
+            raise OptionError(f"unknown --color-source {self.color_source!r}; choose one of {', '.join(COLOR_SOURCES)}")
         if self.mesh is not None and self.mesh not in MESHERS:
             raise OptionError(f"unknown --mesh {self.mesh!r}; choose one of {', '.join(MESHERS)}")
         if self.mode == "shader" and (self.mesh in ONE_BLOCK_PER_CELL or self.watertight):

@@ -10,6 +10,8 @@ MODES = ("surface", "solid", "shader")
 DEFAULT_MODE = MODES[0]
 #: ``--color-mode``: the area-weighted mean, or the colour covering the largest area
 COLOR_MODES = ("average", "dominant")
+#: ``--color-source``; the first is the default: the surface seen from outside, or every surface in the block
+COLOR_SOURCES = ("visible", "all")
 #: ``--mesh``
 MESHERS = ("cubes", "culled", "greedy")
 #: ``--format``, sorted

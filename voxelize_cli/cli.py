@@ -14,6 +14,7 @@ import click
 from . import __version__
 from .choices import (
     COLOR_MODES,
+    COLOR_SOURCES,
     DEFAULT_MAX_BLOCKS,
     DEFAULT_MAX_TEXTURE_PIXELS,
     DEFAULT_MAX_TRIANGLES,
@@ -165,6 +166,10 @@ def cli() -> None:
 @click.option("--color-mode", type=click.Choice(COLOR_MODES), default="average", show_default=True,
               help="Block colour in surface/solid modes: the area-weighted mean of the surface inside the block, "
                    "or the colour covering most of it.")
+@click.option("--color-source", type=click.Choice(COLOR_SOURCES), default=COLOR_SOURCES[0], show_default=True,
+              help="Which surface colours a block: visible, what is seen from outside through the block's exposed "
+                   "faces (a cap hides the neck inside it; blocks with no exposed face take the nearest visible "
+                   "colour); all, every surface inside the block.")
 @click.option("--mesh", type=click.Choice(MESHERS), default=None,
               help="cubes: every block as 6 quads (24 vertices, 12 triangles; the default in shader mode); "
                    "culled: only faces next to an empty cell; greedy (the default): culled faces merged into "
@@ -204,7 +209,7 @@ def cli() -> None:
 @click.version_option(__version__, "--version", prog_name="voxelize")
 def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None, force: bool,
         format_name: str | None, block_size: float | None,
-        resolution: int | None, mode: str, color_mode: str, mesh: str | None, watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
+        resolution: int | None, mode: str, color_mode: str, color_source: str, mesh: str | None, watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
         diffuse_color: str | None, palette: int | None, palette_file: str | None, max_blocks: int,
         max_triangles: int, max_texture_pixels: int, allow_external_paths: bool, report_path: str | None, preview_path: str | None,
         preview_compare: bool, preview_size: str, preview_view: str, light_dir: str, specular_color: str,
@@ -221,8 +226,8 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     from .threads import worker_threads
 
     options = ConvertOptions(
-        block_size=block_size, resolution=resolution, mode=mode, color_mode=color_mode, mesh=mesh, watertight=watertight,
-        format=format_name,
+        block_size=block_size, resolution=resolution, mode=mode, color_mode=color_mode, color_source=color_source, mesh=mesh,
+        watertight=watertight, format=format_name,
         discard=not no_discard, offset_scale=offset_scale, texture=not no_texture,
         diffuse_color=diffuse_color, palette=palette, palette_file=palette_file, max_blocks=max_blocks,
         max_triangles=max_triangles, max_texture_pixels=max_texture_pixels, allow_external_paths=allow_external_paths,

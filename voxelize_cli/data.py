@@ -16,6 +16,7 @@ import numpy as np
 
 from .choices import (  # noqa: F401  (COLOR_MODES re-exported: the colour modes of `GridOptions`)
     COLOR_MODES,
+    COLOR_SOURCES,
     DEFAULT_MAX_BLOCKS,
     DEFAULT_MAX_TEXTURE_PIXELS,
     DEFAULT_MAX_TRIANGLES,
@@ -366,6 +367,9 @@ class GridOptions:
         ``surface`` (the cells the surface passes through) or ``solid`` (and the cells it encloses).
     color_mode : str
         One of `COLOR_MODES`.
+    color_source : str
+        One of `COLOR_SOURCES`: ``visible``, the surface seen from outside through the blocks' exposed
+        faces (`voxelizers.visibility`), or ``all``, every surface inside a block.
     use_texture, diffuse_color, max_blocks
         As in `ShaderOptions`.
     """
@@ -373,6 +377,7 @@ class GridOptions:
     block_size: float
     mode: str = "surface"
     color_mode: str = "average"
+    color_source: str = COLOR_SOURCES[0]
     use_texture: bool = True
     diffuse_color: tuple[float, float, float, float] | None = None
     max_blocks: int = DEFAULT_MAX_BLOCKS

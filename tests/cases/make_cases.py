@@ -29,7 +29,7 @@ MODES = [("surface", ".glb", {}), ("solid", ".glb", {"mode": "solid"}), ("shader
 FORMATS = [("culled", ".gltf", {"mesh": "culled"}), ("cubes", ".ply", {"mesh": "cubes"}),
            ("watertight", ".ply", {"watertight": True}), ("obj", ".obj", {}), ("vox", ".vox", {}),
            ("binvox", ".binvox", {}), ("npz", ".npz", {}), ("palette", ".glb", {"palette": 4}),
-           ("dominant", ".glb", {"color_mode": "dominant"})]
+           ("dominant", ".glb", {"color_mode": "dominant"}), ("all-surfaces", ".glb", {"color_source": "all"})]
 
 
 def model_files() -> list[tuple[str, Path]]:

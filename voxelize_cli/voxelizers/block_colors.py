@@ -152,10 +152,11 @@ def uniform_color(mesh: SourceMesh, options: GridOptions) -> np.ndarray | None:
     return color
 
 
-def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.ndarray:
+def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible: np.ndarray | None = None) -> np.ndarray:
     """sRGB RGBA (k, 4) uint8 per surface cell, from the part of the surface inside it.
 
-    Each piece (a triangle clipped exactly to a cell) weighs its area. ``average``: the
+    Each piece (a triangle clipped exactly to a cell) weighs its area; with `visible`, only the pieces
+    seen from outside count (`visibility.visible_pieces`). ``average``: the
     area-weighted mean colour in linear light. An untextured piece's mean colour is the colour at
     its centroid (material colour times linearly interpolated vertex colour: exact); a textured
     piece is sampled on a stratified pattern a quarter block apart (`kernels.accumulate_textured`;
@@ -171,6 +172,8 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.n
     k : int
         Number of blocks.
     options : GridOptions
+    visible : (h,) bool or None
+        Which pieces count; None: all.
     """
     diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
     dominant = options.color_mode == "dominant"
@@ -184,6 +187,7 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.n
     varies = textured.copy()
     if dominant and use_texture and mesh.vertex_colors is not None:
         varies[:] = True  # the nearest corner's colour changes inside a piece
+    area = pieces.area if visible is None else np.where(visible, pieces.area, 0.0)
     weights = np.zeros(k)
     votes: list[tuple[np.ndarray, np.ndarray]] = []  # dominant: (block << 32 | colour, area), reduced per chunk
     if dominant:
@@ -201,8 +205,8 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.n
             sampled = sampled_tri[tri]
             plain = np.flatnonzero(~sampled)
             if len(plain):
-                vote(block[plain], pieces.area[part][plain], colors_at(tri[plain], _bary(pieces.centroid[part][plain])))
-            chosen = np.flatnonzero(sampled)
+                vote(block[plain], area[part][plain], colors_at(tri[plain], _bary(pieces.centroid[part][plain])))
+            chosen = np.flatnonzero(sampled if visible is None else sampled & visible[part])
             if len(chosen):
                 which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, tri[chosen],
                                                             pieces.key[part][chosen], pieces.origin, pieces.dims, 0.25)
@@ -211,13 +215,13 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions) -> np.n
         vc = np.zeros((0, 4)) if mesh.vertex_colors is None or not use_texture else \
             finite_vertex_colors(mesh.vertex_colors)
         bases = base_colors(mesh, use_texture, diffuse)
-        sums, weights = kernels.accumulate_plain(pieces.tri, pieces.block, pieces.area, pieces.centroid,
+        sums, weights = kernels.accumulate_plain(pieces.tri, pieces.block, area, pieces.centroid,
                                                  mesh.face_material, mesh.faces, bases, varies, vc, k)
         if textured.any():
             kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block,
                                         pieces.origin, pieces.dims, 0.25, mesh.face_material, mesh.uv,
                                         mesh.materials, bases, textured, None if len(vc) == 0 else vc, sums, weights,
-                                        threads=worker_threads())
+                                        threads=worker_threads(), use=visible)
     out = np.empty((k, 4), np.uint8)
     if dominant and votes:
         pair = np.concatenate([v[0] for v in votes])

@@ -199,7 +199,7 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
                         origin: np.ndarray, dims: np.ndarray, spacing: float, face_material: np.ndarray,
                         uv: np.ndarray, materials, base: np.ndarray, textured: np.ndarray,
                         vertex_colors: np.ndarray | None, sums: np.ndarray, weights: np.ndarray,
-                        threads: int = 1) -> None:
+                        threads: int = 1, use: np.ndarray | None = None) -> None:
     """Add the textured pieces' stratified samples (as `piece_samples`) into `sums` and `weights`.
 
     Each sample's colour is the material's texture, sampled bilinearly in linear light with its
@@ -225,6 +225,8 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
         Added to in place.
     threads : int
         Threads to share the work (the result is the same for any number).
+    use : (h,) bool or None
+        Which pieces count (None: all).
     """
     from ..colors import SRGB_BYTE_TO_LINEAR
 
@@ -245,7 +247,8 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
         _f64(points), _i64(faces), _i64(tri), _i64(key), block, _i64(face_material), _f64(uv),
         np.ascontiguousarray(~np.asarray(textured, bool), dtype=np.uint8), _f64(base), vc,
         np.concatenate(chunks), _i64(offset), _i64(width), _i64(height), _i64(wrap_u), _i64(wrap_v),
-        _f64(SRGB_BYTE_TO_LINEAR), sums, weights, *_frame(origin, dims), float(spacing))
+        _f64(SRGB_BYTE_TO_LINEAR), np.zeros(0, np.uint8) if use is None else np.ascontiguousarray(use, np.uint8),
+        sums, weights, *_frame(origin, dims), float(spacing))
     # Threads take ranges of blocks with about as many pieces each. Every thread walks the pieces in order
     # and sums only its own blocks, so each block adds its samples in the same order as one thread would:
     # the colours do not depend on the number of threads.
@@ -257,6 +260,54 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     ranges = [0, *np.searchsorted(per_block, np.arange(1, threads) * len(block) / threads).tolist(), len(weights)]
     with ThreadPoolExecutor(threads) as pool:  # the kernel releases the GIL
         list(pool.map(lambda i: _kernels.accumulate_textured(*arguments, ranges[i], ranges[i + 1]), range(threads)))
+
+
+def piece_visibility(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, block: np.ndarray, area: np.ndarray,
+                     centroid: np.ndarray, cells: np.ndarray, exposed: np.ndarray, threads: int = 1) -> np.ndarray:
+    """Which pieces are seen from outside through their block's exposed faces.
+
+    A piece is seen when the segment from its centroid, along an axis, to one of its block's exposed faces
+    crosses no other piece's triangle of that block (whatever could hide it lies in the block: the cell
+    beyond an exposed face is empty) and the piece is not edge-on to that face. Blocks with no exposed face, and blocks none of whose pieces is seen,
+    count all their pieces.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+        Grid units.
+    faces : (m, 3) int64
+    tri, block : (h,) int64
+        Triangle and block of each piece.
+    area : (h,) float64
+        Pieces of area 0 (touching only) neither are seen nor hide anything.
+    centroid : (h, 2) float64
+        Barycentric (b1, b2) of each piece's centroid.
+    cells : (k, 3) int64
+        Each block's cell.
+    exposed : (k,) uint8
+        Bit 2a: the block's face towards -a borders the outside; bit 2a + 1: towards +a.
+    threads : int
+        Threads to share the blocks (the result is the same for any number).
+
+    Returns
+    -------
+    (h,) bool
+    """
+    block = _i64(block)
+    k = len(cells)
+    start, order = np.empty(k + 1, np.int64), np.empty(len(block), np.int64)
+    _kernels.group_by(block, start, order)  # the pieces of each block together
+    visible = np.zeros(len(block), np.uint8)
+    arguments = (_f64(points), _i64(faces), _i64(tri), _f64(area), _f64(centroid), _i64(cells),
+                 np.ascontiguousarray(exposed, np.uint8), order, start, visible)
+    threads = min(threads, max(1, len(block) // _PIECES_PER_THREAD))
+    ranges = [0, *np.searchsorted(start, np.arange(1, threads) * len(block) / threads).tolist(), k]
+    if threads == 1:
+        _kernels.piece_visibility(*arguments, 0, k)
+    else:
+        with ThreadPoolExecutor(threads) as pool:  # the kernel releases the GIL
+            list(pool.map(lambda i: _kernels.piece_visibility(*arguments, ranges[i], ranges[i + 1]), range(threads)))
+    return visible.view(bool)
 
 
 def surface_measures(points: np.ndarray, faces: np.ndarray) -> tuple[float, float]:

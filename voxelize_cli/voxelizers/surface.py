@@ -21,6 +21,7 @@ from ..errors import LimitError
 from ..threads import worker_threads
 from . import kernels
 from .block_colors import block_colors, uniform_color
+from .visibility import exposed_faces, visible_pieces
 from .grid import bounds, check_block_size, check_max_blocks, unpack_keys, used_points
 
 _FACES_PER_THREAD = 2000  # below this, starting threads costs more than it saves
@@ -155,7 +156,8 @@ def estimated_blocks(mesh: SourceMesh, s: float) -> int:
 
 
 def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> VoxelGrid:
-    """One block per cell that the surface passes through, coloured per `options.color_mode`."""
+    """One block per cell that the surface passes through, coloured per `options.color_mode` from the surface
+    that `options.color_source` names."""
     s = float(options.block_size)
     check_block_size(s, used_points(mesh))
     estimate = estimated_blocks(mesh, s)
@@ -167,7 +169,10 @@ def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> VoxelGrid:
     else:
         cells = surface_cells(mesh, s)
     check_max_blocks(len(cells), options.max_blocks)
-    if flat is None:
+    if flat is None and options.color_source == "visible":
+        exposed = exposed_faces(cells)
+        colors = block_colors(mesh, pieces, len(cells), options, visible_pieces(pieces, cells, exposed))
+    elif flat is None:
         colors = block_colors(mesh, pieces, len(cells), options)
     else:
         colors = np.repeat(linear_to_rgba_bytes(flat[None]), len(cells), axis=0)

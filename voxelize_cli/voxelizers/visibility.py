@@ -1,0 +1,75 @@
+"""Which surface each block shows: the faces of the blocks that border the outside and the pieces seen
+through them.
+
+A layered asset (a cap over a bottle's neck, a label over a body, clothing over skin) has surfaces that
+nobody sees inside the cells of the visible ones; a block takes the colour of what is seen from outside.
+A block with no face on the outside (the inner layer of a surface two blocks thick, a hidden part's own
+blocks) shows nothing, and keeps the colour of all the surface inside it: nobody sees it, and that is what
+a cut through the model would show.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..threads import worker_threads
+from . import kernels
+
+#: the outside is found by a flood of a byte per cell of the blocks' bounding box (plus a margin) up to this
+#: many cells (256 MiB); past it, every face that borders an empty cell counts as exposed (a hollow model's
+#: inner faces too), which costs no grid
+FLOOD_CELLS = 1 << 28
+#: (axis, step) of the six faces of a cell, in the order of the `exposed` bits: -x, +x, -y, +y, -z, +z
+FACES = ((0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1))
+
+
+def exposed_faces(cells: np.ndarray) -> np.ndarray:
+    """Which faces of each block border the outside: the empty cells that a 6-connected flood from beyond
+    the blocks' bounding box reaches.
+
+    Parameters
+    ----------
+    cells : (k, 3) int64
+        Distinct, in (x, y, z) order.
+
+    Returns
+    -------
+    (k,) uint8
+        Bit i set: face `FACES[i]` is exposed.
+    """
+    exposed = np.zeros(len(cells), np.uint8)
+    if len(cells) == 0:
+        return exposed
+    origin = cells.min(axis=0) - 1
+    dims = cells.max(axis=0) - origin + 2
+    keys = _keys(cells - origin, dims)  # rising: the cells are in (x, y, z) order
+    strides = (int(dims[1] * dims[2]), int(dims[2]), 1)
+    if float(np.prod(dims.astype(np.float64))) <= FLOOD_CELLS:
+        grid = np.zeros(int(np.prod(dims)), np.uint8)
+        grid[keys] = 1
+        kernels.flood_outside(grid, tuple(int(d) for d in dims))  # cell (0, 0, 0) lies in the margin: outside
+        for bit, (axis, step) in enumerate(FACES):
+            exposed |= (grid[keys + step * strides[axis]] == 2).view(np.uint8) << np.uint8(bit)
+        return exposed
+    for bit, (axis, step) in enumerate(FACES):
+        exposed |= (_find(keys, keys + step * strides[axis]) < 0).view(np.uint8) << np.uint8(bit)
+    return exposed
+
+
+def visible_pieces(pieces, cells: np.ndarray, exposed: np.ndarray) -> np.ndarray:
+    """(h,) bool: the pieces (`surface.SurfacePieces`) seen through their block's exposed faces
+    (`kernels.piece_visibility`)."""
+    return kernels.piece_visibility(pieces.points, pieces.faces, pieces.tri, pieces.block, pieces.area,
+                                    pieces.centroid, cells, exposed, threads=worker_threads())
+
+
+def _keys(local: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """(n,) int64 row-major keys of (n, 3) cells inside a frame of `dims` (x slowest), so that cells in
+    (x, y, z) order have rising keys."""
+    return (local[:, 0] * dims[1] + local[:, 1]) * dims[2] + local[:, 2]
+
+
+def _find(keys: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+    """(n,) int64: the index of each of `wanted` among the sorted, non-empty `keys`, or -1."""
+    at = np.minimum(np.searchsorted(keys, wanted), len(keys) - 1)
+    return np.where(keys[at] == wanted, at, -1)
