@@ -113,12 +113,68 @@ def test_culled_and_greedy_cover_the_same_squares(cells, palette):
         np.testing.assert_allclose(winding, mesh.normals[mesh.indices[:, 0]], atol=1e-6)
 
 
+def manifold_problems(positions: np.ndarray, indices: np.ndarray, volume: float) -> list[str]:
+    """What keeps a triangle mesh from being a closed, oriented 2-manifold of the given volume, judged by its own
+    vertex indices (no merging of equal positions): [] when nothing does."""
+    indices = np.asarray(indices, np.int64)
+    n = len(positions)
+    problems = []
+    directed = indices[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    forward = directed[:, 0] * n + directed[:, 1]
+    if len(np.unique(forward)) != len(forward):
+        problems.append("a directed edge in two triangles (inconsistent orientation or a shared edge)")
+    if not np.isin(directed[:, 1] * n + directed[:, 0], forward).all():
+        problems.append("an edge without its reverse (a hole)")
+    undirected = np.sort(directed, axis=1)
+    _, counts = np.unique(undirected[:, 0] * n + undirected[:, 1], return_counts=True)
+    if (counts != 2).any():
+        problems.append(f"edges in {sorted(set(counts.tolist()) - {2})} triangles")
+    if len(np.unique(np.sort(indices, axis=1), axis=0)) != len(indices):
+        problems.append("duplicate triangles")
+    a, b, c = (np.asarray(positions, np.float64)[indices[:, i]] for i in range(3))
+    if (np.linalg.norm(np.cross(b - a, c - a), axis=1) == 0).any():
+        problems.append("a triangle of zero area")
+    signed = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6
+    if not np.isclose(signed, volume, rtol=1e-9, atol=1e-12):
+        problems.append(f"volume {signed} instead of {volume}")
+    return problems
+
+
+def vertex_fans(indices: np.ndarray, n: int) -> np.ndarray:
+    """(n,) int: how many separate fans of triangles meet at each vertex (1 for a manifold vertex): the
+    triangles around a vertex, joined where they share an edge at it."""
+    corners = {}  # (vertex, other end of an edge at it): the triangles with that edge
+    for t, tri in enumerate(np.asarray(indices).tolist()):
+        for i in range(3):
+            v, nxt, prv = tri[i], tri[(i + 1) % 3], tri[(i + 2) % 3]
+            for other in (nxt, prv):
+                corners.setdefault((v, other), []).append(t)
+    links = {}  # per vertex: which of its triangles share an edge at it
+    for (v, other), ts in corners.items():
+        for t in ts:
+            links.setdefault(v, {}).setdefault(t, set()).update(x for x in ts if x != t)
+    fans = np.zeros(n, int)
+    for v, graph in links.items():
+        seen, count = set(), 0
+        for start in graph:
+            if start in seen:
+                continue
+            count += 1
+            stack = [start]
+            while stack:
+                t = stack.pop()
+                if t not in seen:
+                    seen.add(t)
+                    stack.extend(graph[t] - seen)
+        fans[v] = count
+    return fans
+
+
 def check_watertight(blocks: VoxelGrid) -> None:
     mesh = WATERTIGHT(blocks)
     s = blocks.block_size
+    assert manifold_problems(mesh.positions, mesh.indices, len(blocks) * s**3) == []
     edges = np.sort(mesh.indices[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
-    assert (counts == 2).all()  # every edge in exactly two triangles
     tm = trimesh.Trimesh(mesh.positions, mesh.indices, process=False)
     assert tm.is_watertight and tm.is_winding_consistent
     assert np.isclose(tm.volume, len(blocks) * s**3)  # outward orientation: positive volume
@@ -127,10 +183,49 @@ def check_watertight(blocks: VoxelGrid) -> None:
                                                 tri_verts=np.ascontiguousarray(mesh.indices)))
     assert solid.status() == manifold3d.Error.NoError
     assert np.isclose(solid.volume(), len(blocks) * s**3)
-    # no T-junctions: every edge is a block edge (s) or a face diagonal (s sqrt 2) between grid points, so no
-    # grid point, hence no vertex, lies inside one
-    lengths = np.linalg.norm(mesh.positions[edges[:, 0]] - mesh.positions[edges[:, 1]], axis=1)
-    assert (np.isclose(lengths, s, rtol=1e-5) | np.isclose(lengths, s * np.sqrt(2), rtol=1e-5)).all()
+    # no T-junctions: no vertex lies inside an edge (vertices sit on the half-block lattice: corners, and where
+    # an edge contact is split, edge midpoints and face centres)
+    p = mesh.positions.astype(np.float64)
+    a, b = p[edges[:, 0]], p[edges[:, 1]]
+    for v in np.unique(p, axis=0):
+        t = np.einsum("ij,ij->i", v - a, b - a) / np.einsum("ij,ij->i", b - a, b - a)
+        off = np.linalg.norm(a + t[:, None] * (b - a) - v, axis=1)
+        assert not ((t > 1e-9) & (t < 1 - 1e-9) & (off < 1e-9 * s)).any()
+    assert (vertex_fans(mesh.indices, len(mesh.positions))[np.unique(mesh.indices)] == 1).all()
+
+
+def edge_neighbourhood(shape):
+    return list(itertools.product(*(range(k) for k in shape)))
+
+
+@pytest.mark.parametrize("shape", [(2, 2, 3), (3, 2, 2), (2, 3, 2)])
+def test_watertight_every_occupancy_around_an_edge(shape):
+    """All 4,095 non-empty occupancies of the 12 cells around a block edge and its two ends: each edge in
+    exactly two triangles by the mesh's own indices, consistent orientation, volume = blocks x s^3."""
+    cells = edge_neighbourhood(shape)
+    failures = []
+    for mask in range(1, 1 << len(cells)):
+        chosen = [c for i, c in enumerate(cells) if mask >> i & 1]
+        mesh = WATERTIGHT(blocks_of(chosen))
+        problems = manifold_problems(mesh.positions, mesh.indices, float(len(chosen)))
+        if problems:
+            failures.append((chosen, problems))
+    assert failures == []
+
+
+def test_watertight_edge_contact_closed_at_both_ends():
+    # The issue's ten blocks: two full layers (x = -1, 1) and, between them, two blocks touching only along
+    # an edge whose both ends the layers close. The edge carries four faces; each block's two get a midpoint
+    # vertex of their own there.
+    cells = [(x, y, z) for x in (-1, 1) for y in (0, 1) for z in (0, 1)] + [(0, 0, 1), (0, 1, 0)]
+    blocks = blocks_of(cells)
+    check_watertight(blocks)
+    mesh = WATERTIGHT(blocks)
+    culled = len(MESHERS["culled"](blocks).indices)  # 2 triangles a face
+    # the four faces on the shared edge become fans of 5 (4 corners + 1 midpoint, around their centre)
+    assert len(mesh.indices) == culled - 4 * 2 + 4 * 5
+    positions = {tuple(p) for p in (mesh.positions * 2).astype(int).tolist()}
+    assert (0, 1, 1) in positions  # the edge's midpoint, in doubled coordinates
 
 
 def test_watertight_where_blocks_touch_along_an_edge_or_corner():
@@ -143,6 +238,16 @@ def test_watertight_where_blocks_touch_along_an_edge_or_corner():
 @given(grids)
 def test_watertight_random_grids(cells):
     check_watertight(blocks_of(cells, s=0.5))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.3, 0.8))
+def test_watertight_dense_random_grids(seed, fill):
+    """Dense random 6 x 6 x 6 grids: edge and corner contacts everywhere, closed at their ends."""
+    rng = np.random.default_rng(seed)
+    cells = np.argwhere(rng.random((6, 6, 6)) < fill)
+    if len(cells):
+        check_watertight(blocks_of(cells.tolist(), s=0.25))
 
 
 def test_watertight_keeps_colours_per_triangle(tmp_path):
@@ -166,10 +271,8 @@ def test_every_mesher_passes_the_validator_and_blender(tmp_path, mesher):
     assert_valid_gltf(tmp_path / "g.glb")
     seen = blender_probe(tmp_path / "g.glb")
     assert seen["faces"] == report.output_triangles, seen
-    if mesher == "watertight":
-        assert seen["materials"] > 1  # one material per colour
-    else:
-        assert seen["color_attrs"], seen
+    assert seen["color_attrs"], seen  # the colours as a colour attribute, watertight too (COLOR_0)
+    assert seen["materials"] == 1
 
 
 def test_lean_meshers_refuse_shader_mode():

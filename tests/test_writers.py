@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from types import SimpleNamespace
+
 import numpy as np
 import pygltflib
 import pytest
@@ -114,12 +117,37 @@ def test_gltf_json_is_what_pygltflib_wrote(mesher, metadata):
     options = ConvertOptions(resolution=12, mode="shader" if mesher == "cubes" else "surface",
                              watertight=mesher == "watertight")
     mesh = build_mesh(voxelize(load(ROOT / "samples" / "globe.glb"), options), options)
+    oracle_mesh = mesh
+    if mesher == "watertight":  # the oracle writes per-vertex colours: give it the split that glTF gets
+        split, colors = gltf_write.split_by_color(mesh)
+        oracle_mesh = SimpleNamespace(positions=split.positions, indices=split.indices, normals=None, colors=colors,
+                                      face_colors=None)
     for write in ("write_glb", "write_gltf"):
         ours = getattr(gltf_write, write)(mesh, "o.gltf", metadata)
-        theirs = getattr(gltf_pygltflib, write)(mesh, "o.gltf", metadata)
+        theirs = getattr(gltf_pygltflib, write)(oracle_mesh, "o.gltf", metadata)
         assert list(ours) == list(theirs)
         for name in ours:
             assert b"".join(map(bytes, ours[name])) == b"".join(map(bytes, theirs[name]))
+
+
+def test_watertight_gltf_colours_split_by_hand():
+    # a red block beside a blue one: 12 shared vertices, of which the 4 on the plane between them carry both
+    # colours (the red block's faces and the blue block's meet there): 16 vertices, one primitive
+    from voxelize_cli.data import VoxelGrid
+    from voxelize_cli.io import gltf_write
+    from voxelize_cli.meshing import WATERTIGHT
+
+    grid = VoxelGrid(cells=np.array([[0, 0, 0], [1, 0, 0]]), colors=np.array([[255, 0, 0, 255], [0, 0, 255, 255]],
+                     np.uint8), block_size=1.0)
+    mesh = WATERTIGHT(grid)
+    split, colors = gltf_write.split_by_color(mesh)
+    assert len(mesh.positions) == 12 and len(split.positions) == 16 and split.face_colors is None
+    corner = colors[split.indices]  # (t, 3, 4): each triangle's corners have its colour
+    assert (corner == mesh.face_colors[:, None, :]).all()
+    np.testing.assert_array_equal(split.positions[split.indices], mesh.positions[mesh.indices])
+    doc = json.loads(bytes(b"".join(map(bytes, gltf_write.write_gltf(mesh, "w.gltf")["w.gltf"]))))
+    assert len(doc["meshes"][0]["primitives"]) == 1 and len(doc["materials"]) == 1
+    assert set(doc["meshes"][0]["primitives"][0]["attributes"]) == {"POSITION", "COLOR_0"}
 
 
 @pytest.mark.parametrize("mesher", ["greedy", "cubes"])

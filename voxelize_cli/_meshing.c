@@ -369,9 +369,9 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
     }
     grid g;
     table vertex_ids = {0};
-    column points, quad_verts, dirs, blocks;
+    column points, quad_verts, dirs, blocks, contacts;
     int ok = column_init(&points, 24, 4 * k) & column_init(&quad_verts, 32, 3 * k) & column_init(&dirs, 8, 3 * k) &
-             column_init(&blocks, 8, 3 * k);
+             column_init(&blocks, 8, 3 * k) & column_init(&contacts, 1, 3 * k);
     int status = 1;
     Py_BEGIN_ALLOW_THREADS;
     status = ok ? grid_init(&g, AS(int64_t, cells), k) : 0;
@@ -387,7 +387,8 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
             int64_t nb[3] = {cell[0], cell[1], cell[2]};
             nb[nrm] += sign;
             if (occupied(&g, nb)) continue;
-            if (!column_reserve(&quad_verts, 1) || !column_reserve(&dirs, 1) || !column_reserve(&blocks, 1)) {
+            if (!column_reserve(&quad_verts, 1) || !column_reserve(&dirs, 1) || !column_reserve(&blocks, 1) ||
+                !column_reserve(&contacts, 1)) {
                 status = 0;
                 break;
             }
@@ -420,6 +421,18 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
                 }
                 qv[corner] = id;
             }
+            /* edge e (corner e to e + 1) is an edge contact when the cell beside the block across it is empty
+               and the one beyond that, past the face, is a block: four faces share the edge */
+            const int side_u[4] = {0, 1, 0, -1}, side_v[4] = {-1, 0, 1, 0};
+            uint8_t contact = 0;
+            for (int e = 0; e < 4; e++) {
+                int64_t beside[3] = {cell[0], cell[1], cell[2]};
+                beside[u] += side_u[e], beside[v] += side_v[e];
+                if (occupied(&g, beside)) continue;
+                beside[nrm] += sign;
+                if (occupied(&g, beside)) contact |= (uint8_t)(1 << e);
+            }
+            ((uint8_t *)contacts.data)[contacts.len++] = contact;
             ((int64_t *)dirs.data)[dirs.len++] = d;
             ((int64_t *)blocks.data)[blocks.len++] = (int64_t)i;
         }
@@ -428,15 +441,16 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
     if (ok) grid_free(&g);
     Py_END_ALLOW_THREADS;
     release(&cells);
-    column *cols[4] = {&points, &quad_verts, &dirs, &blocks};
-    return finish(cols, 4, status);
+    column *cols[5] = {&points, &quad_verts, &dirs, &blocks, &contacts};
+    return finish(cols, 5, status);
 }
 
 static PyMethodDef methods[] = {
     {"block_faces", py_block_faces, METH_VARARGS,
      "block_faces(cells, colors_u32, merge[, scale]) -> (corners, dir_u8, color_u32) buffers: culled or greedy quads"},
     {"watertight_faces", py_watertight_faces, METH_VARARGS,
-     "watertight_faces(cells) -> (points, quad_vertices, dir, block) buffers: culled quads, shared vertices"},
+     "watertight_faces(cells) -> (points, quad_vertices, dir, block, contact) buffers: culled quads, shared "
+     "vertices, and per quad the bits of its edges where blocks touch along an edge only"},
     {NULL, NULL, 0, NULL},
 };
 

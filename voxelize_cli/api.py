@@ -23,6 +23,8 @@ from .choices import (
     DEFAULT_OFFSET_SCALE,
     DEFAULT_RESOLUTION,
     DEFAULT_SHADER_MESHER,
+    DEFAULT_UNIT,
+    UNITS,
 )
 from .colors import parse_hex_color, rgba_keys
 from .data import (
@@ -43,6 +45,7 @@ from .errors import InputError, OptionError, OutputError, VoxelizeError, Voxeliz
 from .io import LoadedModel, read_model, save, writer_for
 from .io.atomic import refuse_replacing, write_files_atomically
 from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
+from .meshing.certify import certify_manifold
 from .meshing.frame import needs_local_frame, to_local_frame
 from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
@@ -79,6 +82,8 @@ class ConvertOptions:
         Output format name; None picks it from the output's extension.
     discard, offset_scale, texture, diffuse_color, max_blocks
         See `ShaderOptions`; `diffuse_color` is '#rrggbb' (sRGB).
+    unit : str
+        One of `choices.UNITS`: what a model unit is in a 3MF output (the format records it).
     """
 
     block_size: float | None = None
@@ -99,6 +104,7 @@ class ConvertOptions:
     texture: bool = True
     diffuse_color: str | None = None
     max_blocks: int = DEFAULT_MAX_BLOCKS
+    unit: str = DEFAULT_UNIT
 
     @property
     def mesher(self) -> str:
@@ -149,6 +155,8 @@ class ConvertOptions:
             raise OptionError(f"unknown --mode {self.mode!r}; choose one of {', '.join(VOXELIZERS)}")
         if self.color_mode not in COLOR_MODES:
             raise OptionError(f"unknown --color-mode {self.color_mode!r}; choose one of {', '.join(COLOR_MODES)}")
+        if self.unit not in UNITS:
+            raise OptionError(f"unknown --unit {self.unit!r}; choose one of {', '.join(UNITS)}")
         if self.color_source not in COLOR_SOURCES:
             raise OptionError(f"unknown --color-source {self.color_source!r}; choose one of {', '.join(COLOR_SOURCES)}")
         if self.mesh is not None and self.mesh not in MESHERS:
@@ -190,6 +198,8 @@ class FileReport:
     colors: int | None = None
     color_error: float | None = None
     color_error_max: int | None = None
+    #: a watertight mesh that manifold3d certified (every watertight output is; None: not watertight)
+    manifold: bool | None = None
     preview: str | None = None
     #: why the preview could not be made (the mesh was written all the same)
     preview_error: str | None = None
@@ -200,7 +210,7 @@ class FileReport:
 
     def to_dict(self) -> dict:
         out = asdict(self)
-        for key in ("error", "preview", "preview_error", "color_error", "color_error_max"):
+        for key in ("error", "preview", "preview_error", "color_error", "color_error_max", "manifold"):
             if out[key] is None:
                 del out[key]
         return out
@@ -345,6 +355,10 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
     started = time.perf_counter()
     output = Path(output_path) if output_path is not None else default_output(input_path, options.format)
     fmt = writer_for(output, options.format)  # fail on an unknown output format before any work
+    if fmt.watertight and (options.mode == "shader" or options.mesh not in (None, "culled")):
+        what = "shader mode" if options.mode == "shader" else f"--mesh {options.mesh}"
+        raise OptionError(f"{fmt.name} output is a closed, printable mesh (--watertight), which {what} cannot give; "
+                          "use --mode surface or solid without --mesh")
     if Path(input_path).exists() and output.exists() and output.resolve() == Path(input_path).resolve():
         raise OutputError("the output would overwrite the input; choose another -o", path=str(output))
     try:  # every error of the run names a file: the output's its own, any other the input
@@ -375,13 +389,16 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
                       "discarded": int(blocks.stats.get("discarded", 0)),
                       "colors": int(len(np.unique(rgba_keys(blocks.colors))))}
             cubes = None  # voxel formats store the blocks: no triangles unless a preview shows them
+            watertight = fmt.takes == "mesh" and (options.watertight or fmt.watertight)
             if fmt.takes == "mesh" or preview is not None:
                 stage("meshing")
-                cubes = build_mesh(blocks, options)
+                cubes = build_mesh(blocks, MeshOptions(watertight=True) if watertight else options)
+                if watertight:
+                    certify_manifold(cubes, len(blocks), blocks.block_size)
             stage("writing")
             if fmt.takes == "mesh":
                 del blocks  # the mesh is all that is left to write: its memory, not both, while the file is made
-                save(cubes, output, options.format, metadata, read)
+                save(cubes, output, options.format, metadata, read, writer_options={"unit": options.unit})
             else:
                 save(blocks, output, options.format, metadata, read)
     except VoxelizeError as err:
@@ -405,7 +422,8 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         triangles=counts["triangles"],
         blocks=counts["blocks"],
         discarded=counts["discarded"],
-        mesh=options.mesher if fmt.takes == "mesh" else None,
+        mesh=("watertight" if watertight else options.mesher) if fmt.takes == "mesh" else None,
+        manifold=True if watertight else None,
         output_triangles=cubes.triangle_count if fmt.takes == "mesh" else None,
         triangles_vs_cubes=round(cubes.triangle_count / (12 * counts["blocks"]), 4) if fmt.takes == "mesh" else None,
         colors=counts["colors"],

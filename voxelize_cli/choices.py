@@ -15,7 +15,10 @@ COLOR_SOURCES = ("visible", "all")
 #: ``--mesh``
 MESHERS = ("cubes", "culled", "greedy")
 #: ``--format``, sorted
-OUTPUT_FORMATS = ("binvox", "glb", "gltf", "npz", "obj", "ply", "vox")
+OUTPUT_FORMATS = ("3mf", "binvox", "glb", "gltf", "npz", "obj", "ply", "stl", "vox")
+#: ``--unit``: the units a 3MF model may declare (its coordinates are model units: --block-size in these)
+UNITS = ("micron", "millimeter", "centimeter", "inch", "foot", "meter")
+DEFAULT_UNIT = "millimeter"
 #: the model files a folder is searched for, sorted
 INPUT_EXTENSIONS = (".glb", ".gltf", ".obj", ".ply", ".stl")
 #: ``--preview-view``

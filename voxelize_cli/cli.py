@@ -25,7 +25,9 @@ from .choices import (
     MESHERS,
     MODES,
     OUTPUT_FORMATS,
+    UNITS,
     VIEWS,
+    DEFAULT_UNIT,
 )
 from .entry import Terminated
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
@@ -156,8 +158,10 @@ def cli() -> None:
                    "input and its MTL, textures and buffers).")
 @click.option("--format", "format_name", type=click.Choice(OUTPUT_FORMATS),
               help="Output format, overriding the extension: glb, gltf (+ .bin), ply (binary), obj (+ .mtl + palette "
-                   "PNG), vox (MagicaVoxel), binvox, npz.")
+                   "PNG), vox (MagicaVoxel), binvox, npz; for printing 3mf (colours, units) and stl, always watertight.")
 @click.option("--block-size", type=float, help="Edge of a block, in model units.")
+@click.option("--unit", type=click.Choice(UNITS), default=DEFAULT_UNIT, show_default=True,
+              help="What a model unit is, recorded in 3MF output: --block-size 2 --unit millimeter makes 2 mm blocks.")
 @click.option("--resolution", type=int,
               help=f"Blocks along the longest side of the bounding box (default {DEFAULT_RESOLUTION} if no --block-size).")
 @click.option("--mode", type=click.Choice(MODES), default=DEFAULT_MODE, show_default=True,
@@ -208,7 +212,7 @@ def cli() -> None:
               help="Print details of every file (and, should voxelize itself fail, the traceback to report).")
 @click.version_option(__version__, "--version", prog_name="voxelize")
 def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None, force: bool,
-        format_name: str | None, block_size: float | None,
+        format_name: str | None, block_size: float | None, unit: str,
         resolution: int | None, mode: str, color_mode: str, color_source: str, mesh: str | None, watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
         diffuse_color: str | None, palette: int | None, palette_file: str | None, max_blocks: int,
         max_triangles: int, max_texture_pixels: int, allow_external_paths: bool, report_path: str | None, preview_path: str | None,
@@ -227,7 +231,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
 
     options = ConvertOptions(
         block_size=block_size, resolution=resolution, mode=mode, color_mode=color_mode, color_source=color_source, mesh=mesh,
-        watertight=watertight, format=format_name,
+        watertight=watertight, format=format_name, unit=unit,
         discard=not no_discard, offset_scale=offset_scale, texture=not no_texture,
         diffuse_color=diffuse_color, palette=palette, palette_file=palette_file, max_blocks=max_blocks,
         max_triangles=max_triangles, max_texture_pixels=max_texture_pixels, allow_external_paths=allow_external_paths,

@@ -29,7 +29,8 @@ MODES = [("surface", ".glb", {}), ("solid", ".glb", {"mode": "solid"}), ("shader
 FORMATS = [("culled", ".gltf", {"mesh": "culled"}), ("cubes", ".ply", {"mesh": "cubes"}),
            ("watertight", ".ply", {"watertight": True}), ("obj", ".obj", {}), ("vox", ".vox", {}),
            ("binvox", ".binvox", {}), ("npz", ".npz", {}), ("palette", ".glb", {"palette": 4}),
-           ("dominant", ".glb", {"color_mode": "dominant"}), ("all-surfaces", ".glb", {"color_source": "all"})]
+           ("dominant", ".glb", {"color_mode": "dominant"}), ("all-surfaces", ".glb", {"color_source": "all"}),
+           ("3mf", ".3mf", {}), ("stl", ".stl", {}), ("watertight-glb", ".glb", {"watertight": True})]
 
 
 def model_files() -> list[tuple[str, Path]]:

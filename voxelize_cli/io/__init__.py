@@ -14,7 +14,7 @@ from ..data import LoadOptions, SourceMesh
 from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseError, VoxelizeError
 
 # The format modules register themselves in the registry on import.
-from . import gltf_read, gltf_write, obj, obj_write, ply_read, ply_write, stl_read, voxel_write  # noqa: F401
+from . import gltf_read, gltf_write, obj, obj_write, ply_read, ply_write, print_write, stl_read, voxel_write  # noqa: F401
 from .atomic import refuse_replacing, write_files_atomically
 from .companions import FileIdentity, LoadedModel, ModelFiles
 from .registry import reader_extensions, reader_for, register_reader, register_writer, writer_for, writer_names
@@ -88,9 +88,10 @@ def validate_source(mesh: SourceMesh, path: str) -> SourceMesh:
 
 
 def save(mesh, output: str | os.PathLike, format_name: str | None = None, metadata: dict | None = None,
-         protected: Iterable[Path] = ()) -> list[Path]:
+         protected: Iterable[Path] = (), writer_options: dict | None = None) -> list[Path]:
     """Write `mesh` (a QuadMesh or CubeMesh, or a VoxelGrid for voxel formats) to `output` atomically, with
     any side files beside it, and `metadata` where the format has room; return the paths written.
+    `writer_options` (such as ``unit``) go to the formats that take them.
 
     Raises `OutputError`, before anything is written, when the output or a side file (a glTF's .bin, an
     OBJ's .mtl) would replace one of the `protected` files (the input and the files it read).
@@ -98,7 +99,8 @@ def save(mesh, output: str | os.PathLike, format_name: str | None = None, metada
     output = Path(output)
     fmt = writer_for(output, format_name)
     try:  # writers may encode lazily, while the file is written
-        files = fmt.write(mesh, output.name, metadata)
+        chosen = {k: v for k, v in (writer_options or {}).items() if k in fmt.options}
+        files = fmt.write(mesh, output.name, metadata, **chosen)
         refuse_replacing(output.parent, files, protected)
         return write_files_atomically(output.parent, files)
     except MemoryError:

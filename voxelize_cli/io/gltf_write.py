@@ -11,13 +11,13 @@ import copy
 import json
 import struct
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path, PurePath
 
 import numpy as np
 
 from .. import __version__
-from ..colors import SRGB_BYTE_TO_LINEAR, rgba_keys
+from ..colors import SRGB_BYTE_TO_LINEAR, rgba_keys, rgba_of_keys
 from ..data import CubeMesh, QuadMesh
 from ..errors import FormatLimitError
 from .registry import beyond_float64, register_writer
@@ -71,33 +71,45 @@ def _indices(mesh: CubeMesh | QuadMesh, faces: np.ndarray | None, dtype: str) ->
 
 
 def _primitive_faces(mesh: CubeMesh | QuadMesh) -> list[tuple[np.ndarray | None, dict]]:
-    """(triangle indices (t, 3), material) per primitive; None: all of a QuadMesh's triangles.
-
-    Vertex colours: one primitive with a white material, so the colours show as they are.
-    Colours per triangle: one primitive per distinct colour (in packed-RGBA order), sharing the
-    vertices, each with that colour (linear) as its base colour.
-    """
+    """(triangle indices (t, 3), material) of the one primitive, with a white material so that the vertex
+    colours show as they are; None: all of a QuadMesh's triangles."""
     if isinstance(mesh, QuadMesh):
         return [(None, _material("voxels", [1.0, 1.0, 1.0]))]
+    return [(mesh.indices, _material("voxels", [1.0, 1.0, 1.0]))]
+
+
+def split_by_color(mesh: CubeMesh) -> tuple[CubeMesh, np.ndarray | None]:
+    """A watertight mesh's colours per triangle as glTF can hold them, per vertex: each vertex copied once per
+    colour of the triangles around it (one copy where they all have one colour), so that the mesh is one
+    primitive with one material. The mesh's own vertices are shared only within a colour: a reader that
+    merges vertices by position (Blender's import option "Merge Vertices") gets the closed surface back.
+
+    Returns
+    -------
+    mesh : CubeMesh
+        Without face colours; vertices in order of (vertex, packed colour).
+    colors : (v, 4) uint8 or None
+        sRGB RGBA of each vertex (None: the mesh had no colours per triangle).
+    """
     if mesh.face_colors is None:
-        return [(mesh.indices, _material("voxels", [1.0, 1.0, 1.0]))]
-    packed = rgba_keys(mesh.face_colors)
-    order = np.argsort(packed, kind="stable")
-    starts = np.flatnonzero(np.r_[True, packed[order][1:] != packed[order][:-1]])
-    out = []
-    for start, stop in zip(starts, np.r_[starts[1:], len(order)]):
-        rgba = mesh.face_colors[order[start]]
-        rgb = [float(c) for c in SRGB_BYTE_TO_LINEAR[rgba[:3]]]
-        out.append((mesh.indices[np.sort(order[start:stop])], _material("#" + bytes(rgba[:3]).hex(), rgb)))
-    return out
+        return mesh, None
+    corner_color = np.repeat(rgba_keys(mesh.face_colors).astype(np.int64), 3)
+    pairs = mesh.indices.reshape(-1).astype(np.int64) << 32 | corner_color
+    unique, inverse = np.unique(pairs, return_inverse=True)
+    vertex = (unique >> 32).astype(np.int64)
+    colors = rgba_of_keys((unique & 0xFFFFFFFF).astype(np.uint64))
+    split = replace(mesh, positions=mesh.positions[vertex], indices=inverse.reshape(-1, 3).astype(np.uint32),
+                    face_colors=None)
+    return split, colors
 
 
 def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | None) -> tuple[dict, list[bytes | memoryview | _Stream], int]:
     """The glTF document for `mesh`, its binary buffer as chunks (joining would copy it), and the buffer's size.
 
-    One mesh: POSITION, then `_vertex_attributes`, and indices (uint16 when they fit, else uint32) per
-    primitive (`_primitive_faces`).
+    One mesh of one primitive: POSITION, then `_vertex_attributes` (a watertight mesh's colours per triangle
+    become COLOR_0, `split_by_color`), and indices (uint16 when they fit, else uint32).
     """
+    mesh, corner_colors = split_by_color(mesh) if isinstance(mesh, CubeMesh) else (mesh, None)
     n_vertices = len(mesh.positions)
     index_type, index_dtype = (_USHORT, "<u2") if n_vertices < 65535 else (_UINT, "<u4")
     positions = np.ascontiguousarray(mesh.positions, dtype="<f4")
@@ -106,6 +118,9 @@ def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | N
     for name, values in _vertex_attributes(mesh):
         attributes[name] = len(arrays)
         arrays.append((values, _FLOAT, "VEC3", _ARRAY_BUFFER))
+    if corner_colors is not None:
+        attributes["COLOR_0"] = len(arrays)
+        arrays.append((np.ascontiguousarray(_SRGB_TO_LINEAR_F4[corner_colors[:, :3]]), _FLOAT, "VEC3", _ARRAY_BUFFER))
     primitives, materials = [], []
     for faces, material in _primitive_faces(mesh):
         primitives.append({"attributes": dict(attributes), "indices": len(arrays), "mode": 4,

@@ -40,6 +40,10 @@ class WriterFormat:
     takes: str = "mesh"
     #: how to read back the metadata (options fingerprint, companions) from a file it wrote; None: no room
     read_metadata: MetadataReader | None = None
+    #: the format holds printable solids: always the watertight mesh (as --watertight gives)
+    watertight: bool = False
+    #: keyword options of `write` beyond the mesh, name and metadata (from `save`'s writer_options)
+    options: tuple[str, ...] = ()
 
 
 _READERS: dict[str, ReaderFormat] = {}
@@ -57,14 +61,16 @@ def register_reader(name: str, extensions: tuple[str, ...], read: Reader) -> Non
 
 
 def register_writer(name: str, extension: str, write: Writer, takes: str = "mesh",
-                    read_metadata: MetadataReader | None = None) -> None:
+                    read_metadata: MetadataReader | None = None, watertight: bool = False,
+                    options: tuple[str, ...] = ()) -> None:
     """Register a writer under `name`, the format that files ending in `extension` get.
 
-    `takes` is "mesh" or "blocks" (voxel formats); `read_metadata` reads back what `write` recorded.
+    `takes` is "mesh" or "blocks" (voxel formats); `read_metadata` reads back what `write` recorded;
+    `watertight`: the format always gets the watertight mesh; `options`: the keyword options `write` takes.
     """
     if name in _WRITERS:
         raise ValueError(f"a writer named {name} is registered already")
-    _WRITERS[name] = WriterFormat(name, extension, write, takes, read_metadata)
+    _WRITERS[name] = WriterFormat(name, extension, write, takes, read_metadata, watertight, options)
 
 
 def reader_extensions() -> list[str]:

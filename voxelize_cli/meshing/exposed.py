@@ -77,13 +77,91 @@ def mesh_greedy(blocks: BlockList) -> QuadMesh:
 def mesh_watertight(blocks: BlockList) -> CubeMesh:
     """A closed, oriented 2-manifold of the culled faces: shared vertices, colour per triangle.
 
-    Every edge belongs to exactly two triangles; there are no T-junctions (all faces are unit
-    squares on the grid) and no zero-area triangles; the enclosed volume is blocks x s^3.
+    Every edge belongs to exactly two triangles and every vertex's triangles make one fan; there are no
+    T-junctions and no zero-area triangles; the enclosed volume is blocks x s^3.
+
+    Around each lattice point the faces are grouped into fans (`_meshing.watertight_faces`): two faces
+    that share an edge there are in one fan, and where two blocks meet only along an edge (four faces on
+    it) each block's two faces pair. That makes every vertex manifold. An edge-contact edge whose ends both
+    close into one fan (the blocks are joined around both ends, as where full layers cap the edge) would
+    still carry the four faces on one pair of vertices: each block's pair gets a vertex of its own at the
+    edge's midpoint (`_split_shared_edges`), so the two copies of the edge are distinct.
     """
-    points, quads, _, block = _meshing.watertight_faces(_cells(blocks))
+    points, quads, _, block, contact = _meshing.watertight_faces(_cells(blocks))
     points = np.frombuffer(points, np.int64).reshape(-1, 3)
     quads = np.frombuffer(quads, np.int64).reshape(-1, 4)
     block = np.frombuffer(block, np.int64)
-    indices = quads[:, [0, 1, 2, 0, 2, 3]].reshape(-1, 3).astype(np.uint32)
+    contact = np.frombuffer(contact, np.uint8)
+    points, indices, triangle_quad = _split_shared_edges(points, quads, block, contact)
+    quad_colors = blocks.colors[block]
     return CubeMesh(positions=(points * (blocks.block_size / 2)).astype(np.float32), indices=indices,
-                    face_colors=np.repeat(blocks.colors[block], 2, axis=0))
+                    face_colors=np.repeat(quad_colors, 2, axis=0) if triangle_quad is None else quad_colors[triangle_quad])
+
+
+def _split_shared_edges(points: np.ndarray, quads: np.ndarray, block: np.ndarray, contact: np.ndarray):
+    """Triangles of the quads, each quad as two, except quads with an edge that four quads share by their
+    vertex indices: those get a vertex at that edge's midpoint (one per block: a block's two quads there
+    share it) and one at their own centre, and become a fan of triangles around the centre.
+
+    Parameters
+    ----------
+    points : (n, 3) int64
+        Doubled lattice coordinates (every midpoint and face centre is a lattice point too).
+    quads : (q, 4) int64
+        Vertex indices, counter-clockwise from outside.
+    block : (q,) int64
+    contact : (q,) uint8
+        Bit e: edge e (corner e to e + 1) is where two blocks touch along an edge only (four quads on it).
+
+    Returns
+    -------
+    points : (n', 3) int64
+        `points` and the new vertices after them.
+    indices : (t, 3) uint32
+    triangle_quad : (t,) int64 or None
+        The quad of each triangle; None when every quad is two triangles (quad i: triangles 2i, 2i + 1).
+    """
+    n, q = len(points), len(quads)
+    plain = quads[:, [0, 1, 2, 0, 2, 3]].reshape(-1, 3)
+    candidates = np.flatnonzero(contact)
+    start, end = quads[candidates], np.roll(quads[candidates], -1, axis=1)  # edge e: corner e to corner e + 1
+    key = np.minimum(start, end) * n + np.maximum(start, end)  # (c, 4): undirected edges
+    at_contact = (contact[candidates, None] >> np.arange(4, dtype=np.uint8)) & 1 == 1
+    keys, counts = np.unique(key[at_contact], return_counts=True)
+    split_keys = keys[counts > 2]  # a contact edge whose two pairs of quads got the same two vertices
+    if len(split_keys) == 0:
+        return points, plain.astype(np.uint32), None
+    split = at_contact & np.isin(key, split_keys)  # (c, 4)
+    rows = np.flatnonzero(split.any(axis=1))
+    touched = candidates[rows]  # the quads to re-triangulate; below, arrays of theirs are indexed 0..len - 1
+    start, end, key, split = start[rows], end[rows], key[rows], split[rows]
+    local, corner = np.nonzero(split)  # one midpoint per (edge, block)
+    if n + len(local) + len(touched) >= 2**32:
+        raise LimitError("the watertight mesh needs more than 2^32 vertices; use a larger --block-size")
+    groups, group = np.unique(np.column_stack([key[local, corner], block[touched[local]]]), axis=0,
+                              return_inverse=True)
+    group = group.reshape(-1)
+    first = np.zeros(len(groups), np.int64)
+    first[group[::-1]] = np.arange(len(group))[::-1]  # a quad-edge of each group
+    midpoints = (points[start[local[first], corner[first]]] + points[end[local[first], corner[first]]]) // 2
+    mid_id = np.full((len(touched), 4), -1, np.int64)
+    mid_id[local, corner] = n + group
+    centre_id = n + len(groups) + np.arange(len(touched))
+    centres = points[quads[touched]].sum(axis=1) // 4
+    # each touched quad as a ring of up to 8 vertices (corner, then the midpoint of the edge after it, if any)
+    ring = np.stack([quads[touched], mid_id], axis=2).reshape(len(touched), 8)
+    present = ring >= 0
+    position = np.cumsum(present, axis=1) - 1
+    size = present.sum(axis=1)
+    at, slot = np.nonzero(present)
+    compact = np.empty((len(touched), 8), np.int64)
+    compact[at, position[at, slot]] = ring[at, slot]
+    following = (position[at, slot] + 1) % size[at]
+    fan = np.column_stack([centre_id[at], compact[at, position[at, slot]], compact[at, following]])
+    # every quad's triangles in quad order: the others as two, the touched ones as their fan
+    keep = np.ones(q, bool)
+    keep[touched] = False
+    triangle_quad = np.r_[np.repeat(np.flatnonzero(keep), 2), touched[at]]
+    order = np.argsort(triangle_quad, kind="stable")
+    indices = np.r_[plain.reshape(q, 2, 3)[keep].reshape(-1, 3), fan][order]
+    return np.r_[points, midpoints, centres], indices.astype(np.uint32), triangle_quad[order]

@@ -1,0 +1,123 @@
+"""Printable formats: 3MF (core specification, colours as base materials) and binary STL. Both take the
+watertight mesh (`registry.WriterFormat.watertight`), which `meshing.certify` has certified manifold.
+
+3MF: one mesh object with shared vertices, each triangle's colour a base material of one `basematerials`
+group (the core specification's own colours, which readers without the materials extension read too),
+the model's unit on the root (millimetre by default: a block of --block-size 2 is 2 mm), coordinates to
+the nanometre (in microns: to the picometre), written in numpy (`text_columns`). The archive is
+deterministic (fixed member times and order). The voxelize metadata is a namespaced model metadata entry.
+
+STL: binary, no colour and no unit (slicers take millimetres), no room for metadata.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from pathlib import Path
+from xml.sax.saxutils import escape
+
+import numpy as np
+
+from .. import __version__
+from ..choices import DEFAULT_UNIT
+from ..data import CubeMesh
+from ..errors import FormatLimitError
+from .registry import register_writer, world_positions
+from .text_columns import decimal_field, integer_field, join_rows
+
+_CONTENT_TYPES = """<?xml version="1.0" encoding="UTF-8"?>
+<Types xmlns="http://schemas.openxmlformats.org/package/2006/content-types">
+<Default Extension="rels" ContentType="application/vnd.openxmlformats-package.relationships+xml"/>
+<Default Extension="model" ContentType="application/vnd.ms-package.3dmanufacturing-3dmodel+xml"/>
+</Types>
+"""
+_RELS = """<?xml version="1.0" encoding="UTF-8"?>
+<Relationships xmlns="http://schemas.openxmlformats.org/package/2006/relationships">
+<Relationship Target="/3D/3dmodel.model" Id="rel0" Type="http://schemas.microsoft.com/3dmanufacturing/2013/01/3dmodel"/>
+</Relationships>
+"""
+MODEL_PATH = "3D/3dmodel.model"
+_METADATA_NAME = "voxelize:metadata"
+_NAMESPACE = "https://github.com/voxelize/voxelize/3mf"
+
+
+def _face_colors(mesh: CubeMesh) -> np.ndarray:
+    """(t, 4) uint8 sRGB RGBA of each triangle."""
+    return mesh.face_colors if mesh.face_colors is not None else mesh.colors[mesh.indices[:, 0]]
+
+
+def _model_xml(mesh: CubeMesh, metadata: dict | None, unit: str) -> bytes:
+    positions = world_positions(mesh)
+    rgba = np.ascontiguousarray(_face_colors(mesh), np.uint8)
+    palette, material = np.unique(rgba.view(np.uint32).reshape(-1), return_inverse=True)
+    palette = palette.view(np.uint8).reshape(-1, 4)
+    out = io.StringIO()
+    out.write('<?xml version="1.0" encoding="UTF-8"?>\n')
+    out.write(f'<model unit="{unit}" xml:lang="en-US" xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02"'
+              f' xmlns:voxelize="{_NAMESPACE}">\n')
+    out.write(f'<metadata name="Application">voxelize {__version__}</metadata>\n')
+    if metadata:
+        text = escape(json.dumps(metadata, sort_keys=True, separators=(",", ":")), {'"': "&quot;"})
+        out.write(f'<metadata name="{_METADATA_NAME}" preserve="1">{text}</metadata>\n')
+    out.write('<resources>\n<basematerials id="1">\n')
+    out.write("".join(f'<base name="#{r:02X}{g:02X}{b:02X}{a:02X}" displaycolor="#{r:02X}{g:02X}{b:02X}{a:02X}"/>\n'
+                      for r, g, b, a in palette.tolist()))
+    out.write('</basematerials>\n<object id="2" type="model" pid="1" pindex="0">\n<mesh>\n<vertices>\n')
+    head = out.getvalue().encode("utf-8")
+    try:  # nanometre decimals (positions are multiples of half a block)
+        fields = [decimal_field(positions[:, axis], 6 if unit == "micron" else 9) for axis in range(3)]
+    except ValueError:
+        raise FormatLimitError("the model's coordinates are too large for 3MF at this block size; scale the model "
+                               "down or use a larger --block-size") from None
+    vertices = join_rows([b'<vertex x="', fields[0], b'" y="', fields[1], b'" z="', fields[2], b'"/>\n'])
+    triangles = join_rows([b'<triangle v1="', integer_field(mesh.indices[:, 0]), b'" v2="',
+                           integer_field(mesh.indices[:, 1]), b'" v3="', integer_field(mesh.indices[:, 2]),
+                           b'" pid="1" p1="', integer_field(material.reshape(-1)), b'"/>\n'])
+    tail = b'</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="2"/>\n</build>\n</model>\n'
+    return b"".join([head, vertices, b"</vertices>\n<triangles>\n", triangles, tail])
+
+
+def write_3mf(mesh: CubeMesh, name: str, metadata: dict | None = None, unit: str = DEFAULT_UNIT) -> dict[str, bytes]:
+    """Encode the watertight `mesh` as a 3MF package (a zip of three parts)."""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for member, data in (("[Content_Types].xml", _CONTENT_TYPES.encode("utf-8")), ("_rels/.rels", _RELS.encode("utf-8")),
+                             (MODEL_PATH, _model_xml(mesh, metadata, unit))):
+            info = zipfile.ZipInfo(member, date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            archive.writestr(info, data, compresslevel=6)
+    return {name: buffer.getvalue()}
+
+
+def read_3mf_metadata(path: Path) -> dict | None:
+    """The voxelize metadata entry that `write_3mf` put in the model part."""
+    import xml.etree.ElementTree as ElementTree
+
+    with zipfile.ZipFile(path) as archive:
+        root = ElementTree.fromstring(archive.read(MODEL_PATH))
+    for entry in root.iter("{http://schemas.microsoft.com/3dmanufacturing/core/2015/02}metadata"):
+        if entry.get("name") == _METADATA_NAME:
+            return json.loads(entry.text or "")
+    return None
+
+
+_STL_TRIANGLE = np.dtype([("normal", "<f4", (3,)), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
+
+
+def write_stl(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[str, list]:
+    """Encode `mesh` as binary STL (float32 model-space corners, unit normals; no colour)."""
+    corners = world_positions(mesh)[mesh.indices]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    triangles = np.zeros(len(mesh.indices), _STL_TRIANGLE)
+    triangles["normal"] = normals
+    triangles["corners"] = corners
+    header = f"voxelize {__version__} watertight mesh".encode("ascii").ljust(80, b" ")
+    return {name: [header, np.uint32(len(triangles)).tobytes(), memoryview(triangles).cast("B")]}
+
+
+register_writer("3mf", ".3mf", write_3mf, read_metadata=read_3mf_metadata, watertight=True, options=("unit",))
+register_writer("stl", ".stl", write_stl, watertight=True)
