@@ -236,3 +236,26 @@ def test_blender_sees_the_watertight_routes_manifold_and_coloured(tmp_path):
     assert glb["non_manifold_edges"] == 0 and glb["materials"] == 1 and glb["colors"], glb
     assert blender_manifold(tmp_path / "w.obj")["non_manifold_edges"] == 0
     assert blender_manifold(tmp_path / "w.stl")["non_manifold_edges"] == 0
+
+
+def test_the_readme_printing_commands_work(tmp_path):
+    """Each command of the README's Printing section, run as written on a copy of the crate sample."""
+    import re
+    import sys
+
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## Printing", 1)[1].split("\n## ", 1)[0]
+    block = re.search(r"```\n(.*?)```", section, flags=re.S).group(1)
+    commands = [line.split("#")[0].strip() for line in block.splitlines() if line.strip()]
+    assert [c.split()[3] for c in commands] == ["blocks.3mf", "blocks.stl", "blocks.obj"]
+    for name in ("crate.obj", "crate.mtl", "crate.png"):
+        shutil.copy(ROOT / "samples" / name, tmp_path / name.replace("crate.obj", "model.obj"))
+    exe = Path(sys.executable).parent / "voxelize"
+    for command in commands:
+        out = subprocess.run([str(exe), *command.split()[1:]], cwd=tmp_path, capture_output=True, text=True,
+                             timeout=300)
+        assert out.returncode == 0, out.stderr
+    seen = read_3mf(tmp_path / "blocks.3mf")
+    assert seen["objects"][0]["manifold"] and seen["unit"] == lib3mf.ModelUnit.MilliMeter
+    for name in ("blocks.3mf", "blocks.stl"):
+        assert slicer_info(tmp_path / name)["manifold"] == "yes"
