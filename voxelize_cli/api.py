@@ -207,10 +207,12 @@ class FileReport:
     triangles_vs_cubes: float | None = None
     seconds: float | None = None
     warnings: list[str] = field(default_factory=list)
+    #: the Dask worker that converted it (cluster batches only)
+    worker: str | None = None
 
     def to_dict(self) -> dict:
         out = asdict(self)
-        for key in ("error", "preview", "preview_error", "color_error", "color_error_max", "manifold"):
+        for key in ("error", "preview", "preview_error", "color_error", "color_error_max", "manifold", "worker"):
             if out[key] is None:
                 del out[key]
         return out
@@ -318,7 +320,8 @@ def output_metadata(input_path: str | os.PathLike, model: LoadedModel, options: 
 def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None = None,
             options: ConvertOptions | None = None, *, preview: str | os.PathLike | None = None,
             preview_options: PreviewOptions | None = None, preview_compare: bool = False,
-            on_stage: Callable[[str], None] | None = None, **overrides) -> FileReport:
+            on_stage: Callable[[str], None] | None = None, on_read: Callable[[LoadedModel], None] | None = None,
+            **overrides) -> FileReport:
     """Convert one model file to a voxel mesh file.
 
     Parameters
@@ -336,6 +339,8 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         The preview shows the source model (left) beside the voxels (right).
     on_stage : callable or None
         Called with "reading", "voxelizing", "meshing", "writing", "rendering" as each begins.
+    on_read : callable or None
+        Called with the `LoadedModel` once the model is read (what files it read, and looked for in vain).
     **overrides
         Fields of `ConvertOptions`, e.g. ``block_size=0.1``.
 
@@ -367,6 +372,8 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             stage = on_stage or (lambda name: None)
             stage("reading")
             model = read_model(input_path, options.load_options())
+            if on_read is not None:
+                on_read(model)
             mesh = model.mesh
             read = [Path(input_path), *model.companions, *model.missing]  # what no output may replace
             if preview is not None:

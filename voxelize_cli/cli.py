@@ -207,6 +207,10 @@ def cli() -> None:
 @click.option("--preview-compare", is_flag=True,
               help="The preview shows the original model (left) beside the voxels (right), same camera and light.")
 @preview_look_options
+@click.option("--scheduler", metavar="ADDRESS",
+              help="Convert on a Dask cluster: the scheduler's address (tcp://host:8786); default "
+                   "$VOXELIZE_SCHEDULER, then $DASK_SCHEDULER_ADDRESS. Inputs and outputs travel as bytes: the "
+                   "workers need no shared disk (pip install 'voxelize-cli[cluster]').")
 @click.option("-q", "--quiet", is_flag=True, help="Print only warnings and errors.")
 @click.option("-v", "--verbose", is_flag=True,
               help="Print details of every file (and, should voxelize itself fail, the traceback to report).")
@@ -217,7 +221,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
         diffuse_color: str | None, palette: int | None, palette_file: str | None, max_blocks: int,
         max_triangles: int, max_texture_pixels: int, allow_external_paths: bool, report_path: str | None, preview_path: str | None,
         preview_compare: bool, preview_size: str, preview_view: str, light_dir: str, specular_color: str,
-        shininess: float, preview_background: str, quiet: bool, verbose: bool) -> None:
+        shininess: float, preview_background: str, scheduler: str | None, quiet: bool, verbose: bool) -> None:
     """Rebuild 3D models (OBJ, glTF/GLB, PLY, STL) out of coloured cubes.
 
     Writes the blocks as a mesh (GLB, glTF or PLY), coloured from the model's textures,
@@ -251,6 +255,12 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
             raise OptionError("--preview names one picture, but several inputs were given")
         if preview_compare and preview_path is None:
             raise OptionError("--preview-compare needs --preview FILE.png")
+        from .cluster import scheduler_address
+
+        address = scheduler_address(scheduler)
+        if address is not None and preview_path is not None:
+            raise OptionError("--preview renders one file here; convert without --scheduler (or unset "
+                              "VOXELIZE_SCHEDULER and DASK_SCHEDULER_ADDRESS) to make it")
         look = preview_options_from(preview_size, preview_view, light_dir, specular_color, shininess,
                                     preview_background)
         if out_dir is not None:
@@ -272,6 +282,18 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     reports = [skipped_report(job, options) for job in work]
     for i in todo:  # until its conversion reports: never counted as up to date, even after Ctrl-C
         reports[i] = not_run_report(work[i], options)
+    client = None
+    if address is not None and todo:  # before any progress: an unreachable scheduler is one line
+        from .cluster import connect
+
+        import logging
+
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)  # its reconnect tracebacks: the report says it
+        try:
+            client = connect(address)
+        except VoxelizeError as err:
+            click.echo(f"voxelize: error: {err.one_line()}", err=True)
+            click.get_current_context().exit(err.exit_code)
     progress = Progress([str(job.input) for job in work], quiet=quiet, verbose=verbose)
     for i in range(len(work)):
         if i not in set(todo):
@@ -285,9 +307,17 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
 
     interrupted: KeyboardInterrupt | None = None
     try:
-        run_jobs([work[i] for i in todo], options, preview, workers, on_done=done, on_stage=progress.stage)
+        if client is not None:
+            from .cluster import run_jobs_on_cluster
+
+            run_jobs_on_cluster([work[i] for i in todo], options, client, on_done=done)
+        else:
+            run_jobs([work[i] for i in todo], options, preview, workers, on_done=done, on_stage=progress.stage)
     except KeyboardInterrupt as err:  # Ctrl-C or SIGTERM: the summary and the report still say what was done
         interrupted = err
+    finally:
+        if client is not None:
+            client.close(timeout=5)
     progress.finish(reports)
     if report_path is not None:
         _write_report(reports, report_path)

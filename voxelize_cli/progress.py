@@ -90,8 +90,9 @@ class Progress:
                     if report.mesh else "")
             error = (f" (palette error {report.color_error:.1f}, the worst block {report.color_error_max}/255 off)"
                      if report.color_error is not None else "")
+            worker = f", on the Dask worker {report.worker}" if report.worker else ""
             self._print(f"  mode {report.mode}, block size {report.block_size:g}, {report.triangles:,} source triangles, "
-                        f"{report.discarded:,} discarded{mesh}, {report.colors:,} colours{error}")
+                        f"{report.discarded:,} discarded{mesh}, {report.colors:,} colours{error}{worker}")
         self.file_started = time.monotonic()
         self._draw()
 

@@ -1,0 +1,216 @@
+"""Batches on a real Dask cluster (issue 17): a scheduler and two worker processes on 127.0.0.1, started with
+Dask's own commands, stopped (and killed if need be) after each test."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import ROOT, need_models
+
+pytest.importorskip("distributed")
+
+VOXELIZE = str(Path(sys.executable).parent / "voxelize")
+DASK = str(Path(sys.executable).parent / "dask")
+MODELS = ["spot", "box_textured", "cesium_milk_truck", "obj_vertex_colors", "broken_obj_missing_texture",
+          "broken_gltf_missing_bin", "texture_transform_test"]
+
+
+class Cluster:
+    """`dask scheduler` and `dask worker` processes (no nanny: a killed worker stays dead)."""
+
+    def __init__(self, folder: Path, workers: int = 2):
+        self.folder = folder
+        scheduler_file = folder / "scheduler.json"
+        self.processes = [self._start(DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                      "--scheduler-file", str(scheduler_file))]
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists():
+            assert time.monotonic() < deadline, "the scheduler did not start"
+            time.sleep(0.1)
+        time.sleep(0.2)
+        self.address = json.loads(scheduler_file.read_text())["address"]
+        self.workers = [self._start(DASK, "worker", self.address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                                    "--host", "127.0.0.1") for _ in range(workers)]
+        self.processes += self.workers
+        from distributed import Client
+
+        with Client(self.address, timeout=30) as client:
+            client.wait_for_workers(workers, timeout=60)
+
+    def _start(self, *command: str) -> subprocess.Popen:
+        log = open(self.folder / f"log{len(getattr(self, 'processes', []))}.txt", "wb")
+        return subprocess.Popen(command, stdout=log, stderr=log, cwd=self.folder, start_new_session=True)
+
+    @property
+    def scheduler(self) -> subprocess.Popen:
+        return self.processes[0]
+
+    def stop(self) -> None:
+        for process in self.processes:
+            if process.poll() is None:
+                process.kill()
+        for process in self.processes:
+            process.wait(timeout=30)
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    folder = tmp_path / "cluster"
+    folder.mkdir()
+    running = Cluster(folder)
+    yield running
+    running.stop()
+
+
+def tree(folder: Path) -> dict[str, str]:
+    return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def voxelize(*args: str, env: dict | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([VOXELIZE, *args], capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, **(env or {})})
+
+
+def shared_batch(tmp_path: Path) -> Path:
+    source = tmp_path / "assets"
+    for name in MODELS:
+        shutil.copytree(need_models() / name, source / name)
+    return source
+
+
+def test_a_cluster_batch_is_byte_identical_to_a_local_one(tmp_path, cluster):
+    source = shared_batch(tmp_path)
+    local = voxelize(str(source), "--out-dir", str(tmp_path / "local"), "--jobs", "1", "--resolution", "24",
+                     "--report", str(tmp_path / "local.json"))
+    remote = voxelize(str(source), "--out-dir", str(tmp_path / "remote"), "--resolution", "24", "-v",
+                      "--scheduler", cluster.address, "--report", str(tmp_path / "remote.json"))
+    assert local.returncode == remote.returncode == 1  # the model without its .bin fails in both
+    assert "Traceback" not in remote.stderr
+    assert tree(tmp_path / "local") == tree(tmp_path / "remote") and len(tree(tmp_path / "local")) >= 8
+    mine = json.loads((tmp_path / "local.json").read_text())["files"]
+    theirs = json.loads((tmp_path / "remote.json").read_text())["files"]
+    assert [(f["status"], f.get("error"), f["warnings"], f.get("blocks")) for f in mine] == \
+        [(f["status"], f.get("error"), f["warnings"], f.get("blocks")) for f in theirs]
+    workers = {f.get("worker") for f in theirs if f["status"] == "converted"}
+    assert len(workers) == 2 and all(w.startswith("tcp://127.0.0.1:") for w in workers)  # both did work
+    assert "on the Dask worker tcp://127.0.0.1:" in remote.stderr  # -v says which
+    # the same batch again: everything up to date, skipped in the client, nothing sent
+    again = voxelize(str(source), "--out-dir", str(tmp_path / "remote"), "--resolution", "24",
+                     env={"DASK_SCHEDULER_ADDRESS": cluster.address})
+    assert "0 converted" in again.stderr and "skipped" in again.stderr
+
+
+def many_crates(tmp_path: Path, n: int) -> Path:
+    source = tmp_path / "crates"
+    source.mkdir()
+    for i in range(n):
+        for suffix in ("obj", "mtl", "png"):
+            data = (ROOT / "samples" / f"crate.{suffix}").read_bytes()
+            (source / f"crate{i:02d}.{suffix}").write_bytes(data.replace(b"crate.mtl", f"crate{i:02d}.mtl".encode())
+                                                            .replace(b"crate.png", f"crate{i:02d}.png".encode()))
+    return source
+
+
+def started(process: subprocess.Popen, lines: int, out: list[str]) -> None:
+    """Read the batch's stderr until `lines` files are reported."""
+    while sum(" -> " in line for line in out) < lines:
+        line = process.stderr.readline()
+        assert line, "".join(out)
+        out.append(line)
+
+
+def test_a_worker_killed_mid_batch_loses_nothing(tmp_path, cluster):
+    source = many_crates(tmp_path, 16)
+    batch = subprocess.Popen([VOXELIZE, str(source), "--out-dir", str(tmp_path / "out"), "--resolution", "160",
+                              "--mode", "solid", "--scheduler", cluster.address], stderr=subprocess.PIPE, text=True)
+    out: list[str] = []
+    started(batch, 1, out)
+    os.kill(cluster.workers[0].pid, signal.SIGKILL)  # its task at work runs again on the other worker
+    _, rest = batch.communicate(timeout=600)
+    assert batch.returncode == 0, "".join(out) + rest
+    assert "16 converted" in rest and "Traceback" not in rest
+    written = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert written == [f"crate{i:02d}.voxel.glb" for i in range(16)]  # each once, no temp files
+
+
+def test_the_scheduler_lost_mid_batch_keeps_what_was_written(tmp_path, cluster):
+    from voxelize_cli import ConvertOptions
+    from voxelize_cli.cluster import connect, convert_many
+
+    source = many_crates(tmp_path, 12)
+    client = connect(cluster.address)
+    done = []
+
+    def on_done(i, report):
+        done.append(report)
+        if len(done) == 2:
+            cluster.scheduler.kill()
+
+    try:
+        reports = convert_many([source], tmp_path / "out", ConvertOptions(resolution=160, mode="solid"), client,
+                               on_done=on_done)
+    finally:
+        client.close(timeout=5)
+    converted = [r for r in reports if r.status == "converted"]
+    failed = [r for r in reports if r.status == "failed"]
+    assert len(converted) >= 2 and len(converted) + len(failed) == 12 and failed
+    assert all("lost the Dask scheduler" in r.error for r in failed)
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(Path(r.output).name for r in converted)
+
+
+def test_ctrl_c_cancels_the_pending_work(tmp_path, cluster):
+    source = many_crates(tmp_path, 16)
+    batch = subprocess.Popen([VOXELIZE, str(source), "--out-dir", str(tmp_path / "out"), "--resolution", "160",
+                              "--mode", "solid", "--scheduler", cluster.address, "--report",
+                              str(tmp_path / "report.json")], stderr=subprocess.PIPE, text=True)
+    out: list[str] = []
+    started(batch, 1, out)
+    batch.send_signal(signal.SIGINT)
+    _, rest = batch.communicate(timeout=120)
+    assert batch.returncode == 130 and "Traceback" not in rest, rest
+    assert "voxelize: interrupted" in rest
+    statuses = [f["status"] for f in json.loads((tmp_path / "report.json").read_text())["files"]]
+    assert "not run" in statuses and statuses.count("converted") >= 1
+    assert all(p.name.endswith(".voxel.glb") for p in (tmp_path / "out").iterdir())  # no temp files
+
+
+def test_an_unreachable_scheduler_is_one_line(tmp_path):
+    result = voxelize(str(ROOT / "samples" / "crate.obj"), "-o", str(tmp_path / "c.glb"), "--scheduler",
+                      "tcp://127.0.0.1:9", timeout=120)
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines() == [result.stderr.strip()]
+    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in result.stderr
+    assert not (tmp_path / "c.glb").exists()
+
+
+def test_companions_the_scan_misses_are_sent_when_a_worker_asks(tmp_path, cluster, monkeypatch):
+    # An MTL library named on a continuation line (mtllib \ crate.mtl): the client's quick scan does not see
+    # it, the worker looks for it, and the job goes out again with it; the output is the local one.
+    from voxelize_cli import ConvertOptions, convert
+    from voxelize_cli.cluster import connect, convert_many
+
+    source = tmp_path / "src"
+    source.mkdir()
+    for suffix in ("mtl", "png"):
+        shutil.copy(ROOT / "samples" / f"crate.{suffix}", source)
+    text = (ROOT / "samples" / "crate.obj").read_text().replace("mtllib crate.mtl", "mtllib \\\ncrate.mtl")
+    (source / "crate.obj").write_text(text)
+    local = convert(source / "crate.obj", tmp_path / "local.glb", ConvertOptions(resolution=16))
+    assert not local.warnings  # the continuation line reads the library
+    client = connect(cluster.address)
+    try:
+        (report,) = convert_many([source / "crate.obj"], tmp_path / "out", ConvertOptions(resolution=16), client)
+    finally:
+        client.close(timeout=5)
+    assert report.status == "converted" and not report.warnings
+    assert (tmp_path / "out" / "crate.voxel.glb").read_bytes() == (tmp_path / "local.glb").read_bytes()

@@ -1,0 +1,365 @@
+"""Batches on a Dask cluster (``--scheduler``, ``VOXELIZE_SCHEDULER``, ``DASK_SCHEDULER_ADDRESS``).
+
+We do not schedule work ourselves: Dask's distributed scheduler does (its retries when a worker dies, its
+load balancing). voxelize adds what makes a conversion travel: the client reads each job's model file and
+the companion files it needs (MTL libraries, textures, glTF buffers) and sends them as bytes; a worker
+writes them into a private temporary folder laid out as on the client, runs the same `api.convert` with the
+same options and output name, and sends back the report and the bytes of every file written. The client
+plans, skips what is up to date, and writes every output atomically, so no filesystem is shared and the
+outputs are byte-identical to a local ``--jobs 1`` run (the metadata records paths relative to the model's
+folder, and the bytes and hashes of the same files).
+
+Which companions a model needs is found on the client by the same lookups the readers make (`ModelFiles`),
+from the references an OBJ's ``mtllib`` lines and its MTL files, or a glTF's buffers and images, name. Should
+a worker look for a file that was not sent (a reference this scan did not see), it says so, and the client
+sends the job again with that file, up to `ROUNDS` times.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import struct
+import tempfile
+import time
+import urllib.parse
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from .api import ConvertOptions, FileReport
+from .batch import Job, _convert_job_now, failed_report, internal_error_line
+from .data import LoadOptions
+from .errors import MissingDependencyError, VoxelizeError, VoxelizeWarning
+from .io.atomic import refuse_replacing, write_files_atomically
+from .io.companions import ModelFiles
+
+#: environment variables naming the scheduler, in the order they are read (Dask's own is the second)
+SCHEDULER_VARIABLES = ("VOXELIZE_SCHEDULER", "DASK_SCHEDULER_ADDRESS")
+#: how many times a job may go out before its missing companions count as missing
+ROUNDS = 4
+
+
+class ClusterError(VoxelizeError):
+    """The cluster cannot be used (the scheduler unreachable, or lost)."""
+
+
+def scheduler_address(option: str | None) -> str | None:
+    """The scheduler to use: the ``--scheduler`` option, else the first of `SCHEDULER_VARIABLES` set."""
+    if option:
+        return option
+    for name in SCHEDULER_VARIABLES:
+        if os.environ.get(name):
+            return os.environ[name]
+    return None
+
+
+def connect(address: str, timeout: float = 10.0):
+    """A `distributed.Client` of the scheduler at `address`; `ClusterError` (one line) when unreachable."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise MissingDependencyError("--scheduler needs Dask's distributed scheduler: "
+                                     "pip install 'voxelize-cli[cluster]'") from None
+    try:
+        return Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as err:
+        raise ClusterError(f"cannot reach the Dask scheduler at {address} ({err.__class__.__name__}: "
+                           f"{str(err)[:200]}); start one (dask scheduler) or check the address") from None
+
+
+# ---------------------------------------------------------------- what a job takes along
+
+@dataclass
+class Bundle:
+    """A job as it travels: the files it reads, by path relative to `root`, and where its output goes."""
+
+    model: str
+    files: dict[str, bytes]
+    output_name: str
+    options: ConvertOptions
+    #: references looked up in vain so far, with the folder each is relative to (relative to root)
+    asked: set[tuple[str, str]] = field(default_factory=set)
+    #: how many times the job has gone out with this bundle or an earlier one
+    rounds: int = 1
+
+
+def _references(path: Path, data: bytes) -> list[tuple[str, str]]:
+    """(reference, kind) of the companion files a model file names: an OBJ's ``mtllib`` lines, a glTF's
+    (or GLB's) buffers and images that are not data URIs. Best effort: a worker asks for what this misses."""
+    suffix = path.suffix.lower()
+    if suffix == ".obj":
+        return [(m.group(1).decode("utf-8", "replace").strip(), "mtllib")
+                for m in re.finditer(rb"(?m)^[ \t]*mtllib[ \t]+([^\r\n]*)", data)]
+    if suffix in (".gltf", ".glb"):
+        try:
+            if suffix == ".glb":
+                length, kind = struct.unpack_from("<II", data, 12)
+                data = data[20:20 + length] if kind == 0x4E4F534A else b"{}"
+            doc = json.loads(data)
+            uris = [item.get("uri") for key in ("buffers", "images") for item in doc.get(key, [])
+                    if isinstance(item, dict)]
+        except (ValueError, struct.error, AttributeError, TypeError):
+            return []
+        return [(urllib.parse.unquote(u), "uri") for u in uris if isinstance(u, str) and not u.startswith("data:")]
+    return []
+
+
+def _companions(job: Job, options: ConvertOptions) -> list[Path]:
+    """The files `job`'s model will read, found as its reader finds them (with MTL libraries' textures)."""
+    from .io.mtl import read_mtl
+
+    files = ModelFiles(job.input, options.load_options())
+    found: list[Path] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", VoxelizeWarning)  # refusals and misses are the worker's to report
+        for raw, kind in _references(job.input, job.input.read_bytes()):
+            names = ([raw] if files.find(raw) else raw.split()) if kind == "mtllib" else [raw]
+            for name in names:
+                path = files.find(name)
+                if path is None or path in found:
+                    continue
+                found.append(path)
+                if kind == "mtllib" and options.texture:
+                    try:
+                        library = read_mtl(path, path.read_bytes())
+                    except (VoxelizeError, OSError, ValueError):
+                        continue
+                    for material in library.values():
+                        if material.map_kd:
+                            texture = files.find(material.map_kd, material.folder)
+                            if texture is not None and texture not in found:
+                                found.append(texture)
+    return found
+
+
+def _root(paths: list[Path]) -> Path:
+    """The folder that holds all of `paths` (the model's own, unless --allow-external-paths reached out)."""
+    return Path(os.path.commonpath([str(p.parent.resolve()) for p in paths]))
+
+
+def bundle(job: Job, options: ConvertOptions, extra: list[Path] = ()) -> Bundle:
+    """The model of `job` and its companions as bytes, laid out relative to the folder that holds them."""
+    paths = [job.input, *_companions(job, options), *extra]
+    root = _root(paths)
+    relative = {p: os.path.relpath(p.resolve() if p != job.input else p.absolute(), root) for p in paths}
+    relative[job.input] = os.path.relpath(job.input.parent.resolve(), root) + "/" + job.input.name
+    return Bundle(model=relative[job.input], files={relative[p]: p.read_bytes() for p in dict.fromkeys(paths)},
+                  output_name=job.output.name, options=options)
+
+
+# ---------------------------------------------------------------- on a worker
+
+def convert_bundle(b: Bundle) -> dict:
+    """Run on a worker: convert the bundle's model in a private folder; the report, the output files' bytes,
+    the references looked up in vain (relative to the bundle's root), and the worker's address."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker().address
+    except (ImportError, ValueError):
+        worker = None
+    # A cluster runs one conversion per worker thread, as --jobs runs one per core: each is single-threaded
+    # unless the worker's environment sets VOXELIZE_THREADS (for a few large models on big machines).
+    os.environ.setdefault("VOXELIZE_THREADS", "1")
+    with tempfile.TemporaryDirectory(prefix="voxelize-") as tmp:
+        root, out = Path(tmp) / "in", Path(tmp) / "out"
+        out.mkdir()
+        for name, data in b.files.items():
+            target = root / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(data)
+        seen: list = []
+        job = Job(root / b.model, out / b.output_name)
+        report = _convert_job_now(job, b.options, {"on_read": seen.append})
+        outputs = {p.name: p.read_bytes() for p in sorted(out.iterdir())} if report.status == "converted" else {}
+        unresolved = [(raw, os.path.relpath(base, root)) for raw, base in (seen[0].unresolved if seen else ())]
+        return {"report": _relocated(report, str(root), str(out)), "outputs": outputs, "unresolved": unresolved,
+                "worker": worker}
+
+
+def _relocated(report: FileReport, root: str, out: str) -> FileReport:
+    """The report with the worker's folders written as placeholders (the client puts its own paths back)."""
+    def swap(text):
+        return None if text is None else text.replace(out, "\0OUT").replace(root, "\0ROOT")
+    return replace(report, error=swap(report.error), warnings=[swap(w) for w in report.warnings])
+
+
+# ---------------------------------------------------------------- on the client
+
+def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
+                        on_done: Callable[[int, FileReport], None] | None = None) -> list[FileReport]:
+    """Convert `jobs` on the cluster behind `client`; reports in job order, outputs written here (in a few
+    threads: an atomic write waits for the disk, not for the processor).
+
+    A file that fails on a worker is a failed report. A worker that dies mid-task: Dask runs the task
+    again elsewhere (a task that kills several workers fails its file). The scheduler lost: the client
+    gives up reconnecting after its timeout and cancels what is pending; the outputs written so far stay,
+    and every file not back fails with the reason. KeyboardInterrupt cancels what is pending and propagates.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from distributed import as_completed
+
+    reports: list[FileReport | None] = [None] * len(jobs)
+    bundles: dict[int, Bundle] = {}
+    futures: dict = {}
+    address = client.scheduler.address
+
+    def submit(i: int, b: Bundle):
+        bundles[i] = b
+        future = client.submit(convert_bundle, b, key=f"voxelize-{i}-{b.rounds}-{time.monotonic_ns()}", pure=False)
+        futures[future] = i
+        return future
+
+    def finish(i: int, report: FileReport) -> None:
+        reports[i] = report
+        if on_done:
+            on_done(i, report)
+
+    writes: dict = {}  # write in progress -> job index
+
+    def report_writes(block: bool) -> None:
+        for write in [w for w in writes if block or w.done()]:
+            finish(writes.pop(write), write.result())
+
+    pending = as_completed(loop=client.loop)
+    writer = ThreadPoolExecutor(4)
+    try:
+        for i, job in enumerate(jobs):
+            try:
+                pending.add(submit(i, bundle(job, options)))
+            except OSError as err:
+                finish(i, failed_report(job, options, f"{job.input}: cannot read it ({err.strerror or err})"))
+        while pending.count():
+            for future in pending.next_batch(block=True):
+                i = futures.pop(future)
+                job = jobs[i]
+                try:
+                    result = future.result()
+                except Exception as err:  # KilledWorker (it killed several workers), the client closed, ...
+                    if client.status != "running" or err.__class__.__name__ == "CancelledError":
+                        why = f"not converted: lost the Dask scheduler at {address}"
+                    else:
+                        why = f"on the cluster: {err.__class__.__name__}: {str(err)[:200]}"
+                    finish(i, failed_report(job, options, f"{job.input}: {why}"))
+                    continue
+                again = _missing_companions(job, options, bundles[i], result["unresolved"])
+                if again is not None:
+                    pending.add(submit(i, again))
+                    continue
+                writes[writer.submit(_write_result, job, options, bundles[i], result)] = i
+            report_writes(block=False)
+        report_writes(block=True)
+    except BaseException:  # Ctrl-C: cancel what is pending; what came back is written and reported
+        client.cancel(list(futures))
+        writer.shutdown(wait=True)
+        report_writes(block=True)
+        raise
+    finally:
+        writer.shutdown(wait=True)
+    return reports  # type: ignore[return-value]
+
+
+def _client_root(job: Job, b: Bundle) -> Path:
+    """The client's folder that the bundle's paths are relative to."""
+    return Path(os.path.normpath(job.input.parent.resolve() / os.path.relpath(".", os.path.dirname(b.model))))
+
+
+def _missing_companions(job: Job, options: ConvertOptions, b: Bundle, unresolved) -> Bundle | None:
+    """The bundle again with the files that the worker looked for in vain and the client has, or None
+    (nothing to add, or the job has gone out `ROUNDS` times)."""
+    asked = {(raw, base) for raw, base in unresolved} - b.asked
+    if not asked or b.rounds >= ROUNDS:
+        return None
+    root = _client_root(job, b)
+    files = ModelFiles(job.input, options.load_options())
+    extra = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", VoxelizeWarning)
+        for raw, base in sorted(asked):  # the lookup the worker made, made here
+            found = files.find(raw, Path(os.path.normpath(root / base)))
+            if found is not None and os.path.relpath(found.resolve(), root) not in b.files:
+                extra.append(found)
+    if not extra:
+        return None
+    again = bundle(job, options, [*(root / name for name in b.files if root / name != job.input), *extra])
+    again.asked, again.rounds = b.asked | asked, b.rounds + 1
+    return again
+
+
+def _write_result(job: Job, options: ConvertOptions, b: Bundle, result: dict) -> FileReport:
+    """Write the worker's output files beside `job.output`, atomically; the report with the client's paths."""
+    report: FileReport = result["report"]
+    folder = str(job.input.parent)
+
+    def place(text):
+        return None if text is None else text.replace("\0ROOT/" + b.model, str(job.input)).replace(
+            "\0OUT/", str(job.output.parent) + "/").replace("\0ROOT", folder)
+
+    report = replace(report, input=str(job.input), output=str(job.output), error=place(report.error),
+                     warnings=[place(w) for w in report.warnings], worker=result.get("worker"))
+    if report.status != "converted":
+        return report
+    try:
+        protected = [job.input, *(_client_root(job, b) / name for name in b.files)]
+        refuse_replacing(job.output.parent, list(result["outputs"]), protected)
+        write_files_atomically(job.output.parent, result["outputs"])
+    except VoxelizeError as err:
+        return failed_report(job, options, err.with_path(str(job.output)).one_line())
+    except Exception as err:
+        return failed_report(job, options, internal_error_line(err, job.input))
+    return report
+
+
+def convert_many(inputs: list[str | os.PathLike], out_dir: str | os.PathLike | None = None,
+                 options: ConvertOptions | None = None, client=None, *, force: bool = False,
+                 on_done: Callable[[int, FileReport], None] | None = None) -> list[FileReport]:
+    """Convert files and folders as the command line does, on a Dask cluster when `client` (a
+    `distributed.Client`) is given, else here, one file at a time: the same plan, up-to-date skip and
+    reports, the same bytes.
+
+    Parameters
+    ----------
+    inputs : paths
+        Model files and folders (walked for model files).
+    out_dir : path or None
+        Outputs mirror the inputs' layout below it; None: beside each input as ``<stem>.voxel.<ext>``.
+    options : ConvertOptions or None
+    client : distributed.Client or None
+    force : bool
+        Convert files whose output is up to date too.
+    on_done : callable or None
+        ``on_done(i, report)`` as each file of the plan is done (skipped ones first).
+    """
+    from .batch import plan, run_jobs, skipped_report, up_to_date
+    from .api import options_fingerprint
+
+    options = (options or ConvertOptions()).check()
+    work = plan([str(p) for p in inputs], None, None if out_dir is None else str(out_dir), options.format)
+    for job in work:
+        job.output.parent.mkdir(parents=True, exist_ok=True)
+    fingerprint = options_fingerprint(options)
+    todo = [i for i, job in enumerate(work) if force or not up_to_date(job, fingerprint)]
+    reports = [skipped_report(job, options) for job in work]
+    for i in range(len(work)):
+        if i not in set(todo) and on_done:
+            on_done(i, reports[i])
+
+    def done(k: int, report: FileReport) -> None:
+        reports[todo[k]] = report
+        if on_done:
+            on_done(todo[k], report)
+
+    chosen = [work[i] for i in todo]
+    if client is None:
+        run_jobs(chosen, options, {}, 1, on_done=done)
+    else:
+        run_jobs_on_cluster(chosen, options, client, on_done=done)
+    return reports
+
+
+__all__ = ["ClusterError", "SCHEDULER_VARIABLES", "connect", "convert_many", "run_jobs_on_cluster",
+           "scheduler_address"]
