@@ -94,7 +94,7 @@ def main() -> None:
                 p.kill()
     lo, cl = statistics.median(local), statistics.median(cluster)
     print(f"{args.models} crate models at resolution {args.resolution}, medians of {args.repeat} (whole process)")
-    print(f"| run | seconds | files/s |\n| --- | ---: | ---: |")
+    print("| run | seconds | files/s |\n| --- | ---: | ---: |")
     print(f"| --jobs 2 | {lo:.2f} | {args.models / lo:.1f} |")
     print(f"| --scheduler (2 workers, 1 thread each) | {cl:.2f} | {args.models / cl:.1f} |")
     print(f"cluster overhead: {100 * (cl / lo - 1):+.1f}%; scheduler per empty task: {1000 * overhead:.2f} ms")

@@ -31,7 +31,6 @@ from pathlib import Path
 
 from .api import ConvertOptions, FileReport
 from .batch import Job, _convert_job_now, failed_report, internal_error_line
-from .data import LoadOptions
 from .errors import MissingDependencyError, VoxelizeError, VoxelizeWarning
 from .io.atomic import refuse_replacing, write_files_atomically
 from .io.companions import ModelFiles
@@ -141,13 +140,14 @@ def _root(paths: list[Path]) -> Path:
 
 
 def bundle(job: Job, options: ConvertOptions, extra: list[Path] = ()) -> Bundle:
-    """The model of `job` and its companions as bytes, laid out relative to the folder that holds them."""
-    paths = [job.input, *_companions(job, options), *extra]
-    root = _root(paths)
-    relative = {p: os.path.relpath(p.resolve() if p != job.input else p.absolute(), root) for p in paths}
-    relative[job.input] = os.path.relpath(job.input.parent.resolve(), root) + "/" + job.input.name
-    return Bundle(model=relative[job.input], files={relative[p]: p.read_bytes() for p in dict.fromkeys(paths)},
-                  output_name=job.output.name, options=options)
+    """The model of `job` and its companions (and `extra` files) as bytes, by path relative to the folder that
+    holds them all. The model keeps its own name (a symlinked model is not renamed to its target)."""
+    companions = list(dict.fromkeys([*_companions(job, options), *extra]))
+    root = _root([job.input, *companions])
+    model = os.path.join(os.path.relpath(job.input.parent.resolve(), root), job.input.name)
+    files = {model: job.input.read_bytes()}
+    files.update((os.path.relpath(p.resolve(), root), p.read_bytes()) for p in companions)
+    return Bundle(model=model, files=files, output_name=job.output.name, options=options)
 
 
 # ---------------------------------------------------------------- on a worker
@@ -285,9 +285,8 @@ def _missing_companions(job: Job, options: ConvertOptions, b: Bundle, unresolved
                 extra.append(found)
     if not extra:
         return None
-    again = bundle(job, options, [*(root / name for name in b.files if root / name != job.input), *extra])
-    again.asked, again.rounds = b.asked | asked, b.rounds + 1
-    return again
+    sent = [root / name for name in b.files if name != b.model]
+    return replace(bundle(job, options, [*sent, *extra]), asked=b.asked | asked, rounds=b.rounds + 1)
 
 
 def _write_result(job: Job, options: ConvertOptions, b: Bundle, result: dict) -> FileReport:

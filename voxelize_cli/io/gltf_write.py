@@ -73,9 +73,7 @@ def _indices(mesh: CubeMesh | QuadMesh, faces: np.ndarray | None, dtype: str) ->
 def _primitive_faces(mesh: CubeMesh | QuadMesh) -> list[tuple[np.ndarray | None, dict]]:
     """(triangle indices (t, 3), material) of the one primitive, with a white material so that the vertex
     colours show as they are; None: all of a QuadMesh's triangles."""
-    if isinstance(mesh, QuadMesh):
-        return [(None, _material("voxels", [1.0, 1.0, 1.0]))]
-    return [(mesh.indices, _material("voxels", [1.0, 1.0, 1.0]))]
+    return [(None if isinstance(mesh, QuadMesh) else mesh.indices, _material("voxels", [1.0, 1.0, 1.0]))]
 
 
 def split_by_color(mesh: CubeMesh) -> tuple[CubeMesh, np.ndarray | None]:
