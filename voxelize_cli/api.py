@@ -49,7 +49,7 @@ from .meshing.certify import certify_manifold
 from .meshing.frame import needs_local_frame, to_local_frame
 from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
-from .voxelizers.grid import bounds, used_points
+from .voxelizers.grid import bounds, distinct, used_points
 
 
 @dataclass(frozen=True)
@@ -394,7 +394,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             counts = {"block_size": blocks.block_size, "blocks": len(blocks),
                       "triangles": int(blocks.stats.get("triangles", len(mesh.faces))),
                       "discarded": int(blocks.stats.get("discarded", 0)),
-                      "colors": int(len(np.unique(rgba_keys(blocks.colors))))}
+                      "colors": len(distinct(rgba_keys(blocks.colors)))}
             cubes = None  # voxel formats store the blocks: no triangles unless a preview shows them
             watertight = fmt.takes == "mesh" and (options.watertight or fmt.watertight)
             if fmt.takes == "mesh" or preview is not None:

@@ -227,6 +227,10 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     Writes the blocks as a mesh (GLB, glTF or PLY), coloured from the model's textures,
     vertex colours or material colours.
     """
+    if _worth_reading_ahead(inputs, output, out_dir, format_name, force, scheduler):
+        from .prefetch import start_obj
+
+        start_obj(inputs[0])  # parsed on the other core while the imports below run on this one
     from .api import ConvertOptions, options_fingerprint
     from .batch import not_run_report, plan, run_jobs, skipped_report, up_to_date
     from .preview import PreviewUnavailable
@@ -328,6 +332,29 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     failed = sum(r.status == "failed" for r in reports)
     click.get_current_context().exit(1 if failed else PreviewUnavailable.exit_code
                                      if any(r.preview_error for r in reports) else 0)
+
+
+def _worth_reading_ahead(inputs: tuple[str, ...], output: str | None, out_dir: str | None,
+                         format_name: str | None, force: bool, scheduler: str | None) -> bool:
+    """Whether to read and parse the input while the pipeline is imported (`prefetch`): one OBJ file,
+    converted here, and likely to be converted at all. Only a guess that saves time: whatever it says,
+    the conversion and its output are the same."""
+    if len(inputs) != 1 or scheduler is not None or os.environ.get("VOXELIZE_SCHEDULER") or \
+            os.environ.get("DASK_SCHEDULER_ADDRESS") or not inputs[0].lower().endswith(".obj"):
+        return False
+    try:
+        source = os.stat(inputs[0]).st_mtime_ns
+    except OSError:
+        return False
+    if force:
+        return True
+    if output is None and format_name is None:  # the default output, <stem>.voxel.glb (see api.default_output)
+        stem = os.path.splitext(os.path.basename(inputs[0]))[0] + ".voxel.glb"
+        output = os.path.join(out_dir if out_dir is not None else os.path.dirname(inputs[0]), stem)
+    try:  # an output newer than its input is probably up to date: no work to start early
+        return output is None or os.stat(output).st_mtime_ns < source
+    except OSError:
+        return True
 
 
 def _write_report(reports: list[FileReport], report_path: str) -> None:

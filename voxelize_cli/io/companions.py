@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from .. import prefetch
 from ..data import LoadOptions, SourceMesh
 from ..errors import VoxelizeWarning
 
@@ -105,7 +106,9 @@ class ModelFiles:
 
     def read_model(self) -> bytes:
         """The model file's bytes (what a reader parses); their identity is hashed meanwhile, in a thread."""
-        data = self.model.read_bytes()
+        data = prefetch.take_bytes(self.model)  # read already, while voxelize was starting
+        if data is None:
+            data = self.model.read_bytes()
         self._model_identity = _Hashing(data)
         return data
 

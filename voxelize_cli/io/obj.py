@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import _parsers
+from .. import _parsers, prefetch
 from ..colors import srgb_to_linear
 from ..data import Material, SourceMesh
 from ..errors import ParseError, VoxelizeWarning
@@ -18,7 +18,7 @@ from .registry import register_reader
 from .textures import load_texture
 from .triangulate import BATCH_SIZES, triangulate_polygon, triangulate_polygons, triangulate_quads
 
-_MAX_LIBRARIES = 1000  # distinct mtllib names read per OBJ
+_MAX_LIBRARIES = prefetch.MAX_LIBRARIES  # distinct mtllib names read per OBJ
 
 
 def _error(kind: str, line: int, what: str | None, value: int, count: int, text: bytes | None,
@@ -50,7 +50,9 @@ def read_obj(path: Path, files: ModelFiles) -> SourceMesh:
     textures and polygon triangulation are read and done here.
     """
     data = files.read_model()
-    result = _parsers.parse_obj(data, _MAX_LIBRARIES, worker_threads())
+    result = prefetch.take_obj_parse(data, _MAX_LIBRARIES)  # parsed while voxelize was starting
+    if result is None:
+        result = _parsers.parse_obj(data, _MAX_LIBRARIES, worker_threads())
     del data
     error, skipped_count, skipped, libraries = result[:4]
     # Warnings and MTL libraries in file order, as a reader going line by line meets them; all of them come

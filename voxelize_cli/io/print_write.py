@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import io
 import json
-import zipfile
 from pathlib import Path
-from xml.sax.saxutils import escape
 
 import numpy as np
 
@@ -59,7 +57,7 @@ def _model_xml(mesh: CubeMesh, metadata: dict | None, unit: str) -> bytes:
               f' xmlns:voxelize="{_NAMESPACE}">\n')
     out.write(f'<metadata name="Application">voxelize {__version__}</metadata>\n')
     if metadata:
-        text = escape(json.dumps(metadata, sort_keys=True, separators=(",", ":")), {'"': "&quot;"})
+        text = _xml_escape(json.dumps(metadata, sort_keys=True, separators=(",", ":")))
         out.write(f'<metadata name="{_METADATA_NAME}" preserve="1">{text}</metadata>\n')
     out.write('<resources>\n<basematerials id="1">\n')
     out.write("".join(f'<base name="#{r:02X}{g:02X}{b:02X}{a:02X}" displaycolor="#{r:02X}{g:02X}{b:02X}{a:02X}"/>\n'
@@ -79,8 +77,15 @@ def _model_xml(mesh: CubeMesh, metadata: dict | None, unit: str) -> bytes:
     return b"".join([head, vertices, b"</vertices>\n<triangles>\n", triangles, tail])
 
 
+def _xml_escape(text: str) -> str:
+    """`text` as XML character data or an attribute value (xml.sax.saxutils would import urllib and http)."""
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
+
+
 def write_3mf(mesh: CubeMesh, name: str, metadata: dict | None = None, unit: str = DEFAULT_UNIT) -> dict[str, bytes]:
     """Encode the watertight `mesh` as a 3MF package (a zip of three parts)."""
+    import zipfile  # here, not at start-up: most runs write no 3MF
+
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w") as archive:
         for member, data in (("[Content_Types].xml", _CONTENT_TYPES.encode("utf-8")), ("_rels/.rels", _RELS.encode("utf-8")),
@@ -95,6 +100,7 @@ def write_3mf(mesh: CubeMesh, name: str, metadata: dict | None = None, unit: str
 def read_3mf_metadata(path: Path) -> dict | None:
     """The voxelize metadata entry that `write_3mf` put in the model part."""
     import xml.etree.ElementTree as ElementTree
+    import zipfile
 
     with zipfile.ZipFile(path) as archive:
         root = ElementTree.fromstring(archive.read(MODEL_PATH))

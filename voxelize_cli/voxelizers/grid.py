@@ -52,6 +52,13 @@ def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array([c.min() for c in columns]), np.array([c.max() for c in columns])
 
 
+def distinct(values: np.ndarray) -> np.ndarray:
+    """Sorted distinct values of a (h,) array: ``np.unique`` without its import of numpy.ma (tens of
+    milliseconds of start-up) and with a plain sort (fast: SIMD)."""
+    ordered = np.sort(values)
+    return ordered[np.r_[True, ordered[1:] != ordered[:-1]]] if len(ordered) else ordered
+
+
 def unpack_keys(keys: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
     """(n,) int64 keys ``((x - ox) * dy + (y - oy)) * dz + (z - oz)``, as the compiled kernels pack them, to
     (n, 3) int64 cells, for `origin` (ox, oy, oz) and extent `dims` (dx, dy, dz)."""

@@ -22,7 +22,7 @@ from ..threads import worker_threads
 from . import kernels
 from .block_colors import block_colors, uniform_color
 from .visibility import exposed_faces, visible_pieces
-from .grid import bounds, check_block_size, check_max_blocks, unpack_keys, used_points
+from .grid import bounds, check_block_size, check_max_blocks, distinct, unpack_keys, used_points
 
 _FACES_PER_THREAD = 2000  # below this, starting threads costs more than it saves
 
@@ -120,7 +120,7 @@ def surface_pieces(mesh: SourceMesh, s: float) -> tuple[SurfacePieces, np.ndarra
     points = mesh.vertices / s
     origin, dims = grid_frame(used_points(mesh, points))
     tri, key, area, centroid = _hits_in_parallel(points, mesh.faces, origin, dims, True)
-    unique = _distinct(key)
+    unique = distinct(key)
     block, first = kernels.block_index(key, unique)  # the rank of each key comes from a hash table
     pieces = SurfacePieces(points=points, faces=mesh.faces, tri=tri, key=key, area=area, centroid=centroid,
                            block=block, first=first, origin=origin, dims=dims)
@@ -134,13 +134,7 @@ def surface_cells(mesh: SourceMesh, s: float) -> np.ndarray:
     origin, dims = grid_frame(used_points(mesh, points))
     faces = np.ascontiguousarray(mesh.faces, np.int64)
     parts = _in_parallel(lambda a, b: kernels.surface_keys(points, faces, origin, dims, a, b), faces)
-    return unpack_keys(_distinct(parts[0] if len(parts) == 1 else np.concatenate(parts)), origin, dims)
-
-
-def _distinct(keys: np.ndarray) -> np.ndarray:
-    """Sorted distinct values of (h,) int64 (a plain sort is fast: SIMD)."""
-    ordered = np.sort(keys)
-    return ordered[np.r_[True, ordered[1:] != ordered[:-1]]] if len(ordered) else ordered
+    return unpack_keys(distinct(parts[0] if len(parts) == 1 else np.concatenate(parts)), origin, dims)
 
 
 def estimated_blocks(mesh: SourceMesh, s: float) -> int:
