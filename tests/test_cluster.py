@@ -14,6 +14,8 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from conftest import ROOT, need_models
 
 pytest.importorskip("distributed")
@@ -27,8 +29,10 @@ MODELS = ["spot", "box_textured", "cesium_milk_truck", "obj_vertex_colors", "bro
 class Cluster:
     """`dask scheduler` and `dask worker` processes (no nanny: a killed worker stays dead)."""
 
-    def __init__(self, folder: Path, workers: int = 2):
+    def __init__(self, folder: Path, workers: int = 2, worker_args: tuple[str, ...] = ("--no-nanny",),
+                 env: dict | None = None):
         self.folder = folder
+        self.env = {**os.environ, **(env or {})}
         scheduler_file = folder / "scheduler.json"
         self.processes = [self._start(DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                                       "--scheduler-file", str(scheduler_file))]
@@ -38,7 +42,7 @@ class Cluster:
             time.sleep(0.1)
         time.sleep(0.2)
         self.address = json.loads(scheduler_file.read_text())["address"]
-        self.workers = [self._start(DASK, "worker", self.address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+        self.workers = [self._start(DASK, "worker", self.address, "--nthreads", "1", *worker_args, "--no-dashboard",
                                     "--host", "127.0.0.1") for _ in range(workers)]
         self.processes += self.workers
         from distributed import Client
@@ -48,7 +52,8 @@ class Cluster:
 
     def _start(self, *command: str) -> subprocess.Popen:
         log = open(self.folder / f"log{len(getattr(self, 'processes', []))}.txt", "wb")
-        return subprocess.Popen(command, stdout=log, stderr=log, cwd=self.folder, start_new_session=True)
+        return subprocess.Popen(command, stdout=log, stderr=log, cwd=self.folder, start_new_session=True,
+                                env=self.env)
 
     @property
     def scheduler(self) -> subprocess.Popen:
@@ -57,7 +62,7 @@ class Cluster:
     def stop(self) -> None:
         for process in self.processes:
             if process.poll() is None:
-                process.kill()
+                os.killpg(process.pid, signal.SIGKILL)  # with a nanny: its worker process too
         for process in self.processes:
             process.wait(timeout=30)
 
@@ -214,3 +219,62 @@ def test_companions_the_scan_misses_are_sent_when_a_worker_asks(tmp_path, cluste
         client.close(timeout=5)
     assert report.status == "converted" and not report.warnings
     assert (tmp_path / "out" / "crate.voxel.glb").read_bytes() == (tmp_path / "local.glb").read_bytes()
+
+
+def test_small_files_travel_in_groups_and_come_back_as_local_ones(tmp_path, cluster):
+    from voxelize_cli.cluster import GROUP_FILES, TASKS_PER_THREAD, _group_size
+
+    assert _group_size(40, 2) == 2 and _group_size(7, 2) == 1 and _group_size(100_000, 2) == GROUP_FILES
+    source = many_crates(tmp_path, 48)  # 48 files on 2 threads: 3 a task
+    assert _group_size(48, 2) == 48 // (TASKS_PER_THREAD * 2) == 3
+    local = voxelize(str(source), "--out-dir", str(tmp_path / "local"), "--jobs", "1", "--resolution", "12",
+                     "--report", str(tmp_path / "local.json"))
+    remote = voxelize(str(source), "--out-dir", str(tmp_path / "remote"), "--resolution", "12",
+                      "--scheduler", cluster.address, "--report", str(tmp_path / "remote.json"))
+    assert local.returncode == remote.returncode == 0, remote.stderr
+    assert tree(tmp_path / "local") == tree(tmp_path / "remote") and len(tree(tmp_path / "local")) == 48
+    files = json.loads((tmp_path / "remote.json").read_text())["files"]
+    assert [f["input"] for f in files] == [f["input"] for f in json.loads((tmp_path / "local.json").read_text())["files"]]
+    assert {f["status"] for f in files} == {"converted"}
+
+
+def test_a_file_that_kills_its_workers_fails_alone(tmp_path):
+    # Workers with a nanny (a dead worker is restarted) that die on a model named poison*; the scheduler
+    # gives up on a task after its first death (allowed-failures 0). The poison shares its task with two
+    # other files: the task fails, each of its files goes out alone, and only the poison fails.
+    folder = tmp_path / "cluster"
+    folder.mkdir()
+    running = Cluster(folder, worker_args=("--preload", str(ROOT / "tests" / "cluster_poison.py")),
+                      env={"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"})
+    try:
+        source = many_crates(tmp_path, 48)
+        for suffix in ("obj", "mtl", "png"):  # crate04 becomes poison04, the last file: in a task with two others
+            os.rename(source / f"crate04.{suffix}", source / f"poison04.{suffix}")
+        text = (source / "poison04.obj").read_text().replace("crate04.mtl", "poison04.mtl")
+        (source / "poison04.obj").write_text(text)
+        (source / "poison04.mtl").write_text((source / "poison04.mtl").read_text().replace("crate04", "poison04"))
+        result = voxelize(str(source), "--out-dir", str(tmp_path / "out"), "--resolution", "12",
+                          "--scheduler", running.address, "--report", str(tmp_path / "report.json"))
+    finally:
+        running.stop()
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    files = {Path(f["input"]).name: f for f in json.loads((tmp_path / "report.json").read_text())["files"]}
+    assert files["poison04.obj"]["status"] == "failed"
+    assert "every Dask worker that took it died while converting it" in files["poison04.obj"]["error"]
+    assert [name for name, f in files.items() if f["status"] != "converted"] == ["poison04.obj"]
+    assert len(list((tmp_path / "out").iterdir())) == 47
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.sampled_from([b"mtllib", b" ", b"\t", b"\n", b"\r\n", b"a.mtl", b"b c.mtl", b"#", b"v 1 2 3",
+                                 b"xmtllib", b"mtllib\n", b"\xff"]), max_size=24))
+def test_the_mtllib_scan_finds_what_a_line_by_line_reading_finds(parts):
+    import re
+
+    from voxelize_cli.cluster import _references
+
+    data = b"".join(parts)
+    lines = re.split(rb"\r?\n", data)
+    expected = [(line.lstrip(b" \t")[len(b"mtllib"):].decode("utf-8", "replace").strip(), "mtllib")
+                for line in lines if re.match(rb"[ \t]*mtllib[ \t]", line)]
+    assert _references(Path("m.obj"), data) == expected

@@ -121,6 +121,32 @@ def gltf_with_buffer_file(folder: Path, uri: str) -> tuple[Path, bytes]:
     return path, blob
 
 
+def test_resolving_with_remembered_folders_is_resolving(tmp_path):
+    from voxelize_cli.io.companions import resolved
+
+    (tmp_path / "real" / "sub").mkdir(parents=True)
+    (tmp_path / "real" / "a.png").write_bytes(b"x")
+    (tmp_path / "real" / "sub" / "b.png").write_bytes(b"x")
+    (tmp_path / "linked").symlink_to(tmp_path / "real")  # a folder link
+    (tmp_path / "real" / "to_b.png").symlink_to(tmp_path / "real" / "sub" / "b.png")  # a file link
+    (tmp_path / "real" / "loop.png").symlink_to(tmp_path / "real" / "loop.png")
+    paths = [tmp_path / "real" / "a.png", tmp_path / "linked" / "a.png", tmp_path / "linked" / "to_b.png",
+             tmp_path / "linked" / "sub" / ".." / "a.png", tmp_path / "linked" / "sub" / "..",
+             tmp_path / "linked" / "missing.png", tmp_path / "gone" / "x.png", tmp_path / "linked" / ".",
+             Path("relative.png"), tmp_path / "linked" / "sub" / "b.png"]
+    folders: dict = {}
+    for _ in range(2):  # the second time from the remembered folders
+        for path in paths:
+            assert resolved(path, folders) == path.resolve(), path
+    def outcome(resolve):  # a symlink loop: whatever Path.resolve does (an error, or the path), the same
+        try:
+            return resolve(tmp_path / "real" / "loop.png")
+        except (RuntimeError, OSError) as err:
+            return type(err)
+
+    assert outcome(lambda p: resolved(p, folders)) == outcome(Path.resolve)
+
+
 def test_a_gltf_buffer_fallback_that_leads_outside_is_an_error(tmp_path, outside):
     path, blob = gltf_with_buffer_file(tmp_path / "model", "data.bin")
     (outside / "real.bin").write_bytes(blob)

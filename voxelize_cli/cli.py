@@ -290,11 +290,8 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     if address is not None and todo:  # before any progress: an unreachable scheduler is one line
         from .cluster import connect
 
-        import logging
-
-        logging.getLogger("distributed").setLevel(logging.CRITICAL)  # its reconnect tracebacks: the report says it
         try:
-            client = connect(address)
+            client = connect(address, quiet=True)
         except VoxelizeError as err:
             click.echo(f"voxelize: error: {err.one_line()}", err=True)
             click.get_current_context().exit(err.exit_code)

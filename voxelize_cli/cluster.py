@@ -25,7 +25,7 @@ import tempfile
 import time
 import urllib.parse
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -33,12 +33,16 @@ from .api import ConvertOptions, FileReport
 from .batch import Job, _convert_job_now, failed_report, internal_error_line
 from .errors import MissingDependencyError, VoxelizeError, VoxelizeWarning
 from .io.atomic import refuse_replacing, write_files_atomically
-from .io.companions import ModelFiles
+from .io.companions import ModelFiles, resolved
 
 #: environment variables naming the scheduler, in the order they are read (Dask's own is the second)
 SCHEDULER_VARIABLES = ("VOXELIZE_SCHEDULER", "DASK_SCHEDULER_ADDRESS")
 #: how many times a job may go out before its missing companions count as missing
 ROUNDS = 4
+#: small files travel together: at most this many in one task, of at most this many bytes in all ...
+GROUP_FILES, GROUP_BYTES = 16, 8 << 20
+#: ... and no fewer tasks than this many for each worker thread; this many tasks a thread are sent ahead
+TASKS_PER_THREAD, IN_FLIGHT_PER_THREAD = 8, 3
 
 
 class ClusterError(VoxelizeError):
@@ -55,13 +59,20 @@ def scheduler_address(option: str | None) -> str | None:
     return None
 
 
-def connect(address: str, timeout: float = 10.0):
-    """A `distributed.Client` of the scheduler at `address`; `ClusterError` (one line) when unreachable."""
+def connect(address: str, timeout: float = 10.0, quiet: bool = False):
+    """A `distributed.Client` of the scheduler at `address`; `ClusterError` (one line) when unreachable.
+    `quiet`: Dask logs nothing short of a crash (the command line's reports say what failed and why)."""
     try:
         from distributed import Client
     except ImportError:
         raise MissingDependencyError("--scheduler needs Dask's distributed scheduler: "
                                      "pip install 'voxelize-cli[cluster]'") from None
+    if quiet:  # distributed's own logging setup gives some of its loggers their own levels: each of them
+        import logging
+
+        for name in ["distributed", *logging.root.manager.loggerDict]:
+            if name == "distributed" or name.startswith("distributed."):
+                logging.getLogger(name).setLevel(logging.CRITICAL)
     try:
         return Client(address, timeout=timeout, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as err:
@@ -85,13 +96,23 @@ class Bundle:
     rounds: int = 1
 
 
+_MTLLIB = re.compile(rb"[ \t]*mtllib[ \t]+([^\r\n]*)")
+
+
 def _references(path: Path, data: bytes) -> list[tuple[str, str]]:
     """(reference, kind) of the companion files a model file names: an OBJ's ``mtllib`` lines, a glTF's
     (or GLB's) buffers and images that are not data URIs. Best effort: a worker asks for what this misses."""
     suffix = path.suffix.lower()
-    if suffix == ".obj":
-        return [(m.group(1).decode("utf-8", "replace").strip(), "mtllib")
-                for m in re.finditer(rb"(?m)^[ \t]*mtllib[ \t]+([^\r\n]*)", data)]
+    if suffix == ".obj":  # each "mtllib" found by bytes.find (a line-anchored regex is 10x slower), then judged
+        found, at = [], data.find(b"mtllib")
+        while at >= 0:
+            line = data.rfind(b"\n", 0, at) + 1
+            line = max(line, data.rfind(b"\r", 0, at) + 1)
+            match = _MTLLIB.match(data, line)
+            if match is not None and match.start(1) > at:
+                found.append((match.group(1).decode("utf-8", "replace").strip(), "mtllib"))
+            at = data.find(b"mtllib", at + 6)
+        return found
     if suffix in (".gltf", ".glb"):
         try:
             if suffix == ".glb":
@@ -115,9 +136,10 @@ def _companions(job: Job, options: ConvertOptions) -> list[Path]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VoxelizeWarning)  # refusals and misses are the worker's to report
         for raw, kind in _references(job.input, job.input.read_bytes()):
-            names = ([raw] if files.find(raw) else raw.split()) if kind == "mtllib" else [raw]
+            whole = files.find(raw)
+            names = [raw] if whole is not None or kind != "mtllib" else raw.split()
             for name in names:
-                path = files.find(name)
+                path = whole if name == raw else files.find(name)
                 if path is None or path in found:
                     continue
                 found.append(path)
@@ -134,19 +156,18 @@ def _companions(job: Job, options: ConvertOptions) -> list[Path]:
     return found
 
 
-def _root(paths: list[Path]) -> Path:
-    """The folder that holds all of `paths` (the model's own, unless --allow-external-paths reached out)."""
-    return Path(os.path.commonpath([str(p.parent.resolve()) for p in paths]))
-
-
 def bundle(job: Job, options: ConvertOptions, extra: list[Path] = ()) -> Bundle:
     """The model of `job` and its companions (and `extra` files) as bytes, by path relative to the folder that
-    holds them all. The model keeps its own name (a symlinked model is not renamed to its target)."""
+    holds them all (the model's own, unless --allow-external-paths reached out). The model keeps its own name
+    (a symlinked model is not renamed to its target)."""
     companions = list(dict.fromkeys([*_companions(job, options), *extra]))
-    root = _root([job.input, *companions])
-    model = os.path.join(os.path.relpath(job.input.parent.resolve(), root), job.input.name)
+    folders: dict[str, Path] = {}
+    model_folder = job.input.parent.resolve()
+    targets = [resolved(p, folders) for p in companions]
+    root = os.path.commonpath([str(model_folder), *(str(t.parent) for t in targets)])
+    model = os.path.join(os.path.relpath(model_folder, root), job.input.name)
     files = {model: job.input.read_bytes()}
-    files.update((os.path.relpath(p.resolve(), root), p.read_bytes()) for p in companions)
+    files.update((os.path.relpath(t, root), p.read_bytes()) for p, t in zip(companions, targets))
     return Bundle(model=model, files=files, output_name=job.output.name, options=options)
 
 
@@ -180,6 +201,12 @@ def convert_bundle(b: Bundle) -> dict:
                 "worker": worker}
 
 
+def convert_bundles(bundles: list[Bundle]) -> list[dict]:
+    """Run on a worker: `convert_bundle` for each of a group of small jobs (one task for several files
+    spares the scheduler, the network and both ends a round trip each)."""
+    return [convert_bundle(b) for b in bundles]
+
+
 def _relocated(report: FileReport, root: str, out: str) -> FileReport:
     """The report with the worker's folders written as placeholders (the client puts its own paths back)."""
     def swap(text):
@@ -205,13 +232,13 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
 
     reports: list[FileReport | None] = [None] * len(jobs)
     bundles: dict[int, Bundle] = {}
-    futures: dict = {}
+    futures: dict = {}  # future -> the job indices of its group
     address = client.scheduler.address
 
-    def submit(i: int, b: Bundle):
-        bundles[i] = b
-        future = client.submit(convert_bundle, b, key=f"voxelize-{i}-{b.rounds}-{time.monotonic_ns()}", pure=False)
-        futures[future] = i
+    def submit(group: list[int]):
+        key = f"voxelize-{group[0]}-{group[-1]}-{bundles[group[0]].rounds}-{time.monotonic_ns()}"
+        future = client.submit(convert_bundles, [bundles[i] for i in group], key=key, pure=False)
+        futures[future] = group
         return future
 
     def finish(i: int, report: FileReport) -> None:
@@ -228,31 +255,45 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
     pending = as_completed(loop=client.loop)
     writer = ThreadPoolExecutor(4)
     try:
-        for i, job in enumerate(jobs):
-            try:
-                pending.add(submit(i, bundle(job, options)))
-            except OSError as err:
-                finish(i, failed_report(job, options, f"{job.input}: cannot read it ({err.strerror or err})"))
+        threads = _worker_threads(client)
+        groups = _groups(jobs, options, _group_size(len(jobs), threads), bundles, finish)
+
+        def top_up() -> None:  # a few tasks queued per worker thread: the client holds only their files
+            while client.status == "running" and pending.count() < IN_FLIGHT_PER_THREAD * threads:
+                group = next(groups, None)
+                if group is None:
+                    return
+                pending.add(submit(group))
+
+        top_up()
         while pending.count():
             for future in pending.next_batch(block=True):
-                i = futures.pop(future)
-                job = jobs[i]
+                group = futures.pop(future)
                 try:
-                    result = future.result()
+                    results = future.result()
                 except Exception as err:  # KilledWorker (it killed several workers), the client closed, ...
-                    if client.status != "running" or err.__class__.__name__ == "CancelledError":
-                        why = f"not converted: lost the Dask scheduler at {address}"
-                    else:
-                        why = f"on the cluster: {err.__class__.__name__}: {str(err)[:200]}"
-                    finish(i, failed_report(job, options, f"{job.input}: {why}"))
+                    lost = client.status != "running" or err.__class__.__name__ == "CancelledError"
+                    if not lost and len(group) > 1:  # one file may have killed them: each on its own
+                        for i in group:
+                            pending.add(submit([i]))
+                        continue
+                    for i in group:
+                        finish(i, failed_report(jobs[i], options, f"{jobs[i].input}: {_task_failure(err, lost, address)}"))
                     continue
-                again = _missing_companions(job, options, bundles[i], result["unresolved"])
-                if again is not None:
-                    pending.add(submit(i, again))
-                    continue
-                writes[writer.submit(_write_result, job, options, bundles[i], result)] = i
+                for i, result in zip(group, results):
+                    again = _missing_companions(jobs[i], options, bundles[i], result["unresolved"])
+                    if again is not None:
+                        bundles[i] = again
+                        pending.add(submit([i]))
+                        continue
+                    writes[writer.submit(_write_result, jobs[i], options, bundles.pop(i), result)] = i
             report_writes(block=False)
+            top_up()
         report_writes(block=True)
+        for i, job in enumerate(jobs):  # never sent: the scheduler was lost first
+            if reports[i] is None:
+                finish(i, failed_report(job, options, f"{job.input}: not converted: lost the Dask scheduler at "
+                                                      f"{address}"))
     except BaseException:  # Ctrl-C: cancel what is pending; what came back is written and reported
         client.cancel(list(futures))
         writer.shutdown(wait=True)
@@ -261,6 +302,51 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
     finally:
         writer.shutdown(wait=True)
     return reports  # type: ignore[return-value]
+
+
+def _task_failure(err: Exception, lost: bool, address: str) -> str:
+    """Why a task's files were not converted, in the words of a report."""
+    if lost:
+        return f"not converted: lost the Dask scheduler at {address}"
+    if err.__class__.__name__ == "KilledWorker":
+        return ("every Dask worker that took it died while converting it (out of memory, or a crash); convert it "
+                "here with --jobs 1 to see why")
+    return f"on the cluster: {err.__class__.__name__}: {str(err)[:200]}"
+
+
+def _worker_threads(client) -> int:
+    """The cluster's worker threads now (at least 1)."""
+    try:
+        return max(1, sum(client.nthreads().values()))
+    except Exception:  # noqa: BLE001 - no answer: plan as for one thread
+        return 1
+
+
+def _group_size(jobs: int, threads: int) -> int:
+    """How many files go in one task: enough tasks for every worker thread to take about `TASKS_PER_THREAD`
+    (the load stays balanced and the batch's tail short), at most `GROUP_FILES`."""
+    return max(1, min(GROUP_FILES, jobs // (TASKS_PER_THREAD * threads)))
+
+
+def _groups(jobs: list[Job], options: ConvertOptions, most: int, bundles: dict[int, Bundle],
+            failed: Callable[[int, FileReport], None]) -> Iterator[list[int]]:
+    """Consecutive job indices, at most `most` files and about `GROUP_BYTES` a group, each job bundled (into
+    `bundles`) as its group is asked for; a file that cannot be read is `failed` instead."""
+    group: list[int] = []
+    size = 0
+    for i, job in enumerate(jobs):
+        try:
+            bundles[i] = bundle(job, options)
+        except OSError as err:
+            failed(i, failed_report(job, options, f"{job.input}: cannot read it ({err.strerror or err})"))
+            continue
+        group.append(i)
+        size += sum(len(data) for data in bundles[i].files.values())
+        if len(group) >= most or size >= GROUP_BYTES:
+            yield group
+            group, size = [], 0
+    if group:
+        yield group
 
 
 def _client_root(job: Job, b: Bundle) -> Path:

@@ -102,6 +102,7 @@ class ModelFiles:
         self.missing: list[Path] = []
         self.unresolved: list[tuple[str, Path]] = []
         self._root = self.folder.resolve()
+        self._folders: dict[str, Path] = {}  # see `resolved`
         self._model_identity: _Hashing | None = None
 
     def read_model(self) -> bytes:
@@ -133,7 +134,7 @@ class ModelFiles:
     def _outside(self, raw: str, target: Path) -> str | None:
         if self.options.allow_external_paths:
             return None
-        target = target.resolve()
+        target = resolved(target, self._folders)
         if target != self._root and self._root not in target.parents:
             return f"refused {raw!r}: it leads outside the model's folder{_HINT}"
         return None
@@ -209,6 +210,19 @@ class _Hashing:
             self._thread = None
         assert self._identity is not None
         return self._identity
+
+
+def resolved(path: Path, folders: dict[str, Path]) -> Path:
+    """``path.resolve()``, with each folder's own resolution kept in `folders`: one lstat for the file
+    instead of one for every component of its path. Keep `folders` for one model's files read at once."""
+    if path.name in ("", ".", ".."):
+        return path.resolve()
+    key = str(path.parent)
+    folder = folders.get(key)
+    if folder is None:
+        folder = folders[key] = path.parent.resolve()
+    full = folder / path.name
+    return full.resolve() if full.is_symlink() else full
 
 
 def _lookup(base: Path, cleaned: str) -> Path | None:
