@@ -3,6 +3,7 @@ still being imported, ends the run with one line and the shell's usual code (130
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 
@@ -16,14 +17,39 @@ def _terminate(signum, frame) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command with `argv` (default: the process's own arguments); as the console script (no `argv`),
+    the process ends here, without the interpreter's teardown."""
     try:
         signal.signal(signal.SIGTERM, _terminate)
         from .cli import main as run  # imports numpy-free click code: a few tenths of a second to interrupt
 
-        return run(argv)
+        code = run(argv)
     except Terminated:
         sys.stderr.write("voxelize: terminated\n")
-        return 143
+        code = 143
     except KeyboardInterrupt:
         sys.stderr.write("voxelize: interrupted\n")
-        return 130
+        code = 130
+    if argv is None:
+        _exit_now(code)
+    return code
+
+
+def _exit_now(code: int) -> None:
+    """End the process at once, as a normal exit would but without tearing down every module and object:
+    that teardown (a garbage collection of everything, the arrays given back) is tens of milliseconds, up
+    to a fifth of a small conversion's time. Exit handlers run and the standard streams are flushed; every
+    output is written and closed by now. If another thread still runs, the normal exit waits for it."""
+    import threading
+
+    if any(t is not threading.main_thread() and not t.daemon and t.is_alive() for t in threading.enumerate()):
+        return
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: what was to be said cannot be said
+            pass
+    os._exit(code)
