@@ -134,7 +134,6 @@ def _assemble(positions: np.ndarray, vt: np.ndarray, colors: np.ndarray | None, 
     files : ModelFiles
         Where the textures are found and recorded.
     """
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
     has_uv = len(vt) > 0 and bool((uniq_vt >= 0).any())
     vertices = positions[uniq_v]
     uv = None
@@ -147,30 +146,32 @@ def _assemble(positions: np.ndarray, vt: np.ndarray, colors: np.ndarray | None, 
         uv = np.stack([uv_obj[:, 0], 1.0 - uv_obj[:, 1]], axis=1)  # OBJ v=0 is the image bottom
     vcolors = colors[uniq_v] if colors is not None else None
 
-    tris, tri_face = _triangulate(vertices, corners, sizes, starts)
+    tris, tri_face = _triangulate(vertices, corners, sizes)
     return SourceMesh(
         vertices=vertices,
         faces=tris,
         uv=uv,
         vertex_colors=vcolors,
-        face_material=face_mat[tri_face].astype(np.int32),
+        face_material=face_mat if tri_face is None else face_mat[tri_face],
         materials=materials[0],
     )
 
 
-def _triangulate(vertices: np.ndarray, corners: np.ndarray, sizes: np.ndarray, starts: np.ndarray):
-    """Triangles (t, 3) and the polygon each came from (t,), in the file's face order.
+def _triangulate(vertices: np.ndarray, corners: np.ndarray, sizes: np.ndarray):
+    """Triangles (t, 3) and the polygon each came from (t,) (None: triangle i is face i), in the file's face
+    order.
 
     Parameters
     ----------
     vertices : (n, 3) float64
     corners : (c,) int64
         Corner vertex indices, faces end to end.
-    sizes, starts : (f,) int64
-        Each face's corner count and first corner.
+    sizes : (f,) int64
+        Each face's corner count.
     """
     if len(sizes) and (sizes == 3).all():  # the common case: the corners are the triangles
-        return corners.reshape(-1, 3), np.arange(len(sizes))
+        return corners.reshape(-1, 3), None
+    starts = np.cumsum(sizes) - sizes  # each face's first corner
     counts = sizes - 2
     first = np.cumsum(counts) - counts  # each face's first triangle
     tris = np.empty((int(counts.sum()), 3), dtype=np.int64)
