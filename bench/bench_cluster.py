@@ -1,11 +1,12 @@
 """A Dask cluster against local workers on the same machine: 200 small models, whole process.
 
-Run:  python bench/bench_cluster.py [--models 200] [--resolution 24] [--repeat 3]
+Run:  python bench/bench_cluster.py [--models 200] [--resolution 24] [--repeat 3] [--worker-profile on|off]
 
 Starts `dask scheduler` and two `dask worker` processes (one thread each) on 127.0.0.1, then times, in
 alternation, ``voxelize models/ --out-dir A --jobs 2`` and ``voxelize models/ --out-dir B --scheduler ...``
 (fresh output folders, so nothing is skipped), and prints the medians, files per second, the cluster's
-overhead, and the scheduler's own cost per task (1,000 empty tasks through the same client).
+overhead, the CPU time of each process (the command; the scheduler; the workers), and the scheduler's own
+cost per task (1,000 empty tasks through the same client).
 The models are copies of the crate sample (textured OBJ + MTL + PNG), each named apart.
 """
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -33,7 +35,7 @@ def make_models(folder: Path, n: int) -> None:
             (folder / f"m{i:04d}.{suffix}").write_bytes(data)
 
 
-def start_cluster(folder: Path) -> tuple[str, list[subprocess.Popen]]:
+def start_cluster(folder: Path, profile: bool = True) -> tuple[str, list[subprocess.Popen]]:
     scheduler_file = folder / "scheduler.json"
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
     procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
@@ -42,8 +44,9 @@ def start_cluster(folder: Path) -> tuple[str, list[subprocess.Popen]]:
         time.sleep(0.1)
     time.sleep(0.2)
     address = json.loads(scheduler_file.read_text())["address"]
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": str(profile)}
     procs += [subprocess.Popen([str(BIN / "dask"), "worker", address, "--nthreads", "1", "--no-nanny",
-                                "--no-dashboard", "--host", "127.0.0.1"], **quiet) for _ in range(2)]
+                                "--no-dashboard", "--host", "127.0.0.1"], env=env, **quiet) for _ in range(2)]
     from distributed import Client
 
     with Client(address) as client:
@@ -51,10 +54,21 @@ def start_cluster(folder: Path) -> tuple[str, list[subprocess.Popen]]:
     return address, procs
 
 
-def timed(command: list[str]) -> float:
+def timed(command: list[str]) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of the process and the children it waited for)."""
     started = time.perf_counter()
-    subprocess.run(command, check=True, stderr=subprocess.DEVNULL)
-    return time.perf_counter() - started
+    process = subprocess.Popen(command, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(process.pid, 0)
+    process.returncode = os.waitstatus_to_exitcode(status)
+    if process.returncode != 0:
+        raise subprocess.CalledProcessError(process.returncode, command)
+    return time.perf_counter() - started, usage.ru_utime + usage.ru_stime
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a running process so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def per_task_overhead(address: str, n: int = 1000) -> float:
@@ -73,20 +87,29 @@ def main() -> None:
     parser.add_argument("--models", type=int, default=200)
     parser.add_argument("--resolution", type=int, default=24)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--worker-profile", choices=["on", "off"], default="on",
+                        help="Dask's statistical profiler in the workers (on: Dask's default)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         (tmp / "models").mkdir()
         make_models(tmp / "models", args.models)
-        address, procs = start_cluster(tmp)
+        address, procs = start_cluster(tmp, profile=args.worker_profile == "on")
         try:
-            local, cluster = [], []
+            local, cluster, cpu = [], [], {"local": [], "client": [], "scheduler": [], "workers": []}
             for r in range(args.repeat):
                 for kind, sink in (("local", local), ("cluster", cluster)):
                     out = tmp / f"{kind}{r}"
                     extra = ["--jobs", "2"] if kind == "local" else ["--scheduler", address]
-                    sink.append(timed([str(BIN / "voxelize"), str(tmp / "models"), "--out-dir", str(out),
-                                       "--resolution", str(args.resolution), "-q", *extra]))
+                    before = [cpu_seconds(p.pid) for p in procs]
+                    wall, used = timed([str(BIN / "voxelize"), str(tmp / "models"), "--out-dir", str(out),
+                                        "--resolution", str(args.resolution), "-q", *extra])
+                    after = [cpu_seconds(p.pid) for p in procs]
+                    sink.append(wall)
+                    cpu["local" if kind == "local" else "client"].append(used)
+                    if kind == "cluster":
+                        cpu["scheduler"].append(after[0] - before[0])
+                        cpu["workers"].append(sum(after[1:]) - sum(before[1:]))
                     shutil.rmtree(out)
             overhead = per_task_overhead(address)
         finally:
@@ -96,9 +119,13 @@ def main() -> None:
     print(f"{args.models} crate models at resolution {args.resolution}, medians of {args.repeat} (whole process)")
     print("| run | seconds | files/s |\n| --- | ---: | ---: |")
     print(f"| --jobs 2 | {lo:.2f} | {args.models / lo:.1f} |")
-    print(f"| --scheduler (2 workers, 1 thread each) | {cl:.2f} | {args.models / cl:.1f} |")
+    print(f"| --scheduler (2 workers, 1 thread each, profiler {args.worker_profile}) | {cl:.2f} | {args.models / cl:.1f} |")
     print(f"cluster overhead: {100 * (cl / lo - 1):+.1f}%; scheduler per empty task: {1000 * overhead:.2f} ms")
     print(f"all runs: local {[round(x, 2) for x in local]}, cluster {[round(x, 2) for x in cluster]}")
+    median = {k: statistics.median(v) for k, v in cpu.items()}
+    print(f"CPU seconds (medians): --jobs 2 {median['local']:.2f} (the command and its worker processes); "
+          f"cluster {median['client'] + median['scheduler'] + median['workers']:.2f} = client "
+          f"{median['client']:.2f} + scheduler {median['scheduler']:.2f} + workers {median['workers']:.2f}")
 
 
 if __name__ == "__main__":
