@@ -1,4 +1,4 @@
-"""A `dask worker --preload` for the tests: a worker that is given a model named ``poison*`` dies on the spot
+"""A `dask worker --preload` for the tests: a worker that is given a model whose name has ``poison`` in it dies on the spot
 (``os._exit``), as a worker killed by the kernel's OOM killer or a segfault would. Everything else converts
 as on any worker."""
 
@@ -14,7 +14,7 @@ cluster._unpoisoned_convert_bundle = _convert_bundle
 
 
 def _dies_on_poison(b):
-    if os.path.basename(b.model).startswith("poison"):
+    if "poison" in os.path.basename(b.model):
         os._exit(1)
     return _convert_bundle(b)
 

@@ -225,8 +225,8 @@ def test_small_files_travel_in_groups_and_come_back_as_local_ones(tmp_path, clus
     from voxelize_cli.cluster import GROUP_FILES, TASKS_PER_THREAD, _group_size
 
     assert _group_size(40, 2) == 2 and _group_size(7, 2) == 1 and _group_size(100_000, 2) == GROUP_FILES
-    source = many_crates(tmp_path, 48)  # 48 files on 2 threads: 3 a task
-    assert _group_size(48, 2) == 48 // (TASKS_PER_THREAD * 2) == 3
+    assert _group_size(48, 2) == 48 // (TASKS_PER_THREAD * 2) == 3  # 48 files on 2 threads: 3 a task
+    source = many_crates(tmp_path, 48)
     local = voxelize(str(source), "--out-dir", str(tmp_path / "local"), "--jobs", "1", "--resolution", "12",
                      "--report", str(tmp_path / "local.json"))
     remote = voxelize(str(source), "--out-dir", str(tmp_path / "remote"), "--resolution", "12",
@@ -239,29 +239,32 @@ def test_small_files_travel_in_groups_and_come_back_as_local_ones(tmp_path, clus
 
 
 def test_a_file_that_kills_its_workers_fails_alone(tmp_path):
-    # Workers with a nanny (a dead worker is restarted) that die on a model named poison*; the scheduler
+    # Workers with a nanny (a dead worker is restarted) that die on a model named *poison*; the scheduler
     # gives up on a task after its first death (allowed-failures 0). The poison shares its task with two
     # other files: the task fails, each of its files goes out alone, and only the poison fails.
     folder = tmp_path / "cluster"
     folder.mkdir()
     running = Cluster(folder, worker_args=("--preload", str(ROOT / "tests" / "cluster_poison.py")),
-                      env={"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"})
+                      env={"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0",
+                           # one task on a worker at a time: Dask blames every task on a worker that died,
+                           # and none but the poison's own is there to blame
+                           "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0"})
     try:
         source = many_crates(tmp_path, 48)
-        for suffix in ("obj", "mtl", "png"):  # crate04 becomes poison04, the last file: in a task with two others
-            os.rename(source / f"crate04.{suffix}", source / f"poison04.{suffix}")
-        text = (source / "poison04.obj").read_text().replace("crate04.mtl", "poison04.mtl")
-        (source / "poison04.obj").write_text(text)
-        (source / "poison04.mtl").write_text((source / "poison04.mtl").read_text().replace("crate04", "poison04"))
+        for suffix in ("obj", "mtl", "png"):  # crate04 becomes crate04poison: in the second task, with crate03 and crate05
+            os.rename(source / f"crate04.{suffix}", source / f"crate04poison.{suffix}")
+        for suffix in ("obj", "mtl"):
+            text = (source / f"crate04poison.{suffix}").read_text()
+            (source / f"crate04poison.{suffix}").write_text(text.replace("crate04.", "crate04poison."))
         result = voxelize(str(source), "--out-dir", str(tmp_path / "out"), "--resolution", "12",
                           "--scheduler", running.address, "--report", str(tmp_path / "report.json"))
     finally:
         running.stop()
     assert result.returncode == 1 and "Traceback" not in result.stderr
     files = {Path(f["input"]).name: f for f in json.loads((tmp_path / "report.json").read_text())["files"]}
-    assert files["poison04.obj"]["status"] == "failed"
-    assert "every Dask worker that took it died while converting it" in files["poison04.obj"]["error"]
-    assert [name for name, f in files.items() if f["status"] != "converted"] == ["poison04.obj"]
+    assert files["crate04poison.obj"]["status"] == "failed"
+    assert "every Dask worker that took it died while converting it" in files["crate04poison.obj"]["error"]
+    assert [name for name, f in files.items() if f["status"] != "converted"] == ["crate04poison.obj"]
     assert len(list((tmp_path / "out").iterdir())) == 47
 
 
