@@ -153,6 +153,8 @@ def test_when_to_read_ahead(tmp_path, monkeypatch):
     assert not _worth_reading_ahead((str(model), str(upper)), None, None, None, True, None)  # a batch
     assert not _worth_reading_ahead((str(tmp_path),), None, None, None, True, None)  # a folder
     assert not _worth_reading_ahead((str(tmp_path / "none.obj"),), None, None, None, True, None)
+    os.mkfifo(tmp_path / "pipe.obj")
+    assert not _worth_reading_ahead((str(tmp_path / "pipe.obj"),), None, None, None, True, None)  # not opened
     assert not _worth_reading_ahead((str(model),), None, None, None, True, "tcp://127.0.0.1:1")  # a cluster
     monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "tcp://127.0.0.1:1")
     assert not _worth_reading_ahead((str(model),), None, None, None, True, None)

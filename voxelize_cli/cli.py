@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 import sys
 import warnings
 from pathlib import Path
@@ -340,9 +341,12 @@ def _worth_reading_ahead(inputs: tuple[str, ...], output: str | None, out_dir: s
             os.environ.get("DASK_SCHEDULER_ADDRESS") or not inputs[0].lower().endswith(".obj"):
         return False
     try:
-        source = os.stat(inputs[0]).st_mtime_ns
+        found = os.stat(inputs[0])
     except OSError:
         return False
+    if not stat.S_ISREG(found.st_mode):  # a FIFO or a device: opening it may take what a writer sends
+        return False
+    source = found.st_mtime_ns
     if force:
         return True
     if output is None and format_name is None:  # the default output, <stem>.voxel.glb (see api.default_output)
