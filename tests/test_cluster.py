@@ -281,3 +281,30 @@ def test_the_mtllib_scan_finds_what_a_line_by_line_reading_finds(parts):
     expected = [(line.lstrip(b" \t")[len(b"mtllib"):].decode("utf-8", "replace").strip(), "mtllib")
                 for line in lines if re.match(rb"[ \t]*mtllib[ \t]", line)]
     assert _references(Path("m.obj"), data) == expected
+
+
+def test_companions_reached_through_symlinks_and_parent_folders_travel_under_the_names_read(tmp_path, cluster):
+    # The MTL lies in a subfolder and names its texture through ".." (textures/), where the texture is a
+    # symlink to a file in another subfolder: on the worker each must be where its reference leads, as here.
+    from voxelize_cli import ConvertOptions, convert
+    from voxelize_cli.cluster import connect, convert_many
+
+    source = tmp_path / "src"
+    for folder in ("materials", "textures/real"):
+        (source / folder).mkdir(parents=True)
+    shutil.copy(ROOT / "samples" / "crate.png", source / "textures" / "real" / "wood.png")
+    (source / "textures" / "crate.png").symlink_to(source / "textures" / "real" / "wood.png")
+    mtl = (ROOT / "samples" / "crate.mtl").read_text().replace("map_Kd crate.png", "map_Kd ../textures/crate.png")
+    (source / "materials" / "crate.mtl").write_text(mtl)
+    text = (ROOT / "samples" / "crate.obj").read_text().replace("mtllib crate.mtl", "mtllib materials/crate.mtl")
+    (source / "crate.obj").write_text(text)
+    options = ConvertOptions(resolution=16)
+    local = convert(source / "crate.obj", tmp_path / "local.glb", options)
+    assert local.status == "converted" and not local.warnings  # the library and its texture are read
+    client = connect(cluster.address)
+    try:
+        (report,) = convert_many([source / "crate.obj"], tmp_path / "out", options, client)
+    finally:
+        client.close(timeout=5)
+    assert report.status == "converted" and not report.warnings, report.warnings
+    assert (tmp_path / "out" / "crate.voxel.glb").read_bytes() == (tmp_path / "local.glb").read_bytes()

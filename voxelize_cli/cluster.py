@@ -33,7 +33,7 @@ from .api import ConvertOptions, FileReport
 from .batch import Job, _convert_job_now, failed_report, internal_error_line
 from .errors import MissingDependencyError, VoxelizeError, VoxelizeWarning
 from .io.atomic import refuse_replacing, write_files_atomically
-from .io.companions import ModelFiles, resolved
+from .io.companions import ModelFiles
 
 #: environment variables naming the scheduler, in the order they are read (Dask's own is the second)
 SCHEDULER_VARIABLES = ("VOXELIZE_SCHEDULER", "DASK_SCHEDULER_ADDRESS")
@@ -157,17 +157,17 @@ def _companions(job: Job, options: ConvertOptions) -> list[Path]:
 
 
 def bundle(job: Job, options: ConvertOptions, extra: list[Path] = ()) -> Bundle:
-    """The model of `job` and its companions (and `extra` files) as bytes, by path relative to the folder that
-    holds them all (the model's own, unless --allow-external-paths reached out). The model keeps its own name
-    (a symlinked model is not renamed to its target)."""
+    """The model of `job` and its companions (and `extra` files) as bytes, each under the path its reference
+    leads to from the model's folder (not where a symlink points: the worker's reader looks the reference
+    up), relative to the folder that holds them all (the model's own, unless a reference climbs out of it).
+    """
     companions = list(dict.fromkeys([*_companions(job, options), *extra]))
-    folders: dict[str, Path] = {}
-    model_folder = job.input.parent.resolve()
-    targets = [resolved(p, folders) for p in companions]
-    root = os.path.commonpath([str(model_folder), *(str(t.parent) for t in targets)])
+    model_folder = os.path.abspath(job.input.parent)
+    places = [os.path.abspath(p) for p in companions]  # as the references lead, ".." taken lexically
+    root = os.path.commonpath([model_folder, *(os.path.dirname(place) for place in places)])
     model = os.path.join(os.path.relpath(model_folder, root), job.input.name)
     files = {model: job.input.read_bytes()}
-    files.update((os.path.relpath(t, root), p.read_bytes()) for p, t in zip(companions, targets))
+    files.update((os.path.relpath(place, root), p.read_bytes()) for p, place in zip(companions, places))
     return Bundle(model=model, files=files, output_name=job.output.name, options=options)
 
 
@@ -351,7 +351,8 @@ def _groups(jobs: list[Job], options: ConvertOptions, most: int, bundles: dict[i
 
 def _client_root(job: Job, b: Bundle) -> Path:
     """The client's folder that the bundle's paths are relative to."""
-    return Path(os.path.normpath(job.input.parent.resolve() / os.path.relpath(".", os.path.dirname(b.model))))
+    return Path(os.path.normpath(os.path.join(os.path.abspath(job.input.parent),
+                                              os.path.relpath(".", os.path.dirname(b.model)))))
 
 
 def _missing_companions(job: Job, options: ConvertOptions, b: Bundle, unresolved) -> Bundle | None:
@@ -367,7 +368,7 @@ def _missing_companions(job: Job, options: ConvertOptions, b: Bundle, unresolved
         warnings.simplefilter("ignore", VoxelizeWarning)
         for raw, base in sorted(asked):  # the lookup the worker made, made here
             found = files.find(raw, Path(os.path.normpath(root / base)))
-            if found is not None and os.path.relpath(found.resolve(), root) not in b.files:
+            if found is not None and os.path.relpath(os.path.abspath(found), root) not in b.files:
                 extra.append(found)
     if not extra:
         return None
