@@ -292,8 +292,7 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
         report_writes(block=True)
         for i, job in enumerate(jobs):  # never sent: the scheduler was lost first
             if reports[i] is None:
-                finish(i, failed_report(job, options, f"{job.input}: not converted: lost the Dask scheduler at "
-                                                      f"{address}"))
+                finish(i, failed_report(job, options, f"{job.input}: {_task_failure(None, True, address)}"))
     except BaseException:  # Ctrl-C: cancel what is pending; what came back is written and reported
         client.cancel(list(futures))
         writer.shutdown(wait=True)
@@ -304,8 +303,9 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
     return reports  # type: ignore[return-value]
 
 
-def _task_failure(err: Exception, lost: bool, address: str) -> str:
-    """Why a task's files were not converted, in the words of a report."""
+def _task_failure(err: Exception | None, lost: bool, address: str) -> str:
+    """Why a task's files were not converted (`err`: what the task raised, None when it never went out), in
+    the words of a report."""
     if lost:
         return f"not converted: lost the Dask scheduler at {address}"
     if err.__class__.__name__ == "KilledWorker":
