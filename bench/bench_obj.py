@@ -83,8 +83,9 @@ print(json.dumps({a: round(t2 - t1, 3) for (a, t1), (_, t2) in zip(marks, marks[
 """
 
 
-def run_timed(argv: list[str], timeout: float) -> dict:
-    """Run argv; wall seconds and the child's own peak RSS from wait4; its last JSON line, if any."""
+def run_timed(argv: list[str], timeout: float, allow_refusal: bool = False) -> dict:
+    """Run argv; wall seconds and the child's own peak RSS from wait4; its last JSON line, if any.
+    With `allow_refusal`, exit 1 with a --max-blocks refusal is timed too (its line under "refused")."""
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
         start = time.perf_counter()
         proc = subprocess.Popen(argv, stdout=out, stderr=err)
@@ -102,9 +103,13 @@ def run_timed(argv: list[str], timeout: float) -> dict:
         proc.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0), err.seek(0)
         stdout, stderr = out.read().decode(errors="replace"), err.read().decode(errors="replace")
-    if proc.returncode != 0:
-        return {"error": (stderr.strip().splitlines() or ["failed"])[-1][:200]}
+    last = (stderr.strip().splitlines() or ["failed"])[-1]
+    refused = allow_refusal and proc.returncode == 1 and "--max-blocks" in last
+    if proc.returncode != 0 and not refused:
+        return {"error": last[:200]}
     result = {"seconds": seconds, "peak_mib": usage.ru_maxrss / 1024}
+    if refused:
+        result["refused"] = "refused: " + last.split(": ", 2)[-1][:120]
     lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
     if lines:
         result.update(json.loads(lines[-1]))

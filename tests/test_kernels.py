@@ -10,6 +10,7 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from voxelize_cli import _kernels
 from voxelize_cli.data import GridOptions, Material, SourceMesh
 from voxelize_cli.voxelizers import kernels, surface
 
@@ -211,6 +212,81 @@ def test_flood_outside_matches_connected_components(shape, density, seed):
 def test_flood_outside_checks_what_it_is_given(grid, dims):
     with pytest.raises((ValueError, BufferError)):
         kernels.flood_outside(grid, dims)
+
+
+def test_interior_runs_by_hand():
+    # a closed 5^3 shell of cells encloses its 3^3 core: nine runs along z, one per core column
+    box = np.ones((5, 5, 5), bool)
+    box[1:4, 1:4, 1:4] = False
+    shell = np.argwhere(box) - 7  # anywhere in space, negative coordinates too
+    runs = kernels.interior_runs(shell)
+    assert runs.tolist() == [[x - 7, y - 7, -6, -4] for x in (1, 2, 3) for y in (1, 2, 3)]
+    solid = kernels.solid_cells(shell, runs)
+    assert solid.tolist() == (np.argwhere(np.ones((5, 5, 5), bool)) - 7).tolist()
+    # one missing wall cell lets the outside in; so does a hole in the middle of the top or of a side
+    for hole in ([0, 2, 2], [2, 2, 4], [2, 0, 3], [4, 1, 1]):
+        holed = box.copy()
+        holed[tuple(hole)] = False
+        assert len(kernels.interior_runs(np.argwhere(holed))) == 0, hole
+    # walls that meet only along an edge keep the outside out (6-connectivity): a 2 x 2 x 1 hollow turned
+    # into a ring of 8 cells in one layer, closed above and below, encloses its centre cell
+    ring = np.zeros((3, 3, 3), bool)
+    ring[:, :, 0] = ring[:, :, 2] = True
+    ring[:, :, 1] = [[0, 1, 0], [1, 0, 1], [0, 1, 0]]  # the corners of the middle layer are empty
+    assert kernels.interior_runs(np.argwhere(ring)).tolist() == [[1, 1, 1, 1]]
+    # a shell inside a shell: the gap between them is enclosed too, and so is the inner core
+    nested = np.ones((7, 7, 7), bool)
+    nested[1:6, 1:6, 1:6] = False
+    nested[2:5, 2:5, 2:5] = True
+    nested[3, 3, 3] = False
+    solid = kernels.solid_cells(np.argwhere(nested), kernels.interior_runs(np.argwhere(nested)))
+    assert solid.tolist() == np.argwhere(np.ones((7, 7, 7), bool)).tolist()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.tuples(st.integers(1, 7), st.integers(1, 7), st.integers(1, 9)), st.floats(0.05, 0.9),
+       st.integers(0, 2**32 - 1))
+def test_interior_runs_fill_what_the_dense_flood_fills(shape, density, seed):
+    # the oracle: flood_outside on a dense grid of the cells' box plus a margin (itself checked against
+    # scipy's connected components above); the solid cells are the cells it does not reach
+    rng = np.random.default_rng(seed)
+    occupied = rng.random(shape) < density
+    occupied.flat[rng.integers(occupied.size)] = True
+    cells = np.argwhere(occupied) + rng.integers(-50, 50, 3)
+    origin = cells.min(axis=0) - 1
+    dims = tuple(cells.max(axis=0) - origin + 2)
+    grid = np.zeros(dims, np.uint8)
+    grid[tuple((cells - origin).T)] = 1
+    kernels.flood_outside(grid, dims)
+    expected = np.argwhere(grid != 2) + origin
+    runs = kernels.interior_runs(cells)
+    np.testing.assert_array_equal(kernels.solid_cells(cells, runs), expected)
+    assert (runs[:, 2] <= runs[:, 3]).all() and len(cells) + (runs[:, 3] - runs[:, 2] + 1).sum() == len(expected)
+
+
+@pytest.mark.parametrize("cells, why", [
+    (np.array([[0, 0, 1], [0, 0, 0]]), "rise strictly"),          # not in (x, y, z) order
+    (np.array([[0, 0, 0], [0, 0, 0]]), "rise strictly"),          # a repeat
+    (np.array([[0, 0, 2**62]]), "2\\^62"),                       # z + 1 could overflow
+    (np.zeros((2, 2), np.int64), "rows of 3"),
+])
+def test_interior_runs_checks_its_cells(cells, why):
+    with pytest.raises(ValueError, match=why):
+        _kernels.interior_runs(np.ascontiguousarray(cells, np.int64))
+    with pytest.raises(ValueError):
+        _kernels.interior_runs(np.zeros((2, 3)))  # float64, not int64
+
+
+def test_solid_cells_checks_its_runs():
+    cells = np.array([[0, 0, 0], [0, 0, 4]])
+    ok = np.array([[0, 0, 1, 3]])
+    out = np.empty((5, 3), np.int64)
+    _kernels.solid_cells(cells, ok, out)
+    assert out.tolist() == [[0, 0, z] for z in range(5)]
+    for runs, rows in ((np.array([[0, 0, 0, 2]]), 5), (np.array([[0, 0, 3, 1]]), 1),  # meets a cell; upside down
+                       (np.array([[0, 0, 1, 3]]), 4), (np.array([[0, 0, 1, 2], [0, 0, 2, 3]]), 6)):  # rows; overlap
+        with pytest.raises(ValueError):
+            _kernels.solid_cells(cells, runs, np.empty((rows, 3), np.int64))
 
 
 @settings(max_examples=60, deadline=None)

@@ -293,25 +293,29 @@ def test_solid_over_max_blocks_is_refused_before_the_work():
     assert blocks.stats["interior_blocks"] == 0
 
 
-def test_solid_over_the_memory_budget_is_refused_before_the_work():
-    # Two tiny triangles far apart: a dense grid of (2001 + 2)^3 cells at 2 bytes a cell is 15 GiB, over the
-    # 8 GiB budget; 1103^3 cells are 2.5 GiB (allowed) but 25 GiB with the interior colours (2 + 18 bytes)
-    # when the colours vary.
+def _two_tiny_triangles(offset, colors=None):
     tiny = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]])
+    return SourceMesh(vertices=np.r_[tiny, tiny + offset], faces=np.array([[0, 1, 2], [3, 4, 5]]), uv=None,
+                      vertex_colors=colors, face_material=np.zeros(2, np.int32), materials=(Material("", np.ones(4)),))
 
-    def mesh(offset, colors=None):
-        return SourceMesh(vertices=np.r_[tiny, tiny + offset], faces=np.array([[0, 1, 2], [3, 4, 5]]), uv=None,
-                          vertex_colors=colors, face_material=np.zeros(2, np.int32),
-                          materials=(Material("", np.ones(4)),))
 
+def test_solid_of_one_colour_needs_no_grid_of_the_box():
+    # Two tiny triangles 2000 cells apart: their box holds 8e9 cells (a dense fill grid of 15 GiB, which was
+    # refused), but the fill works from the two surface cells, and nothing is enclosed.
     started = time.process_time()
-    with pytest.raises(LimitError, match=r"needs about 15\.0 GiB for its 2,003 x 2,003 x 2,003 grid "
-                                         r"\(8,036,054,027 cells\), more than 8 GiB"):
-        voxelize_solid(mesh(2000), GridOptions(block_size=1.0))
+    grid = voxelize_solid(_two_tiny_triangles(2000), GridOptions(block_size=1.0))
+    assert grid.cells.tolist() == [[0, 0, 0], [2000, 2000, 2000]]
+    assert grid.stats["interior_blocks"] == 0 and grid.colors.tolist() == [[255, 255, 255, 255]] * 2
+    assert time.process_time() - started < 3  # no grid of the box was made
+
+
+def test_solid_interior_colours_over_the_memory_budget_are_refused_before_the_work():
+    # 1103^3 cells: 25 GiB with the interior colours (20 bytes a cell) when the colours vary.
     two = np.repeat([[1, 0, 0, 1], [0, 1, 0, 1]], 3, axis=0).astype(np.float64)
+    started = time.process_time()
     with pytest.raises(LimitError, match=r"about 25\.0 GiB for its 1,103 x 1,103 x 1,103 grid "
                                          r"\(1,341,919,727 cells, with its interior colours\)"):
-        voxelize_solid(mesh(1100, two), GridOptions(block_size=1.0))
+        voxelize_solid(_two_tiny_triangles(1100, two), GridOptions(block_size=1.0))
     assert time.process_time() - started < 3  # up front: no grid was made
 
 

@@ -954,6 +954,200 @@ static PyObject *py_flood_outside(PyObject *self, PyObject *args) {
     return PyLong_FromLongLong(filled);
 }
 
+/* ---------------------------------------------------------------- interior_runs, solid_cells */
+
+/*
+ * The cells that a set of cells encloses, found from the cells alone: what flood_outside fills, with memory
+ * that grows with the cells, not with their bounding box (a box of 10^9 cells around a shell of 10^6).
+ *
+ * The cells (k, 3) int64, strictly rising in (x, y, z) order, fall into columns of equal (x, y). Each column
+ * splits z into gaps between consecutive cells; the gap below its first cell and the one above its last lead
+ * out, and so does every cell of a column without cells. A gap joins the gaps of the four neighbouring
+ * columns whose z ranges meet its own (6-connectivity: a face joins (x, y, z) to (x +- 1, y, z) and
+ * (x, y +- 1, z)). The enclosed cells are those of the gaps that no chain of joins leads out of
+ * (union-find). The gap just below cell i of a column (i not its first) is node i; node k is the outside.
+ */
+#define COORD_LIMIT ((int64_t)1 << 62) /* |coordinate| below this: z - 1 and z + 1 cannot overflow */
+
+static int64_t uf_find(int64_t *parent, int64_t a) {
+    while (parent[a] != a) a = parent[a] = parent[parent[a]]; /* path halving */
+    return a;
+}
+
+static void uf_join(int64_t *parent, int64_t a, int64_t b, int64_t outside) {
+    a = uf_find(parent, a), b = uf_find(parent, b);
+    if (a == b) return;
+    if (a == outside || (b != outside && b < a)) parent[b] = a; /* the outside stays a root */
+    else parent[a] = b;
+}
+
+/* Gap g (0 .. m) of the column of cells [b, b + m): its z range and node. */
+static inline void column_gap(const int64_t *cells, int64_t b, int64_t m, int64_t g, int64_t outside, int64_t *lo,
+                              int64_t *hi, int64_t *node) {
+    *lo = g == 0 ? INT64_MIN : cells[3 * (b + g - 1) + 2] + 1;
+    *hi = g == m ? INT64_MAX : cells[3 * (b + g) + 2] - 1;
+    *node = g == 0 || g == m ? outside : b + g;
+}
+
+/* Join the gaps of two columns whose z ranges meet: both lists rise, so one sweep finds every meeting. */
+static void join_columns(const int64_t *cells, int64_t *parent, int64_t outside, int64_t b1, int64_t m1, int64_t b2,
+                         int64_t m2) {
+    int64_t i = 0, j = 0, lo1, hi1, n1, lo2, hi2, n2;
+    column_gap(cells, b1, m1, 0, outside, &lo1, &hi1, &n1);
+    column_gap(cells, b2, m2, 0, outside, &lo2, &hi2, &n2);
+    for (;;) {
+        if (lo1 <= hi1 && lo2 <= hi2 && lo1 <= hi2 && lo2 <= hi1) uf_join(parent, n1, n2, outside);
+        int next1 = hi1 <= hi2, next2 = hi2 <= hi1;
+        if (next1 && ++i > m1) break;
+        if (next2 && ++j > m2) break;
+        if (next1) column_gap(cells, b1, m1, i, outside, &lo1, &hi1, &n1);
+        if (next2) column_gap(cells, b2, m2, j, outside, &lo2, &hi2, &n2);
+    }
+}
+
+/* -1, 0 or 1 as column (x, y) of cell a compares with (x + dx, y + dy) of cell b. */
+static inline int compare_column(const int64_t *cells, int64_t a, int64_t b, int64_t dx, int64_t dy) {
+    int64_t ax = cells[3 * a], ay = cells[3 * a + 1], bx = cells[3 * b] + dx, by = cells[3 * b + 1] + dy;
+    return ax < bx ? -1 : ax > bx ? 1 : ay < by ? -1 : ay > by ? 1 : 0;
+}
+
+/* ValueError unless the cells are strictly rising in (x, y, z) order with every coordinate in range. */
+static int check_rising_cells(const int64_t *cells, size_t k, const char *name) {
+    for (size_t i = 0; i < k; i++) {
+        const int64_t *c = cells + 3 * i;
+        for (int a = 0; a < 3; a++)
+            if (c[a] <= -COORD_LIMIT || c[a] >= COORD_LIMIT) {
+                PyErr_Format(PyExc_ValueError, "%s row %zu holds %lld, outside +-2^62", name, i, (long long)c[a]);
+                return 0;
+            }
+        if (i > 0) {
+            const int64_t *p = c - 3;
+            if (!(p[0] < c[0] || (p[0] == c[0] && (p[1] < c[1] || (p[1] == c[1] && p[2] < c[2]))))) {
+                PyErr_Format(PyExc_ValueError, "%s must rise strictly in (x, y, z) order; row %zu does not", name, i);
+                return 0;
+            }
+        }
+    }
+    return 1;
+}
+
+static PyObject *py_interior_runs(PyObject *self, PyObject *args) {
+    PyObject *cells_obj;
+    if (!PyArg_ParseTuple(args, "O", &cells_obj)) return NULL;
+    buffer b;
+    size_t k;
+    if (!get_array(cells_obj, &b, I64, 0, "cells")) return NULL;
+    if (!check_rows(&b, 3, (size_t)-1, "cells", &k) || !check_rising_cells(AS(int64_t, b), k, "cells")) {
+        release(&b);
+        return NULL;
+    }
+    const int64_t *cells = AS(int64_t, b);
+    const int64_t n = (int64_t)k, outside = n;
+    int64_t *parent = malloc(((size_t)n + 1) * sizeof(int64_t));
+    int64_t *start = malloc(((size_t)n + 1) * sizeof(int64_t)); /* first cell of each column, and n */
+    column runs = {0};
+    int ok = parent && start && column_init(&runs, 4 * sizeof(int64_t), 64);
+    Py_BEGIN_ALLOW_THREADS;
+    if (ok) {
+        int64_t columns = 0;
+        for (int64_t i = 0; i <= n; i++) parent[i] = i;
+        for (int64_t i = 0; i < n; i++)
+            if (i == 0 || compare_column(cells, i, i - 1, 0, 0) != 0) start[columns++] = i;
+        start[columns] = n;
+        int64_t plus_x = 0, minus_x = 0; /* columns (x + 1, y) and (x - 1, y): both only move forward */
+        for (int64_t c = 0; c < columns; c++) {
+            int64_t b0 = start[c], m = start[c + 1] - b0;
+            while (plus_x < columns && compare_column(cells, start[plus_x], b0, 1, 0) < 0) plus_x++;
+            while (minus_x < columns && compare_column(cells, start[minus_x], b0, -1, 0) < 0) minus_x++;
+            int has_px = plus_x < columns && compare_column(cells, start[plus_x], b0, 1, 0) == 0;
+            int has_mx = minus_x < columns && compare_column(cells, start[minus_x], b0, -1, 0) == 0;
+            int has_py = c + 1 < columns && compare_column(cells, start[c + 1], b0, 0, 1) == 0;
+            int has_my = c > 0 && compare_column(cells, start[c - 1], b0, 0, -1) == 0;
+            if (!(has_px && has_mx && has_py && has_my)) /* a neighbour column without cells: all of it is out */
+                for (int64_t g = 1; g < m; g++) uf_join(parent, b0 + g, outside, outside);
+            if (has_px) join_columns(cells, parent, outside, b0, m, start[plus_x], start[plus_x + 1] - start[plus_x]);
+            if (has_py) join_columns(cells, parent, outside, b0, m, start[c + 1], start[c + 2] - start[c + 1]);
+        }
+        const int64_t out_root = uf_find(parent, outside);
+        for (int64_t c = 0; c < columns && ok; c++)
+            for (int64_t g = 1, b0 = start[c], m = start[c + 1] - b0; g < m && ok; g++) {
+                int64_t lo = cells[3 * (b0 + g - 1) + 2] + 1, hi = cells[3 * (b0 + g) + 2] - 1;
+                if (lo > hi || uf_find(parent, b0 + g) == out_root) continue;
+                if (!(ok = column_reserve(&runs, 1))) break;
+                int64_t *r = (int64_t *)runs.data + 4 * runs.len++;
+                r[0] = cells[3 * b0], r[1] = cells[3 * b0 + 1], r[2] = lo, r[3] = hi;
+            }
+    }
+    Py_END_ALLOW_THREADS;
+    free(parent), free(start);
+    release(&b);
+    if (!ok) {
+        if (runs.data) free(runs.data);
+        return PyErr_NoMemory();
+    }
+    return column_finish(&runs);
+}
+
+/* solid_cells(cells (k, 3) int64, runs (r, 4) int64, out (k + cells of the runs, 3) int64): the cells and the
+ * cells of the runs (x, y, z_first, z_last), merged in (x, y, z) order; both rise, and no run meets a cell. */
+static PyObject *py_solid_cells(PyObject *self, PyObject *args) {
+    PyObject *objs[3];
+    if (!PyArg_ParseTuple(args, "OOO", &objs[0], &objs[1], &objs[2])) return NULL;
+    static const elem_type types[3] = {I64, I64, I64};
+    static const char *const names[3] = {"cells", "runs", "out"};
+    buffer b[3];
+    if (!get_arrays(objs, b, types, names, 3, 2)) return NULL;
+    size_t k, r, total;
+    int valid = check_rows(&b[0], 3, (size_t)-1, "cells", &k) && check_rows(&b[1], 4, (size_t)-1, "runs", &r) &&
+                check_rows(&b[2], 3, (size_t)-1, "out", &total) && check_rising_cells(AS(int64_t, b[0]), k, "cells");
+    const int64_t *runs = AS(int64_t, b[1]);
+    double want = (double)k;
+    for (size_t i = 0; valid && i < r; i++) {
+        const int64_t *q = runs + 4 * i;
+        if (q[0] <= -COORD_LIMIT || q[0] >= COORD_LIMIT || q[1] <= -COORD_LIMIT || q[1] >= COORD_LIMIT ||
+            q[2] <= -COORD_LIMIT || q[3] >= COORD_LIMIT || q[2] > q[3]) {
+            PyErr_Format(PyExc_ValueError, "runs row %zu is not a run (x, y, z_first <= z_last) within +-2^62", i);
+            valid = 0;
+        }
+        want += (double)(q[3] - q[2]) + 1;
+    }
+    if (valid && want != (double)total) {
+        PyErr_Format(PyExc_ValueError, "out has %zu rows; the cells and runs make %.0f", total, want);
+        valid = 0;
+    }
+    if (!valid) {
+        release_all(b, 3);
+        return NULL;
+    }
+    const int64_t *cells = AS(int64_t, b[0]);
+    int64_t *out = AS(int64_t, b[2]);
+    size_t i = 0, j = 0, o = 0;
+    int rising = 1;
+    Py_BEGIN_ALLOW_THREADS;
+    while (i < k || j < r) {
+        const int64_t *c = i < k ? cells + 3 * i : NULL, *q = j < r ? runs + 4 * j : NULL;
+        int run_first = q && (!c || q[0] < c[0] || (q[0] == c[0] && (q[1] < c[1] || (q[1] == c[1] && q[2] < c[2]))));
+        if (run_first) {
+            for (int64_t z = q[2]; z <= q[3]; z++, o++) out[3 * o] = q[0], out[3 * o + 1] = q[1], out[3 * o + 2] = z;
+            j++;
+        } else {
+            out[3 * o] = c[0], out[3 * o + 1] = c[1], out[3 * o + 2] = c[2], o++;
+            i++;
+        }
+    }
+    for (size_t a = 1; a < o && rising; a++) { /* a run that overlaps a cell or another run shows here */
+        const int64_t *p = out + 3 * (a - 1), *c = out + 3 * a;
+        rising = p[0] < c[0] || (p[0] == c[0] && (p[1] < c[1] || (p[1] == c[1] && p[2] < c[2])));
+    }
+    Py_END_ALLOW_THREADS;
+    release_all(b, 3);
+    if (!rising) {
+        PyErr_SetString(PyExc_ValueError, "a run meets a cell or another run: the merge does not rise");
+        return NULL;
+    }
+    Py_RETURN_NONE;
+}
+
 /* ---------------------------------------------------------------- group_by */
 
 /* group_by(group (h,) int64 in [0, k), start (k + 1,) int64 out, order (h,) int64 out): a counting sort, so
@@ -1215,6 +1409,10 @@ static PyMethodDef methods[] = {
      "piece_visibility(points, faces, tri, area, centroid, cells, exposed, order, start, visible, block_lo, block_hi)"},
     {"flood_outside", py_flood_outside, METH_VARARGS,
      "flood_outside(grid_u8, dims) -> int: empty cells (0) joined to cell (0, 0, 0) become 2; their count"},
+    {"interior_runs", py_interior_runs, METH_VARARGS,
+     "interior_runs(cells) -> runs buffer: the enclosed empty cells as (x, y, z_first, z_last) rows, rising"},
+    {"solid_cells", py_solid_cells, METH_VARARGS,
+     "solid_cells(cells, runs, out): the cells and the runs' cells merged into out, in (x, y, z) order"},
     {NULL, NULL, 0, NULL},
 };
 

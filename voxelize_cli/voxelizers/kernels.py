@@ -333,6 +333,30 @@ def flood_outside(grid: np.ndarray, dims: tuple[int, int, int]) -> int:
     return _kernels.flood_outside(grid, tuple(int(d) for d in dims))
 
 
+def interior_runs(cells: np.ndarray) -> np.ndarray:
+    """The empty cells that `cells` enclose (no 6-connected path of empty cells leads from them past the
+    cells' bounding box), as runs along z; memory grows with the cells, not with their box.
+
+    Parameters
+    ----------
+    cells : (k, 3) int64
+        Distinct, in (x, y, z) order.
+
+    Returns
+    -------
+    (r, 4) int64
+        Rows (x, y, z_first, z_last), in (x, y, z) order.
+    """
+    return np.frombuffer(_kernels.interior_runs(_i64(cells)), np.int64).reshape(-1, 4)
+
+
+def solid_cells(cells: np.ndarray, runs: np.ndarray) -> np.ndarray:
+    """(k + cells of the runs, 3) int64: `cells` and the cells of `interior_runs(cells)`, in (x, y, z) order."""
+    out = np.empty((len(cells) + int((runs[:, 3] - runs[:, 2] + 1).sum()), 3), np.int64)
+    _kernels.solid_cells(_i64(cells), _i64(runs), out)
+    return out
+
+
 def sample_bilinear(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, str] = ("repeat", "repeat")) -> np.ndarray:
     """(n, 4) float64 linear RGBA: the (h, w, 4) uint8 sRGB `texture` sampled bilinearly at (n, 2) `uv` (image
     convention) with the wrap modes of u and v, exactly as `accumulate_textured` samples it."""

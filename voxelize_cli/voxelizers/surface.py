@@ -21,8 +21,8 @@ from ..errors import LimitError
 from ..threads import worker_threads
 from . import kernels
 from .block_colors import block_colors, uniform_color
-from .visibility import exposed_faces, visible_pieces
 from .grid import bounds, check_block_size, check_max_blocks, distinct, unpack_keys, used_points
+from .visibility import exposed_faces, visible_pieces
 
 _FACES_PER_THREAD = 2000  # below this, starting threads costs more than it saves
 
@@ -149,26 +149,47 @@ def estimated_blocks(mesh: SourceMesh, s: float) -> int:
     return int(min(blocks, 2.0**62)) + len(mesh.faces)
 
 
-def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> VoxelGrid:
-    """One block per cell that the surface passes through, coloured per `options.color_mode` from the surface
-    that `options.color_source` names."""
+def surface_geometry(mesh: SourceMesh, options: GridOptions) -> tuple[np.ndarray, SurfacePieces | None, np.ndarray | None]:
+    """The cells that the surface passes through (refused past --max-blocks), and what their colours need.
+
+    Returns
+    -------
+    cells : (k, 3) int64
+        Distinct, in (x, y, z) order.
+    pieces : SurfacePieces or None
+        None when the model has one flat colour (its pieces' areas cannot matter).
+    flat : (4,) float64 or None
+        That one linear colour, or None.
+    """
     s = float(options.block_size)
     check_block_size(s, used_points(mesh))
     estimate = estimated_blocks(mesh, s)
     if estimate > 4 * options.max_blocks:  # an over-estimate: refuse only far past the limit
         check_max_blocks(estimate, options.max_blocks, prefix="about ")
-    flat = uniform_color(mesh, options)  # one colour everywhere: the pieces' areas cannot matter
+    flat = uniform_color(mesh, options)
     if flat is None:
         pieces, cells = surface_pieces(mesh, s)
     else:
-        cells = surface_cells(mesh, s)
+        pieces, cells = None, surface_cells(mesh, s)
     check_max_blocks(len(cells), options.max_blocks)
-    if flat is None and options.color_source == "visible":
-        exposed = exposed_faces(cells)
-        colors = block_colors(mesh, pieces, len(cells), options, visible_pieces(pieces, cells, exposed))
-    elif flat is None:
-        colors = block_colors(mesh, pieces, len(cells), options)
-    else:
-        colors = np.repeat(linear_to_rgba_bytes(flat[None]), len(cells), axis=0)
-    return VoxelGrid(cells=cells, colors=colors, block_size=s,
+    return cells, pieces, flat
+
+
+def surface_colors(mesh: SourceMesh, options: GridOptions, cells: np.ndarray, pieces: SurfacePieces | None,
+                   flat: np.ndarray | None) -> np.ndarray:
+    """(k, 4) uint8 sRGB: the colour of each of `surface_geometry`'s cells, per `options.color_mode`, from the
+    surface that `options.color_source` names."""
+    if flat is not None:
+        return np.repeat(linear_to_rgba_bytes(flat[None]), len(cells), axis=0)
+    if options.color_source == "visible":
+        return block_colors(mesh, pieces, len(cells), options, visible_pieces(pieces, cells, exposed_faces(cells)))
+    return block_colors(mesh, pieces, len(cells), options)
+
+
+def voxelize_surface(mesh: SourceMesh, options: GridOptions) -> VoxelGrid:
+    """One block per cell that the surface passes through, coloured per `options.color_mode` from the surface
+    that `options.color_source` names."""
+    cells, pieces, flat = surface_geometry(mesh, options)
+    colors = surface_colors(mesh, options, cells, pieces, flat)
+    return VoxelGrid(cells=cells, colors=colors, block_size=float(options.block_size),
                      stats={"triangles": len(mesh.faces), "surface_blocks": len(cells)})
