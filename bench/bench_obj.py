@@ -109,7 +109,7 @@ def run_timed(argv: list[str], timeout: float, allow_refusal: bool = False) -> d
         return {"error": last[:200]}
     result = {"seconds": seconds, "peak_mib": usage.ru_maxrss / 1024}
     if refused:
-        result["refused"] = "refused: " + last.split(": ", 2)[-1][:120]
+        result["refused"] = last[:300]
     lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
     if lines:
         result.update(json.loads(lines[-1]))

@@ -12,6 +12,7 @@ The yardstick, timed in the same run and in turn with voxelize: ``trimesh.load``
 from __future__ import annotations
 
 import argparse
+import re
 import statistics
 import sys
 from pathlib import Path
@@ -51,7 +52,8 @@ def main() -> None:
             continue
         seconds = statistics.median(r["seconds"] for r in timed)
         peak = statistics.median(r["peak_mib"] for r in timed)
-        outcome = timed[0].get("refused", "written")
+        refused = re.search(r"would have ([\d,]+) blocks", timed[0].get("refused", ""))
+        outcome = f"refused ({refused.group(1)} blocks)" if refused else timed[0].get("refused", "written")
         print(f"| dragon (PLY) | {res} | {seconds:.2f} s, {peak:.0f} MiB | {outcome} | {load:.2f} s | "
               f"{seconds / load:.2f}x |", flush=True)
     out.unlink(missing_ok=True)

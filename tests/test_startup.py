@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -110,6 +111,41 @@ def test_the_command_keeps_openblas_to_one_thread_unless_told(preset, expected):
     assert line[1] == expected
     if preset is None and line[2] != "-1":
         assert line[2] == "1"  # no thread besides the main one
+
+
+HUGE_PAGE_PROBE = r"""
+import os
+from voxelize_cli.cli import main
+main(["--version"])
+import numpy as np
+a = np.ones(64 << 20, np.uint8)  # numpy asks for huge pages on arrays of 4 MB or more, unless told not to
+middle = a.ctypes.data + a.size // 2  # madvise splits the mapping at its 2 MB-aligned part
+huge, inside = 0, False
+for line in open("/proc/self/smaps"):
+    if "-" in line.split()[0]:
+        lo, hi = (int(x, 16) for x in line.split()[0].split("-"))
+        inside = lo <= middle < hi
+    elif inside and line.startswith("AnonHugePages:"):
+        huge = int(line.split()[1])
+print("HUGE", os.environ.get("NUMPY_MADVISE_HUGEPAGE"), huge)
+"""
+
+
+@pytest.mark.parametrize("preset", [None, "1"])
+def test_the_command_asks_for_no_huge_pages_unless_told(preset):
+    # where the kernel compacts memory for them (defrag=madvise, a VM that hands memory back to its host), a
+    # fresh 300 MB took 3-4 s to touch in huge pages against 0.15 s in 4 KB pages; a user's own setting is kept
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    if preset is not None:
+        env["NUMPY_MADVISE_HUGEPAGE"] = preset
+    done = subprocess.run([sys.executable, "-c", HUGE_PAGE_PROBE], capture_output=True, text=True, timeout=120, env=env)
+    line = [ln for ln in done.stdout.splitlines() if ln.startswith("HUGE ")][-1].split()
+    assert line[1] == (preset or "0")
+    thp = Path("/sys/kernel/mm/transparent_hugepage/enabled")
+    if preset is None and thp.exists() and "[madvise]" in thp.read_text():
+        assert line[2] == "0"  # huge pages come only when asked for here, and nothing asked
 
 
 def test_python_dash_m_runs_the_command(tmp_path):

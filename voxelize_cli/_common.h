@@ -14,11 +14,16 @@
 #include <sys/mman.h>
 #endif
 
+/* Whether to ask for huge pages: numpy's switch, NUMPY_MADVISE_HUGEPAGE (unset: yes; "0": no), read when
+ * the module loads, so that the compiled columns and numpy's arrays follow one setting. The command sets
+ * it to 0 (cli.main) unless the user set it. */
+static int use_huge_pages = 1;
+
 /* Ask for transparent huge pages on a large block, as numpy does for its arrays: far fewer page faults
  * and TLB misses when a column of hundreds of megabytes is written and read. A hint; no effect elsewhere. */
 static inline void huge_pages(void *data, size_t bytes) {
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
-    if (bytes < ((size_t)4 << 20)) return;
+    if (!use_huge_pages || bytes < ((size_t)4 << 20)) return;
     uintptr_t start = ((uintptr_t)data + 4095) & ~(uintptr_t)4095, end = ((uintptr_t)data + bytes) & ~(uintptr_t)4095;
     if (end > start) madvise((void *)start, end - start, MADV_HUGEPAGE);
 #else
@@ -138,7 +143,12 @@ static inline PyObject *py_join(PyObject *self, PyObject *args) {
 }
 
 /* Call once from the module's init; 0 on failure (with the Python error set). */
-static inline int owned_ready(void) { return PyType_Ready(&owned_type) == 0; }
+/* What every module does when it loads: its block type, and the huge-page setting. */
+static inline int owned_ready(void) {
+    const char *setting = getenv("NUMPY_MADVISE_HUGEPAGE");
+    use_huge_pages = !(setting && atoi(setting) == 0);
+    return PyType_Ready(&owned_type) == 0;
+}
 
 /* The column's rows as an owned_block (no copy); the column gives up its memory. */
 static inline PyObject *column_finish(column *c) {

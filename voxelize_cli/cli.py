@@ -412,6 +412,11 @@ def main(argv: list[str] | None = None) -> int:
     # numpy's OpenBLAS starts a thread per core at import (30 ms and a busy core on a small machine); voxelize
     # multiplies only 4 x 4 matrices, and its own kernels take the cores. A user's own setting wins.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    # numpy (and our compiled columns, which follow its switch) ask for transparent huge pages on every
+    # array of 4 MB or more. Where the kernel must compact memory to find them (defrag=madvise, and VMs
+    # that hand freed memory back to their host), touching a fresh 300 MB then took 3-4 s against 0.15 s in
+    # 4 KB pages; the dragon's solid run at 600 went from 12 s to 3.4 s without them. A user's setting wins.
+    os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
     args = list(sys.argv[1:] if argv is None else argv)
     try:
         # without standalone mode, click returns the code that a command exits with (ctx.exit)
