@@ -142,8 +142,8 @@ static inline PyObject *py_join(PyObject *self, PyObject *args) {
     return first;
 }
 
-/* Call once from the module's init; 0 on failure (with the Python error set). */
-/* What every module does when it loads: its block type, and the huge-page setting. */
+/* Call once from the module's init (the block type, and the huge-page setting); 0 on failure (with the
+ * Python error set). */
 static inline int owned_ready(void) {
     const char *setting = getenv("NUMPY_MADVISE_HUGEPAGE");
     use_huge_pages = !(setting && atoi(setting) == 0);
