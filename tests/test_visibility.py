@@ -3,6 +3,8 @@ layers share cells with the visible ones, worked out by hand."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 import trimesh
@@ -11,7 +13,7 @@ from hypothesis import strategies as st
 
 from voxelize_cli import _kernels
 from voxelize_cli.data import GridOptions, Material, SourceMesh
-from voxelize_cli.voxelizers import visibility
+from voxelize_cli.voxelizers import kernels, visibility
 from voxelize_cli.voxelizers.solid import voxelize_solid
 from voxelize_cli.voxelizers.surface import voxelize_surface
 from voxelize_cli.voxelizers.visibility import exposed_faces
@@ -135,9 +137,40 @@ def test_exposed_faces_of_a_hollow_shell():
     assert exposed[(1, 1, 1)] == 0b101010  # a corner: +x, +y, +z
 
 
-def test_exposed_faces_past_the_flood_budget_count_every_empty_neighbour(monkeypatch):
-    monkeypatch.setattr(visibility, "FLOOD_CELLS", 0)
-    cells = hollow_box_cells()
-    exposed = dict(zip(map(tuple, cells.tolist()), exposed_faces(cells).tolist()))
-    assert exposed[(1, 0, 0)] == 0b000011  # the empty centre counts too
-    assert exposed[(1, 1, 1)] == 0b101010
+def test_exposed_faces_of_hollow_shells_far_apart_need_no_grid():
+    # two hollow shells 10^6 cells apart: a box of 10^18 cells, which no grid could hold; each shell's inner
+    # faces still do not count
+    shell = hollow_box_cells()
+    cells = np.concatenate([shell, shell + 10**6])
+    started = time.process_time()
+    exposed = exposed_faces(cells)
+    assert time.process_time() - started < 3
+    np.testing.assert_array_equal(exposed[:26], exposed_faces(shell))
+    np.testing.assert_array_equal(exposed[26:], exposed_faces(shell))
+    assert dict(zip(map(tuple, shell.tolist()), exposed[26:].tolist()))[(1, 0, 0)] == 0b000010
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.tuples(st.integers(1, 7), st.integers(1, 7), st.integers(1, 8)), st.floats(0.1, 0.9), st.integers(0, 2**32 - 1))
+def test_exposed_faces_are_the_faces_on_the_dense_flood(shape, density, seed):
+    # oracle: flood_outside on a byte grid of the box plus a margin; a face is exposed when its neighbour is
+    # a cell the flood reached
+    rng = np.random.default_rng(seed)
+    occupied = rng.random(shape) < density
+    occupied.flat[rng.integers(occupied.size)] = True
+    cells = np.argwhere(occupied) - 3
+    origin = cells.min(axis=0) - 1
+    dims = tuple(cells.max(axis=0) - origin + 2)
+    grid = np.zeros(dims, np.uint8)
+    local = cells - origin
+    grid[tuple(local.T)] = 1
+    kernels.flood_outside(grid, dims)
+    expected = np.zeros(len(cells), np.uint8)
+    for bit, (axis, step) in enumerate(visibility.FACES):
+        neighbour = local.copy()
+        neighbour[:, axis] += step
+        expected |= (grid[tuple(neighbour.T)] == 2).astype(np.uint8) << bit
+    np.testing.assert_array_equal(exposed_faces(cells), expected)
+    with pytest.MonkeyPatch.context() as patch:  # the same faces from the cells alone, as for a box past the grid
+        patch.setattr(visibility, "FLOOD_CELLS", 0)
+        np.testing.assert_array_equal(exposed_faces(cells), expected)

@@ -15,17 +15,18 @@ import numpy as np
 from ..threads import worker_threads
 from . import kernels
 
-#: the outside is found by a flood of a byte per cell of the blocks' bounding box (plus a margin) up to this
-#: many cells (256 MiB); past it, every face that borders an empty cell counts as exposed (a hollow model's
-#: inner faces too), which costs no grid
+#: up to this many cells (256 MiB) in the blocks' bounding box (plus a margin), the outside is found by a
+#: flood of a byte per cell of the box, two to three times as fast as from the cells alone
+#: (`kernels.interior_runs`), which needs no grid and does the larger boxes; both find the same cells
 FLOOD_CELLS = 1 << 28
 #: (axis, step) of the six faces of a cell, in the order of the `exposed` bits: -x, +x, -y, +y, -z, +z
 FACES = ((0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1))
 
 
 def exposed_faces(cells: np.ndarray) -> np.ndarray:
-    """Which faces of each block border the outside: the empty cells that a 6-connected flood from beyond
-    the blocks' bounding box reaches.
+    """Which faces of each block border the outside: the empty cells from which a path of 6-connected empty
+    cells leads beyond the blocks' bounding box (those a flood from beyond the box reaches, the cells that
+    `kernels.interior_runs` does not list), so a hollow model's inner faces never count, however large.
 
     Parameters
     ----------
@@ -40,7 +41,7 @@ def exposed_faces(cells: np.ndarray) -> np.ndarray:
     exposed = np.zeros(len(cells), np.uint8)
     if len(cells) == 0:
         return exposed
-    origin = cells.min(axis=0) - 1
+    origin = cells.min(axis=0) - 1  # a margin all round: every neighbour has a key
     dims = cells.max(axis=0) - origin + 2
     keys = _keys(cells - origin, dims)  # rising: the cells are in (x, y, z) order
     strides = (int(dims[1] * dims[2]), int(dims[2]), 1)
@@ -51,8 +52,16 @@ def exposed_faces(cells: np.ndarray) -> np.ndarray:
         for bit, (axis, step) in enumerate(FACES):
             exposed |= (grid[keys + step * strides[axis]] == 2).view(np.uint8) << np.uint8(bit)
         return exposed
+    runs = kernels.interior_runs(cells)
+    first = _keys(runs[:, :3] - origin, dims)  # a run's cells have the consecutive keys first .. last
+    last = first + (runs[:, 3] - runs[:, 2])
     for bit, (axis, step) in enumerate(FACES):
-        exposed |= (_find(keys, keys + step * strides[axis]) < 0).view(np.uint8) << np.uint8(bit)
+        neighbour = keys + step * strides[axis]
+        empty = _find(keys, neighbour) < 0
+        if len(runs):
+            run = np.searchsorted(first, neighbour, side="right") - 1  # the last run starting at or before it
+            empty &= ~((run >= 0) & (neighbour <= last[np.maximum(run, 0)]))
+        exposed |= empty.view(np.uint8) << np.uint8(bit)
     return exposed
 
 
