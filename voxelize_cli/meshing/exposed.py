@@ -18,12 +18,14 @@ import numpy as np
 from .. import _meshing
 from ..data import BlockList, CubeMesh, QuadMesh
 from ..errors import LimitError
+from ..voxelizers.grid import bounds
 
 
 def _cells(blocks: BlockList) -> np.ndarray:
     cells = np.ascontiguousarray(blocks.cells, dtype=np.int64)
     if len(cells):
-        extent = (cells.max(axis=0) - cells.min(axis=0) + 3).astype(np.float64)
+        lo, hi = bounds(cells)
+        extent = (hi - lo + 3).astype(np.float64)
         if np.prod(2 * extent + 1) * 8 >= 2.0**63:
             raise LimitError("the blocks span too large a grid to mesh; use a larger --block-size")
     return cells

@@ -25,7 +25,7 @@ def needs_local_frame(blocks: VoxelGrid | BlockList) -> bool:
     if len(blocks) == 0:
         return False
     s = float(blocks.block_size)
-    farthest = float(np.abs(blocks.cells).max()) + 1
+    farthest = max(-float(blocks.cells.min()), float(blocks.cells.max())) + 1  # no |cells| copy: it was 1.6 s at 12 M
     return farthest > _MAX_EXACT_CELLS or s < _MIN_SIZE or s * farthest > _MAX_EXTENT
 
 

@@ -8,7 +8,7 @@ from ..data import GridOptions, SourceMesh, VoxelGrid
 from ..errors import LimitError
 from . import kernels
 from .block_colors import uniform_color
-from .grid import check_block_size, check_max_blocks, used_points
+from .grid import bounds, check_block_size, check_max_blocks, used_points
 from .surface import grid_frame, surface_colors, surface_geometry
 
 #: the memory the interior colours' dense grid may use (a third of the 24 GiB machines we test on), in bytes
@@ -99,8 +99,9 @@ def _solid_colors(cells: np.ndarray, colors: np.ndarray, solid: np.ndarray) -> n
         return np.repeat(colors[:1], len(solid), axis=0)
     from scipy import ndimage  # imported here: it takes a fifth of a second and only this case needs it
 
-    origin = cells.min(axis=0) - 1  # one empty cell of margin all round, as check_solid_limits budgeted
-    dims = tuple(cells.max(axis=0) - origin + 2)
+    lo, hi = bounds(cells)
+    origin = lo - 1  # one empty cell of margin all round, as check_solid_limits budgeted
+    dims = tuple(hi - origin + 2)
     local = tuple((cells - origin).T)
     empty = np.ones(dims, bool)
     empty[local] = False
