@@ -185,7 +185,8 @@ static int parse_frame(PyObject *origin_obj, PyObject *dims_obj, int64_t origin[
 /* What surface_hits records of each (triangle, cell) pair that meet. */
 enum { KEYS_ONLY = 0, PIECES = 1, CLIPPED = 2 };
 
-#define RECENT_KEYS 4096 /* KEYS_ONLY: a direct-mapped cache of keys just written, to skip repeats */
+#define RECENT_BITS 14 /* KEYS_ONLY: a direct-mapped cache of 2^14 keys just written, to skip repeats */
+#define RECENT_KEYS (1 << RECENT_BITS)
 
 typedef struct {
     column tri, key, area, centroid;
@@ -196,9 +197,13 @@ typedef struct {
 /* Append a piece: the key always; the triangle unless KEYS_ONLY (which also drops a key met a moment ago:
  * neighbouring triangles share cells, and only the distinct cells are wanted); the area and centroid when
  * CLIPPED. 0 when out of memory. */
+static inline int64_t *recent_slot(hits *h, int64_t key) {
+    return &h->recent[((uint64_t)key * 0x9E3779B97F4A7C15ULL) >> (64 - RECENT_BITS)];
+}
+
 static int add_hit(hits *h, int64_t t, int64_t key, double area, double b1, double b2) {
     if (h->mode == KEYS_ONLY) {
-        int64_t *slot = &h->recent[((uint64_t)key * 0x9E3779B97F4A7C15ULL) >> (64 - 12)];
+        int64_t *slot = recent_slot(h, key);
         if (*slot == key) return 1;
         *slot = key;
     }
@@ -338,12 +343,15 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
                 cell[u] = a, cell[vv] = b;
                 for (int64_t c = w0; c <= w1; c++) {
                     cell[w] = c;
+                    int64_t key = pack(cell, origin, dims);
+                    /* KEYS_ONLY wants the set of cells: one a neighbour met a moment ago needs no test */
+                    if (h->mode == KEYS_ONLY && *recent_slot(h, key) == key) continue;
                     for (int i = 0; i < 3; i++)
                         for (int k = 0; k < 3; k++) rel[i][k] = v[i][k] - (double)cell[k];
                     if (!triangle_meets_cell(rel)) continue;
                     double b1c = 1.0 / 3, b2c = 1.0 / 3, area = 0;
                     if (clip) area = area_and_centroid(pos, bary, clip_to_cell(rel, pos, bary), &b1c, &b2c);
-                    if (!add_hit(h, t, pack(cell, origin, dims), area, b1c, b2c)) return 0;
+                    if (!add_hit(h, t, key, area, b1c, b2c)) return 0;
                 }
             }
         }
@@ -378,7 +386,7 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
         return NULL;
     }
     static hits zero;
-    hits *h = malloc(sizeof(hits)); /* 32 kB of recent keys: not on the stack */
+    hits *h = malloc(sizeof(hits)); /* 128 kB of recent keys: not on the stack */
     if (!h) {
         release_all(b, 2);
         return PyErr_NoMemory();
