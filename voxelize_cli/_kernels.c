@@ -977,12 +977,14 @@ static PyObject *py_flood_outside(PyObject *self, PyObject *args) {
  */
 #define COORD_LIMIT ((int64_t)1 << 62) /* |coordinate| below this: z - 1 and z + 1 cannot overflow */
 
-static int64_t uf_find(int64_t *parent, int64_t a) {
+typedef int32_t gap_id; /* a gap's node: half the memory of int64, so more of the forest stays in cache */
+
+static gap_id uf_find(gap_id *parent, gap_id a) {
     while (parent[a] != a) a = parent[a] = parent[parent[a]]; /* path halving */
     return a;
 }
 
-static void uf_join(int64_t *parent, int64_t a, int64_t b, int64_t outside) {
+static void uf_join(gap_id *parent, gap_id a, gap_id b, gap_id outside) {
     a = uf_find(parent, a), b = uf_find(parent, b);
     if (a == b) return;
     if (a == outside || (b != outside && b < a)) parent[b] = a; /* the outside stays a root */
@@ -998,13 +1000,13 @@ static inline void column_gap(const int64_t *cells, int64_t b, int64_t m, int64_
 }
 
 /* Join the gaps of two columns whose z ranges meet: both lists rise, so one sweep finds every meeting. */
-static void join_columns(const int64_t *cells, int64_t *parent, int64_t outside, int64_t b1, int64_t m1, int64_t b2,
+static void join_columns(const int64_t *cells, gap_id *parent, gap_id outside, int64_t b1, int64_t m1, int64_t b2,
                          int64_t m2) {
     int64_t i = 0, j = 0, lo1, hi1, n1, lo2, hi2, n2;
     column_gap(cells, b1, m1, 0, outside, &lo1, &hi1, &n1);
     column_gap(cells, b2, m2, 0, outside, &lo2, &hi2, &n2);
     for (;;) {
-        if (lo1 <= hi1 && lo2 <= hi2 && lo1 <= hi2 && lo2 <= hi1) uf_join(parent, n1, n2, outside);
+        if (lo1 <= hi1 && lo2 <= hi2 && lo1 <= hi2 && lo2 <= hi1) uf_join(parent, (gap_id)n1, (gap_id)n2, outside);
         int next1 = hi1 <= hi2, next2 = hi2 <= hi1;
         if (next1 && ++i > m1) break;
         if (next2 && ++j > m2) break;
@@ -1049,16 +1051,21 @@ static PyObject *py_interior_runs(PyObject *self, PyObject *args) {
         release(&b);
         return NULL;
     }
+    if (k >= (size_t)INT32_MAX) { /* 48 GB of cells: past any machine this runs on, and past a gap_id */
+        release(&b);
+        PyErr_Format(PyExc_ValueError, "interior_runs takes fewer than 2^31 - 1 cells, not %zu", k);
+        return NULL;
+    }
     const int64_t *cells = AS(int64_t, b);
     const int64_t n = (int64_t)k, outside = n;
-    int64_t *parent = malloc(((size_t)n + 1) * sizeof(int64_t));
+    gap_id *parent = malloc(((size_t)n + 1) * sizeof(gap_id));
     int64_t *start = malloc(((size_t)n + 1) * sizeof(int64_t)); /* first cell of each column, and n */
     column runs = {0};
     int ok = parent && start && column_init(&runs, 4 * sizeof(int64_t), 64);
     Py_BEGIN_ALLOW_THREADS;
     if (ok) {
         int64_t columns = 0;
-        for (int64_t i = 0; i <= n; i++) parent[i] = i;
+        for (int64_t i = 0; i <= n; i++) parent[i] = (gap_id)i;
         for (int64_t i = 0; i < n; i++)
             if (i == 0 || compare_column(cells, i, i - 1, 0, 0) != 0) start[columns++] = i;
         start[columns] = n;
@@ -1072,15 +1079,15 @@ static PyObject *py_interior_runs(PyObject *self, PyObject *args) {
             int has_py = c + 1 < columns && compare_column(cells, start[c + 1], b0, 0, 1) == 0;
             int has_my = c > 0 && compare_column(cells, start[c - 1], b0, 0, -1) == 0;
             if (!(has_px && has_mx && has_py && has_my)) /* a neighbour column without cells: all of it is out */
-                for (int64_t g = 1; g < m; g++) uf_join(parent, b0 + g, outside, outside);
-            if (has_px) join_columns(cells, parent, outside, b0, m, start[plus_x], start[plus_x + 1] - start[plus_x]);
-            if (has_py) join_columns(cells, parent, outside, b0, m, start[c + 1], start[c + 2] - start[c + 1]);
+                for (int64_t g = 1; g < m; g++) uf_join(parent, (gap_id)(b0 + g), (gap_id)outside, (gap_id)outside);
+            if (has_px) join_columns(cells, parent, (gap_id)outside, b0, m, start[plus_x], start[plus_x + 1] - start[plus_x]);
+            if (has_py) join_columns(cells, parent, (gap_id)outside, b0, m, start[c + 1], start[c + 2] - start[c + 1]);
         }
-        const int64_t out_root = uf_find(parent, outside);
+        const gap_id out_root = uf_find(parent, (gap_id)outside);
         for (int64_t c = 0; c < columns && ok; c++)
             for (int64_t g = 1, b0 = start[c], m = start[c + 1] - b0; g < m && ok; g++) {
                 int64_t lo = cells[3 * (b0 + g - 1) + 2] + 1, hi = cells[3 * (b0 + g) + 2] - 1;
-                if (lo > hi || uf_find(parent, b0 + g) == out_root) continue;
+                if (lo > hi || uf_find(parent, (gap_id)(b0 + g)) == out_root) continue;
                 if (!(ok = column_reserve(&runs, 1))) break;
                 int64_t *r = (int64_t *)runs.data + 4 * runs.len++;
                 r[0] = cells[3 * b0], r[1] = cells[3 * b0 + 1], r[2] = lo, r[3] = hi;
