@@ -166,6 +166,21 @@ def test_unpack_keys_inverts_the_packing_and_checks_its_input():
         _kernels.unpack_keys(keys.astype(np.int32), (0, 0, 0), (7, 11, 13), np.empty((len(keys), 3), np.int64))
 
 
+@settings(max_examples=100, deadline=None)
+@given(st.tuples(st.integers(1, 9), st.integers(1, 9), st.integers(1, 9)), st.integers(0, 2**32 - 1), st.booleans())
+def test_unpack_keys_in_any_order(dims, seed, rising):
+    # sorted keys take a shortcut within a column (no division): it must give what the division gives, and
+    # keys in any order, repeats and column jumps included, too
+    from voxelize_cli.voxelizers.grid import unpack_keys
+
+    rng = np.random.default_rng(seed)
+    dims, origin = np.array(dims), rng.integers(-50, 50, 3)
+    keys = rng.integers(0, int(np.prod(dims)), rng.integers(1, 80))
+    keys = np.sort(keys) if rising else keys
+    expected = np.column_stack([keys // (dims[1] * dims[2]), keys // dims[2] % dims[1], keys % dims[2]]) + origin
+    np.testing.assert_array_equal(unpack_keys(keys, origin, dims), expected)
+
+
 # ---------------------------------------------------------------- the solid mode's flood fill
 
 def flood_by_labels(walls: np.ndarray) -> np.ndarray:

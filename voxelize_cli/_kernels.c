@@ -888,7 +888,17 @@ static PyObject *py_unpack_keys(PyObject *self, PyObject *args) {
         return NULL;
     }
     Py_BEGIN_ALLOW_THREADS;
-    for (size_t i = 0; i < n; i++) unpack(keys[i], origin, dims, out + 3 * i);
+    /* Sorted keys come in runs of one column (x, y): within it only z changes, with no division. */
+    int64_t column_start = 0, x = 0, y = 0;
+    for (size_t i = 0; i < n; i++) {
+        int64_t key = keys[i], *cell = out + 3 * i;
+        if (i == 0 || key < column_start || key - column_start >= dims[2]) {
+            unpack(key, origin, dims, cell);
+            column_start = key - (cell[2] - origin[2]), x = cell[0], y = cell[1];
+            continue;
+        }
+        cell[0] = x, cell[1] = y, cell[2] = key - column_start + origin[2];
+    }
     Py_END_ALLOW_THREADS;
     release_all(b, 2);
     Py_RETURN_NONE;
