@@ -72,8 +72,10 @@ print(json.dumps({"blocks": len(grid.get_voxels())}))
 """
 
 STAGES = r"""
-import json, sys, time
+import json, os, sys, time
 start = time.perf_counter()
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")  # as the command sets it (cli.main), before numpy loads
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from voxelize_cli.api import convert
 marks = [("import", start)]
 report = convert(sys.argv[1], sys.argv[3], resolution=int(sys.argv[2]),
