@@ -194,13 +194,14 @@ typedef struct {
     int64_t recent[RECENT_KEYS];
 } hits;
 
-/* Append a piece: the key always; the triangle unless KEYS_ONLY (which also drops a key met a moment ago:
- * neighbouring triangles share cells, and only the distinct cells are wanted); the area and centroid when
- * CLIPPED. 0 when out of memory. */
+/* KEYS_ONLY: the cache slot of `key`, which holds it when it was written a moment ago. */
 static inline int64_t *recent_slot(hits *h, int64_t key) {
     return &h->recent[((uint64_t)key * 0x9E3779B97F4A7C15ULL) >> (64 - RECENT_BITS)];
 }
 
+/* Append a piece: the key always; the triangle unless KEYS_ONLY (which also drops a key met a moment ago:
+ * neighbouring triangles share cells, and only the distinct cells are wanted); the area and centroid when
+ * CLIPPED. 0 when out of memory. */
 static int add_hit(hits *h, int64_t t, int64_t key, double area, double b1, double b2) {
     if (h->mode == KEYS_ONLY) {
         int64_t *slot = recent_slot(h, key);
@@ -1031,6 +1032,11 @@ static inline int compare_column(const int64_t *cells, int64_t a, int64_t b, int
     return ax < bx ? -1 : ax > bx ? 1 : ay < by ? -1 : ay > by ? 1 : 0;
 }
 
+/* Whether cell p (x, y, z) comes before cell c in (x, y, z) order. */
+static inline int cell_before(const int64_t *p, const int64_t *c) {
+    return p[0] < c[0] || (p[0] == c[0] && (p[1] < c[1] || (p[1] == c[1] && p[2] < c[2])));
+}
+
 /* ValueError unless the cells are strictly rising in (x, y, z) order with every coordinate in range. */
 static int check_rising_cells(const int64_t *cells, size_t k, const char *name) {
     for (size_t i = 0; i < k; i++) {
@@ -1040,12 +1046,9 @@ static int check_rising_cells(const int64_t *cells, size_t k, const char *name) 
                 PyErr_Format(PyExc_ValueError, "%s row %zu holds %lld, outside +-2^62", name, i, (long long)c[a]);
                 return 0;
             }
-        if (i > 0) {
-            const int64_t *p = c - 3;
-            if (!(p[0] < c[0] || (p[0] == c[0] && (p[1] < c[1] || (p[1] == c[1] && p[2] < c[2]))))) {
-                PyErr_Format(PyExc_ValueError, "%s must rise strictly in (x, y, z) order; row %zu does not", name, i);
-                return 0;
-            }
+        if (i > 0 && !cell_before(c - 3, c)) {
+            PyErr_Format(PyExc_ValueError, "%s must rise strictly in (x, y, z) order; row %zu does not", name, i);
+            return 0;
         }
     }
     return 1;
@@ -1151,7 +1154,7 @@ static PyObject *py_solid_cells(PyObject *self, PyObject *args) {
     Py_BEGIN_ALLOW_THREADS;
     while (i < k || j < r) {
         const int64_t *c = i < k ? cells + 3 * i : NULL, *q = j < r ? runs + 4 * j : NULL;
-        int run_first = q && (!c || q[0] < c[0] || (q[0] == c[0] && (q[1] < c[1] || (q[1] == c[1] && q[2] < c[2]))));
+        int run_first = q && (!c || cell_before(q, c)); /* a run's first cell: (x, y, z_first) */
         if (run_first) {
             for (int64_t z = q[2]; z <= q[3]; z++, o++) out[3 * o] = q[0], out[3 * o + 1] = q[1], out[3 * o + 2] = z;
             j++;
@@ -1160,10 +1163,8 @@ static PyObject *py_solid_cells(PyObject *self, PyObject *args) {
             i++;
         }
     }
-    for (size_t a = 1; a < o && rising; a++) { /* a run that overlaps a cell or another run shows here */
-        const int64_t *p = out + 3 * (a - 1), *c = out + 3 * a;
-        rising = p[0] < c[0] || (p[0] == c[0] && (p[1] < c[1] || (p[1] == c[1] && p[2] < c[2])));
-    }
+    for (size_t a = 1; a < o && rising; a++) /* a run that overlaps a cell or another run shows here */
+        rising = cell_before(out + 3 * (a - 1), out + 3 * a);
     Py_END_ALLOW_THREADS;
     release_all(b, 3);
     if (!rising) {

@@ -84,8 +84,9 @@ def write_vox(blocks: VoxelGrid | BlockList, name: str, metadata: dict | None = 
         keys = np.unique(_rgb_keys(colors[:, :3]))
     index = np.searchsorted(keys, _rgb_keys(colors[:, :3])) + 1  # palette index 0 means empty
     cells = vox_cells(blocks)
-    local = cells - bounds(cells)[0]
-    extent = bounds(local)[1] + 1
+    lo, hi = bounds(cells)
+    local = cells - lo
+    extent = hi - lo + 1
     shift = extent // 2  # the scene centred on MagicaVoxel's origin
     if (-shift < VOX_WORLD[0]).any() or (extent - shift - 1 > VOX_WORLD[1]).any():
         warnings.warn(f"the scene spans {extent[0]} x {extent[1]} x {extent[2]} voxels, beyond MagicaVoxel's world "

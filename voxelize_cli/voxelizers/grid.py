@@ -53,6 +53,14 @@ def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array([c.min() for c in columns]), np.array([c.max() for c in columns])
 
 
+def padded_frame(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(origin, dims) of the box around (k, 3) cells with one empty cell of margin all round: every cell's
+    neighbours lie inside it, and its corner cell (0, 0, 0) is outside the blocks."""
+    lo, hi = bounds(cells)
+    origin = lo - 1
+    return origin, hi - origin + 2
+
+
 def distinct(values: np.ndarray) -> np.ndarray:
     """Sorted distinct values of a (h,) array: ``np.unique`` without its import of numpy.ma (tens of
     milliseconds of start-up) and with a plain sort (fast: SIMD)."""

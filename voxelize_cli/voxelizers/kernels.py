@@ -350,9 +350,14 @@ def interior_runs(cells: np.ndarray) -> np.ndarray:
     return np.frombuffer(_kernels.interior_runs(_i64(cells)), np.int64).reshape(-1, 4)
 
 
+def run_cells(runs: np.ndarray) -> int:
+    """How many cells the (r, 4) runs (x, y, z_first, z_last) of `interior_runs` hold."""
+    return int((runs[:, 3] - runs[:, 2] + 1).sum())
+
+
 def solid_cells(cells: np.ndarray, runs: np.ndarray) -> np.ndarray:
     """(k + cells of the runs, 3) int64: `cells` and the cells of `interior_runs(cells)`, in (x, y, z) order."""
-    out = np.empty((len(cells) + int((runs[:, 3] - runs[:, 2] + 1).sum()), 3), np.int64)
+    out = np.empty((len(cells) + run_cells(runs), 3), np.int64)
     _kernels.solid_cells(_i64(cells), _i64(runs), out)
     return out
 

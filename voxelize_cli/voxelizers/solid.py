@@ -8,7 +8,7 @@ from ..data import GridOptions, SourceMesh, VoxelGrid
 from ..errors import LimitError
 from . import kernels
 from .block_colors import uniform_color
-from .grid import bounds, check_block_size, check_max_blocks, used_points
+from .grid import check_block_size, check_max_blocks, padded_frame, used_points
 from .surface import grid_frame, surface_colors, surface_geometry
 
 #: the memory the interior colours' dense grid may use (a third of the 24 GiB machines we test on), in bytes
@@ -97,7 +97,7 @@ def voxelize_solid(mesh: SourceMesh, options: GridOptions) -> VoxelGrid:
     check_solid_limits(mesh, options)
     cells, pieces, flat = surface_geometry(mesh, options)
     runs = kernels.interior_runs(cells)
-    interior = int((runs[:, 3] - runs[:, 2] + 1).sum())
+    interior = kernels.run_cells(runs)
     check_max_blocks(len(cells) + interior, options.max_blocks)
     colors = surface_colors(mesh, options, cells, pieces, flat)
     del pieces
@@ -115,9 +115,8 @@ def _solid_colors(cells: np.ndarray, colors: np.ndarray, solid: np.ndarray) -> n
         return np.repeat(colors[:1], len(solid), axis=0)
     from scipy import ndimage  # imported here: it takes a fifth of a second and only this case needs it
 
-    lo, hi = bounds(cells)
-    origin = lo - 1  # one empty cell of margin all round, as check_solid_limits budgeted
-    dims = tuple(hi - origin + 2)
+    origin, dims = padded_frame(cells)  # inside the frame that check_solid_limits budgeted
+    dims = tuple(dims)
     local = tuple((cells - origin).T)
     empty = np.ones(dims, bool)
     empty[local] = False

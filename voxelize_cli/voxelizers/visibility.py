@@ -14,7 +14,7 @@ import numpy as np
 
 from ..threads import worker_threads
 from . import kernels
-from .grid import bounds
+from .grid import padded_frame
 
 #: up to this many cells (256 MiB) in the blocks' bounding box (plus a margin), the outside is found by a
 #: flood of a byte per cell of the box, two to three times as fast as from the cells alone
@@ -42,9 +42,7 @@ def exposed_faces(cells: np.ndarray) -> np.ndarray:
     exposed = np.zeros(len(cells), np.uint8)
     if len(cells) == 0:
         return exposed
-    lo, hi = bounds(cells)
-    origin = lo - 1  # a margin all round: every neighbour has a key
-    dims = hi - origin + 2
+    origin, dims = padded_frame(cells)  # every neighbour has a key
     keys = _keys(cells - origin, dims)  # rising: the cells are in (x, y, z) order
     strides = (int(dims[1] * dims[2]), int(dims[2]), 1)
     if float(np.prod(dims.astype(np.float64))) <= FLOOD_CELLS:
