@@ -41,6 +41,9 @@ def test_the_valid_calls_work():
     (lambda: _kernels.surface_measures(POINTS, np.array([[0, 1, 10**12]], np.int64)), "faces holds 1000000000000"),
     (lambda: _kernels.surface_measures(POINTS.astype(np.float32), FACES), "float64"),
     (lambda: _kernels.surface_measures(POINTS, [[0, 1, 2]]), "array"),
+    (lambda: _kernels.edge_sums(FACES.astype(np.int32)), "faces must hold int64"),
+    (lambda: _kernels.edge_sums(np.arange(4, dtype=np.int64)), "faces must have rows of 3"),
+    (lambda: _kernels.edge_sums(np.zeros((2, 6), np.int64)[:, ::2]), "C-contiguous"),
 ], ids=lambda v: v if isinstance(v, str) else "")
 def test_surface_hits_and_surface_measures(call, words):
     with pytest.raises(ValueError, match=words):

@@ -282,6 +282,37 @@ def test_enclosed_volume_of_closed_meshes_only():
     assert enclosed_volume(flipped) is None  # one triangle wound the other way: not consistent
 
 
+def _edge_hash_sum(a: np.ndarray, b: np.ndarray) -> int:
+    """The edge hash of `kernels.edge_sums`, summed mod 2^64, in Python integers (its oracle)."""
+    mask, total = (1 << 64) - 1, 0
+    for p, q in zip(a.tolist(), b.tolist()):
+        h = (((p & mask) * 0x9E3779B97F4A7C15) & mask) ^ (q & mask)
+        h = (h * 0xBF58476D1CE4E5B9) & mask
+        total = (total + (h ^ (h >> 31))) & mask
+    return total
+
+
+@given(st.lists(st.tuples(*[st.integers(-2**63, 2**63 - 1)] * 3), max_size=30))
+@settings(max_examples=100, deadline=None)
+def test_edge_sums_against_python_integers(rows):
+    from voxelize_cli.voxelizers import kernels
+
+    faces = np.array(rows, np.int64).reshape(-1, 3)
+    a, b, c = faces.T
+    forward = (_edge_hash_sum(a, b) + _edge_hash_sum(b, c) + _edge_hash_sum(c, a)) % 2**64
+    backward = (_edge_hash_sum(b, a) + _edge_hash_sum(c, b) + _edge_hash_sum(a, c)) % 2**64
+    assert kernels.edge_sums(faces) == (forward, backward)
+
+
+def test_edge_sums_tell_closed_from_open():
+    from voxelize_cli.voxelizers import kernels
+
+    edges, back = kernels.edge_sums(box_mesh().faces)
+    assert edges == back  # every directed edge has its reverse
+    edges, back = kernels.edge_sums(box_mesh(open_top=True).faces)
+    assert edges != back
+
+
 def test_solid_over_max_blocks_is_refused_before_the_work():
     # a closed unit cube in blocks of 0.01 encloses 10^6 blocks (its 60,000-block surface alone would fit)
     started = time.process_time()

@@ -17,8 +17,18 @@
 
 /* ---------------------------------------------------------------- geometry */
 
-static inline double min3(double a, double b, double c) { return fmin(fmin(a, b), c); }
-static inline double max3(double a, double b, double c) { return fmax(fmax(a, b), c); }
+/* fmin and fmax without a call into libm (GCC makes one unless it may ignore NaN), with glibc's results:
+ * a NaN operand yields the other, and of two equal operands (0 and -0) the second. */
+static inline double min2(double a, double b) {
+    double m = a < b ? a : b; /* minsd */
+    return b != b ? a : m;
+}
+static inline double max2(double a, double b) {
+    double m = a > b ? a : b; /* maxsd */
+    return b != b ? a : m;
+}
+static inline double min3(double a, double b, double c) { return min2(min2(a, b), c); }
+static inline double max3(double a, double b, double c) { return max2(max2(a, b), c); }
 
 /* Whether projections p0..p2 lie wholly outside [-r, r] (NaN compares false: not separated). */
 static inline int separated(double p0, double p1, double p2, double r) {
@@ -227,13 +237,13 @@ static int add_hit(hits *h, int64_t t, int64_t key, double area, double b1, doub
 static void strip_range(const double p[3][2], double lo, double hi, double *vmin, double *vmax) {
     double a = INFINITY, b = -INFINITY;
     for (int i = 0; i < 3; i++) {
-        if (lo <= p[i][0] && p[i][0] <= hi) a = fmin(a, p[i][1]), b = fmax(b, p[i][1]);
+        if (lo <= p[i][0] && p[i][0] <= hi) a = min2(a, p[i][1]), b = max2(b, p[i][1]);
         const double *q = p[(i + 1) % 3];
         for (int side = 0; side < 2; side++) {
             double x = side ? hi : lo;
             if ((p[i][0] - x) * (q[0] - x) < 0) {
                 double y = p[i][1] + (x - p[i][0]) / (q[0] - p[i][0]) * (q[1] - p[i][1]);
-                a = fmin(a, y), b = fmax(b, y);
+                a = min2(a, y), b = max2(b, y);
             }
         }
     }
@@ -254,7 +264,7 @@ static void segment_column_range(const double p0[3], const double p1[3], int u, 
         } else {
             double a = lo / d, b = hi / d;
             if (a > b) { double tmp = a; a = b; b = tmp; }
-            t0 = fmax(t0, a), t1 = fmin(t1, b);
+            t0 = max2(t0, a), t1 = min2(t1, b);
         }
     }
     if (t0 > t1) {
@@ -262,15 +272,15 @@ static void segment_column_range(const double p0[3], const double p1[3], int u, 
         return;
     }
     double a = p0[w] + t0 * (p1[w] - p0[w]), b = p0[w] + t1 * (p1[w] - p0[w]);
-    *w0 = fmin(a, b), *w1 = fmax(a, b);
+    *w0 = min2(a, b), *w1 = max2(a, b);
 }
 
 /* Clamp a candidate index range: floor(x + 0.5) of [lo, hi] with a cell of margin either side (the
  * separating-axis test is the judge), inside [first, last]. */
 static void candidate_range(double lo, double hi, int64_t first, int64_t last, int64_t *a, int64_t *b) {
     double x = floor(lo + 0.5) - 1, y = floor(hi + 0.5) + 1;
-    *a = x > (double)first ? (int64_t)fmin(x, (double)last + 1) : first;
-    *b = y < (double)last ? (int64_t)fmax(y, (double)first - 1) : last;
+    *a = x > (double)first ? (int64_t)min2(x, (double)last + 1) : first;
+    *b = y < (double)last ? (int64_t)max2(y, (double)first - 1) : last;
 }
 
 /* The pieces of faces[start:stop]; 0 when out of memory. Runs without the GIL.
@@ -502,7 +512,7 @@ static int piece_pattern(const double *points, const int64_t *faces, int64_t t, 
         for (int e = 0; e < 3; e++) {
             const double *a = pos[ends[e][0]], *b = pos[ends[e][1]];
             double dx = b[0] - a[0], dy = b[1] - a[1], dz = b[2] - a[2];
-            longest = fmax(longest, sqrt(dx * dx + dy * dy + dz * dz));
+            longest = max2(longest, sqrt(dx * dx + dy * dy + dz * dz));
         }
         double split = ceil(longest / spacing);
         int64_t n = split < 1 ? 1 : split > max_split ? (int64_t)max_split : (int64_t)split; /* NaN: 1 */
@@ -651,7 +661,7 @@ static double texel_spacing(const texture_table *tt, int64_t m, const double *po
         double length = sqrt((q[0] - p[0]) * (q[0] - p[0]) + (q[1] - p[1]) * (q[1] - p[1]) + (q[2] - p[2]) * (q[2] - p[2]));
         double du = (uv[2 * f[(e + 1) % 3]] - uv[2 * f[e]]) * w, dv = (uv[2 * f[(e + 1) % 3] + 1] - uv[2 * f[e] + 1]) * h;
         double texels = sqrt(du * du + dv * dv);
-        if (length > 0 && isfinite(texels)) density = fmax(density, texels / length);
+        if (length > 0 && isfinite(texels)) density = max2(density, texels / length);
     }
     return density * spacing > 2 ? 2 / density : spacing;
 }
@@ -666,26 +676,48 @@ static inline int64_t wrap_index(int64_t i, int64_t size, int64_t mode) {
     return ((i % size) + size) % size;
 }
 
-/* Bilinear sample of material m's texture at uv (image convention), filtered in linear light: as
+#if defined(__GNUC__) || defined(__clang__)
+#define ALWAYS_INLINE inline __attribute__((always_inline)) /* the sampler, in the accumulation loop */
+#else
+#define ALWAYS_INLINE inline
+#endif
+
+/* One material's texture as the sampler reads it. */
+typedef struct {
+    const uint8_t *texels;
+    int64_t width, height, wrap_u, wrap_v;
+    const double *lut;
+} texture_view;
+
+static texture_view view_of(const texture_table *tt, int64_t m) {
+    texture_view t = {tt->texels + tt->offset[m], tt->width[m], tt->height[m], tt->wrap_u[m], tt->wrap_v[m], tt->lut};
+    return t;
+}
+
+/* x clamped to [-2^40, 2^40] (x is not NaN): as min2(max2(x, -2^40), 2^40). */
+static inline double clamp_texel(double x) {
+    return x < -1099511627776.0 ? -1099511627776.0 : x > 1099511627776.0 ? 1099511627776.0 : x;
+}
+
+/* Bilinear sample of a texture at uv (image convention), filtered in linear light: as
  * color.sample_bilinear does it. */
-static void sample_texture(const texture_table *tt, int64_t m, double u, double v, double out[4]) {
-    int64_t w = tt->width[m], h = tt->height[m];
-    const uint8_t *tex = tt->texels + tt->offset[m];
+static ALWAYS_INLINE void sample_view(const texture_view *t, double u, double v, double out[4]) {
+    int64_t w = t->width, h = t->height;
     if (!isfinite(u)) u = 0;
     if (!isfinite(v)) v = 0;
-    double x = fmin(fmax(u * (double)w - 0.5, -1099511627776.0), 1099511627776.0);
-    double y = fmin(fmax(v * (double)h - 0.5, -1099511627776.0), 1099511627776.0);
+    double x = clamp_texel(u * (double)w - 0.5), y = clamp_texel(v * (double)h - 0.5);
     double x0 = floor(x), y0 = floor(y), fx = x - x0, fy = y - y0;
-    int64_t xa = wrap_index((int64_t)x0, w, tt->wrap_u[m]), xb = wrap_index((int64_t)x0 + 1, w, tt->wrap_u[m]);
-    int64_t ya = wrap_index((int64_t)y0, h, tt->wrap_v[m]), yb = wrap_index((int64_t)y0 + 1, h, tt->wrap_v[m]);
-    const uint8_t *t00 = tex + 4 * (ya * w + xa), *t01 = tex + 4 * (ya * w + xb);
-    const uint8_t *t10 = tex + 4 * (yb * w + xa), *t11 = tex + 4 * (yb * w + xb);
-    const double gx = 1 - fx, gy = 1 - fy;
-    for (int c = 0; c < 4; c++) {
-        const double *lut = c < 3 ? tt->lut : ALPHA; /* alpha is linear: byte / 255 */
+    int64_t xa = wrap_index((int64_t)x0, w, t->wrap_u), xb = wrap_index((int64_t)x0 + 1, w, t->wrap_u);
+    int64_t ya = wrap_index((int64_t)y0, h, t->wrap_v), yb = wrap_index((int64_t)y0 + 1, h, t->wrap_v);
+    const uint8_t *t00 = t->texels + 4 * (ya * w + xa), *t01 = t->texels + 4 * (ya * w + xb);
+    const uint8_t *t10 = t->texels + 4 * (yb * w + xa), *t11 = t->texels + 4 * (yb * w + xb);
+    const double gx = 1 - fx, gy = 1 - fy, *lut = t->lut;
+    for (int c = 0; c < 3; c++) {
         double top = lut[t00[c]] * gx + lut[t01[c]] * fx, bottom = lut[t10[c]] * gx + lut[t11[c]] * fx;
         out[c] = top * gy + bottom * fy;
     }
+    double top = ALPHA[t00[3]] * gx + ALPHA[t01[3]] * fx, bottom = ALPHA[t10[3]] * gx + ALPHA[t11[3]] * fx;
+    out[3] = top * gy + bottom * fy; /* alpha is linear: byte / 255 */
 }
 
 static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
@@ -769,16 +801,19 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
         const int64_t *f = fcs + 3 * t;
         double step = texel_spacing(&tt, m, pts, f, uv, spacing);
         if (!(ok = piece_pattern(pts, fcs, t, keys[p], origin, dims, step, MAX_SPLIT, &pt))) break;
+        const texture_view view = view_of(&tt, m);
+        const double u0 = uv[2 * f[0]], u1 = uv[2 * f[1]], u2 = uv[2 * f[2]];
+        const double v0 = uv[2 * f[0] + 1], v1 = uv[2 * f[1] + 1], v2 = uv[2 * f[2] + 1];
+        const double *tint = base + 4 * m;
+        double *sum = sums + 4 * blk;
         for (size_t i = 0; i < pt.len; i++) {
             double b1 = pt.b1[i], b2 = pt.b2[i], b0 = 1.0 - b1 - b2, w = pt.w[i];
-            double su = b0 * uv[2 * f[0]] + b1 * uv[2 * f[1]] + b2 * uv[2 * f[2]];
-            double sv = b0 * uv[2 * f[0] + 1] + b1 * uv[2 * f[1] + 1] + b2 * uv[2 * f[2] + 1];
-            sample_texture(&tt, m, su, sv, color);
+            sample_view(&view, b0 * u0 + b1 * u1 + b2 * u2, b0 * v0 + b1 * v1 + b2 * v2, color);
             weights[blk] += w;
             for (int c = 0; c < 4; c++) {
-                double value = base[4 * m + c] * color[c];
+                double value = tint[c] * color[c];
                 if (with_vc) value *= b0 * vc[4 * f[0] + c] + b1 * vc[4 * f[1] + c] + b2 * vc[4 * f[2] + c];
-                sums[4 * blk + c] += w * value;
+                sum[c] += w * value;
             }
         }
     }
@@ -792,7 +827,7 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
 /* ---------------------------------------------------------------- sample_bilinear */
 
 /* sample_bilinear(texels (h, w, 4) uint8, width, height, wrap_u, wrap_v, uv (n, 2) float64, lut (256,) float64,
- * out (n, 4) float64): `sample_texture` at every uv, the sampler of every production path. */
+ * out (n, 4) float64): `sample_view` at every uv, the sampler of every production path. */
 static PyObject *py_sample_bilinear(PyObject *self, PyObject *args) {
     PyObject *objs[4];
     long long width, height, wrap_u, wrap_v;
@@ -819,7 +854,8 @@ static PyObject *py_sample_bilinear(PyObject *self, PyObject *args) {
     const double *uv = AS(double, b[1]);
     double *out = AS(double, b[3]);
     Py_BEGIN_ALLOW_THREADS;
-    for (size_t i = 0; i < n; i++) sample_texture(&tt, 0, uv[2 * i], uv[2 * i + 1], out + 4 * i);
+    const texture_view view = view_of(&tt, 0);
+    for (size_t i = 0; i < n; i++) sample_view(&view, uv[2 * i], uv[2 * i + 1], out + 4 * i);
     Py_END_ALLOW_THREADS;
     release_all(b, 4);
     Py_RETURN_NONE;
@@ -851,12 +887,48 @@ static PyObject *py_surface_measures(PyObject *self, PyObject *args) {
         const double *p0 = pts + 3 * fcs[3 * t], *p1 = pts + 3 * fcs[3 * t + 1], *p2 = pts + 3 * fcs[3 * t + 2];
         total += triangle_area(p0, p1, p2);
         double side = 0;
-        for (int a = 0; a < 3; a++) side = fmax(side, max3(p0[a], p1[a], p2[a]) - min3(p0[a], p1[a], p2[a]));
+        for (int a = 0; a < 3; a++) side = max2(side, max3(p0[a], p1[a], p2[a]) - min3(p0[a], p1[a], p2[a]));
         extent += side;
     }
     Py_END_ALLOW_THREADS;
     release_all(b, 2);
     return Py_BuildValue("(dd)", total, extent);
+}
+
+/* ---------------------------------------------------------------- edge_sums */
+
+/* The mixing hash of the directed edge a -> b (as solid._edge_sum's numpy once did it). */
+static inline uint64_t edge_hash(int64_t a, int64_t b) {
+    uint64_t h = ((uint64_t)a * 0x9E3779B97F4A7C15ULL) ^ (uint64_t)b;
+    h *= 0xBF58476D1CE4E5B9ULL;
+    return h ^ (h >> 31);
+}
+
+/* edge_sums(faces (m, 3) int64) -> (forward, reversed): the sums (mod 2^64) of `edge_hash` over every
+ * face's directed edges a -> b, b -> c, c -> a, and over the reversed ones b -> a, c -> b, a -> c. */
+static PyObject *py_edge_sums(PyObject *self, PyObject *args) {
+    PyObject *objs[1];
+    if (!PyArg_ParseTuple(args, "O", &objs[0])) return NULL;
+    static const elem_type types[1] = {I64};
+    static const char *const names[1] = {"faces"};
+    buffer b[1];
+    if (!get_arrays(objs, b, types, names, 1, 1)) return NULL;
+    size_t m;
+    if (!check_rows(&b[0], 3, (size_t)-1, "faces", &m)) {
+        release_all(b, 1);
+        return NULL;
+    }
+    const int64_t *f = AS(int64_t, b[0]);
+    uint64_t forward = 0, reversed = 0;
+    Py_BEGIN_ALLOW_THREADS;
+    for (size_t t = 0; t < m; t++) {
+        int64_t a = f[3 * t], c1 = f[3 * t + 1], c2 = f[3 * t + 2];
+        forward += edge_hash(a, c1) + edge_hash(c1, c2) + edge_hash(c2, a);
+        reversed += edge_hash(c1, a) + edge_hash(c2, c1) + edge_hash(a, c2);
+    }
+    Py_END_ALLOW_THREADS;
+    release_all(b, 1);
+    return Py_BuildValue("(KK)", (unsigned long long)forward, (unsigned long long)reversed);
 }
 
 /* ---------------------------------------------------------------- unpack_keys */
@@ -1423,6 +1495,8 @@ static PyMethodDef methods[] = {
     {"accumulate_plain", py_accumulate_plain, METH_VARARGS,
      "accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums, weights)"},
     {"surface_measures", py_surface_measures, METH_VARARGS, "surface_measures(points, faces) -> (area, extent)"},
+    {"edge_sums", py_edge_sums, METH_VARARGS,
+     "edge_sums(faces) -> (forward, reversed): hash sums mod 2^64 of the directed edges and of the reversed ones"},
     {"sample_bilinear", py_sample_bilinear, METH_VARARGS,
      "sample_bilinear(texels, width, height, wrap_u, wrap_v, uv, lut, out): bilinear samples in linear light"},
     {"unpack_keys", py_unpack_keys, METH_VARARGS, "unpack_keys(keys, origin, dims, out): (n, 3) cells into out"},

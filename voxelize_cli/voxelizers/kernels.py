@@ -256,10 +256,13 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     if threads == 1:
         _kernels.accumulate_textured(*arguments, 0, len(weights))
         return
+    # Four ranges per thread, taken as threads come free: pieces differ in their samples, so equal shares of
+    # pieces are not equal shares of work (Spot: 72 vs 86 ms in two halves).
+    parts = 4 * threads
     per_block = np.cumsum(np.bincount(block, minlength=len(weights)))
-    ranges = [0, *np.searchsorted(per_block, np.arange(1, threads) * len(block) / threads).tolist(), len(weights)]
+    ranges = [0, *np.searchsorted(per_block, np.arange(1, parts) * len(block) / parts).tolist(), len(weights)]
     with ThreadPoolExecutor(threads) as pool:  # the kernel releases the GIL
-        list(pool.map(lambda i: _kernels.accumulate_textured(*arguments, ranges[i], ranges[i + 1]), range(threads)))
+        list(pool.map(lambda i: _kernels.accumulate_textured(*arguments, ranges[i], ranges[i + 1]), range(parts)))
 
 
 def piece_visibility(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, block: np.ndarray, area: np.ndarray,
@@ -314,6 +317,13 @@ def surface_measures(points: np.ndarray, faces: np.ndarray) -> tuple[float, floa
     """(sum of the areas, sum of the bounding boxes' longest sides) of the faces (m, 3) int64 into points
     (n, 3) float64."""
     return _kernels.surface_measures(_f64(points), _i64(faces))
+
+
+def edge_sums(faces: np.ndarray) -> tuple[int, int]:
+    """Sums (mod 2^64) of a mixing hash of the directed edges a -> b, b -> c, c -> a of the faces (m, 3)
+    int64, and of the reversed edges. Equal multisets of edges give equal sums, so different sums prove that
+    a mesh is open, with no sort (a scan, which is open, is told so at once); equal sums prove nothing."""
+    return _kernels.edge_sums(_i64(faces))
 
 
 def flood_outside(grid: np.ndarray, dims: tuple[int, int, int]) -> int:

@@ -36,10 +36,11 @@ def enclosed_volume(mesh: SourceMesh) -> float | None:
     Closed and consistent: every directed edge a -> b appears exactly once, and so does b -> a.
     """
     faces = mesh.faces
+    edges, reversed_edges = kernels.edge_sums(faces)
+    if edges != reversed_edges:  # the edges and the reversed edges differ: open, told with no sort
+        return None
     n = np.int64(len(mesh.vertices))
     f0, f1, f2 = (faces[:, i].astype(np.int64, copy=False) for i in range(3))
-    if _edge_sum(f0, f1, f2) != _edge_sum(f1, f0, f2):  # the edges and the reversed edges differ: open
-        return None
     forward = np.sort(np.concatenate([f0 * n + f1, f1 * n + f2, f2 * n + f0]))
     if len(forward) == 0 or (forward[1:] == forward[:-1]).any():
         return None
@@ -48,20 +49,6 @@ def enclosed_volume(mesh: SourceMesh) -> float | None:
         return None
     a, b, c = (mesh.vertices[faces[:, i]] for i in range(3))
     return abs(float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0)
-
-
-def _edge_sum(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> int:
-    """A sum (mod 2^64) of a mixing hash of the directed edges a -> b, b -> c, c -> a. Equal multisets of
-    edges give equal sums, so different sums prove that a mesh is open, with no sort (the scans, which are
-    open, are told so in a tenth of the time); equal sums prove nothing, and the sorts decide."""
-    with np.errstate(over="ignore"):
-        total = np.uint64(0)
-        for p, q in ((a, b), (b, c), (c, a)):
-            h = (p.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)) ^ q.astype(np.uint64)
-            h *= np.uint64(0xBF58476D1CE4E5B9)
-            h ^= h >> np.uint64(31)
-            total += h.sum(dtype=np.uint64)
-    return int(total)
 
 
 def check_solid_limits(mesh: SourceMesh, options: GridOptions) -> None:
