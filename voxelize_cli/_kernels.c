@@ -1067,6 +1067,8 @@ static gap_id uf_find(gap_id *parent, gap_id a) {
     return a;
 }
 
+/* Join the sets of a and b under the later of their roots (the outside, the last node, stays a root): every
+ * parent is its node or a later one. */
 static void uf_join(gap_id *parent, gap_id a, gap_id b, gap_id outside) {
     a = uf_find(parent, a), b = uf_find(parent, b);
     if (a == b) return;
@@ -1109,8 +1111,11 @@ static inline int cell_before(const int64_t *p, const int64_t *c) {
     return p[0] < c[0] || (p[0] == c[0] && (p[1] < c[1] || (p[1] == c[1] && p[2] < c[2])));
 }
 
-/* ValueError unless the cells are strictly rising in (x, y, z) order with every coordinate in range. */
-static int check_rising_cells(const int64_t *cells, size_t k, const char *name) {
+/* ValueError unless the cells are strictly rising in (x, y, z) order with every coordinate in range. With
+ * `start` (room for k + 1), also the first cell of each column of equal (x, y), then k, in the same pass over
+ * the cells (which are past the caches' size: each pass costs); `columns` gets their number. */
+static int check_rising_cells(const int64_t *cells, size_t k, const char *name, int64_t *start, int64_t *columns) {
+    int64_t found = 0;
     for (size_t i = 0; i < k; i++) {
         const int64_t *c = cells + 3 * i;
         for (int a = 0; a < 3; a++)
@@ -1122,7 +1127,9 @@ static int check_rising_cells(const int64_t *cells, size_t k, const char *name) 
             PyErr_Format(PyExc_ValueError, "%s must rise strictly in (x, y, z) order; row %zu does not", name, i);
             return 0;
         }
+        if (start && (i == 0 || c[0] != c[-3] || c[1] != c[-2])) start[found++] = (int64_t)i;
     }
+    if (start) start[found] = (int64_t)k, *columns = found;
     return 1;
 }
 
@@ -1132,7 +1139,7 @@ static PyObject *py_interior_runs(PyObject *self, PyObject *args) {
     buffer b;
     size_t k;
     if (!get_array(cells_obj, &b, I64, 0, "cells")) return NULL;
-    if (!check_rows(&b, 3, (size_t)-1, "cells", &k) || !check_rising_cells(AS(int64_t, b), k, "cells")) {
+    if (!check_rows(&b, 3, (size_t)-1, "cells", &k)) {
         release(&b);
         return NULL;
     }
@@ -1143,17 +1150,23 @@ static PyObject *py_interior_runs(PyObject *self, PyObject *args) {
     }
     const int64_t *cells = AS(int64_t, b);
     const int64_t n = (int64_t)k, outside = n;
-    gap_id *parent = malloc(((size_t)n + 1) * sizeof(gap_id));
     int64_t *start = malloc(((size_t)n + 1) * sizeof(int64_t)); /* first cell of each column, and n */
+    int64_t columns = 0;
+    if (!start) {
+        release(&b);
+        return PyErr_NoMemory();
+    }
+    if (!check_rising_cells(cells, k, "cells", start, &columns)) {
+        free(start);
+        release(&b);
+        return NULL;
+    }
+    gap_id *parent = malloc(((size_t)n + 1) * sizeof(gap_id));
     column runs = {0};
-    int ok = parent && start && column_init(&runs, 4 * sizeof(int64_t), 64);
+    int ok = parent && column_init(&runs, 4 * sizeof(int64_t), 64);
     Py_BEGIN_ALLOW_THREADS;
     if (ok) {
-        int64_t columns = 0;
         for (int64_t i = 0; i <= n; i++) parent[i] = (gap_id)i;
-        for (int64_t i = 0; i < n; i++)
-            if (i == 0 || compare_column(cells, i, i - 1, 0, 0) != 0) start[columns++] = i;
-        start[columns] = n;
         int64_t plus_x = 0, minus_x = 0; /* columns (x + 1, y) and (x - 1, y): both only move forward */
         for (int64_t c = 0; c < columns; c++) {
             int64_t b0 = start[c], m = start[c + 1] - b0;
@@ -1168,11 +1181,14 @@ static PyObject *py_interior_runs(PyObject *self, PyObject *args) {
             if (has_px) join_columns(cells, parent, (gap_id)outside, b0, m, start[plus_x], start[plus_x + 1] - start[plus_x]);
             if (has_py) join_columns(cells, parent, (gap_id)outside, b0, m, start[c + 1], start[c + 2] - start[c + 1]);
         }
-        const gap_id out_root = uf_find(parent, (gap_id)outside);
+        /* Every node's parent is the node or a later one (uf_join makes the later root the parent), so one
+         * sweep from the end points each node at its root: no chains to chase, in memory order, below. */
+        for (int64_t i = n; i >= 0; i--) parent[i] = parent[parent[i]];
+        const gap_id out_root = parent[outside];
         for (int64_t c = 0; c < columns && ok; c++)
             for (int64_t g = 1, b0 = start[c], m = start[c + 1] - b0; g < m && ok; g++) {
                 int64_t lo = cells[3 * (b0 + g - 1) + 2] + 1, hi = cells[3 * (b0 + g) + 2] - 1;
-                if (lo > hi || uf_find(parent, (gap_id)(b0 + g)) == out_root) continue;
+                if (lo > hi || parent[b0 + g] == out_root) continue;
                 if (!(ok = column_reserve(&runs, 1))) break;
                 int64_t *r = (int64_t *)runs.data + 4 * runs.len++;
                 r[0] = cells[3 * b0], r[1] = cells[3 * b0 + 1], r[2] = lo, r[3] = hi;
@@ -1199,7 +1215,7 @@ static PyObject *py_solid_cells(PyObject *self, PyObject *args) {
     if (!get_arrays(objs, b, types, names, 3, 2)) return NULL;
     size_t k, r, total;
     int valid = check_rows(&b[0], 3, (size_t)-1, "cells", &k) && check_rows(&b[1], 4, (size_t)-1, "runs", &r) &&
-                check_rows(&b[2], 3, (size_t)-1, "out", &total) && check_rising_cells(AS(int64_t, b[0]), k, "cells");
+                check_rows(&b[2], 3, (size_t)-1, "out", &total) && check_rising_cells(AS(int64_t, b[0]), k, "cells", NULL, NULL);
     const int64_t *runs = AS(int64_t, b[1]);
     double want = (double)k;
     for (size_t i = 0; valid && i < r; i++) {
