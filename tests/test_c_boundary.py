@@ -14,6 +14,11 @@ POINTS = np.array([[0.2, 0.2, 0.2], [2.5, 0.3, 0.1], [0.4, 2.6, 0.2]])
 FACES = np.array([[0, 1, 2]], np.int64)
 
 
+def read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
 def surface_hits(points=POINTS, faces=FACES, start=0, stop=1, mode=2):
     return _kernels.surface_hits(points, faces, start, stop, ORIGIN, DIMS, mode)
 
@@ -42,6 +47,10 @@ def test_the_valid_calls_work():
     (lambda: _kernels.surface_measures(POINTS.astype(np.float32), FACES), "float64"),
     (lambda: _kernels.surface_measures(POINTS, [[0, 1, 2]]), "array"),
     (lambda: _kernels.edge_sums(FACES.astype(np.int32)), "faces must hold int64"),
+    (lambda: _kernels.drop_repeats(np.zeros(3, np.int32)), "values must hold int64"),
+    (lambda: _kernels.drop_repeats(np.zeros((2, 2), np.int64)), "one-dimensional"),
+    (lambda: _kernels.drop_repeats(np.zeros(3, np.int64)[::2]), "C-contiguous"),
+    (lambda: _kernels.drop_repeats(read_only(np.zeros(3, np.int64))), "writable"),
     (lambda: _kernels.edge_sums(np.arange(4, dtype=np.int64)), "faces must have rows of 3"),
     (lambda: _kernels.edge_sums(np.zeros((2, 6), np.int64)[:, ::2]), "C-contiguous"),
 ], ids=lambda v: v if isinstance(v, str) else "")

@@ -327,3 +327,16 @@ def test_surface_hits_refuses_an_unknown_mode():
     points, faces = np.zeros((3, 3)), np.array([[0, 1, 2]], np.int64)
     with pytest.raises(ValueError, match="mode"):
         kernels.surface_hits_raw(points, faces, np.zeros(3, np.int64), np.ones(3, np.int64), mode=7)
+
+
+@given(st.lists(st.integers(-2**63, 2**63 - 1) | st.integers(-3, 3), max_size=60))
+@settings(max_examples=200, deadline=None)
+def test_drop_repeats_and_distinct_against_numpy(values):
+    from voxelize_cli.voxelizers.grid import distinct
+
+    a = np.array(values, np.int64)
+    runs = a.copy()
+    count = _kernels.drop_repeats(runs)
+    # the first of each run of equal neighbours, in order
+    assert runs[:count].tolist() == [v for i, v in enumerate(values) if i == 0 or values[i - 1] != v]
+    assert distinct(a).tolist() == np.unique(a).tolist()

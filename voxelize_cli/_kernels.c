@@ -895,6 +895,30 @@ static PyObject *py_surface_measures(PyObject *self, PyObject *args) {
     return Py_BuildValue("(dd)", total, extent);
 }
 
+/* ---------------------------------------------------------------- drop_repeats */
+
+/* drop_repeats(values (n,) int64, writable) -> count: values[:count] becomes the values with each run of
+ * equal neighbours cut to its first (of sorted values: the distinct ones), in place. */
+static PyObject *py_drop_repeats(PyObject *self, PyObject *args) {
+    PyObject *obj;
+    if (!PyArg_ParseTuple(args, "O", &obj)) return NULL;
+    buffer b;
+    if (!get_array(obj, &b, I64, 1, "values")) return NULL;
+    if (b.view.ndim != 1) {
+        PyErr_Format(PyExc_ValueError, "values must be one-dimensional, not of %d dimensions", b.view.ndim);
+        release(&b);
+        return NULL;
+    }
+    int64_t *v = AS(int64_t, b);
+    size_t n = COUNT(int64_t, b), kept = n ? 1 : 0;
+    Py_BEGIN_ALLOW_THREADS;
+    for (size_t i = 1; i < n; i++)
+        if (v[i] != v[kept - 1]) v[kept++] = v[i];
+    Py_END_ALLOW_THREADS;
+    release(&b);
+    return PyLong_FromSize_t(kept);
+}
+
 /* ---------------------------------------------------------------- edge_sums */
 
 /* The mixing hash of the directed edge a -> b (as solid._edge_sum's numpy once did it). */
@@ -1511,6 +1535,8 @@ static PyMethodDef methods[] = {
     {"accumulate_plain", py_accumulate_plain, METH_VARARGS,
      "accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums, weights)"},
     {"surface_measures", py_surface_measures, METH_VARARGS, "surface_measures(points, faces) -> (area, extent)"},
+    {"drop_repeats", py_drop_repeats, METH_VARARGS,
+     "drop_repeats(values) -> count: values[:count] holds the first of each run of equal neighbours, in place"},
     {"edge_sums", py_edge_sums, METH_VARARGS,
      "edge_sums(faces) -> (forward, reversed): hash sums mod 2^64 of the directed edges and of the reversed ones"},
     {"sample_bilinear", py_sample_bilinear, METH_VARARGS,
