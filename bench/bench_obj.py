@@ -17,6 +17,10 @@ take turns in each repeat (so a load spike hits them alike) and the median of --
   ``io.write_voxel_grid`` (.ply), when open3d (or open3d-cpu) is installed.
 Then one more voxelize run in-process prints where its time goes (import, reading, voxelizing,
 meshing, writing).
+
+Run it with the Python of an install like a user's (a venv with ``pip install .``): an editable install
+(``pip install -e .``, what ``make test`` makes) pays its import finder on every start, 15 ms here, a
+twentieth of Spot's run; the benchmark says so when it meets one.
 """
 
 from __future__ import annotations
@@ -118,6 +122,17 @@ def run_timed(argv: list[str], timeout: float, allow_refusal: bool = False) -> d
     return result
 
 
+def warn_if_editable() -> None:
+    """Say so when this Python runs voxelize from a source tree (an editable install) rather than an install."""
+    found = subprocess.run([sys.executable, "-c", "import voxelize_cli; print(voxelize_cli.__file__)"],
+                           capture_output=True, text=True, cwd=tempfile.gettempdir()).stdout.strip()
+    installed = Path(sys.executable).parent.parent
+    if found and installed not in Path(found).parents and "site-packages" not in found:
+        print(f"note: voxelize_cli comes from {Path(found).parent} (an editable install?): each start pays its "
+              "import finder; for the figures users get, run this with the Python of a venv made with "
+              "`pip install .`\n", file=sys.stderr)
+
+
 def has_module(python: str, name: str) -> bool:
     return subprocess.run([python, "-c", f"import {name}"], capture_output=True).returncode == 0
 
@@ -146,6 +161,7 @@ def main() -> None:
                         help="the Python that has open3d (it pulls in dash, pandas, ...: a venv of its own keeps them "
                              "out of voxelize's environment)")
     args = parser.parse_args()
+    warn_if_editable()
     script = Path(sys.executable).parent / "voxelize"
     voxelize = [str(script)] if script.exists() else [shutil.which("voxelize") or "voxelize"]
     tools = [t for t in args.tools if t != "open3d" or has_module(args.open3d_python, "open3d")]

@@ -82,6 +82,7 @@ static int triangle_meets_cell(const double v[3][3]) {
  */
 static int clip_to_cell(const double v[3][3], double pos[MAX_POLY][3], double bary[MAX_POLY][2]) {
     double pos2[MAX_POLY][3], bary2[MAX_POLY][2];
+    double (*src)[3] = pos, (*dst)[3] = pos2, (*bsrc)[2] = bary, (*bdst)[2] = bary2; /* swapped after each cut */
     memcpy(pos, v, sizeof(double) * 9);
     bary[0][0] = 0, bary[0][1] = 0;
     bary[1][0] = 1, bary[1][1] = 0;
@@ -91,31 +92,35 @@ static int clip_to_cell(const double v[3][3], double pos[MAX_POLY][3], double ba
         for (int s = 0; s < 2; s++) {
             double sign = s == 0 ? 1.0 : -1.0; /* keep sign * x <= 0.5 */
             int outside = 0;
-            for (int i = 0; i < k; i++) outside += sign * pos[i][axis] > 0.5;
+            for (int i = 0; i < k; i++) outside += sign * src[i][axis] > 0.5;
             if (outside == 0) continue;
             if (outside == k) return 0;
             int m = 0;
             for (int i = 0; i < k; i++) {
                 int j = i + 1 < k ? i + 1 : 0;
-                double di = sign * pos[i][axis] - 0.5, dj = sign * pos[j][axis] - 0.5;
+                double di = sign * src[i][axis] - 0.5, dj = sign * src[j][axis] - 0.5;
                 if (di <= 0) {
-                    memcpy(pos2[m], pos[i], sizeof(double) * 3);
-                    bary2[m][0] = bary[i][0], bary2[m][1] = bary[i][1];
+                    for (int c = 0; c < 3; c++) dst[m][c] = src[i][c];
+                    bdst[m][0] = bsrc[i][0], bdst[m][1] = bsrc[i][1];
                     m++;
                 }
                 if ((di < 0 && 0 < dj) || (dj < 0 && 0 < di)) { /* the edge crosses the plane */
                     double f = di / (di - dj);
-                    for (int c = 0; c < 3; c++) pos2[m][c] = pos[i][c] + f * (pos[j][c] - pos[i][c]);
-                    bary2[m][0] = bary[i][0] + f * (bary[j][0] - bary[i][0]);
-                    bary2[m][1] = bary[i][1] + f * (bary[j][1] - bary[i][1]);
-                    pos2[m][axis] = sign * 0.5; /* exactly on the plane */
+                    for (int c = 0; c < 3; c++) dst[m][c] = src[i][c] + f * (src[j][c] - src[i][c]);
+                    bdst[m][0] = bsrc[i][0] + f * (bsrc[j][0] - bsrc[i][0]);
+                    bdst[m][1] = bsrc[i][1] + f * (bsrc[j][1] - bsrc[i][1]);
+                    dst[m][axis] = sign * 0.5; /* exactly on the plane */
                     m++;
                 }
             }
-            memcpy(pos, pos2, sizeof(double) * 3 * m);
-            memcpy(bary, bary2, sizeof(double) * 2 * m);
+            double (*t)[3] = src, (*bt)[2] = bsrc;
+            src = dst, dst = t, bsrc = bdst, bdst = bt;
             k = m;
         }
+    }
+    if (src != pos) { /* an odd number of cuts: the polygon is in the scratch buffers */
+        memcpy(pos, src, sizeof(double) * 3 * (size_t)k);
+        memcpy(bary, bsrc, sizeof(double) * 2 * (size_t)k);
     }
     return k;
 }
@@ -699,6 +704,13 @@ static inline double clamp_texel(double x) {
     return x < -1099511627776.0 ? -1099511627776.0 : x > 1099511627776.0 ? 1099511627776.0 : x;
 }
 
+/* floor(x) of a clamped x, without a call into libm (x86-64 has no rounding instruction before SSE4.1): the
+ * integer part, less one below a negative fraction. -0.0 gives 0.0, which samples alike. */
+static inline double floor_texel(double x) {
+    double t = (double)(int64_t)x;
+    return t > x ? t - 1 : t;
+}
+
 /* Bilinear sample of a texture at uv (image convention), filtered in linear light: as
  * color.sample_bilinear does it. */
 static ALWAYS_INLINE void sample_view(const texture_view *t, double u, double v, double out[4]) {
@@ -706,7 +718,7 @@ static ALWAYS_INLINE void sample_view(const texture_view *t, double u, double v,
     if (!isfinite(u)) u = 0;
     if (!isfinite(v)) v = 0;
     double x = clamp_texel(u * (double)w - 0.5), y = clamp_texel(v * (double)h - 0.5);
-    double x0 = floor(x), y0 = floor(y), fx = x - x0, fy = y - y0;
+    double x0 = floor_texel(x), y0 = floor_texel(y), fx = x - x0, fy = y - y0;
     int64_t xa = wrap_index((int64_t)x0, w, t->wrap_u), xb = wrap_index((int64_t)x0 + 1, w, t->wrap_u);
     int64_t ya = wrap_index((int64_t)y0, h, t->wrap_v), yb = wrap_index((int64_t)y0 + 1, h, t->wrap_v);
     const uint8_t *t00 = t->texels + 4 * (ya * w + xa), *t01 = t->texels + 4 * (ya * w + xb);
@@ -805,17 +817,20 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
         const double u0 = uv[2 * f[0]], u1 = uv[2 * f[1]], u2 = uv[2 * f[2]];
         const double v0 = uv[2 * f[0] + 1], v1 = uv[2 * f[1] + 1], v2 = uv[2 * f[2] + 1];
         const double *tint = base + 4 * m;
-        double *sum = sums + 4 * blk;
+        /* the block's sums in registers while its piece adds to them: the same additions in the same order */
+        double sum[4] = {sums[4 * blk], sums[4 * blk + 1], sums[4 * blk + 2], sums[4 * blk + 3]}, weight = weights[blk];
         for (size_t i = 0; i < pt.len; i++) {
             double b1 = pt.b1[i], b2 = pt.b2[i], b0 = 1.0 - b1 - b2, w = pt.w[i];
             sample_view(&view, b0 * u0 + b1 * u1 + b2 * u2, b0 * v0 + b1 * v1 + b2 * v2, color);
-            weights[blk] += w;
+            weight += w;
             for (int c = 0; c < 4; c++) {
                 double value = tint[c] * color[c];
                 if (with_vc) value *= b0 * vc[4 * f[0] + c] + b1 * vc[4 * f[1] + c] + b2 * vc[4 * f[2] + c];
                 sum[c] += w * value;
             }
         }
+        for (int c = 0; c < 4; c++) sums[4 * blk + c] = sum[c];
+        weights[blk] = weight;
     }
     free(pt.b1), free(pt.b2), free(pt.w);
     Py_END_ALLOW_THREADS;
