@@ -221,6 +221,24 @@ def test_companions_the_scan_misses_are_sent_when_a_worker_asks(tmp_path, cluste
     assert (tmp_path / "out" / "crate.voxel.glb").read_bytes() == (tmp_path / "local.glb").read_bytes()
 
 
+def test_groups_taper_at_the_end_of_a_batch(tmp_path):
+    from voxelize_cli.api import ConvertOptions
+    from voxelize_cli.batch import Job
+    from voxelize_cli.cluster import _group_size, _groups
+
+    # 200 files on 2 threads: 200 // (8 x 2) = 12 a task, until fewer than 2 tasks' worth a thread remain:
+    # then a quarter of what remains (rounded up): 44 left -> 11, 33 -> 9, 24 -> 6, 18 -> 5, 13 -> 4, 9 -> 3,
+    # 6 -> 2, then one at a time
+    assert [_group_size(200, 2, left) for left in (200, 48, 44, 33, 24, 18, 13, 9, 6, 4, 1)] == \
+        [12, 12, 11, 9, 6, 5, 4, 3, 2, 1, 1]
+    source = many_crates(tmp_path, 200)
+    jobs = [Job(path, tmp_path / "out" / path.name) for path in sorted(source.glob("*.obj"))]
+    bundles, failed = {}, []
+    groups = list(_groups(jobs, ConvertOptions(resolution=12), 2, bundles, lambda i, r: failed.append(i)))
+    assert [len(g) for g in groups] == [12] * 13 + [11, 9, 6, 5, 4, 3, 2, 1, 1, 1, 1] and not failed
+    assert [i for g in groups for i in g] == list(range(200)) and sorted(bundles) == list(range(200))
+
+
 def test_small_files_travel_in_groups_and_come_back_as_local_ones(tmp_path, cluster):
     from voxelize_cli.cluster import GROUP_FILES, TASKS_PER_THREAD, _group_size
 

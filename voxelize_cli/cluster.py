@@ -256,7 +256,7 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
     writer = ThreadPoolExecutor(4)
     try:
         threads = _worker_threads(client)
-        groups = _groups(jobs, options, _group_size(len(jobs), threads), bundles, finish)
+        groups = _groups(jobs, options, threads, bundles, finish)
 
         def top_up() -> None:  # a few tasks queued per worker thread: the client holds only their files
             while client.status == "running" and pending.count() < IN_FLIGHT_PER_THREAD * threads:
@@ -322,18 +322,23 @@ def _worker_threads(client) -> int:
         return 1
 
 
-def _group_size(jobs: int, threads: int) -> int:
+def _group_size(jobs: int, threads: int, remaining: int | None = None) -> int:
     """How many files go in one task: enough tasks for every worker thread to take about `TASKS_PER_THREAD`
-    (the load stays balanced and the batch's tail short), at most `GROUP_FILES`."""
-    return max(1, min(GROUP_FILES, jobs // (TASKS_PER_THREAD * threads)))
+    (the load stays balanced), at most `GROUP_FILES`; and, with `remaining` files still to group, no more than
+    a share of them for each of two tasks a thread, so that the sizes taper at the batch's end and no thread
+    waits long for the last task of another (the tail is a file or two, not a whole group)."""
+    size = max(1, min(GROUP_FILES, jobs // (TASKS_PER_THREAD * threads)))
+    return size if remaining is None else max(1, min(size, -(-remaining // (2 * threads))))
 
 
-def _groups(jobs: list[Job], options: ConvertOptions, most: int, bundles: dict[int, Bundle],
+def _groups(jobs: list[Job], options: ConvertOptions, threads: int, bundles: dict[int, Bundle],
             failed: Callable[[int, FileReport], None]) -> Iterator[list[int]]:
-    """Consecutive job indices, at most `most` files and about `GROUP_BYTES` a group, each job bundled (into
-    `bundles`) as its group is asked for; a file that cannot be read is `failed` instead."""
+    """Consecutive job indices, `_group_size` files (tapering at the end) and at most about `GROUP_BYTES` a
+    group, each job bundled (into `bundles`) as its group is asked for; a file that cannot be read is `failed`
+    instead."""
     group: list[int] = []
     size = 0
+    most = _group_size(len(jobs), threads, len(jobs))
     for i, job in enumerate(jobs):
         try:
             bundles[i] = bundle(job, options)
@@ -345,6 +350,7 @@ def _groups(jobs: list[Job], options: ConvertOptions, most: int, bundles: dict[i
         if len(group) >= most or size >= GROUP_BYTES:
             yield group
             group, size = [], 0
+            most = _group_size(len(jobs), threads, len(jobs) - i - 1)
     if group:
         yield group
 
