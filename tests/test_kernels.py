@@ -340,3 +340,5 @@ def test_drop_repeats_and_distinct_against_numpy(values):
     # the first of each run of equal neighbours, in order
     assert runs[:count].tolist() == [v for i, v in enumerate(values) if i == 0 or values[i - 1] != v]
     assert distinct(a).tolist() == np.unique(a).tolist()
+    colours = (a & 0xFFFFFFFF).astype(np.uint32)  # colour keys keep their dtype: no widened copy
+    assert distinct(colours).dtype == np.uint32 and distinct(colours).tolist() == np.unique(colours).tolist()

@@ -62,13 +62,16 @@ def padded_frame(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def distinct(values: np.ndarray) -> np.ndarray:
-    """Sorted distinct values of a (h,) int64 array: ``np.unique`` without its import of numpy.ma (tens of
-    milliseconds of start-up), with a plain sort (fast: SIMD) and the repeats dropped in place (compiled:
-    4 M keys in 5 ms instead of 30 with a mask). A view of the sorted copy."""
+    """Sorted distinct values of a (h,) integer array: ``np.unique`` without its import of numpy.ma (tens of
+    milliseconds of start-up) and with a plain sort (fast: SIMD). Cell keys (int64) drop their repeats in
+    place (compiled: 4 M keys in 5 ms instead of 30 with a mask; a view of the sorted copy); other dtypes
+    keep theirs, with no widened copy (12.5 M colour keys of uint32 would take 100 MB more in int64)."""
     from .. import _kernels
 
-    ordered = np.sort(np.asarray(values, np.int64))
-    return ordered[:_kernels.drop_repeats(ordered)]
+    ordered = np.sort(values)
+    if ordered.dtype == np.int64:
+        return ordered[:_kernels.drop_repeats(ordered)]
+    return ordered[np.r_[True, ordered[1:] != ordered[:-1]]] if len(ordered) else ordered
 
 
 def unpack_keys(keys: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
