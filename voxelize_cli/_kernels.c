@@ -936,7 +936,7 @@ static PyObject *py_drop_repeats(PyObject *self, PyObject *args) {
 
 /* ---------------------------------------------------------------- edge_sums */
 
-/* The mixing hash of the directed edge a -> b (as solid._edge_sum's numpy once did it). */
+/* A mixing hash of the directed edge a -> b (multiply, xor, shift: a -> b and b -> a hash apart). */
 static inline uint64_t edge_hash(int64_t a, int64_t b) {
     uint64_t h = ((uint64_t)a * 0x9E3779B97F4A7C15ULL) ^ (uint64_t)b;
     h *= 0xBF58476D1CE4E5B9ULL;
