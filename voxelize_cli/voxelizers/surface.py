@@ -82,13 +82,18 @@ class SurfacePieces:
 
 def _in_parallel(work, faces: np.ndarray) -> list:
     """`work(start, stop)` on consecutive slices of the faces, in threads (the kernels release the GIL); the
-    results in face order. The slices do not depend on the machine beyond the number of threads."""
+    results in face order. The slices do not depend on the machine beyond the number of threads.
+
+    Four slices a thread, taken as threads come free: triangles differ in their cells, so equal slices are not
+    equal work, and a smaller slice's output grows with fewer copies (the dragon at 1024, keys only: 0.55-0.60
+    s in two slices, 0.46-0.49 s in eight)."""
     threads = min(worker_threads(), max(1, len(faces) // _FACES_PER_THREAD))
-    bounds = np.linspace(0, len(faces), threads + 1).astype(np.int64)
     if threads == 1:
         return [work(0, len(faces))]
+    parts = 4 * threads
+    bounds = np.linspace(0, len(faces), parts + 1).astype(np.int64)
     with ThreadPoolExecutor(threads) as pool:
-        return list(pool.map(lambda i: work(bounds[i], bounds[i + 1]), range(threads)))
+        return list(pool.map(lambda i: work(bounds[i], bounds[i + 1]), range(parts)))
 
 
 def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray, clip: bool):
