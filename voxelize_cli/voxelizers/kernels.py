@@ -304,12 +304,15 @@ def piece_visibility(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, blo
     arguments = (_f64(points), _i64(faces), _i64(tri), _f64(area), _f64(centroid), _i64(cells),
                  np.ascontiguousarray(exposed, np.uint8), order, start, visible)
     threads = min(threads, max(1, len(block) // _PIECES_PER_THREAD))
-    ranges = [0, *np.searchsorted(start, np.arange(1, threads) * len(block) / threads).tolist(), k]
     if threads == 1:
         _kernels.piece_visibility(*arguments, 0, k)
     else:
+        # up to four ranges a thread, as for the textured colours (shares of pieces are not shares of work),
+        # but each call checks all its inputs: a range of fewer than 50,000 pieces costs more than it evens out
+        parts = threads * max(1, min(4, len(block) // (threads * 50_000)))
+        ranges = [0, *np.searchsorted(start, np.arange(1, parts) * len(block) / parts).tolist(), k]
         with ThreadPoolExecutor(threads) as pool:  # the kernel releases the GIL
-            list(pool.map(lambda i: _kernels.piece_visibility(*arguments, ranges[i], ranges[i + 1]), range(threads)))
+            list(pool.map(lambda i: _kernels.piece_visibility(*arguments, ranges[i], ranges[i + 1]), range(parts)))
     return visible.view(bool)
 
 
