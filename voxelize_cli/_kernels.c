@@ -200,13 +200,15 @@ static int parse_frame(PyObject *origin_obj, PyObject *dims_obj, int64_t origin[
 /* What surface_hits records of each (triangle, cell) pair that meet. */
 enum { KEYS_ONLY = 0, PIECES = 1, CLIPPED = 2 };
 
-#define RECENT_BITS 14 /* KEYS_ONLY: a direct-mapped cache of 2^14 keys just written, to skip repeats */
+/* KEYS_ONLY: a direct-mapped cache of 2^16 keys just written, to skip repeats (512 kB, within a core's L2
+ * cache: the dragon at 1024 took 0.66 s with 2^14 keys, 0.55 s with 2^15, 0.54 s with 2^16) */
+#define RECENT_BITS 16
 #define RECENT_KEYS (1 << RECENT_BITS)
 
 typedef struct {
     column tri, key, area, centroid;
     int mode;
-    int64_t recent[RECENT_KEYS];
+    int64_t *recent; /* KEYS_ONLY's cache; NULL in the other modes */
 } hits;
 
 /* KEYS_ONLY: the cache slot of `key`, which holds it when it was written a moment ago. */
@@ -401,15 +403,16 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
         release_all(b, 2);
         return NULL;
     }
-    static hits zero;
-    hits *h = malloc(sizeof(hits)); /* 128 kB of recent keys: not on the stack */
-    if (!h) {
-        release_all(b, 2);
-        return PyErr_NoMemory();
-    }
-    *h = zero;
+    hits found = {0}, *h = &found;
     h->mode = mode;
-    for (int i = 0; i < RECENT_KEYS; i++) h->recent[i] = -1; /* keys are never negative */
+    if (mode == KEYS_ONLY) {
+        h->recent = malloc(RECENT_KEYS * sizeof(int64_t));
+        if (!h->recent) {
+            release_all(b, 2);
+            return PyErr_NoMemory();
+        }
+        for (int i = 0; i < RECENT_KEYS; i++) h->recent[i] = -1; /* keys are never negative */
+    }
     size_t guess = 2 * (size_t)(stop - start), with = mode == CLIPPED ? guess : 0;
     int ok = column_init(&h->tri, 8, mode == KEYS_ONLY ? 0 : guess) & column_init(&h->key, 8, guess) &
              column_init(&h->area, 8, with) & column_init(&h->centroid, 16, with);
@@ -421,7 +424,7 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
     release_all(b, 2);
     column *cols[4] = {&h->tri, &h->key, &h->area, &h->centroid};
     PyObject *out = finish_columns(cols, 4, ok);
-    free(h);
+    free(h->recent);
     return out;
 }
 
