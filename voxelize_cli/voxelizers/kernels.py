@@ -249,20 +249,11 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
         np.concatenate(chunks), _i64(offset), _i64(width), _i64(height), _i64(wrap_u), _i64(wrap_v),
         _f64(SRGB_BYTE_TO_LINEAR), np.zeros(0, np.uint8) if use is None else np.ascontiguousarray(use, np.uint8),
         sums, weights, *_frame(origin, dims), float(spacing))
-    # Threads take ranges of blocks with about as many pieces each. Every thread walks the pieces in order
-    # and sums only its own blocks, so each block adds its samples in the same order as one thread would:
-    # the colours do not depend on the number of threads.
-    threads = min(threads, max(1, len(block) // _PIECES_PER_THREAD))
-    if threads == 1:
-        _kernels.accumulate_textured(*arguments, 0, len(weights))
-        return
-    # Four ranges per thread, taken as threads come free: pieces differ in their samples, so equal shares of
-    # pieces are not equal shares of work (Spot: 72 vs 86 ms in two halves).
-    parts = 4 * threads
-    per_block = np.cumsum(np.bincount(block, minlength=len(weights)))
-    ranges = [0, *np.searchsorted(per_block, np.arange(1, parts) * len(block) / parts).tolist(), len(weights)]
-    with ThreadPoolExecutor(threads) as pool:  # the kernel releases the GIL
-        list(pool.map(lambda i: _kernels.accumulate_textured(*arguments, ranges[i], ranges[i + 1]), range(parts)))
+    # Every call walks the pieces in order and sums only its own blocks, so each block adds its samples in
+    # the same order as one thread would: the colours do not depend on the ranges (in two halves, Spot's
+    # took 72 and 86 ms; four ranges a thread even that out).
+    _in_block_ranges(_kernels.accumulate_textured, arguments, len(weights), len(block), threads,
+                     lambda: _block_starts(block, len(weights)))
 
 
 def piece_visibility(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, block: np.ndarray, area: np.ndarray,
@@ -303,17 +294,33 @@ def piece_visibility(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, blo
     visible = np.zeros(len(block), np.uint8)
     arguments = (_f64(points), _i64(faces), _i64(tri), _f64(area), _f64(centroid), _i64(cells),
                  np.ascontiguousarray(exposed, np.uint8), order, start, visible)
-    threads = min(threads, max(1, len(block) // _PIECES_PER_THREAD))
-    if threads == 1:
-        _kernels.piece_visibility(*arguments, 0, k)
-    else:
-        # up to four ranges a thread, as for the textured colours (shares of pieces are not shares of work),
-        # but each call checks all its inputs: a range of fewer than 50,000 pieces costs more than it evens out
-        parts = threads * max(1, min(4, len(block) // (threads * 50_000)))
-        ranges = [0, *np.searchsorted(start, np.arange(1, parts) * len(block) / parts).tolist(), k]
-        with ThreadPoolExecutor(threads) as pool:  # the kernel releases the GIL
-            list(pool.map(lambda i: _kernels.piece_visibility(*arguments, ranges[i], ranges[i + 1]), range(parts)))
+    # each call checks all its inputs and a piece's test is quick: a range of fewer than 50,000 pieces costs
+    # more than it evens out (Spot in eight ranges: 9.0 -> 10.2 ms)
+    _in_block_ranges(_kernels.piece_visibility, arguments, k, len(block), threads, lambda: start,
+                     smallest_range=50_000)
     return visible.view(bool)
+
+
+def _block_starts(block: np.ndarray, k: int) -> np.ndarray:
+    """(k + 1,) int64: the pieces in blocks before each block, and then all of them."""
+    return np.r_[0, np.cumsum(np.bincount(block, minlength=k))]
+
+
+def _in_block_ranges(kernel, arguments: tuple, k: int, pieces: int, threads: int, starts,
+                     smallest_range: int = 0) -> None:
+    """``kernel(*arguments, lo, hi)`` on ranges [lo, hi) of the k blocks with about as many pieces each
+    (`starts()`: the (k + 1,) `_block_starts`, asked for only with more than one thread), up to four ranges a
+    thread taken as threads come free, none of fewer than `smallest_range` pieces: pieces differ in their
+    work, so equal shares of pieces are not equal shares of time. The kernels release the GIL, and each
+    block's result does not depend on the ranges."""
+    threads = min(threads, max(1, pieces // _PIECES_PER_THREAD))
+    if threads == 1:
+        kernel(*arguments, 0, k)
+        return
+    parts = threads * max(1, min(4, pieces // (threads * smallest_range) if smallest_range else 4))
+    ranges = [0, *np.searchsorted(starts(), np.arange(1, parts) * pieces / parts).tolist(), k]
+    with ThreadPoolExecutor(threads) as pool:
+        list(pool.map(lambda i: kernel(*arguments, ranges[i], ranges[i + 1]), range(parts)))
 
 
 def surface_measures(points: np.ndarray, faces: np.ndarray) -> tuple[float, float]:
