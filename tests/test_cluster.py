@@ -168,9 +168,36 @@ def test_the_scheduler_lost_mid_batch_keeps_what_was_written(tmp_path, cluster):
         client.close(timeout=5)
     converted = [r for r in reports if r.status == "converted"]
     failed = [r for r in reports if r.status == "failed"]
-    assert len(converted) >= 2 and len(converted) + len(failed) == 12 and failed
-    assert all("lost the Dask scheduler" in r.error for r in failed)
+    assert len(converted) >= 2 and len(converted) + len(failed) == 12 and failed, [(r.status, r.error) for r in reports]
+    assert all("lost the Dask scheduler" in r.error for r in failed), [r.error for r in failed]
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(Path(r.output).name for r in converted)
+
+
+def test_a_task_cancelled_on_the_cluster_goes_out_again(tmp_path, cluster):
+    """Cancelled by another hand (another client, the dashboard) with the scheduler still there: not the
+    file's failure, so the batch sends it again and converts every file, the same bytes as a local run."""
+    from distributed import Future
+
+    from voxelize_cli import ConvertOptions
+    from voxelize_cli.cluster import connect, convert_many
+
+    source = many_crates(tmp_path, 12)
+    options = ConvertOptions(resolution=64)
+    client = connect(cluster.address)
+    cancelled = []
+
+    def on_done(i, report):
+        if not cancelled:  # everything in flight, by key, as another client would see it
+            cancelled.extend(Future(key, client) for key in list(client.futures))
+            client.cancel(cancelled)
+
+    try:
+        reports = convert_many([source], tmp_path / "out", options, client, on_done=on_done)
+    finally:
+        client.close(timeout=5)
+    assert cancelled and [r.status for r in reports] == ["converted"] * 12, [(r.status, r.error) for r in reports]
+    convert_many([source], tmp_path / "here", options)  # no client: here, one file at a time
+    assert tree(tmp_path / "out") == tree(tmp_path / "here")
 
 
 def test_ctrl_c_cancels_the_pending_work(tmp_path, cluster):

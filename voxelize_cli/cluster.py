@@ -43,6 +43,8 @@ ROUNDS = 4
 GROUP_FILES, GROUP_BYTES = 16, 8 << 20
 #: ... and no fewer tasks than this many for each worker thread; this many tasks a thread are sent ahead
 TASKS_PER_THREAD, IN_FLIGHT_PER_THREAD = 8, 3
+#: how many times a task whose result was lost on the way (not one that failed on a worker) is sent again
+RESENDS = 2
 
 
 class ClusterError(VoxelizeError):
@@ -222,10 +224,13 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
     threads: an atomic write waits for the disk, not for the processor).
 
     A file that fails on a worker is a failed report. A worker that dies mid-task: Dask runs the task
-    again elsewhere (a task that kills several workers fails its file). The scheduler lost: the client
-    gives up reconnecting after its timeout and cancels what is pending; the outputs written so far stay,
-    and every file not back fails with the reason. KeyboardInterrupt cancels what is pending and propagates.
+    again elsewhere (a task that kills several workers fails its file); a task whose result was lost on the
+    way, with the client still connected, goes out again. The scheduler lost: the client cancels what is
+    pending and gives up reconnecting after its timeout; the outputs written so far stay, and every file not
+    back fails with that reason (worded after the loop, when the client surely knows it is disconnected).
+    KeyboardInterrupt cancels what is pending and propagates.
     """
+    from collections import Counter
     from concurrent.futures import ThreadPoolExecutor
 
     from distributed import as_completed
@@ -233,6 +238,8 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
     reports: list[FileReport | None] = [None] * len(jobs)
     bundles: dict[int, Bundle] = {}
     futures: dict = {}  # future -> the job indices of its group
+    resent: Counter = Counter()  # first job index of a group -> times sent again after its result was lost
+    undelivered: dict[int, Exception] = {}  # job index -> why its task gave no result (not a failure on a worker)
     address = client.scheduler.address
 
     def submit(group: list[int]):
@@ -271,14 +278,20 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
                 group = futures.pop(future)
                 try:
                     results = future.result()
-                except Exception as err:  # KilledWorker (it killed several workers), the client closed, ...
-                    lost = client.status != "running" or err.__class__.__name__ == "CancelledError"
-                    if not lost and len(group) > 1:  # one file may have killed them: each on its own
+                except Exception as err:
+                    if future.status != "error":  # cancelled, or its result lost on the way: not the task's fault
+                        if client.status == "running" and resent[group[0]] < RESENDS:
+                            resent[group[0]] += 1
+                            pending.add(submit(group))
+                        else:  # worded once the batch is over: by then the client knows if it lost the scheduler
+                            undelivered.update(dict.fromkeys(group, err))
+                        continue
+                    if len(group) > 1:  # KilledWorker: one file may have killed them; each goes on its own
                         for i in group:
                             pending.add(submit([i]))
                         continue
-                    for i in group:
-                        finish(i, failed_report(jobs[i], options, f"{jobs[i].input}: {_task_failure(err, lost, address)}"))
+                    finish(group[0], failed_report(jobs[group[0]], options,
+                                                   f"{jobs[group[0]].input}: {_task_failure(err, False, address)}"))
                     continue
                 for i, result in zip(group, results):
                     again = _missing_companions(jobs[i], options, bundles[i], result["unresolved"])
@@ -290,9 +303,11 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
             report_writes(block=False)
             top_up()
         report_writes(block=True)
-        for i, job in enumerate(jobs):  # never sent: the scheduler was lost first
+        lost = client.status != "running"
+        for i, job in enumerate(jobs):  # not back, or never sent (the scheduler was lost first)
             if reports[i] is None:
-                finish(i, failed_report(job, options, f"{job.input}: {_task_failure(None, True, address)}"))
+                why = _task_failure(undelivered.get(i), lost or i not in undelivered, address)
+                finish(i, failed_report(job, options, f"{job.input}: {why}"))
     except BaseException:  # Ctrl-C: cancel what is pending; what came back is written and reported
         client.cancel(list(futures))
         writer.shutdown(wait=True)
@@ -426,8 +441,8 @@ def convert_many(inputs: list[str | os.PathLike], out_dir: str | os.PathLike | N
     on_done : callable or None
         ``on_done(i, report)`` as each file of the plan is done (skipped ones first).
     """
-    from .batch import plan, run_jobs, skipped_report, up_to_date
     from .api import options_fingerprint
+    from .batch import plan, run_jobs, skipped_report, up_to_date
 
     options = (options or ConvertOptions()).check()
     work = plan([str(p) for p in inputs], None, None if out_dir is None else str(out_dir), options.format)
