@@ -326,8 +326,11 @@ def polygon_batch(draw):
         pts = np.round(pts * 4) / 4  # collinear and repeated corners
     axes = draw(st.permutations([0, 1, 2]))
     pts = pts[:, :, axes] * draw(st.sampled_from([1e-6, 1.0, 1e6]))
-    if draw(st.booleans()):
+    winding = draw(st.sampled_from(["as drawn", "reversed", "mixed"]))
+    if winding == "reversed":
         pts = pts[:, ::-1]
+    elif winding == "mixed":  # both windings in one batch
+        pts = np.where((rng.random(m) < 0.5)[:, None, None], pts[:, ::-1], pts)
     if draw(st.booleans()):
         pts[0] = pts[0, :1]  # a polygon with no area
     return pts.reshape(-1, 3), np.arange(m * k).reshape(m, k)

@@ -144,7 +144,6 @@ def _ear_order(k: int, forward: bool) -> tuple[np.ndarray, np.ndarray]:
 
 
 _EAR_ORDERS = {(k, forward): _ear_order(k, forward) for k in BATCH_SIZES for forward in (True, False)}
-_DROPPED = np.array([[1, 2], [0, 2], [0, 1]])  # the plane's axes when axis 0, 1 or 2 is dropped
 
 
 def triangulate_polygons(positions: np.ndarray, polygons: np.ndarray) -> np.ndarray:
@@ -179,8 +178,11 @@ def triangulate_polygons(positions: np.ndarray, polygons: np.ndarray) -> np.ndar
     out[flat_polygon] = polygons[flat_polygon][:, fan]
     done = flat_polygon.copy()
     rest = np.flatnonzero(~flat_polygon)
-    plane = np.take_along_axis(pts[rest], _DROPPED[np.argmax(np.abs(normal[rest]), axis=1)][:, None, :], axis=2)
-    x, y = plane[:, :, 0], plane[:, :, 1]
+    # the plane earcut sees: the two axes left when the normal's largest one is dropped (selections, no arithmetic)
+    kept = pts[rest] if len(rest) < m else pts
+    dropped = np.argmax(np.abs(normal[rest]), axis=1)[:, None]
+    x = np.where(dropped == 0, kept[:, :, 1], kept[:, :, 0])
+    y = np.where(dropped == 2, kept[:, :, 1], kept[:, :, 2])
     winding = np.zeros(len(rest))  # earcut's sum, term by term in its order
     for i in range(k):
         j = (i - 1) % k
@@ -188,14 +190,15 @@ def triangulate_polygons(positions: np.ndarray, polygons: np.ndarray) -> np.ndar
     for forward in (True, False):
         ears, turns = _EAR_ORDERS[(k, forward)]
         group = np.flatnonzero((winding > 0) == forward)
-        gx, gy = x[group], y[group]
-        p, q, r = turns[:, 0], turns[:, 1], turns[:, 2]
-        area = (gy[:, q] - gy[:, p]) * (gx[:, r] - gx[:, q]) - (gx[:, q] - gx[:, p]) * (gy[:, r] - gy[:, q])
+        gx, gy = (x, y) if len(group) == len(rest) else (x[group], y[group])
+        (xp, xq, xr), (yp, yq, yr) = ([g[:, turns[:, i]] for i in range(3)] for g in (gx, gy))
+        area = (yq - yp) * (xr - xq) - (xq - xp) * (yr - yq)
         last, after = (k - 1, k - 2) if forward else (0, k - 1)  # earcut drops a last corner equal to the next
         repeated = (gx[:, last] == gx[:, after]) & (gy[:, last] == gy[:, after])
         convex = (area < 0).all(axis=1) & ~repeated
         chosen = rest[group[convex]]
-        corner = [pts[chosen][:, :, i] for i in range(3)]  # (c, k) per axis
+        chosen_pts = pts[chosen]
+        corner = [chosen_pts[:, :, i] for i in range(3)]  # (c, k) per axis
         n = normal[chosen]
         a, b, c = ([axis[:, ears[:, i]] for axis in corner] for i in range(3))  # (c, k - 2) per axis
         u, w = [b[i] - a[i] for i in range(3)], [c[i] - a[i] for i in range(3)]
