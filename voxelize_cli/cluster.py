@@ -239,7 +239,7 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
     bundles: dict[int, Bundle] = {}
     futures: dict = {}  # future -> the job indices of its group
     resent: Counter = Counter()  # first job index of a group -> times sent again after its result was lost
-    undelivered: dict[int, Exception] = {}  # job index -> why its task gave no result (not a failure on a worker)
+    undelivered: dict[int, Exception | None] = {}  # job index -> what its task raised, for reports worded at the end
     address = client.scheduler.address
 
     def submit(group: list[int]):
@@ -247,6 +247,13 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
         future = client.submit(convert_bundles, [bundles[i] for i in group], key=key, pure=False)
         futures[future] = group
         return future
+
+    def send_again(group: list[int], err: Exception | None) -> None:
+        """Submit `group` once more, unless the client has lost the scheduler (a closed client refuses)."""
+        if client.status == "running":
+            pending.add(submit(group))
+        else:
+            undelivered.update(dict.fromkeys(group, err))
 
     def finish(i: int, report: FileReport) -> None:
         reports[i] = report
@@ -279,25 +286,26 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
                 try:
                     results = future.result()
                 except Exception as err:
-                    if future.status != "error":  # cancelled, or its result lost on the way: not the task's fault
-                        if client.status == "running" and resent[group[0]] < RESENDS:
+                    if client.status != "running":  # worded once the batch is over, when the client knows why
+                        undelivered.update(dict.fromkeys(group, err))
+                    elif future.status != "error":  # cancelled, or its result lost on the way: not the task's fault
+                        if resent[group[0]] < RESENDS:
                             resent[group[0]] += 1
-                            pending.add(submit(group))
-                        else:  # worded once the batch is over: by then the client knows if it lost the scheduler
+                            send_again(group, err)
+                        else:
                             undelivered.update(dict.fromkeys(group, err))
-                        continue
-                    if len(group) > 1:  # KilledWorker: one file may have killed them; each goes on its own
+                    elif len(group) > 1:  # KilledWorker: one file may have killed them; each goes on its own
                         for i in group:
-                            pending.add(submit([i]))
-                        continue
-                    finish(group[0], failed_report(jobs[group[0]], options,
-                                                   f"{jobs[group[0]].input}: {_task_failure(err, False, address)}"))
+                            send_again([i], err)
+                    else:
+                        finish(group[0], failed_report(jobs[group[0]], options,
+                                                       f"{jobs[group[0]].input}: {_task_failure(err, False, address)}"))
                     continue
                 for i, result in zip(group, results):
                     again = _missing_companions(jobs[i], options, bundles[i], result["unresolved"])
                     if again is not None:
                         bundles[i] = again
-                        pending.add(submit([i]))
+                        send_again([i], None)
                         continue
                     writes[writer.submit(_write_result, jobs[i], options, bundles.pop(i), result)] = i
             report_writes(block=False)
@@ -306,7 +314,8 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
         lost = client.status != "running"
         for i, job in enumerate(jobs):  # not back, or never sent (the scheduler was lost first)
             if reports[i] is None:
-                why = _task_failure(undelivered.get(i), lost or i not in undelivered, address)
+                err = undelivered.get(i)
+                why = _task_failure(err, lost or err is None, address)
                 finish(i, failed_report(job, options, f"{job.input}: {why}"))
     except BaseException:  # Ctrl-C: cancel what is pending; what came back is written and reported
         client.cancel(list(futures))
