@@ -286,20 +286,18 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
                 try:
                     results = future.result()
                 except Exception as err:
-                    if client.status != "running":  # worded once the batch is over, when the client knows why
-                        undelivered.update(dict.fromkeys(group, err))
-                    elif future.status != "error":  # cancelled, or its result lost on the way: not the task's fault
-                        if resent[group[0]] < RESENDS:
-                            resent[group[0]] += 1
-                            send_again(group, err)
-                        else:
-                            undelivered.update(dict.fromkeys(group, err))
-                    elif len(group) > 1:  # KilledWorker: one file may have killed them; each goes on its own
+                    erred = future.status == "error"  # it failed on a worker (or its workers died: KilledWorker)
+                    if not erred and resent[group[0]] < RESENDS:  # cancelled, or its result lost on the way
+                        resent[group[0]] += 1
+                        send_again(group, err)
+                    elif erred and len(group) > 1:  # one file may have killed them: each goes on its own
                         for i in group:
                             send_again([i], err)
-                    else:
+                    elif erred and client.status == "running":
                         finish(group[0], failed_report(jobs[group[0]], options,
                                                        f"{jobs[group[0]].input}: {_task_failure(err, False, address)}"))
+                    else:  # worded once the batch is over, when the client knows whether it lost the scheduler
+                        undelivered.update(dict.fromkeys(group, err))
                     continue
                 for i, result in zip(group, results):
                     again = _missing_companions(jobs[i], options, bundles[i], result["unresolved"])
