@@ -51,8 +51,10 @@ def assert_valid_gltf(*paths: Path) -> None:
 def blender_probe(path: Path) -> dict:
     """What Blender sees of a file (skips when Blender is not installed)."""
     blender = shutil.which("blender")
-    if blender is None or not BLENDER_PROBE.is_file():
+    if blender is None:
         pytest.skip("Blender is not installed")
+    if not BLENDER_PROBE.is_file():
+        pytest.skip(f"Blender is installed but its probe script {BLENDER_PROBE} is absent (../shared/tools)")
     # Blender finds its Python through PATH; keep a pyenv or virtualenv interpreter out of its way.
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYENV", "PYTHON", "VIRTUAL_ENV"))}
     env["PATH"] = "/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
@@ -153,3 +155,13 @@ def textured_material(texture_info: dict | None = None, wrap: int | None = None,
 @pytest.fixture
 def models() -> Path:
     return need_models()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked slow (the README's commands in a fresh clone: minutes) run in CI or with VOXELIZE_SLOW=1."""
+    if IN_CI or os.environ.get("VOXELIZE_SLOW"):
+        return
+    skip = pytest.mark.skip(reason="slow: runs in CI, or with VOXELIZE_SLOW=1")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 from conftest import MODELS, assert_valid_gltf, blender_probe, need_models
-from test_shader import seed_formula
+from test_shader import voxel_shader_formula
 
 from voxelize_cli import VoxelizeWarning, convert
 
@@ -111,12 +111,12 @@ REFERENCE = ["spot/spot.obj", "spider/spider.obj", "utah_teapot/teapot.obj",
 
 @pytest.mark.parametrize("name", REFERENCE)
 def test_kept_cells_match_an_independent_reference(converted, name):
-    """trimesh's loader + the seed's formula in scalar Python give the same multiset of cells."""
+    """trimesh's loader + the Voxel Shader's formula in scalar Python give the same multiset of cells."""
     root = need_models()
     ply, _, s = converted[name]
     mesh = trimesh.load(str(root / name), process=False, force="mesh")
     tris = mesh.vertices[mesh.faces]
-    kept = [tri for tri in tris.tolist() if not seed_formula(tri, s)]
+    kept = [tri for tri in tris.tolist() if not voxel_shader_formula(tri, s)]
     expected = sorted(tuple(round(sum(v[i] for v in tri) / 3 / s) for i in range(3)) for tri in kept)
     out = trimesh.load(ply.output, process=False)
     # each block is 24 vertices; its cell is the rounded centre (the nudge is < 1% of a block)

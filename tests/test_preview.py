@@ -1,4 +1,4 @@
-"""Preview renders on Mesa's llvmpipe (or a GPU): the seed's shading per pixel, framing, compare, failures."""
+"""Preview renders on Mesa's llvmpipe (or a GPU): the Voxel Shader's shading per pixel, framing, compare, failures."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from voxelize_cli.data import BlockList
 from voxelize_cli.meshing.cubes import mesh_cubes
 from voxelize_cli.preview import PreviewOptions, batches_of_blocks, camera, encode_srgb, render
 
+pytestmark = pytest.mark.smoke  # the preview path: CI runs it on the oldest declared releases too
 SAMPLES = Path(__file__).resolve().parent.parent / "samples"
 GOLDEN = Path(__file__).resolve().parent / "golden"
 
@@ -25,7 +26,7 @@ def one_block(color=(200, 100, 50, 255)) -> BlockList:
 
 
 def expected_cube_image(options: PreviewOptions, color, s=2.0):
-    """Ray-cast the cube [-s/2, s/2]^3 through every pixel centre and shade it with the seed's formula.
+    """Ray-cast the cube [-s/2, s/2]^3 through every pixel centre and shade it with the Voxel Shader's formula.
 
     Returns the expected sRGB image (h, w, 3) and the face index per pixel (-1: background).
     """
@@ -74,7 +75,7 @@ def interior(mask: np.ndarray, margin: int = 2) -> np.ndarray:
 
 
 @pytest.mark.parametrize("view", ["iso", "front", "top"])
-def test_one_block_is_shaded_as_the_seed_says(view):
+def test_one_block_is_shaded_as_the_voxel_shader_says(view):
     color = (200, 100, 50, 255)
     options = PreviewOptions(size=(160, 120), view=view, light_dir=(-0.3, -1.0, -0.5),
                              specular_color=(0.3, 0.3, 0.3), shininess=8.0)

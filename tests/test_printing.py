@@ -19,12 +19,13 @@ from voxelize_cli import convert
 from voxelize_cli.colors import rgba_keys
 from voxelize_cli.data import CubeMesh, VoxelGrid
 from voxelize_cli.errors import OptionError, OutputError
-from voxelize_cli.io.registry import read_metadata
 from voxelize_cli.io.print_write import write_3mf
+from voxelize_cli.io.registry import read_metadata
 from voxelize_cli.io.text_columns import decimal_field, integer_field, join_rows
 from voxelize_cli.meshing import WATERTIGHT
 from voxelize_cli.meshing.certify import certify_manifold
 
+pytestmark = pytest.mark.smoke  # the printing path: CI runs it on the oldest declared releases too
 lib3mf = pytest.importorskip("lib3mf")
 CRATE = ROOT / "samples" / "crate.obj"
 
@@ -120,10 +121,19 @@ def test_a_failed_certification_writes_nothing(tmp_path, monkeypatch):
 
     monkeypatch.setattr(api, "build_mesh", broken)
     warnings.simplefilter("ignore")
-    with pytest.raises(OutputError, match="manifold3d's check") as err:
+    with pytest.raises(OutputError, match=r"manifold3d's check \(NotManifold\)") as err:
         convert(CRATE, tmp_path / "crate.3mf", resolution=8)
     assert str(CRATE) in str(err.value)
     assert not list(tmp_path.iterdir())
+
+
+def test_certify_names_manifold3ds_error_in_every_release():
+    """manifold3d 4 raises ManifoldError from the constructor where 2.x and 3.x return a status to read."""
+    grid = VoxelGrid(cells=np.array([[0, 0, 0]]), colors=np.full((1, 4), 255, np.uint8), block_size=1.0)
+    mesh = WATERTIGHT(grid)
+    open_box = CubeMesh(positions=mesh.positions, indices=mesh.indices[2:], face_colors=mesh.face_colors[2:])
+    with pytest.raises(OutputError, match=r"^the watertight mesh failed manifold3d's check \(NotManifold\), so it"):
+        certify_manifold(open_box, 1, 1.0)
 
 
 def test_certify_checks_the_volume():

@@ -1,4 +1,4 @@
-"""The seed's algorithm on hand-computed triangles: snapping, the discard test, colour, geometry, offset."""
+"""The Voxel Shader algorithm on hand-computed triangles: snapping, the discard test, colour, geometry, offset."""
 
 from __future__ import annotations
 
@@ -82,8 +82,8 @@ def test_zero_area_triangle_is_never_discarded():
     assert not discard_mask(np.array([point]), 1.0)[0]
 
 
-def seed_formula(tri, s) -> bool:
-    """The seed's test written out literally with scalar math, as an independent reference."""
+def voxel_shader_formula(tri, s) -> bool:
+    """The Voxel Shader's test written out literally with scalar math, as an independent reference."""
     c = [sum(v[i] for v in tri) / 3 for i in range(3)]
     p = [round(x / s) * s for x in c]  # Python's round is also half-to-even
     dist2 = math.dist(c, p)
@@ -105,7 +105,7 @@ coord = st.floats(-10, 10, allow_nan=False, width=64)
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.tuples(coord, coord, coord), min_size=3, max_size=3), st.sampled_from([0.1, 0.5, 1.0, 3.0]))
 def test_discard_matches_the_literal_formula(tri, s):
-    assert bool(discard_mask(np.array([tri], dtype=np.float64), s)[0]) == seed_formula(tri, s)
+    assert bool(discard_mask(np.array([tri], dtype=np.float64), s)[0]) == voxel_shader_formula(tri, s)
 
 
 def test_block_colour_is_the_linear_mean_of_the_corners():

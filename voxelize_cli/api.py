@@ -203,7 +203,7 @@ class FileReport:
     preview: str | None = None
     #: why the preview could not be made (the mesh was written all the same)
     preview_error: str | None = None
-    #: output triangles / (12 x blocks), the seed's cube geometry
+    #: output triangles / (12 x blocks), the Voxel Shader's cube geometry
     triangles_vs_cubes: float | None = None
     seconds: float | None = None
     warnings: list[str] = field(default_factory=list)
@@ -242,8 +242,8 @@ def block_size_for(mesh: SourceMesh, options: ConvertOptions) -> float:
 
 
 def voxelize(mesh: SourceMesh, options: GridOptions | ShaderOptions | ConvertOptions) -> VoxelGrid | BlockList:
-    """Blocks of a loaded mesh: surface or solid mode for `GridOptions` (its ``mode``), the seed's shader
-    mode for `ShaderOptions`; a `ConvertOptions` gives its own (`ConvertOptions.voxelize_options`)."""
+    """Blocks of a loaded mesh: surface or solid mode for `GridOptions` (its ``mode``), the Voxel
+    Shader mode for `ShaderOptions`; a `ConvertOptions` gives its own (`ConvertOptions.voxelize_options`)."""
     if isinstance(options, ConvertOptions):
         options = options.voxelize_options(mesh)
     if isinstance(options, ShaderOptions):

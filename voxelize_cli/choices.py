@@ -26,11 +26,11 @@ VIEWS = ("iso", "front", "side", "top")
 
 #: blocks along the longest side when neither --resolution nor --block-size is given
 DEFAULT_RESOLUTION = 64
-#: the default meshers: one block per cell (surface, solid), and the seed's overlapping blocks (shader)
+#: the default meshers: one block per cell (surface, solid), and the Voxel Shader's overlapping blocks (shader)
 DEFAULT_MESHER, DEFAULT_SHADER_MESHER = "greedy", "cubes"
 #: ``--max-blocks``, ``--max-triangles``, ``--max-texture-pixels``
 DEFAULT_MAX_BLOCKS = 20_000_000
 DEFAULT_MAX_TRIANGLES = 50_000_000
 DEFAULT_MAX_TEXTURE_PIXELS = 64_000_000
-#: ``--offset-scale``: the seed's anti-z-fighting nudge
+#: ``--offset-scale``: the Voxel Shader's anti-z-fighting nudge
 DEFAULT_OFFSET_SCALE = 0.01

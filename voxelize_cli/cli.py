@@ -167,7 +167,7 @@ def cli() -> None:
               help=f"Blocks along the longest side of the bounding box (default {DEFAULT_RESOLUTION} if no --block-size).")
 @click.option("--mode", type=click.Choice(MODES), default=DEFAULT_MODE, show_default=True,
               help="surface: one block per cell the surface passes through; solid: surface plus the inside; "
-                   "shader: the seed's geometry-shader algorithm, one block per kept triangle.")
+                   "shader: the Voxel Shader algorithm (a geometry shader), one block per kept triangle.")
 @click.option("--color-mode", type=click.Choice(COLOR_MODES), default="average", show_default=True,
               help="Block colour in surface/solid modes: the area-weighted mean of the surface inside the block, "
                    "or the colour covering most of it.")
@@ -203,7 +203,7 @@ def cli() -> None:
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=str),
               help="Write a JSON report of every file to this path ('-' for stdout).")
 @click.option("--preview", "preview_path", type=click.Path(dir_okay=False, path_type=str),
-              help="Also render the result to this PNG, lit as the seed's pixel shader lights it "
+              help="Also render the result to this PNG, lit as the Voxel Shader's pixel shader lights it "
                    "(needs the preview extra: pip install 'voxelize-cli[preview]'). One input only.")
 @click.option("--preview-compare", is_flag=True,
               help="The preview shows the original model (left) beside the voxels (right), same camera and light.")
@@ -382,7 +382,7 @@ def _write_report(reports: list[FileReport], report_path: str) -> None:
 @preview_look_options
 def preview_cli(model: str, output: str | None, preview_size: str, preview_view: str, light_dir: str,
                 specular_color: str, shininess: float, preview_background: str) -> None:
-    """Render a model (a voxelize output, or any model voxelize reads) to a PNG with the seed's lighting."""
+    """Render a model (a voxelize output, or any model voxelize reads) to a PNG with the Voxel Shader's lighting."""
     from .io import load
     from .io.atomic import write_files_atomically
     from .preview import batches_of_source, png_bytes, render

@@ -328,14 +328,14 @@ class LoadOptions:
 
 @dataclass(frozen=True)
 class ShaderOptions:
-    """The seed's geometry-shader algorithm (``--mode shader``).
+    """The Voxel Shader algorithm, a geometry shader's one block per triangle (``--mode shader``).
 
     Attributes
     ----------
     block_size : float
         Edge length of a block, in model units (> 0).
     discard : bool
-        Apply the seed's discard heuristic.
+        Apply the Voxel Shader's discard heuristic.
     offset_scale : float
         Fraction of each triangle's off-grid offset added to its block (0 turns it off).
     use_texture : bool

@@ -1,6 +1,6 @@
-"""Headless preview renders with the seed's pixel shader, through moderngl (the ``preview`` extra).
+"""Headless preview renders with the Voxel Shader's pixel shader, through moderngl (the ``preview`` extra).
 
-Shading, as the seed's pixel shader describes it, in linear light: with N the unit normal, L the
+Shading, as the Voxel Shader's pixel shader describes it, in linear light: with N the unit normal, L the
 light's direction of travel and V the direction from the eye to the point,
 
     diffuse  = saturate(dot(N, -L)) * colour

@@ -1,4 +1,4 @@
-"""Write the golden cases: every shared model (and the samples) under each mode, with what voxelize makes of it.
+"""Write the golden cases: every listed shared model (and the samples) under each mode, with what voxelize makes of it.
 
     python tests/cases/make_cases.py          # rewrites tests/cases/*.json from this tree
 
@@ -33,15 +33,53 @@ FORMATS = [("culled", ".gltf", {"mesh": "culled"}), ("cubes", ".ply", {"mesh": "
            ("3mf", ".3mf", {}), ("stl", ".stl", {}), ("watertight-glb", ".glb", {"watertight": True})]
 
 
+#: The inputs, a fixed list: a model the user drops into samples/ (or voxelize's own output there, such as the
+#: README's samples/globe.voxel.glb) is no golden case, and a model added to ../shared/models gets one only when
+#: it is named here.
+SHARED_MODELS = (
+    "models/box_textured/glTF-Binary/BoxTextured.glb",
+    "models/box_textured/glTF-Embedded/BoxTextured.gltf",
+    "models/box_textured/glTF/BoxTextured.gltf",
+    "models/box_vertex_colors/BoxVertexColors.gltf",
+    "models/broken_glb_infinite_values/BoxWithInfinites.glb",
+    "models/broken_glb_truncated/CesiumMilkTruck_truncated_in_bin_chunk.glb",
+    "models/broken_glb_truncated/CesiumMilkTruck_truncated_in_json_chunk.glb",
+    "models/broken_gltf_accessor_out_of_range/BoxTextured_accessor_out_of_range.gltf",
+    "models/broken_gltf_accessor_out_of_range/BoxTextured_index_offset_out_of_range.gltf",
+    "models/broken_gltf_index_out_of_range/AllIndicesOutOfRange.gltf",
+    "models/broken_gltf_index_out_of_range/IndexOutOfRange.gltf",
+    "models/broken_gltf_missing_bin/BoxTextured.gltf",
+    "models/broken_obj_malformed/empty.obj",
+    "models/broken_obj_malformed/malformed.obj",
+    "models/broken_obj_malformed/malformed2.obj",
+    "models/broken_obj_missing_texture/spot.obj",
+    "models/cesium_milk_truck/CesiumMilkTruck.glb",
+    "models/obj_concave_ngon/concave_polygon.obj",
+    "models/obj_negative_indices/negative_indices.obj",
+    "models/obj_vertex_colors/cube_with_vertexcolors.obj",
+    "models/spider/spider.obj",
+    "models/spot/spot.obj",
+    "models/spot_quads/spot_quadrangulated.obj",
+    "models/spot_quads/spot_quadrangulated_mtl.obj",
+    "models/stanford_armadillo_remeshed/armadillo.obj",
+    "models/stanford_bunny/stanford-bunny.obj",
+    "models/stanford_dragon/dragon_vrip_binary.ply",
+    "models/stanford_dragon/dragon_vrip_res4.ply",
+    "models/suzanne/suzanne.obj",
+    "models/texture_transform_test/TextureTransformTest.gltf",
+    "models/utah_teapot/teapot.obj",
+)
+SAMPLES = (
+    "samples/crate.obj",
+    "samples/globe.glb",
+)
+
+
 def model_files() -> list[tuple[str, Path]]:
-    """(name as the cases record it, path): the shared models ("models/..."), then the samples ("samples/...")."""
-    found = []
-    if MODELS.is_dir():
-        found += [("models/" + p.relative_to(MODELS).as_posix(), p) for p in sorted(MODELS.rglob("*"))
-                  if p.suffix.lower() in (".obj", ".gltf", ".glb", ".ply", ".stl")]
-    found += [("samples/" + p.name, p) for p in sorted((ROOT / "samples").iterdir())
-              if p.suffix.lower() in (".obj", ".glb")]
-    return found
+    """(name as the cases record it, path): the shared models ("models/...") where ../shared/models is here,
+    then the samples ("samples/...")."""
+    names = (SHARED_MODELS if MODELS.is_dir() else ()) + SAMPLES
+    return [(name, resolve(name)) for name in names]
 
 
 def resolve(name: str) -> Path:

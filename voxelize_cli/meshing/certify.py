@@ -16,15 +16,24 @@ def certify_manifold(mesh: CubeMesh, blocks: int, block_size: float) -> None:
     `blocks` x `block_size`^3 (in model units: the mesh's positions are scaled by ``mesh.scale``)."""
     import manifold3d  # imported here: only watertight outputs need it
 
-    solid = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.ascontiguousarray(mesh.positions, np.float32),
-                                                tri_verts=np.ascontiguousarray(mesh.indices, np.uint32)))
-    status = solid.status()
+    try:
+        solid = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.ascontiguousarray(mesh.positions, np.float32),
+                                                    tri_verts=np.ascontiguousarray(mesh.indices, np.uint32)))
+        status = solid.status()
+    except getattr(manifold3d, "ManifoldError", ()) as err:  # 4.0 raises where older releases returned the status
+        status = err.code
     if status != manifold3d.Error.NoError:
-        raise OutputError(f"the watertight mesh failed manifold3d's check ({status.name}), so it was not written; "
-                          "this is a bug in voxelize: please report it with the model and options")
+        raise OutputError(f"the watertight mesh failed manifold3d's check ({error_name(status)}), so it was not "
+                          "written; this is a bug in voxelize: please report it with the model and options")
     volume = solid.volume() * mesh.scale**3
     expected = blocks * block_size**3
     if not math.isclose(volume, expected, rel_tol=1e-6):
         raise OutputError(f"the watertight mesh encloses {volume:.6g} cubic units, not the blocks' {expected:.6g}, "
                           "so it was not written; this is a bug in voxelize: please report it with the model "
                           "and options")
+
+
+def error_name(status) -> str:
+    """The name of a `manifold3d.Error` ("NotManifold"): its ``name`` where the release has one (3.x and
+    newer), else the last part of its repr (2.x prints ``manifold3d.Error.NotManifold`` and has no ``name``)."""
+    return getattr(status, "name", None) or str(status).rsplit(".", 1)[-1]

@@ -1,4 +1,4 @@
-"""The seed's block geometry: every block as 6 quads (24 vertices, 12 triangles)."""
+"""The Voxel Shader's block geometry: every block as 6 quads (24 vertices, 12 triangles)."""
 
 from __future__ import annotations
 

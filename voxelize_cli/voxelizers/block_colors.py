@@ -250,7 +250,7 @@ def corner_colors(mesh: SourceMesh, *, use_texture: bool = True, diffuse: np.nda
     The colour is texture x material base colour x vertex colour (glTF's rule). With
     `use_texture` False, textures and vertex colours are ignored and every corner gets its
     material's base colour. `diffuse` replaces the base colour wherever no texture is sampled
-    (every material when `use_texture` is False), as the seed's diffuse colour does.
+    (every material when `use_texture` is False), as the Voxel Shader's diffuse colour does.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""The seed's geometry-shader voxelizer, run on the CPU: one block per kept triangle."""
+"""The Voxel Shader algorithm (a GPU geometry shader), run on the CPU: one block per kept triangle."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from .grid import check_block_size, check_max_blocks
 
 
 def discard_mask(triangles: np.ndarray, block_size: float) -> np.ndarray:
-    """The seed's discard test, exactly as written, for every triangle.
+    """The Voxel Shader's discard test, exactly as written, for every triangle.
 
     ``dist2 > distAvg * (trisInBlock / (trisInBlock * 0.7))`` with ``dist2`` the distance from the
     centroid to its snapped grid centre, ``distAvg`` the mean corner-to-centroid distance and
@@ -44,7 +44,7 @@ def discard_mask(triangles: np.ndarray, block_size: float) -> np.ndarray:
 
 
 def voxelize_shader(mesh: SourceMesh, options: ShaderOptions) -> BlockList:
-    """Snap every triangle's centroid to the grid and emit a block there, as the seed does.
+    """Snap every triangle's centroid to the grid and emit a block there, as the Voxel Shader does.
 
     Rounding is numpy's round-half-to-even (a centroid exactly between two cells goes to the even
     one). Each block's colour is the mean, in linear light, of the surface colour at its
