@@ -297,3 +297,21 @@ def test_a_bug_is_one_line_and_its_traceback_on_request(capsys, monkeypatch, tmp
     assert code == 1
     assert err.strip().splitlines()[-1].startswith("voxelize: internal error: RuntimeError: a bug in voxelize")
     assert ("Traceback" in err) == bool(ask)
+
+
+def test_users_read_of_the_voxel_shader_never_of_a_seed(capsys):
+    """The original design is the Voxel Shader wherever users read: help, README, the public docstrings."""
+    import inspect
+
+    import voxelize_cli
+
+    texts = {"README.md": (ROOT / "README.md").read_text()}
+    for command in ([], ["preview"]):
+        assert main([*command, "--help"]) == 0
+        texts[f"voxelize {' '.join(command)} --help"] = capsys.readouterr().out
+    for name in voxelize_cli.__all__:
+        value = getattr(voxelize_cli, name)
+        members = [value] + [m for _, m in inspect.getmembers(value) if inspect.isfunction(m)]
+        texts[name] = "\n".join(inspect.getdoc(m) or "" for m in members if not isinstance(m, str))
+    assert "Voxel Shader" in texts["voxelize  --help"]
+    assert {where: re.findall(r"(?i)\bseed\w*", text) for where, text in texts.items()} == dict.fromkeys(texts, [])

@@ -87,9 +87,10 @@ def test_every_dependency_declares_the_oldest_release_ci_tests():
     assert floors == pinned
 
 
-def test_ci_runs_the_smoke_tests_on_the_oldest_releases():
+def test_ci_runs_the_tests_on_the_oldest_releases():
     run = (ROOT / ".ci" / "run").read_text()
-    assert "--constraint .ci/oldest-constraints.txt" in run and "-m smoke" in run
+    oldest = run.split("--constraint .ci/oldest-constraints.txt", 1)[1]
+    assert '-m pytest -p no:cacheprovider -m "not slow"' in oldest
 
 
 def test_the_blender_skip_names_what_is_missing(monkeypatch, tmp_path):

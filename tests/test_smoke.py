@@ -8,8 +8,8 @@ the 6 outer and the 6 inner faces of the shell: 24 triangles. The watertight mes
 every exposed block face, 6 x 81 outside + 6 x 49 inside, 2 triangles each: 1,560, enclosing 386 / 64.
 
 The crate is given as OBJ (the sample), as textured glTF and GLB (the test's own glTF builder) and as PLY and STL,
-binary and ASCII (trimesh): none of them written by voxelize. This module is the smoke subset that CI also runs on the
-oldest declared dependency releases (``pytest -m smoke``), with tests/test_printing.py and tests/test_preview.py.
+binary and ASCII (trimesh): none of them written by voxelize. With tests/test_printing.py and tests/test_preview.py
+this module is the smoke subset (``pytest -m smoke``), the quick check of an install, whatever its releases.
 """
 
 from __future__ import annotations
