@@ -50,8 +50,10 @@ def test_the_readme_commands_pass_in_a_fresh_clone(tmp_path):
     assert not (clone.parent / "shared").exists()
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    # a newcomer's shell: no CI flag, no venv, and not inside this run's make (CI starts pytest through make test)
     env = {k: v for k, v in os.environ.items()
-           if k not in ("CI", "VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME") and not k.startswith("PYTEST")}
+           if k not in ("CI", "VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME", "MAKELEVEL", "MAKEFLAGS", "MFLAGS")
+           and not k.startswith("PYTEST")}
     env.update(PATH=f"{venv / 'bin'}{os.pathsep}{os.environ.get('PATH', '')}", VIRTUAL_ENV=str(venv), **{INNER: "1"})
     install, tests = commands
     done = subprocess.run(["bash", "-c", install], cwd=clone, env=env, capture_output=True, text=True, timeout=1800)
@@ -59,9 +61,9 @@ def test_the_readme_commands_pass_in_a_fresh_clone(tmp_path):
     assert (clone / "samples" / "globe.voxel.glb").read_bytes()[:4] == b"glTF"
     # the quick start's output stays where the user put it, and the tests must pass beside it
     done = subprocess.run(["bash", "-c", tests], cwd=clone, env=env, capture_output=True, text=True, timeout=3600)
-    summary = done.stdout.strip().splitlines()[-1] if done.stdout.strip() else ""
     assert done.returncode == 0, done.stdout[-6000:] + done.stderr[-3000:]
-    assert re.search(r"\d+ passed", summary) and not re.search(r"failed|error", summary), summary
+    summary = [line for line in done.stdout.splitlines() if re.fullmatch(r"=+ .* in [\d.]+s( \(.*\))? =+", line)]
+    assert summary and re.search(r"\d+ passed", summary[-1]) and not re.search(r"failed|error", summary[-1]), summary
 
 
 def declared_floors() -> dict[str, str]:
