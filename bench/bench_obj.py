@@ -89,12 +89,13 @@ print(json.dumps({a: round(t2 - t1, 3) for (a, t1), (_, t2) in zip(marks, marks[
 """
 
 
-def run_timed(argv: list[str], timeout: float, allow_refusal: bool = False) -> dict:
-    """Run argv; wall seconds and the child's own peak RSS from wait4; its last JSON line, if any.
+def run_timed(argv: list[str], timeout: float, allow_refusal: bool = False, cwd: Path | None = None) -> dict:
+    """Run argv; wall seconds, and from wait4 the child's peak RSS and CPU seconds (Linux adds the CPU of the
+    descendants it waited for: ``voxelize --jobs``' workers, ``xargs``' commands); its last JSON line, if any.
     With `allow_refusal`, exit 1 with a --max-blocks refusal is timed too (its line under "refused")."""
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
         start = time.perf_counter()
-        proc = subprocess.Popen(argv, stdout=out, stderr=err)
+        proc = subprocess.Popen(argv, stdout=out, stderr=err, cwd=cwd)
         deadline = start + timeout
         while True:
             pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
@@ -113,7 +114,7 @@ def run_timed(argv: list[str], timeout: float, allow_refusal: bool = False) -> d
     refused = allow_refusal and proc.returncode == 1 and "--max-blocks" in last
     if proc.returncode != 0 and not refused:
         return {"error": last[:200]}
-    result = {"seconds": seconds, "peak_mib": usage.ru_maxrss / 1024}
+    result = {"seconds": seconds, "peak_mib": usage.ru_maxrss / 1024, "cpu_seconds": usage.ru_utime + usage.ru_stime}
     if refused:
         result["refused"] = last[:300]
     lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]

@@ -130,25 +130,61 @@ def test_flat_colour_shortcut_equals_the_general_path():
     assert np.array_equal(uniform_color(varied, GridOptions(block_size=0.1, use_texture=False)), grey)
 
 
-def test_compiled_texture_sampling_equals_the_numpy_sampler():
-    """Average colours of a textured model: the compiled pass against piece_samples + surface_colors."""
+def sampled_block_means(mesh, pieces, k: int, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """(covered (k,) bool, sRGB bytes of the covered blocks): every piece sampled by piece_samples at `spacing`,
+    coloured in numpy (surface_colors), area-weighted per block."""
+    from voxelize_cli.colors import linear_to_rgba_bytes
+    from voxelize_cli.voxelizers.block_colors import surface_colors
+
+    which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, pieces.tri, pieces.key,
+                                                pieces.origin, pieces.dims, spacing)
+    color = surface_colors(mesh, pieces.tri[which], bary)
+    block = pieces.block[which]
+    total = np.bincount(block, weights=weight, minlength=k)
+    mean = np.stack([np.bincount(block, weights=weight * color[:, c], minlength=k) for c in range(4)], 1)
+    covered = total > 0
+    return covered, linear_to_rgba_bytes(mean[covered] / total[covered, None])
+
+
+def globe_pieces(vertex_colors: bool = False):
+    import dataclasses
     from pathlib import Path
 
     from voxelize_cli import load
-    from voxelize_cli.colors import linear_to_rgba_bytes
-    from voxelize_cli.voxelizers.block_colors import block_colors, surface_colors
+
     mesh = load(Path(__file__).resolve().parent.parent / "samples" / "globe.glb")
+    if vertex_colors:  # a tint that varies over the globe: the pieces are sampled, not integrated
+        rng = np.random.default_rng(5)
+        mesh = dataclasses.replace(mesh, vertex_colors=np.c_[rng.uniform(0.3, 1, (len(mesh.vertices), 3)),
+                                                             np.ones(len(mesh.vertices))])
     s = float(np.ptp(mesh.vertices, axis=0).max()) / 24
     pieces, cells = surface.surface_pieces(mesh, s)
+    return mesh, pieces, cells, s
+
+
+def test_compiled_texture_means_are_the_dense_limit():
+    """Average colours of a textured model: the compiled pass integrates the bilinear texture over each piece
+    exactly, so it is what ever denser sampling tends to: against samples 1/16 of a block apart, every block
+    within rounding (mean 0.0016); the quarter-block samples of before are 3 off there."""
+    from voxelize_cli.voxelizers.block_colors import block_colors
+
+    mesh, pieces, cells, s = globe_pieces()
     got = block_colors(mesh, pieces, len(cells), GridOptions(block_size=s))
-    which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, pieces.tri, pieces.key,
-                                                pieces.origin, pieces.dims, 0.25)
-    color = surface_colors(mesh, pieces.tri[which], bary)
-    block = pieces.block[which]
-    total = np.bincount(block, weights=weight, minlength=len(cells))
-    mean = np.stack([np.bincount(block, weights=weight * color[:, c], minlength=len(cells)) for c in range(4)], 1)
-    covered = total > 0
-    want = linear_to_rgba_bytes(mean[covered] / total[covered, None])
+    covered, dense = sampled_block_means(mesh, pieces, len(cells), 1 / 16)
+    error = np.abs(got[covered].astype(int) - dense.astype(int))
+    assert error.max() <= 1 and error.mean() < 0.01
+    coarse = np.abs(sampled_block_means(mesh, pieces, len(cells), 0.25)[1].astype(int) - dense.astype(int))
+    assert coarse.max() >= 3  # the reference is fine enough to tell the two apart
+
+
+def test_compiled_texture_sampling_with_vertex_colours_equals_the_numpy_sampler():
+    """With vertex colours the pieces are sampled a quarter block apart: the compiled pass against
+    piece_samples + surface_colors."""
+    from voxelize_cli.voxelizers.block_colors import block_colors
+
+    mesh, pieces, cells, s = globe_pieces(vertex_colors=True)
+    got = block_colors(mesh, pieces, len(cells), GridOptions(block_size=s))
+    covered, want = sampled_block_means(mesh, pieces, len(cells), 0.25)
     assert np.abs(got[covered].astype(int) - want.astype(int)).max() <= 1
 
 

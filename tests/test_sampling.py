@@ -116,3 +116,71 @@ def test_the_compiled_sampler_is_the_numpy_one_bit_for_bit(w, h, wrap_u, wrap_v,
     uv = np.array(coords[: len(coords) // 2 * 2], np.float64).reshape(-1, 2)
     ours, theirs = sample_bilinear(texture, uv, (wrap_u, wrap_v)), numpy_sampler(texture, uv, (wrap_u, wrap_v))
     assert ours.tobytes() == theirs.tobytes()
+
+
+def dense_triangle_mean(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, str], n: int = 300) -> np.ndarray:
+    """Linear RGBA mean of the bilinear texture over the triangle with corner UVs (3, 2): the centroids of its
+    n x n equal sub-triangles, sampled by the numpy sampler (tests/oracles/sampling.py)."""
+    from oracles.sampling import sample_bilinear as numpy_sampler
+
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    up = (i + j <= n - 1)
+    down = (i + j <= n - 2)
+    b1 = np.concatenate([(i[up] + 1 / 3) / n, (i[down] + 2 / 3) / n])
+    b2 = np.concatenate([(j[up] + 1 / 3) / n, (j[down] + 2 / 3) / n])
+    points = (1 - b1 - b2)[:, None] * uv[0] + b1[:, None] * uv[1] + b2[:, None] * uv[2]
+    return numpy_sampler(texture, points, wrap).mean(axis=0)
+
+
+@settings(max_examples=80, deadline=None)
+@given(w=st.integers(1, 5), h=st.integers(1, 5), wrap_u=st.sampled_from(["repeat", "clamp", "mirror"]),
+       wrap_v=st.sampled_from(["repeat", "clamp", "mirror"]), seed=st.integers(0, 2**32 - 1))
+def test_a_pieces_texture_mean_is_the_limit_of_dense_samples(w, h, wrap_u, wrap_v, seed):
+    """One triangle inside one block: its block's colour sum is its area times the exact mean of the bilinear
+    texture over it (cut along the texel cells, each part by its moments), which dense sampling approaches."""
+    from voxelize_cli.data import Material, SourceMesh
+    from voxelize_cli.voxelizers import kernels, surface
+
+    rng = np.random.default_rng(seed)
+    texture = rng.integers(0, 256, (h, w, 4), dtype=np.uint8)
+    vertices = rng.uniform(-0.45, 0.45, (3, 3))
+    uv = rng.uniform(-0.5, 1.5, (3, 2))
+    material = Material("t", np.ones(4), texture, (wrap_u, wrap_v))
+    mesh = SourceMesh(vertices=vertices, faces=np.array([[0, 1, 2]]), uv=uv, vertex_colors=None,
+                      face_material=np.array([0]), materials=(material,))
+    pieces, cells = surface.surface_pieces(mesh, 1.0)
+    assert len(cells) == 1 and len(pieces.tri) == 1
+    sums, weights = np.zeros((1, 4)), np.zeros(1)
+    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block, pieces.origin,
+                                pieces.dims, 0.25, mesh.face_material, uv, mesh.materials, np.ones((1, 4)),
+                                np.array([True]), None, sums, weights)
+    a, b, c = vertices
+    area = np.linalg.norm(np.cross(b - a, c - a)) / 2
+    assert weights[0] == pytest.approx(area, rel=1e-12)
+    np.testing.assert_allclose(sums[0] / weights[0], dense_triangle_mean(texture, uv, (wrap_u, wrap_v)), atol=2e-3)
+
+
+@pytest.mark.parametrize("uv", [[[0.2, 0.3], [0.2, 0.3], [0.9, 0.6]],    # two corners share a uv
+                                [[0.4, 0.1], [0.4, 0.8], [0.4, 0.5]],    # every corner on one line u = 0.4
+                                [[0.1, 0.1], [0.5, 0.5], [0.9, 0.9]]])   # a diagonal line
+def test_a_piece_mapped_onto_a_line_of_the_texture_gets_that_lines_colours(uv):
+    """A triangle whose uvs have no area (a modelling shortcut in the milk truck) takes the texture along the
+    line, as dense samples do: its pieces' area in texture space is rounding, never a weight to divide by (the
+    bug it caught: 252 instead of 193 for such a piece)."""
+    from voxelize_cli.data import Material, SourceMesh
+    from voxelize_cli.voxelizers import kernels, surface
+
+    texture = np.random.default_rng(1).integers(0, 256, (8, 8, 4), dtype=np.uint8)
+    uv = np.array(uv, np.float64)
+    vertices = np.array([[-0.4, -0.3, 0.1], [0.4, -0.2, -0.1], [0.0, 0.4, 0.2]])
+    mesh = SourceMesh(vertices=vertices, faces=np.array([[0, 1, 2]]), uv=uv, vertex_colors=None,
+                      face_material=np.array([0]), materials=(Material("t", np.ones(4), texture),))
+    pieces, cells = surface.surface_pieces(mesh, 0.25)  # pieces cut by the cells: their uvs are interpolated
+    assert len(cells) > 4
+    sums, weights = np.zeros((len(cells), 4)), np.zeros(len(cells))
+    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block, pieces.origin,
+                                pieces.dims, 0.25, mesh.face_material, uv, mesh.materials, np.ones((1, 4)),
+                                np.array([True]), None, sums, weights)
+    # the pieces tile the triangle: their area-weighted mean is the triangle's (within the sampler's accuracy)
+    np.testing.assert_allclose(sums.sum(0) / weights.sum(), dense_triangle_mean(texture, uv, ("repeat", "repeat")),
+                               atol=0.03)

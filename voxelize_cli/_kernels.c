@@ -502,15 +502,23 @@ static int pattern_reserve(pattern *pt, size_t more) {
  * their centroids ("up" ones at ((i + 1/3) / n, (j + 1/3) / n), "down" ones 1/3 further), each weighing
  * its sub-triangle's area. Replaces pt's contents; 0 when out of memory.
  */
-static int piece_pattern(const double *points, const int64_t *faces, int64_t t, int64_t key, const int64_t origin[3],
-                         const int64_t dims[3], double spacing, double max_split, pattern *pt) {
-    double v[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2];
+/* Face t clipped to the cell of `key` (positions relative to the cell centre, with barycentric (b1, b2));
+ * returns the corner count. */
+static int piece_polygon(const double *points, const int64_t *faces, int64_t t, int64_t key, const int64_t origin[3],
+                         const int64_t dims[3], double pos[MAX_POLY][3], double bary[MAX_POLY][2]) {
+    double v[3][3];
     int64_t cell[3];
     corners(points, faces, t, v);
     unpack(key, origin, dims, cell);
     for (int i = 0; i < 3; i++)
         for (int a = 0; a < 3; a++) v[i][a] -= (double)cell[a];
-    int k = clip_to_cell(v, pos, bary);
+    return clip_to_cell(v, pos, bary);
+}
+
+static int piece_pattern(const double *points, const int64_t *faces, int64_t t, int64_t key, const int64_t origin[3],
+                         const int64_t dims[3], double spacing, double max_split, pattern *pt) {
+    double pos[MAX_POLY][3], bary[MAX_POLY][2];
+    int k = piece_polygon(points, faces, t, key, origin, dims, pos, bary);
     pt->len = 0;
     for (int f = 1; f < k - 1; f++) {
         double area = triangle_area(pos[0], pos[f], pos[f + 1]);
@@ -735,6 +743,100 @@ static ALWAYS_INLINE void sample_view(const texture_view *t, double u, double v,
     out[3] = top * gy + bottom * fy; /* alpha is linear: byte / 255 */
 }
 
+/* ---------------------------------------------------------------- exact means of the bilinear texture */
+
+#define MAX_TEXEL_POLY 16    /* a piece (at most 9 corners) cut by a texel cell's 4 lines: at most 13 corners */
+#define MAX_TEXEL_CELLS 256  /* a piece over more texel cells is sampled (2 texels apart) instead */
+
+/* The part of polygon src (k corners, (x, y)) where sign * (coordinate `axis` - line) <= 0, into dst (room for
+ * MAX_TEXEL_POLY corners); returns its corner count, or -1 when it would not fit (a convex polygon gains one
+ * corner a cut, but rounding can make a sliver cross a line more often). */
+static int clip_half(const double (*src)[2], int k, int axis, double line, double sign, double (*dst)[2]) {
+    int m = 0;
+    for (int i = 0; i < k; i++) {
+        int j = i + 1 < k ? i + 1 : 0;
+        double di = sign * (src[i][axis] - line), dj = sign * (src[j][axis] - line);
+        if (m + 2 > MAX_TEXEL_POLY) return -1;
+        if (di <= 0) {
+            dst[m][0] = src[i][0], dst[m][1] = src[i][1];
+            m++;
+        }
+        if ((di < 0 && 0 < dj) || (dj < 0 && 0 < di)) { /* the edge crosses the line */
+            double f = di / (di - dj);
+            dst[m][0] = src[i][0] + f * (src[j][0] - src[i][0]);
+            dst[m][1] = src[i][1] + f * (src[j][1] - src[i][1]);
+            dst[m][axis] = line;
+            m++;
+        }
+    }
+    return m;
+}
+
+/* Signed integrals of 1, x, y and x y over polygon q (k corners), x and y measured from (ox, oy): Green's
+ * theorem over its edges. */
+static void polygon_moments(const double (*q)[2], int k, double ox, double oy, double out[4]) {
+    double a = 0, mx = 0, my = 0, mxy = 0;
+    for (int i = 0; i < k; i++) {
+        int j = i + 1 < k ? i + 1 : 0;
+        double x0 = q[i][0] - ox, y0 = q[i][1] - oy, x1 = q[j][0] - ox, y1 = q[j][1] - oy;
+        double c = x0 * y1 - x1 * y0;
+        a += c, mx += (x0 + x1) * c, my += (y0 + y1) * c;
+        mxy += (x0 * y1 + 2 * x0 * y0 + 2 * x1 * y1 + x1 * y0) * c;
+    }
+    out[0] = a / 2, out[1] = mx / 6, out[2] = my / 6, out[3] = mxy / 24;
+}
+
+/*
+ * The mean over polygon p (k corners, in texel coordinates x = u w - 0.5, y = v h - 0.5) of the field that
+ * sample_view evaluates, computed exactly: in each texel cell [i, i + 1] x [j, j + 1] the field is bilinear in
+ * (x - i, y - j), so the polygon is cut along the cells' lines and each part adds its texels weighted by its
+ * moments. Returns 0, leaving `mean`, where this does not apply: a coordinate not finite or past 2^40 (the
+ * sampler's clamp), more than MAX_TEXEL_CELLS cells, or no area in texture space (a degenerate mapping).
+ */
+static int exact_mean(const texture_view *t, const double (*p)[2], int k, double mean[4]) {
+    if (k < 3 || k > MAX_TEXEL_POLY) return 0;
+    double xmin = p[0][0], xmax = p[0][0], ymin = p[0][1], ymax = p[0][1];
+    for (int i = 0; i < k; i++) {
+        if (!(fabs(p[i][0]) < 1099511627776.0 && fabs(p[i][1]) < 1099511627776.0)) return 0; /* NaN too */
+        xmin = min2(xmin, p[i][0]), xmax = max2(xmax, p[i][0]);
+        ymin = min2(ymin, p[i][1]), ymax = max2(ymax, p[i][1]);
+    }
+    double i0 = floor_texel(xmin), i1 = floor_texel(xmax), j0 = floor_texel(ymin), j1 = floor_texel(ymax);
+    if ((i1 - i0 + 1) * (j1 - j0 + 1) > MAX_TEXEL_CELLS) return 0;
+    const int64_t w = t->width, h = t->height;
+    const double *lut = t->lut;
+    double sum[4] = {0, 0, 0, 0}, area = 0;
+    double strip[MAX_TEXEL_POLY][2], cut[MAX_TEXEL_POLY][2], part[MAX_TEXEL_POLY][2];
+    for (double i = i0; i <= i1; i++) {
+        int n = clip_half(p, k, 0, i, -1.0, cut);
+        if (n < 0 || (n = clip_half((const double (*)[2])cut, n, 0, i + 1, 1.0, strip)) < 0) return 0;
+        if (n < 3) continue;
+        int64_t xa = wrap_index((int64_t)i, w, t->wrap_u), xb = wrap_index((int64_t)i + 1, w, t->wrap_u);
+        for (double j = j0; j <= j1; j++) {
+            int m = clip_half((const double (*)[2])strip, n, 1, j, -1.0, cut);
+            if (m < 0 || (m = clip_half((const double (*)[2])cut, m, 1, j + 1, 1.0, part)) < 0) return 0;
+            if (m < 3) continue;
+            double mo[4];
+            polygon_moments((const double (*)[2])part, m, i, j, mo);
+            int64_t ya = wrap_index((int64_t)j, h, t->wrap_v), yb = wrap_index((int64_t)j + 1, h, t->wrap_v);
+            const uint8_t *t00 = t->texels + 4 * (ya * w + xa), *t01 = t->texels + 4 * (ya * w + xb);
+            const uint8_t *t10 = t->texels + 4 * (yb * w + xa), *t11 = t->texels + 4 * (yb * w + xb);
+            for (int c = 0; c < 4; c++) {
+                const double *scale = c < 3 ? lut : ALPHA; /* alpha is linear: byte / 255 */
+                double f00 = scale[t00[c]], f01 = scale[t01[c]], f10 = scale[t10[c]], f11 = scale[t11[c]];
+                sum[c] += f00 * mo[0] + (f01 - f00) * mo[1] + (f10 - f00) * mo[2] + (f00 - f01 - f10 + f11) * mo[3];
+            }
+            area += mo[0];
+        }
+    }
+    /* no area in texture space (corners that share a uv, a mapping onto a line): the sum is rounding, so the
+     * sampler takes it; measured against the extent, which a line has too */
+    double extent = (xmax - xmin) + (ymax - ymin);
+    if (!(fabs(area) > 1e-9 * extent * extent)) return 0;
+    for (int c = 0; c < 4; c++) mean[c] = sum[c] / area;
+    return 1;
+}
+
 static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     PyObject *objs[20], *origin_obj, *dims_obj;
     double spacing;
@@ -814,12 +916,31 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
         int64_t t = tris[p], m = material[t], blk = blocks[p];
         if (blk < block_lo || blk >= block_hi || skip[m] || (use && !use[p])) continue;
         const int64_t *f = fcs + 3 * t;
-        double step = texel_spacing(&tt, m, pts, f, uv, spacing);
-        if (!(ok = piece_pattern(pts, fcs, t, keys[p], origin, dims, step, MAX_SPLIT, &pt))) break;
         const texture_view view = view_of(&tt, m);
         const double u0 = uv[2 * f[0]], u1 = uv[2 * f[1]], u2 = uv[2 * f[2]];
         const double v0 = uv[2 * f[0] + 1], v1 = uv[2 * f[1] + 1], v2 = uv[2 * f[2] + 1];
         const double *tint = base + 4 * m;
+        if (!with_vc) { /* the texture's exact mean over the piece, where it applies (vertex colours: sampled) */
+            double pos[MAX_POLY][3], bary[MAX_POLY][2], texel[MAX_POLY][2], mean[4], area = 0;
+            int corners_left = piece_polygon(pts, fcs, t, keys[p], origin, dims, pos, bary);
+            for (int c = 1; c < corners_left - 1; c++) {
+                double a = triangle_area(pos[0], pos[c], pos[c + 1]);
+                if (a > 0) area += a; /* as the samples weigh: fan triangles of area */
+            }
+            if (!(area > 0)) continue; /* touching only: no samples either */
+            for (int c = 0; c < corners_left; c++) {
+                double b1 = bary[c][0], b2 = bary[c][1], b0 = 1.0 - b1 - b2;
+                texel[c][0] = (b0 * u0 + b1 * u1 + b2 * u2) * (double)view.width - 0.5;
+                texel[c][1] = (b0 * v0 + b1 * v1 + b2 * v2) * (double)view.height - 0.5;
+            }
+            if (exact_mean(&view, (const double (*)[2])texel, corners_left, mean)) {
+                for (int c = 0; c < 4; c++) sums[4 * blk + c] += area * (tint[c] * mean[c]);
+                weights[blk] += area;
+                continue;
+            }
+        }
+        double step = texel_spacing(&tt, m, pts, f, uv, spacing);
+        if (!(ok = piece_pattern(pts, fcs, t, keys[p], origin, dims, step, MAX_SPLIT, &pt))) break;
         /* the block's sums in registers while its piece adds to them: the same additions in the same order */
         double sum[4] = {sums[4 * blk], sums[4 * blk + 1], sums[4 * blk + 2], sums[4 * blk + 3]}, weight = weights[blk];
         for (size_t i = 0; i < pt.len; i++) {

@@ -159,8 +159,8 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible
     seen from outside count (`visibility.visible_pieces`). ``average``: the
     area-weighted mean colour in linear light. An untextured piece's mean colour is the colour at
     its centroid (material colour times linearly interpolated vertex colour: exact); a textured
-    piece is sampled on a stratified pattern a quarter block apart (`kernels.accumulate_textured`;
-    `kernels.piece_samples` for dominant colours).
+    piece's mean of the bilinear texture is integrated exactly, or sampled where that does not apply
+    (`kernels.accumulate_textured`; `kernels.piece_samples` for dominant colours).
     ``dominant``: the colour covering the largest area (ties go to the smaller packed colour),
     from nearest texels and nearest-corner vertex colours, so no colour is invented. A cell that
     the surface only touches (area 0) takes the colour of its lowest-numbered triangle's piece.

@@ -200,11 +200,15 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
                         uv: np.ndarray, materials, base: np.ndarray, textured: np.ndarray,
                         vertex_colors: np.ndarray | None, sums: np.ndarray, weights: np.ndarray,
                         threads: int = 1, use: np.ndarray | None = None) -> None:
-    """Add the textured pieces' stratified samples (as `piece_samples`) into `sums` and `weights`.
+    """Add the textured pieces' mean colours, weighted by their areas, into `sums` and `weights`.
 
-    Each sample's colour is the material's texture, sampled bilinearly in linear light with its
-    wrap modes (as `sample_bilinear`), times the material colour and the interpolated
-    vertex colour; it weighs its share of the piece's area.
+    The colour is the material's texture, filtered bilinearly in linear light with its wrap modes (as
+    `sample_bilinear`), times the material colour and the interpolated vertex colour. Without vertex
+    colours a piece's mean is exact: its polygon in texture space is cut along the squares between texel
+    centres, inside each of which the filtered texture is bilinear, and each part adds its texels by its
+    moments. With vertex colours, over more than 256 such squares, or mapped onto a line of the texture,
+    the piece is sampled as `piece_samples` samples it (finer where the texture is: two texels apart), each
+    sample weighing its share of the piece's area.
 
     Parameters
     ----------

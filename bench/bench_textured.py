@@ -1,0 +1,136 @@
+"""Textured models, whole process: voxelize with its texture, without it (``--no-texture``), and obj2voxel.
+
+Run:  python bench/bench_textured.py [--repeat 5] [--batch 100]
+      OBJ2VOXEL=/path/to/obj2voxel python bench/bench_textured.py   # pairs each OBJ row with obj2voxel
+
+Rows (../shared/models): Spot (5,856 triangles, one 1024 x 1024 PNG) and the spider (1,368 triangles, five
+JPGs) at 128 and 512, bob where the shared models have it, Spot with its texture scaled to 4096 x 4096 (made
+here), and the glTF models (the milk truck, box textured, the texture transform test; obj2voxel reads OBJ
+only). Then a batch: --batch copies of Spot at 128, ``voxelize --jobs 2`` against ``xargs -P2 obj2voxel``.
+
+Every run is a fresh process, timed from start to exit, with its peak memory and CPU seconds (wait4); the
+commands take turns in each repeat (A B C A B C ...), so a load spike hits them alike; medians are shown.
+obj2voxel runs from the model's folder (it resolves ``mtllib`` against the working directory and silently
+drops the texture otherwise), as ``obj2voxel IN OUT.ply -r N`` (its default colour strategy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_obj import MODELS, median, run_timed, warn_if_editable  # noqa: E402
+
+
+def spot_with_big_texture(folder: Path, size: int = 4096) -> Path:
+    """A copy of Spot whose texture is scaled (bicubic) to size x size."""
+    from PIL import Image
+
+    source = MODELS / "spot"
+    for name in ("spot.obj", "spot.mtl"):
+        shutil.copy(source / name, folder / name)
+    with Image.open(source / "spot_texture.png") as image:
+        image.resize((size, size), Image.BICUBIC).save(folder / "spot_texture.png")
+    return folder / "spot.obj"
+
+
+def summary(runs: list[dict]) -> str:
+    ok = [r for r in runs if "seconds" in r]
+    if not ok:
+        return runs[0].get("error", "n/a") if runs else "not run"
+    return f"{median(ok, 'seconds'):.2f} s, {median(ok, 'peak_mib'):.0f} MiB"
+
+
+def ratio(a: float | None, b: float | None) -> str:
+    return f"{a / b:.2f}x" if a and b else ""
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--batch", type=int, default=100, help="copies of Spot in the batch row (0: no batch)")
+    parser.add_argument("--timeout", type=float, default=600)
+    args = parser.parse_args()
+    warn_if_editable()
+    script = Path(sys.executable).parent / "voxelize"
+    voxelize = str(script) if script.exists() else shutil.which("voxelize") or "voxelize"
+    obj2voxel = os.environ.get("OBJ2VOXEL")
+    if not obj2voxel:
+        print("OBJ2VOXEL is not set: voxelize alone\n", file=sys.stderr)
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        (tmp / "big").mkdir()
+        rows = [("Spot", MODELS / "spot" / "spot.obj", 128), ("Spot", MODELS / "spot" / "spot.obj", 512),
+                ("spider", MODELS / "spider" / "spider.obj", 128), ("spider", MODELS / "spider" / "spider.obj", 512),
+                ("bob", MODELS / "bob" / "bob_tri.obj", 128), ("bob", MODELS / "bob" / "bob_tri.obj", 512)]
+        rows = [r for r in rows if r[1].exists()]
+        if (MODELS / "spot" / "spot_texture.png").exists():
+            rows.append(("Spot, texture 4096 x 4096", spot_with_big_texture(tmp / "big"), 512))
+        for name in ("cesium_milk_truck/CesiumMilkTruck.glb", "box_textured/glTF/BoxTextured.gltf",
+                     "texture_transform_test/TextureTransformTest.gltf"):
+            if (MODELS / name).exists():
+                rows += [(Path(name).stem, MODELS / name, res) for res in (128, 512)]
+        print("| model | resolution | voxelize | --no-texture | textured / untextured | obj2voxel | voxelize / obj2voxel |")
+        print("| --- | --- | --- | --- | --- | --- | --- |")
+        for label, path, res in rows:
+            out = str(tmp / "out.glb")
+            commands = {"textured": [voxelize, str(path), "-o", out, "--resolution", str(res), "-q", "--force"]}
+            commands["untextured"] = [*commands["textured"], "--no-texture"]
+            if obj2voxel and path.suffix == ".obj":
+                commands["obj2voxel"] = [obj2voxel, path.name, str(tmp / "peer.ply"), "-r", str(res)]
+            runs: dict[str, list[dict]] = {name: [] for name in commands}
+            for _ in range(args.repeat):
+                for name, argv in commands.items():
+                    cwd = path.parent if name == "obj2voxel" else None
+                    runs[name].append(run_timed(argv, args.timeout, cwd=cwd))
+            ours, plain = median(runs["textured"], "seconds"), median(runs["untextured"], "seconds")
+            peer = median(runs.get("obj2voxel", []), "seconds")
+            print(f"| {label} | {res} | {summary(runs['textured'])} | {summary(runs['untextured'])} | "
+                  f"{ratio(ours, plain)} | {summary(runs['obj2voxel']) if 'obj2voxel' in runs else ''} | "
+                  f"{ratio(ours, peer)} |", flush=True)
+        if args.batch and (MODELS / "spot" / "spot.obj").exists():
+            batch(tmp, voxelize, obj2voxel, args)
+
+
+def batch(tmp: Path, voxelize: str, obj2voxel: str | None, args) -> None:
+    """--batch copies of Spot (with its MTL and texture) in one folder, at 128: voxelize --jobs 2 against
+    xargs -P2 obj2voxel, wall and CPU seconds."""
+    folder = tmp / "batch"
+    folder.mkdir()
+    for name in ("spot.mtl", "spot_texture.png"):
+        shutil.copy(MODELS / "spot" / name, folder / name)
+    text = (MODELS / "spot" / "spot.obj").read_bytes()
+    names = [f"spot{i:03d}.obj" for i in range(args.batch)]
+    for name in names:
+        (folder / name).write_bytes(text)
+    commands = {"voxelize --jobs 2": [voxelize, str(folder), "--out-dir", str(tmp / "out"), "--resolution", "128",
+                                      "--jobs", "2", "-q", "--force"]}
+    if obj2voxel:
+        listing = "\n".join(names)
+        commands["xargs -P2 obj2voxel"] = ["sh", "-c", f"printf '%s\\n' '{listing}' | xargs -P2 -I{{}} "
+                                           f"'{obj2voxel}' {{}} '{tmp}/{{}}.ply' -r 128"]
+    runs: dict[str, list[dict]] = {name: [] for name in commands}
+    for _ in range(args.repeat):
+        for name, argv in commands.items():
+            runs[name].append(run_timed(argv, args.timeout * 4, cwd=folder))
+    print(f"\n{args.batch} copies of Spot at 128 (medians of {args.repeat}):\n")
+    print("| command | wall | CPU | CPU a file |")
+    print("| --- | --- | --- | --- |")
+    for name, result in runs.items():
+        wall, cpu = median(result, "seconds"), median(result, "cpu_seconds")
+        if wall is None:
+            print(f"| {name} | {result[0].get('error', 'n/a')} | | |")
+            continue
+        print(f"| {name} | {wall:.2f} s | {cpu:.2f} s | {cpu / args.batch:.3f} s |")
+    if obj2voxel:
+        ours, peer = (median(result, "seconds") for result in runs.values())
+        print(f"\nvoxelize / obj2voxel: {ratio(ours, peer)}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
