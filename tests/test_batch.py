@@ -136,7 +136,7 @@ def test_outputs_are_byte_identical_across_runs_and_jobs(assets, tmp_path, capsy
 def test_ctrl_c_leaves_no_partial_files(tmp_path, delay):
     folder = tmp_path / "many"
     folder.mkdir()
-    for i in range(12):
+    for i in range(48):  # about 14 s of work on two cores: still under way at the last delay, on a fast machine too
         shutil.copy(SAMPLES / "globe.glb", folder / f"g{i}.glb")
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "voxelize_cli.cli", str(folder), "--out-dir", str(out),
@@ -148,6 +148,7 @@ def test_ctrl_c_leaves_no_partial_files(tmp_path, delay):
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     leftovers = [p for p in out.rglob("*") if p.is_file()]
+    assert len(leftovers) < 48  # the batch was interrupted, not finished
     assert not [p for p in leftovers if p.name.startswith(".") or p.suffix == ".tmp"]
     for p in leftovers:  # whatever was finished is whole
         assert p.read_bytes()[:4] == b"glTF"
