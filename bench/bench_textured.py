@@ -24,7 +24,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_obj import MODELS, median, run_timed, warn_if_editable  # noqa: E402
+from bench_obj import MODELS, cell, median, run_timed, warn_if_editable  # noqa: E402
 
 
 def spot_with_big_texture(folder: Path, size: int = 4096) -> Path:
@@ -37,13 +37,6 @@ def spot_with_big_texture(folder: Path, size: int = 4096) -> Path:
     with Image.open(source / "spot_texture.png") as image:
         image.resize((size, size), Image.BICUBIC).save(folder / "spot_texture.png")
     return folder / "spot.obj"
-
-
-def summary(runs: list[dict]) -> str:
-    ok = [r for r in runs if "seconds" in r]
-    if not ok:
-        return runs[0].get("error", "n/a") if runs else "not run"
-    return f"{median(ok, 'seconds'):.2f} s, {median(ok, 'peak_mib'):.0f} MiB"
 
 
 def ratio(a: float | None, b: float | None) -> str:
@@ -90,8 +83,8 @@ def main() -> None:
                     runs[name].append(run_timed(argv, args.timeout, cwd=cwd))
             ours, plain = median(runs["textured"], "seconds"), median(runs["untextured"], "seconds")
             peer = median(runs.get("obj2voxel", []), "seconds")
-            print(f"| {label} | {res} | {summary(runs['textured'])} | {summary(runs['untextured'])} | "
-                  f"{ratio(ours, plain)} | {summary(runs['obj2voxel']) if 'obj2voxel' in runs else ''} | "
+            print(f"| {label} | {res} | {cell(runs['textured'])} | {cell(runs['untextured'])} | "
+                  f"{ratio(ours, plain)} | {cell(runs['obj2voxel']) if 'obj2voxel' in runs else ''} | "
                   f"{ratio(ours, peer)} |", flush=True)
         if args.batch and (MODELS / "spot" / "spot.obj").exists():
             batch(tmp, voxelize, obj2voxel, args)

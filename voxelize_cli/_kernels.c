@@ -722,18 +722,26 @@ static inline double floor_texel(double x) {
     return t > x ? t - 1 : t;
 }
 
+/* The four texels around texel cell (i, j), the square between the centres of texels i, i + 1 across and
+ * j, j + 1 down, after the wrap modes: q[0] (i, j), q[1] (i + 1, j), q[2] (i, j + 1), q[3] (i + 1, j + 1). */
+static ALWAYS_INLINE void cell_texels(const texture_view *t, int64_t i, int64_t j, const uint8_t *q[4]) {
+    int64_t w = t->width, h = t->height;
+    int64_t xa = wrap_index(i, w, t->wrap_u), xb = wrap_index(i + 1, w, t->wrap_u);
+    int64_t ya = wrap_index(j, h, t->wrap_v), yb = wrap_index(j + 1, h, t->wrap_v);
+    q[0] = t->texels + 4 * (ya * w + xa), q[1] = t->texels + 4 * (ya * w + xb);
+    q[2] = t->texels + 4 * (yb * w + xa), q[3] = t->texels + 4 * (yb * w + xb);
+}
+
 /* Bilinear sample of a texture at uv (image convention), filtered in linear light: as
  * color.sample_bilinear does it. */
 static ALWAYS_INLINE void sample_view(const texture_view *t, double u, double v, double out[4]) {
-    int64_t w = t->width, h = t->height;
     if (!isfinite(u)) u = 0;
     if (!isfinite(v)) v = 0;
-    double x = clamp_texel(u * (double)w - 0.5), y = clamp_texel(v * (double)h - 0.5);
+    double x = clamp_texel(u * (double)t->width - 0.5), y = clamp_texel(v * (double)t->height - 0.5);
     double x0 = floor_texel(x), y0 = floor_texel(y), fx = x - x0, fy = y - y0;
-    int64_t xa = wrap_index((int64_t)x0, w, t->wrap_u), xb = wrap_index((int64_t)x0 + 1, w, t->wrap_u);
-    int64_t ya = wrap_index((int64_t)y0, h, t->wrap_v), yb = wrap_index((int64_t)y0 + 1, h, t->wrap_v);
-    const uint8_t *t00 = t->texels + 4 * (ya * w + xa), *t01 = t->texels + 4 * (ya * w + xb);
-    const uint8_t *t10 = t->texels + 4 * (yb * w + xa), *t11 = t->texels + 4 * (yb * w + xb);
+    const uint8_t *q[4];
+    cell_texels(t, (int64_t)x0, (int64_t)y0, q);
+    const uint8_t *t00 = q[0], *t01 = q[1], *t10 = q[2], *t11 = q[3];
     const double gx = 1 - fx, gy = 1 - fy, *lut = t->lut;
     for (int c = 0; c < 3; c++) {
         double top = lut[t00[c]] * gx + lut[t01[c]] * fx, bottom = lut[t10[c]] * gx + lut[t11[c]] * fx;
@@ -803,27 +811,23 @@ static int exact_mean(const texture_view *t, const double (*p)[2], int k, double
     }
     double i0 = floor_texel(xmin), i1 = floor_texel(xmax), j0 = floor_texel(ymin), j1 = floor_texel(ymax);
     if ((i1 - i0 + 1) * (j1 - j0 + 1) > MAX_TEXEL_CELLS) return 0;
-    const int64_t w = t->width, h = t->height;
-    const double *lut = t->lut;
     double sum[4] = {0, 0, 0, 0}, area = 0;
     double strip[MAX_TEXEL_POLY][2], cut[MAX_TEXEL_POLY][2], part[MAX_TEXEL_POLY][2];
     for (double i = i0; i <= i1; i++) {
         int n = clip_half(p, k, 0, i, -1.0, cut);
         if (n < 0 || (n = clip_half((const double (*)[2])cut, n, 0, i + 1, 1.0, strip)) < 0) return 0;
         if (n < 3) continue;
-        int64_t xa = wrap_index((int64_t)i, w, t->wrap_u), xb = wrap_index((int64_t)i + 1, w, t->wrap_u);
         for (double j = j0; j <= j1; j++) {
             int m = clip_half((const double (*)[2])strip, n, 1, j, -1.0, cut);
             if (m < 0 || (m = clip_half((const double (*)[2])cut, m, 1, j + 1, 1.0, part)) < 0) return 0;
             if (m < 3) continue;
             double mo[4];
             polygon_moments((const double (*)[2])part, m, i, j, mo);
-            int64_t ya = wrap_index((int64_t)j, h, t->wrap_v), yb = wrap_index((int64_t)j + 1, h, t->wrap_v);
-            const uint8_t *t00 = t->texels + 4 * (ya * w + xa), *t01 = t->texels + 4 * (ya * w + xb);
-            const uint8_t *t10 = t->texels + 4 * (yb * w + xa), *t11 = t->texels + 4 * (yb * w + xb);
+            const uint8_t *q[4];
+            cell_texels(t, (int64_t)i, (int64_t)j, q);
             for (int c = 0; c < 4; c++) {
-                const double *scale = c < 3 ? lut : ALPHA; /* alpha is linear: byte / 255 */
-                double f00 = scale[t00[c]], f01 = scale[t01[c]], f10 = scale[t10[c]], f11 = scale[t11[c]];
+                const double *scale = c < 3 ? t->lut : ALPHA; /* alpha is linear: byte / 255 */
+                double f00 = scale[q[0][c]], f01 = scale[q[1][c]], f10 = scale[q[2][c]], f11 = scale[q[3][c]];
                 sum[c] += f00 * mo[0] + (f01 - f00) * mo[1] + (f10 - f00) * mo[2] + (f00 - f01 - f10 + f11) * mo[3];
             }
             area += mo[0];
