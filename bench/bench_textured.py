@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -28,14 +29,14 @@ from bench_obj import MODELS, cell, median, run_timed, warn_if_editable  # noqa:
 
 
 def spot_with_big_texture(folder: Path, size: int = 4096) -> Path:
-    """A copy of Spot whose texture is scaled (bicubic) to size x size."""
-    from PIL import Image
-
+    """A copy of Spot whose texture is scaled (bicubic) to size x size, made in a child process: Linux keeps a
+    process's peak memory across exec, so a 4096 x 4096 image in this process would raise every child's."""
     source = MODELS / "spot"
     for name in ("spot.obj", "spot.mtl"):
         shutil.copy(source / name, folder / name)
-    with Image.open(source / "spot_texture.png") as image:
-        image.resize((size, size), Image.BICUBIC).save(folder / "spot_texture.png")
+    subprocess.run([sys.executable, "-c", "import sys; from PIL import Image; "
+                    "Image.open(sys.argv[1]).resize((int(sys.argv[3]),) * 2, Image.BICUBIC).save(sys.argv[2])",
+                    str(source / "spot_texture.png"), str(folder / "spot_texture.png"), str(size)], check=True)
     return folder / "spot.obj"
 
 
