@@ -243,11 +243,14 @@ def test_flood_outside_by_hand():
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.tuples(st.integers(1, 7), st.integers(1, 7), st.integers(1, 9)), st.floats(0, 0.8), st.integers(0, 2**32 - 1))
+@given(st.tuples(st.integers(1, 7), st.integers(1, 7), st.integers(1, 40)), st.floats(0, 0.8), st.integers(0, 2**32 - 1))
 def test_flood_outside_matches_connected_components(shape, density, seed):
-    walls = np.random.default_rng(seed).random(shape) < density
+    # rows of up to 40 cells: the flood reads rows eight cells a step, so runs start and end at every offset
+    # within a word; walls of any byte but 0 and 2 (0x80 and 0xFF test the zero-byte test's borrow)
+    rng = np.random.default_rng(seed)
+    walls = rng.random(shape) < density
     walls[0, 0, 0] = False
-    grid = walls.astype(np.uint8)
+    grid = np.where(walls, rng.choice(np.array([1, 3, 0x7F, 0x80, 0xFF], np.uint8), shape), 0).astype(np.uint8)
     count = kernels.flood_outside(grid, shape)
     expected = flood_by_labels(walls)
     np.testing.assert_array_equal(grid == 2, expected)

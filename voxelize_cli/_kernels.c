@@ -1152,12 +1152,46 @@ static PyObject *py_unpack_keys(PyObject *self, PyObject *args) {
  * A scanline fill: runs along z (contiguous in memory) are filled whole, and each run seeds the runs
  * of empty cells beside it in the four neighbouring rows. Memory: the grid and a stack of runs.
  */
+/* Runs along a row, eight cells a step where they can: the first cell in [z, end) of r that is not empty
+ * (`skip_empty`) or that is empty (`skip_walls`), else end; and the first cell of the run of empty cells that
+ * ends just before z, down to `begin` (`empty_before`). */
+static inline int has_zero_byte(uint64_t w) {
+    return ((w - 0x0101010101010101ULL) & ~w & 0x8080808080808080ULL) != 0;
+}
+
+static inline int64_t skip_empty(const uint8_t *r, int64_t z, int64_t end) {
+    for (uint64_t w; z + 8 <= end; z += 8) {
+        memcpy(&w, r + z, 8);
+        if (w) break;
+    }
+    while (z < end && r[z] == 0) z++;
+    return z;
+}
+
+static inline int64_t skip_walls(const uint8_t *r, int64_t z, int64_t end) {
+    for (uint64_t w; z + 8 <= end; z += 8) {
+        memcpy(&w, r + z, 8);
+        if (has_zero_byte(w)) break;
+    }
+    while (z < end && r[z] != 0) z++;
+    return z;
+}
+
+static inline int64_t empty_before(const uint8_t *r, int64_t z, int64_t begin) {
+    for (uint64_t w; z - 8 >= begin; z -= 8) {
+        memcpy(&w, r + z - 8, 8);
+        if (w) break;
+    }
+    while (z > begin && r[z - 1] == 0) z--;
+    return z;
+}
+
 /* Push the start of every run of empty cells of row `row` (flat index of its z = 0) within [z0, z1]. */
 static int seed_row(column *s, const uint8_t *g, int64_t row, int64_t z0, int64_t z1) {
-    for (int64_t z = z0; z <= z1; z++) {
-        if (g[row + z] != 0) continue;
+    const uint8_t *r = g + row;
+    for (int64_t z = skip_walls(r, z0, z1 + 1); z <= z1; z = skip_walls(r, z, z1 + 1)) {
         if (!column_append_i64(s, row + z)) return 0;
-        while (z <= z1 && g[row + z] == 0) z++;
+        z = skip_empty(r, z, z1 + 1);
     }
     return 1;
 }
@@ -1196,8 +1230,8 @@ static PyObject *py_flood_outside(PyObject *self, PyObject *args) {
         int64_t at = ((int64_t *)s.data)[--s.len];
         if (g[at] != 0) continue; /* filled since it was pushed */
         int64_t x = at / dx, y = (at - x * dx) / dy, row = at - at % nz, z0 = at % nz, z1 = z0;
-        while (z0 > 0 && g[row + z0 - 1] == 0) z0--;
-        while (z1 + 1 < nz && g[row + z1 + 1] == 0) z1++;
+        z0 = empty_before(g + row, z0, 0);
+        z1 = skip_empty(g + row, z1 + 1, nz) - 1;
         memset(g + row + z0, 2, (size_t)(z1 - z0 + 1));
         filled += z1 - z0 + 1;
         if (x > 0) ok = ok && seed_row(&s, g, row - dx, z0, z1);
@@ -1606,7 +1640,7 @@ static PyObject *py_piece_visibility(PyObject *self, PyObject *args) {
     scratch sc = {0};
     for (int64_t j = block_lo; j < block_hi && ok; j++) {
         int64_t p0 = start[j], p1 = start[j + 1], count = p1 - p0;
-        if (exposed[j] == 0) {
+        if (exposed[j] == 0 || count == 1) { /* one piece counts whether it is seen or not (see above) */
             for (int64_t i = p0; i < p1; i++) visible[order[i]] = 1;
             continue;
         }
