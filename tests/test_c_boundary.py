@@ -19,6 +19,16 @@ def read_only(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def table_args(**changes):
+    """A texture table for the one face: one material with a 1 x 1 white texture."""
+    args = {"face_material": np.array([0], np.int64), "uv": np.zeros((3, 2)), "skip": np.zeros(1, np.uint8),
+            "base": np.ones((1, 4)), "texels": np.full(4, 255, np.uint8), "offset": np.zeros(1, np.int64),
+            "width": np.ones(1, np.int64), "height": np.ones(1, np.int64), "wrap_u": np.zeros(1, np.int64),
+            "wrap_v": np.zeros(1, np.int64), "lut": np.linspace(0, 1, 256)}
+    args.update(changes)
+    return args
+
+
 def surface_hits(points=POINTS, faces=FACES, start=0, stop=1, mode=2):
     return _kernels.surface_hits(points, faces, start, stop, ORIGIN, DIMS, mode)
 
@@ -42,7 +52,20 @@ def test_the_valid_calls_work():
     (lambda: surface_hits(stop=2), "stop"),
     (lambda: surface_hits(start=-1), "start"),
     (lambda: surface_hits(points=POINTS[::2]), "C-contiguous"),
-    (lambda: surface_hits(mode=3), "mode"),
+    (lambda: surface_hits(mode=4), "mode"),
+    (lambda: surface_hits(mode=3), "texture table"),  # shading needs a table
+    (lambda: _kernels.surface_hits(POINTS, FACES, 0, 1, ORIGIN, DIMS, 2, tuple(table_args().values())),
+     "texture table"),  # and only shading takes one
+    (lambda: _kernels.surface_hits(POINTS, FACES, 0, 1, ORIGIN, DIMS, 3, tuple(table_args().values())[:10]),
+     "texture table"),
+    (lambda: _kernels.surface_hits(POINTS, FACES, 0, 1, ORIGIN, DIMS, 3,
+                                   tuple(table_args(uv=np.zeros((2, 2))).values())), "uv must have 3 rows"),
+    (lambda: _kernels.surface_hits(POINTS, FACES, 0, 1, ORIGIN, DIMS, 3,
+                                   tuple(table_args(face_material=np.array([1], np.int64)).values())),
+     "face_material holds 1"),
+    (lambda: _kernels.surface_hits(POINTS, FACES, 0, 1, ORIGIN, DIMS, 3,
+                                   tuple(table_args(width=np.full(1, 2, np.int64)).values())),
+     "does not lie inside texels"),
     (lambda: _kernels.surface_measures(POINTS, np.array([[0, 1, 10**12]], np.int64)), "faces holds 1000000000000"),
     (lambda: _kernels.surface_measures(POINTS.astype(np.float32), FACES), "float64"),
     (lambda: _kernels.surface_measures(POINTS, [[0, 1, 2]]), "array"),
@@ -97,11 +120,8 @@ def textured_args(**changes):
     """accumulate_textured's inputs: one face, one material with a 1 x 1 texture, one piece in block 0."""
     key = np.frombuffer(surface_hits()[1], np.int64)[:1].copy()
     args = {"points": POINTS, "faces": FACES, "tri": np.array([0], np.int64), "key": key,
-            "block": np.array([0], np.int64), "face_material": np.array([0], np.int64), "uv": np.zeros((3, 2)),
-            "skip": np.zeros(1, np.uint8), "base": np.ones((1, 4)), "vertex_colors": np.zeros((0, 4)),
-            "texels": np.full(4, 255, np.uint8), "offset": np.zeros(1, np.int64), "width": np.ones(1, np.int64),
-            "height": np.ones(1, np.int64), "wrap_u": np.zeros(1, np.int64), "wrap_v": np.zeros(1, np.int64),
-            "lut": np.linspace(0, 1, 256), "use": np.zeros(0, np.uint8)}
+            "block": np.array([0], np.int64), **table_args(), "vertex_colors": np.zeros((0, 4)),
+            "use": np.zeros(0, np.uint8), "shaded": np.zeros((0, 5))}
     args.update(changes)
     return list(args.values())
 
@@ -129,6 +149,8 @@ def test_accumulate_textured_valid():
     ({"faces": np.array([[0, 1, 3]], np.int64)}, "faces holds 3"),
     ({"use": np.ones(2, np.uint8)}, "use must have 1 rows"),
     ({"use": np.ones(1, bool)}, "use must hold uint8"),
+    ({"shaded": np.zeros((2, 5))}, "shaded must have 1 rows of 5"),
+    ({"shaded": np.zeros((1, 5)), "vertex_colors": np.ones((3, 4))}, "no vertex colours"),
 ])
 def test_accumulate_textured(changes, words):
     with pytest.raises(ValueError, match=words):

@@ -381,3 +381,117 @@ def test_drop_repeats_and_distinct_against_numpy(values):
     assert distinct(a).tolist() == np.unique(a).tolist()
     colours = (a & 0xFFFFFFFF).astype(np.uint32)  # colour keys keep their dtype: no widened copy
     assert distinct(colours).dtype == np.uint32 and distinct(colours).tolist() == np.unique(colours).tolist()
+
+
+def shaded_sums(mesh, pieces, k, shaded):
+    """accumulate_textured's block sums and weights, with the surface pass's shades or without them."""
+    sums, weights = np.zeros((k, 4)), np.zeros(k)
+    textured = np.array([m.texture is not None for m in mesh.materials])
+    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block, pieces.origin,
+                                pieces.dims, 0.25, mesh.face_material, mesh.uv, mesh.materials,
+                                np.array([m.base_color for m in mesh.materials]), textured, None, sums, weights,
+                                shaded=pieces.shade if shaded else None)
+    return sums, weights
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.05, 0.6), st.booleans())
+def test_the_surface_pass_shades_each_piece_as_the_colour_pass_would(seed, s, flat_uv):
+    """Shading a piece where the surface pass clips it gives the colour pass's sums bit for bit (the same
+    polygon, the same arithmetic), for textured and untextured materials, pieces of one cell and of many, and
+    pieces whose uvs have no area (left to be sampled: area -1)."""
+    rng = np.random.default_rng(seed)
+    vertices = rng.uniform(-1, 1, (12, 3))
+    faces = rng.integers(0, 12, (8, 3))
+    faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])]
+    if len(faces) == 0:
+        return
+    vertices[faces[0]] = vertices[faces[0]] * 0.02 + 0.1  # a triangle inside one cell
+    uv = rng.uniform(-0.5, 1.5, (12, 2))
+    if flat_uv:
+        uv[faces[-1]] = [[0.2, 0.3], [0.2, 0.3], [0.7, 0.9]]  # two corners share a uv: no area in the texture
+    texture = rng.integers(0, 256, (5, 7, 4), dtype=np.uint8)
+    materials = (Material("t", np.array([0.5, 1.0, 0.8, 1.0]), texture, ("repeat", "mirror")),
+                 Material("plain", np.array([0.2, 0.4, 0.6, 1.0])))
+    mesh = SourceMesh(vertices=vertices, faces=faces, uv=uv, vertex_colors=None,
+                      face_material=rng.integers(0, 2, len(faces)), materials=materials)
+    options = GridOptions(block_size=s)
+    from voxelize_cli.voxelizers.block_colors import shade_table
+
+    pieces, cells = surface.surface_pieces(mesh, s, shade_table(mesh, options))
+    plain, _ = surface.surface_pieces(mesh, s)
+    np.testing.assert_array_equal(pieces.area, plain.area)  # shading changes nothing else
+    np.testing.assert_array_equal(pieces.key, plain.key)
+    shade = pieces.shade
+    assert shade.shape == (len(pieces.tri), 5)
+    untextured = mesh.face_material[pieces.tri] == 1
+    assert (shade[untextured] == 0).all()
+    textured = ~untextured & (pieces.area > 0)
+    exact = textured & (shade[:, 0] > 0)
+    np.testing.assert_allclose(shade[exact, 0], pieces.area[exact], rtol=1e-9)
+    assert ((shade[textured & ~exact, 0] == -1)).all()
+    if flat_uv and mesh.face_material[-1] == 0:
+        assert (shade[(pieces.tri == len(faces) - 1) & (pieces.area > 0), 0] == -1).all()
+    for got, want in zip(shaded_sums(mesh, pieces, len(cells), True), shaded_sums(mesh, plain, len(cells), False)):
+        np.testing.assert_array_equal(got, want)
+
+
+def test_a_shade_by_hand():
+    """A triangle of area 0.08 in one cell, on a 1 x 1 texture of byte (128, 64, 255, 51), tinted by
+    (0.5, 1, 1, 1): shade = area, then area x tint x the texel's linear value."""
+    from voxelize_cli.colors import SRGB_BYTE_TO_LINEAR
+    from voxelize_cli.voxelizers.block_colors import shade_table
+
+    texel = np.array([[[128, 64, 255, 51]]], np.uint8)
+    mesh = SourceMesh(vertices=np.array([[0.0, 0, 0], [0.4, 0, 0], [0, 0.4, 0]]), faces=np.array([[0, 1, 2]]),
+                      uv=np.array([[0.1, 0.1], [0.9, 0.2], [0.3, 0.8]]), vertex_colors=None,
+                      face_material=np.array([0]), materials=(Material("t", np.array([0.5, 1, 1, 1]), texel),))
+    pieces, cells = surface.surface_pieces(mesh, 1.0, shade_table(mesh, GridOptions(block_size=1.0)))
+    assert len(cells) == 1
+    linear = np.r_[SRGB_BYTE_TO_LINEAR[[128, 64, 255]], 51 / 255]
+    np.testing.assert_allclose(pieces.shade[0], np.r_[0.08, 0.08 * np.array([0.5, 1, 1, 1]) * linear], rtol=1e-12)
+
+
+def test_encoding_means_gives_the_bytes_of_linear_to_rgba_bytes():
+    """The compiled encoder against colors.linear_to_rgba_bytes: random colours, values an ulp or a few
+    either side of each threshold (where a byte changes), out-of-range values and NaN (read as 0); rows of
+    no weight are left alone."""
+    from voxelize_cli.colors import linear_to_rgba_bytes, srgb_byte_thresholds
+
+    thresholds = srgb_byte_thresholds()
+    # by hand: byte 1 begins where 12.92 c reaches half a step (0.5 / 255), byte 255 where the power curve
+    # reaches 254.5 / 255; each threshold is the first value of its byte
+    assert thresholds[0] == pytest.approx(0.5 / 255 / 12.92, rel=1e-12)
+    assert thresholds[254] == pytest.approx(((254.5 / 255 + 0.055) / 1.055) ** 2.4, rel=1e-12)
+    as_red = np.zeros((255, 4))
+    as_red[:, 0] = thresholds
+    np.testing.assert_array_equal(linear_to_rgba_bytes(as_red)[:, 0], np.arange(1, 256))
+    as_red[:, 0] = np.nextafter(thresholds, 0)
+    np.testing.assert_array_equal(linear_to_rgba_bytes(as_red)[:, 0], np.arange(0, 255))
+    near = [thresholds]
+    for direction in (-1.0, 2.0):
+        t = thresholds
+        for _ in range(3):
+            t = np.nextafter(t, direction)
+            near.append(t)
+    rng = np.random.default_rng(7)
+    values = np.concatenate([*near, rng.random(40000), rng.random(4000) ** 4, [-1.0, 0.0, 1.0, 2.0, np.inf]])
+    values = values[: len(values) // 4 * 4].reshape(-1, 4)
+    weights = rng.uniform(0.5, 2.0, len(values))
+    weights[::7] = 0
+    sums = values * weights[:, None]
+    sums[::7] = 1e300
+    out = np.full((len(values), 4), 7, np.uint8)
+    kernels.encode_means(sums, weights, out)
+    covered = weights > 0
+    np.testing.assert_array_equal(out[covered], linear_to_rgba_bytes(sums[covered] / weights[covered, None]))
+    assert (out[~covered] == 7).all()
+    nan = np.zeros((1, 4), np.uint8) + 9
+    kernels.encode_means(np.full((1, 4), np.nan), np.ones(1), nan)
+    assert (nan == 0).all()
+    with pytest.raises(ValueError, match="thresholds must rise"):
+        _kernels.encode_means(sums, weights, thresholds[::-1].copy(), out)
+    with pytest.raises(ValueError, match="out must have"):
+        _kernels.encode_means(sums, weights, thresholds, out[:-1])
+    with pytest.raises(ValueError, match="weights must hold float64"):
+        _kernels.encode_means(sums, weights.astype(np.float32), thresholds, out)

@@ -197,8 +197,13 @@ static int parse_frame(PyObject *origin_obj, PyObject *dims_obj, int64_t origin[
 
 /* ---------------------------------------------------------------- surface_hits */
 
-/* What surface_hits records of each (triangle, cell) pair that meet. */
-enum { KEYS_ONLY = 0, PIECES = 1, CLIPPED = 2 };
+/* What surface_hits records of each (triangle, cell) pair that meet; TEXTURED: CLIPPED and each piece's share
+ * of its texture (`shade_piece`, with the sampler below). */
+enum { KEYS_ONLY = 0, PIECES = 1, CLIPPED = 2, TEXTURED = 3 };
+#define SHADE 5 /* a shaded piece's doubles: its area, then area x tint x the texture's mean (RGBA) */
+typedef struct shade_source shade_source;
+static void shade_piece(const shade_source *src, int64_t t, double pos[MAX_POLY][3], double bary[MAX_POLY][2],
+                        int k, double out[SHADE]);
 
 /* KEYS_ONLY: a direct-mapped cache of 2^16 keys just written, to skip repeats (512 kB, within a core's L2
  * cache: the dragon at 1024 took 0.66 s with 2^14 keys, 0.55 s with 2^15, 0.54 s with 2^16) */
@@ -206,9 +211,10 @@ enum { KEYS_ONLY = 0, PIECES = 1, CLIPPED = 2 };
 #define RECENT_KEYS (1 << RECENT_BITS)
 
 typedef struct {
-    column tri, key, area, centroid;
+    column tri, key, area, centroid, shade;
     int mode;
-    int64_t *recent; /* KEYS_ONLY's cache; NULL in the other modes */
+    int64_t *recent;             /* KEYS_ONLY's cache; NULL in the other modes */
+    const shade_source *source;  /* TEXTURED's textures; NULL in the other modes */
 } hits;
 
 /* KEYS_ONLY: the cache slot of `key`, which holds it when it was written a moment ago. */
@@ -218,8 +224,8 @@ static inline int64_t *recent_slot(hits *h, int64_t key) {
 
 /* Append a piece: the key always; the triangle unless KEYS_ONLY (which also drops a key met a moment ago:
  * neighbouring triangles share cells, and only the distinct cells are wanted); the area and centroid when
- * CLIPPED. 0 when out of memory. */
-static int add_hit(hits *h, int64_t t, int64_t key, double area, double b1, double b2) {
+ * CLIPPED or TEXTURED; the shade when TEXTURED. 0 when out of memory. */
+static int add_hit(hits *h, int64_t t, int64_t key, double area, double b1, double b2, const double *shade) {
     if (h->mode == KEYS_ONLY) {
         int64_t *slot = recent_slot(h, key);
         if (*slot == key) return 1;
@@ -230,11 +236,14 @@ static int add_hit(hits *h, int64_t t, int64_t key, double area, double b1, doub
     if (h->mode == KEYS_ONLY) return 1;
     if (!column_reserve(&h->tri, 1)) return 0;
     ((int64_t *)h->tri.data)[h->tri.len++] = t;
-    if (h->mode != CLIPPED) return 1;
+    if (h->mode == PIECES) return 1;
     if (!column_reserve(&h->area, 1) || !column_reserve(&h->centroid, 1)) return 0;
     ((double *)h->area.data)[h->area.len++] = area;
     double *c = (double *)h->centroid.data + 2 * h->centroid.len++;
     c[0] = b1, c[1] = b2;
+    if (h->mode != TEXTURED) return 1;
+    if (!column_reserve(&h->shade, 1)) return 0;
+    memcpy((double *)h->shade.data + SHADE * h->shade.len++, shade, SHADE * sizeof(double));
     return 1;
 }
 
@@ -298,8 +307,8 @@ static void candidate_range(double lo, double hi, int64_t first, int64_t last, i
  * a degenerate (collinear) triangle, near its longest edge, a segment. */
 static int find_hits(const double *points, const int64_t *faces, int64_t start, int64_t stop, const int64_t origin[3],
                      const int64_t dims[3], hits *h) {
-    int clip = h->mode == CLIPPED;
-    double v[3][3], rel[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2], flat[3][2];
+    int clip = h->mode == CLIPPED || h->mode == TEXTURED, shaded = h->mode == TEXTURED;
+    double v[3][3], rel[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2], flat[3][2], shade[SHADE];
     int64_t lo[3], hi[3], cell[3];
     for (int64_t t = start; t < stop; t++) {
         corners(points, faces, t, v);
@@ -312,7 +321,12 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
         double normal[3] = {ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx};
         if (lo[0] == hi[0] && lo[1] == hi[1] && lo[2] == hi[2]) { /* inside one cell: one whole piece */
             double area = 0.5 * sqrt(normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]);
-            if (!add_hit(h, t, pack(lo, origin, dims), area, 1.0 / 3, 1.0 / 3)) return 0;
+            if (shaded) { /* the shade of the piece as the clipped ones have it (here the clip cuts nothing) */
+                for (int i = 0; i < 3; i++)
+                    for (int k = 0; k < 3; k++) rel[i][k] = v[i][k] - (double)lo[k];
+                shade_piece(h->source, t, pos, bary, clip_to_cell(rel, pos, bary), shade);
+            }
+            if (!add_hit(h, t, pack(lo, origin, dims), area, 1.0 / 3, 1.0 / 3, shade)) return 0;
             continue;
         }
         int w = 0;
@@ -368,64 +382,17 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
                         for (int k = 0; k < 3; k++) rel[i][k] = v[i][k] - (double)cell[k];
                     if (!triangle_meets_cell(rel)) continue;
                     double b1c = 1.0 / 3, b2c = 1.0 / 3, area = 0;
-                    if (clip) area = area_and_centroid(pos, bary, clip_to_cell(rel, pos, bary), &b1c, &b2c);
-                    if (!add_hit(h, t, key, area, b1c, b2c)) return 0;
+                    if (clip) {
+                        int corners_left = clip_to_cell(rel, pos, bary);
+                        area = area_and_centroid(pos, bary, corners_left, &b1c, &b2c);
+                        if (shaded) shade_piece(h->source, t, pos, bary, corners_left, shade);
+                    }
+                    if (!add_hit(h, t, key, area, b1c, b2c, shade)) return 0;
                 }
             }
         }
     }
     return 1;
-}
-
-static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
-    PyObject *points_obj, *faces_obj, *origin_obj, *dims_obj;
-    Py_ssize_t start, stop;
-    int mode;
-    int64_t origin[3], dims[3];
-    if (!PyArg_ParseTuple(args, "OOnnO!O!i", &points_obj, &faces_obj, &start, &stop, &PyTuple_Type, &origin_obj,
-                          &PyTuple_Type, &dims_obj, &mode) ||
-        !parse_frame(origin_obj, dims_obj, origin, dims))
-        return NULL;
-    if (mode != KEYS_ONLY && mode != PIECES && mode != CLIPPED) {
-        PyErr_SetString(PyExc_ValueError, "mode must be 0 (keys only), 1 (pieces) or 2 (clipped pieces)");
-        return NULL;
-    }
-    PyObject *objs[2] = {points_obj, faces_obj};
-    static const elem_type types[2] = {F64, I64};
-    static const char *const names[2] = {"points", "faces"};
-    buffer b[2];
-    if (!get_arrays(objs, b, types, names, 2, 2)) return NULL;
-    const buffer points = b[0], faces = b[1];
-    size_t n, m;
-    if (!check_rows(&points, 3, (size_t)-1, "points", &n) || !check_rows(&faces, 3, (size_t)-1, "faces", &m) ||
-        !check_slice(start, stop, m) ||
-        !check_indices(AS(int64_t, faces) + 3 * start, 3 * (size_t)(stop - start), (int64_t)n, "faces")) {
-        release_all(b, 2);
-        return NULL;
-    }
-    hits found = {0}, *h = &found;
-    h->mode = mode;
-    if (mode == KEYS_ONLY) {
-        h->recent = malloc(RECENT_KEYS * sizeof(int64_t));
-        if (!h->recent) {
-            release_all(b, 2);
-            return PyErr_NoMemory();
-        }
-        for (int i = 0; i < RECENT_KEYS; i++) h->recent[i] = -1; /* keys are never negative */
-    }
-    size_t guess = 2 * (size_t)(stop - start), with = mode == CLIPPED ? guess : 0;
-    int ok = column_init(&h->tri, 8, mode == KEYS_ONLY ? 0 : guess) & column_init(&h->key, 8, guess) &
-             column_init(&h->area, 8, with) & column_init(&h->centroid, 16, with);
-    if (ok) {
-        Py_BEGIN_ALLOW_THREADS;
-        ok = find_hits(AS(double, points), AS(int64_t, faces), start, stop, origin, dims, h);
-        Py_END_ALLOW_THREADS;
-    }
-    release_all(b, 2);
-    column *cols[4] = {&h->tri, &h->key, &h->area, &h->centroid};
-    PyObject *out = finish_columns(cols, 4, ok);
-    free(h->recent);
-    return out;
 }
 
 /* ---------------------------------------------------------------- block_index */
@@ -780,6 +747,17 @@ static int clip_half(const double (*src)[2], int k, int axis, double line, doubl
     return m;
 }
 
+/* clip_half into dst, or src itself (*out = src, no copy) where every corner lies on the kept side already:
+ * the polygon clip_half would copy, one corner at a time (below MAX_TEXEL_POLY corners: it refuses that many).
+ * A piece's corners all lie inside most of the lines that exact_mean cuts along. */
+static int clip_or_keep(const double (*src)[2], int k, int axis, double line, double sign, double (*dst)[2],
+                        const double (**out)[2]) {
+    int inside = k < MAX_TEXEL_POLY;
+    for (int i = 0; i < k && inside; i++) inside = sign * (src[i][axis] - line) <= 0;
+    *out = inside ? src : (const double (*)[2])dst;
+    return inside ? k : clip_half(src, k, axis, line, sign, dst);
+}
+
 /* Signed integrals of 1, x, y and x y over polygon q (k corners), x and y measured from (ox, oy): Green's
  * theorem over its edges. */
 static void polygon_moments(const double (*q)[2], int k, double ox, double oy, double out[4]) {
@@ -812,17 +790,19 @@ static int exact_mean(const texture_view *t, const double (*p)[2], int k, double
     double i0 = floor_texel(xmin), i1 = floor_texel(xmax), j0 = floor_texel(ymin), j1 = floor_texel(ymax);
     if ((i1 - i0 + 1) * (j1 - j0 + 1) > MAX_TEXEL_CELLS) return 0;
     double sum[4] = {0, 0, 0, 0}, area = 0;
-    double strip[MAX_TEXEL_POLY][2], cut[MAX_TEXEL_POLY][2], part[MAX_TEXEL_POLY][2];
+    /* each cut into a buffer of its own: a cut that keeps its input hands that on (clip_or_keep) */
+    double cut[MAX_TEXEL_POLY][2], strip[MAX_TEXEL_POLY][2], row_cut[MAX_TEXEL_POLY][2], cell[MAX_TEXEL_POLY][2];
+    const double (*left)[2], (*column)[2], (*below)[2], (*part)[2];
     for (double i = i0; i <= i1; i++) {
-        int n = clip_half(p, k, 0, i, -1.0, cut);
-        if (n < 0 || (n = clip_half((const double (*)[2])cut, n, 0, i + 1, 1.0, strip)) < 0) return 0;
+        int n = clip_or_keep(p, k, 0, i, -1.0, cut, &left);
+        if (n < 0 || (n = clip_or_keep(left, n, 0, i + 1, 1.0, strip, &column)) < 0) return 0;
         if (n < 3) continue;
         for (double j = j0; j <= j1; j++) {
-            int m = clip_half((const double (*)[2])strip, n, 1, j, -1.0, cut);
-            if (m < 0 || (m = clip_half((const double (*)[2])cut, m, 1, j + 1, 1.0, part)) < 0) return 0;
+            int m = clip_or_keep(column, n, 1, j, -1.0, row_cut, &below);
+            if (m < 0 || (m = clip_or_keep(below, m, 1, j + 1, 1.0, cell, &part)) < 0) return 0;
             if (m < 3) continue;
             double mo[4];
-            polygon_moments((const double (*)[2])part, m, i, j, mo);
+            polygon_moments(part, m, i, j, mo);
             const uint8_t *q[4];
             cell_texels(t, (int64_t)i, (int64_t)j, q);
             for (int c = 0; c < 4; c++) {
@@ -841,17 +821,101 @@ static int exact_mean(const texture_view *t, const double (*p)[2], int k, double
     return 1;
 }
 
+/* A texture table's arrays, in this order: face_material (m,), uv (n, 2), skip (materials,) uint8, base
+ * (materials, 4), texels, offset, width, height, wrap_u, wrap_v (materials,) and lut (256,). */
+#define TABLE_ARRAYS 11
+static const elem_type TABLE_TYPES[TABLE_ARRAYS] = {I64, F64, U8, F64, U8, I64, I64, I64, I64, I64, F64};
+static const char *const TABLE_NAMES[TABLE_ARRAYS] = {"face_material", "uv", "skip", "base", "texels", "offset",
+                                                      "width", "height", "wrap_u", "wrap_v", "lut"};
+
+/* ValueError (0) unless the table's arrays fit n points and m faces and each texture lies inside texels;
+ * *n_mat gets the materials. */
+static int check_table(const buffer *b, size_t n, size_t m, size_t *n_mat) {
+    int valid = check_rows(&b[0], 1, m, "face_material", NULL) && check_rows(&b[1], 2, n, "uv", NULL) &&
+                check_rows(&b[3], 4, (size_t)-1, "base", n_mat) && check_rows(&b[2], 1, *n_mat, "skip", NULL) &&
+                check_rows(&b[5], 1, *n_mat, "offset", NULL) && check_rows(&b[6], 1, *n_mat, "width", NULL) &&
+                check_rows(&b[7], 1, *n_mat, "height", NULL) && check_rows(&b[8], 1, *n_mat, "wrap_u", NULL) &&
+                check_rows(&b[9], 1, *n_mat, "wrap_v", NULL) && check_rows(&b[10], 1, 256, "lut", NULL) &&
+                check_indices(AS(int64_t, b[0]), m, (int64_t)*n_mat, "face_material") &&
+                check_indices(AS(int64_t, b[8]), *n_mat, 3, "wrap_u") &&
+                check_indices(AS(int64_t, b[9]), *n_mat, 3, "wrap_v");
+    for (size_t i = 0; valid && i < *n_mat; i++) { /* each texture lies inside `texels` */
+        int64_t off = AS(int64_t, b[5])[i], w = AS(int64_t, b[6])[i], ht = AS(int64_t, b[7])[i];
+        if (off < 0 || w < 1 || ht < 1 || (double)off + 4.0 * (double)w * (double)ht > (double)b[4].view.len) {
+            PyErr_Format(PyExc_ValueError, "texture %zu (offset %lld, %lld x %lld) does not lie inside texels", i,
+                         (long long)off, (long long)w, (long long)ht);
+            valid = 0;
+        }
+    }
+    return valid;
+}
+
+struct shade_source {
+    texture_table tt;
+    const double *uv, *base;
+    const int64_t *faces, *material;
+    const uint8_t *skip;
+};
+
+static shade_source source_of(const buffer *table, const int64_t *faces) {
+    shade_source src = {{AS(uint8_t, table[4]), AS(int64_t, table[5]), AS(int64_t, table[6]), AS(int64_t, table[7]),
+                         AS(int64_t, table[8]), AS(int64_t, table[9]), AS(double, table[10])},
+                        AS(double, table[1]), AS(double, table[3]), faces, AS(int64_t, table[0]),
+                        AS(uint8_t, table[2])};
+    return src;
+}
+
+/* The texture's share of a piece of face t (pos, bary: its k corners from clip_to_cell): out[0] its area (its
+ * fan triangles of area, as the samples weigh them), out[1 .. 4] area x tint x the texture's exact mean over
+ * it. out[0] is 0 for a piece of no area, which adds nothing, and for a material that samples no texture;
+ * -1 where the exact mean does not apply (`exact_mean`) and the piece is to be sampled. */
+static void shade_piece(const shade_source *src, int64_t t, double pos[MAX_POLY][3], double bary[MAX_POLY][2],
+                        int k, double out[SHADE]) {
+    int64_t m = src->material[t];
+    const int64_t *f = src->faces + 3 * t;
+    double texel[MAX_POLY][2], mean[4], area = 0;
+    for (int c = 0; c < SHADE; c++) out[c] = 0;
+    if (src->skip[m]) return;
+    for (int c = 1; c < k - 1; c++) {
+        double a = triangle_area(pos[0], pos[c], pos[c + 1]);
+        if (a > 0) area += a;
+    }
+    if (!(area > 0)) return;
+    const texture_view view = view_of(&src->tt, m);
+    const double *uv = src->uv;
+    const double u0 = uv[2 * f[0]], u1 = uv[2 * f[1]], u2 = uv[2 * f[2]];
+    const double v0 = uv[2 * f[0] + 1], v1 = uv[2 * f[1] + 1], v2 = uv[2 * f[2] + 1];
+    for (int c = 0; c < k; c++) {
+        double b1 = bary[c][0], b2 = bary[c][1], b0 = 1.0 - b1 - b2;
+        texel[c][0] = (b0 * u0 + b1 * u1 + b2 * u2) * (double)view.width - 0.5;
+        texel[c][1] = (b0 * v0 + b1 * v1 + b2 * v2) * (double)view.height - 0.5;
+    }
+    if (!exact_mean(&view, (const double (*)[2])texel, k, mean)) {
+        out[0] = -1;
+        return;
+    }
+    const double *tint = src->base + 4 * m;
+    out[0] = area;
+    for (int c = 0; c < 4; c++) out[1 + c] = area * (tint[c] * mean[c]);
+}
+
+/*
+ * accumulate_textured(points, faces, tri, key, block, <the table: face_material .. lut>, vertex_colors, use,
+ * shaded, sums (out), weights (out), origin, dims, spacing, block_lo, block_hi): each textured piece's area x
+ * colour into its block's sums. use: (h,) 0 skips a piece, or empty: all. shaded: (h, SHADE) each piece's
+ * `shade_piece` from the surface pass (the same table), or empty: shaded here. With vertex colours every piece
+ * is sampled.
+ */
 static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
-    PyObject *objs[20], *origin_obj, *dims_obj;
+    enum { N = 5 + TABLE_ARRAYS + 5 };
+    PyObject *objs[N], *origin_obj, *dims_obj;
     double spacing;
     int64_t origin[3], dims[3];
-    /* points, faces, tri, key, block, face_material, uv, skip, base, vertex_colors, texels, offset, width,
-       height, wrap_u, wrap_v, lut, use, sums (out), weights (out); use: (h,) 0 skips a piece, or empty: all */
     long long block_lo, block_hi; /* only the pieces of blocks in [block_lo, block_hi): one thread's share */
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOOO!O!dLL", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOOOO!O!dLL", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
                           &objs[5], &objs[6], &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &objs[12], &objs[13],
-                          &objs[14], &objs[15], &objs[16], &objs[17], &objs[18], &objs[19], &PyTuple_Type, &origin_obj,
-                          &PyTuple_Type, &dims_obj, &spacing, &block_lo, &block_hi) ||
+                          &objs[14], &objs[15], &objs[16], &objs[17], &objs[18], &objs[19], &objs[20], &PyTuple_Type,
+                          &origin_obj, &PyTuple_Type, &dims_obj, &spacing, &block_lo, &block_hi) ||
         !parse_frame(origin_obj, dims_obj, origin, dims))
         return NULL;
     if (!(spacing > 0)) {
@@ -862,88 +926,72 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "the block range must satisfy 0 <= lo <= hi");
         return NULL;
     }
-    static const elem_type types[20] = {F64, I64, I64, I64, I64, I64, F64, U8,  F64, F64,
-                                        U8,  I64, I64, I64, I64, I64, F64, U8, F64, F64};
-    static const char *const names[20] = {"points", "faces", "tri", "key", "block", "face_material", "uv",
-                                          "skip", "base", "vertex_colors", "texels", "offset", "width", "height",
-                                          "wrap_u", "wrap_v", "lut", "use", "sums", "weights"};
-    buffer b[20];
-    if (!get_arrays(objs, b, types, names, 20, 18)) return NULL;
-    size_t n, m, h = COUNT(int64_t, b[2]), n_mat, n_vc, k, n_use = COUNT(uint8_t, b[17]);
+    elem_type types[N] = {F64, I64, I64, I64, I64};
+    const char *names[N] = {"points", "faces", "tri", "key", "block"};
+    for (int i = 0; i < TABLE_ARRAYS; i++) types[5 + i] = TABLE_TYPES[i], names[5 + i] = TABLE_NAMES[i];
+    const elem_type rest[5] = {F64, U8, F64, F64, F64};
+    const char *const rest_names[5] = {"vertex_colors", "use", "shaded", "sums", "weights"};
+    for (int i = 0; i < 5; i++) types[5 + TABLE_ARRAYS + i] = rest[i], names[5 + TABLE_ARRAYS + i] = rest_names[i];
+    buffer b[N];
+    if (!get_arrays(objs, b, types, names, N, N - 2)) return NULL;
+    const buffer *table = b + 5, *vc_b = b + 16, *use_b = b + 17, *shaded_b = b + 18;
+    size_t n, m, h = COUNT(int64_t, b[2]), n_mat, n_vc, k, n_use = COUNT(uint8_t, *use_b),
+                 n_shaded = COUNT(double, *shaded_b);
     int valid = check_rows(&b[0], 3, (size_t)-1, "points", &n) && check_rows(&b[1], 3, (size_t)-1, "faces", &m) &&
                 check_rows(&b[3], 1, h, "key", NULL) && check_rows(&b[4], 1, h, "block", NULL) &&
-                check_rows(&b[5], 1, m, "face_material", NULL) && check_rows(&b[6], 2, n, "uv", NULL) &&
-                check_rows(&b[8], 4, (size_t)-1, "base", &n_mat) && check_rows(&b[7], 1, n_mat, "skip", NULL) &&
-                check_rows(&b[9], 4, (size_t)-1, "vertex_colors", &n_vc) &&
-                (n_vc == 0 || check_rows(&b[9], 4, n, "vertex_colors", NULL)) &&
-                check_rows(&b[11], 1, n_mat, "offset", NULL) && check_rows(&b[12], 1, n_mat, "width", NULL) &&
-                check_rows(&b[13], 1, n_mat, "height", NULL) && check_rows(&b[14], 1, n_mat, "wrap_u", NULL) &&
-                check_rows(&b[15], 1, n_mat, "wrap_v", NULL) && check_rows(&b[16], 1, 256, "lut", NULL) &&
-                (n_use == 0 || check_rows(&b[17], 1, h, "use", NULL)) &&
-                check_rows(&b[18], 4, (size_t)-1, "sums", &k) && check_rows(&b[19], 1, k, "weights", NULL) &&
+                check_table(table, n, m, &n_mat) && check_rows(vc_b, 4, (size_t)-1, "vertex_colors", &n_vc) &&
+                (n_vc == 0 || check_rows(vc_b, 4, n, "vertex_colors", NULL)) &&
+                (n_use == 0 || check_rows(use_b, 1, h, "use", NULL)) &&
+                (n_shaded == 0 || check_rows(shaded_b, SHADE, h, "shaded", NULL)) &&
+                check_rows(&b[19], 4, (size_t)-1, "sums", &k) && check_rows(&b[20], 1, k, "weights", NULL) &&
                 check_indices(AS(int64_t, b[1]), 3 * m, (int64_t)n, "faces") &&
                 check_indices(AS(int64_t, b[2]), h, (int64_t)m, "tri") && check_keys(AS(int64_t, b[3]), h, dims) &&
-                check_indices(AS(int64_t, b[4]), h, (int64_t)k, "block") &&
-                check_indices(AS(int64_t, b[5]), m, (int64_t)n_mat, "face_material") &&
-                check_indices(AS(int64_t, b[14]), n_mat, 3, "wrap_u") &&
-                check_indices(AS(int64_t, b[15]), n_mat, 3, "wrap_v");
-    for (size_t i = 0; valid && i < n_mat; i++) { /* each texture lies inside `texels` */
-        int64_t off = AS(int64_t, b[11])[i], w = AS(int64_t, b[12])[i], ht = AS(int64_t, b[13])[i];
-        if (off < 0 || w < 1 || ht < 1 || (double)off + 4.0 * (double)w * (double)ht > (double)b[10].view.len) {
-            PyErr_Format(PyExc_ValueError, "texture %zu (offset %lld, %lld x %lld) does not lie inside texels", i,
-                         (long long)off, (long long)w, (long long)ht);
-            valid = 0;
-        }
+                check_indices(AS(int64_t, b[4]), h, (int64_t)k, "block");
+    if (valid && n_shaded && n_vc) {
+        PyErr_SetString(PyExc_ValueError, "shaded pieces take no vertex colours (those pieces are sampled)");
+        valid = 0;
     }
     if (valid && (size_t)block_hi > k) {
         PyErr_Format(PyExc_ValueError, "block_hi %lld is past the %zu blocks", block_hi, k);
         valid = 0;
     }
     if (!valid) {
-        release_all(b, 20);
+        release_all(b, N);
         return NULL;
     }
-    const double *pts = AS(double, b[0]), *uv = AS(double, b[6]), *base = AS(double, b[8]), *vc = AS(double, b[9]);
+    const double *pts = AS(double, b[0]), *vc = AS(double, *vc_b);
     const int64_t *fcs = AS(int64_t, b[1]), *tris = AS(int64_t, b[2]), *keys = AS(int64_t, b[3]),
-                  *blocks = AS(int64_t, b[4]), *material = AS(int64_t, b[5]);
-    const uint8_t *skip = AS(uint8_t, b[7]);
-    texture_table tt = {AS(uint8_t, b[10]), AS(int64_t, b[11]), AS(int64_t, b[12]), AS(int64_t, b[13]),
-                        AS(int64_t, b[14]), AS(int64_t, b[15]), AS(double, b[16])};
-    const uint8_t *use = n_use ? AS(uint8_t, b[17]) : NULL;
-    double *sums = AS(double, b[18]), *weights = AS(double, b[19]);
+                  *blocks = AS(int64_t, b[4]);
+    const shade_source src = source_of(table, fcs);
+    const uint8_t *use = n_use ? AS(uint8_t, *use_b) : NULL;
+    const double *shaded = n_shaded ? AS(double, *shaded_b) : NULL;
+    double *sums = AS(double, b[19]), *weights = AS(double, b[20]);
     int with_vc = n_vc > 0;
     int ok = 1;
     Py_BEGIN_ALLOW_THREADS;
     pattern pt = {0};
     double color[4];
     for (size_t p = 0; p < h && ok; p++) {
-        int64_t t = tris[p], m = material[t], blk = blocks[p];
-        if (blk < block_lo || blk >= block_hi || skip[m] || (use && !use[p])) continue;
+        int64_t t = tris[p], m = src.material[t], blk = blocks[p];
+        if (blk < block_lo || blk >= block_hi || src.skip[m] || (use && !use[p])) continue;
         const int64_t *f = fcs + 3 * t;
-        const texture_view view = view_of(&tt, m);
-        const double u0 = uv[2 * f[0]], u1 = uv[2 * f[1]], u2 = uv[2 * f[2]];
-        const double v0 = uv[2 * f[0] + 1], v1 = uv[2 * f[1] + 1], v2 = uv[2 * f[2] + 1];
-        const double *tint = base + 4 * m;
+        const texture_view view = view_of(&src.tt, m);
         if (!with_vc) { /* the texture's exact mean over the piece, where it applies (vertex colours: sampled) */
-            double pos[MAX_POLY][3], bary[MAX_POLY][2], texel[MAX_POLY][2], mean[4], area = 0;
-            int corners_left = piece_polygon(pts, fcs, t, keys[p], origin, dims, pos, bary);
-            for (int c = 1; c < corners_left - 1; c++) {
-                double a = triangle_area(pos[0], pos[c], pos[c + 1]);
-                if (a > 0) area += a; /* as the samples weigh: fan triangles of area */
-            }
-            if (!(area > 0)) continue; /* touching only: no samples either */
-            for (int c = 0; c < corners_left; c++) {
-                double b1 = bary[c][0], b2 = bary[c][1], b0 = 1.0 - b1 - b2;
-                texel[c][0] = (b0 * u0 + b1 * u1 + b2 * u2) * (double)view.width - 0.5;
-                texel[c][1] = (b0 * v0 + b1 * v1 + b2 * v2) * (double)view.height - 0.5;
-            }
-            if (exact_mean(&view, (const double (*)[2])texel, corners_left, mean)) {
-                for (int c = 0; c < 4; c++) sums[4 * blk + c] += area * (tint[c] * mean[c]);
-                weights[blk] += area;
+            double pos[MAX_POLY][3], bary[MAX_POLY][2], own[SHADE];
+            const double *shade = shaded ? shaded + SHADE * p : own;
+            if (!shaded) shade_piece(&src, t, pos, bary, piece_polygon(pts, fcs, t, keys[p], origin, dims, pos, bary),
+                                     own);
+            if (shade[0] > 0) {
+                for (int c = 0; c < 4; c++) sums[4 * blk + c] += shade[1 + c];
+                weights[blk] += shade[0];
                 continue;
             }
+            if (!(shade[0] < 0)) continue; /* touching only: no samples either */
         }
-        double step = texel_spacing(&tt, m, pts, f, uv, spacing);
+        const double *uv = src.uv, *tint = src.base + 4 * m;
+        const double u0 = uv[2 * f[0]], u1 = uv[2 * f[1]], u2 = uv[2 * f[2]];
+        const double v0 = uv[2 * f[0] + 1], v1 = uv[2 * f[1] + 1], v2 = uv[2 * f[2] + 1];
+        double step = texel_spacing(&src.tt, m, pts, f, uv, spacing);
         if (!(ok = piece_pattern(pts, fcs, t, keys[p], origin, dims, step, MAX_SPLIT, &pt))) break;
         /* the block's sums in registers while its piece adds to them: the same additions in the same order */
         double sum[4] = {sums[4 * blk], sums[4 * blk + 1], sums[4 * blk + 2], sums[4 * blk + 3]}, weight = weights[blk];
@@ -962,8 +1010,135 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     }
     free(pt.b1), free(pt.b2), free(pt.w);
     Py_END_ALLOW_THREADS;
-    release_all(b, 20);
+    release_all(b, N);
     if (!ok) return PyErr_NoMemory();
+    Py_RETURN_NONE;
+}
+
+/* ---------------------------------------------------------------- surface_hits */
+
+static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
+    PyObject *points_obj, *faces_obj, *origin_obj, *dims_obj, *table_obj = NULL;
+    Py_ssize_t start, stop;
+    int mode;
+    int64_t origin[3], dims[3];
+    if (!PyArg_ParseTuple(args, "OOnnO!O!i|O!", &points_obj, &faces_obj, &start, &stop, &PyTuple_Type, &origin_obj,
+                          &PyTuple_Type, &dims_obj, &mode, &PyTuple_Type, &table_obj) ||
+        !parse_frame(origin_obj, dims_obj, origin, dims))
+        return NULL;
+    if (mode != KEYS_ONLY && mode != PIECES && mode != CLIPPED && mode != TEXTURED) {
+        PyErr_SetString(PyExc_ValueError,
+                        "mode must be 0 (keys only), 1 (pieces), 2 (clipped pieces) or 3 (clipped and shaded)");
+        return NULL;
+    }
+    if ((mode == TEXTURED) != (table_obj != NULL) ||
+        (table_obj && PyTuple_GET_SIZE(table_obj) != TABLE_ARRAYS)) {
+        PyErr_SetString(PyExc_ValueError, "mode 3, and only it, takes a texture table of 11 arrays");
+        return NULL;
+    }
+    enum { N = 2 + TABLE_ARRAYS };
+    PyObject *objs[N] = {points_obj, faces_obj};
+    elem_type types[N] = {F64, I64};
+    const char *names[N] = {"points", "faces"};
+    int arrays = table_obj ? N : 2;
+    for (int i = 2; i < arrays; i++)
+        objs[i] = PyTuple_GET_ITEM(table_obj, i - 2), types[i] = TABLE_TYPES[i - 2], names[i] = TABLE_NAMES[i - 2];
+    buffer b[N];
+    if (!get_arrays(objs, b, types, names, arrays, arrays)) return NULL;
+    const buffer points = b[0], faces = b[1];
+    size_t n, m, n_mat;
+    if (!check_rows(&points, 3, (size_t)-1, "points", &n) || !check_rows(&faces, 3, (size_t)-1, "faces", &m) ||
+        !check_slice(start, stop, m) ||
+        !check_indices(AS(int64_t, faces) + 3 * start, 3 * (size_t)(stop - start), (int64_t)n, "faces") ||
+        (table_obj && !check_table(b + 2, n, m, &n_mat))) {
+        release_all(b, arrays);
+        return NULL;
+    }
+    shade_source source;
+    hits found = {0}, *h = &found;
+    h->mode = mode;
+    if (table_obj) {
+        source = source_of(b + 2, AS(int64_t, faces));
+        h->source = &source;
+    }
+    if (mode == KEYS_ONLY) {
+        h->recent = malloc(RECENT_KEYS * sizeof(int64_t));
+        if (!h->recent) {
+            release_all(b, arrays);
+            return PyErr_NoMemory();
+        }
+        for (int i = 0; i < RECENT_KEYS; i++) h->recent[i] = -1; /* keys are never negative */
+    }
+    size_t guess = 2 * (size_t)(stop - start), with = mode >= CLIPPED ? guess : 0;
+    int ok = column_init(&h->tri, 8, mode == KEYS_ONLY ? 0 : guess) & column_init(&h->key, 8, guess) &
+             column_init(&h->area, 8, with) & column_init(&h->centroid, 16, with) &
+             column_init(&h->shade, SHADE * sizeof(double), mode == TEXTURED ? guess : 0);
+    if (ok) {
+        Py_BEGIN_ALLOW_THREADS;
+        ok = find_hits(AS(double, points), AS(int64_t, faces), start, stop, origin, dims, h);
+        Py_END_ALLOW_THREADS;
+    }
+    release_all(b, arrays);
+    column *cols[5] = {&h->tri, &h->key, &h->area, &h->centroid, &h->shade};
+    PyObject *out = finish_columns(cols, mode == TEXTURED ? 5 : 4, ok);
+    free(h->recent);
+    return out;
+}
+
+/* ---------------------------------------------------------------- encode_means */
+
+/* The byte of a linear value in [0, 1]: how many of the 255 rising thresholds it reaches (thresholds[b - 1]:
+ * the least value whose sRGB byte is b, found from colors.linear_to_srgb, so the bytes are that rule's). */
+static inline uint8_t srgb_byte(const double *thresholds, double x) {
+    int lo = 0, hi = 255; /* the count lies in [lo, hi] */
+    while (lo < hi) {
+        int mid = (lo + hi) / 2;
+        if (thresholds[mid] <= x) lo = mid + 1;
+        else hi = mid;
+    }
+    return (uint8_t)lo;
+}
+
+/*
+ * encode_means(sums (k, 4), weights (k,), thresholds (255,), out (k, 4) uint8): each block of weight > 0 gets
+ * the sRGB bytes of its mean linear colour sums / weight (colors.linear_to_rgba_bytes, without its temporary
+ * arrays): colour channels through the thresholds, alpha rounded from [0, 1]; NaN reads as 0. Blocks of no
+ * weight are left alone.
+ */
+static PyObject *py_encode_means(PyObject *self, PyObject *args) {
+    PyObject *objs[4];
+    if (!PyArg_ParseTuple(args, "OOOO", &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
+    static const elem_type types[4] = {F64, F64, F64, U8};
+    static const char *const names[4] = {"sums", "weights", "thresholds", "out"};
+    buffer b[4];
+    if (!get_arrays(objs, b, types, names, 4, 3)) return NULL;
+    size_t k;
+    int valid = check_rows(&b[0], 4, (size_t)-1, "sums", &k) && check_rows(&b[1], 1, k, "weights", NULL) &&
+                check_rows(&b[2], 1, 255, "thresholds", NULL) && check_rows(&b[3], 4, k, "out", NULL);
+    const double *thresholds = AS(double, b[2]);
+    for (int i = 1; valid && i < 255; i++)
+        if (!(thresholds[i - 1] < thresholds[i])) {
+            PyErr_Format(PyExc_ValueError, "thresholds must rise (at %d)", i);
+            valid = 0;
+        }
+    if (!valid) {
+        release_all(b, 4);
+        return NULL;
+    }
+    const double *sums = AS(double, b[0]), *weights = AS(double, b[1]);
+    uint8_t *out = AS(uint8_t, b[3]);
+    Py_BEGIN_ALLOW_THREADS;
+    for (size_t j = 0; j < k; j++) {
+        double w = weights[j];
+        if (!(w > 0)) continue;
+        for (int c = 0; c < 4; c++) {
+            double x = sums[4 * j + c] / w;
+            x = x != x ? 0 : x < 0 ? 0 : x > 1 ? 1 : x;
+            out[4 * j + c] = c < 3 ? srgb_byte(thresholds, x) : (uint8_t)rint(x * 255.0);
+        }
+    }
+    Py_END_ALLOW_THREADS;
+    release_all(b, 4);
     Py_RETURN_NONE;
 }
 
@@ -1704,8 +1879,9 @@ static PyObject *py_piece_visibility(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"surface_hits", py_surface_hits, METH_VARARGS,
-     "surface_hits(points, faces, start, stop, origin, dims, mode) -> (tri, key, area, centroid) buffers; mode 0 "
-     "keys only (some repeats dropped), 1 pieces, 2 clipped pieces"},
+     "surface_hits(points, faces, start, stop, origin, dims, mode[, table]) -> (tri, key, area, centroid[, shade]) "
+     "buffers; mode 0 keys only (some repeats dropped), 1 pieces, 2 clipped pieces, 3 clipped and shaded by the "
+     "texture table (face_material, uv, skip, base, texels, offset, width, height, wrap_u, wrap_v, lut)"},
     {"block_index", py_block_index, METH_VARARGS, "block_index(keys, unique, inverse_out, first_out)"},
     {"piece_samples", py_piece_samples, METH_VARARGS,
      "piece_samples(points, faces, tri, key, origin, dims, spacing) -> (piece, bary, weight) buffers"},
@@ -1720,8 +1896,11 @@ static PyMethodDef methods[] = {
      "sample_bilinear(texels, width, height, wrap_u, wrap_v, uv, lut, out): bilinear samples in linear light"},
     {"unpack_keys", py_unpack_keys, METH_VARARGS, "unpack_keys(keys, origin, dims, out): (n, 3) cells into out"},
     {"accumulate_textured", py_accumulate_textured, METH_VARARGS,
-     "accumulate_textured(points, faces, tri, key, block, face_material, uv, skip, base, vertex_colors, texels, "
-     "offset, width, height, wrap_u, wrap_v, lut, use, sums, weights, origin, dims, spacing, block_lo, block_hi)"},
+     "accumulate_textured(points, faces, tri, key, block, face_material, uv, skip, base, texels, offset, width, "
+     "height, wrap_u, wrap_v, lut, vertex_colors, use, shaded, sums, weights, origin, dims, spacing, block_lo, "
+     "block_hi)"},
+    {"encode_means", py_encode_means, METH_VARARGS,
+     "encode_means(sums, weights, thresholds, out): sRGB bytes of sums / weights where weights > 0"},
     {"join", py_join, METH_VARARGS, "join(first, rest) -> first, with the memory of the blocks in rest appended"},
     {"group_by", py_group_by, METH_VARARGS, "group_by(group, start_out, order_out): a counting sort"},
     {"piece_visibility", py_piece_visibility, METH_VARARGS,

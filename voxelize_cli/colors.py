@@ -21,6 +21,22 @@ def linear_to_srgb(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
 
 
+def srgb_byte_thresholds() -> np.ndarray:
+    """(255,) float64, rising: entry b - 1 is the least linear value that `linear_to_rgba_bytes` encodes as
+    byte b or more, so that a value's byte is how many thresholds it reaches (the compiled encoder's rule: the
+    same bytes without the temporary arrays). Found by bisection on the bits of the floats in [0, 1]."""
+    def byte(c: np.ndarray) -> np.ndarray:
+        return np.rint(linear_to_srgb(c) * 255.0)
+
+    want = np.arange(1, 256)
+    lo, hi = np.zeros(255, np.int64), np.full(255, np.float64(1.0).view(np.int64))  # byte(lo) < want <= byte(hi)
+    while (hi - lo > 1).any():
+        mid = (lo + hi) // 2  # non-negative floats order as their bits do
+        reached = byte(mid.view(np.float64)) >= want
+        lo, hi = np.where(reached, lo, mid), np.where(reached, mid, hi)
+    return hi.view(np.float64)
+
+
 #: (256,) float64: linear value of each sRGB byte, for gathering texels without a float copy.
 SRGB_BYTE_TO_LINEAR = srgb_to_linear(np.arange(256) / 255.0)
 

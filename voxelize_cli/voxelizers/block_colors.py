@@ -152,6 +152,17 @@ def uniform_color(mesh: SourceMesh, options: GridOptions) -> np.ndarray | None:
     return color
 
 
+def shade_table(mesh: SourceMesh, options: GridOptions) -> tuple | None:
+    """The `kernels.texture_table` that the surface pass shades its pieces by (`surface.surface_pieces`), when
+    `block_colors` will want the shades: average colours of textured materials without vertex colours."""
+    textured = _textured(mesh, options.use_texture)
+    if options.color_mode != "average" or not textured.any() or mesh.vertex_colors is not None:
+        return None
+    diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
+    return kernels.texture_table(mesh.materials, textured, mesh.face_material, mesh.uv,
+                                 base_colors(mesh, options.use_texture, diffuse))
+
+
 def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible: np.ndarray | None = None) -> np.ndarray:
     """sRGB RGBA (k, 4) uint8 per surface cell, from the part of the surface inside it.
 
@@ -221,7 +232,7 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible
             kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block,
                                         pieces.origin, pieces.dims, 0.25, mesh.face_material, mesh.uv,
                                         mesh.materials, bases, textured, None if len(vc) == 0 else vc, sums, weights,
-                                        threads=worker_threads(), use=visible)
+                                        threads=worker_threads(), use=visible, shaded=pieces.shade)
     out = np.empty((k, 4), np.uint8)
     if dominant and votes:
         pair = np.concatenate([v[0] for v in votes])
@@ -234,8 +245,7 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible
         first = order[np.r_[True, cell_of_pair[order][1:] != cell_of_pair[order][:-1]]]
         out[cell_of_pair[first]] = rgba_of_keys(colour_of_pair[first])
     elif not dominant:
-        covered = weights > 0
-        out[covered] = linear_to_rgba_bytes(sums[covered] / weights[covered, None])
+        kernels.encode_means(sums, weights, out)
     touched = np.flatnonzero(weights <= 0)
     if len(touched):
         first = pieces.first[touched]

@@ -8,6 +8,7 @@ closed cube ``[k - 0.5, k + 0.5]^3``. Cells are packed into int64 keys
 
 from __future__ import annotations
 
+import functools
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -32,7 +33,7 @@ def _frame(origin: np.ndarray, dims: np.ndarray) -> tuple[tuple[int, ...], tuple
 
 
 def surface_hits(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray,
-                 start: int = 0, stop: int | None = None, clip: bool = True):
+                 start: int = 0, stop: int | None = None, clip: bool = True, table: tuple | None = None):
     """Every (triangle, cell) pair where the triangle meets the cell, with the area inside the cell.
 
     The overlap test is the separating-axis test of Akenine-Moeller (touching counts). Candidates
@@ -51,6 +52,8 @@ def surface_hits(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims
         The slice of faces to work on (all by default).
     clip : bool
         False skips the clipping and leaves `area` and `centroid` empty (when nothing depends on them).
+    table : tuple or None
+        A `texture_table`: each clipped piece is shaded by it as well (`shade`).
 
     Returns
     -------
@@ -62,24 +65,34 @@ def surface_hits(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims
         Area of the face inside the cell, in grid units; 0 where it only touches the cell.
     centroid : (h, 2) float64, or (0, 2) without `clip`
         Barycentric (b1, b2) of the piece's centroid (the mean of its corners where the area is 0).
+    shade : (h, 5) float64, with a `table` only
+        Each piece's share of its texture: its area, then area x material colour x the exact mean of the
+        texture over the piece (linear RGBA), as `accumulate_textured` adds it. The area is 0 for a piece of
+        no area or of a material that samples no texture, and -1 for a piece that is to be sampled (where the
+        exact mean does not apply).
     """
-    return wrap_hits(surface_hits_raw(points, faces, origin, dims, start, stop, clip))
+    return wrap_hits(surface_hits_raw(points, faces, origin, dims, start, stop, clip, table=table))
 
 
 #: what the compiled loop records of each piece (its ``mode``)
-KEYS_ONLY, PIECES, CLIPPED = 0, 1, 2
+KEYS_ONLY, PIECES, CLIPPED, TEXTURED = 0, 1, 2, 3
 
 
 def surface_hits_raw(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray,
-                     start: int = 0, stop: int | None = None, clip: bool = True, mode: int | None = None) -> tuple:
-    """`surface_hits` as the compiled loop returns it: four blocks of memory, for `join_hits`.
+                     start: int = 0, stop: int | None = None, clip: bool = True, mode: int | None = None,
+                     table: tuple | None = None) -> tuple:
+    """`surface_hits` as the compiled loop returns it: four blocks of memory (five with a `table`), for
+    `join_hits`.
 
-    `mode` (default: CLIPPED, or PIECES without `clip`) KEYS_ONLY records the keys alone and drops some
-    repeats (see `surface_keys`); the other three blocks are then empty.
+    `mode` (default: TEXTURED with a `table`, else CLIPPED, or PIECES without `clip`) KEYS_ONLY records the
+    keys alone and drops some repeats (see `surface_keys`); the other three blocks are then empty.
     """
     stop = len(faces) if stop is None else stop
-    mode = (CLIPPED if clip else PIECES) if mode is None else mode
-    return _kernels.surface_hits(_f64(points), _i64(faces), int(start), int(stop), *_frame(origin, dims), mode)
+    if mode is None:
+        mode = TEXTURED if table is not None else CLIPPED if clip else PIECES
+    extra = () if table is None else (table,)
+    return _kernels.surface_hits(_f64(points), _i64(faces), int(start), int(stop), *_frame(origin, dims), mode,
+                                 *extra)
 
 
 def surface_keys(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray,
@@ -94,14 +107,15 @@ def surface_keys(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims
 
 def join_hits(parts: list[tuple]) -> tuple:
     """Raw hits of consecutive face slices, joined in order (growing the first part's memory in place)."""
-    return tuple(_kernels.join(parts[0][j], [part[j] for part in parts[1:]]) for j in range(4))
+    return tuple(_kernels.join(parts[0][j], [part[j] for part in parts[1:]]) for j in range(len(parts[0])))
 
 
 def wrap_hits(raw: tuple):
-    """Raw hits as the arrays that `surface_hits` documents."""
-    tri, key, area, centroid = raw
-    return (np.frombuffer(tri, np.int64), np.frombuffer(key, np.int64), np.frombuffer(area, np.float64),
-            np.frombuffer(centroid, np.float64).reshape(-1, 2))
+    """Raw hits as the arrays that `surface_hits` documents (with `shade` when they have it)."""
+    tri, key, area, centroid = raw[:4]
+    out = (np.frombuffer(tri, np.int64), np.frombuffer(key, np.int64), np.frombuffer(area, np.float64),
+           np.frombuffer(centroid, np.float64).reshape(-1, 2))
+    return out if len(raw) == 4 else (*out, np.frombuffer(raw[4], np.float64).reshape(-1, 5))
 
 
 def block_index(keys: np.ndarray, unique: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -195,11 +209,45 @@ def accumulate_plain(tri: np.ndarray, block: np.ndarray, area: np.ndarray, centr
 
 
 
+def texture_table(materials, textured: np.ndarray, face_material: np.ndarray, uv: np.ndarray,
+                  base: np.ndarray) -> tuple:
+    """The textures and what the compiled loops look up in them, as `surface_hits` and `accumulate_textured`
+    take them: (face_material, uv, skip, base, texels, offset, width, height, wrap_u, wrap_v, lut).
+
+    Parameters
+    ----------
+    materials : sequence of Material
+    textured : (materials,) bool
+        The materials that sample their texture; the others are skipped.
+    face_material : (m,) integer
+    uv : (n, 2) float64
+        Per vertex, image convention.
+    base : (materials, 4) float64
+        Linear material colour, which tints the texture.
+    """
+    from ..colors import SRGB_BYTE_TO_LINEAR
+
+    chunks, offset, width, height, wrap_u, wrap_v = [], [], [], [], [], []
+    size = 0
+    for material, sampled in zip(materials, textured):
+        texture = np.ascontiguousarray(material.texture, np.uint8) if sampled else np.zeros((1, 1, 4), np.uint8)
+        chunks.append(texture.reshape(-1))
+        offset.append(size)
+        size += texture.size
+        height.append(texture.shape[0])
+        width.append(texture.shape[1])
+        wrap_u.append(WRAP_CODES.get(material.wrap[0], 0))
+        wrap_v.append(WRAP_CODES.get(material.wrap[1], 0))
+    return (_i64(face_material), _f64(uv), np.ascontiguousarray(~np.asarray(textured, bool), dtype=np.uint8),
+            _f64(base), np.concatenate(chunks), _i64(offset), _i64(width), _i64(height), _i64(wrap_u),
+            _i64(wrap_v), _f64(SRGB_BYTE_TO_LINEAR))
+
+
 def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: np.ndarray, block: np.ndarray,
                         origin: np.ndarray, dims: np.ndarray, spacing: float, face_material: np.ndarray,
                         uv: np.ndarray, materials, base: np.ndarray, textured: np.ndarray,
                         vertex_colors: np.ndarray | None, sums: np.ndarray, weights: np.ndarray,
-                        threads: int = 1, use: np.ndarray | None = None) -> None:
+                        threads: int = 1, use: np.ndarray | None = None, shaded: np.ndarray | None = None) -> None:
     """Add the textured pieces' mean colours, weighted by their areas, into `sums` and `weights`.
 
     The colour is the material's texture, filtered bilinearly in linear light with its wrap modes (as
@@ -231,27 +279,17 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
         Threads to share the work (the result is the same for any number).
     use : (h,) bool or None
         Which pieces count (None: all).
+    shaded : (h, 5) float64 or None
+        The pieces' `surface_hits` shade from the same materials, base and textured (no vertex colours):
+        the exact means are taken from it, not found again. The sums are the same either way.
     """
-    from ..colors import SRGB_BYTE_TO_LINEAR
-
-    chunks, offset, width, height, wrap_u, wrap_v = [], [], [], [], [], []
-    size = 0
-    for material, sampled in zip(materials, textured):
-        texture = np.ascontiguousarray(material.texture, np.uint8) if sampled else np.zeros((1, 1, 4), np.uint8)
-        chunks.append(texture.reshape(-1))
-        offset.append(size)
-        size += texture.size
-        height.append(texture.shape[0])
-        width.append(texture.shape[1])
-        wrap_u.append(WRAP_CODES.get(material.wrap[0], 0))
-        wrap_v.append(WRAP_CODES.get(material.wrap[1], 0))
     vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
     block = _i64(block)
     arguments = (
-        _f64(points), _i64(faces), _i64(tri), _i64(key), block, _i64(face_material), _f64(uv),
-        np.ascontiguousarray(~np.asarray(textured, bool), dtype=np.uint8), _f64(base), vc,
-        np.concatenate(chunks), _i64(offset), _i64(width), _i64(height), _i64(wrap_u), _i64(wrap_v),
-        _f64(SRGB_BYTE_TO_LINEAR), np.zeros(0, np.uint8) if use is None else np.ascontiguousarray(use, np.uint8),
+        _f64(points), _i64(faces), _i64(tri), _i64(key), block,
+        *texture_table(materials, textured, face_material, uv, base), vc,
+        np.zeros(0, np.uint8) if use is None else np.ascontiguousarray(use, np.uint8),
+        np.zeros((0, 5)) if shaded is None else _f64(shaded),
         sums, weights, *_frame(origin, dims), float(spacing))
     # Every call walks the pieces in order and sums only its own blocks, so each block adds its samples in
     # the same order as one thread would: the colours do not depend on the ranges (in two halves, Spot's
@@ -384,6 +422,27 @@ def solid_cells(cells: np.ndarray, runs: np.ndarray) -> np.ndarray:
     out = np.empty((len(cells) + run_cells(runs), 3), np.int64)
     _kernels.solid_cells(_i64(cells), _i64(runs), out)
     return out
+
+
+@functools.cache
+def _srgb_thresholds() -> np.ndarray:
+    from ..colors import srgb_byte_thresholds
+
+    return srgb_byte_thresholds()
+
+
+def encode_means(sums: np.ndarray, weights: np.ndarray, out: np.ndarray) -> None:
+    """Write the sRGB RGBA bytes of each mean colour ``sums / weights`` into `out`, where ``weights > 0``
+    (`colors.linear_to_rgba_bytes`, the same bytes, with no temporary arrays); other rows are left alone.
+
+    Parameters
+    ----------
+    sums : (k, 4) float64
+        Weighted sums of linear RGBA.
+    weights : (k,) float64
+    out : (k, 4) uint8
+    """
+    _kernels.encode_means(_f64(sums), _f64(weights), _srgb_thresholds(), out)
 
 
 def sample_bilinear(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, str] = ("repeat", "repeat")) -> np.ndarray:

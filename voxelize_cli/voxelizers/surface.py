@@ -20,7 +20,7 @@ from ..data import GridOptions, SourceMesh, VoxelGrid
 from ..errors import LimitError
 from ..threads import worker_threads
 from . import kernels
-from .block_colors import block_colors, uniform_color
+from .block_colors import block_colors, shade_table, uniform_color
 from .grid import bounds, check_block_size, check_max_blocks, distinct, unpack_keys, used_points
 from .visibility import exposed_faces, visible_pieces
 
@@ -66,6 +66,8 @@ class SurfacePieces:
     first : (k,) int64
         The first (lowest-triangle) piece of each block.
     origin, dims : (3,) int64
+    shade : (h, 5) float64 or None
+        Each piece's share of its texture (`kernels.surface_hits`), where the colours will want it.
     """
 
     points: np.ndarray
@@ -78,6 +80,7 @@ class SurfacePieces:
     first: np.ndarray
     origin: np.ndarray
     dims: np.ndarray
+    shade: np.ndarray | None = None
 
 
 def _in_parallel(work, faces: np.ndarray) -> list:
@@ -96,17 +99,19 @@ def _in_parallel(work, faces: np.ndarray) -> list:
         return list(pool.map(lambda i: work(bounds[i], bounds[i + 1]), range(parts)))
 
 
-def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray, clip: bool):
+def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray, clip: bool,
+                      table: tuple | None = None):
     """`kernels.surface_hits` on consecutive slices of the faces in threads, joined in face order.
 
     The output does not depend on the number of threads.
     """
     points, faces = np.ascontiguousarray(points, np.float64), np.ascontiguousarray(faces, np.int64)
-    parts = _in_parallel(lambda a, b: kernels.surface_hits_raw(points, faces, origin, dims, a, b, clip), faces)
+    parts = _in_parallel(lambda a, b: kernels.surface_hits_raw(points, faces, origin, dims, a, b, clip, table=table),
+                         faces)
     return kernels.wrap_hits(parts[0] if len(parts) == 1 else kernels.join_hits(parts))
 
 
-def surface_pieces(mesh: SourceMesh, s: float) -> tuple[SurfacePieces, np.ndarray]:
+def surface_pieces(mesh: SourceMesh, s: float, table: tuple | None = None) -> tuple[SurfacePieces, np.ndarray]:
     """Every (triangle, cell) pair where the triangle meets the cell, clipped to it, and the distinct cells
     (a model of one flat colour needs only the cells: `surface_cells`).
 
@@ -115,6 +120,9 @@ def surface_pieces(mesh: SourceMesh, s: float) -> tuple[SurfacePieces, np.ndarra
     mesh : SourceMesh
     s : float
         Block size.
+    table : tuple or None
+        A `kernels.texture_table` (`block_colors.shade_table`): the pieces are shaded by it as they are
+        clipped, so the colours need not clip them again.
 
     Returns
     -------
@@ -124,11 +132,11 @@ def surface_pieces(mesh: SourceMesh, s: float) -> tuple[SurfacePieces, np.ndarra
     """
     points = mesh.vertices / s
     origin, dims = grid_frame(used_points(mesh, points))
-    tri, key, area, centroid = _hits_in_parallel(points, mesh.faces, origin, dims, True)
+    tri, key, area, centroid, *shade = _hits_in_parallel(points, mesh.faces, origin, dims, True, table)
     unique = distinct(key)
     block, first = kernels.block_index(key, unique)  # the rank of each key comes from a hash table
     pieces = SurfacePieces(points=points, faces=mesh.faces, tri=tri, key=key, area=area, centroid=centroid,
-                           block=block, first=first, origin=origin, dims=dims)
+                           block=block, first=first, origin=origin, dims=dims, shade=shade[0] if shade else None)
     return pieces, unpack_keys(unique, origin, dims)
 
 
@@ -173,7 +181,7 @@ def surface_geometry(mesh: SourceMesh, options: GridOptions) -> tuple[np.ndarray
         check_max_blocks(estimate, options.max_blocks, prefix="about ")
     flat = uniform_color(mesh, options)
     if flat is None:
-        pieces, cells = surface_pieces(mesh, s)
+        pieces, cells = surface_pieces(mesh, s, shade_table(mesh, options))
     else:
         pieces, cells = None, surface_cells(mesh, s)
     check_max_blocks(len(cells), options.max_blocks)
