@@ -236,3 +236,26 @@ def test_group_by():
         _kernels.group_by(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
     with pytest.raises(ValueError, match="order must have 1 rows"):
         _kernels.group_by(np.zeros(1, np.int64), np.zeros(2, np.int64), np.zeros(2, np.int64))
+
+
+@pytest.mark.parametrize("keys, dims, exposed, words", [
+    (np.array([13, 13], np.int64), (3, 3, 3), np.zeros(2, np.uint8), "must rise"),
+    (np.array([14, 13], np.int64), (3, 3, 3), np.zeros(2, np.uint8), "must rise"),
+    (np.array([0], np.int64), (3, 3, 3), np.zeros(1, np.uint8), "margin"),   # a block on the margin
+    (np.array([27], np.int64), (3, 3, 3), np.zeros(1, np.uint8), "margin"),  # past the box
+    (np.array([-1], np.int64), (3, 3, 3), np.zeros(1, np.uint8), "margin"),
+    (np.array([13], np.int64), (3, 3, 2), np.zeros(1, np.uint8), "at least 3"),
+    (np.array([13], np.int64), (3, 3, 3), np.zeros(2, np.uint8), "exposed must have 1 rows"),
+    (np.array([13], np.int32), (3, 3, 3), np.zeros(1, np.uint8), "keys must hold int64"),
+    (np.array([13], np.int64), (3, 3), np.zeros(1, np.uint8), "dims must be 3"),
+    (np.array([13], np.int64), (3, 3, 3), read_only(np.zeros(1, np.uint8)), "writable"),
+])
+def test_outside_faces_checks_what_it_is_given(keys, dims, exposed, words):
+    with pytest.raises(ValueError, match=words):
+        _kernels.outside_faces(keys, dims, exposed)
+
+
+def test_outside_faces_of_one_block():
+    exposed = np.zeros(1, np.uint8)
+    _kernels.outside_faces(np.array([13], np.int64), (3, 3, 3), exposed)  # the centre of a 3^3 box
+    assert exposed[0] == 0b111111

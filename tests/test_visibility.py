@@ -151,10 +151,11 @@ def test_exposed_faces_of_hollow_shells_far_apart_need_no_grid():
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.tuples(st.integers(1, 7), st.integers(1, 7), st.integers(1, 8)), st.floats(0.1, 0.9), st.integers(0, 2**32 - 1))
+@given(st.tuples(st.integers(1, 7), st.integers(1, 7), st.integers(1, 140)), st.floats(0.1, 0.9), st.integers(0, 2**32 - 1))
 def test_exposed_faces_are_the_faces_on_the_dense_flood(shape, density, seed):
     # oracle: flood_outside on a byte grid of the box plus a margin; a face is exposed when its neighbour is
-    # a cell the flood reached
+    # a cell the flood reached. Rows of up to 142 cells: the flood on bits reads 64 cells a word, and rows
+    # start anywhere in a word
     rng = np.random.default_rng(seed)
     occupied = rng.random(shape) < density
     occupied.flat[rng.integers(occupied.size)] = True

@@ -1421,6 +1421,157 @@ static PyObject *py_flood_outside(PyObject *self, PyObject *args) {
     return PyLong_FromLongLong(filled);
 }
 
+/* ---------------------------------------------------------------- outside_faces */
+
+/*
+ * outside_faces(keys (k,) int64, dims, exposed (k,) uint8 out): flood_outside on a grid of bits, for the
+ * blocks' exposed faces. keys: strictly rising row-major keys (x slowest) of the blocks in a box of dims that
+ * has an empty cell of margin all round (so cell 0 is outside and every neighbour has a key). Bit 2a of
+ * exposed[i]: the neighbour of block i towards -a is outside (6-connected empty cells lead to cell 0), bit
+ * 2a + 1: towards +a. Two bits a cell (block, outside) instead of flood_outside's byte: a quarter of the
+ * memory, and rows are read 64 cells a step.
+ */
+typedef struct {
+    uint64_t *block, *outside;
+} bit_grid;
+
+static inline int bit_at(const uint64_t *bits, int64_t i) { return (int)(bits[i >> 6] >> (i & 63) & 1); }
+
+/* The first cell of [i, end) that is a block or outside (`taken`: 1) or neither (0), else end. */
+static int64_t next_cell(const bit_grid *g, int64_t i, int64_t end, int taken) {
+    while (i < end) {
+        int64_t word = i >> 6;
+        uint64_t bits = g->block[word] | g->outside[word];
+        if (!taken) bits = ~bits;
+        bits >>= (i & 63);
+        if (bits) {
+            int64_t at = i + __builtin_ctzll(bits);
+            return at < end ? at : end;
+        }
+        i = (word + 1) << 6;
+    }
+    return end;
+}
+
+/* The first cell of the run of free cells (neither a block nor outside) that ends just before i, down to
+ * begin. */
+static int64_t free_run_start(const bit_grid *g, int64_t i, int64_t begin) {
+    while (i > begin) {
+        int64_t last = i - 1, word = last >> 6;
+        uint64_t taken = (g->block[word] | g->outside[word]) << (63 - (last & 63)); /* cells <= last, at the top */
+        if (taken) {
+            int64_t at = last - __builtin_clzll(taken) + 1; /* just after the last taken cell */
+            return at > begin ? at : begin;
+        }
+        i = word << 6;
+    }
+    return begin;
+}
+
+static void set_run(uint64_t *bits, int64_t a, int64_t b) { /* cells [a, b] */
+    int64_t wa = a >> 6, wb = b >> 6;
+    uint64_t first = ~0ULL << (a & 63), last = ~0ULL >> (63 - (b & 63));
+    if (wa == wb) {
+        bits[wa] |= first & last;
+        return;
+    }
+    bits[wa] |= first;
+    for (int64_t w = wa + 1; w < wb; w++) bits[w] = ~0ULL;
+    bits[wb] |= last;
+}
+
+/* Push the start of every run of free cells of the row starting at flat index `row`, within [z0, z1]. */
+static int seed_bits(column *s, const bit_grid *g, int64_t row, int64_t z0, int64_t z1) {
+    int64_t end = row + z1 + 1;
+    for (int64_t i = next_cell(g, row + z0, end, 0); i < end; i = next_cell(g, i, end, 0)) {
+        if (!column_append_i64(s, i)) return 0;
+        i = next_cell(g, i, end, 1);
+    }
+    return 1;
+}
+
+static PyObject *py_outside_faces(PyObject *self, PyObject *args) {
+    PyObject *keys_obj, *dims_obj, *out_obj;
+    if (!PyArg_ParseTuple(args, "OO!O", &keys_obj, &PyTuple_Type, &dims_obj, &out_obj)) return NULL;
+    int64_t dims[3];
+    if (PyTuple_GET_SIZE(dims_obj) != 3) {
+        PyErr_SetString(PyExc_ValueError, "dims must be 3 integers");
+        return NULL;
+    }
+    for (int a = 0; a < 3; a++) {
+        dims[a] = PyLong_AsLongLong(PyTuple_GET_ITEM(dims_obj, a));
+        if (dims[a] == -1 && PyErr_Occurred()) return NULL;
+        if (dims[a] < 3) {
+            PyErr_SetString(PyExc_ValueError, "dims must be at least 3 (the blocks and a margin of one cell)");
+            return NULL;
+        }
+    }
+    if ((double)dims[0] * (double)dims[1] * (double)dims[2] > 9.0e15) {
+        PyErr_SetString(PyExc_ValueError, "the box holds too many cells for a grid of bits");
+        return NULL;
+    }
+    PyObject *objs[2] = {keys_obj, out_obj};
+    static const elem_type types[2] = {I64, U8};
+    static const char *const names[2] = {"keys", "exposed"};
+    buffer b[2];
+    if (!get_arrays(objs, b, types, names, 2, 1)) return NULL;
+    size_t k = COUNT(int64_t, b[0]);
+    const int64_t *keys = AS(int64_t, b[0]);
+    const int64_t nz = dims[2], dy = dims[2], dx = dims[1] * dims[2], cells = dims[0] * dx;
+    int valid = check_rows(&b[1], 1, k, "exposed", NULL);
+    for (size_t i = 0; valid && i < k; i++) { /* rising, and off the margin: every neighbour lies in the box */
+        int64_t key = keys[i], x = key / dx, y = key / dy % dims[1], z = key % nz;
+        if (key < 0 || key >= cells || (i > 0 && key <= keys[i - 1]) || x < 1 || x > dims[0] - 2 || y < 1 ||
+            y > dims[1] - 2 || z < 1 || z > nz - 2) {
+            PyErr_Format(PyExc_ValueError, "keys must rise and lie off the box's margin (key %lld at %zu)",
+                         (long long)key, i);
+            valid = 0;
+        }
+    }
+    if (!valid) {
+        release_all(b, 2);
+        return NULL;
+    }
+    uint8_t *exposed = AS(uint8_t, b[1]);
+    size_t words = (size_t)((cells + 63) >> 6);
+    bit_grid g = {calloc(words, sizeof(uint64_t)), calloc(words, sizeof(uint64_t))};
+    column s = {0}; /* flat indices of seed cells: a stack */
+    int ok = g.block && g.outside && column_init(&s, sizeof(int64_t), 4096);
+    Py_BEGIN_ALLOW_THREADS;
+    if (ok) {
+        huge_pages(g.block, words * sizeof(uint64_t)), huge_pages(g.outside, words * sizeof(uint64_t));
+        for (size_t i = 0; i < k; i++) g.block[keys[i] >> 6] |= 1ULL << (keys[i] & 63);
+        ok = column_append_i64(&s, 0); /* cell 0 lies in the margin */
+    }
+    while (ok && s.len) {
+        int64_t at = ((int64_t *)s.data)[--s.len];
+        if (bit_at(g.block, at) || bit_at(g.outside, at)) continue; /* filled since it was pushed */
+        int64_t x = at / dx, y = (at - x * dx) / dy, row = at - at % nz;
+        int64_t z0 = free_run_start(&g, at, row) - row, z1 = next_cell(&g, at, row + nz, 1) - row - 1;
+        set_run(g.outside, row + z0, row + z1);
+        if (x > 0) ok = ok && seed_bits(&s, &g, row - dx, z0, z1);
+        if (x + 1 < dims[0]) ok = ok && seed_bits(&s, &g, row + dx, z0, z1);
+        if (y > 0) ok = ok && seed_bits(&s, &g, row - dy, z0, z1);
+        if (y + 1 < dims[1]) ok = ok && seed_bits(&s, &g, row + dy, z0, z1);
+    }
+    if (ok) {
+        const int64_t step[3] = {dx, dy, 1};
+        for (size_t i = 0; i < k; i++) {
+            uint8_t e = 0;
+            for (int a = 0; a < 3; a++) {
+                e |= (uint8_t)(bit_at(g.outside, keys[i] - step[a]) << (2 * a));
+                e |= (uint8_t)(bit_at(g.outside, keys[i] + step[a]) << (2 * a + 1));
+            }
+            exposed[i] = e;
+        }
+    }
+    free(g.block), free(g.outside), free(s.data);
+    Py_END_ALLOW_THREADS;
+    release_all(b, 2);
+    if (!ok) return PyErr_NoMemory();
+    Py_RETURN_NONE;
+}
+
 /* ---------------------------------------------------------------- interior_runs, solid_cells */
 
 /*
@@ -1901,6 +2052,8 @@ static PyMethodDef methods[] = {
      "block_hi)"},
     {"encode_means", py_encode_means, METH_VARARGS,
      "encode_means(sums, weights, thresholds, out): sRGB bytes of sums / weights where weights > 0"},
+    {"outside_faces", py_outside_faces, METH_VARARGS,
+     "outside_faces(keys, dims, exposed_out): the blocks' faces towards the outside, from a flood on bits"},
     {"join", py_join, METH_VARARGS, "join(first, rest) -> first, with the memory of the blocks in rest appended"},
     {"group_by", py_group_by, METH_VARARGS, "group_by(group, start_out, order_out): a counting sort"},
     {"piece_visibility", py_piece_visibility, METH_VARARGS,

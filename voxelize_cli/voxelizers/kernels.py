@@ -395,6 +395,23 @@ def flood_outside(grid: np.ndarray, dims: tuple[int, int, int]) -> int:
     return _kernels.flood_outside(grid, tuple(int(d) for d in dims))
 
 
+def outside_faces(keys: np.ndarray, dims: np.ndarray, exposed: np.ndarray) -> None:
+    """Set each block's bits of `exposed` for its faces whose neighbour cell is outside: joined to cell
+    (0, 0, 0) by 6-connected empty cells (`flood_outside`'s outside), from a flood on a grid of two bits a
+    cell of the box.
+
+    Parameters
+    ----------
+    keys : (k,) int64
+        Strictly rising row-major keys (x slowest) of the blocks in a box of `dims` with an empty cell of
+        margin all round (`grid.padded_frame`).
+    dims : (3,) int
+    exposed : (k,) uint8
+        Written: bit 2a, the face towards -a; bit 2a + 1, towards +a (`visibility.FACES`).
+    """
+    _kernels.outside_faces(_i64(keys), tuple(int(d) for d in dims), exposed)
+
+
 def interior_runs(cells: np.ndarray) -> np.ndarray:
     """The empty cells that `cells` enclose (no 6-connected path of empty cells leads from them past the
     cells' bounding box), as runs along z; memory grows with the cells, not with their box.

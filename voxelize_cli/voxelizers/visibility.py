@@ -16,10 +16,10 @@ from ..threads import worker_threads
 from . import kernels
 from .grid import padded_frame
 
-#: up to this many cells (256 MiB) in the blocks' bounding box (plus a margin), the outside is found by a
-#: flood of a byte per cell of the box, two to three times as fast as from the cells alone
-#: (`kernels.interior_runs`), which needs no grid and does the larger boxes; both find the same cells
-FLOOD_CELLS = 1 << 28
+#: up to this many cells (256 MiB: two bits a cell) in the blocks' bounding box (plus a margin), the outside
+#: is found by a flood of the box's cells (`kernels.outside_faces`), several times as fast as from the cells
+#: alone (`kernels.interior_runs`), which needs no grid and does the larger boxes; both find the same cells
+FLOOD_CELLS = 1 << 30
 #: (axis, step) of the six faces of a cell, in the order of the `exposed` bits: -x, +x, -y, +y, -z, +z
 FACES = ((0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1))
 
@@ -46,11 +46,7 @@ def exposed_faces(cells: np.ndarray) -> np.ndarray:
     keys = _keys(cells - origin, dims)  # rising: the cells are in (x, y, z) order
     strides = (int(dims[1] * dims[2]), int(dims[2]), 1)
     if float(np.prod(dims.astype(np.float64))) <= FLOOD_CELLS:
-        grid = np.zeros(int(np.prod(dims)), np.uint8)
-        grid[keys] = 1
-        kernels.flood_outside(grid, tuple(int(d) for d in dims))  # cell (0, 0, 0) lies in the margin: outside
-        for bit, (axis, step) in enumerate(FACES):
-            exposed |= (grid[keys + step * strides[axis]] == 2).view(np.uint8) << np.uint8(bit)
+        kernels.outside_faces(keys, dims, exposed)  # cell (0, 0, 0) lies in the margin: outside
         return exposed
     runs = kernels.interior_runs(cells)
     first = _keys(runs[:, :3] - origin, dims)  # a run's cells have the consecutive keys first .. last
