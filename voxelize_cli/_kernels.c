@@ -797,12 +797,32 @@ static int exact_mean(const texture_view *t, const double (*p)[2], int k, double
         int n = clip_or_keep(p, k, 0, i, -1.0, cut, &left);
         if (n < 0 || (n = clip_or_keep(left, n, 0, i + 1, 1.0, strip, &column)) < 0) return 0;
         if (n < 3) continue;
-        for (double j = j0; j <= j1; j++) {
-            int m = clip_or_keep(column, n, 1, j, -1.0, row_cut, &below);
-            if (m < 0 || (m = clip_or_keep(below, m, 1, j + 1, 1.0, cell, &part)) < 0) return 0;
-            if (m < 3) continue;
+        /* The column's rows that it covers whole: those within its extent along both sides x = i and
+         * x = i + 1 (it is convex). Such a cell's part is the square, whose moments are (1, 1/2, 1/2, 1/4)
+         * times the polygon's orientation: no cuts (the cuts give those exact values too: the square's
+         * corners are integers). */
+        double a_lo = INFINITY, a_hi = -INFINITY, b_lo = INFINITY, b_hi = -INFINITY, twice_area = 0;
+        double y_lo = column[0][1], y_hi = column[0][1];
+        for (int v = 0; v < n; v++) {
+            const double *c = column[v], *d = column[v + 1 < n ? v + 1 : 0];
+            if (c[0] == i) a_lo = min2(a_lo, c[1]), a_hi = max2(a_hi, c[1]);
+            if (c[0] == i + 1) b_lo = min2(b_lo, c[1]), b_hi = max2(b_hi, c[1]);
+            y_lo = min2(y_lo, c[1]), y_hi = max2(y_hi, c[1]);
+            twice_area += (c[0] - i) * (d[1] - j0) - (d[0] - i) * (c[1] - j0); /* its orientation */
+        }
+        double whole_lo = max2(a_lo, b_lo), whole_hi = min2(a_hi, b_hi), turn = twice_area > 0 ? 1.0 : -1.0;
+        /* only the rows that the column reaches: the others' cuts leave nothing (as before: no part, or one
+         * of no area, whose moments are 0) */
+        for (double j = max2(j0, floor_texel(y_lo)), j_last = min2(j1, floor_texel(y_hi)); j <= j_last; j++) {
             double mo[4];
-            polygon_moments(part, m, i, j, mo);
+            if (j >= whole_lo && j + 1 <= whole_hi && twice_area != 0) {
+                mo[0] = turn, mo[1] = 0.5 * turn, mo[2] = 0.5 * turn, mo[3] = 0.25 * turn;
+            } else {
+                int m = clip_or_keep(column, n, 1, j, -1.0, row_cut, &below);
+                if (m < 0 || (m = clip_or_keep(below, m, 1, j + 1, 1.0, cell, &part)) < 0) return 0;
+                if (m < 3) continue;
+                polygon_moments(part, m, i, j, mo);
+            }
             const uint8_t *q[4];
             cell_texels(t, (int64_t)i, (int64_t)j, q);
             for (int c = 0; c < 4; c++) {
