@@ -293,9 +293,11 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
         sums, weights, *_frame(origin, dims), float(spacing))
     # Every call walks the pieces in order and sums only its own blocks, so each block adds its samples in
     # the same order as one thread would: the colours do not depend on the ranges (in two halves, Spot's
-    # took 72 and 86 ms; four ranges a thread even that out).
+    # took 72 and 86 ms; four ranges a thread even that out). Shaded pieces only add their shades: one call,
+    # unless many are left to be sampled (each call checks and walks all the pieces).
+    work = None if shaded is None else int(np.count_nonzero(arguments[18][:, 0] < 0))
     _in_block_ranges(_kernels.accumulate_textured, arguments, len(weights), len(block), threads,
-                     lambda: _block_starts(block, len(weights)))
+                     lambda: _block_starts(block, len(weights)), work=work)
 
 
 def piece_visibility(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, block: np.ndarray, area: np.ndarray,
@@ -349,13 +351,14 @@ def _block_starts(block: np.ndarray, k: int) -> np.ndarray:
 
 
 def _in_block_ranges(kernel, arguments: tuple, k: int, pieces: int, threads: int, starts,
-                     smallest_range: int = 0) -> None:
+                     smallest_range: int = 0, work: int | None = None) -> None:
     """``kernel(*arguments, lo, hi)`` on ranges [lo, hi) of the k blocks with about as many pieces each
     (`starts()`: the (k + 1,) `_block_starts`, asked for only with more than one thread), up to four ranges a
     thread taken as threads come free, none of fewer than `smallest_range` pieces: pieces differ in their
-    work, so equal shares of pieces are not equal shares of time. The kernels release the GIL, and each
-    block's result does not depend on the ranges."""
-    threads = min(threads, max(1, pieces // _PIECES_PER_THREAD))
+    work, so equal shares of pieces are not equal shares of time. `work` (default: `pieces`) is how many
+    pieces need real work, which decides how many threads are worth starting. The kernels release the GIL,
+    and each block's result does not depend on the ranges."""
+    threads = min(threads, max(1, (pieces if work is None else work) // _PIECES_PER_THREAD))
     if threads == 1:
         kernel(*arguments, 0, k)
         return
