@@ -203,7 +203,7 @@ enum { KEYS_ONLY = 0, PIECES = 1, CLIPPED = 2, TEXTURED = 3 };
 #define SHADE 5 /* a shaded piece's doubles: its area, then area x tint x the texture's mean (RGBA) */
 typedef struct shade_source shade_source;
 static void shade_piece(const shade_source *src, int64_t t, double pos[MAX_POLY][3], double bary[MAX_POLY][2],
-                        int k, double out[SHADE]);
+                        int k, double fan_area, double out[SHADE]);
 
 /* KEYS_ONLY: a direct-mapped cache of 2^16 keys just written, to skip repeats (512 kB, within a core's L2
  * cache: the dragon at 1024 took 0.66 s with 2^14 keys, 0.55 s with 2^15, 0.54 s with 2^16) */
@@ -324,7 +324,7 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
             if (shaded) { /* the shade of the piece as the clipped ones have it (here the clip cuts nothing) */
                 for (int i = 0; i < 3; i++)
                     for (int k = 0; k < 3; k++) rel[i][k] = v[i][k] - (double)lo[k];
-                shade_piece(h->source, t, pos, bary, clip_to_cell(rel, pos, bary), shade);
+                shade_piece(h->source, t, pos, bary, clip_to_cell(rel, pos, bary), NAN, shade);
             }
             if (!add_hit(h, t, pack(lo, origin, dims), area, 1.0 / 3, 1.0 / 3, shade)) return 0;
             continue;
@@ -385,7 +385,7 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
                     if (clip) {
                         int corners_left = clip_to_cell(rel, pos, bary);
                         area = area_and_centroid(pos, bary, corners_left, &b1c, &b2c);
-                        if (shaded) shade_piece(h->source, t, pos, bary, corners_left, shade);
+                        if (shaded) shade_piece(h->source, t, pos, bary, corners_left, area, shade);
                     }
                     if (!add_hit(h, t, key, area, b1c, b2c, shade)) return 0;
                 }
@@ -747,13 +747,13 @@ static int clip_half(const double (*src)[2], int k, int axis, double line, doubl
     return m;
 }
 
-/* clip_half into dst, or src itself (*out = src, no copy) where every corner lies on the kept side already:
- * the polygon clip_half would copy, one corner at a time (below MAX_TEXEL_POLY corners: it refuses that many).
- * A piece's corners all lie inside most of the lines that exact_mean cuts along. */
+/* clip_half into dst, or src itself (*out = src, no copy) where the caller knows that every corner lies on the
+ * kept side already (`inside`, which also needs k below MAX_TEXEL_POLY: clip_half refuses that many): the
+ * polygon clip_half would copy, one corner at a time. A piece's corners all lie inside most of the lines that
+ * exact_mean cuts along, and its extent says which. */
 static int clip_or_keep(const double (*src)[2], int k, int axis, double line, double sign, double (*dst)[2],
-                        const double (**out)[2]) {
-    int inside = k < MAX_TEXEL_POLY;
-    for (int i = 0; i < k && inside; i++) inside = sign * (src[i][axis] - line) <= 0;
+                        const double (**out)[2], int inside) {
+    inside = inside && k < MAX_TEXEL_POLY;
     *out = inside ? src : (const double (*)[2])dst;
     return inside ? k : clip_half(src, k, axis, line, sign, dst);
 }
@@ -770,6 +770,29 @@ static void polygon_moments(const double (*q)[2], int k, double ox, double oy, d
         mxy += (x0 * y1 + 2 * x0 * y0 + 2 * x1 * y1 + x1 * y0) * c;
     }
     out[0] = a / 2, out[1] = mx / 6, out[2] = my / 6, out[3] = mxy / 24;
+}
+
+/* The texels of cell (i, j), weighted by a part's moments mo (`polygon_moments` from the cell's corner), into
+ * sum (RGBA) and its area into *area. */
+static ALWAYS_INLINE void add_cell_moments(const texture_view *t, double i, double j, const double mo[4],
+                                           double sum[4], double *area) {
+    const uint8_t *q[4];
+    cell_texels(t, (int64_t)i, (int64_t)j, q);
+    for (int c = 0; c < 4; c++) {
+        const double *scale = c < 3 ? t->lut : ALPHA; /* alpha is linear: byte / 255 */
+        double f00 = scale[q[0][c]], f01 = scale[q[1][c]], f10 = scale[q[2][c]], f11 = scale[q[3][c]];
+        sum[c] += f00 * mo[0] + (f01 - f00) * mo[1] + (f10 - f00) * mo[2] + (f00 - f01 - f10 + f11) * mo[3];
+    }
+    *area += mo[0];
+}
+
+/* mean = sum / area, 1; or 0 where the polygon has no area in texture space (corners that share a uv, a
+ * mapping onto a line): the sum is rounding, so the sampler takes it; measured against the extent (x and y
+ * spans added), which a line has too. */
+static int mean_of(const double sum[4], double area, double extent, double mean[4]) {
+    if (!(fabs(area) > 1e-9 * extent * extent)) return 0;
+    for (int c = 0; c < 4; c++) mean[c] = sum[c] / area;
+    return 1;
 }
 
 /*
@@ -790,12 +813,20 @@ static int exact_mean(const texture_view *t, const double (*p)[2], int k, double
     double i0 = floor_texel(xmin), i1 = floor_texel(xmax), j0 = floor_texel(ymin), j1 = floor_texel(ymax);
     if ((i1 - i0 + 1) * (j1 - j0 + 1) > MAX_TEXEL_CELLS) return 0;
     double sum[4] = {0, 0, 0, 0}, area = 0;
+    if (i0 == i1 && j0 == j1) { /* inside one texel cell (most pieces at a fine grid): no cuts */
+        double mo[4];
+        polygon_moments(p, k, i0, j0, mo);
+        add_cell_moments(t, i0, j0, mo, sum, &area);
+        return mean_of(sum, area, (xmax - xmin) + (ymax - ymin), mean);
+    }
     /* each cut into a buffer of its own: a cut that keeps its input hands that on (clip_or_keep) */
     double cut[MAX_TEXEL_POLY][2], strip[MAX_TEXEL_POLY][2], row_cut[MAX_TEXEL_POLY][2], cell[MAX_TEXEL_POLY][2];
     const double (*left)[2], (*column)[2], (*below)[2], (*part)[2];
     for (double i = i0; i <= i1; i++) {
-        int n = clip_or_keep(p, k, 0, i, -1.0, cut, &left);
-        if (n < 0 || (n = clip_or_keep(left, n, 0, i + 1, 1.0, strip, &column)) < 0) return 0;
+        /* what each cut keeps: x >= i, then x <= i + 1 (the first keeps the corner at xmax >= i, and its new
+         * corners lie on x = i) */
+        int n = clip_or_keep(p, k, 0, i, -1.0, cut, &left, xmin >= i);
+        if (n < 0 || (n = clip_or_keep(left, n, 0, i + 1, 1.0, strip, &column, xmax <= i + 1)) < 0) return 0;
         if (n < 3) continue;
         /* The column's rows that it covers whole: those within its extent along both sides x = i and
          * x = i + 1 (it is convex). Such a cell's part is the square, whose moments are (1, 1/2, 1/2, 1/4)
@@ -818,27 +849,15 @@ static int exact_mean(const texture_view *t, const double (*p)[2], int k, double
             if (j >= whole_lo && j + 1 <= whole_hi && twice_area != 0) {
                 mo[0] = turn, mo[1] = 0.5 * turn, mo[2] = 0.5 * turn, mo[3] = 0.25 * turn;
             } else {
-                int m = clip_or_keep(column, n, 1, j, -1.0, row_cut, &below);
-                if (m < 0 || (m = clip_or_keep(below, m, 1, j + 1, 1.0, cell, &part)) < 0) return 0;
+                int m = clip_or_keep(column, n, 1, j, -1.0, row_cut, &below, y_lo >= j); /* as for x */
+                if (m < 0 || (m = clip_or_keep(below, m, 1, j + 1, 1.0, cell, &part, y_hi <= j + 1)) < 0) return 0;
                 if (m < 3) continue;
                 polygon_moments(part, m, i, j, mo);
             }
-            const uint8_t *q[4];
-            cell_texels(t, (int64_t)i, (int64_t)j, q);
-            for (int c = 0; c < 4; c++) {
-                const double *scale = c < 3 ? t->lut : ALPHA; /* alpha is linear: byte / 255 */
-                double f00 = scale[q[0][c]], f01 = scale[q[1][c]], f10 = scale[q[2][c]], f11 = scale[q[3][c]];
-                sum[c] += f00 * mo[0] + (f01 - f00) * mo[1] + (f10 - f00) * mo[2] + (f00 - f01 - f10 + f11) * mo[3];
-            }
-            area += mo[0];
+            add_cell_moments(t, i, j, mo, sum, &area);
         }
     }
-    /* no area in texture space (corners that share a uv, a mapping onto a line): the sum is rounding, so the
-     * sampler takes it; measured against the extent, which a line has too */
-    double extent = (xmax - xmin) + (ymax - ymin);
-    if (!(fabs(area) > 1e-9 * extent * extent)) return 0;
-    for (int c = 0; c < 4; c++) mean[c] = sum[c] / area;
-    return 1;
+    return mean_of(sum, area, (xmax - xmin) + (ymax - ymin), mean);
 }
 
 /* A texture table's arrays, in this order: face_material (m,), uv (n, 2), skip (materials,) uint8, base
@@ -888,17 +907,21 @@ static shade_source source_of(const buffer *table, const int64_t *faces) {
 /* The texture's share of a piece of face t (pos, bary: its k corners from clip_to_cell): out[0] its area (its
  * fan triangles of area, as the samples weigh them), out[1 .. 4] area x tint x the texture's exact mean over
  * it. out[0] is 0 for a piece of no area, which adds nothing, and for a material that samples no texture;
- * -1 where the exact mean does not apply (`exact_mean`) and the piece is to be sampled. */
+ * -1 where the exact mean does not apply (`exact_mean`) and the piece is to be sampled. fan_area: that area
+ * where the caller has it (area_and_centroid's sum of the same fan), else NAN. */
 static void shade_piece(const shade_source *src, int64_t t, double pos[MAX_POLY][3], double bary[MAX_POLY][2],
-                        int k, double out[SHADE]) {
+                        int k, double fan_area, double out[SHADE]) {
     int64_t m = src->material[t];
     const int64_t *f = src->faces + 3 * t;
-    double texel[MAX_POLY][2], mean[4], area = 0;
+    double texel[MAX_POLY][2], mean[4], area = fan_area;
     for (int c = 0; c < SHADE; c++) out[c] = 0;
     if (src->skip[m]) return;
-    for (int c = 1; c < k - 1; c++) {
-        double a = triangle_area(pos[0], pos[c], pos[c + 1]);
-        if (a > 0) area += a;
+    if (isnan(area)) { /* not given: the same sum (a fan triangle's area is never below 0; NaN ones left out) */
+        area = 0;
+        for (int c = 1; c < k - 1; c++) {
+            double a = triangle_area(pos[0], pos[c], pos[c + 1]);
+            if (a > 0) area += a;
+        }
     }
     if (!(area > 0)) return;
     const texture_view view = view_of(&src->tt, m);
@@ -1000,7 +1023,7 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
             double pos[MAX_POLY][3], bary[MAX_POLY][2], own[SHADE];
             const double *shade = shaded ? shaded + SHADE * p : own;
             if (!shaded) shade_piece(&src, t, pos, bary, piece_polygon(pts, fcs, t, keys[p], origin, dims, pos, bary),
-                                     own);
+                                     NAN, own);
             if (shade[0] > 0) {
                 for (int c = 0; c < 4; c++) sums[4 * blk + c] += shade[1 + c];
                 weights[blk] += shade[0];
