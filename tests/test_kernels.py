@@ -454,7 +454,7 @@ def test_a_shade_by_hand():
 
 def test_encoding_means_gives_the_bytes_of_linear_to_rgba_bytes():
     """The compiled encoder against colors.linear_to_rgba_bytes: random colours, values an ulp or a few
-    either side of each threshold (where a byte changes), out-of-range values and NaN (read as 0); rows of
+    either side of each threshold (where a byte changes) and of the encoder's buckets, out-of-range values and NaN (read as 0); rows of
     no weight are left alone."""
     from voxelize_cli.colors import linear_to_rgba_bytes, srgb_byte_thresholds
 
@@ -474,6 +474,8 @@ def test_encoding_means_gives_the_bytes_of_linear_to_rgba_bytes():
         for _ in range(3):
             t = np.nextafter(t, direction)
             near.append(t)
+    edges = np.arange(4097) / 4096  # the encoder looks thresholds up from buckets of 1/4096: their edges too
+    near += [edges, np.nextafter(edges, 0)]
     rng = np.random.default_rng(7)
     values = np.concatenate([*near, rng.random(40000), rng.random(4000) ** 4, [-1.0, 0.0, 1.0, 2.0, np.inf]])
     values = values[: len(values) // 4 * 4].reshape(-1, 4)

@@ -661,9 +661,14 @@ static inline int64_t wrap_index(int64_t i, int64_t size, int64_t mode) {
 
 #if defined(__GNUC__) || defined(__clang__)
 #define ALWAYS_INLINE inline __attribute__((always_inline)) /* the sampler, in the accumulation loop */
+#define PREFETCH_WRITE(address) __builtin_prefetch((address), 1)
 #else
 #define ALWAYS_INLINE inline
+#define PREFETCH_WRITE(address) ((void)0)
 #endif
+/* how many pieces ahead a loop that adds into blocks in no useful order asks for the block's memory: the
+ * blocks' sums are tens of megabytes, and each piece's are a cache miss otherwise */
+#define PREFETCH_AHEAD 16
 
 /* One material's texture as the sampler reads it. */
 typedef struct {
@@ -1015,6 +1020,10 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     pattern pt = {0};
     double color[4];
     for (size_t p = 0; p < h && ok; p++) {
+        if (p + PREFETCH_AHEAD < h) {
+            int64_t ahead = blocks[p + PREFETCH_AHEAD];
+            PREFETCH_WRITE(sums + 4 * ahead), PREFETCH_WRITE(weights + ahead);
+        }
         int64_t t = tris[p], m = src.material[t], blk = blocks[p];
         if (blk < block_lo || blk >= block_hi || src.skip[m] || (use && !use[p])) continue;
         const int64_t *f = fcs + 3 * t;
@@ -1130,16 +1139,28 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
 
 /* ---------------------------------------------------------------- encode_means */
 
-/* The byte of a linear value in [0, 1]: how many of the 255 rising thresholds it reaches (thresholds[b - 1]:
- * the least value whose sRGB byte is b, found from colors.linear_to_srgb, so the bytes are that rule's). */
-static inline uint8_t srgb_byte(const double *thresholds, double x) {
-    int lo = 0, hi = 255; /* the count lies in [lo, hi] */
-    while (lo < hi) {
-        int mid = (lo + hi) / 2;
-        if (thresholds[mid] <= x) lo = mid + 1;
-        else hi = mid;
+/* Buckets of [0, 1] for srgb_byte: bucket b holds [b / ENCODE_BUCKETS, (b + 1) / ENCODE_BUCKETS) (x times a power
+ * of two is exact, so the bucket of x is exact), and one more holds 1. sRGB rises at most 12.92 x 255 bytes a
+ * unit, so a bucket spans at most one threshold or two. */
+#define ENCODE_BUCKETS 4096
+
+/* start[b]: how many of the rising thresholds lie at or below bucket b's least value. */
+static void bucket_starts(const double *thresholds, int start[ENCODE_BUCKETS + 1]) {
+    int count = 0;
+    for (int b = 0; b <= ENCODE_BUCKETS; b++) {
+        double least = (double)b / ENCODE_BUCKETS;
+        while (count < 255 && thresholds[count] <= least) count++;
+        start[b] = count;
     }
-    return (uint8_t)lo;
+}
+
+/* The byte of a linear value in [0, 1]: how many of the 255 rising thresholds it reaches (thresholds[b - 1]:
+ * the least value whose sRGB byte is b, found from colors.linear_to_srgb, so the bytes are that rule's),
+ * counted on from its bucket's start. */
+static inline uint8_t srgb_byte(const double *thresholds, const int *start, double x) {
+    int count = start[(int)(x * ENCODE_BUCKETS)];
+    while (count < 255 && thresholds[count] <= x) count++;
+    return (uint8_t)count;
 }
 
 /*
@@ -1170,6 +1191,8 @@ static PyObject *py_encode_means(PyObject *self, PyObject *args) {
     }
     const double *sums = AS(double, b[0]), *weights = AS(double, b[1]);
     uint8_t *out = AS(uint8_t, b[3]);
+    int start[ENCODE_BUCKETS + 1];
+    bucket_starts(thresholds, start);
     Py_BEGIN_ALLOW_THREADS;
     for (size_t j = 0; j < k; j++) {
         double w = weights[j];
@@ -1177,7 +1200,7 @@ static PyObject *py_encode_means(PyObject *self, PyObject *args) {
         for (int c = 0; c < 4; c++) {
             double x = sums[4 * j + c] / w;
             x = x != x ? 0 : x < 0 ? 0 : x > 1 ? 1 : x;
-            out[4 * j + c] = c < 3 ? srgb_byte(thresholds, x) : (uint8_t)rint(x * 255.0);
+            out[4 * j + c] = c < 3 ? srgb_byte(thresholds, start, x) : (uint8_t)rint(x * 255.0);
         }
     }
     Py_END_ALLOW_THREADS;
