@@ -196,7 +196,7 @@ def test_piece_visibility(changes, words):
         _kernels.piece_visibility(*visibility_args(), 0, 2)
 
 
-def test_piece_samples_block_index_unpack_keys():
+def test_piece_samples_rank_keys_sort_keys_unpack_keys():
     key = np.frombuffer(surface_hits()[1], np.int64).copy()
     tri = np.zeros(len(key), np.int64)
     _kernels.piece_samples(POINTS, FACES, tri, key, ORIGIN, DIMS, 0.5)  # valid
@@ -204,12 +204,23 @@ def test_piece_samples_block_index_unpack_keys():
         _kernels.piece_samples(POINTS, FACES, tri + 1, key, ORIGIN, DIMS, 0.5)
     with pytest.raises(ValueError, match="key must have"):
         _kernels.piece_samples(POINTS, FACES, tri, key[:-1], ORIGIN, DIMS, 0.5)
-    unique = np.unique(key)
+    outs = [np.empty(len(key), np.int64) for _ in range(3)]
+    assert _kernels.rank_keys(key, *outs) == len(np.unique(key))  # valid
     with pytest.raises(ValueError, match="inverse must have"):
-        _kernels.block_index(key, unique, np.empty(len(key) - 1, np.int64), np.empty(len(unique), np.int64))
+        _kernels.rank_keys(key, outs[0], outs[1][:-1], outs[2])
     with pytest.raises(ValueError, match="int64"):
-        _kernels.block_index(key.astype(np.float64), unique, np.empty(len(key), np.int64),
-                             np.empty(len(unique), np.int64))
+        _kernels.rank_keys(key.astype(np.float64), *outs)
+    with pytest.raises(ValueError, match="writable"):
+        _kernels.rank_keys(key, outs[0], outs[1], read_only(np.empty(len(key), np.int64)))
+    with pytest.raises(ValueError, match="keys and first must not share memory"):
+        _kernels.rank_keys(key, outs[0], outs[1], key)
+    with pytest.raises(ValueError, match="unique and inverse must not share memory"):
+        _kernels.rank_keys(key, outs[0], outs[0], outs[2])
+    _kernels.sort_keys(key, outs[0])  # valid
+    with pytest.raises(ValueError, match="out must have"):
+        _kernels.sort_keys(key, outs[0][:-1])
+    with pytest.raises(ValueError, match="values and out must not share memory"):
+        _kernels.sort_keys(key, key)
     with pytest.raises(ValueError, match="out must have"):
         _kernels.unpack_keys(key, ORIGIN, DIMS, np.empty((len(key), 2), np.int64))
 

@@ -67,12 +67,28 @@ def test_pieces_match_reference_clipping(tri):
             assert (np.abs(got - cell) <= 0.5 + 1e-9).all()
 
 
-def test_block_index_ranks_and_first_positions():
+def test_rank_keys_ranks_and_first_positions():
     keys = np.array([7, 3, 7, 10, 3, 3, 42], np.int64)
-    unique = np.unique(keys)
-    inverse, first = kernels.block_index(keys, unique)
+    unique, inverse, first = kernels.rank_keys(keys)
+    np.testing.assert_array_equal(unique, [3, 7, 10, 42])
     np.testing.assert_array_equal(inverse, [1, 0, 1, 2, 0, 0, 3])
     np.testing.assert_array_equal(first, [1, 0, 3, 6])
+
+
+@given(st.lists(st.integers(-2**63, 2**63 - 1) | st.integers(-3, 3) | st.integers(0, 1 << 40), max_size=300))
+@settings(max_examples=200, deadline=None)
+def test_rank_keys_and_sort_keys_against_numpy(values):
+    """The radix sorts against numpy over the whole int64 range (up to six passes of 11 bits), small ranges
+    (passes over digits that every key shares) and repeats (first positions: the stable order's)."""
+    keys = np.array(values, np.int64)
+    unique, inverse, first = kernels.rank_keys(keys)
+    want, want_inverse = np.unique(keys, return_inverse=True)
+    np.testing.assert_array_equal(unique, want)
+    np.testing.assert_array_equal(inverse, want_inverse.ravel())
+    np.testing.assert_array_equal(first, [values.index(v) for v in want.tolist()])
+    out = np.empty_like(keys)
+    _kernels.sort_keys(keys, out)
+    np.testing.assert_array_equal(out, np.sort(keys))
 
 
 def test_a_unit_cube_has_area_six_and_twelve_unit_sides():

@@ -273,6 +273,16 @@ static inline int check_rows(const buffer *b, size_t width, size_t want, const c
     return 1;
 }
 
+/* ValueError unless arrays a and b share no memory (an output that is also an input, or another output). */
+static inline int check_distinct_memory(const buffer *a, const buffer *b, const char *a_name, const char *b_name) {
+    const char *a0 = (const char *)a->view.buf, *b0 = (const char *)b->view.buf;
+    if (a->view.len > 0 && b->view.len > 0 && a0 < b0 + b->view.len && b0 < a0 + a->view.len) {
+        PyErr_Format(PyExc_ValueError, "%s and %s must not share memory", a_name, b_name);
+        return 0;
+    }
+    return 1;
+}
+
 /* ValueError unless every one of v[0:n] lies in [0, bound). */
 static inline int check_indices(const int64_t *v, size_t n, int64_t bound, const char *name) {
     for (size_t i = 0; i < n; i++)

@@ -395,51 +395,6 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
     return 1;
 }
 
-/* ---------------------------------------------------------------- block_index */
-
-static PyObject *py_block_index(PyObject *self, PyObject *args) {
-    PyObject *keys_obj, *unique_obj, *inverse_obj, *first_obj;
-    if (!PyArg_ParseTuple(args, "OOOO", &keys_obj, &unique_obj, &inverse_obj, &first_obj)) return NULL;
-    PyObject *objs[4] = {keys_obj, unique_obj, inverse_obj, first_obj};
-    static const elem_type types[4] = {I64, I64, I64, I64};
-    static const char *const names[4] = {"keys", "unique", "inverse", "first"};
-    buffer b[4]; /* keys, unique, inverse (out), first (out) */
-    if (!get_arrays(objs, b, types, names, 4, 2)) return NULL;
-    if (!check_rows(&b[2], 1, COUNT(int64_t, b[0]), "inverse", NULL) ||
-        !check_rows(&b[3], 1, COUNT(int64_t, b[1]), "first", NULL)) {
-        release_all(b, 4);
-        return NULL;
-    }
-    table ranks = {0};
-    if (!table_init(&ranks, COUNT(int64_t, b[1]))) {
-        release_all(b, 4);
-        return PyErr_NoMemory();
-    }
-    size_t h = COUNT(int64_t, b[0]), k = COUNT(int64_t, b[1]);
-    const int64_t *key = AS(int64_t, b[0]), *uniq = AS(int64_t, b[1]);
-    int64_t *inv = AS(int64_t, b[2]), *fst = AS(int64_t, b[3]);
-    int missing = 0;
-    Py_BEGIN_ALLOW_THREADS;
-    for (size_t r = 0; r < k; r++) table_put(&ranks, uniq[r], (int64_t)r), fst[r] = -1;
-    for (size_t i = 0; i < h; i++) {
-        int64_t r = table_get(&ranks, key[i]);
-        if (r < 0) {
-            missing = 1;
-            break;
-        }
-        inv[i] = r;
-        if (fst[r] == -1) fst[r] = (int64_t)i;
-    }
-    Py_END_ALLOW_THREADS;
-    table_free(&ranks);
-    release_all(b, 4);
-    if (missing) {
-        PyErr_SetString(PyExc_ValueError, "a key is missing from the unique keys");
-        return NULL;
-    }
-    Py_RETURN_NONE;
-}
-
 /* ---------------------------------------------------------------- stratified samples of a piece */
 
 typedef struct {
@@ -1303,6 +1258,145 @@ static PyObject *py_drop_repeats(PyObject *self, PyObject *args) {
     return PyLong_FromSize_t(kept);
 }
 
+/* ---------------------------------------------------------------- radix sort of int64 keys */
+
+/* LSD radix sort, RADIX_BITS a pass: three passes sort cell keys of up to 2^33, as numpy's sort could not in
+ * the time (Spot at 512: its 907k piece keys in 53 ms). */
+#define RADIX_BITS 11
+#define RADIX_BUCKETS (1 << RADIX_BITS)
+#define RADIX_PASSES 6 /* 64 bits */
+
+/*
+ * Sort the n values v - lowest (lowest: their least, so that every difference fits in uint64) into key,
+ * stably, carrying each one's index along when idx is given (NULL: not). Scratch: tmp (n keys) and, with
+ * idx, tmp_idx (n indices) and count (RADIX_PASSES x RADIX_BUCKETS, zeroed); the result ends in key and idx
+ * (idx[i]: the position in v of key[i]). Each pass orders by one digit; a digit that every value shares moves
+ * nothing and is passed over.
+ */
+static void radix_sort(const int64_t *v, size_t n, int64_t lowest, uint64_t *key, uint64_t *tmp, int64_t *idx,
+                       int64_t *tmp_idx, size_t (*count)[RADIX_BUCKETS]) {
+    uint64_t range = 0;
+    for (size_t i = 0; i < n; i++) {
+        uint64_t x = (uint64_t)v[i] - (uint64_t)lowest;
+        key[i] = x;
+        if (idx) idx[i] = (int64_t)i;
+        range |= x;
+        for (int d = 0; d < RADIX_PASSES; d++) count[d][(x >> (d * RADIX_BITS)) & (RADIX_BUCKETS - 1)]++;
+    }
+    uint64_t *src = key, *dst = tmp;
+    int64_t *src_idx = idx, *dst_idx = tmp_idx;
+    for (int d = 0; d < RADIX_PASSES && (range >> (d * RADIX_BITS)) != 0; d++) {
+        size_t *c = count[d], at = 0;
+        int shift = d * RADIX_BITS, single = 0;
+        for (int b = 0; b < RADIX_BUCKETS; b++) {
+            size_t here = c[b];
+            single |= here == n;
+            c[b] = at, at += here; /* each bucket's first position */
+        }
+        if (single) continue;
+        for (size_t i = 0; i < n; i++) {
+            size_t to = c[(src[i] >> shift) & (RADIX_BUCKETS - 1)]++;
+            dst[to] = src[i];
+            if (idx) dst_idx[to] = src_idx[i];
+        }
+        uint64_t *t = src;
+        src = dst, dst = t;
+        int64_t *ti = src_idx;
+        src_idx = dst_idx, dst_idx = ti;
+    }
+    if (src != key) {
+        memcpy(key, src, n * sizeof(uint64_t));
+        if (idx) memcpy(idx, src_idx, n * sizeof(int64_t));
+    }
+}
+
+static int64_t least_of(const int64_t *v, size_t n) {
+    int64_t low = n ? v[0] : 0;
+    for (size_t i = 1; i < n; i++) low = v[i] < low ? v[i] : low;
+    return low;
+}
+
+/* sort_keys(values (h,) int64, out (h,) int64): out = np.sort(values). */
+static PyObject *py_sort_keys(PyObject *self, PyObject *args) {
+    PyObject *objs[2];
+    if (!PyArg_ParseTuple(args, "OO", &objs[0], &objs[1])) return NULL;
+    static const elem_type types[2] = {I64, I64};
+    static const char *const names[2] = {"values", "out"};
+    buffer b[2];
+    if (!get_arrays(objs, b, types, names, 2, 1)) return NULL;
+    size_t n = COUNT(int64_t, b[0]);
+    if (!check_rows(&b[1], 1, n, "out", NULL) || !check_distinct_memory(&b[0], &b[1], "values", "out")) {
+        release_all(b, 2);
+        return NULL;
+    }
+    uint64_t *tmp = malloc((n ? n : 1) * sizeof(uint64_t));
+    size_t (*count)[RADIX_BUCKETS] = calloc(RADIX_PASSES, sizeof *count);
+    if (!tmp || !count) {
+        free(tmp), free(count);
+        release_all(b, 2);
+        return PyErr_NoMemory();
+    }
+    const int64_t *v = AS(int64_t, b[0]);
+    int64_t *out = AS(int64_t, b[1]);
+    Py_BEGIN_ALLOW_THREADS;
+    int64_t low = least_of(v, n);
+    radix_sort(v, n, low, (uint64_t *)out, tmp, NULL, NULL, count);
+    for (size_t i = 0; i < n; i++) out[i] = (int64_t)((uint64_t)out[i] + (uint64_t)low);
+    Py_END_ALLOW_THREADS;
+    free(tmp), free(count);
+    release_all(b, 2);
+    Py_RETURN_NONE;
+}
+
+/*
+ * rank_keys(keys (h,) int64, unique (h,) int64 out, inverse (h,) int64 out, first (h,) int64 out) -> k: the k
+ * distinct keys in unique[:k], rising; inverse[i] the rank of keys[i] among them; first[:k] the least i of each
+ * rank. np.unique with its inverse, and the first positions, from one stable radix sort.
+ */
+static PyObject *py_rank_keys(PyObject *self, PyObject *args) {
+    PyObject *objs[4];
+    if (!PyArg_ParseTuple(args, "OOOO", &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
+    static const elem_type types[4] = {I64, I64, I64, I64};
+    static const char *const names[4] = {"keys", "unique", "inverse", "first"};
+    buffer b[4];
+    if (!get_arrays(objs, b, types, names, 4, 1)) return NULL;
+    size_t h = COUNT(int64_t, b[0]);
+    int valid = check_rows(&b[1], 1, h, "unique", NULL) && check_rows(&b[2], 1, h, "inverse", NULL) &&
+                check_rows(&b[3], 1, h, "first", NULL);
+    for (int i = 0; valid && i < 4; i++)
+        for (int j = i + 1; valid && j < 4; j++) valid = check_distinct_memory(&b[i], &b[j], names[i], names[j]);
+    if (!valid) {
+        release_all(b, 4);
+        return NULL;
+    }
+    uint64_t *tmp = malloc((h ? h : 1) * sizeof(uint64_t));
+    int64_t *tmp_idx = malloc((h ? h : 1) * sizeof(int64_t));
+    size_t (*count)[RADIX_BUCKETS] = calloc(RADIX_PASSES, sizeof *count);
+    if (!tmp || !tmp_idx || !count) {
+        free(tmp), free(tmp_idx), free(count);
+        release_all(b, 4);
+        return PyErr_NoMemory();
+    }
+    const int64_t *keys = AS(int64_t, b[0]);
+    int64_t *unique = AS(int64_t, b[1]), *inverse = AS(int64_t, b[2]), *first = AS(int64_t, b[3]);
+    size_t k = 0;
+    Py_BEGIN_ALLOW_THREADS;
+    int64_t low = least_of(keys, h);
+    radix_sort(keys, h, low, (uint64_t *)unique, tmp, first, tmp_idx, count);
+    /* runs of equal keys: the first of each (stable: its least position) is kept, in place (k <= i) */
+    for (size_t i = 0; i < h; i++) {
+        uint64_t x = (uint64_t)unique[i];
+        int64_t at = first[i];
+        if (k == 0 || x != (uint64_t)unique[k - 1]) unique[k] = (int64_t)x, first[k] = at, k++;
+        inverse[at] = (int64_t)k - 1;
+    }
+    for (size_t r = 0; r < k; r++) unique[r] = (int64_t)((uint64_t)unique[r] + (uint64_t)low);
+    Py_END_ALLOW_THREADS;
+    free(tmp), free(tmp_idx), free(count);
+    release_all(b, 4);
+    return PyLong_FromSize_t(k);
+}
+
 /* ---------------------------------------------------------------- edge_sums */
 
 /* A mixing hash of the directed edge a -> b (multiply, xor, shift: a -> b and b -> a hash apart). */
@@ -2099,7 +2193,9 @@ static PyMethodDef methods[] = {
      "surface_hits(points, faces, start, stop, origin, dims, mode[, table]) -> (tri, key, area, centroid[, shade]) "
      "buffers; mode 0 keys only (some repeats dropped), 1 pieces, 2 clipped pieces, 3 clipped and shaded by the "
      "texture table (face_material, uv, skip, base, texels, offset, width, height, wrap_u, wrap_v, lut)"},
-    {"block_index", py_block_index, METH_VARARGS, "block_index(keys, unique, inverse_out, first_out)"},
+    {"sort_keys", py_sort_keys, METH_VARARGS, "sort_keys(values, out): out = np.sort(values) of int64 (radix)"},
+    {"rank_keys", py_rank_keys, METH_VARARGS,
+     "rank_keys(keys, unique_out, inverse_out, first_out) -> k: np.unique's values and inverse, first positions"},
     {"piece_samples", py_piece_samples, METH_VARARGS,
      "piece_samples(points, faces, tri, key, origin, dims, spacing) -> (piece, bary, weight) buffers"},
     {"accumulate_plain", py_accumulate_plain, METH_VARARGS,

@@ -63,14 +63,17 @@ def padded_frame(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def distinct(values: np.ndarray) -> np.ndarray:
     """Sorted distinct values of a (h,) integer array: ``np.unique`` without its import of numpy.ma (tens of
-    milliseconds of start-up) and with a plain sort (fast: SIMD). Cell keys (int64) drop their repeats in
-    place (compiled: 4 M keys in 5 ms instead of 30 with a mask; a view of the sorted copy); other dtypes
-    keep theirs, with no widened copy (12.5 M colour keys of uint32 would take 100 MB more in int64)."""
+    milliseconds of start-up). Cell keys (int64) take a compiled radix sort (Spot's 907k piece keys at 512: 12
+    ms, numpy's sort 53) and drop their repeats in place (4 M keys in 5 ms instead of 30 with a mask; a view of
+    the sorted copy); other dtypes take numpy's sort and keep their dtype, with no widened copy (12.5 M colour
+    keys of uint32 would take 100 MB more in int64)."""
     from .. import _kernels
 
-    ordered = np.sort(values)
-    if ordered.dtype == np.int64:
+    if values.dtype == np.int64 and values.ndim == 1:
+        ordered = np.empty_like(values)
+        _kernels.sort_keys(np.ascontiguousarray(values), ordered)
         return ordered[:_kernels.drop_repeats(ordered)]
+    ordered = np.sort(values)
     return ordered[np.r_[True, ordered[1:] != ordered[:-1]]] if len(ordered) else ordered
 
 

@@ -118,26 +118,27 @@ def wrap_hits(raw: tuple):
     return out if len(raw) == 4 else (*out, np.frombuffer(raw[4], np.float64).reshape(-1, 5))
 
 
-def block_index(keys: np.ndarray, unique: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rank of each key among the sorted distinct keys, and the first position of each (hashing).
+def rank_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sorted distinct keys, the rank of each key among them, and the first position of each: ``np.unique``
+    with its inverse, from one stable radix sort (compiled).
 
     Parameters
     ----------
     keys : (h,) int64
-    unique : (k,) int64
-        ``np.unique(keys)``.
 
     Returns
     -------
+    unique : (k,) int64
+        Rising.
     inverse : (h,) int64
         ``unique[inverse] == keys``.
     first : (k,) int64
         Smallest i with ``inverse[i] == j``.
     """
-    inverse = np.empty(len(keys), np.int64)
-    first = np.empty(len(unique), np.int64)
-    _kernels.block_index(_i64(keys), _i64(unique), inverse, first)
-    return inverse, first
+    keys = _i64(keys)
+    unique, inverse, first = np.empty(len(keys), np.int64), np.empty(len(keys), np.int64), np.empty(len(keys), np.int64)
+    k = _kernels.rank_keys(keys, unique, inverse, first)
+    return unique[:k], inverse, first[:k]
 
 
 def piece_samples(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: np.ndarray, origin: np.ndarray,

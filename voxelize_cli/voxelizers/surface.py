@@ -133,8 +133,7 @@ def surface_pieces(mesh: SourceMesh, s: float, table: tuple | None = None) -> tu
     points = mesh.vertices / s
     origin, dims = grid_frame(used_points(mesh, points))
     tri, key, area, centroid, *shade = _hits_in_parallel(points, mesh.faces, origin, dims, True, table)
-    unique = distinct(key)
-    block, first = kernels.block_index(key, unique)  # the rank of each key comes from a hash table
+    unique, block, first = kernels.rank_keys(key)
     pieces = SurfacePieces(points=points, faces=mesh.faces, tri=tri, key=key, area=area, centroid=centroid,
                            block=block, first=first, origin=origin, dims=dims, shade=shade[0] if shade else None)
     return pieces, unpack_keys(unique, origin, dims)
