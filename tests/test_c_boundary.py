@@ -41,6 +41,9 @@ def test_the_valid_calls_work():
     sums, weights = np.zeros((2, 4)), np.zeros(2)
     _kernels.accumulate_plain(*plain_args(), sums, weights)
     assert weights[1] == 1.0 and sums[1, 0] == 0.5
+    sums, weights = np.zeros((2, 4)), np.zeros(2)
+    _kernels.accumulate_plain(*plain_args(use=np.array([1, 0], np.uint8)), sums, weights)  # piece 1 left out
+    assert weights[1] == 0.0 and sums[1].tolist() == [0, 0, 0, 0]
 
 
 @pytest.mark.parametrize("call, words", [
@@ -87,7 +90,7 @@ def plain_args(**changes):
     args = {"tri": np.array([0, 0], np.int64), "block": np.array([0, 1], np.int64), "area": np.array([0.0, 1.0]),
             "centroid": np.full((2, 2), 1 / 3), "face_material": np.array([0], np.int64), "faces": FACES,
             "base": np.array([[0.5, 0.5, 0.5, 1.0]]), "skip": np.zeros(1, np.uint8),
-            "vertex_colors": np.zeros((0, 4))}
+            "vertex_colors": np.zeros((0, 4)), "use": np.zeros(0, np.uint8)}
     args.update(changes)
     return list(args.values())
 
@@ -101,6 +104,8 @@ def plain_args(**changes):
     ({"skip": np.zeros(1, bool)}, "skip must hold uint8"),
     ({"vertex_colors": np.ones((2, 4))}, "faces holds 2"),  # the face's corner 2 has no vertex colour
     ({"base": np.ones((1, 3))}, "base must have rows of 4"),
+    ({"use": np.ones(3, np.uint8)}, "use must have 2 rows"),
+    ({"use": np.ones(2, bool)}, "use must hold uint8"),
 ])
 def test_accumulate_plain(changes, words):
     with pytest.raises(ValueError, match=words):

@@ -31,6 +31,32 @@ static inline void huge_pages(void *data, size_t bytes) {
 #endif
 }
 
+/* Zeroed memory for a large scratch grid that goes back to the system when freed (zeroed_unmap): on Linux a
+ * mapping of its own, since the allocator keeps a freed block of tens of megabytes in its heap once numpy's
+ * frees have raised its mapping threshold, and every later stage of the run would carry it in its peak. */
+static inline void *zeroed_map(size_t bytes) {
+#if defined(__linux__) && defined(MAP_ANONYMOUS)
+    if (bytes == 0) bytes = 1;
+    void *p = mmap(NULL, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED) return NULL;
+    huge_pages(p, bytes);
+    return p;
+#else
+    void *p = calloc(bytes ? bytes : 1, 1);
+    return p;
+#endif
+}
+
+static inline void zeroed_unmap(void *p, size_t bytes) {
+    if (!p) return;
+#if defined(__linux__) && defined(MAP_ANONYMOUS)
+    munmap(p, bytes ? bytes : 1);
+#else
+    (void)bytes;
+    free(p);
+#endif
+}
+
 /* ---------------------------------------------------------------- growable output columns */
 
 typedef struct {

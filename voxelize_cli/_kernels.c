@@ -527,40 +527,41 @@ static PyObject *py_piece_samples(PyObject *self, PyObject *args) {
 /* ---------------------------------------------------------------- accumulate_plain */
 
 static PyObject *py_accumulate_plain(PyObject *self, PyObject *args) {
-    PyObject *objs[11];
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOO", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5], &objs[6],
-                          &objs[7], &objs[8], &objs[9], &objs[10]))
+    PyObject *objs[12];
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOO", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5], &objs[6],
+                          &objs[7], &objs[8], &objs[9], &objs[10], &objs[11]))
         return NULL;
-    /* tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums (out), weights (out) */
-    static const elem_type types[11] = {I64, I64, F64, F64, I64, I64, F64, U8, F64, F64, F64};
-    static const char *const names[11] = {"tri", "block", "area", "centroid", "face_material", "faces", "base", "skip",
-                                          "vertex_colors", "sums", "weights"};
-    buffer b[11];
-    if (!get_arrays(objs, b, types, names, 11, 9)) return NULL;
-    size_t h = COUNT(int64_t, b[0]), m, n_mat, k, n_vc;
+    /* tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, use, sums (out), weights (out) */
+    static const elem_type types[12] = {I64, I64, F64, F64, I64, I64, F64, U8, F64, U8, F64, F64};
+    static const char *const names[12] = {"tri", "block", "area", "centroid", "face_material", "faces", "base", "skip",
+                                          "vertex_colors", "use", "sums", "weights"};
+    buffer b[12];
+    if (!get_arrays(objs, b, types, names, 12, 10)) return NULL;
+    size_t h = COUNT(int64_t, b[0]), m, n_mat, k, n_vc, n_use = COUNT(uint8_t, b[9]);
     if (!check_rows(&b[1], 1, h, "block", NULL) || !check_rows(&b[2], 1, h, "area", NULL) ||
         !check_rows(&b[3], 2, h, "centroid", NULL) || !check_rows(&b[5], 3, (size_t)-1, "faces", &m) ||
         !check_rows(&b[4], 1, m, "face_material", NULL) || !check_rows(&b[6], 4, (size_t)-1, "base", &n_mat) ||
         !check_rows(&b[7], 1, n_mat, "skip", NULL) || !check_rows(&b[8], 4, (size_t)-1, "vertex_colors", &n_vc) ||
-        !check_rows(&b[9], 4, (size_t)-1, "sums", &k) || !check_rows(&b[10], 1, k, "weights", NULL) ||
+        (n_use != 0 && !check_rows(&b[9], 1, h, "use", NULL)) ||
+        !check_rows(&b[10], 4, (size_t)-1, "sums", &k) || !check_rows(&b[11], 1, k, "weights", NULL) ||
         !check_indices(AS(int64_t, b[0]), h, (int64_t)m, "tri") ||
         !check_indices(AS(int64_t, b[1]), h, (int64_t)k, "block") ||
         !check_indices(AS(int64_t, b[4]), m, (int64_t)n_mat, "face_material") ||
         (n_vc > 0 && !check_indices(AS(int64_t, b[5]), 3 * m, (int64_t)n_vc, "faces"))) {
-        release_all(b, 11);
+        release_all(b, 12);
         return NULL;
     }
     const int64_t *tri = AS(int64_t, b[0]), *block = AS(int64_t, b[1]), *face_material = AS(int64_t, b[4]),
                   *faces = AS(int64_t, b[5]);
     const double *area = AS(double, b[2]), *centroid = AS(double, b[3]), *base = AS(double, b[6]),
                  *vc = AS(double, b[8]);
-    const uint8_t *skip = AS(uint8_t, b[7]);
-    double *sums = AS(double, b[9]), *weights = AS(double, b[10]);
+    const uint8_t *skip = AS(uint8_t, b[7]), *use = n_use ? AS(uint8_t, b[9]) : NULL;
+    double *sums = AS(double, b[10]), *weights = AS(double, b[11]);
     int with_vc = n_vc > 0;
     Py_BEGIN_ALLOW_THREADS;
     for (size_t p = 0; p < h; p++) {
         int64_t t = tri[p], mat = face_material[t];
-        if (skip[mat]) continue;
+        if (skip[mat] || (use && !use[p])) continue;
         int64_t blk = block[p];
         double a = area[p], b1 = centroid[2 * p], b2 = centroid[2 * p + 1], b0 = 1.0 - b1 - b2;
         weights[blk] += a;
@@ -573,7 +574,7 @@ static PyObject *py_accumulate_plain(PyObject *self, PyObject *args) {
         }
     }
     Py_END_ALLOW_THREADS;
-    release_all(b, 11);
+    release_all(b, 12);
     Py_RETURN_NONE;
 }
 
@@ -1694,12 +1695,11 @@ static PyObject *py_outside_faces(PyObject *self, PyObject *args) {
     }
     uint8_t *exposed = AS(uint8_t, b[1]);
     size_t words = (size_t)((cells + 63) >> 6);
-    bit_grid g = {calloc(words, sizeof(uint64_t)), calloc(words, sizeof(uint64_t))};
+    bit_grid g = {zeroed_map(words * sizeof(uint64_t)), zeroed_map(words * sizeof(uint64_t))};
     column s = {0}; /* flat indices of seed cells: a stack */
     int ok = g.block && g.outside && column_init(&s, sizeof(int64_t), 4096);
     Py_BEGIN_ALLOW_THREADS;
     if (ok) {
-        huge_pages(g.block, words * sizeof(uint64_t)), huge_pages(g.outside, words * sizeof(uint64_t));
         for (size_t i = 0; i < k; i++) g.block[keys[i] >> 6] |= 1ULL << (keys[i] & 63);
         ok = column_append_i64(&s, 0); /* cell 0 lies in the margin */
     }
@@ -1725,7 +1725,7 @@ static PyObject *py_outside_faces(PyObject *self, PyObject *args) {
             exposed[i] = e;
         }
     }
-    free(g.block), free(g.outside), free(s.data);
+    zeroed_unmap(g.block, words * sizeof(uint64_t)), zeroed_unmap(g.outside, words * sizeof(uint64_t)), free(s.data);
     Py_END_ALLOW_THREADS;
     release_all(b, 2);
     if (!ok) return PyErr_NoMemory();

@@ -198,10 +198,10 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible
     varies = textured.copy()
     if dominant and use_texture and mesh.vertex_colors is not None:
         varies[:] = True  # the nearest corner's colour changes inside a piece
-    area = pieces.area if visible is None else np.where(visible, pieces.area, 0.0)
     weights = np.zeros(k)
     votes: list[tuple[np.ndarray, np.ndarray]] = []  # dominant: (block << 32 | colour, area), reduced per chunk
     if dominant:
+        area = pieces.area if visible is None else np.where(visible, pieces.area, 0.0)
         sampled_tri = varies[mesh.face_material]
 
         def vote(block: np.ndarray, weight: np.ndarray, color: np.ndarray) -> None:
@@ -226,8 +226,8 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible
         vc = np.zeros((0, 4)) if mesh.vertex_colors is None or not use_texture else \
             finite_vertex_colors(mesh.vertex_colors)
         bases = base_colors(mesh, use_texture, diffuse)
-        sums, weights = kernels.accumulate_plain(pieces.tri, pieces.block, area, pieces.centroid,
-                                                 mesh.face_material, mesh.faces, bases, varies, vc, k)
+        sums, weights = kernels.accumulate_plain(pieces.tri, pieces.block, pieces.area, pieces.centroid,
+                                                 mesh.face_material, mesh.faces, bases, varies, vc, k, use=visible)
         if textured.any():
             kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block,
                                         pieces.origin, pieces.dims, 0.25, mesh.face_material, mesh.uv,

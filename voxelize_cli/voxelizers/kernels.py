@@ -28,6 +28,14 @@ def _i64(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.int64)
 
 
+def _use(use: np.ndarray | None) -> np.ndarray:
+    """A `use` mask as the compiled loops take it: (h,) uint8 (a bool mask's own bytes), or empty for all."""
+    if use is None:
+        return np.zeros(0, np.uint8)
+    use = np.ascontiguousarray(use)
+    return use.view(np.uint8) if use.dtype == np.bool_ else np.ascontiguousarray(use, np.uint8)
+
+
 def _frame(origin: np.ndarray, dims: np.ndarray) -> tuple[tuple[int, ...], tuple[int, ...]]:
     return tuple(int(x) for x in origin), tuple(int(x) for x in dims)
 
@@ -174,7 +182,8 @@ def piece_samples(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: n
 
 def accumulate_plain(tri: np.ndarray, block: np.ndarray, area: np.ndarray, centroid: np.ndarray,
                      face_material: np.ndarray, faces: np.ndarray, base: np.ndarray, skip: np.ndarray,
-                     vertex_colors: np.ndarray | None, k: int) -> tuple[np.ndarray, np.ndarray]:
+                     vertex_colors: np.ndarray | None, k: int,
+                     use: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Area-weighted colour sums per block of the untextured pieces (exact: the colour at the centroid).
 
     Parameters
@@ -192,6 +201,8 @@ def accumulate_plain(tri: np.ndarray, block: np.ndarray, area: np.ndarray, centr
         Linear, finite.
     k : int
         Number of blocks.
+    use : (h,) bool or None
+        Which pieces count; None: all.
 
     Returns
     -------
@@ -204,7 +215,7 @@ def accumulate_plain(tri: np.ndarray, block: np.ndarray, area: np.ndarray, centr
     weights = np.zeros(k)
     vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
     _kernels.accumulate_plain(_i64(tri), _i64(block), _f64(area), _f64(centroid), _i64(face_material), _i64(faces),
-                              _f64(base), np.ascontiguousarray(skip, dtype=np.uint8), vc, sums, weights)
+                              _f64(base), np.ascontiguousarray(skip, dtype=np.uint8), vc, _use(use), sums, weights)
     return sums, weights
 
 
@@ -289,7 +300,7 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     arguments = (
         _f64(points), _i64(faces), _i64(tri), _i64(key), block,
         *texture_table(materials, textured, face_material, uv, base), vc,
-        np.zeros(0, np.uint8) if use is None else np.ascontiguousarray(use, np.uint8),
+        _use(use),
         np.zeros((0, 5)) if shaded is None else _f64(shaded),
         sums, weights, *_frame(origin, dims), float(spacing))
     # Every call walks the pieces in order and sums only its own blocks, so each block adds its samples in
