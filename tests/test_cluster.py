@@ -14,9 +14,9 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import ROOT, need_models
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from conftest import ROOT, need_models
 
 pytest.importorskip("distributed")
 

@@ -445,7 +445,7 @@ def test_the_surface_pass_shades_each_piece_as_the_colour_pass_would(seed, s, fl
     textured = ~untextured & (pieces.area > 0)
     exact = textured & (shade[:, 0] > 0)
     np.testing.assert_allclose(shade[exact, 0], pieces.area[exact], rtol=1e-9)
-    assert ((shade[textured & ~exact, 0] == -1)).all()
+    assert (shade[textured & ~exact, 0] == -1).all()
     if flat_uv and mesh.face_material[-1] == 0:
         assert (shade[(pieces.tri == len(faces) - 1) & (pieces.area > 0), 0] == -1).all()
     for got, want in zip(shaded_sums(mesh, pieces, len(cells), True), shaded_sums(mesh, plain, len(cells), False)):

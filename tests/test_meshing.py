@@ -150,7 +150,7 @@ def vertex_fans(indices: np.ndarray, n: int) -> np.ndarray:
             for other in (nxt, prv):
                 corners.setdefault((v, other), []).append(t)
     links = {}  # per vertex: which of its triangles share an edge at it
-    for (v, other), ts in corners.items():
+    for (v, _other), ts in corners.items():
         for t in ts:
             links.setdefault(v, {}).setdefault(t, set()).update(x for x in ts if x != t)
     fans = np.zeros(n, int)

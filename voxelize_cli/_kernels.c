@@ -1532,22 +1532,28 @@ static int seed_row(column *s, const uint8_t *g, int64_t row, int64_t z0, int64_
     return 1;
 }
 
+/* A grid's dims from a tuple of 3 integers, each at least `least` (ValueError `message` otherwise); 0 on error. */
+static int parse_grid_dims(PyObject *dims_obj, int64_t least, const char *message, int64_t dims[3]) {
+    if (PyTuple_GET_SIZE(dims_obj) != 3) {
+        PyErr_SetString(PyExc_ValueError, "dims must be 3 integers");
+        return 0;
+    }
+    for (int a = 0; a < 3; a++) {
+        dims[a] = PyLong_AsLongLong(PyTuple_GET_ITEM(dims_obj, a));
+        if (dims[a] == -1 && PyErr_Occurred()) return 0;
+        if (dims[a] < least) {
+            PyErr_SetString(PyExc_ValueError, message);
+            return 0;
+        }
+    }
+    return 1;
+}
+
 static PyObject *py_flood_outside(PyObject *self, PyObject *args) {
     PyObject *grid_obj, *dims_obj;
     if (!PyArg_ParseTuple(args, "OO!", &grid_obj, &PyTuple_Type, &dims_obj)) return NULL;
     int64_t dims[3];
-    if (PyTuple_GET_SIZE(dims_obj) != 3) {
-        PyErr_SetString(PyExc_ValueError, "dims must be 3 integers");
-        return NULL;
-    }
-    for (int a = 0; a < 3; a++) {
-        dims[a] = PyLong_AsLongLong(PyTuple_GET_ITEM(dims_obj, a));
-        if (dims[a] == -1 && PyErr_Occurred()) return NULL;
-        if (dims[a] < 1) {
-            PyErr_SetString(PyExc_ValueError, "dims must be positive");
-            return NULL;
-        }
-    }
+    if (!parse_grid_dims(dims_obj, 1, "dims must be positive", dims)) return NULL;
     buffer grid;
     if (!get_array(grid_obj, &grid, U8, 1, "grid")) return NULL;
     if ((double)grid.view.len != (double)dims[0] * (double)dims[1] * (double)dims[2]) {
@@ -1655,18 +1661,8 @@ static PyObject *py_outside_faces(PyObject *self, PyObject *args) {
     PyObject *keys_obj, *dims_obj, *out_obj;
     if (!PyArg_ParseTuple(args, "OO!O", &keys_obj, &PyTuple_Type, &dims_obj, &out_obj)) return NULL;
     int64_t dims[3];
-    if (PyTuple_GET_SIZE(dims_obj) != 3) {
-        PyErr_SetString(PyExc_ValueError, "dims must be 3 integers");
+    if (!parse_grid_dims(dims_obj, 3, "dims must be at least 3 (the blocks and a margin of one cell)", dims))
         return NULL;
-    }
-    for (int a = 0; a < 3; a++) {
-        dims[a] = PyLong_AsLongLong(PyTuple_GET_ITEM(dims_obj, a));
-        if (dims[a] == -1 && PyErr_Occurred()) return NULL;
-        if (dims[a] < 3) {
-            PyErr_SetString(PyExc_ValueError, "dims must be at least 3 (the blocks and a margin of one cell)");
-            return NULL;
-        }
-    }
     if ((double)dims[0] * (double)dims[1] * (double)dims[2] > 9.0e15) {
         PyErr_SetString(PyExc_ValueError, "the box holds too many cells for a grid of bits");
         return NULL;

@@ -22,13 +22,13 @@ from .choices import (
     DEFAULT_MODE,
     DEFAULT_OFFSET_SCALE,
     DEFAULT_RESOLUTION,
+    DEFAULT_UNIT,
     INPUT_EXTENSIONS,
     MESHERS,
     MODES,
     OUTPUT_FORMATS,
     UNITS,
     VIEWS,
-    DEFAULT_UNIT,
 )
 from .entry import Terminated
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
