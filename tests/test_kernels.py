@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from voxelize_cli import _kernels
 from voxelize_cli.data import GridOptions, Material, SourceMesh
 from voxelize_cli.voxelizers import kernels, surface
+from voxelize_cli.voxelizers.block_colors import shade_table
 
 
 def clip_polygon(tri, cell):
@@ -118,6 +119,78 @@ def test_threads_do_not_change_the_result(monkeypatch):
     for threads in ("1", "2", "3"):
         monkeypatch.setenv("VOXELIZE_THREADS", threads)
         results.append(surface.voxelize_surface(mesh, GridOptions(block_size=0.02)))
+    for other in results[1:]:
+        np.testing.assert_array_equal(other.cells, results[0].cells)
+        np.testing.assert_array_equal(other.colors, results[0].colors)
+
+
+def _segments(lengths):
+    """Degenerate faces along x, one a length: no area, so `face_cells` estimates 3 x length + 1 cells."""
+    points, faces = [], []
+    for i, length in enumerate(lengths):
+        points += [[0, i, 0], [length, i, 0], [length / 2, i, 0]]
+        faces.append([3 * i, 3 * i + 1, 3 * i + 2])
+    return np.array(points, np.float64), np.array(faces, np.int64)
+
+
+def test_slices_hold_equal_estimated_cells():
+    points, faces = _segments([3333] * 8)  # 10,000 cells each, 80,000 in all
+    np.testing.assert_array_equal(surface.face_cells(points, faces), [10000.0] * 8)
+    assert surface.slice_bounds(points, faces, 1).tolist() == [0, 8]
+    assert surface.slice_bounds(points, faces, 2).tolist() == list(range(9))  # 8 slices of 10,000
+    # 70,000 + 10,000: seven of the eight targets fall in the first face, so two slices, one face each
+    points, faces = _segments([23333, 3333])
+    assert surface.slice_bounds(points, faces, 2).tolist() == [0, 1, 2]
+    points, faces = _segments([333] * 4)  # 4,000 cells: less than a thread's worth
+    assert surface.slice_bounds(points, faces, 2).tolist() == [0, 4]
+    assert surface.slice_bounds(np.zeros((0, 3)), np.zeros((0, 3), np.int64), 2).tolist() == [0, 0]
+    points, faces = _segments([np.inf, 1])  # a face past float64 weighs 2^62
+    assert surface.face_cells(points, faces).tolist() == [2.0**62, 4.0]
+    many = np.zeros((70000, 3), np.int64)  # past the weighed faces: equal numbers of faces
+    assert surface.slice_bounds(np.zeros((1, 3)), many, 2).tolist() == [8750 * i for i in range(9)]
+
+
+def _texels_table(uv, width, height, skip=0):
+    """The first eight arrays of a `kernels.texture_table` of one material, as `face_texels` reads them (no texels)."""
+    m = len(uv) // 3
+    return (np.zeros(m, np.int64), np.asarray(uv, np.float64), np.array([skip], np.uint8), np.ones((1, 4)),
+            np.zeros(0, np.uint8), np.zeros(1, np.int64), np.array([width]), np.array([height]))
+
+
+def test_slices_weigh_the_texels_that_shading_cuts():
+    points, faces = _segments([3333] * 8)  # 10,000 cells each
+    uv = np.zeros((24, 2))
+    uv[:3] = [[0, 0], [1, 0], [0, 1]]  # face 0: half the texture; the others map to a point
+    table = _texels_table(uv, 400, 800)  # face 0: 160,000 texels, 0.3 x 160,000 = 48,000 cells more
+    np.testing.assert_array_equal(kernels.face_texels(table, faces), [160000.0] + [0.0] * 7)
+    assert kernels.face_texels(_texels_table(uv, 400, 800, skip=1), faces).tolist() == [0.0] * 8
+    np.testing.assert_allclose(surface.face_work(points, faces, table), [58000.0] + [10000.0] * 7)
+    # 128,000 in all, eight targets 16,000 apart against the running sums 58,000, 68,000, ... 128,000
+    assert surface.slice_bounds(points, faces, 2, table).tolist() == [0, 1, 3, 4, 6, 8]
+    assert surface.slice_bounds(points, faces, 2).tolist() == list(range(9))  # no table: cells alone
+    # a huge texture counts at most 256 texels a cell (such a piece is sampled, not cut); infinite ones too
+    np.testing.assert_allclose(surface.face_work(points, faces, _texels_table(uv, 1 << 20, 1 << 20))[0],
+                               10000 + 0.3 * 256 * 10000)
+    uv[1] = [np.inf, 0]
+    assert kernels.face_texels(table, faces)[0] == 2.0**62
+
+
+def test_few_large_faces_split_over_threads_alike(monkeypatch):
+    box = trimesh.creation.box()  # 12 faces of 1,250 cells each at 0.02, textured: split by their work
+    rng = np.random.default_rng(5)
+    texture = rng.integers(0, 256, (64, 64, 4), dtype=np.uint8)
+    uv = np.column_stack([box.vertices[:, 0] + box.vertices[:, 2], box.vertices[:, 1] - box.vertices[:, 2]]) + 0.5
+    mesh = SourceMesh(vertices=box.vertices, faces=box.faces, uv=uv, vertex_colors=None,
+                      face_material=np.zeros(len(box.faces), np.int32),
+                      materials=(Material("t", np.ones(4), texture, ("repeat", "repeat")),))
+    table = shade_table(mesh, GridOptions(block_size=0.02))
+    assert table is not None and len(surface.slice_bounds(box.vertices / 0.02, box.faces, 2, table)) > 2
+    results = []
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("VOXELIZE_THREADS", threads)
+        results.append(surface.voxelize_surface(mesh, GridOptions(block_size=0.02)))
+    # the faces lie at +-25 in grid units, through the centres of cells -25 .. 25: a shell one cell thick
+    assert len(results[0].cells) == 51**3 - 49**3
     for other in results[1:]:
         np.testing.assert_array_equal(other.cells, results[0].cells)
         np.testing.assert_array_equal(other.colors, results[0].colors)

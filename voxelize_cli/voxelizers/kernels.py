@@ -255,6 +255,18 @@ def texture_table(materials, textured: np.ndarray, face_material: np.ndarray, uv
             _i64(wrap_v), _f64(SRGB_BYTE_TO_LINEAR))
 
 
+def face_texels(table: tuple, faces: np.ndarray) -> np.ndarray:
+    """(m,) float64: each face's area in texels of its texture in a `texture_table` (0 where its material
+    samples none; not finite counts as 2^62), what shading its pieces costs beyond clipping them."""
+    face_material, uv, skip, _, _, _, width, height = table[:8]
+    corners = uv[faces]  # (m, 3, 2)
+    with np.errstate(all="ignore"):
+        e1, e2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+        uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        texels = uv_area * (width * height)[face_material] * (skip[face_material] == 0)
+    return np.where(np.isfinite(texels), np.minimum(texels, 2.0**62), 2.0**62)
+
+
 def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: np.ndarray, block: np.ndarray,
                         origin: np.ndarray, dims: np.ndarray, spacing: float, face_material: np.ndarray,
                         uv: np.ndarray, materials, base: np.ndarray, textured: np.ndarray,

@@ -25,6 +25,11 @@ from .grid import bounds, check_block_size, check_max_blocks, distinct, unpack_k
 from .visibility import exposed_faces, visible_pieces
 
 _FACES_PER_THREAD = 2000  # below this, starting threads costs more than it saves
+_CELLS_PER_THREAD = 5000  # likewise in estimated cells, for a model of few large triangles
+_WEIGHED_FACES = 1 << 16  # up to this many faces, the slices are cut by each face's estimated cells
+# What a texel of a face costs its shading, in cells: the milk truck at 512 took 0.32 us a cell and 0.1 us a
+# texel. A piece over more than 256 texel cells is sampled instead, so a face's texels count up to 256 a cell.
+_TEXEL_COST, _TEXELS_PER_CELL = 0.3, 256
 
 
 def grid_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -83,20 +88,62 @@ class SurfacePieces:
     shade: np.ndarray | None = None
 
 
-def _in_parallel(work, faces: np.ndarray) -> list:
-    """`work(start, stop)` on consecutive slices of the faces, in threads (the kernels release the GIL); the
-    results in face order. The slices do not depend on the machine beyond the number of threads.
+def face_cells(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m,) float64: a quick estimate of the cells each face meets, as `estimated_blocks` counts them: sqrt(3)
+    area plus 3 x the longest side of its box plus 1, for points (n, 3) in grid units and faces (m, 3) int64.
+    Not finite (a huge or broken face) counts as 2^62."""
+    corners = points[faces]  # (m, 3, 3)
+    with np.errstate(all="ignore"):
+        area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+        side = np.max(np.ptp(corners, axis=1), axis=1)
+        cells = np.sqrt(3) * area + 3 * side + 1
+    return np.where(np.isfinite(cells), np.minimum(cells, 2.0**62), 2.0**62)
+
+
+def face_work(points: np.ndarray, faces: np.ndarray, table: tuple | None = None) -> np.ndarray:
+    """(m,) float64: the estimated work of each face in cells, `face_cells`, plus with a texture table that
+    shades the pieces its texels (`kernels.face_texels`, at most `_TEXELS_PER_CELL` a cell) at `_TEXEL_COST`."""
+    work = face_cells(points, faces)
+    if table is not None:
+        work += _TEXEL_COST * np.minimum(kernels.face_texels(table, faces), _TEXELS_PER_CELL * work)
+    return work
+
+
+def slice_bounds(points: np.ndarray, faces: np.ndarray, threads: int, table: tuple | None = None) -> np.ndarray:
+    """(parts + 1,) int64 strictly rising from 0 to m (or [0, 0]): the consecutive slices of the faces that
+    `_in_parallel` hands out, four a thread (one slice where there is too little work for two threads).
+
+    Up to `_WEIGHED_FACES` faces, the slices hold equal estimated work (`face_work`). A model
+    of a few large triangles (a textured box, a spider of 1,368) has its work in them, not in their number,
+    and the milk truck's detailed texture lies on its last tenth of faces. Past that many faces, equal numbers
+    of faces (the per-face estimate would cost more than the imbalance it fixes)."""
+    m = len(faces)
+    if m <= _WEIGHED_FACES:
+        cumulative = np.cumsum(face_work(points, faces, table))
+        total = float(cumulative[-1]) if m else 0.0
+        threads = min(threads, max(1, int(total // _CELLS_PER_THREAD)), max(1, m))
+        if threads == 1:
+            return np.array([0, m], np.int64)
+        targets = total * np.arange(1, 4 * threads) / (4 * threads)
+        inner = np.minimum(np.searchsorted(cumulative, targets, side="right"), m)
+        return np.unique(np.concatenate(([0], inner, [m])).astype(np.int64))  # a face heavier than a slice: fewer
+    threads = min(threads, max(1, m // _FACES_PER_THREAD))
+    return np.linspace(0, m, 4 * threads + 1).astype(np.int64)
+
+
+def _in_parallel(work, points: np.ndarray, faces: np.ndarray, table: tuple | None = None) -> list:
+    """`work(start, stop)` on consecutive slices of the faces (`slice_bounds`, by the table's texels too when
+    `work` shades), in threads (the kernels release the GIL); the results in face order. The slices do not depend on the machine beyond the number of threads.
 
     Four slices a thread, taken as threads come free: triangles differ in their cells, so equal slices are not
     equal work, and a smaller slice's output grows with fewer copies (the dragon at 1024, keys only: 0.55-0.60
     s in two slices, 0.46-0.49 s in eight)."""
-    threads = min(worker_threads(), max(1, len(faces) // _FACES_PER_THREAD))
-    if threads == 1:
+    threads = worker_threads()
+    bounds = slice_bounds(points, faces, threads, table) if threads > 1 else np.array([0, len(faces)], np.int64)
+    if len(bounds) == 2:
         return [work(0, len(faces))]
-    parts = 4 * threads
-    bounds = np.linspace(0, len(faces), parts + 1).astype(np.int64)
-    with ThreadPoolExecutor(threads) as pool:
-        return list(pool.map(lambda i: work(bounds[i], bounds[i + 1]), range(parts)))
+    with ThreadPoolExecutor(min(threads, len(bounds) - 1)) as pool:
+        return list(pool.map(lambda i: work(bounds[i], bounds[i + 1]), range(len(bounds) - 1)))
 
 
 def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims: np.ndarray, clip: bool,
@@ -107,7 +154,7 @@ def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray,
     """
     points, faces = np.ascontiguousarray(points, np.float64), np.ascontiguousarray(faces, np.int64)
     parts = _in_parallel(lambda a, b: kernels.surface_hits_raw(points, faces, origin, dims, a, b, clip, table=table),
-                         faces)
+                         points, faces, table)
     return kernels.wrap_hits(parts[0] if len(parts) == 1 else kernels.join_hits(parts))
 
 
@@ -145,7 +192,7 @@ def surface_cells(mesh: SourceMesh, s: float) -> np.ndarray:
     points = mesh.vertices / s
     origin, dims = grid_frame(used_points(mesh, points))
     faces = np.ascontiguousarray(mesh.faces, np.int64)
-    parts = _in_parallel(lambda a, b: kernels.surface_keys(points, faces, origin, dims, a, b), faces)
+    parts = _in_parallel(lambda a, b: kernels.surface_keys(points, faces, origin, dims, a, b), points, faces)
     return unpack_keys(distinct(parts[0] if len(parts) == 1 else np.concatenate(parts)), origin, dims)
 
 
