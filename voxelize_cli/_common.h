@@ -12,6 +12,9 @@
 #include <string.h>
 #ifdef __linux__
 #include <sys/mman.h>
+#if defined(__GLIBC__)
+#include <malloc.h> /* malloc_trim */
+#endif
 #endif
 
 /* Whether to ask for huge pages: numpy's switch, NUMPY_MADVISE_HUGEPAGE (unset: yes; "0": no), read when
@@ -164,6 +167,11 @@ static inline PyObject *py_join(PyObject *self, PyObject *args) {
         b->data = NULL, b->len = 0;
     }
     Py_DECREF(seq);
+#if defined(__GLIBC__)
+    /* The parts grew in the threads' own heaps, which keep what is freed: give it back (the milk truck at 512:
+     * 56 MiB of peak memory; a few ms) */
+    malloc_trim(0);
+#endif
     Py_INCREF(first);
     return first;
 }
