@@ -150,7 +150,7 @@ def test_a_worker_killed_mid_batch_loses_nothing(tmp_path, cluster):
 
 def test_the_scheduler_lost_mid_batch_keeps_what_was_written(tmp_path, cluster):
     from voxelize_cli import ConvertOptions
-    from voxelize_cli.cluster import connect, convert_many
+    from voxelize_cli.cluster import close_client, connect, convert_many
 
     source = many_crates(tmp_path, 12)
     client = connect(cluster.address)
@@ -165,12 +165,33 @@ def test_the_scheduler_lost_mid_batch_keeps_what_was_written(tmp_path, cluster):
         reports = convert_many([source], tmp_path / "out", ConvertOptions(resolution=160, mode="solid"), client,
                                on_done=on_done)
     finally:
-        client.close(timeout=5)
+        close_client(client)  # may give up on the lost scheduler after its timeout: no failure of the files'
     converted = [r for r in reports if r.status == "converted"]
     failed = [r for r in reports if r.status == "failed"]
     assert len(converted) >= 2 and len(converted) + len(failed) == 12 and failed, [(r.status, r.error) for r in reports]
     assert all("lost the Dask scheduler" in r.error for r in failed), [r.error for r in failed]
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(Path(r.output).name for r in converted)
+
+
+def test_closing_a_client_that_cannot_reach_its_scheduler_is_no_error():
+    import asyncio
+
+    from voxelize_cli.cluster import close_client
+
+    class Stuck:  # what distributed's Client.close does when the scheduler is gone and the timeout passes
+        def __init__(self, error):
+            self.error, self.timeouts = error, []
+
+        def close(self, timeout):
+            self.timeouts.append(timeout)
+            raise self.error
+
+    for error in (asyncio.TimeoutError("timed out after 5 s."), TimeoutError(), ConnectionResetError()):
+        client = Stuck(error)
+        close_client(client)
+        assert client.timeouts == [5.0]
+    with pytest.raises(RuntimeError):  # anything else is a real failure
+        close_client(Stuck(RuntimeError("IOLoop is closed")))
 
 
 def test_a_task_cancelled_on_the_cluster_goes_out_again(tmp_path, cluster):

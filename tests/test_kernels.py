@@ -196,6 +196,41 @@ def test_few_large_faces_split_over_threads_alike(monkeypatch):
         np.testing.assert_array_equal(other.colors, results[0].colors)
 
 
+def _raw_hits(mesh, start, stop):
+    points = np.ascontiguousarray(mesh.vertices / 0.05)
+    origin, dims = surface.grid_frame(points)
+    return kernels.surface_hits_raw(points, np.ascontiguousarray(mesh.faces, np.int64), origin, dims, start, stop, True)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_join_appends_the_slices_in_order_and_empties_them(threads):
+    sphere = trimesh.creation.icosphere(subdivisions=3)  # 1,280 faces
+    whole = [bytes(memoryview(column)) for column in _raw_hits(sphere, 0, 1280)]
+    parts = [_raw_hits(sphere, a, b) for a, b in ((0, 100), (100, 100), (100, 900), (900, 1280))]
+    joined = kernels.join_hits(parts, threads)
+    assert [bytes(memoryview(column)) for column in joined] == whole
+    assert all(memoryview(column).nbytes == 0 for part in parts[1:] for column in part)
+
+
+def test_join_refuses_what_it_cannot_append_safely():
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    a, b = _raw_hits(sphere, 0, 40)[1], _raw_hits(sphere, 40, 80)[1]
+    with pytest.raises(ValueError, match="distinct"):
+        _kernels.join(a, [b, b])  # twice: the first copy would have emptied it
+    with pytest.raises(ValueError, match="distinct"):
+        _kernels.join(a, [a])
+    with pytest.raises(ValueError, match="distinct"):
+        _kernels.join(a, [np.zeros(3)])
+    view = np.frombuffer(b, np.int64)
+    with pytest.raises(ValueError, match="distinct"):
+        _kernels.join(a, [b])  # viewed: its memory must stay
+    with pytest.raises(ValueError, match="viewed"):
+        _kernels.join(b, [a])
+    del view
+    before = bytes(memoryview(a)) + bytes(memoryview(b))
+    assert bytes(memoryview(_kernels.join(a, [b]))) == before
+
+
 def test_flat_colour_shortcut_equals_the_general_path():
     from voxelize_cli.voxelizers.block_colors import block_colors, uniform_color
     sphere = trimesh.creation.icosphere(subdivisions=3)

@@ -131,7 +131,10 @@ static PyTypeObject owned_type = {
 };
 
 /* Append the memory of `rest` (a sequence of owned blocks) to `first`, emptying them: realloc grows
- * `first` in place where it can, so only the appended bytes are new memory. */
+ * `first` in place where it can, so only the appended bytes are new memory. The copies run without the GIL
+ * (joins of several columns can run in threads): the blocks of `rest` are emptied and `first` takes its new
+ * size (and counts as viewed) before it is released, so no other thread can reach the memory being copied
+ * or freed, or move `first`. */
 static inline PyObject *py_join(PyObject *self, PyObject *args) {
     PyObject *first, *rest;
     if (!PyArg_ParseTuple(args, "O!O", &owned_type, &first, &rest)) return NULL;
@@ -146,6 +149,12 @@ static inline PyObject *py_join(PyObject *self, PyObject *args) {
             PyErr_SetString(PyExc_ValueError, "join takes distinct owned blocks that nothing views");
             return NULL;
         }
+        for (Py_ssize_t j = 0; j < i; j++)
+            if (PySequence_Fast_GET_ITEM(seq, j) == b) {
+                Py_DECREF(seq);
+                PyErr_SetString(PyExc_ValueError, "join takes distinct owned blocks that nothing views");
+                return NULL;
+            }
         total += ((owned_block *)b)->len;
     }
     if (a->exports) {
@@ -153,25 +162,37 @@ static inline PyObject *py_join(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "the first block is viewed: it cannot move");
         return NULL;
     }
-    char *data = realloc(a->data, (size_t)total + 1);
+    char **parts = malloc(sizeof(char *) * (size_t)(n ? n : 1));
+    size_t *sizes = malloc(sizeof(size_t) * (size_t)(n ? n : 1));
+    char *data = parts && sizes ? realloc(a->data, (size_t)total + 1) : NULL;
     if (!data) {
+        free(parts), free(sizes);
         Py_DECREF(seq);
         return PyErr_NoMemory();
     }
-    a->data = data;
-    for (Py_ssize_t i = 0; i < n; i++) {
+    size_t at = (size_t)a->len;
+    a->data = data, a->len = total;
+    a->exports++; /* held while the copies run: another join of it is refused, as of a viewed block */
+    for (Py_ssize_t i = 0; i < n; i++) { /* detached: each part's memory is this call's alone */
         owned_block *b = (owned_block *)PySequence_Fast_GET_ITEM(seq, i);
-        memcpy(a->data + a->len, b->data, (size_t)b->len);
-        a->len += b->len;
-        free(b->data);
+        parts[i] = b->data, sizes[i] = (size_t)b->len;
         b->data = NULL, b->len = 0;
     }
     Py_DECREF(seq);
+    Py_BEGIN_ALLOW_THREADS;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        memcpy(data + at, parts[i], sizes[i]);
+        at += sizes[i];
+        free(parts[i]);
+    }
 #if defined(__GLIBC__)
     /* The parts grew in the threads' own heaps, which keep what is freed: give it back (the milk truck at 512:
      * 56 MiB of peak memory; a few ms) */
     malloc_trim(0);
 #endif
+    Py_END_ALLOW_THREADS;
+    a->exports--;
+    free(parts), free(sizes);
     Py_INCREF(first);
     return first;
 }

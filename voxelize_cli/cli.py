@@ -319,7 +319,9 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
         interrupted = err
     finally:
         if client is not None:
-            client.close(timeout=5)
+            from .cluster import close_client
+
+            close_client(client)
     progress.finish(reports)
     if report_path is not None:
         _write_report(reports, report_path)

@@ -82,6 +82,18 @@ def connect(address: str, timeout: float = 10.0, quiet: bool = False):
                            f"{str(err)[:200]}); start one (dask scheduler) or check the address") from None
 
 
+def close_client(client, timeout: float = 5.0) -> None:
+    """Close a client of `connect`, however its scheduler went. A client that lost its scheduler mid-batch can
+    take longer than `timeout` to give up on it (distributed 2023.x on Python 3.10, seen in CI), which says
+    nothing of the batch's files: their reports already say what was lost."""
+    import asyncio
+
+    try:
+        client.close(timeout=timeout)
+    except (TimeoutError, asyncio.TimeoutError, OSError):
+        pass
+
+
 # ---------------------------------------------------------------- what a job takes along
 
 @dataclass

@@ -113,9 +113,19 @@ def surface_keys(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims
     return np.frombuffer(surface_hits_raw(points, faces, origin, dims, start, stop, mode=KEYS_ONLY)[1], np.int64)
 
 
-def join_hits(parts: list[tuple]) -> tuple:
-    """Raw hits of consecutive face slices, joined in order (growing the first part's memory in place)."""
-    return tuple(_kernels.join(parts[0][j], [part[j] for part in parts[1:]]) for j in range(len(parts[0])))
+def join_hits(parts: list[tuple], threads: int = 1) -> tuple:
+    """Raw hits of consecutive face slices, joined in order (growing the first part's memory in place), the
+    columns in up to `threads` threads: the copies are mostly the kernel's faults of new pages, which run on
+    every core (Spot at 512: 60 -> 35 ms)."""
+    columns = range(len(parts[0]))
+
+    def join(j: int):
+        return _kernels.join(parts[0][j], [part[j] for part in parts[1:]])
+
+    if threads < 2:
+        return tuple(join(j) for j in columns)
+    with ThreadPoolExecutor(min(threads, len(columns))) as pool:  # the widest (the shades) first
+        return tuple(reversed(list(pool.map(join, reversed(columns)))))
 
 
 def wrap_hits(raw: tuple):

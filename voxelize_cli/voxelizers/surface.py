@@ -155,7 +155,7 @@ def _hits_in_parallel(points: np.ndarray, faces: np.ndarray, origin: np.ndarray,
     points, faces = np.ascontiguousarray(points, np.float64), np.ascontiguousarray(faces, np.int64)
     parts = _in_parallel(lambda a, b: kernels.surface_hits_raw(points, faces, origin, dims, a, b, clip, table=table),
                          points, faces, table)
-    return kernels.wrap_hits(parts[0] if len(parts) == 1 else kernels.join_hits(parts))
+    return kernels.wrap_hits(parts[0] if len(parts) == 1 else kernels.join_hits(parts, worker_threads()))
 
 
 def surface_pieces(mesh: SourceMesh, s: float, table: tuple | None = None) -> tuple[SurfacePieces, np.ndarray]:
