@@ -116,7 +116,7 @@ def surface_keys(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, dims
 def join_hits(parts: list[tuple], threads: int = 1) -> tuple:
     """Raw hits of consecutive face slices, joined in order (growing the first part's memory in place), the
     columns in up to `threads` threads: the copies are mostly the kernel's faults of new pages, which run on
-    every core (Spot at 512: 60 -> 35 ms)."""
+    every core (Spot at 512: 63 -> 38-48 ms)."""
     columns = range(len(parts[0]))
 
     def join(j: int):

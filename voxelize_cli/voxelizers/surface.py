@@ -133,7 +133,8 @@ def slice_bounds(points: np.ndarray, faces: np.ndarray, threads: int, table: tup
 
 def _in_parallel(work, points: np.ndarray, faces: np.ndarray, table: tuple | None = None) -> list:
     """`work(start, stop)` on consecutive slices of the faces (`slice_bounds`, by the table's texels too when
-    `work` shades), in threads (the kernels release the GIL); the results in face order. The slices do not depend on the machine beyond the number of threads.
+    `work` shades), in threads (the kernels release the GIL); the results in face order. The slices do not
+    depend on the machine beyond the number of threads.
 
     Four slices a thread, taken as threads come free: triangles differ in their cells, so equal slices are not
     equal work, and a smaller slice's output grows with fewer copies (the dragon at 1024, keys only: 0.55-0.60
