@@ -25,6 +25,8 @@ from .grid import bounds, check_block_size, check_max_blocks, distinct, unpack_k
 from .visibility import exposed_faces, visible_pieces
 
 _FACES_PER_THREAD = 2000  # below this, starting threads costs more than it saves
+# the cells a face meets, at most: sqrt(3) per unit of area and 3 per unit of its box's longest side, plus 1
+_CELLS_PER_AREA, _CELLS_PER_SIDE = np.sqrt(3), 3
 _CELLS_PER_THREAD = 5000  # likewise in estimated cells, for a model of few large triangles
 _WEIGHED_FACES = 1 << 16  # up to this many faces, the slices are cut by each face's estimated cells
 # What a texel of a face costs its shading, in cells: the milk truck at 512 took 0.32 us a cell and 0.1 us a
@@ -96,7 +98,7 @@ def face_cells(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
     with np.errstate(all="ignore"):
         area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
         side = np.max(np.ptp(corners, axis=1), axis=1)
-        cells = np.sqrt(3) * area + 3 * side + 1
+        cells = _CELLS_PER_AREA * area + _CELLS_PER_SIDE * side + 1
     return np.where(np.isfinite(cells), np.minimum(cells, 2.0**62), 2.0**62)
 
 
@@ -118,6 +120,8 @@ def slice_bounds(points: np.ndarray, faces: np.ndarray, threads: int, table: tup
     and the milk truck's detailed texture lies on its last tenth of faces. Past that many faces, equal numbers
     of faces (the per-face estimate would cost more than the imbalance it fixes)."""
     m = len(faces)
+    if threads < 2:
+        return np.array([0, m], np.int64)
     if m <= _WEIGHED_FACES:
         cumulative = np.cumsum(face_work(points, faces, table))
         total = float(cumulative[-1]) if m else 0.0
@@ -140,7 +144,7 @@ def _in_parallel(work, points: np.ndarray, faces: np.ndarray, table: tuple | Non
     equal work, and a smaller slice's output grows with fewer copies (the dragon at 1024, keys only: 0.55-0.60
     s in two slices, 0.46-0.49 s in eight)."""
     threads = worker_threads()
-    bounds = slice_bounds(points, faces, threads, table) if threads > 1 else np.array([0, len(faces)], np.int64)
+    bounds = slice_bounds(points, faces, threads, table)
     if len(bounds) == 2:
         return [work(0, len(faces))]
     with ThreadPoolExecutor(min(threads, len(bounds) - 1)) as pool:
@@ -202,10 +206,10 @@ def estimated_blocks(mesh: SourceMesh, s: float) -> int:
     plus 3 x the triangles' lengths / s plus the triangles (a sliver or a collinear triangle has no area but
     a length: the pass walks its cells)."""
     area, extent = kernels.surface_measures(mesh.vertices, mesh.faces)
-    blocks = np.sqrt(3) * area / (s * s) + 3 * extent / s
+    blocks = _CELLS_PER_AREA * area / (s * s) + _CELLS_PER_SIDE * extent / s
     if not np.isfinite(blocks):  # squares past float64 (1e308) or below it (1e-310): measure in grid units
         area, extent = kernels.surface_measures(mesh.vertices / s, mesh.faces)
-        blocks = np.sqrt(3) * area + 3 * extent
+        blocks = _CELLS_PER_AREA * area + _CELLS_PER_SIDE * extent
     return int(min(blocks, 2.0**62)) + len(mesh.faces)
 
 
