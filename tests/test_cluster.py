@@ -221,17 +221,18 @@ def test_a_task_cancelled_on_the_cluster_goes_out_again(tmp_path, cluster):
     assert tree(tmp_path / "out") == tree(tmp_path / "here")
 
 
-def test_ctrl_c_cancels_the_pending_work(tmp_path, cluster):
+@pytest.mark.parametrize("how, code, word", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")])
+def test_ctrl_c_or_sigterm_cancels_the_pending_work(tmp_path, cluster, how, code, word):
     source = many_crates(tmp_path, 16)
     batch = subprocess.Popen([VOXELIZE, str(source), "--out-dir", str(tmp_path / "out"), "--resolution", "160",
                               "--mode", "solid", "--scheduler", cluster.address, "--report",
                               str(tmp_path / "report.json")], stderr=subprocess.PIPE, text=True)
     out: list[str] = []
     started(batch, 1, out)
-    batch.send_signal(signal.SIGINT)
+    batch.send_signal(getattr(signal, how))
     _, rest = batch.communicate(timeout=120)
-    assert batch.returncode == 130 and "Traceback" not in rest, rest
-    assert "voxelize: interrupted" in rest
+    assert batch.returncode == code and "Traceback" not in rest, rest
+    assert f"voxelize: {word}" in rest
     statuses = [f["status"] for f in json.loads((tmp_path / "report.json").read_text())["files"]]
     assert "not run" in statuses and statuses.count("converted") >= 1
     assert all(p.name.endswith(".voxel.glb") for p in (tmp_path / "out").iterdir())  # no temp files

@@ -628,6 +628,30 @@ def test_an_interrupted_batch_stops_its_workers_reports_and_leaves_no_temp_file(
     # (a file written just as the signal came may be reported "not run"; a rerun finds it up to date)
 
 
+def test_sigterm_between_two_lock_acquisitions_of_the_pool_still_stops_the_batch(tmp_path):
+    # CI once saw a batch hang for good after SIGTERM: the handler raised while the parent's main thread was
+    # between two futures' lock acquisitions in concurrent.futures.wait, the pool's manager thread then blocked
+    # on the lock left held, and the shutdown waited for it forever. Here the signal arrives exactly there
+    # (deterministically: wait's lock-taking sends it); the batch must still stop, with its one line and 143.
+    slow_models(tmp_path / "in", 4)
+    code = ("import signal, sys\n"
+            "import concurrent.futures._base as base\n"
+            "def take_locks(self):\n"
+            "    for n, future in enumerate(self.futures):\n"
+            "        future._condition.acquire()\n"
+            "        if n == 0 and not getattr(base, 'sent', False):\n"
+            "            base.sent = True\n"
+            "            signal.raise_signal(signal.SIGTERM)\n"
+            "base._AcquireFutures.__enter__ = take_locks\n"
+            "from voxelize_cli.entry import main\n"
+            f"sys.exit(main([{str(tmp_path / 'in')!r}, '--out-dir', {str(tmp_path / 'out')!r}, '--resolution', "
+            "'200', '-j', '2']))\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+    assert run.returncode == 143, run.stderr
+    assert run.stderr.strip().splitlines()[-1] == "voxelize: terminated" and "Traceback" not in run.stderr
+    assert not list((tmp_path / "out").glob(".*.tmp"))
+
+
 def test_workers_exit_when_the_parent_is_killed(tmp_path):
     import signal
     import time

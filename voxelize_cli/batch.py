@@ -18,7 +18,10 @@ from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .io import reader_extensions, writer_for
 from .io.companions import FileIdentity
 from .io.registry import read_metadata
+from .signals import DeferredStops
 from .threads import worker_threads
+
+_STOP_POLL_SECONDS = 0.1  # how soon a batch of several processes acts on Ctrl-C or SIGTERM
 
 
 @dataclass(frozen=True)
@@ -245,45 +248,54 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: dict, workers: i
         return reports  # type: ignore[return-value]
     import multiprocessing  # only batches of several files pay for the pool's imports
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
 
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
     threads = max(1, worker_threads() // workers)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init,
-                               initargs=(threads,))
-    futures: dict = {}
-    try:
-        futures = {pool.submit(_convert_job, job, options, preview): i for i, job in enumerate(jobs)}
-        pending = set(futures)
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in sorted(done, key=futures.get):
-                i = futures[future]
+    with DeferredStops() as stops:  # a signal stops the batch between waits, never inside the pool's locks
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init,
+                                   initargs=(threads,))
+        futures: dict = {}
+        try:
+            futures = {pool.submit(_convert_job, job, options, preview): i for i, job in enumerate(jobs)}
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=_STOP_POLL_SECONDS, return_when=FIRST_COMPLETED)
+                for future in sorted(done, key=futures.get):
+                    i = futures[future]
+                    reports[i] = _report_of(future, jobs[i], options)
+                    if on_done:
+                        on_done(i, reports[i])
+                stops.check()
+        except BaseException:  # Ctrl-C, SIGTERM: stop the workers too (they remove their temp files), then wait
+            for process in list(getattr(pool, "_processes", {}).values()):
                 try:
+                    process.terminate()
+                except (OSError, ValueError):
+                    pass
+            pool.shutdown(wait=True, cancel_futures=True)
+            for future, i in futures.items():  # what finished meanwhile is reported as done, not as not run
+                if reports[i] is None and future.done() and not future.cancelled() and future.exception() is None:
                     reports[i] = future.result()
-                except BrokenProcessPool:  # a worker was killed (OOM killer, kill -9): its jobs fail, not the batch
-                    reports[i] = failed_report(jobs[i], options, f"{jobs[i].input}: the worker process converting "
-                                               "it died (killed, or out of memory); convert it alone to see why")
-                except Exception as err:  # a result that could not come back: still this file's failure
-                    reports[i] = failed_report(jobs[i], options, internal_error_line(err, jobs[i].input))
-                if on_done:
-                    on_done(i, reports[i])
-    except BaseException:  # Ctrl-C, SIGTERM: stop the workers too (they remove their temp files), then wait
-        for process in list(getattr(pool, "_processes", {}).values()):
-            try:
-                process.terminate()
-            except (OSError, ValueError):
-                pass
-        pool.shutdown(wait=True, cancel_futures=True)
-        for future, i in futures.items():  # what finished meanwhile is reported as done, not as not run
-            if reports[i] is None and future.done() and not future.cancelled() and future.exception() is None:
-                reports[i] = future.result()
-                if on_done:
-                    on_done(i, reports[i])
-        raise
-    pool.shutdown(wait=True)
+                    if on_done:
+                        on_done(i, reports[i])
+            raise
+        pool.shutdown(wait=True)
     return reports  # type: ignore[return-value]
+
+
+def _report_of(future, job: Job, options: ConvertOptions) -> FileReport:
+    """The report a finished job's future holds; a worker that died, or a result that could not come back,
+    is this file's failure, not the batch's."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        return future.result()
+    except BrokenProcessPool:  # a worker was killed (OOM killer, kill -9)
+        return failed_report(job, options, f"{job.input}: the worker process converting it died (killed, or out "
+                             "of memory); convert it alone to see why")
+    except Exception as err:
+        return failed_report(job, options, internal_error_line(err, job.input))
 
 
 def skipped_report(job: Job, options: ConvertOptions) -> FileReport:

@@ -30,8 +30,8 @@ from .choices import (
     UNITS,
     VIEWS,
 )
-from .entry import Terminated
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
+from .signals import Terminated
 
 # Everything else is imported where it is used: --help and --version must not pay for numpy.
 if TYPE_CHECKING:

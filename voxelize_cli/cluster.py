@@ -34,6 +34,7 @@ from .batch import Job, _convert_job_now, failed_report, internal_error_line
 from .errors import MissingDependencyError, VoxelizeError, VoxelizeWarning
 from .io.atomic import refuse_replacing, write_files_atomically
 from .io.companions import ModelFiles
+from .signals import DeferredStops
 
 #: environment variables naming the scheduler, in the order they are read (Dask's own is the second)
 SCHEDULER_VARIABLES = ("VOXELIZE_SCHEDULER", "DASK_SCHEDULER_ADDRESS")
@@ -45,6 +46,7 @@ GROUP_FILES, GROUP_BYTES = 16, 8 << 20
 TASKS_PER_THREAD, IN_FLIGHT_PER_THREAD = 8, 3
 #: how many times a task whose result was lost on the way (not one that failed on a worker) is sent again
 RESENDS = 2
+_STOP_POLL_SECONDS = 0.02  # how long the client waits for results between looks for Ctrl-C or SIGTERM
 
 
 class ClusterError(VoxelizeError):
@@ -240,8 +242,15 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
     way, with the client still connected, goes out again. The scheduler lost: the client cancels what is
     pending and gives up reconnecting after its timeout; the outputs written so far stay, and every file not
     back fails with that reason (worded after the loop, when the client surely knows it is disconnected).
-    KeyboardInterrupt cancels what is pending and propagates.
+    Ctrl-C or SIGTERM cancels what is pending and propagates (KeyboardInterrupt, or `Terminated`); they are
+    acted on between waits (`DeferredStops`), so that no lock of Dask's or of the writing threads stays held.
     """
+    with DeferredStops() as stops:
+        return _run_jobs_on_cluster(jobs, options, client, on_done, stops)
+
+
+def _run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
+                         on_done: Callable[[int, FileReport], None] | None, stops: DeferredStops) -> list[FileReport]:
     from collections import Counter
     from concurrent.futures import ThreadPoolExecutor
 
@@ -293,7 +302,7 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
 
         top_up()
         while pending.count():
-            for future in pending.next_batch(block=True):
+            for future in _next_batch(pending, stops):
                 group = futures.pop(future)
                 try:
                     results = future.result()
@@ -335,6 +344,17 @@ def run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
     finally:
         writer.shutdown(wait=True)
     return reports  # type: ignore[return-value]
+
+
+def _next_batch(pending, stops: DeferredStops) -> list:
+    """The futures of `pending` (a Dask ``as_completed``) that are back, waiting in short steps until one is;
+    before each step a Ctrl-C or SIGTERM is raised (`stops`). Empty only when nothing is pending."""
+    while True:
+        stops.check()
+        batch = pending.next_batch(block=False)
+        if batch or not pending.count():
+            return batch
+        time.sleep(_STOP_POLL_SECONDS)
 
 
 def _task_failure(err: Exception | None, lost: bool, address: str) -> str:

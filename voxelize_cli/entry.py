@@ -7,20 +7,14 @@ import os
 import signal
 import sys
 
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (``timeout``, ``docker stop``, a CI cancel button): handled like Ctrl-C, exit 143."""
-
-
-def _terminate(signum, frame) -> None:
-    raise Terminated
+from .signals import Terminated, raise_terminated
 
 
 def main(argv: list[str] | None = None) -> int:
     """The command with `argv` (default: the process's own arguments); as the console script (no `argv`),
     the process ends here, without the interpreter's teardown."""
     try:
-        signal.signal(signal.SIGTERM, _terminate)
+        signal.signal(signal.SIGTERM, raise_terminated)
         from .cli import main as run  # imports numpy-free click code: a few tenths of a second to interrupt
 
         code = run(argv)
