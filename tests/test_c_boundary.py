@@ -39,11 +39,17 @@ def test_the_valid_calls_work():
     assert area == pytest.approx(0.5 * np.linalg.norm(np.cross(POINTS[1] - POINTS[0], POINTS[2] - POINTS[0])))
     assert extent == pytest.approx(np.ptp(POINTS[FACES[0]], axis=0).max())
     sums, weights = np.zeros((2, 4)), np.zeros(2)
-    _kernels.accumulate_plain(*plain_args(), sums, weights)
+    _kernels.accumulate_plain(*plain_args(), sums, weights, 0)
     assert weights[1] == 1.0 and sums[1, 0] == 0.5
     sums, weights = np.zeros((2, 4)), np.zeros(2)
-    _kernels.accumulate_plain(*plain_args(use=np.array([1, 0], np.uint8)), sums, weights)  # piece 1 left out
+    _kernels.accumulate_plain(*plain_args(use=np.array([1, 0], np.uint8)), sums, weights, 0)  # piece 1 left out
     assert weights[1] == 0.0 and sums[1].tolist() == [0, 0, 0, 0]
+    sums, weights = np.zeros((1, 4)), np.zeros(1)
+    _kernels.accumulate_plain(*plain_args(), sums, weights, 1)  # a window of block 1 alone: row 0 is block 1
+    assert weights.tolist() == [1.0] and sums[0].tolist() == [0.5, 0.5, 0.5, 1.0]
+    sums, weights = np.zeros((3, 4)), np.zeros(3)
+    _kernels.accumulate_plain(*plain_args(), sums, weights, 2)  # blocks 2 .. 4: no piece of theirs
+    assert not weights.any() and not sums.any()
 
 
 @pytest.mark.parametrize("call, words", [
@@ -96,7 +102,7 @@ def plain_args(**changes):
 
 
 @pytest.mark.parametrize("changes, words", [
-    ({"block": np.array([0, 10**6], np.int64)}, "block holds 1000000"),  # was a segfault
+    ({"block": np.array([0, -1], np.int64)}, "block holds -1"),  # one past the window is passed over
     ({"tri": np.array([0, 3], np.int64)}, "tri holds 3"),
     ({"face_material": np.array([2], np.int64)}, "face_material holds 2"),
     ({"area": np.array([1.0])}, "area must have 2 rows"),
@@ -109,16 +115,20 @@ def plain_args(**changes):
 ])
 def test_accumulate_plain(changes, words):
     with pytest.raises(ValueError, match=words):
-        _kernels.accumulate_plain(*plain_args(**changes), np.zeros((2, 4)), np.zeros(2))
+        _kernels.accumulate_plain(*plain_args(**changes), np.zeros((2, 4)), np.zeros(2), 0)
 
 
 def test_accumulate_plain_outputs():
     with pytest.raises(ValueError, match="weights must have 2 rows"):
-        _kernels.accumulate_plain(*plain_args(), np.zeros((2, 4)), np.zeros(3))
+        _kernels.accumulate_plain(*plain_args(), np.zeros((2, 4)), np.zeros(3), 0)
     read_only = np.zeros(2)
     read_only.setflags(write=False)
     with pytest.raises(ValueError, match="writable"):
-        _kernels.accumulate_plain(*plain_args(), np.zeros((2, 4)), read_only)
+        _kernels.accumulate_plain(*plain_args(), np.zeros((2, 4)), read_only, 0)
+    with pytest.raises(ValueError, match="first_block -1 must be at least 0"):
+        _kernels.accumulate_plain(*plain_args(), np.zeros((2, 4)), np.zeros(2), -1)
+    with pytest.raises(ValueError, match="the 2 blocks from it countable"):  # row 1's block would be 2^63
+        _kernels.accumulate_plain(*plain_args(), np.zeros((2, 4)), np.zeros(2), 2**63 - 1)
 
 
 def textured_args(**changes):
@@ -131,19 +141,28 @@ def textured_args(**changes):
     return list(args.values())
 
 
-def accumulate_textured(block_hi=1, k=1, **changes):
+def accumulate_textured(block_lo=0, block_hi=1, k=1, first_block=0, **changes):
     sums, weights = np.zeros((k, 4)), np.zeros(k)
-    _kernels.accumulate_textured(*textured_args(**changes), sums, weights, ORIGIN, DIMS, 0.25, 0, block_hi)
+    _kernels.accumulate_textured(*textured_args(**changes), sums, weights, ORIGIN, DIMS, 0.25, block_lo, block_hi,
+                                 first_block)
     return sums, weights
 
 
 def test_accumulate_textured_valid():
     sums, weights = accumulate_textured()
     assert weights[0] > 0 and sums[0] == pytest.approx(weights[0])  # white texels, white material
+    block_3 = {"block": np.array([3], np.int64)}
+    windowed = accumulate_textured(3, 4, 1, 3, **block_3)  # the sums of block 3 alone: row 0
+    assert windowed[0].tolist() == sums.tolist() and windowed[1].tolist() == weights.tolist()
+    assert not accumulate_textured(4, 6, 2, 4, **block_3)[1].any()  # blocks 4 and 5: the piece is passed over
+    with pytest.raises(ValueError, match=r"the blocks \[2, 4\) are not all among the 1 from first_block 3"):
+        accumulate_textured(2, 4, 1, 3, **block_3)
+    with pytest.raises(ValueError, match="first_block -1"):
+        accumulate_textured(0, 0, 1, -1)
 
 
 @pytest.mark.parametrize("changes, words", [
-    ({"block": np.array([5], np.int64)}, "block holds 5"),
+    ({"block": np.array([-5], np.int64)}, "block holds -5"),
     ({"key": np.array([10**9], np.int64)}, "outside the frame"),
     ({"uv": np.zeros((2, 2))}, "uv must have 3 rows"),
     ({"texels": np.zeros(3, np.uint8)}, "does not lie inside texels"),
@@ -160,7 +179,7 @@ def test_accumulate_textured_valid():
 def test_accumulate_textured(changes, words):
     with pytest.raises(ValueError, match=words):
         accumulate_textured(**changes)
-    with pytest.raises(ValueError, match="block_hi 2"):
+    with pytest.raises(ValueError, match=r"the blocks \[0, 2\) are not all among the 1 from first_block 0"):
         accumulate_textured(block_hi=2)
 
 

@@ -184,3 +184,54 @@ def test_a_piece_mapped_onto_a_line_of_the_texture_gets_that_lines_colours(uv):
     # the pieces tile the triangle: their area-weighted mean is the triangle's (within the sampler's accuracy)
     np.testing.assert_allclose(sums.sum(0) / weights.sum(), dense_triangle_mean(texture, uv, ("repeat", "repeat")),
                                atol=0.03)
+
+
+def test_first_pieces_are_each_blocks_lowest_numbered_piece():
+    from voxelize_cli.voxelizers.block_colors import first_pieces
+
+    block = np.array([3, 1, 3, 0, 1, 2, 0, 3])  # piece i lies in block block[i]
+    np.testing.assert_array_equal(first_pieces(block, np.array([0, 1, 2, 3]), 4), [3, 1, 5, 0])
+    np.testing.assert_array_equal(first_pieces(block, np.array([1, 3]), 5), [1, 0])
+    assert first_pieces(block, np.array([], np.int64), 4).tolist() == []
+    # and on real pieces: as rank_keys finds each block's first position, with every block asked for
+    from voxelize_cli.data import Material, SourceMesh
+    from voxelize_cli.voxelizers import kernels, surface
+
+    mesh = SourceMesh(vertices=np.array([[0, 0, 0], [4.3, 0.2, 0.1], [0.4, 3.7, 2.9], [3, 3, 3]], float),
+                      faces=np.array([[0, 1, 2], [1, 3, 2]]), uv=None, vertex_colors=None,
+                      face_material=np.array([0, 0]), materials=(Material("m", np.ones(4), None),))
+    pieces, cells = surface.surface_pieces(mesh, 0.5)
+    _, _, first = kernels.rank_keys(pieces.key)
+    np.testing.assert_array_equal(first_pieces(pieces.block, np.arange(len(cells)), len(cells)), first)
+
+
+@pytest.mark.parametrize("textured, colored", [(True, False), (False, True), (True, True)])
+def test_average_colours_summed_a_window_of_blocks_at_a_time_are_the_same_bytes(monkeypatch, textured, colored):
+    # The average colours sum a window of blocks at a time (every block's values are added in the same order
+    # in any window), so windows of 7 blocks give the bytes of one window for all: shaded textured pieces
+    # (textured), plain pieces at their centroids (colored) and sampled ones (both: vertex colours x texture).
+    import trimesh
+
+    from voxelize_cli.data import GridOptions, Material, SourceMesh
+    from voxelize_cli.voxelizers import block_colors as colors_module
+    from voxelize_cli.voxelizers import surface
+    from voxelize_cli.voxelizers.visibility import exposed_faces, visible_pieces
+
+    rng = np.random.default_rng(7)
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    v = sphere.vertices
+    uv = np.column_stack([0.5 + np.arctan2(v[:, 1], v[:, 0]) / (2 * np.pi), 0.5 + np.arcsin(v[:, 2]) / np.pi])
+    texture = rng.integers(0, 256, (16, 16, 4), dtype=np.uint8) if textured else None
+    materials = (Material("a", np.array([1.0, 0.8, 0.6, 1.0]), texture), Material("b", np.array([0.2, 0.4, 0.9, 1.0]),
+                                                                               None))
+    mesh = SourceMesh(vertices=v * 6, faces=sphere.faces, uv=uv if textured else None,
+                      vertex_colors=rng.uniform(0, 1, (len(v), 4)) if colored else None,
+                      face_material=(np.arange(len(sphere.faces)) % 3 == 0).astype(np.int64), materials=materials)
+    options = GridOptions(block_size=1.0)
+    pieces, cells = surface.surface_pieces(mesh, 1.0, colors_module.shade_table(mesh, options))
+    visible = visible_pieces(pieces, cells, exposed_faces(cells))
+    whole = [colors_module.block_colors(mesh, pieces, len(cells), options, use) for use in (None, visible)]
+    monkeypatch.setattr(colors_module, "_BLOCKS_PER_WINDOW", 7)
+    assert len(cells) > 20 * 7  # many windows
+    for use, expected in zip((None, visible), whole):
+        np.testing.assert_array_equal(colors_module.block_colors(mesh, pieces, len(cells), options, use), expected)

@@ -197,6 +197,16 @@ static int parse_frame(PyObject *origin_obj, PyObject *dims_obj, int64_t origin[
 
 /* ---------------------------------------------------------------- surface_hits */
 
+/* ValueError (0) unless a window of `rows` blocks from `first_block` lies in 0 .. 2^63 - 1. */
+static int check_window(long long first_block, size_t rows) {
+    if (first_block < 0 || (uint64_t)rows > (uint64_t)INT64_MAX - (uint64_t)first_block) {
+        PyErr_Format(PyExc_ValueError, "first_block %lld must be at least 0, and the %zu blocks from it countable",
+                     first_block, rows);
+        return 0;
+    }
+    return 1;
+}
+
 /* What surface_hits records of each (triangle, cell) pair that meet; TEXTURED: CLIPPED and each piece's share
  * of its texture (`shade_piece`, with the sampler below). */
 enum { KEYS_ONLY = 0, PIECES = 1, CLIPPED = 2, TEXTURED = 3 };
@@ -526,12 +536,18 @@ static PyObject *py_piece_samples(PyObject *self, PyObject *args) {
 
 /* ---------------------------------------------------------------- accumulate_plain */
 
+/*
+ * accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, use, sums (out),
+ * weights (out), first_block): each untextured piece's area x colour at its centroid into its block's sums. The
+ * sums and weights hold the blocks first_block .. first_block + len(weights) - 1 (row r: block first_block + r);
+ * the pieces of other blocks are passed over, so the blocks can be summed a window at a time.
+ */
 static PyObject *py_accumulate_plain(PyObject *self, PyObject *args) {
     PyObject *objs[12];
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOO", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5], &objs[6],
-                          &objs[7], &objs[8], &objs[9], &objs[10], &objs[11]))
+    long long first_block;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOL", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5],
+                          &objs[6], &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &first_block))
         return NULL;
-    /* tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, use, sums (out), weights (out) */
     static const elem_type types[12] = {I64, I64, F64, F64, I64, I64, F64, U8, F64, U8, F64, F64};
     static const char *const names[12] = {"tri", "block", "area", "centroid", "face_material", "faces", "base", "skip",
                                           "vertex_colors", "use", "sums", "weights"};
@@ -544,8 +560,9 @@ static PyObject *py_accumulate_plain(PyObject *self, PyObject *args) {
         !check_rows(&b[7], 1, n_mat, "skip", NULL) || !check_rows(&b[8], 4, (size_t)-1, "vertex_colors", &n_vc) ||
         (n_use != 0 && !check_rows(&b[9], 1, h, "use", NULL)) ||
         !check_rows(&b[10], 4, (size_t)-1, "sums", &k) || !check_rows(&b[11], 1, k, "weights", NULL) ||
+        !check_window(first_block, k) ||
         !check_indices(AS(int64_t, b[0]), h, (int64_t)m, "tri") ||
-        !check_indices(AS(int64_t, b[1]), h, (int64_t)k, "block") ||
+        !check_indices(AS(int64_t, b[1]), h, INT64_MAX, "block") ||
         !check_indices(AS(int64_t, b[4]), m, (int64_t)n_mat, "face_material") ||
         (n_vc > 0 && !check_indices(AS(int64_t, b[5]), 3 * m, (int64_t)n_vc, "faces"))) {
         release_all(b, 12);
@@ -558,19 +575,21 @@ static PyObject *py_accumulate_plain(PyObject *self, PyObject *args) {
     const uint8_t *skip = AS(uint8_t, b[7]), *use = n_use ? AS(uint8_t, b[9]) : NULL;
     double *sums = AS(double, b[10]), *weights = AS(double, b[11]);
     int with_vc = n_vc > 0;
+    const uint64_t rows = (uint64_t)k;
     Py_BEGIN_ALLOW_THREADS;
     for (size_t p = 0; p < h; p++) {
+        uint64_t row = (uint64_t)(block[p] - first_block); /* below the window: wraps past rows */
+        if (row >= rows) continue;
         int64_t t = tri[p], mat = face_material[t];
         if (skip[mat] || (use && !use[p])) continue;
-        int64_t blk = block[p];
         double a = area[p], b1 = centroid[2 * p], b2 = centroid[2 * p + 1], b0 = 1.0 - b1 - b2;
-        weights[blk] += a;
+        weights[row] += a;
         for (int c = 0; c < 4; c++) {
             double color = base[4 * mat + c];
             if (with_vc)
                 color *= b0 * vc[4 * faces[3 * t] + c] + b1 * vc[4 * faces[3 * t + 1] + c] +
                          b2 * vc[4 * faces[3 * t + 2] + c];
-            sums[4 * blk + c] += a * color;
+            sums[4 * row + c] += a * color;
         }
     }
     Py_END_ALLOW_THREADS;
@@ -905,10 +924,11 @@ static void shade_piece(const shade_source *src, int64_t t, double pos[MAX_POLY]
 
 /*
  * accumulate_textured(points, faces, tri, key, block, <the table: face_material .. lut>, vertex_colors, use,
- * shaded, sums (out), weights (out), origin, dims, spacing, block_lo, block_hi): each textured piece's area x
- * colour into its block's sums. use: (h,) 0 skips a piece, or empty: all. shaded: (h, SHADE) each piece's
- * `shade_piece` from the surface pass (the same table), or empty: shaded here. With vertex colours every piece
- * is sampled.
+ * shaded, sums (out), weights (out), origin, dims, spacing, block_lo, block_hi, first_block): each textured
+ * piece's area x colour into its block's sums, for the pieces of blocks block_lo .. block_hi - 1. use: (h,) 0
+ * skips a piece, or empty: all. shaded: (h, SHADE) each piece's `shade_piece` from the surface pass (the same
+ * table), or empty: shaded here. With vertex colours every piece is sampled. The sums' row r is block
+ * first_block + r (as in accumulate_plain), and every block of the range has a row.
  */
 static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     enum { N = 5 + TABLE_ARRAYS + 5 };
@@ -916,10 +936,11 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     double spacing;
     int64_t origin[3], dims[3];
     long long block_lo, block_hi; /* only the pieces of blocks in [block_lo, block_hi): one thread's share */
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOOOO!O!dLL", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
+    long long first_block;        /* the block of the sums' and weights' first row */
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOOOO!O!dLLL", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
                           &objs[5], &objs[6], &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &objs[12], &objs[13],
                           &objs[14], &objs[15], &objs[16], &objs[17], &objs[18], &objs[19], &objs[20], &PyTuple_Type,
-                          &origin_obj, &PyTuple_Type, &dims_obj, &spacing, &block_lo, &block_hi) ||
+                          &origin_obj, &PyTuple_Type, &dims_obj, &spacing, &block_lo, &block_hi, &first_block) ||
         !parse_frame(origin_obj, dims_obj, origin, dims))
         return NULL;
     if (!(spacing > 0)) {
@@ -950,13 +971,14 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
                 check_rows(&b[19], 4, (size_t)-1, "sums", &k) && check_rows(&b[20], 1, k, "weights", NULL) &&
                 check_indices(AS(int64_t, b[1]), 3 * m, (int64_t)n, "faces") &&
                 check_indices(AS(int64_t, b[2]), h, (int64_t)m, "tri") && check_keys(AS(int64_t, b[3]), h, dims) &&
-                check_indices(AS(int64_t, b[4]), h, (int64_t)k, "block");
+                check_window(first_block, k) && check_indices(AS(int64_t, b[4]), h, INT64_MAX, "block");
     if (valid && n_shaded && n_vc) {
         PyErr_SetString(PyExc_ValueError, "shaded pieces take no vertex colours (those pieces are sampled)");
         valid = 0;
     }
-    if (valid && (size_t)block_hi > k) {
-        PyErr_Format(PyExc_ValueError, "block_hi %lld is past the %zu blocks", block_hi, k);
+    if (valid && (block_lo < first_block || (uint64_t)(block_hi - first_block) > (uint64_t)k)) {
+        PyErr_Format(PyExc_ValueError, "the blocks [%lld, %lld) are not all among the %zu from first_block %lld",
+                     block_lo, block_hi, k, first_block);
         valid = 0;
     }
     if (!valid) {
@@ -978,10 +1000,14 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     for (size_t p = 0; p < h && ok; p++) {
         if (p + PREFETCH_AHEAD < h) {
             int64_t ahead = blocks[p + PREFETCH_AHEAD];
-            PREFETCH_WRITE(sums + 4 * ahead), PREFETCH_WRITE(weights + ahead);
+            if (ahead >= block_lo && ahead < block_hi)
+                PREFETCH_WRITE(sums + 4 * (ahead - first_block)), PREFETCH_WRITE(weights + (ahead - first_block));
         }
-        int64_t t = tris[p], m = src.material[t], blk = blocks[p];
-        if (blk < block_lo || blk >= block_hi || src.skip[m] || (use && !use[p])) continue;
+        int64_t t = tris[p], m, blk = blocks[p];
+        if (blk < block_lo || blk >= block_hi) continue;
+        m = src.material[t];
+        if (src.skip[m] || (use && !use[p])) continue;
+        blk -= first_block; /* its row */
         const int64_t *f = fcs + 3 * t;
         const texture_view view = view_of(&src.tt, m);
         if (!with_vc) { /* the texture's exact mean over the piece, where it applies (vertex colours: sampled) */
@@ -2195,7 +2221,8 @@ static PyMethodDef methods[] = {
     {"piece_samples", py_piece_samples, METH_VARARGS,
      "piece_samples(points, faces, tri, key, origin, dims, spacing) -> (piece, bary, weight) buffers"},
     {"accumulate_plain", py_accumulate_plain, METH_VARARGS,
-     "accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, sums, weights)"},
+     "accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, use, sums, "
+     "weights, first_block)"},
     {"surface_measures", py_surface_measures, METH_VARARGS, "surface_measures(points, faces) -> (area, extent)"},
     {"drop_repeats", py_drop_repeats, METH_VARARGS,
      "drop_repeats(values) -> count: values[:count] holds the first of each run of equal neighbours, in place"},
@@ -2207,7 +2234,7 @@ static PyMethodDef methods[] = {
     {"accumulate_textured", py_accumulate_textured, METH_VARARGS,
      "accumulate_textured(points, faces, tri, key, block, face_material, uv, skip, base, texels, offset, width, "
      "height, wrap_u, wrap_v, lut, vertex_colors, use, shaded, sums, weights, origin, dims, spacing, block_lo, "
-     "block_hi)"},
+     "block_hi, first_block)"},
     {"encode_means", py_encode_means, METH_VARARGS,
      "encode_means(sums, weights, thresholds, out): sRGB bytes of sums / weights where weights > 0"},
     {"outside_faces", py_outside_faces, METH_VARARGS,

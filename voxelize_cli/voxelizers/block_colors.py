@@ -198,9 +198,9 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible
     varies = textured.copy()
     if dominant and use_texture and mesh.vertex_colors is not None:
         varies[:] = True  # the nearest corner's colour changes inside a piece
-    weights = np.zeros(k)
-    votes: list[tuple[np.ndarray, np.ndarray]] = []  # dominant: (block << 32 | colour, area), reduced per chunk
     if dominant:
+        weights = np.zeros(k)
+        votes: list[tuple[np.ndarray, np.ndarray]] = []  # (block << 32 | colour, area), reduced per chunk
         area = pieces.area if visible is None else np.where(visible, pieces.area, 0.0)
         sampled_tri = varies[mesh.face_material]
 
@@ -222,35 +222,87 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible
                 which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, tri[chosen],
                                                             pieces.key[part][chosen], pieces.origin, pieces.dims, 0.25)
                 vote(block[chosen][which], weight, colors_at(tri[chosen][which], bary))
+    out = np.empty((k, 4), np.uint8)
+    if dominant:
+        if votes:
+            pair = np.concatenate([v[0] for v in votes])
+            area = np.concatenate([v[1] for v in votes])
+            pair, inverse = np.unique(pair, return_inverse=True)
+            area = np.bincount(inverse.ravel(), weights=area)
+            cell_of_pair = (pair >> np.uint64(32)).astype(np.int64)
+            colour_of_pair = pair & np.uint64(0xFFFFFFFF)
+            order = np.lexsort((colour_of_pair, -area, cell_of_pair))  # per cell: largest area first
+            first = order[np.r_[True, cell_of_pair[order][1:] != cell_of_pair[order][:-1]]]
+            out[cell_of_pair[first]] = rgba_of_keys(colour_of_pair[first])
+        touched = np.flatnonzero(weights <= 0)
     else:  # average: untextured pieces at their centroids, textured ones sampled, all in compiled passes
-        vc = np.zeros((0, 4)) if mesh.vertex_colors is None or not use_texture else \
-            finite_vertex_colors(mesh.vertex_colors)
-        bases = base_colors(mesh, use_texture, diffuse)
-        sums, weights = kernels.accumulate_plain(pieces.tri, pieces.block, pieces.area, pieces.centroid,
-                                                 mesh.face_material, mesh.faces, bases, varies, vc, k, use=visible)
-        if textured.any():
+        touched = _average_colors(mesh, pieces, options, visible, varies, textured, diffuse, out)
+    if len(touched):
+        first = first_pieces(pieces.block, touched, k)
+        out[touched] = linear_to_rgba_bytes(colors_at(pieces.tri[first], _bary(pieces.centroid[first])))
+    return out
+
+
+_BLOCKS_PER_WINDOW = 1 << 18  # average colours: the blocks summed at a time (40 bytes each: 10 MiB)
+
+
+def _average_colors(mesh: SourceMesh, pieces, options: GridOptions, visible: np.ndarray | None, varies: np.ndarray,
+                    textured: np.ndarray, diffuse: np.ndarray | None, out: np.ndarray) -> np.ndarray:
+    """`block_colors`' average colours into out (k, 4) uint8, a window of `_BLOCKS_PER_WINDOW` blocks at a
+    time: each window's sums (every piece passed over but its own blocks') are encoded before the next is
+    summed, so the sums never take 40 bytes for every block at once. Each block adds the same values in the
+    same order as in one window. Returns the blocks of no weight (touched only), rising."""
+    use_texture = options.use_texture
+    vc = np.zeros((0, 4)) if mesh.vertex_colors is None or not use_texture else \
+        finite_vertex_colors(mesh.vertex_colors)
+    bases = base_colors(mesh, use_texture, diffuse)
+    k, untouched = len(out), []
+    table = kernels.texture_table(mesh.materials, textured, mesh.face_material, mesh.uv, bases) \
+        if textured.any() else None
+    # four ranges a thread in all, as in one window (a range's call walks all the pieces)
+    parts_per_thread = max(1, round(4 * min(k, _BLOCKS_PER_WINDOW) / max(k, 1)))
+    counts = kernels.window_counts(pieces.block, pieces.shade, 0, k) if table is not None else None
+    used = np.bincount(mesh.face_material, minlength=len(mesh.materials)) > 0
+    plain = not varies[used].all()  # else no piece is coloured at its centroid: no walk for that
+    window_sums, window_weights = np.empty((min(k, _BLOCKS_PER_WINDOW), 4)), np.empty(min(k, _BLOCKS_PER_WINDOW))
+    for lo in range(0, k, _BLOCKS_PER_WINDOW):  # one buffer for every window: its pages fault in once
+        rows = min(k - lo, _BLOCKS_PER_WINDOW)
+        sums, weights = window_sums[:rows], window_weights[:rows]
+        sums[:] = 0
+        weights[:] = 0
+        if plain:
+            kernels.accumulate_plain(pieces.tri, pieces.block, pieces.area, pieces.centroid, mesh.face_material,
+                                     mesh.faces, bases, varies, vc, rows, use=visible, first_block=lo,
+                                     into=(sums, weights))
+        if table is not None:
             kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block,
                                         pieces.origin, pieces.dims, 0.25, mesh.face_material, mesh.uv,
                                         mesh.materials, bases, textured, None if len(vc) == 0 else vc, sums, weights,
-                                        threads=worker_threads(), use=visible, shaded=pieces.shade)
-    out = np.empty((k, 4), np.uint8)
-    if dominant and votes:
-        pair = np.concatenate([v[0] for v in votes])
-        area = np.concatenate([v[1] for v in votes])
-        pair, inverse = np.unique(pair, return_inverse=True)
-        area = np.bincount(inverse.ravel(), weights=area)
-        cell_of_pair = (pair >> np.uint64(32)).astype(np.int64)
-        colour_of_pair = pair & np.uint64(0xFFFFFFFF)
-        order = np.lexsort((colour_of_pair, -area, cell_of_pair))  # per cell: largest area first
-        first = order[np.r_[True, cell_of_pair[order][1:] != cell_of_pair[order][:-1]]]
-        out[cell_of_pair[first]] = rgba_of_keys(colour_of_pair[first])
-    elif not dominant:
-        kernels.encode_means(sums, weights, out)
-    touched = np.flatnonzero(weights <= 0)
-    if len(touched):
-        first = pieces.first[touched]
-        out[touched] = linear_to_rgba_bytes(colors_at(pieces.tri[first], _bary(pieces.centroid[first])))
-    return out
+                                        threads=worker_threads(), use=visible, shaded=pieces.shade, first_block=lo,
+                                        table=table, parts_per_thread=parts_per_thread,
+                                        counts=(counts[0][lo:lo + rows], counts[1][lo:lo + rows]))
+        kernels.encode_means(sums, weights, out[lo:lo + rows])
+        untouched.append(lo + np.flatnonzero(weights <= 0))
+    return np.concatenate(untouched) if untouched else np.zeros(0, np.int64)
+
+
+def first_pieces(block: np.ndarray, blocks: np.ndarray, k: int) -> np.ndarray:
+    """(b,) int64: the first piece (the lowest-numbered, so of the lowest triangle) of each of `blocks`.
+
+    Parameters
+    ----------
+    block : (h,) int64
+        Block of each piece, in [0, k).
+    blocks : (b,) int64
+        Distinct, rising, each with a piece.
+    k : int
+        Number of blocks.
+    """
+    wanted = np.zeros(k, bool)
+    wanted[blocks] = True
+    hit = np.flatnonzero(wanted[block])  # the pieces of those blocks, in order
+    _, at = np.unique(block[hit], return_index=True)  # each block's first occurrence
+    return hit[at]
 
 
 def corner_colors(mesh: SourceMesh, *, use_texture: bool = True, diffuse: np.ndarray | None = None,

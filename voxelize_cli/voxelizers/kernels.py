@@ -193,8 +193,10 @@ def piece_samples(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: n
 def accumulate_plain(tri: np.ndarray, block: np.ndarray, area: np.ndarray, centroid: np.ndarray,
                      face_material: np.ndarray, faces: np.ndarray, base: np.ndarray, skip: np.ndarray,
                      vertex_colors: np.ndarray | None, k: int,
-                     use: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Area-weighted colour sums per block of the untextured pieces (exact: the colour at the centroid).
+                     use: np.ndarray | None = None, first_block: int = 0,
+                     into: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Area-weighted colour sums per block of the untextured pieces (exact: the colour at the centroid), for
+    the k blocks from `first_block` (the pieces of other blocks are passed over).
 
     Parameters
     ----------
@@ -210,22 +212,27 @@ def accumulate_plain(tri: np.ndarray, block: np.ndarray, area: np.ndarray, centr
     vertex_colors : (n, 4) float64 or None
         Linear, finite.
     k : int
-        Number of blocks.
+        Number of blocks summed.
     use : (h,) bool or None
         Which pieces count; None: all.
+    first_block : int
+        The block of the sums' first row.
+    into : ((k, 4) float64, (k,) float64) or None
+        Sums and weights to add to (in place) instead of new zeros: one window of blocks after another can
+        reuse the same memory, whose pages are then already the process's.
 
     Returns
     -------
     sums : (k, 4) float64
-        Sum of area x linear RGBA.
+        Sum of area x linear RGBA; row r: block first_block + r.
     weights : (k,) float64
         Sum of area.
     """
-    sums = np.zeros((k, 4))
-    weights = np.zeros(k)
+    sums, weights = (np.zeros((k, 4)), np.zeros(k)) if into is None else into
     vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
     _kernels.accumulate_plain(_i64(tri), _i64(block), _f64(area), _f64(centroid), _i64(face_material), _i64(faces),
-                              _f64(base), np.ascontiguousarray(skip, dtype=np.uint8), vc, _use(use), sums, weights)
+                              _f64(base), np.ascontiguousarray(skip, dtype=np.uint8), vc, _use(use), sums, weights,
+                              first_block)
     return sums, weights
 
 
@@ -281,7 +288,9 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
                         origin: np.ndarray, dims: np.ndarray, spacing: float, face_material: np.ndarray,
                         uv: np.ndarray, materials, base: np.ndarray, textured: np.ndarray,
                         vertex_colors: np.ndarray | None, sums: np.ndarray, weights: np.ndarray,
-                        threads: int = 1, use: np.ndarray | None = None, shaded: np.ndarray | None = None) -> None:
+                        threads: int = 1, use: np.ndarray | None = None, shaded: np.ndarray | None = None,
+                        first_block: int = 0, table: tuple | None = None, parts_per_thread: int = 4,
+                        counts: tuple[np.ndarray, np.ndarray] | None = None) -> None:
     """Add the textured pieces' mean colours, weighted by their areas, into `sums` and `weights`.
 
     The colour is the material's texture, filtered bilinearly in linear light with its wrap modes (as
@@ -308,7 +317,7 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     vertex_colors : (n, 4) float64 or None
         Linear, finite.
     sums : (k, 4) float64, weights : (k,) float64
-        Added to in place.
+        Added to in place; row r: block first_block + r (the pieces of other blocks are passed over).
     threads : int
         Threads to share the work (the result is the same for any number).
     use : (h,) bool or None
@@ -316,12 +325,23 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     shaded : (h, 5) float64 or None
         The pieces' `surface_hits` shade from the same materials, base and textured (no vertex colours):
         the exact means are taken from it, not found again. The sums are the same either way.
+    first_block : int
+        The block of the sums' first row.
+    table : tuple or None
+        `texture_table(materials, textured, face_material, uv, base)` where the caller has it already (one
+        window of blocks after another need not build it again).
+    parts_per_thread : int
+        Block ranges a thread (`_in_block_ranges`): fewer for a window of a few of the blocks, since each
+        range's call checks and walks all the pieces.
+    counts : ((k,) int64, (k,) int64) or None
+        The pieces of each of the sums' blocks, and those of them with a shade of -1 (to be sampled), where
+        the caller has them (`window_counts`); else they are counted here, a pass over all the pieces.
     """
     vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
     block = _i64(block)
     arguments = (
         _f64(points), _i64(faces), _i64(tri), _i64(key), block,
-        *texture_table(materials, textured, face_material, uv, base), vc,
+        *(texture_table(materials, textured, face_material, uv, base) if table is None else table), vc,
         _use(use),
         np.zeros((0, 5)) if shaded is None else _f64(shaded),
         sums, weights, *_frame(origin, dims), float(spacing))
@@ -329,9 +349,33 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     # the same order as one thread would: the colours do not depend on the ranges (in two halves, Spot's
     # took 72 and 86 ms; four ranges a thread even that out). Shaded pieces only add their shades: one call,
     # unless many are left to be sampled (each call checks and walks all the pieces).
-    work = None if shaded is None else int(np.count_nonzero(arguments[18][:, 0] < 0))
-    _in_block_ranges(_kernels.accumulate_textured, arguments, len(weights), len(block), threads,
-                     lambda: _block_starts(block, len(weights)), work=work)
+    rows = len(weights)
+    if counts is None:
+        counts = window_counts(block, None if shaded is None else arguments[18], first_block, rows)
+    work = None if shaded is None else int(counts[1].sum())
+    _in_block_ranges(lambda *a: _kernels.accumulate_textured(*a[:-2], a[-2] + first_block, a[-1] + first_block,
+                                                             first_block),
+                     arguments, rows, int(counts[0].sum()), threads, lambda: np.r_[0, np.cumsum(counts[0])],
+                     work=work, parts_per_thread=parts_per_thread)
+
+
+def window_counts(block: np.ndarray, shaded: np.ndarray | None, first_block: int = 0,
+                  rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """((rows,) int64, (rows,) int64): the pieces of each of the blocks first_block .. first_block + rows - 1,
+    and those of them whose shade (`shaded`, (h, 5) or None: none) is -1, to be sampled. rows: None, all
+    blocks from first_block up to the last piece's."""
+    block = _i64(block)
+    last = int(block.max(initial=-1))
+    rows = max(0, last + 1 - first_block) if rows is None else rows
+    whole = first_block == 0 and last < rows and int(block.min(initial=0)) >= 0  # every piece: no mask, no copy
+    inside = None if whole else (block >= first_block) & (block < first_block + rows)
+    pieces = np.bincount(block if whole else block[inside] - first_block, minlength=rows)
+    if shaded is None:
+        return pieces, np.zeros(rows, np.int64)
+    sampled = shaded[:, 0] < 0
+    if not whole:
+        sampled &= inside
+    return pieces, np.bincount(block[np.flatnonzero(sampled)] - first_block, minlength=rows)
 
 
 def piece_visibility(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, block: np.ndarray, area: np.ndarray,
@@ -385,10 +429,10 @@ def _block_starts(block: np.ndarray, k: int) -> np.ndarray:
 
 
 def _in_block_ranges(kernel, arguments: tuple, k: int, pieces: int, threads: int, starts,
-                     smallest_range: int = 0, work: int | None = None) -> None:
+                     smallest_range: int = 0, work: int | None = None, parts_per_thread: int = 4) -> None:
     """``kernel(*arguments, lo, hi)`` on ranges [lo, hi) of the k blocks with about as many pieces each
-    (`starts()`: the (k + 1,) `_block_starts`, asked for only with more than one thread), up to four ranges a
-    thread taken as threads come free, none of fewer than `smallest_range` pieces: pieces differ in their
+    (`starts()`: the (k + 1,) `_block_starts`, asked for only with more than one thread), up to
+    `parts_per_thread` ranges a thread taken as threads come free, none of fewer than `smallest_range` pieces: pieces differ in their
     work, so equal shares of pieces are not equal shares of time. `work` (default: `pieces`) is how many
     pieces need real work, which decides how many threads are worth starting. The kernels release the GIL,
     and each block's result does not depend on the ranges."""
@@ -396,7 +440,8 @@ def _in_block_ranges(kernel, arguments: tuple, k: int, pieces: int, threads: int
     if threads == 1:
         kernel(*arguments, 0, k)
         return
-    parts = threads * max(1, min(4, pieces // (threads * smallest_range) if smallest_range else 4))
+    most = max(1, parts_per_thread)
+    parts = threads * max(1, min(most, pieces // (threads * smallest_range) if smallest_range else most))
     ranges = [0, *np.searchsorted(starts(), np.arange(1, parts) * pieces / parts).tolist(), k]
     with ThreadPoolExecutor(threads) as pool:
         list(pool.map(lambda i: kernel(*arguments, ranges[i], ranges[i + 1]), range(parts)))

@@ -70,8 +70,6 @@ class SurfacePieces:
         Barycentric (b1, b2) of the piece's centroid in its triangle.
     block : (h,) int64
         Index of each piece's cell among the distinct cells, which are sorted by key.
-    first : (k,) int64
-        The first (lowest-triangle) piece of each block.
     origin, dims : (3,) int64
     shade : (h, 5) float64 or None
         Each piece's share of its texture (`kernels.surface_hits`), where the colours will want it.
@@ -84,7 +82,6 @@ class SurfacePieces:
     area: np.ndarray
     centroid: np.ndarray
     block: np.ndarray
-    first: np.ndarray
     origin: np.ndarray
     dims: np.ndarray
     shade: np.ndarray | None = None
@@ -185,9 +182,9 @@ def surface_pieces(mesh: SourceMesh, s: float, table: tuple | None = None) -> tu
     points = mesh.vertices / s
     origin, dims = grid_frame(used_points(mesh, points))
     tri, key, area, centroid, *shade = _hits_in_parallel(points, mesh.faces, origin, dims, True, table)
-    unique, block, first = kernels.rank_keys(key)
+    unique, block, _ = kernels.rank_keys(key)  # each block's first piece: only a few are wanted, later
     pieces = SurfacePieces(points=points, faces=mesh.faces, tri=tri, key=key, area=area, centroid=centroid,
-                           block=block, first=first, origin=origin, dims=dims, shade=shade[0] if shade else None)
+                           block=block, origin=origin, dims=dims, shade=shade[0] if shade else None)
     return pieces, unpack_keys(unique, origin, dims)
 
 
