@@ -261,7 +261,15 @@ def _average_colors(mesh: SourceMesh, pieces, options: GridOptions, visible: np.
         if textured.any() else None
     # four ranges a thread in all, as in one window (a range's call walks all the pieces)
     parts_per_thread = max(1, round(4 * min(k, _BLOCKS_PER_WINDOW) / max(k, 1)))
-    counts = kernels.window_counts(pieces.block, pieces.shade, 0, k) if table is not None else None
+    # what the threads' shares need, found without a per-block array unless several threads share a window
+    sampled = None if pieces.shade is None else np.sort(pieces.block[np.flatnonzero(pieces.shade[:, 0] < 0)])
+    per_block: list = []
+
+    def block_pieces(lo: int, rows: int) -> np.ndarray:
+        if not per_block:
+            per_block.append(np.bincount(pieces.block, minlength=k))
+        return per_block[0][lo:lo + rows]
+
     used = np.bincount(mesh.face_material, minlength=len(mesh.materials)) > 0
     plain = not varies[used].all()  # else no piece is coloured at its centroid: no walk for that
     window_sums, window_weights = np.empty((min(k, _BLOCKS_PER_WINDOW), 4)), np.empty(min(k, _BLOCKS_PER_WINDOW))
@@ -280,7 +288,9 @@ def _average_colors(mesh: SourceMesh, pieces, options: GridOptions, visible: np.
                                         mesh.materials, bases, textured, None if len(vc) == 0 else vc, sums, weights,
                                         threads=worker_threads(), use=visible, shaded=pieces.shade, first_block=lo,
                                         table=table, parts_per_thread=parts_per_thread,
-                                        counts=(counts[0][lo:lo + rows], counts[1][lo:lo + rows]))
+                                        work=None if sampled is None else int(np.searchsorted(sampled, lo + rows) -
+                                                                              np.searchsorted(sampled, lo)),
+                                        block_pieces=lambda lo=lo, rows=rows: block_pieces(lo, rows))
         kernels.encode_means(sums, weights, out[lo:lo + rows])
         untouched.append(lo + np.flatnonzero(weights <= 0))
     return np.concatenate(untouched) if untouched else np.zeros(0, np.int64)

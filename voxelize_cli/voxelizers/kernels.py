@@ -290,7 +290,7 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
                         vertex_colors: np.ndarray | None, sums: np.ndarray, weights: np.ndarray,
                         threads: int = 1, use: np.ndarray | None = None, shaded: np.ndarray | None = None,
                         first_block: int = 0, table: tuple | None = None, parts_per_thread: int = 4,
-                        counts: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                        work: int | None = None, block_pieces=None) -> None:
     """Add the textured pieces' mean colours, weighted by their areas, into `sums` and `weights`.
 
     The colour is the material's texture, filtered bilinearly in linear light with its wrap modes (as
@@ -333,9 +333,12 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     parts_per_thread : int
         Block ranges a thread (`_in_block_ranges`): fewer for a window of a few of the blocks, since each
         range's call checks and walks all the pieces.
-    counts : ((k,) int64, (k,) int64) or None
-        The pieces of each of the sums' blocks, and those of them with a shade of -1 (to be sampled), where
-        the caller has them (`window_counts`); else they are counted here, a pass over all the pieces.
+    work : int or None
+        With `shaded`: how many pieces of the sums' blocks have a shade of -1 (to be sampled), where the
+        caller knows; None: counted here, a pass over all the pieces.
+    block_pieces : callable or None
+        ``block_pieces()``: (k,) int64, the pieces of each of the sums' blocks, asked for only where several
+        threads share the work (or there are no shades); None: counted here.
     """
     vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
     block = _i64(block)
@@ -350,13 +353,22 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     # took 72 and 86 ms; four ranges a thread even that out). Shaded pieces only add their shades: one call,
     # unless many are left to be sampled (each call checks and walks all the pieces).
     rows = len(weights)
-    if counts is None:
-        counts = window_counts(block, None if shaded is None else arguments[18], first_block, rows)
-    work = None if shaded is None else int(counts[1].sum())
+    counted: list = []
+
+    def counts() -> tuple[np.ndarray, np.ndarray]:  # once, and only if asked for
+        if not counted:
+            counted.append(window_counts(block, None if shaded is None else arguments[18], first_block, rows))
+        return counted[0]
+
+    if block_pieces is None:
+        block_pieces = lambda: counts()[0]  # noqa: E731
+    if shaded is not None and work is None:
+        work = int(counts()[1].sum())
     _in_block_ranges(lambda *a: _kernels.accumulate_textured(*a[:-2], a[-2] + first_block, a[-1] + first_block,
                                                              first_block),
-                     arguments, rows, int(counts[0].sum()), threads, lambda: np.r_[0, np.cumsum(counts[0])],
-                     work=work, parts_per_thread=parts_per_thread)
+                     arguments, rows, None if shaded is not None else int(block_pieces().sum()), threads,
+                     lambda: np.r_[0, np.cumsum(block_pieces())], work=None if shaded is None else work,
+                     parts_per_thread=parts_per_thread)
 
 
 def window_counts(block: np.ndarray, shaded: np.ndarray | None, first_block: int = 0,
@@ -428,18 +440,21 @@ def _block_starts(block: np.ndarray, k: int) -> np.ndarray:
     return np.r_[0, np.cumsum(np.bincount(block, minlength=k))]
 
 
-def _in_block_ranges(kernel, arguments: tuple, k: int, pieces: int, threads: int, starts,
+def _in_block_ranges(kernel, arguments: tuple, k: int, pieces: int | None, threads: int, starts,
                      smallest_range: int = 0, work: int | None = None, parts_per_thread: int = 4) -> None:
     """``kernel(*arguments, lo, hi)`` on ranges [lo, hi) of the k blocks with about as many pieces each
     (`starts()`: the (k + 1,) `_block_starts`, asked for only with more than one thread), up to
     `parts_per_thread` ranges a thread taken as threads come free, none of fewer than `smallest_range` pieces: pieces differ in their
     work, so equal shares of pieces are not equal shares of time. `work` (default: `pieces`) is how many
     pieces need real work, which decides how many threads are worth starting. The kernels release the GIL,
-    and each block's result does not depend on the ranges."""
+    and each block's result does not depend on the ranges. `pieces` None: ``starts()[-1]``, asked for only
+    with more than one thread (which `work` then decides)."""
     threads = min(threads, max(1, (pieces if work is None else work) // _PIECES_PER_THREAD))
     if threads == 1:
         kernel(*arguments, 0, k)
         return
+    if pieces is None:
+        pieces = int(starts()[-1])
     most = max(1, parts_per_thread)
     parts = threads * max(1, min(most, pieces // (threads * smallest_range) if smallest_range else most))
     ranges = [0, *np.searchsorted(starts(), np.arange(1, parts) * pieces / parts).tolist(), k]
