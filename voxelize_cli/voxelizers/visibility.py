@@ -43,13 +43,13 @@ def exposed_faces(cells: np.ndarray) -> np.ndarray:
     if len(cells) == 0:
         return exposed
     origin, dims = padded_frame(cells)  # every neighbour has a key
-    keys = _keys(cells - origin, dims)  # rising: the cells are in (x, y, z) order
+    keys = _keys(cells, origin, dims)  # rising: the cells are in (x, y, z) order
     strides = (int(dims[1] * dims[2]), int(dims[2]), 1)
     if float(np.prod(dims.astype(np.float64))) <= FLOOD_CELLS:
         kernels.outside_faces(keys, dims, exposed)  # cell (0, 0, 0) lies in the margin: outside
         return exposed
     runs = kernels.interior_runs(cells)
-    first = _keys(runs[:, :3] - origin, dims)  # a run's cells have the consecutive keys first .. last
+    first = _keys(runs[:, :3], origin, dims)  # a run's cells have the consecutive keys first .. last
     last = first + (runs[:, 3] - runs[:, 2])
     for bit, (axis, step) in enumerate(FACES):
         neighbour = keys + step * strides[axis]
@@ -68,10 +68,18 @@ def visible_pieces(pieces, cells: np.ndarray, exposed: np.ndarray) -> np.ndarray
                                     pieces.centroid, cells, exposed, threads=worker_threads())
 
 
-def _keys(local: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    """(n,) int64 row-major keys of (n, 3) cells inside a frame of `dims` (x slowest), so that cells in
-    (x, y, z) order have rising keys."""
-    return (local[:, 0] * dims[1] + local[:, 1]) * dims[2] + local[:, 2]
+def _keys(cells: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """(n,) int64 row-major keys of (n, 3) int64 cells inside the frame at `origin` of `dims` (x slowest), so
+    that cells in (x, y, z) order have rising keys. Worked out in the one array it returns: the cells less
+    the origin, and each step's products, would be as large again as the cells (Spot at 512: 35 MB)."""
+    keys = cells[:, 0] - origin[0]
+    keys *= dims[1]
+    keys += cells[:, 1]
+    keys -= origin[1]
+    keys *= dims[2]
+    keys += cells[:, 2]
+    keys -= origin[2]
+    return keys
 
 
 def _find(keys: np.ndarray, wanted: np.ndarray) -> np.ndarray:
