@@ -36,8 +36,8 @@ def reference_colors(mesh, pieces, k: int, visible: np.ndarray, spacing: float) 
     sums, total = np.zeros((k, 4)), np.zeros(k)
     for start in range(0, len(chosen), CHUNK):
         part = chosen[start:start + CHUNK]
-        which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, pieces.tri[part], pieces.key[part],
-                                                    pieces.origin, pieces.dims, spacing)
+        which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, pieces.tri[part], pieces.block[part],
+                                                    pieces.cells, spacing)
         color = surface_colors(mesh, pieces.tri[part][which], bary)
         block = pieces.block[part][which]
         total += np.bincount(block, weights=weight, minlength=k)

@@ -132,9 +132,11 @@ def test_accumulate_plain_outputs():
 
 
 def textured_args(**changes):
-    """accumulate_textured's inputs: one face, one material with a 1 x 1 texture, one piece in block 0."""
-    key = np.frombuffer(surface_hits()[1], np.int64)[:1].copy()
-    args = {"points": POINTS, "faces": FACES, "tri": np.array([0], np.int64), "key": key,
+    """accumulate_textured's inputs: one face, one material with a 1 x 1 texture, one piece in block 0; six
+    blocks, all of the piece's cell (the first that the surface pass finds)."""
+    key = int(np.frombuffer(surface_hits()[1], np.int64)[0])
+    cell = [key // (DIMS[1] * DIMS[2]), key // DIMS[2] % DIMS[1], key % DIMS[2]]  # ORIGIN is 0
+    args = {"points": POINTS, "faces": FACES, "tri": np.array([0], np.int64), "cells": np.array([cell] * 6, np.int64),
             "block": np.array([0], np.int64), **table_args(), "vertex_colors": np.zeros((0, 4)),
             "use": np.zeros(0, np.uint8), "shaded": np.zeros((0, 5))}
     args.update(changes)
@@ -143,8 +145,7 @@ def textured_args(**changes):
 
 def accumulate_textured(block_lo=0, block_hi=1, k=1, first_block=0, **changes):
     sums, weights = np.zeros((k, 4)), np.zeros(k)
-    _kernels.accumulate_textured(*textured_args(**changes), sums, weights, ORIGIN, DIMS, 0.25, block_lo, block_hi,
-                                 first_block)
+    _kernels.accumulate_textured(*textured_args(**changes), sums, weights, 0.25, block_lo, block_hi, first_block)
     return sums, weights
 
 
@@ -163,7 +164,8 @@ def test_accumulate_textured_valid():
 
 @pytest.mark.parametrize("changes, words", [
     ({"block": np.array([-5], np.int64)}, "block holds -5"),
-    ({"key": np.array([10**9], np.int64)}, "outside the frame"),
+    ({"block": np.array([6], np.int64)}, "block holds 6"),  # six cells
+    ({"cells": np.zeros((5, 2), np.int64)}, "cells must have rows of 3"),
     ({"uv": np.zeros((2, 2))}, "uv must have 3 rows"),
     ({"texels": np.zeros(3, np.uint8)}, "does not lie inside texels"),
     ({"width": np.full(1, 2, np.int64)}, "does not lie inside texels"),
@@ -222,12 +224,16 @@ def test_piece_visibility(changes, words):
 
 def test_piece_samples_rank_keys_sort_keys_unpack_keys():
     key = np.frombuffer(surface_hits()[1], np.int64).copy()
-    tri = np.zeros(len(key), np.int64)
-    _kernels.piece_samples(POINTS, FACES, tri, key, ORIGIN, DIMS, 0.5)  # valid
+    tri, block, cells = np.zeros(len(key), np.int64), np.arange(len(key)), np.zeros((len(key), 3), np.int64)
+    _kernels.piece_samples(POINTS, FACES, tri, block, cells, 0.5)  # valid
     with pytest.raises(ValueError, match="tri holds 1"):
-        _kernels.piece_samples(POINTS, FACES, tri + 1, key, ORIGIN, DIMS, 0.5)
-    with pytest.raises(ValueError, match="key must have"):
-        _kernels.piece_samples(POINTS, FACES, tri, key[:-1], ORIGIN, DIMS, 0.5)
+        _kernels.piece_samples(POINTS, FACES, tri + 1, block, cells, 0.5)
+    with pytest.raises(ValueError, match="block must have"):
+        _kernels.piece_samples(POINTS, FACES, tri, block[:-1], cells, 0.5)
+    with pytest.raises(ValueError, match=f"block holds {len(key)}"):
+        _kernels.piece_samples(POINTS, FACES, tri, block + 1, cells, 0.5)
+    with pytest.raises(ValueError, match="cells must have rows of 3"):
+        _kernels.piece_samples(POINTS, FACES, tri, block, np.zeros(3 * len(key) + 1, np.int64), 0.5)
     outs = [np.empty(len(key), np.int64) for _ in range(3)]
     assert _kernels.rank_keys(key, *outs) == len(np.unique(key))  # valid
     with pytest.raises(ValueError, match="inverse must have"):

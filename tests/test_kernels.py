@@ -260,8 +260,8 @@ def sampled_block_means(mesh, pieces, k: int, spacing: float) -> tuple[np.ndarra
     from voxelize_cli.colors import linear_to_rgba_bytes
     from voxelize_cli.voxelizers.block_colors import surface_colors
 
-    which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, pieces.tri, pieces.key,
-                                                pieces.origin, pieces.dims, spacing)
+    which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, pieces.tri, pieces.block, pieces.cells,
+                                                spacing)
     color = surface_colors(mesh, pieces.tri[which], bary)
     block = pieces.block[which]
     total = np.bincount(block, weights=weight, minlength=k)
@@ -511,8 +511,8 @@ def shaded_sums(mesh, pieces, k, shaded):
     """accumulate_textured's block sums and weights, with the surface pass's shades or without them."""
     sums, weights = np.zeros((k, 4)), np.zeros(k)
     textured = np.array([m.texture is not None for m in mesh.materials])
-    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block, pieces.origin,
-                                pieces.dims, 0.25, mesh.face_material, mesh.uv, mesh.materials,
+    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
+                                mesh.face_material, mesh.uv, mesh.materials,
                                 np.array([m.base_color for m in mesh.materials]), textured, None, sums, weights,
                                 shaded=pieces.shade if shaded else None)
     return sums, weights
@@ -545,7 +545,8 @@ def test_the_surface_pass_shades_each_piece_as_the_colour_pass_would(seed, s, fl
     pieces, cells = surface.surface_pieces(mesh, s, shade_table(mesh, options))
     plain, _ = surface.surface_pieces(mesh, s)
     np.testing.assert_array_equal(pieces.area, plain.area)  # shading changes nothing else
-    np.testing.assert_array_equal(pieces.key, plain.key)
+    np.testing.assert_array_equal(pieces.block, plain.block)
+    np.testing.assert_array_equal(pieces.cells, plain.cells)
     shade = pieces.shade
     assert shade.shape == (len(pieces.tri), 5)
     untextured = mesh.face_material[pieces.tri] == 1

@@ -151,8 +151,8 @@ def test_a_pieces_texture_mean_is_the_limit_of_dense_samples(w, h, wrap_u, wrap_
     pieces, cells = surface.surface_pieces(mesh, 1.0)
     assert len(cells) == 1 and len(pieces.tri) == 1
     sums, weights = np.zeros((1, 4)), np.zeros(1)
-    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block, pieces.origin,
-                                pieces.dims, 0.25, mesh.face_material, uv, mesh.materials, np.ones((1, 4)),
+    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
+                                mesh.face_material, uv, mesh.materials, np.ones((1, 4)),
                                 np.array([True]), None, sums, weights)
     a, b, c = vertices
     area = np.linalg.norm(np.cross(b - a, c - a)) / 2
@@ -178,8 +178,8 @@ def test_a_piece_mapped_onto_a_line_of_the_texture_gets_that_lines_colours(uv):
     pieces, cells = surface.surface_pieces(mesh, 0.25)  # pieces cut by the cells: their uvs are interpolated
     assert len(cells) > 4
     sums, weights = np.zeros((len(cells), 4)), np.zeros(len(cells))
-    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block, pieces.origin,
-                                pieces.dims, 0.25, mesh.face_material, uv, mesh.materials, np.ones((1, 4)),
+    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
+                                mesh.face_material, uv, mesh.materials, np.ones((1, 4)),
                                 np.array([True]), None, sums, weights)
     # the pieces tile the triangle: their area-weighted mean is the triangle's (within the sampler's accuracy)
     np.testing.assert_allclose(sums.sum(0) / weights.sum(), dense_triangle_mean(texture, uv, ("repeat", "repeat")),
@@ -201,7 +201,7 @@ def test_first_pieces_are_each_blocks_lowest_numbered_piece():
                       faces=np.array([[0, 1, 2], [1, 3, 2]]), uv=None, vertex_colors=None,
                       face_material=np.array([0, 0]), materials=(Material("m", np.ones(4), None),))
     pieces, cells = surface.surface_pieces(mesh, 0.5)
-    _, _, first = kernels.rank_keys(pieces.key)
+    _, _, first = kernels.rank_keys(pieces.block)  # blocks rank as their cells' keys: 0 .. k - 1, each present
     np.testing.assert_array_equal(first_pieces(pieces.block, np.arange(len(cells)), len(cells)), first)
 
 

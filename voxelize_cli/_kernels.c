@@ -436,21 +436,19 @@ static int pattern_reserve(pattern *pt, size_t more) {
  */
 /* Face t clipped to the cell of `key` (positions relative to the cell centre, with barycentric (b1, b2));
  * returns the corner count. */
-static int piece_polygon(const double *points, const int64_t *faces, int64_t t, int64_t key, const int64_t origin[3],
-                         const int64_t dims[3], double pos[MAX_POLY][3], double bary[MAX_POLY][2]) {
+static int piece_polygon(const double *points, const int64_t *faces, int64_t t, const int64_t cell[3],
+                         double pos[MAX_POLY][3], double bary[MAX_POLY][2]) {
     double v[3][3];
-    int64_t cell[3];
     corners(points, faces, t, v);
-    unpack(key, origin, dims, cell);
     for (int i = 0; i < 3; i++)
         for (int a = 0; a < 3; a++) v[i][a] -= (double)cell[a];
     return clip_to_cell(v, pos, bary);
 }
 
-static int piece_pattern(const double *points, const int64_t *faces, int64_t t, int64_t key, const int64_t origin[3],
-                         const int64_t dims[3], double spacing, double max_split, pattern *pt) {
+static int piece_pattern(const double *points, const int64_t *faces, int64_t t, const int64_t cell[3], double spacing,
+                         double max_split, pattern *pt) {
     double pos[MAX_POLY][3], bary[MAX_POLY][2];
-    int k = piece_polygon(points, faces, t, key, origin, dims, pos, bary);
+    int k = piece_polygon(points, faces, t, cell, pos, bary);
     pt->len = 0;
     for (int f = 1; f < k - 1; f++) {
         double area = triangle_area(pos[0], pos[f], pos[f + 1]);
@@ -484,37 +482,35 @@ static int piece_pattern(const double *points, const int64_t *faces, int64_t t, 
 /* ---------------------------------------------------------------- piece_samples */
 
 static PyObject *py_piece_samples(PyObject *self, PyObject *args) {
-    PyObject *points_obj, *faces_obj, *tri_obj, *key_obj, *origin_obj, *dims_obj;
+    PyObject *objs[5];
     double spacing;
-    int64_t origin[3], dims[3];
-    if (!PyArg_ParseTuple(args, "OOOOO!O!d", &points_obj, &faces_obj, &tri_obj, &key_obj, &PyTuple_Type, &origin_obj,
-                          &PyTuple_Type, &dims_obj, &spacing) ||
-        !parse_frame(origin_obj, dims_obj, origin, dims))
-        return NULL;
+    if (!PyArg_ParseTuple(args, "OOOOOd", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &spacing)) return NULL;
     if (!(spacing > 0)) {
         PyErr_SetString(PyExc_ValueError, "spacing must be positive");
         return NULL;
     }
-    PyObject *objs[4] = {points_obj, faces_obj, tri_obj, key_obj};
-    static const elem_type types[4] = {F64, I64, I64, I64};
-    static const char *const names[4] = {"points", "faces", "tri", "key"};
-    buffer b[4];
-    if (!get_arrays(objs, b, types, names, 4, 4)) return NULL;
-    size_t h = COUNT(int64_t, b[2]), n, m;
+    static const elem_type types[5] = {F64, I64, I64, I64, I64};
+    static const char *const names[5] = {"points", "faces", "tri", "block", "cells"};
+    buffer b[5];
+    if (!get_arrays(objs, b, types, names, 5, 5)) return NULL;
+    size_t h = COUNT(int64_t, b[2]), n, m, k;
     if (!check_rows(&b[0], 3, (size_t)-1, "points", &n) || !check_rows(&b[1], 3, (size_t)-1, "faces", &m) ||
-        !check_rows(&b[3], 1, h, "key", NULL) || !check_indices(AS(int64_t, b[1]), 3 * m, (int64_t)n, "faces") ||
-        !check_indices(AS(int64_t, b[2]), h, (int64_t)m, "tri") || !check_keys(AS(int64_t, b[3]), h, dims)) {
-        release_all(b, 4);
+        !check_rows(&b[3], 1, h, "block", NULL) || !check_rows(&b[4], 3, (size_t)-1, "cells", &k) ||
+        !check_indices(AS(int64_t, b[1]), 3 * m, (int64_t)n, "faces") ||
+        !check_indices(AS(int64_t, b[2]), h, (int64_t)m, "tri") ||
+        !check_indices(AS(int64_t, b[3]), h, (int64_t)k, "block")) {
+        release_all(b, 5);
         return NULL;
     }
     column piece, bary_out, weight;
     int ok = column_init(&piece, 8, 8 * h) & column_init(&bary_out, 24, 8 * h) & column_init(&weight, 8, 8 * h);
     const double *pts = AS(double, b[0]);
-    const int64_t *fcs = AS(int64_t, b[1]), *tris = AS(int64_t, b[2]), *keys = AS(int64_t, b[3]);
+    const int64_t *fcs = AS(int64_t, b[1]), *tris = AS(int64_t, b[2]), *blocks = AS(int64_t, b[3]),
+                  *cells = AS(int64_t, b[4]);
     Py_BEGIN_ALLOW_THREADS;
     pattern pt = {0};
     for (size_t p = 0; p < h && ok; p++) {
-        ok = piece_pattern(pts, fcs, tris[p], keys[p], origin, dims, spacing, 1024, &pt);
+        ok = piece_pattern(pts, fcs, tris[p], cells + 3 * blocks[p], spacing, 1024, &pt);
         if (!ok || !column_reserve(&piece, pt.len) || !column_reserve(&bary_out, pt.len) ||
             !column_reserve(&weight, pt.len)) {
             ok = 0;
@@ -529,7 +525,7 @@ static PyObject *py_piece_samples(PyObject *self, PyObject *args) {
     }
     free(pt.b1), free(pt.b2), free(pt.w);
     Py_END_ALLOW_THREADS;
-    release_all(b, 4);
+    release_all(b, 5);
     column *cols[3] = {&piece, &bary_out, &weight};
     return finish_columns(cols, 3, ok);
 }
@@ -923,25 +919,24 @@ static void shade_piece(const shade_source *src, int64_t t, double pos[MAX_POLY]
 }
 
 /*
- * accumulate_textured(points, faces, tri, key, block, <the table: face_material .. lut>, vertex_colors, use,
- * shaded, sums (out), weights (out), origin, dims, spacing, block_lo, block_hi, first_block): each textured
+ * accumulate_textured(points, faces, tri, cells, block, <the table: face_material .. lut>, vertex_colors, use,
+ * shaded, sums (out), weights (out), spacing, block_lo, block_hi, first_block): each textured
  * piece's area x colour into its block's sums, for the pieces of blocks block_lo .. block_hi - 1. use: (h,) 0
  * skips a piece, or empty: all. shaded: (h, SHADE) each piece's `shade_piece` from the surface pass (the same
- * table), or empty: shaded here. With vertex colours every piece is sampled. The sums' row r is block
+ * table), or empty: shaded here. With vertex colours every piece is sampled. cells: (k, 3) each block's
+ * cell, which a piece is clipped to again where it is shaded or sampled here. The sums' row r is block
  * first_block + r (as in accumulate_plain), and every block of the range has a row.
  */
 static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     enum { N = 5 + TABLE_ARRAYS + 5 };
-    PyObject *objs[N], *origin_obj, *dims_obj;
+    PyObject *objs[N];
     double spacing;
-    int64_t origin[3], dims[3];
     long long block_lo, block_hi; /* only the pieces of blocks in [block_lo, block_hi): one thread's share */
     long long first_block;        /* the block of the sums' and weights' first row */
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOOOO!O!dLLL", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOOOdLLL", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
                           &objs[5], &objs[6], &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &objs[12], &objs[13],
-                          &objs[14], &objs[15], &objs[16], &objs[17], &objs[18], &objs[19], &objs[20], &PyTuple_Type,
-                          &origin_obj, &PyTuple_Type, &dims_obj, &spacing, &block_lo, &block_hi, &first_block) ||
-        !parse_frame(origin_obj, dims_obj, origin, dims))
+                          &objs[14], &objs[15], &objs[16], &objs[17], &objs[18], &objs[19], &objs[20], &spacing,
+                          &block_lo, &block_hi, &first_block))
         return NULL;
     if (!(spacing > 0)) {
         PyErr_SetString(PyExc_ValueError, "spacing must be positive");
@@ -952,7 +947,7 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
         return NULL;
     }
     elem_type types[N] = {F64, I64, I64, I64, I64};
-    const char *names[N] = {"points", "faces", "tri", "key", "block"};
+    const char *names[N] = {"points", "faces", "tri", "cells", "block"};
     for (int i = 0; i < TABLE_ARRAYS; i++) types[5 + i] = TABLE_TYPES[i], names[5 + i] = TABLE_NAMES[i];
     const elem_type rest[5] = {F64, U8, F64, F64, F64};
     const char *const rest_names[5] = {"vertex_colors", "use", "shaded", "sums", "weights"};
@@ -960,18 +955,18 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
     buffer b[N];
     if (!get_arrays(objs, b, types, names, N, N - 2)) return NULL;
     const buffer *table = b + 5, *vc_b = b + 16, *use_b = b + 17, *shaded_b = b + 18;
-    size_t n, m, h = COUNT(int64_t, b[2]), n_mat, n_vc, k, n_use = COUNT(uint8_t, *use_b),
+    size_t n, m, h = COUNT(int64_t, b[2]), n_mat, n_vc, k, n_cells, n_use = COUNT(uint8_t, *use_b),
                  n_shaded = COUNT(double, *shaded_b);
     int valid = check_rows(&b[0], 3, (size_t)-1, "points", &n) && check_rows(&b[1], 3, (size_t)-1, "faces", &m) &&
-                check_rows(&b[3], 1, h, "key", NULL) && check_rows(&b[4], 1, h, "block", NULL) &&
+                check_rows(&b[3], 3, (size_t)-1, "cells", &n_cells) && check_rows(&b[4], 1, h, "block", NULL) &&
                 check_table(table, n, m, &n_mat) && check_rows(vc_b, 4, (size_t)-1, "vertex_colors", &n_vc) &&
                 (n_vc == 0 || check_rows(vc_b, 4, n, "vertex_colors", NULL)) &&
                 (n_use == 0 || check_rows(use_b, 1, h, "use", NULL)) &&
                 (n_shaded == 0 || check_rows(shaded_b, SHADE, h, "shaded", NULL)) &&
                 check_rows(&b[19], 4, (size_t)-1, "sums", &k) && check_rows(&b[20], 1, k, "weights", NULL) &&
                 check_indices(AS(int64_t, b[1]), 3 * m, (int64_t)n, "faces") &&
-                check_indices(AS(int64_t, b[2]), h, (int64_t)m, "tri") && check_keys(AS(int64_t, b[3]), h, dims) &&
-                check_window(first_block, k) && check_indices(AS(int64_t, b[4]), h, INT64_MAX, "block");
+                check_indices(AS(int64_t, b[2]), h, (int64_t)m, "tri") && check_window(first_block, k) &&
+                check_indices(AS(int64_t, b[4]), h, (int64_t)n_cells, "block");
     if (valid && n_shaded && n_vc) {
         PyErr_SetString(PyExc_ValueError, "shaded pieces take no vertex colours (those pieces are sampled)");
         valid = 0;
@@ -986,7 +981,7 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
         return NULL;
     }
     const double *pts = AS(double, b[0]), *vc = AS(double, *vc_b);
-    const int64_t *fcs = AS(int64_t, b[1]), *tris = AS(int64_t, b[2]), *keys = AS(int64_t, b[3]),
+    const int64_t *fcs = AS(int64_t, b[1]), *tris = AS(int64_t, b[2]), *cells = AS(int64_t, b[3]),
                   *blocks = AS(int64_t, b[4]);
     const shade_source src = source_of(table, fcs);
     const uint8_t *use = n_use ? AS(uint8_t, *use_b) : NULL;
@@ -1007,14 +1002,14 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
         if (blk < block_lo || blk >= block_hi) continue;
         m = src.material[t];
         if (src.skip[m] || (use && !use[p])) continue;
+        const int64_t *cell = cells + 3 * blk;
         blk -= first_block; /* its row */
         const int64_t *f = fcs + 3 * t;
         const texture_view view = view_of(&src.tt, m);
         if (!with_vc) { /* the texture's exact mean over the piece, where it applies (vertex colours: sampled) */
             double pos[MAX_POLY][3], bary[MAX_POLY][2], own[SHADE];
             const double *shade = shaded ? shaded + SHADE * p : own;
-            if (!shaded) shade_piece(&src, t, pos, bary, piece_polygon(pts, fcs, t, keys[p], origin, dims, pos, bary),
-                                     NAN, own);
+            if (!shaded) shade_piece(&src, t, pos, bary, piece_polygon(pts, fcs, t, cell, pos, bary), NAN, own);
             if (shade[0] > 0) {
                 for (int c = 0; c < 4; c++) sums[4 * blk + c] += shade[1 + c];
                 weights[blk] += shade[0];
@@ -1026,7 +1021,7 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
         const double u0 = uv[2 * f[0]], u1 = uv[2 * f[1]], u2 = uv[2 * f[2]];
         const double v0 = uv[2 * f[0] + 1], v1 = uv[2 * f[1] + 1], v2 = uv[2 * f[2] + 1];
         double step = texel_spacing(&src.tt, m, pts, f, uv, spacing);
-        if (!(ok = piece_pattern(pts, fcs, t, keys[p], origin, dims, step, MAX_SPLIT, &pt))) break;
+        if (!(ok = piece_pattern(pts, fcs, t, cell, step, MAX_SPLIT, &pt))) break;
         /* the block's sums in registers while its piece adds to them: the same additions in the same order */
         double sum[4] = {sums[4 * blk], sums[4 * blk + 1], sums[4 * blk + 2], sums[4 * blk + 3]}, weight = weights[blk];
         for (size_t i = 0; i < pt.len; i++) {
@@ -2219,7 +2214,7 @@ static PyMethodDef methods[] = {
     {"rank_keys", py_rank_keys, METH_VARARGS,
      "rank_keys(keys, unique_out, inverse_out, first_out) -> k: np.unique's values and inverse, first positions"},
     {"piece_samples", py_piece_samples, METH_VARARGS,
-     "piece_samples(points, faces, tri, key, origin, dims, spacing) -> (piece, bary, weight) buffers"},
+     "piece_samples(points, faces, tri, block, cells, spacing) -> (piece, bary, weight) buffers"},
     {"accumulate_plain", py_accumulate_plain, METH_VARARGS,
      "accumulate_plain(tri, block, area, centroid, face_material, faces, base, skip, vertex_colors, use, sums, "
      "weights, first_block)"},
@@ -2232,9 +2227,9 @@ static PyMethodDef methods[] = {
      "sample_bilinear(texels, width, height, wrap_u, wrap_v, uv, lut, out): bilinear samples in linear light"},
     {"unpack_keys", py_unpack_keys, METH_VARARGS, "unpack_keys(keys, origin, dims, out): (n, 3) cells into out"},
     {"accumulate_textured", py_accumulate_textured, METH_VARARGS,
-     "accumulate_textured(points, faces, tri, key, block, face_material, uv, skip, base, texels, offset, width, "
-     "height, wrap_u, wrap_v, lut, vertex_colors, use, shaded, sums, weights, origin, dims, spacing, block_lo, "
-     "block_hi, first_block)"},
+     "accumulate_textured(points, faces, tri, cells, block, face_material, uv, skip, base, texels, offset, width, "
+     "height, wrap_u, wrap_v, lut, vertex_colors, use, shaded, sums, weights, spacing, block_lo, block_hi, "
+     "first_block)"},
     {"encode_means", py_encode_means, METH_VARARGS,
      "encode_means(sums, weights, thresholds, out): sRGB bytes of sums / weights where weights > 0"},
     {"outside_faces", py_outside_faces, METH_VARARGS,

@@ -219,8 +219,8 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible
                 vote(block[plain], area[part][plain], colors_at(tri[plain], _bary(pieces.centroid[part][plain])))
             chosen = np.flatnonzero(sampled if visible is None else sampled & visible[part])
             if len(chosen):
-                which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, tri[chosen],
-                                                            pieces.key[part][chosen], pieces.origin, pieces.dims, 0.25)
+                which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, tri[chosen], block[chosen],
+                                                            pieces.cells, 0.25)
                 vote(block[chosen][which], weight, colors_at(tri[chosen][which], bary))
     out = np.empty((k, 4), np.uint8)
     if dominant:
@@ -283,9 +283,9 @@ def _average_colors(mesh: SourceMesh, pieces, options: GridOptions, visible: np.
                                      mesh.faces, bases, varies, vc, rows, use=visible, first_block=lo,
                                      into=(sums, weights))
         if table is not None:
-            kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.key, pieces.block,
-                                        pieces.origin, pieces.dims, 0.25, mesh.face_material, mesh.uv,
-                                        mesh.materials, bases, textured, None if len(vc) == 0 else vc, sums, weights,
+            kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
+                                        mesh.face_material, mesh.uv, mesh.materials, bases, textured,
+                                        None if len(vc) == 0 else vc, sums, weights,
                                         threads=worker_threads(), use=visible, shaded=pieces.shade, first_block=lo,
                                         table=table, parts_per_thread=parts_per_thread,
                                         work=None if sampled is None else int(np.searchsorted(sampled, lo + rows) -

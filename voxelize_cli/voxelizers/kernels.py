@@ -159,8 +159,8 @@ def rank_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return unique[:k], inverse, first[:k]
 
 
-def piece_samples(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: np.ndarray, origin: np.ndarray,
-                  dims: np.ndarray, spacing: float):
+def piece_samples(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, block: np.ndarray, cells: np.ndarray,
+                  spacing: float):
     """Stratified samples of each piece (a face clipped to a cell), at most `spacing` apart.
 
     Each fan triangle of the clipped polygon is split into n*n equal sub-triangles
@@ -169,10 +169,12 @@ def piece_samples(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: n
 
     Parameters
     ----------
-    points, faces, origin, dims
+    points, faces
         As for `surface_hits`.
-    tri, key : (h,) int64
-        Pieces from `surface_hits`.
+    tri, block : (h,) int64
+        Each piece's face, and its block: an index into `cells`.
+    cells : (k, 3) int64
+        Each block's cell.
     spacing : float
         In grid units, > 0.
 
@@ -184,8 +186,8 @@ def piece_samples(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: n
         Barycentric coordinates in the sample's face.
     weight : (q,) float64
     """
-    piece, bary, weight = _kernels.piece_samples(_f64(points), _i64(faces), _i64(tri), _i64(key),
-                                                 *_frame(origin, dims), float(spacing))
+    piece, bary, weight = _kernels.piece_samples(_f64(points), _i64(faces), _i64(tri), _i64(block), _i64(cells),
+                                                 float(spacing))
     return np.frombuffer(piece, np.int64), np.frombuffer(bary, np.float64).reshape(-1, 3), \
         np.frombuffer(weight, np.float64)
 
@@ -284,8 +286,8 @@ def face_texels(table: tuple, faces: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(texels), np.minimum(texels, 2.0**62), 2.0**62)
 
 
-def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, key: np.ndarray, block: np.ndarray,
-                        origin: np.ndarray, dims: np.ndarray, spacing: float, face_material: np.ndarray,
+def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, cells: np.ndarray, block: np.ndarray,
+                        spacing: float, face_material: np.ndarray,
                         uv: np.ndarray, materials, base: np.ndarray, textured: np.ndarray,
                         vertex_colors: np.ndarray | None, sums: np.ndarray, weights: np.ndarray,
                         threads: int = 1, use: np.ndarray | None = None, shaded: np.ndarray | None = None,
@@ -303,10 +305,8 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
 
     Parameters
     ----------
-    points, faces, tri, key, origin, dims, spacing
+    points, faces, tri, block, cells, spacing
         As for `piece_samples`.
-    block : (h,) int64
-        Block of each piece.
     face_material : (m,) integer
     uv : (n, 2) float64
         Per vertex, image convention.
@@ -343,11 +343,11 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
     block = _i64(block)
     arguments = (
-        _f64(points), _i64(faces), _i64(tri), _i64(key), block,
+        _f64(points), _i64(faces), _i64(tri), _i64(cells), block,
         *(texture_table(materials, textured, face_material, uv, base) if table is None else table), vc,
         _use(use),
         np.zeros((0, 5)) if shaded is None else _f64(shaded),
-        sums, weights, *_frame(origin, dims), float(spacing))
+        sums, weights, float(spacing))
     # Every call walks the pieces in order and sums only its own blocks, so each block adds its samples in
     # the same order as one thread would: the colours do not depend on the ranges (in two halves, Spot's
     # took 72 and 86 ms; four ranges a thread even that out). Shaded pieces only add their shades: one call,

@@ -62,14 +62,15 @@ class SurfacePieces:
     faces : (m, 3) integer
     tri : (h,) int64
         Triangle of each piece, non-decreasing.
-    key : (h,) int64
-        Packed cell of each piece (see `grid.unpack_keys`).
     area : (h,) float64
         Area of the piece in grid units (0: the triangle only touches the cell).
     centroid : (h, 2) float64
         Barycentric (b1, b2) of the piece's centroid in its triangle.
     block : (h,) int64
-        Index of each piece's cell among the distinct cells, which are sorted by key.
+        Index of each piece's cell in `cells`.
+    cells : (k, 3) int64
+        Each block's cell: the distinct cells in (x, y, z) order (the pieces' packed keys, ranked, are not
+        kept: a piece's cell is ``cells[block]``).
     origin, dims : (3,) int64
     shade : (h, 5) float64 or None
         Each piece's share of its texture (`kernels.surface_hits`), where the colours will want it.
@@ -78,10 +79,10 @@ class SurfacePieces:
     points: np.ndarray
     faces: np.ndarray
     tri: np.ndarray
-    key: np.ndarray
     area: np.ndarray
     centroid: np.ndarray
     block: np.ndarray
+    cells: np.ndarray
     origin: np.ndarray
     dims: np.ndarray
     shade: np.ndarray | None = None
@@ -183,9 +184,12 @@ def surface_pieces(mesh: SourceMesh, s: float, table: tuple | None = None) -> tu
     origin, dims = grid_frame(used_points(mesh, points))
     tri, key, area, centroid, *shade = _hits_in_parallel(points, mesh.faces, origin, dims, True, table)
     unique, block, _ = kernels.rank_keys(key)  # each block's first piece: only a few are wanted, later
-    pieces = SurfacePieces(points=points, faces=mesh.faces, tri=tri, key=key, area=area, centroid=centroid,
-                           block=block, origin=origin, dims=dims, shade=shade[0] if shade else None)
-    return pieces, unpack_keys(unique, origin, dims)
+    del key  # each piece's cell is its block's: 8 bytes a piece less from here on
+    cells = unpack_keys(unique, origin, dims)
+    del unique
+    pieces = SurfacePieces(points=points, faces=mesh.faces, tri=tri, area=area, centroid=centroid, block=block,
+                           cells=cells, origin=origin, dims=dims, shade=shade[0] if shade else None)
+    return pieces, cells
 
 
 def surface_cells(mesh: SourceMesh, s: float) -> np.ndarray:
