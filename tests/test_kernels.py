@@ -622,3 +622,15 @@ def test_encoding_means_gives_the_bytes_of_linear_to_rgba_bytes():
         _kernels.encode_means(sums, weights, thresholds, out[:-1])
     with pytest.raises(ValueError, match="weights must hold float64"):
         _kernels.encode_means(sums, weights.astype(np.float32), thresholds, out)
+
+
+def test_window_counts_by_hand():
+    block = np.array([2, 0, 2, 3, 1, 2])
+    shaded = np.zeros((6, 5))
+    shaded[[0, 3, 4], 0] = -1  # pieces 0 (block 2), 3 (block 3) and 4 (block 1) are to be sampled
+    pieces, sampled = kernels.window_counts(block, shaded)  # every block
+    assert pieces.tolist() == [1, 1, 3, 1] and sampled.tolist() == [0, 1, 1, 1]
+    pieces, sampled = kernels.window_counts(block, shaded, 2, 3)  # blocks 2, 3, 4
+    assert pieces.tolist() == [3, 1, 0] and sampled.tolist() == [1, 1, 0]
+    pieces, sampled = kernels.window_counts(block, None, 1, 1)
+    assert pieces.tolist() == [1] and sampled.tolist() == [0]

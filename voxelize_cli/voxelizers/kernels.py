@@ -353,21 +353,15 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     # took 72 and 86 ms; four ranges a thread even that out). Shaded pieces only add their shades: one call,
     # unless many are left to be sampled (each call checks and walks all the pieces).
     rows = len(weights)
-    counted: list = []
-
-    def counts() -> tuple[np.ndarray, np.ndarray]:  # once, and only if asked for
-        if not counted:
-            counted.append(window_counts(block, None if shaded is None else arguments[18], first_block, rows))
-        return counted[0]
-
-    if block_pieces is None:
-        block_pieces = lambda: counts()[0]  # noqa: E731
-    if shaded is not None and work is None:
-        work = int(counts()[1].sum())
+    if block_pieces is None or (shaded is not None and work is None):  # counted here: a pass over the pieces
+        pieces_of, sampled_of = window_counts(block, None if shaded is None else arguments[18], first_block, rows)
+        block_pieces = block_pieces or (lambda: pieces_of)
+        work = int(sampled_of.sum()) if work is None else work
+    # with shades, the pieces to be sampled decide the threads; without, all the pieces (each is sampled)
     _in_block_ranges(lambda *a: _kernels.accumulate_textured(*a[:-2], a[-2] + first_block, a[-1] + first_block,
                                                              first_block),
                      arguments, rows, None if shaded is not None else int(block_pieces().sum()), threads,
-                     lambda: np.r_[0, np.cumsum(block_pieces())], work=None if shaded is None else work,
+                     lambda: np.r_[0, np.cumsum(block_pieces())], work=work if shaded is not None else None,
                      parts_per_thread=parts_per_thread)
 
 
@@ -435,20 +429,15 @@ def piece_visibility(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, blo
     return visible.view(bool)
 
 
-def _block_starts(block: np.ndarray, k: int) -> np.ndarray:
-    """(k + 1,) int64: the pieces in blocks before each block, and then all of them."""
-    return np.r_[0, np.cumsum(np.bincount(block, minlength=k))]
-
-
 def _in_block_ranges(kernel, arguments: tuple, k: int, pieces: int | None, threads: int, starts,
                      smallest_range: int = 0, work: int | None = None, parts_per_thread: int = 4) -> None:
-    """``kernel(*arguments, lo, hi)`` on ranges [lo, hi) of the k blocks with about as many pieces each
-    (`starts()`: the (k + 1,) `_block_starts`, asked for only with more than one thread), up to
-    `parts_per_thread` ranges a thread taken as threads come free, none of fewer than `smallest_range` pieces: pieces differ in their
-    work, so equal shares of pieces are not equal shares of time. `work` (default: `pieces`) is how many
-    pieces need real work, which decides how many threads are worth starting. The kernels release the GIL,
-    and each block's result does not depend on the ranges. `pieces` None: ``starts()[-1]``, asked for only
-    with more than one thread (which `work` then decides)."""
+    """``kernel(*arguments, lo, hi)`` on ranges [lo, hi) of the k blocks with about as many pieces each, up to
+    `parts_per_thread` ranges a thread taken as threads come free, none of fewer than `smallest_range` pieces:
+    pieces differ in their work, so equal shares of pieces are not equal shares of time. `starts()`: (k + 1,)
+    int64, the pieces in blocks before each block and then all of them, asked for only with more than one
+    thread. `work` (default: `pieces`) is how many pieces need real work, which decides how many threads are
+    worth starting; `pieces` None: ``starts()[-1]`` (then `work` must be given). The kernels release the GIL,
+    and each block's result does not depend on the ranges."""
     threads = min(threads, max(1, (pieces if work is None else work) // _PIECES_PER_THREAD))
     if threads == 1:
         kernel(*arguments, 0, k)
