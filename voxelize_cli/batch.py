@@ -154,6 +154,8 @@ def _convert_job(job: Job, options: ConvertOptions, preview: dict) -> FileReport
         os._exit(143)
     finally:
         _busy = False
+        if _terminated:  # SIGTERM came while Ctrl-C was unwinding this job: end now that it has cleaned up
+            os._exit(143)
 
 
 def _convert_job_now(job: Job, options: ConvertOptions, preview: dict) -> FileReport:
@@ -188,13 +190,18 @@ def _on_interrupt(signum, frame) -> None:
 
 def _on_terminate(signum, frame) -> None:
     """SIGTERM in a worker (sent by its parent when the batch is interrupted, or by the kernel when the
-    parent dies): stop now; a conversion at work unwinds first, so its temp files go."""
+    parent dies): stop now; a conversion at work unwinds first, so its temp files go. It ends the worker
+    even when a Ctrl-C is unwinding the job already (which `_stop` does not interrupt): the worker would
+    otherwise go on to the next job."""
+    global _terminated
     if not _busy:
         os._exit(143)
+    _terminated = True
     _stop(_WorkerTerminated)
 
 
 _stopping = False  # in a worker: a stop signal is unwinding the conversion
+_terminated = False  # in a worker: SIGTERM came during a job; the worker ends when the job has unwound
 
 
 def _stop(error: type[BaseException]) -> None:
@@ -268,11 +275,7 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: dict, workers: i
                         on_done(i, reports[i])
                 stops.check()
         except BaseException:  # Ctrl-C, SIGTERM: stop the workers too (they remove their temp files), then wait
-            for process in list(getattr(pool, "_processes", {}).values()):
-                try:
-                    process.terminate()
-                except (OSError, ValueError):
-                    pass
+            _stop_workers(list(getattr(pool, "_processes", {}).values()))
             pool.shutdown(wait=True, cancel_futures=True)
             for future, i in futures.items():  # what finished meanwhile is reported as done, not as not run
                 if reports[i] is None and future.done() and not future.cancelled() and future.exception() is None:
@@ -282,6 +285,37 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: dict, workers: i
             raise
         pool.shutdown(wait=True)
     return reports  # type: ignore[return-value]
+
+
+_WORKER_GRACE_SECONDS = 20  # a terminated worker's job unwinds and removes its temp files well within this
+
+
+def _stop_workers(processes: list) -> None:
+    """SIGTERM to each worker, then wait for them to end (`_WORKER_GRACE_SECONDS` at most) and SIGKILL any
+    left: the pool's shutdown waits for its workers, and one that never ended would hold the batch for good."""
+    import time
+    from multiprocessing.connection import wait as wait_for
+
+    for process in processes:
+        try:
+            process.terminate()
+        except (OSError, ValueError):
+            pass
+    sentinels = {}
+    for process in processes:
+        try:
+            sentinels[process.sentinel] = process
+        except ValueError:  # closed already
+            pass
+    deadline = time.monotonic() + _WORKER_GRACE_SECONDS
+    while sentinels and time.monotonic() < deadline:
+        for ended in wait_for(list(sentinels), timeout=max(0.0, deadline - time.monotonic())):
+            sentinels.pop(ended, None)
+    for process in sentinels.values():
+        try:
+            process.kill()
+        except (OSError, ValueError):
+            pass
 
 
 def _report_of(future, job: Job, options: ConvertOptions) -> FileReport:
