@@ -521,9 +521,10 @@ def shaded_sums(mesh, pieces, k, shaded):
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.floats(0.05, 0.6), st.booleans())
 def test_the_surface_pass_shades_each_piece_as_the_colour_pass_would(seed, s, flat_uv):
-    """Shading a piece where the surface pass clips it gives the colour pass's sums bit for bit (the same
-    polygon, the same arithmetic), for textured and untextured materials, pieces of one cell and of many, and
-    pieces whose uvs have no area (left to be sampled: area -1)."""
+    """Shading a piece where the surface pass clips it gives the colour pass's sums (which clip each piece
+    again, cell by cell) to rounding: the same polygon, cut a row, a column and a cell at a time there, so its
+    corners can differ in the last bits and start at another corner. For textured and untextured materials,
+    pieces of one cell and of many, and pieces whose uvs have no area (left to be sampled: area -1)."""
     rng = np.random.default_rng(seed)
     vertices = rng.uniform(-1, 1, (12, 3))
     faces = rng.integers(0, 12, (8, 3))
@@ -558,7 +559,7 @@ def test_the_surface_pass_shades_each_piece_as_the_colour_pass_would(seed, s, fl
     if flat_uv and mesh.face_material[-1] == 0:
         assert (shade[(pieces.tri == len(faces) - 1) & (pieces.area > 0), 0] == -1).all()
     for got, want in zip(shaded_sums(mesh, pieces, len(cells), True), shaded_sums(mesh, plain, len(cells), False)):
-        np.testing.assert_array_equal(got, want)
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-13)
 
 
 def test_a_shade_by_hand():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import TEX2, gltf_doc, textured_material, write_gltf, write_png
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from voxelize_cli import load
@@ -158,6 +158,40 @@ def test_a_pieces_texture_mean_is_the_limit_of_dense_samples(w, h, wrap_u, wrap_
     area = np.linalg.norm(np.cross(b - a, c - a)) / 2
     assert weights[0] == pytest.approx(area, rel=1e-12)
     np.testing.assert_allclose(sums[0] / weights[0], dense_triangle_mean(texture, uv, (wrap_u, wrap_v)), atol=2e-3)
+
+
+@settings(max_examples=150, deadline=None)
+@given(w=st.integers(1, 12), h=st.integers(1, 12), wrap_u=st.sampled_from(["repeat", "clamp", "mirror"]),
+       wrap_v=st.sampled_from(["repeat", "clamp", "mirror"]), seed=st.integers(0, 2**32 - 1),
+       span=st.floats(0.05, 2.0))
+def test_a_pieces_texture_mean_over_many_texel_cells_is_the_clipped_integral(w, h, wrap_u, wrap_v, seed, span):
+    """A piece over many texel cells (integrated along its edges, Green's theorem) has the mean that clipping
+    it to every texel cell gives (tests/oracles/texture_mean.py), to rounding: the cells it covers whole, the
+    ones its edges cross and the wrap modes past the texture's sides."""
+    from oracles.texture_mean import exact_triangle_mean
+
+    from voxelize_cli.data import Material, SourceMesh
+    from voxelize_cli.voxelizers import kernels, surface
+
+    rng = np.random.default_rng(seed)
+    texture = rng.integers(0, 256, (h, w, 4), dtype=np.uint8)
+    vertices = rng.uniform(-0.45, 0.45, (3, 3))
+    uv = rng.uniform(-0.5, 1.0, 2) + rng.uniform(0, span, (3, 2))
+    texels = uv * [w, h] - 0.5
+    box = np.prod(np.floor(texels.max(0)) - np.floor(texels.min(0)) + 1)
+    (ax, ay), (bx, by) = texels[1] - texels[0], texels[2] - texels[0]
+    twice_area = abs(ax * by - ay * bx)
+    assume(box <= 256 and twice_area > 1e-3)  # past 256 texel cells a piece is sampled instead
+    mesh = SourceMesh(vertices=vertices, faces=np.array([[0, 1, 2]]), uv=uv, vertex_colors=None,
+                      face_material=np.array([0]), materials=(Material("t", np.ones(4), texture, (wrap_u, wrap_v)),))
+    pieces, cells = surface.surface_pieces(mesh, 1.0)
+    assert len(cells) == 1 and len(pieces.tri) == 1
+    sums, weights = np.zeros((1, 4)), np.zeros(1)
+    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
+                                mesh.face_material, uv, mesh.materials, np.ones((1, 4)),
+                                np.array([True]), None, sums, weights)
+    np.testing.assert_allclose(sums[0] / weights[0], exact_triangle_mean(texture, uv, (wrap_u, wrap_v)),
+                               rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("uv", [[[0.2, 0.3], [0.2, 0.3], [0.9, 0.6]],    # two corners share a uv

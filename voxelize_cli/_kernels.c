@@ -76,53 +76,76 @@ static int triangle_meets_cell(const double v[3][3]) {
     return fabs(d) <= h * (fabs(nx) + fabs(ny) + fabs(nz)); /* false for NaN */
 }
 
-/*
- * Clip a triangle (corners relative to the cell centre) to the cube [-0.5, 0.5]^3
- * (Sutherland-Hodgman), carrying barycentric (b1, b2). Returns the corner count (0: nothing left).
- */
-static int clip_to_cell(const double v[3][3], double pos[MAX_POLY][3], double bary[MAX_POLY][2]) {
-    double pos2[MAX_POLY][3], bary2[MAX_POLY][2];
-    double (*src)[3] = pos, (*dst)[3] = pos2, (*bsrc)[2] = bary, (*bdst)[2] = bary2; /* swapped after each cut */
-    memcpy(pos, v, sizeof(double) * 9);
-    bary[0][0] = 0, bary[0][1] = 0;
-    bary[1][0] = 1, bary[1][1] = 0;
-    bary[2][0] = 0, bary[2][1] = 1;
-    int k = 3;
-    for (int axis = 0; axis < 3; axis++) {
-        for (int s = 0; s < 2; s++) {
-            double sign = s == 0 ? 1.0 : -1.0; /* keep sign * x <= 0.5 */
-            int outside = 0;
-            for (int i = 0; i < k; i++) outside += sign * src[i][axis] > 0.5;
-            if (outside == 0) continue;
-            if (outside == k) return 0;
-            int m = 0;
-            for (int i = 0; i < k; i++) {
-                int j = i + 1 < k ? i + 1 : 0;
-                double di = sign * src[i][axis] - 0.5, dj = sign * src[j][axis] - 0.5;
-                if (di <= 0) {
-                    for (int c = 0; c < 3; c++) dst[m][c] = src[i][c];
-                    bdst[m][0] = bsrc[i][0], bdst[m][1] = bsrc[i][1];
-                    m++;
-                }
-                if ((di < 0 && 0 < dj) || (dj < 0 && 0 < di)) { /* the edge crosses the plane */
-                    double f = di / (di - dj);
-                    for (int c = 0; c < 3; c++) dst[m][c] = src[i][c] + f * (src[j][c] - src[i][c]);
-                    bdst[m][0] = bsrc[i][0] + f * (bsrc[j][0] - bsrc[i][0]);
-                    bdst[m][1] = bsrc[i][1] + f * (bsrc[j][1] - bsrc[i][1]);
-                    dst[m][axis] = sign * 0.5; /* exactly on the plane */
-                    m++;
-                }
-            }
-            double (*t)[3] = src, (*bt)[2] = bsrc;
-            src = dst, dst = t, bsrc = bdst, bdst = bt;
-            k = m;
+/* The part of polygon (pos, bary: k corners, each with its barycentric (b1, b2)) where sign * (coordinate
+ * `axis` - line) <= 0, into (dpos, dbary); returns its corner count (Sutherland-Hodgman: a corner on the line
+ * is kept, and a crossing is put on the line exactly). */
+static int clip_plane(const double (*pos)[3], const double (*bary)[2], int k, int axis, double line, double sign,
+                      double (*dpos)[3], double (*dbary)[2]) {
+    int m = 0;
+    for (int i = 0; i < k; i++) {
+        int j = i + 1 < k ? i + 1 : 0;
+        double di = sign * (pos[i][axis] - line), dj = sign * (pos[j][axis] - line);
+        if (di <= 0) {
+            for (int c = 0; c < 3; c++) dpos[m][c] = pos[i][c];
+            dbary[m][0] = bary[i][0], dbary[m][1] = bary[i][1];
+            m++;
+        }
+        if ((di < 0 && 0 < dj) || (dj < 0 && 0 < di)) { /* the edge crosses the plane */
+            double f = di / (di - dj);
+            for (int c = 0; c < 3; c++) dpos[m][c] = pos[i][c] + f * (pos[j][c] - pos[i][c]);
+            dbary[m][0] = bary[i][0] + f * (bary[j][0] - bary[i][0]);
+            dbary[m][1] = bary[i][1] + f * (bary[j][1] - bary[i][1]);
+            dpos[m][axis] = line;
+            m++;
         }
     }
-    if (src != pos) { /* an odd number of cuts: the polygon is in the scratch buffers */
-        memcpy(pos, src, sizeof(double) * 3 * (size_t)k);
-        memcpy(bary, bsrc, sizeof(double) * 2 * (size_t)k);
+    return m;
+}
+
+/* A polygon and the two buffers that its cuts write to in turn: `pos`, `bary` point at where it is now
+ * (the buffers, or a polygon that no cut has changed yet). */
+typedef struct {
+    const double (*pos)[3], (*bary)[2];
+    int k;
+    int next; /* the buffer the next cut writes to */
+    double buf_pos[2][MAX_POLY][3], buf_bary[2][MAX_POLY][2];
+} polygon;
+
+/* p cut to the slab lo <= coordinate `axis` <= hi, skipping a side that no corner lies beyond (then nothing
+ * is copied); p->k is 0 once nothing is left. */
+static void clip_slab(polygon *p, int axis, double lo, double hi) {
+    for (int side = 0; side < 2 && p->k > 0; side++) {
+        double line = side == 0 ? hi : lo, sign = side == 0 ? 1.0 : -1.0; /* keep sign * (x - line) <= 0 */
+        int outside = 0;
+        for (int i = 0; i < p->k; i++) outside += sign * (p->pos[i][axis] - line) > 0;
+        if (outside == 0) continue;
+        if (outside == p->k) {
+            p->k = 0;
+            return;
+        }
+        int b = p->next;
+        p->k = clip_plane(p->pos, p->bary, p->k, axis, line, sign, p->buf_pos[b], p->buf_bary[b]);
+        p->pos = (const double (*)[3])p->buf_pos[b], p->bary = (const double (*)[2])p->buf_bary[b], p->next = 1 - b;
     }
-    return k;
+}
+
+/* The triangle's corners as a polygon: positions v, barycentrics (0, 0), (1, 0), (0, 1). */
+static const double TRIANGLE_BARY[3][2] = {{0, 0}, {1, 0}, {0, 1}};
+
+/* polygon `from` (not changed) as the start of p, to be cut further. */
+static void polygon_from(polygon *p, const polygon *from) {
+    p->pos = from->pos, p->bary = from->bary, p->k = from->k, p->next = 0;
+}
+
+/* Triangle v (corners relative to the cell centre) clipped to the cube [-0.5, 0.5]^3, x, then y, then z,
+ * carrying barycentric (b1, b2): a piece as the colour pass cuts it again (piece_polygon). Returns the
+ * corner count (0: nothing left). */
+static int clip_to_cell(const double v[3][3], double pos[MAX_POLY][3], double bary[MAX_POLY][2]) {
+    polygon p = {v, TRIANGLE_BARY, 3, 0};
+    for (int axis = 0; axis < 3; axis++) clip_slab(&p, axis, -0.5, 0.5);
+    memcpy(pos, p.pos, sizeof(double) * 3 * (size_t)p.k);
+    memcpy(bary, p.bary, sizeof(double) * 2 * (size_t)p.k);
+    return p.k;
 }
 
 static inline double triangle_area(const double *p0, const double *p1, const double *p2) {
@@ -309,6 +332,56 @@ static void candidate_range(double lo, double hi, int64_t first, int64_t last, i
     *b = y < (double)last ? (int64_t)max2(y, (double)first - 1) : last;
 }
 
+/* How find_hits walks a triangle: the cells of its box, lo .. hi (floor(corner + 0.5) per axis); its normal
+ * (edge 0-1 x edge 1-2); and w, the axis of its columns: that of the normal's largest component, or where it
+ * is degenerate (no normal to speak of, |n| < 1e-9 |e0|^2: the corners are collinear to within a billionth
+ * of the edges, and the plane formula would divide by almost nothing) the longest extent of its longest
+ * edge e0 (the edge from corner e0), which gives few columns, each a short w range. */
+typedef struct {
+    int64_t lo[3], hi[3];
+    double normal[3];
+    int w, degenerate, e0;
+} triangle_frame;
+
+static triangle_frame frame_of(const double v[3][3]) {
+    triangle_frame f;
+    for (int a = 0; a < 3; a++) {
+        f.lo[a] = (int64_t)floor(min3(v[0][a], v[1][a], v[2][a]) + 0.5);
+        f.hi[a] = (int64_t)floor(max3(v[0][a], v[1][a], v[2][a]) + 0.5);
+    }
+    double ax = v[1][0] - v[0][0], ay = v[1][1] - v[0][1], az = v[1][2] - v[0][2];
+    double bx = v[2][0] - v[1][0], by = v[2][1] - v[1][1], bz = v[2][2] - v[1][2];
+    double *n = f.normal;
+    n[0] = ay * bz - az * by, n[1] = az * bx - ax * bz, n[2] = ax * by - ay * bx;
+    f.w = 0;
+    if (fabs(n[1]) > fabs(n[f.w])) f.w = 1;
+    if (fabs(n[2]) > fabs(n[f.w])) f.w = 2;
+    double longest2 = 0, n2 = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
+    f.e0 = 0;
+    for (int i = 0; i < 3; i++) {
+        const double *p = v[i], *q = v[(i + 1) % 3];
+        double l2 = (q[0] - p[0]) * (q[0] - p[0]) + (q[1] - p[1]) * (q[1] - p[1]) + (q[2] - p[2]) * (q[2] - p[2]);
+        if (l2 > longest2) longest2 = l2, f.e0 = i;
+    }
+    f.degenerate = !(n2 > 1e-18 * longest2 * longest2);
+    if (f.degenerate) {
+        const double *p = v[f.e0], *q = v[(f.e0 + 1) % 3];
+        f.w = 0;
+        for (int k = 1; k < 3; k++)
+            if (fabs(q[k] - p[k]) > fabs(q[f.w] - p[f.w])) f.w = k;
+    }
+    return f;
+}
+
+/* Triangle v as a polygon in coordinates from cell lo (near: its corners' storage), where the cuts are of
+ * small numbers, as in the cell's own coordinates. */
+static polygon triangle_near(const double v[3][3], const int64_t lo[3], double near[3][3]) {
+    for (int i = 0; i < 3; i++)
+        for (int k = 0; k < 3; k++) near[i][k] = v[i][k] - (double)lo[k];
+    polygon p = {near, TRIANGLE_BARY, 3, 0};
+    return p;
+}
+
 /* The pieces of faces[start:stop]; 0 when out of memory. Runs without the GIL.
  *
  * The candidates of a triangle are bounded so that the work grows with its area and its length, not
@@ -318,17 +391,14 @@ static void candidate_range(double lo, double hi, int64_t first, int64_t last, i
 static int find_hits(const double *points, const int64_t *faces, int64_t start, int64_t stop, const int64_t origin[3],
                      const int64_t dims[3], hits *h) {
     int clip = h->mode == CLIPPED || h->mode == TEXTURED, shaded = h->mode == TEXTURED;
-    double v[3][3], rel[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2], flat[3][2], shade[SHADE];
-    int64_t lo[3], hi[3], cell[3];
+    double v[3][3], rel[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2], flat[3][2], shade[SHADE], near[3][3];
+    int64_t cell[3];
+    polygon row, column, piece; /* the triangle cut to a row of columns, to a column, to a cell */
     for (int64_t t = start; t < stop; t++) {
         corners(points, faces, t, v);
-        for (int a = 0; a < 3; a++) {
-            lo[a] = (int64_t)floor(min3(v[0][a], v[1][a], v[2][a]) + 0.5);
-            hi[a] = (int64_t)floor(max3(v[0][a], v[1][a], v[2][a]) + 0.5);
-        }
-        double ax = v[1][0] - v[0][0], ay = v[1][1] - v[0][1], az = v[1][2] - v[0][2];
-        double bx = v[2][0] - v[1][0], by = v[2][1] - v[1][1], bz = v[2][2] - v[1][2];
-        double normal[3] = {ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx};
+        const triangle_frame fr = frame_of(v);
+        const int64_t *lo = fr.lo, *hi = fr.hi;
+        const double *normal = fr.normal;
         if (lo[0] == hi[0] && lo[1] == hi[1] && lo[2] == hi[2]) { /* inside one cell: one whole piece */
             double area = 0.5 * sqrt(normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]);
             if (shaded) { /* the shade of the piece as the clipped ones have it (here the clip cuts nothing) */
@@ -339,30 +409,16 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
             if (!add_hit(h, t, pack(lo, origin, dims), area, 1.0 / 3, 1.0 / 3, shade)) return 0;
             continue;
         }
-        int w = 0;
-        if (fabs(normal[1]) > fabs(normal[w])) w = 1;
-        if (fabs(normal[2]) > fabs(normal[w])) w = 2;
-        /* Degenerate: no normal to speak of (|n| < 1e-9 |e1| |e2|: the corners are collinear to within a
-         * billionth of the edges); the plane formula would divide by almost nothing. */
-        double longest2 = 0, n2 = normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2];
-        int e0 = 0;
-        for (int i = 0; i < 3; i++) {
-            const double *p = v[i], *q = v[(i + 1) % 3];
-            double l2 = (q[0] - p[0]) * (q[0] - p[0]) + (q[1] - p[1]) * (q[1] - p[1]) + (q[2] - p[2]) * (q[2] - p[2]);
-            if (l2 > longest2) longest2 = l2, e0 = i;
-        }
-        int degenerate = !(n2 > 1e-18 * longest2 * longest2);
-        if (degenerate) { /* columns across the segment's longest axis: few columns, each a short w range */
-            const double *p = v[e0], *q = v[(e0 + 1) % 3];
-            w = 0;
-            for (int k = 1; k < 3; k++)
-                if (fabs(q[k] - p[k]) > fabs(q[w] - p[w])) w = k;
-        }
+        const int w = fr.w, degenerate = fr.degenerate, e0 = fr.e0;
         int u = (w + 1) % 3, vv = (w + 2) % 3;
         double nw = normal[w], nu = normal[u], nv = normal[vv];
         double d = normal[0] * v[0][0] + normal[1] * v[0][1] + normal[2] * v[0][2];
         double spread = 0.5 * (fabs(nu) + fabs(nv)) / fabs(nw);
         for (int i = 0; i < 3; i++) flat[i][0] = v[i][u], flat[i][1] = v[i][vv];
+        /* the pieces are cut from the triangle a row, a column, then a cell at a time (each cut shared by the
+         * pieces it holds), in coordinates from cell lo: the colour pass's clip_to_cell gives the same polygon
+         * but for rounding and the corner it starts at */
+        const polygon triangle = triangle_near(v, lo, near);
         for (int64_t a = lo[u]; a <= hi[u]; a++) {
             int64_t b0 = lo[vv], b1 = hi[vv];
             if (b1 > b0) { /* only the columns under the triangle's projection onto this row */
@@ -370,6 +426,10 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
                 strip_range(flat, (double)a - 0.5, (double)a + 0.5, &vmin, &vmax);
                 if (!(vmin <= vmax)) continue;
                 candidate_range(vmin, vmax, lo[vv], hi[vv], &b0, &b1);
+            }
+            if (clip) {
+                polygon_from(&row, &triangle);
+                clip_slab(&row, u, (double)(a - lo[u]) - 0.5, (double)(a - lo[u]) + 0.5);
             }
             for (int64_t b = b0; b <= b1; b++) {
                 int64_t w0 = lo[w], w1 = hi[w];
@@ -383,6 +443,10 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
                     candidate_range(centre - spread, centre + spread, lo[w], hi[w], &w0, &w1);
                 }
                 cell[u] = a, cell[vv] = b;
+                if (clip) {
+                    polygon_from(&column, &row);
+                    clip_slab(&column, vv, (double)(b - lo[vv]) - 0.5, (double)(b - lo[vv]) + 0.5);
+                }
                 for (int64_t c = w0; c <= w1; c++) {
                     cell[w] = c;
                     int64_t key = pack(cell, origin, dims);
@@ -393,9 +457,12 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
                     if (!triangle_meets_cell(rel)) continue;
                     double b1c = 1.0 / 3, b2c = 1.0 / 3, area = 0;
                     if (clip) {
-                        int corners_left = clip_to_cell(rel, pos, bary);
-                        area = area_and_centroid(pos, bary, corners_left, &b1c, &b2c);
-                        if (shaded) shade_piece(h->source, t, pos, bary, corners_left, area, shade);
+                        polygon_from(&piece, &column);
+                        clip_slab(&piece, w, (double)(c - lo[w]) - 0.5, (double)(c - lo[w]) + 0.5);
+                        memcpy(pos, piece.pos, sizeof(double) * 3 * (size_t)piece.k);
+                        memcpy(bary, piece.bary, sizeof(double) * 2 * (size_t)piece.k);
+                        area = area_and_centroid(pos, bary, piece.k, &b1c, &b2c);
+                        if (shaded) shade_piece(h->source, t, pos, bary, piece.k, area, shade);
                     }
                     if (!add_hit(h, t, key, area, b1c, b2c, shade)) return 0;
                 }
@@ -434,8 +501,8 @@ static int pattern_reserve(pattern *pt, size_t more) {
  * their centroids ("up" ones at ((i + 1/3) / n, (j + 1/3) / n), "down" ones 1/3 further), each weighing
  * its sub-triangle's area. Replaces pt's contents; 0 when out of memory.
  */
-/* Face t clipped to the cell of `key` (positions relative to the cell centre, with barycentric (b1, b2));
- * returns the corner count. */
+/* Face t clipped to `cell` (positions relative to the cell centre, with barycentric (b1, b2)); returns the
+ * corner count. */
 static int piece_polygon(const double *points, const int64_t *faces, int64_t t, const int64_t cell[3],
                          double pos[MAX_POLY][3], double bary[MAX_POLY][2]) {
     double v[3][3];
@@ -696,43 +763,8 @@ static ALWAYS_INLINE void sample_view(const texture_view *t, double u, double v,
 
 /* ---------------------------------------------------------------- exact means of the bilinear texture */
 
-#define MAX_TEXEL_POLY 16    /* a piece (at most 9 corners) cut by a texel cell's 4 lines: at most 13 corners */
+#define MAX_TEXEL_POLY 16    /* a piece has at most 9 corners (MAX_POLY); exact_mean takes up to this many */
 #define MAX_TEXEL_CELLS 256  /* a piece over more texel cells is sampled (2 texels apart) instead */
-
-/* The part of polygon src (k corners, (x, y)) where sign * (coordinate `axis` - line) <= 0, into dst (room for
- * MAX_TEXEL_POLY corners); returns its corner count, or -1 when it would not fit (a convex polygon gains one
- * corner a cut, but rounding can make a sliver cross a line more often). */
-static int clip_half(const double (*src)[2], int k, int axis, double line, double sign, double (*dst)[2]) {
-    int m = 0;
-    for (int i = 0; i < k; i++) {
-        int j = i + 1 < k ? i + 1 : 0;
-        double di = sign * (src[i][axis] - line), dj = sign * (src[j][axis] - line);
-        if (m + 2 > MAX_TEXEL_POLY) return -1;
-        if (di <= 0) {
-            dst[m][0] = src[i][0], dst[m][1] = src[i][1];
-            m++;
-        }
-        if ((di < 0 && 0 < dj) || (dj < 0 && 0 < di)) { /* the edge crosses the line */
-            double f = di / (di - dj);
-            dst[m][0] = src[i][0] + f * (src[j][0] - src[i][0]);
-            dst[m][1] = src[i][1] + f * (src[j][1] - src[i][1]);
-            dst[m][axis] = line;
-            m++;
-        }
-    }
-    return m;
-}
-
-/* clip_half into dst, or src itself (*out = src, no copy) where the caller knows that every corner lies on the
- * kept side already (`inside`, which also needs k below MAX_TEXEL_POLY: clip_half refuses that many): the
- * polygon clip_half would copy, one corner at a time. A piece's corners all lie inside most of the lines that
- * exact_mean cuts along, and its extent says which. */
-static int clip_or_keep(const double (*src)[2], int k, int axis, double line, double sign, double (*dst)[2],
-                        const double (**out)[2], int inside) {
-    inside = inside && k < MAX_TEXEL_POLY;
-    *out = inside ? src : (const double (*)[2])dst;
-    return inside ? k : clip_half(src, k, axis, line, sign, dst);
-}
 
 /* Signed integrals of 1, x, y and x y over polygon q (k corners), x and y measured from (ox, oy): Green's
  * theorem over its edges. */
@@ -748,8 +780,8 @@ static void polygon_moments(const double (*q)[2], int k, double ox, double oy, d
     out[0] = a / 2, out[1] = mx / 6, out[2] = my / 6, out[3] = mxy / 24;
 }
 
-/* The texels of cell (i, j), weighted by a part's moments mo (`polygon_moments` from the cell's corner), into
- * sum (RGBA) and its area into *area. */
+/* The texels of cell (i, j), weighted by moments mo (the integrals of 1, X, Y and X Y over a region of the
+ * cell, X = x - i and Y = y - j), into sum (RGBA) and mo[0] into *area. */
 static ALWAYS_INLINE void add_cell_moments(const texture_view *t, double i, double j, const double mo[4],
                                            double sum[4], double *area) {
     const uint8_t *q[4];
@@ -771,12 +803,84 @@ static int mean_of(const double sum[4], double area, double extent, double mean[
     return 1;
 }
 
+/* What the edges of a polygon leave in one texel cell of its box (exact_mean): mo, the integrals along the
+ * edges' parts in the cell of (X, X^2 / 2, X Y, X^2 Y / 2) dY (X = x - i, Y = y - j), and a and b, those of
+ * dY and Y dY, which every cell to its left in the row owes (see exact_mean). */
+typedef struct {
+    double mo[4], a, b;
+} cell_terms;
+
+/* The part (xa, ya) - (xb, yb) of an edge, inside texel cell (i, j), into its terms (the integrals of
+ * polynomials along a line: exact; Simpson's rule for the cubic one). */
+static ALWAYS_INLINE void add_edge_part(cell_terms *cell, double i, double j, double xa, double ya, double xb,
+                                        double yb) {
+    double Xa = xa - i, Ya = ya - j, Xb = xb - i, Yb = yb - j, Xm = 0.5 * (Xa + Xb), Ym = 0.5 * (Ya + Yb);
+    double dY = Yb - Ya, sixth = dY * (1.0 / 6);
+    cell->mo[0] += dY * Xm;
+    cell->mo[1] += sixth * (Xa * Xa + Xa * Xb + Xb * Xb);
+    cell->mo[2] += sixth * (Xa * (2 * Ya + Yb) + Xb * (Ya + 2 * Yb));
+    cell->mo[3] += 0.5 * sixth * (Xa * Xa * Ya + 4 * Xm * Xm * Ym + Xb * Xb * Yb);
+    cell->a += dY, cell->b += dY * Ym;
+}
+
+/* x - c0, an integer, clamped to 0 .. n - 1: a cell of exact_mean's box (it lies inside but for rounding). */
+static inline int64_t box_index(double x, double c0, int64_t n) {
+    double i = x - c0;
+    return i < 0 ? 0 : i >= (double)n ? n - 1 : (int64_t)i;
+}
+
+/* [*lo, *hi] widened to take cells a .. b (either way round): an edge's parts in one row, which lie in the
+ * cells from the one it enters by to the one it leaves by (it moves one way along x). */
+static inline void widen(int64_t *lo, int64_t *hi, int64_t a, int64_t b) {
+    if (a > b) {
+        int64_t c = a;
+        a = b, b = c;
+    }
+    *lo = a < *lo ? a : *lo, *hi = b > *hi ? b : *hi;
+}
+
+/* Edge (x0, y0) - (x1, y1) cut where it crosses the lines x = integer and y = integer, each part's terms into
+ * its cell of the box: nx x ny cells from (i0, j0), row by row in terms; each row's first and last cell that
+ * a part reaches widened in lo, hi. */
+static void add_edge(cell_terms *terms, double i0, double j0, int64_t nx, int64_t ny, double x0, double y0,
+                     double x1, double y1, int64_t *lo, int64_t *hi) {
+    double dx = x1 - x0, dy = y1 - y0;
+    if (dy == 0) return; /* dY = 0 along it: no terms */
+    double sx = dx > 0 ? 1 : -1, sy = dy > 0 ? 1 : -1;
+    /* the cell of the first part (left of, or below, the line that a corner lies on where the edge goes that
+     * way), and the next line each way that the edge may cross */
+    double ci = floor_texel(x0), cj = floor_texel(y0);
+    if (dx < 0 && ci == x0) ci -= 1;
+    if (dy < 0 && cj == y0) cj -= 1;
+    double lx = dx > 0 ? ci + 1 : ci, ly = dy > 0 ? cj + 1 : cj, xa = x0, ya = y0;
+    int64_t row = box_index(cj, j0, ny), first = box_index(ci, i0, nx), i = first;
+    for (int64_t step = 0; step <= nx + ny; step++) { /* at most nx + ny - 2 lines are crossed */
+        int cross_x = dx > 0 ? lx < x1 : dx < 0 && lx > x1, cross_y = dy > 0 ? ly < y1 : ly > y1;
+        double tx = cross_x ? (lx - x0) / dx : INFINITY, ty = cross_y ? (ly - y0) / dy : INFINITY, xb = x1, yb = y1;
+        int step_x = cross_x && tx <= ty, step_y = cross_y && ty <= tx;
+        if (step_x) xb = lx, yb = step_y ? ly : y0 + tx * dy;
+        else if (step_y) xb = x0 + ty * dx, yb = ly;
+        add_edge_part(terms + row * nx + i, i0 + (double)i, j0 + (double)row, xa, ya, xb, yb);
+        if (!step_x && !step_y) break;
+        xa = xb, ya = yb;
+        if (step_y) widen(lo + row, hi + row, first, i); /* leaving the row */
+        if (step_x) ci += sx, lx += sx, i = box_index(ci, i0, nx);
+        if (step_y) cj += sy, ly += sy, row = box_index(cj, j0, ny), first = i;
+    }
+    widen(lo + row, hi + row, first, i);
+}
+
 /*
  * The mean over polygon p (k corners, in texel coordinates x = u w - 0.5, y = v h - 0.5) of the field that
- * sample_view evaluates, computed exactly: in each texel cell [i, i + 1] x [j, j + 1] the field is bilinear in
- * (x - i, y - j), so the polygon is cut along the cells' lines and each part adds its texels weighted by its
- * moments. Returns 0, leaving `mean`, where this does not apply: a coordinate not finite or past 2^40 (the
- * sampler's clamp), more than MAX_TEXEL_CELLS cells, or no area in texture space (a degenerate mapping).
+ * sample_view evaluates, computed exactly: in each texel cell [i, i + 1] x [j, j + 1] the field f is bilinear
+ * in (X, Y) = (x - i, y - j). By Green's theorem the integral of f over p is that of F dy around it, with
+ * F(x, y) the integral of f(s, y) over s from the box's left side to x. In a cell, F is the cell's own part
+ * (the integral over s from i to x: the edge terms' moments) plus what the whole cells to its left in the row
+ * add, each of them linear in Y: so each cell's texels are weighted once, by its own edges' moments plus the
+ * a and b of every edge part to its right in the row (a sweep from the right). Cells inside the polygon have
+ * only the sweep's weights, which are those of the whole cell. Returns 0, leaving `mean`, where this does not
+ * apply: a coordinate not finite or past 2^40 (the sampler's clamp), more than MAX_TEXEL_CELLS cells, or no
+ * area in texture space (a degenerate mapping).
  */
 static int exact_mean(const texture_view *t, const double (*p)[2], int k, double mean[4]) {
     if (k < 3 || k > MAX_TEXEL_POLY) return 0;
@@ -789,48 +893,28 @@ static int exact_mean(const texture_view *t, const double (*p)[2], int k, double
     double i0 = floor_texel(xmin), i1 = floor_texel(xmax), j0 = floor_texel(ymin), j1 = floor_texel(ymax);
     if ((i1 - i0 + 1) * (j1 - j0 + 1) > MAX_TEXEL_CELLS) return 0;
     double sum[4] = {0, 0, 0, 0}, area = 0;
-    if (i0 == i1 && j0 == j1) { /* inside one texel cell (most pieces at a fine grid): no cuts */
+    if (i0 == i1 && j0 == j1) { /* inside one texel cell (most pieces at a fine grid): its moments */
         double mo[4];
         polygon_moments(p, k, i0, j0, mo);
         add_cell_moments(t, i0, j0, mo, sum, &area);
         return mean_of(sum, area, (xmax - xmin) + (ymax - ymin), mean);
     }
-    /* each cut into a buffer of its own: a cut that keeps its input hands that on (clip_or_keep) */
-    double cut[MAX_TEXEL_POLY][2], strip[MAX_TEXEL_POLY][2], row_cut[MAX_TEXEL_POLY][2], cell[MAX_TEXEL_POLY][2];
-    const double (*left)[2], (*column)[2], (*below)[2], (*part)[2];
-    for (double i = i0; i <= i1; i++) {
-        /* what each cut keeps: x >= i, then x <= i + 1 (the first keeps the corner at xmax >= i, and its new
-         * corners lie on x = i) */
-        int n = clip_or_keep(p, k, 0, i, -1.0, cut, &left, xmin >= i);
-        if (n < 0 || (n = clip_or_keep(left, n, 0, i + 1, 1.0, strip, &column, xmax <= i + 1)) < 0) return 0;
-        if (n < 3) continue;
-        /* The column's rows that it covers whole: those within its extent along both sides x = i and
-         * x = i + 1 (it is convex). Such a cell's part is the square, whose moments are (1, 1/2, 1/2, 1/4)
-         * times the polygon's orientation: no cuts (the cuts give those exact values too: the square's
-         * corners are integers). */
-        double a_lo = INFINITY, a_hi = -INFINITY, b_lo = INFINITY, b_hi = -INFINITY, twice_area = 0;
-        double y_lo = column[0][1], y_hi = column[0][1];
-        for (int v = 0; v < n; v++) {
-            const double *c = column[v], *d = column[v + 1 < n ? v + 1 : 0];
-            if (c[0] == i) a_lo = min2(a_lo, c[1]), a_hi = max2(a_hi, c[1]);
-            if (c[0] == i + 1) b_lo = min2(b_lo, c[1]), b_hi = max2(b_hi, c[1]);
-            y_lo = min2(y_lo, c[1]), y_hi = max2(y_hi, c[1]);
-            twice_area += (c[0] - i) * (d[1] - j0) - (d[0] - i) * (c[1] - j0); /* its orientation */
-        }
-        double whole_lo = max2(a_lo, b_lo), whole_hi = min2(a_hi, b_hi), turn = twice_area > 0 ? 1.0 : -1.0;
-        /* only the rows that the column reaches: the others' cuts leave nothing (as before: no part, or one
-         * of no area, whose moments are 0) */
-        for (double j = max2(j0, floor_texel(y_lo)), j_last = min2(j1, floor_texel(y_hi)); j <= j_last; j++) {
-            double mo[4];
-            if (j >= whole_lo && j + 1 <= whole_hi && twice_area != 0) {
-                mo[0] = turn, mo[1] = 0.5 * turn, mo[2] = 0.5 * turn, mo[3] = 0.25 * turn;
-            } else {
-                int m = clip_or_keep(column, n, 1, j, -1.0, row_cut, &below, y_lo >= j); /* as for x */
-                if (m < 0 || (m = clip_or_keep(below, m, 1, j + 1, 1.0, cell, &part, y_hi <= j + 1)) < 0) return 0;
-                if (m < 3) continue;
-                polygon_moments(part, m, i, j, mo);
-            }
-            add_cell_moments(t, i, j, mo, sum, &area);
+    int64_t nx = (int64_t)(i1 - i0) + 1, ny = (int64_t)(j1 - j0) + 1, lo[MAX_TEXEL_CELLS], hi[MAX_TEXEL_CELLS];
+    cell_terms terms[MAX_TEXEL_CELLS];
+    memset(terms, 0, sizeof(cell_terms) * (size_t)(nx * ny));
+    for (int64_t j = 0; j < ny; j++) lo[j] = nx, hi[j] = -1;
+    for (int v = 0; v < k; v++) {
+        const double *c = p[v], *d = p[v + 1 < k ? v + 1 : 0];
+        add_edge(terms, i0, j0, nx, ny, c[0], c[1], d[0], d[1], lo, hi);
+    }
+    for (int64_t j = 0; j < ny; j++) {
+        /* left of a row's first edge part, the parts' a and b add to 0 (the edges enter and leave the row) */
+        double a = 0, b = 0;
+        for (int64_t i = hi[j]; i >= lo[j]; i--) {
+            const cell_terms *cell = terms + j * nx + i;
+            double mo[4] = {cell->mo[0] + a, cell->mo[1] + 0.5 * a, cell->mo[2] + b, cell->mo[3] + 0.5 * b};
+            add_cell_moments(t, i0 + (double)i, j0 + (double)j, mo, sum, &area);
+            a += cell->a, b += cell->b;
         }
     }
     return mean_of(sum, area, (xmax - xmin) + (ymax - ymin), mean);
@@ -880,7 +964,7 @@ static shade_source source_of(const buffer *table, const int64_t *faces) {
     return src;
 }
 
-/* The texture's share of a piece of face t (pos, bary: its k corners from clip_to_cell): out[0] its area (its
+/* The texture's share of a piece of face t (pos, bary: its k corners, as find_hits or clip_to_cell cut them): out[0] its area (its
  * fan triangles of area, as the samples weigh them), out[1 .. 4] area x tint x the texture's exact mean over
  * it. out[0] is 0 for a piece of no area, which adds nothing, and for a material that samples no texture;
  * -1 where the exact mean does not apply (`exact_mean`) and the piece is to be sampled. fan_area: that area
