@@ -823,11 +823,8 @@ static ALWAYS_INLINE void add_edge_part(cell_terms *cell, double i, double j, do
     cell->a += dY, cell->b += dY * Ym;
 }
 
-/* x - c0, an integer, clamped to 0 .. n - 1: a cell of exact_mean's box (it lies inside but for rounding). */
-static inline int64_t box_index(double x, double c0, int64_t n) {
-    double i = x - c0;
-    return i < 0 ? 0 : i >= (double)n ? n - 1 : (int64_t)i;
-}
+/* i clamped to 0 .. n - 1: a cell of exact_mean's box (the cells an edge walks lie inside but for rounding). */
+static inline int64_t box_index(int64_t i, int64_t n) { return i < 0 ? 0 : i >= n ? n - 1 : i; }
 
 /* [*lo, *hi] widened to take cells a .. b (either way round): an edge's parts in one row, which lie in the
  * cells from the one it enters by to the one it leaves by (it moves one way along x). */
@@ -853,10 +850,14 @@ static void add_edge(cell_terms *terms, double i0, double j0, int64_t nx, int64_
     if (dx < 0 && ci == x0) ci -= 1;
     if (dy < 0 && cj == y0) cj -= 1;
     double lx = dx > 0 ? ci + 1 : ci, ly = dy > 0 ? cj + 1 : cj, xa = x0, ya = y0;
-    int64_t row = box_index(cj, j0, ny), first = box_index(ci, i0, nx), i = first;
+    /* the cells from the box's corner, as they step (ui, uj), and clamped into it (i, row) */
+    int64_t ui = (int64_t)(ci - i0), uj = (int64_t)(cj - j0), step_i = dx > 0 ? 1 : -1, step_j = dy > 0 ? 1 : -1;
+    int64_t row = box_index(uj, ny), first = box_index(ui, nx), i = first;
+    /* where along the edge (0 .. 1) it crosses lx and ly, worked out again only when that line moves on */
+    int cross_x = dx > 0 ? lx < x1 : dx < 0 && lx > x1, cross_y = dy > 0 ? ly < y1 : ly > y1;
+    double tx = cross_x ? (lx - x0) / dx : INFINITY, ty = cross_y ? (ly - y0) / dy : INFINITY;
     for (int64_t step = 0; step <= nx + ny; step++) { /* at most nx + ny - 2 lines are crossed */
-        int cross_x = dx > 0 ? lx < x1 : dx < 0 && lx > x1, cross_y = dy > 0 ? ly < y1 : ly > y1;
-        double tx = cross_x ? (lx - x0) / dx : INFINITY, ty = cross_y ? (ly - y0) / dy : INFINITY, xb = x1, yb = y1;
+        double xb = x1, yb = y1;
         int step_x = cross_x && tx <= ty, step_y = cross_y && ty <= tx;
         if (step_x) xb = lx, yb = step_y ? ly : y0 + tx * dy;
         else if (step_y) xb = x0 + ty * dx, yb = ly;
@@ -864,8 +865,16 @@ static void add_edge(cell_terms *terms, double i0, double j0, int64_t nx, int64_
         if (!step_x && !step_y) break;
         xa = xb, ya = yb;
         if (step_y) widen(lo + row, hi + row, first, i); /* leaving the row */
-        if (step_x) ci += sx, lx += sx, i = box_index(ci, i0, nx);
-        if (step_y) cj += sy, ly += sy, row = box_index(cj, j0, ny), first = i;
+        if (step_x) {
+            lx += sx, ui += step_i, i = box_index(ui, nx);
+            cross_x = dx > 0 ? lx < x1 : lx > x1;
+            tx = cross_x ? (lx - x0) / dx : INFINITY;
+        }
+        if (step_y) {
+            ly += sy, uj += step_j, row = box_index(uj, ny), first = i;
+            cross_y = dy > 0 ? ly < y1 : ly > y1;
+            ty = cross_y ? (ly - y0) / dy : INFINITY;
+        }
     }
     widen(lo + row, hi + row, first, i);
 }
