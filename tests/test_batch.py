@@ -187,3 +187,54 @@ def test_the_readme_makefile_runs_with_make_j2(tmp_path):
         "a.voxel.glb", "b.voxel.glb", "c.voxel.glb"]
     again = subprocess.run(["make", "-j2"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
     assert "Nothing to be done" in again.stdout
+
+
+def test_models_that_share_a_texture_have_it_decoded_once_with_their_own_colours(tmp_path, capsys, monkeypatch):
+    """A batch decodes an image once for all its models that use the very same bytes (x and z here), and
+    again for other bytes under the same name (y): each output is the one a run of that model alone writes.
+    After the batch nothing is kept: a later conversion decodes again."""
+    from PIL import Image
+
+    from voxelize_cli.io import textures
+
+    crate = Image.open(SAMPLES / "crate.png").convert("RGB")
+    for name, image in (("x", crate), ("y", Image.eval(crate, lambda v: 255 - v)), ("z", crate)):
+        folder = tmp_path / "in" / name
+        folder.mkdir(parents=True)
+        shutil.copy(SAMPLES / "crate.obj", folder / "crate.obj")
+        shutil.copy(SAMPLES / "crate.mtl", folder / "crate.mtl")
+        image.save(folder / "crate.png")
+    decoded = []
+    real = textures.decode_image
+    monkeypatch.setattr(textures, "decode_image", lambda data, limit: decoded.append(len(data)) or real(data, limit))
+    args = ["--resolution", "12", "-q"]
+    assert run([tmp_path / "in", "--out-dir", tmp_path / "batch", "--jobs", "1", *args], capsys)[0] == 0
+    assert len(decoded) == 2  # x's image (z's is the same bytes), then y's
+    for name in ("x", "y", "z"):
+        alone = tmp_path / f"{name}.voxel.glb"
+        assert run([tmp_path / "in" / name / "crate.obj", "-o", alone, *args], capsys)[0] == 0
+        assert (tmp_path / "batch" / name / "crate.voxel.glb").read_bytes() == alone.read_bytes()
+    assert len(decoded) == 5  # the runs of one model each decode their own
+    assert (tmp_path / "x.voxel.glb").read_bytes() != (tmp_path / "y.voxel.glb").read_bytes()
+
+
+def test_the_shared_textures_keep_their_byte_limit_and_drop_the_least_recently_used():
+    import numpy as np
+
+    from voxelize_cli.io.textures import _SharedDecodes
+
+    shared = _SharedDecodes()
+    texels = {name: np.zeros((4, 4, 4), np.uint8) for name in "abcd"}  # 64 bytes each
+    shared.put(("a", 1), texels["a"])
+    assert shared.get(("a", 1)) is None  # off: nothing kept
+    shared.keep(192)  # three of them
+    for name in "abc":
+        shared.put((name, 1), texels[name])
+    assert shared.get(("a", 1)) is texels["a"] and not texels["a"].flags.writeable  # shared: read-only
+    shared.put(("d", 1), texels["d"])  # b is the least recently used now
+    assert shared.get(("b", 1)) is None and shared.get(("c", 1)) is texels["c"] and shared.get(("d", 1)) is not None
+    assert shared.get(("a", 2)) is None  # another pixel limit is another key
+    shared.put(("big", 1), np.zeros((8, 8, 4), np.uint8))  # 256 bytes: more than all it may keep
+    assert shared.get(("big", 1)) is None and shared.get(("a", 1)) is texels["a"]
+    shared.keep(0)
+    assert shared.get(("a", 1)) is None

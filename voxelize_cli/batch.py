@@ -18,6 +18,7 @@ from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .io import reader_extensions, writer_for
 from .io.companions import FileIdentity
 from .io.registry import read_metadata
+from .io.textures import SHARED_TEXTURE_BYTES, share_decoded_textures
 from .signals import DeferredStops
 from .threads import worker_threads
 
@@ -215,6 +216,7 @@ def _stop(error: type[BaseException]) -> None:
 
 def _worker_init(threads: int) -> None:
     os.environ["VOXELIZE_THREADS"] = str(threads)  # the cores are shared among the workers
+    share_decoded_textures()  # the models of a batch often share a texture: decode it once a worker
     signal.signal(signal.SIGINT, _on_interrupt)
     signal.signal(signal.SIGTERM, _on_terminate)
     _die_with_parent()
@@ -248,10 +250,14 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: dict, workers: i
     """
     reports: list[FileReport | None] = [None] * len(jobs)
     if workers <= 1 or len(jobs) <= 1:
-        for i, job in enumerate(jobs):
-            reports[i] = _convert_job(job, options, dict(preview, on_stage=on_stage))
-            if on_done:
-                on_done(i, reports[i])
+        share_decoded_textures(SHARED_TEXTURE_BYTES if len(jobs) > 1 else 0)
+        try:
+            for i, job in enumerate(jobs):
+                reports[i] = _convert_job(job, options, dict(preview, on_stage=on_stage))
+                if on_done:
+                    on_done(i, reports[i])
+        finally:
+            share_decoded_textures(0)  # this process may go on (the library's caller): let them go
         return reports  # type: ignore[return-value]
     import multiprocessing  # only batches of several files pay for the pool's imports
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait

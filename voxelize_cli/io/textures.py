@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import hashlib
 import io
 import struct
+import threading
 import warnings
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -84,10 +87,67 @@ def load_texture(files: ModelFiles, base: Path, raw: str, material: str) -> tupl
     return decode_texture_bytes(files.read_bytes(found), material, tried, files.options.max_texture_pixels), tried
 
 
+class _SharedDecodes:
+    """Textures decoded once for all the models of a batch that use the same image (an asset kit's models
+    share one atlas): kept by the SHA-256 of the image's bytes (so only the very same bytes find one) and the
+    pixel limit, read-only, the most recently used first, `max_bytes` of texels in all. Off until `keep`."""
+
+    def __init__(self) -> None:
+        self.max_bytes = 0
+        self._texels: OrderedDict[tuple[str, int], np.ndarray] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def keep(self, max_bytes: int) -> None:
+        with self._lock:
+            self.max_bytes = max_bytes
+            self._trim()
+
+    def get(self, key: tuple[str, int]) -> np.ndarray | None:
+        with self._lock:
+            texels = self._texels.get(key)
+            if texels is not None:
+                self._texels.move_to_end(key)
+            return texels
+
+    def put(self, key: tuple[str, int], texels: np.ndarray) -> None:
+        if texels.nbytes > self.max_bytes:
+            return
+        texels.flags.writeable = False  # shared by the models that use it
+        with self._lock:
+            self._texels[key] = texels
+            self._trim()
+
+    def _trim(self) -> None:
+        total = sum(t.nbytes for t in self._texels.values())
+        while total > self.max_bytes:
+            _, dropped = self._texels.popitem(last=False)
+            total -= dropped.nbytes
+
+
+_shared = _SharedDecodes()
+SHARED_TEXTURE_BYTES = 64 << 20  # what a batch worker keeps: a 4096 x 4096 texture, or four of 2048 x 2048
+
+
+def share_decoded_textures(max_bytes: int = SHARED_TEXTURE_BYTES) -> None:
+    """From now on, keep up to `max_bytes` of decoded textures in this process for the models read after
+    (a batch's workers); 0 turns it off and lets them go."""
+    _shared.keep(max_bytes)
+
+
 def decode_texture_bytes(data: bytes, material: str, where: str, limit: int) -> np.ndarray | None:
-    """`decode_image`, turning any failure into a warning and None."""
+    """`decode_image`, turning any failure into a warning and None; while `share_decoded_textures` is on, a
+    texture that this process has decoded from the same bytes already is not decoded again."""
+    key = None
+    if _shared.max_bytes > 0:
+        key = (hashlib.sha256(data).hexdigest(), limit)
+        texels = _shared.get(key)
+        if texels is not None:
+            return texels
     try:
-        return decode_image(data, limit)
+        texels = decode_image(data, limit)
+        if key is not None:
+            _shared.put(key, texels)
+        return texels
     except Exception as err:  # Pillow raises many types for bad images; all mean the same here.
         warnings.warn(
             f"cannot read the texture of material {material!r} ({where}: {err.__class__.__name__}: {err}); "
