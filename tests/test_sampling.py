@@ -138,26 +138,31 @@ def dense_triangle_mean(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, st
 def test_a_pieces_texture_mean_is_the_limit_of_dense_samples(w, h, wrap_u, wrap_v, seed):
     """One triangle inside one block: its block's colour sum is its area times the exact mean of the bilinear
     texture over it (cut along the texel cells, each part by its moments), which dense sampling approaches."""
-    from voxelize_cli.data import Material, SourceMesh
-    from voxelize_cli.voxelizers import kernels, surface
-
     rng = np.random.default_rng(seed)
     texture = rng.integers(0, 256, (h, w, 4), dtype=np.uint8)
     vertices = rng.uniform(-0.45, 0.45, (3, 3))
     uv = rng.uniform(-0.5, 1.5, (3, 2))
-    material = Material("t", np.ones(4), texture, (wrap_u, wrap_v))
+    weight, mean = one_piece_mean(vertices, uv, texture, (wrap_u, wrap_v))
+    a, b, c = vertices
+    assert weight == pytest.approx(np.linalg.norm(np.cross(b - a, c - a)) / 2, rel=1e-12)
+    np.testing.assert_allclose(mean, dense_triangle_mean(texture, uv, (wrap_u, wrap_v)), atol=2e-3)
+
+
+def one_piece_mean(vertices: np.ndarray, uv: np.ndarray, texture: np.ndarray, wrap: tuple[str, str]):
+    """The weight and linear RGBA mean (4,) that the colour pass gives the one piece of a triangle inside one
+    block (vertices (3, 3) within 0.5 of the origin, block size 1), for corner uvs (3, 2) on texture."""
+    from voxelize_cli.data import Material, SourceMesh
+    from voxelize_cli.voxelizers import kernels, surface
+
     mesh = SourceMesh(vertices=vertices, faces=np.array([[0, 1, 2]]), uv=uv, vertex_colors=None,
-                      face_material=np.array([0]), materials=(material,))
+                      face_material=np.array([0]), materials=(Material("t", np.ones(4), texture, wrap),))
     pieces, cells = surface.surface_pieces(mesh, 1.0)
     assert len(cells) == 1 and len(pieces.tri) == 1
     sums, weights = np.zeros((1, 4)), np.zeros(1)
     kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
                                 mesh.face_material, uv, mesh.materials, np.ones((1, 4)),
                                 np.array([True]), None, sums, weights)
-    a, b, c = vertices
-    area = np.linalg.norm(np.cross(b - a, c - a)) / 2
-    assert weights[0] == pytest.approx(area, rel=1e-12)
-    np.testing.assert_allclose(sums[0] / weights[0], dense_triangle_mean(texture, uv, (wrap_u, wrap_v)), atol=2e-3)
+    return weights[0], sums[0] / weights[0]
 
 
 @settings(max_examples=150, deadline=None)
@@ -170,9 +175,6 @@ def test_a_pieces_texture_mean_over_many_texel_cells_is_the_clipped_integral(w, 
     ones its edges cross and the wrap modes past the texture's sides."""
     from oracles.texture_mean import exact_triangle_mean
 
-    from voxelize_cli.data import Material, SourceMesh
-    from voxelize_cli.voxelizers import kernels, surface
-
     rng = np.random.default_rng(seed)
     texture = rng.integers(0, 256, (h, w, 4), dtype=np.uint8)
     vertices = rng.uniform(-0.45, 0.45, (3, 3))
@@ -182,16 +184,8 @@ def test_a_pieces_texture_mean_over_many_texel_cells_is_the_clipped_integral(w, 
     (ax, ay), (bx, by) = texels[1] - texels[0], texels[2] - texels[0]
     twice_area = abs(ax * by - ay * bx)
     assume(box <= 256 and twice_area > 1e-3)  # past 256 texel cells a piece is sampled instead
-    mesh = SourceMesh(vertices=vertices, faces=np.array([[0, 1, 2]]), uv=uv, vertex_colors=None,
-                      face_material=np.array([0]), materials=(Material("t", np.ones(4), texture, (wrap_u, wrap_v)),))
-    pieces, cells = surface.surface_pieces(mesh, 1.0)
-    assert len(cells) == 1 and len(pieces.tri) == 1
-    sums, weights = np.zeros((1, 4)), np.zeros(1)
-    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
-                                mesh.face_material, uv, mesh.materials, np.ones((1, 4)),
-                                np.array([True]), None, sums, weights)
-    np.testing.assert_allclose(sums[0] / weights[0], exact_triangle_mean(texture, uv, (wrap_u, wrap_v)),
-                               rtol=0, atol=1e-9)
+    _, mean = one_piece_mean(vertices, uv, texture, (wrap_u, wrap_v))
+    np.testing.assert_allclose(mean, exact_triangle_mean(texture, uv, (wrap_u, wrap_v)), rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("uv", [[[0.2, 0.3], [0.2, 0.3], [0.9, 0.6]],    # two corners share a uv
