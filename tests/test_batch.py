@@ -238,3 +238,36 @@ def test_the_shared_textures_keep_their_byte_limit_and_drop_the_least_recently_u
     assert shared.get(("big", 1)) is None and shared.get(("a", 1)) is texels["a"]
     shared.keep(0)
     assert shared.get(("a", 1)) is None
+
+
+def test_the_palette_file_is_an_input_the_outputs_record_and_never_replace(tmp_path, capsys):
+    """--palette-file names an input: an output made with it is up to date only while the image holds the same
+    bytes (its path does not count: a copy elsewhere gives the same record), no output may replace it, and a
+    missing one is a one-line usage error before any work."""
+    from PIL import Image
+
+    shutil.copy(SAMPLES / "crate.obj", tmp_path / "crate.obj")
+    shutil.copy(SAMPLES / "crate.mtl", tmp_path / "crate.mtl")
+    shutil.copy(SAMPLES / "crate.png", tmp_path / "crate.png")
+    Image.new("RGB", (2, 1), (200, 40, 40)).save(tmp_path / "pal.png")
+    out = tmp_path / "out.glb"
+    args = [tmp_path / "crate.obj", "--resolution", "8", "-o", out, "--palette-file", tmp_path / "pal.png",
+            "--report", "-", "-q"]
+    assert statuses(run(args, capsys)[1]) == {"crate.obj": "converted"}
+    first = out.read_bytes()
+    assert statuses(run(args, capsys)[1]) == {"crate.obj": "skipped"}
+    Image.new("RGB", (2, 1), (40, 40, 200)).save(tmp_path / "pal.png")  # the same size, another colour
+    assert statuses(run(args, capsys)[1]) == {"crate.obj": "converted"}
+    assert out.read_bytes() != first
+    (tmp_path / "elsewhere").mkdir()
+    shutil.copy(tmp_path / "pal.png", tmp_path / "elsewhere" / "pal.png")
+    moved = [str(tmp_path / "elsewhere" / "pal.png") if a == tmp_path / "pal.png" else a for a in args]
+    assert statuses(run(moved, capsys)[1]) == {"crate.obj": "skipped"}  # the same bytes under another path
+    palette = (tmp_path / "pal.png").read_bytes()
+    code, _, err = run([tmp_path / "crate.obj", "--resolution", "8", "--palette-file", tmp_path / "pal.png",
+                        "--format", "glb", "-o", tmp_path / "pal.png"], capsys)
+    assert code == 1 and "would replace a file that the input reads" in err
+    assert (tmp_path / "pal.png").read_bytes() == palette
+    code, _, err = run([tmp_path / "crate.obj", "--palette-file", tmp_path / "gone.png"], capsys)
+    assert code == 2 and err.count("\n") == 1 and "gone.png: cannot read the palette image" in err
+    assert "Traceback" not in err

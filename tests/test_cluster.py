@@ -375,3 +375,29 @@ def test_companions_reached_through_symlinks_and_parent_folders_travel_under_the
         client.close(timeout=5)
     assert report.status == "converted" and not report.warnings, report.warnings
     assert (tmp_path / "out" / "crate.voxel.glb").read_bytes() == (tmp_path / "local.glb").read_bytes()
+
+
+def test_the_palette_file_travels_with_each_job_and_its_content_decides_the_rebuild(tmp_path, cluster):
+    """--palette-file given relative to the client's folder: the workers (in another folder) convert with the
+    bundled copy, as a local batch does, and the outputs record its content, so an edit rebuilds them."""
+    from PIL import Image
+
+    source = many_crates(tmp_path, 3)
+
+    def batch(out: str, *extra: str) -> subprocess.CompletedProcess:
+        return subprocess.run([VOXELIZE, str(source), "--out-dir", out, "--resolution", "8", "--palette-file",
+                               "pal.png", *extra], capture_output=True, text=True, timeout=600, cwd=tmp_path)
+
+    image = Image.new("RGB", (3, 1))
+    image.putdata([(230, 30, 30), (30, 200, 30), (20, 20, 220)])
+    image.save(tmp_path / "pal.png")
+    local = batch("local", "--jobs", "1")
+    remote = batch("remote", "--scheduler", cluster.address)
+    assert local.returncode == remote.returncode == 0, remote.stderr
+    assert tree(tmp_path / "local") == tree(tmp_path / "remote") and len(tree(tmp_path / "local")) == 3
+    assert "0 converted" in batch("remote", "--scheduler", cluster.address).stderr  # up to date
+    image.putdata([(250, 250, 250), (30, 200, 30), (20, 20, 220)])
+    image.save(tmp_path / "pal.png")
+    again = batch("remote", "--scheduler", cluster.address)
+    assert again.returncode == 0 and "3 converted" in again.stderr, again.stderr
+    assert tree(tmp_path / "remote") != tree(tmp_path / "local")

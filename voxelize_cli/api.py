@@ -44,6 +44,7 @@ from .data import (
 from .errors import InputError, OptionError, OutputError, VoxelizeError, VoxelizeWarning
 from .io import LoadedModel, read_model, save, writer_for
 from .io.atomic import refuse_replacing, write_files_atomically
+from .io.companions import FileIdentity
 from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
 from .meshing.certify import certify_manifold
 from .meshing.frame import needs_local_frame, to_local_frame
@@ -294,9 +295,37 @@ def apply_palette(blocks: VoxelGrid | BlockList, options: PaletteOptions | Conve
     return replace(blocks, colors=colors), error
 
 
+#: The options that name a file. Each such file is an input of every conversion: fingerprinted by its content
+#: (`options_fingerprint`), never replaced by an output, and shipped to a cluster's workers with the model.
+FILE_OPTIONS = {"palette_file": "palette image"}
+
+
+def option_files(options: ConvertOptions) -> dict[str, Path]:
+    """The files that `options` name, by field (`FILE_OPTIONS` that are set)."""
+    return {name: Path(getattr(options, name)) for name in FILE_OPTIONS if getattr(options, name) is not None}
+
+
 def options_fingerprint(options: ConvertOptions) -> str:
-    """A short hash of the options and the version: equal fingerprints make equal outputs from equal inputs."""
-    text = json.dumps({"version": __version__, **asdict(options)}, sort_keys=True)
+    """A short hash of the options and the version: equal fingerprints make equal outputs from equal inputs.
+
+    A file that an option names counts by its size and SHA-256, not by its path: editing the file changes
+    the fingerprint (the outputs made with it are rebuilt), and a copy of it elsewhere (a cluster worker's)
+    gives the same one.
+
+    Raises
+    ------
+    InputError
+        When such a file cannot be read.
+    """
+    fields = asdict(options)
+    for name, path in option_files(options).items():
+        try:
+            identity = FileIdentity.of_file(path)
+        except OSError as err:
+            raise InputError(f"cannot read the {FILE_OPTIONS[name]} ({err.strerror or err.__class__.__name__}); "
+                             f"check the --{name.replace('_', '-')} path", path=str(path)) from None
+        fields[name] = {"size": identity.size, "sha256": identity.sha256}
+    text = json.dumps({"version": __version__, **fields}, sort_keys=True)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
 
@@ -375,7 +404,8 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             if on_read is not None:
                 on_read(model)
             mesh = model.mesh
-            read = [Path(input_path), *model.companions, *model.missing]  # what no output may replace
+            read = [Path(input_path), *model.companions, *model.missing,  # what no output may replace
+                    *option_files(options).values()]
             if preview is not None:
                 refuse_replacing(Path(preview).parent, [Path(preview).name], read)
             stage("voxelizing")

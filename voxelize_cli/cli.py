@@ -281,7 +281,10 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
                                f"(looked for {', '.join(INPUT_EXTENSIONS)})")
 
     preview = {"preview": preview_path, "preview_options": look, "preview_compare": preview_compare}
-    fingerprint = options_fingerprint(options)
+    try:
+        fingerprint = options_fingerprint(options)  # reads the files that options name
+    except VoxelizeError as err:
+        raise click.UsageError(err.one_line()) from None
     extra = (Path(preview_path),) if preview_path else ()
     todo = [i for i, job in enumerate(work) if force or not up_to_date(job, fingerprint, extra)]
     reports = [skipped_report(job, options) for job in work]

@@ -29,7 +29,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from .api import ConvertOptions, FileReport
+from .api import ConvertOptions, FileReport, option_files
 from .batch import Job, _convert_job_now, failed_report, internal_error_line
 from .errors import MissingDependencyError, VoxelizeError, VoxelizeWarning
 from .io.atomic import refuse_replacing, write_files_atomically
@@ -110,6 +110,11 @@ class Bundle:
     asked: set[tuple[str, str]] = field(default_factory=set)
     #: how many times the job has gone out with this bundle or an earlier one
     rounds: int = 1
+    #: the files that options name (`api.option_files`), by field: where each is among `files`
+    option_files: dict[str, str] = field(default_factory=dict)
+
+
+_OPTION_FILES = ".voxelize-option-files"  # the bundle's folder for the files that options name
 
 
 _MTLLIB = re.compile(rb"[ \t]*mtllib[ \t]+([^\r\n]*)")
@@ -184,7 +189,9 @@ def bundle(job: Job, options: ConvertOptions, extra: list[Path] = ()) -> Bundle:
     model = os.path.join(os.path.relpath(model_folder, root), job.input.name)
     files = {model: job.input.read_bytes()}
     files.update((os.path.relpath(place, root), p.read_bytes()) for p, place in zip(companions, places))
-    return Bundle(model=model, files=files, output_name=job.output.name, options=options)
+    named = {name: f"{_OPTION_FILES}/{name}/{path.name}" for name, path in option_files(options).items()}
+    files.update((named[name], path.read_bytes()) for name, path in option_files(options).items())
+    return Bundle(model=model, files=files, output_name=job.output.name, options=options, option_files=named)
 
 
 # ---------------------------------------------------------------- on a worker
@@ -210,7 +217,8 @@ def convert_bundle(b: Bundle) -> dict:
             target.write_bytes(data)
         seen: list = []
         job = Job(root / b.model, out / b.output_name)
-        report = _convert_job_now(job, b.options, {"on_read": seen.append})
+        options = replace(b.options, **{name: str(root / place) for name, place in b.option_files.items()})
+        report = _convert_job_now(job, options, {"on_read": seen.append})
         outputs = {p.name: p.read_bytes() for p in sorted(out.iterdir())} if report.status == "converted" else {}
         unresolved = [(raw, os.path.relpath(base, root)) for raw, base in (seen[0].unresolved if seen else ())]
         return {"report": _relocated(report, str(root), str(out)), "outputs": outputs, "unresolved": unresolved,
@@ -441,8 +449,14 @@ def _write_result(job: Job, options: ConvertOptions, b: Bundle, result: dict) ->
     report: FileReport = result["report"]
     folder = str(job.input.parent)
 
+    named = option_files(options)
+
     def place(text):
-        return None if text is None else text.replace("\0ROOT/" + b.model, str(job.input)).replace(
+        if text is None:
+            return None
+        for name, where in b.option_files.items():
+            text = text.replace("\0ROOT/" + where, str(named[name]))
+        return text.replace("\0ROOT/" + b.model, str(job.input)).replace(
             "\0OUT/", str(job.output.parent) + "/").replace("\0ROOT", folder)
 
     report = replace(report, input=str(job.input), output=str(job.output), error=place(report.error),
@@ -450,7 +464,7 @@ def _write_result(job: Job, options: ConvertOptions, b: Bundle, result: dict) ->
     if report.status != "converted":
         return report
     try:
-        protected = [job.input, *(_client_root(job, b) / name for name in b.files)]
+        protected = [job.input, *(_client_root(job, b) / name for name in b.files), *named.values()]
         refuse_replacing(job.output.parent, list(result["outputs"]), protected)
         write_files_atomically(job.output.parent, result["outputs"])
     except VoxelizeError as err:
