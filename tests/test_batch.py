@@ -271,3 +271,31 @@ def test_the_palette_file_is_an_input_the_outputs_record_and_never_replace(tmp_p
     code, _, err = run([tmp_path / "crate.obj", "--palette-file", tmp_path / "gone.png"], capsys)
     assert code == 2 and err.count("\n") == 1 and "gone.png: cannot read the palette image" in err
     assert "Traceback" not in err
+
+
+def test_the_plan_of_a_tricky_tree_by_hand(tmp_path):
+    """Which files a folder gives and where their outputs go, written out by hand: files before folders, each in
+    name order; hidden and symlinked folders not walked; a symlinked file taken, a dangling one skipped with a
+    warning; our own outputs, other extensions and --out-dir itself (inside the folder) never inputs; upper-case
+    extensions taken; a file named twice converted once; a folder given as ``./in/``."""
+    from voxelize_cli.batch import plan
+
+    root = tmp_path / "in"
+    for name in ("b.obj", "a.OBJ", "c.txt", "x.voxel.glb", "sub/d.ply", "sub/deep/e.stl", ".hidden/f.obj",
+                 "out/g.obj", "z/h.glb"):
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        (root / name).write_text("")
+    (root / "linked").symlink_to(root / "sub", target_is_directory=True)
+    (root / "alias.obj").symlink_to(root / "b.obj")
+    (root / "gone.obj").symlink_to(root / "nothing.obj")
+    os.chdir(tmp_path)
+    with pytest.warns(Warning, match="gone.obj: a symlink loop or a symlink to nothing"):
+        jobs = plan(["./in/", "in/b.obj"], out_dir="in/out")
+    out = (tmp_path / "in" / "out").resolve()
+    assert [(str(j.input), j.output) for j in jobs] == [
+        ("in/a.OBJ", out / "a.voxel.glb"), ("in/alias.obj", out / "alias.voxel.glb"), ("in/b.obj", out / "b.voxel.glb"),
+        ("in/sub/d.ply", out / "sub" / "d.voxel.glb"), ("in/sub/deep/e.stl", out / "sub" / "deep" / "e.voxel.glb"),
+        ("in/z/h.glb", out / "z" / "h.voxel.glb")]
+    beside = plan(["in/sub"], format_name="ply")
+    assert [(str(j.input), str(j.output)) for j in beside] == [("in/sub/d.ply", "in/sub/d.voxel.ply"),
+                                                              ("in/sub/deep/e.stl", "in/sub/deep/e.voxel.ply")]

@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from .api import ConvertOptions, FileReport, convert, default_output, options_fingerprint
+from .api import ConvertOptions, FileReport, convert, options_fingerprint
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .io import reader_extensions, writer_for
 from .io.companions import FileIdentity
@@ -33,23 +33,52 @@ class Job:
     output: Path
 
 
-def _is_our_output(path: Path) -> bool:
-    return ".voxel." in path.name
-
-
-def _walk(folder: Path) -> Iterator[Path]:
-    """Supported model files under `folder`, recursively, in sorted order (symlinked folders not followed)."""
+def _walk(folder: str) -> Iterator[str]:
+    """Supported model files under `folder`, recursively, in sorted order, a folder's files before its folders
+    (symlinked folders not followed, hidden ones skipped), as `folder` joined with their names. One directory
+    read a folder (`os.scandir`, whose entries know their type): no system call a file, but for symlinks."""
     extensions = set(reader_extensions())
-    for root, dirs, files in os.walk(folder):
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-        for name in sorted(files):
-            path = Path(root) / name
-            if path.suffix.lower() not in extensions or _is_our_output(path):
-                continue
-            if path.is_symlink() and not path.exists():  # os.walk lists a looping or dangling link as a file
-                warnings.warn(f"{path}: a symlink loop or a symlink to nothing; skipped", VoxelizeWarning, stacklevel=2)
-                continue
-            yield path
+    try:
+        entries = sorted(os.scandir(folder), key=lambda entry: entry.name)
+    except OSError:  # unreadable, or gone meanwhile: as os.walk, nothing from it
+        return
+    folders = []
+    for entry in entries:
+        try:
+            is_folder = entry.is_dir()
+        except OSError:  # a symlink loop: a file to judge below
+            is_folder = False
+        if is_folder:
+            if not entry.name.startswith(".") and not entry.is_symlink():
+                folders.append(entry.path)
+            continue
+        if os.path.splitext(entry.name)[1].lower() not in extensions or ".voxel." in entry.name:  # ours: no input
+            continue
+        if entry.is_symlink() and not os.path.exists(entry.path):
+            warnings.warn(f"{entry.path}: a symlink loop or a symlink to nothing; skipped", VoxelizeWarning,
+                          stacklevel=2)
+            continue
+        yield entry.path
+    for path in folders:
+        yield from _walk(path)
+
+
+def _real(path: str, folders: dict[str, str]) -> str:
+    """``os.path.realpath(path)``, each folder's own kept in `folders`: one lstat for the file instead of one
+    for every component of its path (a batch plans thousands of files in a few folders)."""
+    folder, name = os.path.split(path)
+    if name in ("", ".", ".."):
+        return os.path.realpath(path)
+    real = folders.get(folder)
+    if real is None:
+        real = folders[folder] = os.path.realpath(folder or os.curdir)
+    full = os.path.join(real, name)
+    return os.path.realpath(full) if os.path.islink(full) else full
+
+
+def _inside(path: str, folder: str) -> bool:
+    """Whether real path `path` lies below real path `folder` (``folder in path.parents``, by their text)."""
+    return path.startswith(folder.rstrip(os.sep) + os.sep)
 
 
 def plan(inputs: list[str], output: str | None = None, out_dir: str | None = None,
@@ -60,22 +89,26 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
     the folder it was found in (a file given directly goes to the top of `out_dir`), else beside
     the input as ``<stem>.voxel.<ext>``. Files inside `out_dir` are never inputs.
 
+    Paths are handled as text with each folder resolved once (`_real`): 100,000 files plan in about a second
+    (`bench/bench_plan.py`).
+
     Raises
     ------
     OptionError
         ``-o`` with several inputs, or two inputs that would write the same output.
     """
     extension = writer_for(Path("x.glb"), format_name).extension
-    target_dir = Path(out_dir).resolve() if out_dir is not None else None
-    found: list[tuple[Path, Path | None]] = []  # (file, the folder it was found in)
+    target_dir = os.path.realpath(out_dir) if out_dir is not None else None
+    found: list[tuple[str, str | None]] = []  # (file, the folder it was found in), as pathlib would spell them
     for raw in inputs:
-        path = Path(raw)
-        if path.is_dir():
-            found += [(p, path) for p in _walk(path)]
+        if os.path.isdir(raw):
+            root = str(Path(raw))
+            found += [(p, root) for p in _walk(root)]
         else:
-            found.append((path, None))
+            found.append((str(Path(raw)), None))
+    folders: dict[str, str] = {}
     if target_dir is not None:
-        found = [(p, root) for p, root in found if target_dir not in p.resolve().parents]
+        found = [(p, root) for p, root in found if not _inside(_real(p, folders), target_dir)]
     unique, seen_inputs = [], set()
     for path, root in found:  # a file named twice (or found twice) is converted once
         key = os.path.normcase(os.path.abspath(path))
@@ -87,21 +120,34 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
         if len(inputs) > 1 or len(found) != 1:
             raise OptionError(f"-o names one output, but several inputs were given ({len(found)} model files); "
                               "use --out-dir")
-        return [Job(found[0][0], Path(output))]
-    jobs, seen = [], {}
+        return [Job(Path(found[0][0]), Path(output))]
+    jobs, seen, places, folder_paths = [], {}, {}, {}
+
+    def path_in(folder: str, name: str) -> Path:  # a Path made from its folder's: pathlib parses just the name
+        parent = folder_paths.get(folder)
+        if parent is None:
+            parent = folder_paths[folder] = Path(folder)
+        return parent / name
+
     for path, root in found:
+        folder, name = os.path.split(path)
+        stem = name if name.endswith(".") else os.path.splitext(name)[0]  # as pathlib's stem
         if target_dir is None:
-            target = default_output(path, format_name)
+            target = os.path.join(folder, stem + ".voxel" + extension)
         else:
-            relative = path.relative_to(root).parent if root is not None else Path()
-            target = target_dir / relative / (path.stem + ".voxel" + extension)
-        if target_dir is not None and target_dir not in target.resolve().parents:
-            raise OptionError(f"{path} would be written outside --out-dir ({target}); refusing")
+            place = places.get((folder, root))
+            if place is None:  # the folder's place below --out-dir, as found below its root
+                relative = os.path.relpath(folder or os.curdir, root) if root is not None else os.curdir
+                place = places[folder, root] = target_dir if relative == os.curdir else os.path.join(target_dir,
+                                                                                                       relative)
+            target = os.path.join(place, stem + ".voxel" + extension)
+            if not _inside(_real(target, folders), target_dir):
+                raise OptionError(f"{path} would be written outside --out-dir ({target}); refusing")
         key = os.path.normcase(os.path.abspath(target))
         if key in seen:
             raise OptionError(f"{seen[key]} and {path} would both write {target}; rename one or convert them apart")
         seen[key] = path
-        jobs.append(Job(path, target))
+        jobs.append(Job(path_in(folder, name), path_in(*os.path.split(target))))
     return jobs
 
 

@@ -300,8 +300,9 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
             click.echo(f"voxelize: error: {err.one_line()}", err=True)
             click.get_current_context().exit(err.exit_code)
     progress = Progress([str(job.input) for job in work], quiet=quiet, verbose=verbose)
+    converting = set(todo)
     for i in range(len(work)):
-        if i not in set(todo):
+        if i not in converting:
             progress.file_done(i, reports[i])
     progress.start()
     workers = min(jobs or worker_threads(), max(1, len(todo)))

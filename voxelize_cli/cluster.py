@@ -504,8 +504,9 @@ def convert_many(inputs: list[str | os.PathLike], out_dir: str | os.PathLike | N
     fingerprint = options_fingerprint(options)
     todo = [i for i, job in enumerate(work) if force or not up_to_date(job, fingerprint)]
     reports = [skipped_report(job, options) for job in work]
+    converting = set(todo)
     for i in range(len(work)):
-        if i not in set(todo) and on_done:
+        if i not in converting and on_done:
             on_done(i, reports[i])
 
     def done(k: int, report: FileReport) -> None:
