@@ -273,7 +273,7 @@ def test_the_palette_file_is_an_input_the_outputs_record_and_never_replace(tmp_p
     assert "Traceback" not in err
 
 
-def test_the_plan_of_a_tricky_tree_by_hand(tmp_path):
+def test_the_plan_of_a_tricky_tree_by_hand(tmp_path, monkeypatch):
     """Which files a folder gives and where their outputs go, written out by hand: files before folders, each in
     name order; hidden and symlinked folders not walked; a symlinked file taken, a dangling one skipped with a
     warning; our own outputs, other extensions and --out-dir itself (inside the folder) never inputs; upper-case
@@ -288,7 +288,7 @@ def test_the_plan_of_a_tricky_tree_by_hand(tmp_path):
     (root / "linked").symlink_to(root / "sub", target_is_directory=True)
     (root / "alias.obj").symlink_to(root / "b.obj")
     (root / "gone.obj").symlink_to(root / "nothing.obj")
-    os.chdir(tmp_path)
+    monkeypatch.chdir(tmp_path)  # back where it was after the test: a later one may resolve "."
     with pytest.warns(Warning, match="gone.obj: a symlink loop or a symlink to nothing"):
         jobs = plan(["./in/", "in/b.obj"], out_dir="in/out")
     out = (tmp_path / "in" / "out").resolve()
