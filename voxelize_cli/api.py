@@ -219,11 +219,15 @@ class FileReport:
         return out
 
 
+def output_name(stem: str, extension: str) -> str:
+    """``<stem>.voxel<extension>``: the name of a model's output (a batch never takes such a file as input)."""
+    return stem + ".voxel" + extension
+
+
 def default_output(input_path: str | os.PathLike, format_name: str | None = None) -> Path:
     """``<stem>.voxel.glb`` (or the format's extension) beside the input."""
     path = Path(input_path)
-    ext = writer_for(Path("x.glb"), format_name).extension
-    return path.with_name(path.stem + ".voxel" + ext)
+    return path.with_name(output_name(path.stem, writer_for(Path("x.glb"), format_name).extension))
 
 
 def block_size_for(mesh: SourceMesh, options: ConvertOptions) -> float:

@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from .api import ConvertOptions, FileReport, convert, options_fingerprint
+from .api import ConvertOptions, FileReport, convert, options_fingerprint, output_name
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .io import reader_extensions, writer_for
 from .io.companions import FileIdentity
@@ -89,8 +89,8 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
     the folder it was found in (a file given directly goes to the top of `out_dir`), else beside
     the input as ``<stem>.voxel.<ext>``. Files inside `out_dir` are never inputs.
 
-    Paths are handled as text with each folder resolved once (`_real`): 100,000 files plan in about a second
-    (`bench/bench_plan.py`).
+    Paths are handled as text with each folder read and resolved once (`_walk`, `_real`): 100,000 files in
+    100 folders plan in about 4 s (`bench/bench_plan.py`), most of it building the jobs' Paths.
 
     Raises
     ------
@@ -133,14 +133,14 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
         folder, name = os.path.split(path)
         stem = name if name.endswith(".") else os.path.splitext(name)[0]  # as pathlib's stem
         if target_dir is None:
-            target = os.path.join(folder, stem + ".voxel" + extension)
+            target = os.path.join(folder, output_name(stem, extension))
         else:
             place = places.get((folder, root))
             if place is None:  # the folder's place below --out-dir, as found below its root
                 relative = os.path.relpath(folder or os.curdir, root) if root is not None else os.curdir
                 place = places[folder, root] = target_dir if relative == os.curdir else os.path.join(target_dir,
                                                                                                        relative)
-            target = os.path.join(place, stem + ".voxel" + extension)
+            target = os.path.join(place, output_name(stem, extension))
             if not _inside(_real(target, folders), target_dir):
                 raise OptionError(f"{path} would be written outside --out-dir ({target}); refusing")
         key = os.path.normcase(os.path.abspath(target))
