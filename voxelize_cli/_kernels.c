@@ -332,54 +332,37 @@ static void candidate_range(double lo, double hi, int64_t first, int64_t last, i
     *b = y < (double)last ? (int64_t)max2(y, (double)first - 1) : last;
 }
 
-/* How find_hits walks a triangle: the cells of its box, lo .. hi (floor(corner + 0.5) per axis); its normal
- * (edge 0-1 x edge 1-2); and w, the axis of its columns: that of the normal's largest component, or where it
- * is degenerate (no normal to speak of, |n| < 1e-9 |e0|^2: the corners are collinear to within a billionth
- * of the edges, and the plane formula would divide by almost nothing) the longest extent of its longest
- * edge e0 (the edge from corner e0), which gives few columns, each a short w range. */
-typedef struct {
-    int64_t lo[3], hi[3];
-    double normal[3];
-    int w, degenerate, e0;
-} triangle_frame;
-
-static triangle_frame frame_of(const double v[3][3]) {
-    triangle_frame f;
-    for (int a = 0; a < 3; a++) {
-        f.lo[a] = (int64_t)floor(min3(v[0][a], v[1][a], v[2][a]) + 0.5);
-        f.hi[a] = (int64_t)floor(max3(v[0][a], v[1][a], v[2][a]) + 0.5);
-    }
-    double ax = v[1][0] - v[0][0], ay = v[1][1] - v[0][1], az = v[1][2] - v[0][2];
-    double bx = v[2][0] - v[1][0], by = v[2][1] - v[1][1], bz = v[2][2] - v[1][2];
-    double *n = f.normal;
-    n[0] = ay * bz - az * by, n[1] = az * bx - ax * bz, n[2] = ax * by - ay * bx;
-    f.w = 0;
-    if (fabs(n[1]) > fabs(n[f.w])) f.w = 1;
-    if (fabs(n[2]) > fabs(n[f.w])) f.w = 2;
+/* The axis w of triangle v's columns in find_hits: that of its normal's largest component, or where it is
+ * degenerate (*degenerate: no normal to speak of, |n| < 1e-9 |e0|^2: the corners are collinear to within a
+ * billionth of the edges, and the plane formula would divide by almost nothing) the longest extent of its
+ * longest edge *e0 (the edge from corner e0), which gives few columns, each a short w range. */
+static int column_axis(const double v[3][3], const double n[3], int *degenerate, int *e0) {
+    int w = 0;
+    if (fabs(n[1]) > fabs(n[w])) w = 1;
+    if (fabs(n[2]) > fabs(n[w])) w = 2;
     double longest2 = 0, n2 = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
-    f.e0 = 0;
+    *e0 = 0;
     for (int i = 0; i < 3; i++) {
         const double *p = v[i], *q = v[(i + 1) % 3];
         double l2 = (q[0] - p[0]) * (q[0] - p[0]) + (q[1] - p[1]) * (q[1] - p[1]) + (q[2] - p[2]) * (q[2] - p[2]);
-        if (l2 > longest2) longest2 = l2, f.e0 = i;
+        if (l2 > longest2) longest2 = l2, *e0 = i;
     }
-    f.degenerate = !(n2 > 1e-18 * longest2 * longest2);
-    if (f.degenerate) {
-        const double *p = v[f.e0], *q = v[(f.e0 + 1) % 3];
-        f.w = 0;
+    *degenerate = !(n2 > 1e-18 * longest2 * longest2);
+    if (*degenerate) {
+        const double *p = v[*e0], *q = v[(*e0 + 1) % 3];
+        w = 0;
         for (int k = 1; k < 3; k++)
-            if (fabs(q[k] - p[k]) > fabs(q[f.w] - p[f.w])) f.w = k;
+            if (fabs(q[k] - p[k]) > fabs(q[w] - p[w])) w = k;
     }
-    return f;
+    return w;
 }
 
-/* Triangle v as a polygon in coordinates from cell lo (near: its corners' storage), where the cuts are of
+/* p: triangle v as a polygon in coordinates from cell lo (near: its corners' storage), where the cuts are of
  * small numbers, as in the cell's own coordinates. */
-static polygon triangle_near(const double v[3][3], const int64_t lo[3], double near[3][3]) {
+static void triangle_near(const double v[3][3], const int64_t lo[3], double near[3][3], polygon *p) {
     for (int i = 0; i < 3; i++)
         for (int k = 0; k < 3; k++) near[i][k] = v[i][k] - (double)lo[k];
-    polygon p = {near, TRIANGLE_BARY, 3, 0};
-    return p;
+    p->pos = (const double (*)[3])near, p->bary = TRIANGLE_BARY, p->k = 3, p->next = 0;
 }
 
 /* The pieces of faces[start:stop]; 0 when out of memory. Runs without the GIL.
@@ -392,13 +375,17 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
                      const int64_t dims[3], hits *h) {
     int clip = h->mode == CLIPPED || h->mode == TEXTURED, shaded = h->mode == TEXTURED;
     double v[3][3], rel[3][3], pos[MAX_POLY][3], bary[MAX_POLY][2], flat[3][2], shade[SHADE], near[3][3];
-    int64_t cell[3];
-    polygon row, column, piece; /* the triangle cut to a row of columns, to a column, to a cell */
+    int64_t lo[3], hi[3], cell[3];
+    polygon triangle, row, column, piece; /* the triangle, cut to a row of columns, to a column, to a cell */
     for (int64_t t = start; t < stop; t++) {
         corners(points, faces, t, v);
-        const triangle_frame fr = frame_of(v);
-        const int64_t *lo = fr.lo, *hi = fr.hi;
-        const double *normal = fr.normal;
+        for (int a = 0; a < 3; a++) {
+            lo[a] = (int64_t)floor(min3(v[0][a], v[1][a], v[2][a]) + 0.5);
+            hi[a] = (int64_t)floor(max3(v[0][a], v[1][a], v[2][a]) + 0.5);
+        }
+        double ax = v[1][0] - v[0][0], ay = v[1][1] - v[0][1], az = v[1][2] - v[0][2];
+        double bx = v[2][0] - v[1][0], by = v[2][1] - v[1][1], bz = v[2][2] - v[1][2];
+        double normal[3] = {ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx};
         if (lo[0] == hi[0] && lo[1] == hi[1] && lo[2] == hi[2]) { /* inside one cell: one whole piece */
             double area = 0.5 * sqrt(normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]);
             if (shaded) { /* the shade of the piece as the clipped ones have it (here the clip cuts nothing) */
@@ -409,7 +396,8 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
             if (!add_hit(h, t, pack(lo, origin, dims), area, 1.0 / 3, 1.0 / 3, shade)) return 0;
             continue;
         }
-        const int w = fr.w, degenerate = fr.degenerate, e0 = fr.e0;
+        int degenerate, e0;
+        const int w = column_axis(v, normal, &degenerate, &e0);
         int u = (w + 1) % 3, vv = (w + 2) % 3;
         double nw = normal[w], nu = normal[u], nv = normal[vv];
         double d = normal[0] * v[0][0] + normal[1] * v[0][1] + normal[2] * v[0][2];
@@ -418,7 +406,7 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
         /* the pieces are cut from the triangle a row, a column, then a cell at a time (each cut shared by the
          * pieces it holds), in coordinates from cell lo: the colour pass's clip_to_cell gives the same polygon
          * but for rounding and the corner it starts at */
-        const polygon triangle = triangle_near(v, lo, near);
+        if (clip) triangle_near(v, lo, near, &triangle);
         for (int64_t a = lo[u]; a <= hi[u]; a++) {
             int64_t b0 = lo[vv], b1 = hi[vv];
             if (b1 > b0) { /* only the columns under the triangle's projection onto this row */
