@@ -106,7 +106,7 @@ def plain_args(**changes):
     ({"tri": np.array([0, 3], np.int64)}, "tri holds 3"),
     ({"face_material": np.array([2], np.int64)}, "face_material holds 2"),
     ({"area": np.array([1.0])}, "area must have 2 rows"),
-    ({"centroid": np.zeros((2, 3))}, "centroid must have 2 rows of 2"),
+    ({"centroid": np.zeros((2, 3))}, "centroid must have rows of 2, not 3"),
     ({"skip": np.zeros(1, bool)}, "skip must hold uint8"),
     ({"vertex_colors": np.ones((2, 4))}, "faces holds 2"),  # the face's corner 2 has no vertex colour
     ({"base": np.ones((1, 3))}, "base must have rows of 4"),
@@ -208,7 +208,7 @@ def visibility_args(**changes):
     ({"start": np.array([1, 0], np.int64)}, "start must rise"),
     ({"start": np.zeros(3, np.int64)}, "start must have 2 rows"),
     ({"exposed": np.zeros(2, np.uint8)}, "exposed must have 1 rows"),
-    ({"centroid": np.zeros((1, 3))}, "centroid must have 1 rows of 2"),
+    ({"centroid": np.zeros((1, 3))}, "centroid must have rows of 2, not 3"),
     ({"cells": np.zeros((1, 2), np.int64)}, "cells must have rows of 3"),
     ({"visible": np.zeros(1, bool)}, "visible must hold uint8"),
 ])
@@ -300,3 +300,37 @@ def test_outside_faces_of_one_block():
     exposed = np.zeros(1, np.uint8)
     _kernels.outside_faces(np.array([13], np.int64), (3, 3, 3), exposed)  # the centre of a 3^3 box
     assert exposed[0] == 0b111111
+
+
+@pytest.mark.parametrize("points, words", [
+    (np.zeros((3, 4)), "points must have rows of 3, not 4"),  # not four points: its rows are of four
+    (np.zeros(12), r"points must have rows of 3 \(2 dimensions\), not 1 dimensions"),
+    (np.zeros((1, 3, 3)), r"points must have rows of 3 \(2 dimensions\), not 3 dimensions"),
+])
+def test_each_dimension_is_checked_not_just_the_count(points, words):
+    with pytest.raises(ValueError, match=words):
+        _kernels.surface_measures(points, FACES)
+    with pytest.raises(ValueError, match="area must be one-dimensional, not of 2 dimensions"):
+        _kernels.accumulate_plain(*plain_args(area=np.ones((2, 1))), np.zeros((2, 4)), np.zeros(2), 2)
+
+
+@pytest.mark.parametrize("far", [[2**40] * 3, [2**62, 0, 0], [2**63 - 1, 0, 0]])
+def test_the_meshers_refuse_cells_spread_wider_than_their_keys_hold(far):
+    cells = np.array([[0, 0, 0], far], np.int64)
+    with pytest.raises(ValueError, match="span more than 2\\^55 cells"):
+        _meshing.block_faces(cells, np.zeros(2, np.uint32), False)
+    with pytest.raises(ValueError, match="span more than 2\\^55 cells"):
+        _meshing.watertight_faces(cells)
+    with pytest.raises(ValueError, match="span more than 2\\^55 cells"):
+        _meshing.block_faces(np.array([[-2**63, 0, 0], [0, 0, 0]], np.int64), np.zeros(2, np.uint32), True)
+
+
+def test_two_blocks_far_apart_within_the_span_are_two_cubes():
+    # (2^18 + 3)^3 < 2^55 cells: the widest grid the keys hold has room for them; each block is alone, so
+    # its six faces are exposed: 12 quads, culled and greedy alike; watertight: 12 quads on 16 points
+    cells = np.array([[0, 0, 0], [2**18, 2**18, 2**18]], np.int64)
+    for merge in (False, True):
+        _, dirs, _ = _meshing.block_faces(cells, np.zeros(2, np.uint32), merge)
+        assert sorted(np.frombuffer(dirs, np.uint8)) == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5]
+    points, quads, *_ = _meshing.watertight_faces(cells)
+    assert len(np.frombuffer(points, np.int64)) == 16 * 3 and len(np.frombuffer(quads, np.int64)) == 12 * 4

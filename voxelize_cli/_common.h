@@ -313,18 +313,28 @@ static inline int get_arrays(PyObject **objs, buffer *b, const elem_type *types,
     return 1;
 }
 
-/* ValueError unless the array `name` has `want` rows of `width` elements (want: (size_t)-1 for any number;
- * *rows gets the count). */
+/* ValueError unless the array `name` is `want` rows of `width` elements: shape (want,) when width is 1, else
+ * (want, width) (want: (size_t)-1 for any number; *rows gets the count). Each dimension is checked, not just
+ * the count of elements: a (3, 4) array is not four points. */
 static inline int check_rows(const buffer *b, size_t width, size_t want, const char *name, size_t *rows) {
-    size_t n = (size_t)(b->view.len / b->view.itemsize);
-    if (n % width != 0 || (want != (size_t)-1 && n / width != want)) {
-        if (want == (size_t)-1)
-            PyErr_Format(PyExc_ValueError, "%s must have rows of %zu, not %zu elements in all", name, width, n);
+    const Py_buffer *v = &b->view;
+    int ndim = width == 1 ? 1 : 2;
+    size_t n = v->ndim >= 1 && v->shape ? (size_t)v->shape[0] : (size_t)(v->len / v->itemsize);
+    if (v->ndim != ndim || (ndim == 2 && (size_t)v->shape[1] != width)) {
+        if (ndim == 1)
+            PyErr_Format(PyExc_ValueError, "%s must be one-dimensional, not of %d dimensions", name, v->ndim);
+        else if (v->ndim == 2)
+            PyErr_Format(PyExc_ValueError, "%s must have rows of %zu, not %zd", name, width, v->shape[1]);
         else
-            PyErr_Format(PyExc_ValueError, "%s must have %zu rows of %zu, not %zu elements", name, want, width, n);
+            PyErr_Format(PyExc_ValueError, "%s must have rows of %zu (2 dimensions), not %d dimensions", name,
+                         width, v->ndim);
         return 0;
     }
-    if (rows) *rows = n / width;
+    if (want != (size_t)-1 && n != want) {
+        PyErr_Format(PyExc_ValueError, "%s must have %zu rows of %zu, not %zu", name, want, width, n);
+        return 0;
+    }
+    if (rows) *rows = n;
     return 1;
 }
 

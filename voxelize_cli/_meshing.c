@@ -34,9 +34,14 @@ static inline int occupied(const grid *g, const int64_t c[3]) {
     return table_get(&g->index, key) >= 0;
 }
 
+/* The most cells the grid (with its margin) may span: every packed key, the watertight lattice's too
+ * (doubled coordinates, (2 d + 1) a side, 3 bits of sheet: under 102 x this), stays below 2^62, so no key
+ * overflows and none is the hash table's empty mark (-1). */
+#define GRID_MAX_VOLUME 0x1p55
+
 /* Index the cells: a bitmap of the grid when it takes no more memory than a hash table of the cells
  * (it is read in the cells' own order, so it streams through the cache), else the table. 0 when out of
- * memory, -1 when a cell is repeated. */
+ * memory, -1 when a cell is repeated, -2 when the cells span more than GRID_MAX_VOLUME. */
 static int grid_init(grid *g, const int64_t *cells, size_t k) {
     g->cells = cells;
     g->k = k;
@@ -49,9 +54,11 @@ static int grid_init(grid *g, const int64_t *cells, size_t k) {
             lo = cells[3 * i + a] < lo ? cells[3 * i + a] : lo;
             hi = cells[3 * i + a] > hi ? cells[3 * i + a] : hi;
         }
+        /* in doubles first: hi - lo + 3 and the lattice's 2 hi + 1 must not overflow int64 */
+        volume *= (double)hi - (double)lo + 3;
+        if (!(volume <= GRID_MAX_VOLUME) || (double)lo < -0x1p61 || (double)hi > 0x1p61) return -2;
         g->origin[a] = lo - 1;
         g->dims[a] = hi - lo + 3;
-        volume *= (double)g->dims[a];
     }
     double table_bytes = 16.0 * 2 * (double)(k + 16);
     if (volume / 8 <= table_bytes) {
@@ -248,9 +255,11 @@ static size_t exposed_faces(const grid *g, int d, const uint32_t *colors, scratc
     return m;
 }
 
-/* The result columns as a tuple; status 1 done, 0 out of memory, -1 a repeated cell (see grid_init). */
+/* The result columns as a tuple; status 1 done, 0 out of memory, -1 a repeated cell, -2 too wide a span
+ * (see grid_init). */
 static PyObject *finish(column **cols, int n, int status) {
-    if (status < 0) PyErr_SetString(PyExc_ValueError, "two blocks share a cell");
+    if (status == -1) PyErr_SetString(PyExc_ValueError, "two blocks share a cell");
+    if (status == -2) PyErr_SetString(PyExc_ValueError, "the cells span more than 2^55 cells of a grid");
     return finish_columns(cols, n, status == 1);
 }
 
