@@ -334,3 +334,31 @@ def test_two_blocks_far_apart_within_the_span_are_two_cubes():
         assert sorted(np.frombuffer(dirs, np.uint8)) == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5]
     points, quads, *_ = _meshing.watertight_faces(cells)
     assert len(np.frombuffer(points, np.int64)) == 16 * 3 and len(np.frombuffer(quads, np.int64)) == 12 * 4
+
+
+FAR = POINTS + [10.0, 0.0, 0.0]  # cells x = 10 .. 13: past the 4 x 4 x 4 frame
+
+
+@pytest.mark.parametrize("points, origin, dims, words", [
+    (FAR, ORIGIN, DIMS, "face 0 lies outside the frame"),  # its keys would be another frame's cells
+    (POINTS - [1.0, 0.0, 0.0], ORIGIN, DIMS, "face 0 lies outside the frame"),  # below the origin
+    (np.where(np.eye(3, dtype=bool), np.nan, POINTS), ORIGIN, DIMS, "face 0 lies outside the frame.*not finite"),
+    (POINTS, ORIGIN, (0, 4, 4), "dims must be at least 1"),
+    (POINTS, ORIGIN, (-1, 4, 4), "dims must be at least 1"),
+    (POINTS, (2**63 - 2, 0, 0), DIMS, "origin \\+ dims within int64"),
+    (POINTS, ORIGIN, (2**62, 2, 2), "more than 2\\^62 cells"),
+])
+def test_surface_hits_takes_only_faces_inside_a_frame_that_fits(points, origin, dims, words):
+    for mode in (0, 2):
+        with pytest.raises(ValueError, match=words):
+            _kernels.surface_hits(points, FACES, 0, 1, origin, dims, mode)
+
+
+def test_a_frame_that_holds_the_face_gives_its_cells():
+    # the triangle spans cells x 10 .. 13 (corners at 10.2, 12.5), y 0 .. 3, z 0: in the frame from x = 9
+    tri, key, *_ = _kernels.surface_hits(FAR, FACES, 0, 1, (9, 0, 0), (5, 4, 4), 0)
+    cells = np.empty((len(np.frombuffer(key, np.int64)), 3), np.int64)
+    _kernels.unpack_keys(np.frombuffer(key, np.int64).copy(), (9, 0, 0), (5, 4, 4), cells)
+    assert cells[:, 0].min() == 10 and cells[:, 0].max() == 13 and (cells[:, 2] == 0).all()
+    with pytest.raises(ValueError, match="dims must be at least 1"):
+        _kernels.unpack_keys(np.zeros(1, np.int64), ORIGIN, (4, 0, 4), np.empty((1, 3), np.int64))

@@ -213,9 +213,30 @@ static int check_keys(const int64_t *v, size_t n, const int64_t dims[3]) {
     return 1;
 }
 
+/* The most cells a frame may hold: every packed key fits in 62 bits, so none overflows, and none is -1 (the
+ * mark of an empty slot in a cache of keys). */
+#define FRAME_MAX_VOLUME 0x1p62
+
+/* A frame of cells from two tuples of 3 integers: dims each at least 1, holding at most FRAME_MAX_VOLUME
+ * cells, and origin + dims within int64 (so every cell of the frame is countable); ValueError otherwise. */
 static int parse_frame(PyObject *origin_obj, PyObject *dims_obj, int64_t origin[3], int64_t dims[3]) {
-    return PyArg_ParseTuple(origin_obj, "LLL", &origin[0], &origin[1], &origin[2]) &&
-           PyArg_ParseTuple(dims_obj, "LLL", &dims[0], &dims[1], &dims[2]);
+    if (!PyArg_ParseTuple(origin_obj, "LLL", &origin[0], &origin[1], &origin[2]) ||
+        !PyArg_ParseTuple(dims_obj, "LLL", &dims[0], &dims[1], &dims[2]))
+        return 0;
+    double volume = 1;
+    for (int a = 0; a < 3; a++) {
+        if (dims[a] < 1 || origin[a] > INT64_MAX - dims[a]) {
+            PyErr_Format(PyExc_ValueError, "the frame's dims must be at least 1, and origin + dims within int64, "
+                         "not origin %lld and dims %lld on axis %d", (long long)origin[a], (long long)dims[a], a);
+            return 0;
+        }
+        volume *= (double)dims[a];
+    }
+    if (!(volume <= FRAME_MAX_VOLUME)) {
+        PyErr_SetString(PyExc_ValueError, "the frame holds more than 2^62 cells: its keys would not fit");
+        return 0;
+    }
+    return 1;
 }
 
 /* ---------------------------------------------------------------- surface_hits */
@@ -247,6 +268,7 @@ typedef struct {
     column tri, key, area, centroid, shade;
     int mode;
     int64_t *recent;             /* KEYS_ONLY's cache; NULL in the other modes */
+    int64_t outside;             /* the first face found outside the frame (or not finite), or -1 */
     const shade_source *source;  /* TEXTURED's textures; NULL in the other modes */
 } hits;
 
@@ -380,8 +402,14 @@ static int find_hits(const double *points, const int64_t *faces, int64_t start, 
     for (int64_t t = start; t < stop; t++) {
         corners(points, faces, t, v);
         for (int a = 0; a < 3; a++) {
-            lo[a] = (int64_t)floor(min3(v[0][a], v[1][a], v[2][a]) + 0.5);
-            hi[a] = (int64_t)floor(max3(v[0][a], v[1][a], v[2][a]) + 0.5);
+            double low = floor(min3(v[0][a], v[1][a], v[2][a]) + 0.5), high = floor(max3(v[0][a], v[1][a], v[2][a]) + 0.5);
+            /* every cell the face meets lies in the frame (NaN fails too): its keys are the frame's */
+            if (!(low >= (double)origin[a] && high < (double)origin[a] + (double)dims[a]) ||
+                !isfinite(v[0][a] + v[1][a] + v[2][a])) {
+                h->outside = t;
+                return 0;
+            }
+            lo[a] = (int64_t)low, hi[a] = (int64_t)high;
         }
         double ax = v[1][0] - v[0][0], ay = v[1][1] - v[0][1], az = v[1][2] - v[0][2];
         double bx = v[2][0] - v[1][0], by = v[2][1] - v[1][1], bz = v[2][2] - v[1][2];
@@ -1167,6 +1195,7 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
     shade_source source;
     hits found = {0}, *h = &found;
     h->mode = mode;
+    h->outside = -1;
     if (table_obj) {
         source = source_of(b + 2, AS(int64_t, faces));
         h->source = &source;
@@ -1189,6 +1218,9 @@ static PyObject *py_surface_hits(PyObject *self, PyObject *args) {
         Py_END_ALLOW_THREADS;
     }
     release_all(b, arrays);
+    if (h->outside >= 0)
+        PyErr_Format(PyExc_ValueError, "face %lld lies outside the frame of cells, or is not finite",
+                     (long long)h->outside);
     column *cols[5] = {&h->tri, &h->key, &h->area, &h->centroid, &h->shade};
     PyObject *out = finish_columns(cols, mode == TEXTURED ? 5 : 4, ok);
     free(h->recent);
@@ -1545,10 +1577,6 @@ static PyObject *py_unpack_keys(PyObject *self, PyObject *args) {
     if (!PyArg_ParseTuple(args, "OO!O!O", &keys_obj, &PyTuple_Type, &origin_obj, &PyTuple_Type, &dims_obj, &out_obj) ||
         !parse_frame(origin_obj, dims_obj, origin, dims))
         return NULL;
-    if (dims[0] < 1 || dims[1] < 1 || dims[2] < 1) {
-        PyErr_SetString(PyExc_ValueError, "dims must be positive");
-        return NULL;
-    }
     PyObject *objs[2] = {keys_obj, out_obj};
     static const elem_type types[2] = {I64, I64};
     static const char *const names[2] = {"keys", "out"};
