@@ -57,7 +57,8 @@ def sphere_blocks(path: Path, resolution: int) -> int:
     """Voxelize an icosphere (surface mode) with colour bands by height; save cells, colours, block size."""
     import trimesh
 
-    from voxelize_cli.data import GridOptions, Material, SourceMesh
+    from voxelize_cli.data import Material, SourceMesh
+    from voxelize_cli.options import GridOptions
     from voxelize_cli.voxelizers.surface import voxelize_surface
 
     sphere = trimesh.creation.icosphere(subdivisions=7)  # 327,680 triangles
@@ -117,7 +118,7 @@ def main() -> None:
         return
     import warnings
 
-    from voxelize_cli import ConvertOptions, VoxelizeWarning, build_mesh, load, voxelize
+    from voxelize_cli import ConvertOptions, MeshOptions, VoxelizeWarning, build_mesh, load, voxelize
 
     print(f"\nReal models at resolution {args.models_resolution} (surface mode, average colours)\n")
     print("| model | blocks | culled triangles | greedy triangles | greedy / culled |")
@@ -127,9 +128,9 @@ def main() -> None:
             warnings.simplefilter("ignore", VoxelizeWarning)
             mesh = load(path)
             options = ConvertOptions(resolution=args.models_resolution)
-            blocks = voxelize(mesh, options)
-        culled = len(build_mesh(blocks, ConvertOptions(mesh="culled")).indices)
-        greedy = len(build_mesh(blocks, ConvertOptions(mesh="greedy")).indices)
+            blocks = voxelize(mesh, options.voxelize_options(mesh))
+        culled = len(build_mesh(blocks, MeshOptions(mesh="culled")).indices)
+        greedy = len(build_mesh(blocks, MeshOptions(mesh="greedy")).indices)
         print(f"| {path.relative_to(MODELS)} | {len(blocks):,} | {culled:,} | {greedy:,} | {greedy / culled:.0%} |",
               flush=True)
 

@@ -42,7 +42,7 @@ def main() -> None:
     args = parser.parse_args()
 
     from voxelize_cli import load
-    from voxelize_cli.data import GridOptions
+    from voxelize_cli.options import GridOptions
     from voxelize_cli.voxelizers.block_colors import block_colors, shade_table
     from voxelize_cli.voxelizers.surface import surface_pieces
     from voxelize_cli.voxelizers.visibility import exposed_faces, visible_pieces

@@ -12,8 +12,8 @@ from conftest import gltf_doc, need_models, textured_material, write_gltf
 
 from voxelize_cli import load
 from voxelize_cli.colors import linear_to_rgba_bytes
-from voxelize_cli.data import ShaderOptions
 from voxelize_cli.errors import ParseError, VoxelizeWarning
+from voxelize_cli.options import ShaderOptions
 from voxelize_cli.voxelizers.shader import voxelize_shader
 
 TRI = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]

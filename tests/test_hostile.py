@@ -17,8 +17,8 @@ import pytest
 from conftest import ROOT, gltf_doc, need_models, png_bytes
 
 from voxelize_cli import load
-from voxelize_cli.data import LoadOptions
 from voxelize_cli.errors import VoxelizeError
+from voxelize_cli.options import LoadOptions
 
 SAMPLES = ROOT / "samples"
 TRI = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]

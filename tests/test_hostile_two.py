@@ -15,9 +15,9 @@ import pytest
 from conftest import gltf_doc, png_bytes
 
 from voxelize_cli import load
-from voxelize_cli.data import LoadOptions
 from voxelize_cli.errors import InputError
 from voxelize_cli.io import read_model
+from voxelize_cli.options import LoadOptions
 
 TRI = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
 SECRET = np.full((2, 2, 4), (255, 0, 255, 255), np.uint8)  # what must not reach an output: magenta

@@ -11,7 +11,8 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from voxelize_cli import _kernels
-from voxelize_cli.data import GridOptions, Material, SourceMesh
+from voxelize_cli.data import Material, SourceMesh
+from voxelize_cli.options import GridOptions
 from voxelize_cli.voxelizers import kernels, surface
 from voxelize_cli.voxelizers.block_colors import shade_table
 
@@ -251,7 +252,7 @@ def test_flat_colour_shortcut_equals_the_general_path():
                         vertex_colors=np.column_stack([np.abs(mesh.vertices), np.ones(len(mesh.vertices))]),
                         face_material=np.zeros(len(mesh.faces), np.int32), materials=(Material("a", grey),))
     assert uniform_color(varied, options) is None
-    assert np.array_equal(uniform_color(varied, GridOptions(block_size=0.1, use_texture=False)), grey)
+    assert np.array_equal(uniform_color(varied, GridOptions(block_size=0.1, texture=False)), grey)
 
 
 def sampled_block_means(mesh, pieces, k: int, spacing: float) -> tuple[np.ndarray, np.ndarray]:

@@ -4,14 +4,28 @@ what the command (ConvertOptions) gives."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from conftest import ROOT
 
 import voxelize_cli
-from voxelize_cli import GridOptions, MeshOptions, ShaderOptions, build_mesh, load, save, voxelize
+from voxelize_cli import (
+    GridOptions,
+    LoadOptions,
+    MeshOptions,
+    PaletteOptions,
+    ShaderOptions,
+    apply_palette,
+    build_mesh,
+    load,
+    save,
+    voxelize,
+)
 from voxelize_cli.api import ConvertOptions
 from voxelize_cli.errors import OptionError
+from voxelize_cli.preview import PreviewOptions
 
 CRATE = ROOT / "samples" / "crate.obj"
 
@@ -29,34 +43,98 @@ def test_the_three_lines_of_the_issue(tmp_path):
     save(cubes, tmp_path / "c.glb")
     # the command's path with the same block size
     options = ConvertOptions(block_size=0.1)
-    assert np.array_equal(grid.cells, voxelize(mesh, options).cells)
-    assert same_mesh(cubes, build_mesh(voxelize(mesh, options), options))
+    assert np.array_equal(grid.cells, voxelize(mesh, options.voxelize_options(mesh)).cells)
+    assert same_mesh(cubes, build_mesh(voxelize(mesh, options.voxelize_options(mesh)), options.mesh_options()))
     assert (tmp_path / "c.glb").read_bytes()[:4] == b"glTF"
-    assert cubes.triangle_count == build_mesh(grid, MeshOptions(mesher="greedy")).triangle_count
+    assert cubes.triangle_count == build_mesh(grid, MeshOptions(mesh="greedy")).triangle_count
 
 
 @pytest.mark.parametrize("stage, command", [
     ((GridOptions(block_size=0.1, mode="solid"), MeshOptions()), {"mode": "solid"}),
-    ((GridOptions(block_size=0.1, color_mode="dominant"), MeshOptions(mesher="culled")),
+    ((GridOptions(block_size=0.1, color_mode="dominant"), MeshOptions(mesh="culled")),
      {"color_mode": "dominant", "mesh": "culled"}),
     ((GridOptions(block_size=0.1), MeshOptions(watertight=True)), {"watertight": True}),
     ((ShaderOptions(block_size=0.1), MeshOptions()), {"mode": "shader"}),
-    ((ShaderOptions(block_size=0.1, discard=False), MeshOptions(mesher="cubes")), {"mode": "shader", "discard": False}),
+    ((ShaderOptions(block_size=0.1, discard=False), MeshOptions(mesh="cubes")), {"mode": "shader", "discard": False}),
 ])
 def test_each_stage_option_matches_the_command(stage, command):
     mesh = load(CRATE)
     options = ConvertOptions(block_size=0.1, **command)
-    ours, theirs = voxelize(mesh, stage[0]), voxelize(mesh, options)
+    assert options.voxelize_options(mesh) == stage[0]
+    ours, theirs = voxelize(mesh, stage[0]), voxelize(mesh, options.voxelize_options(mesh))
     assert np.array_equal(ours.cells, theirs.cells) and np.array_equal(ours.colors, theirs.colors)
-    assert same_mesh(build_mesh(ours, stage[1]), build_mesh(theirs, options))
+    assert same_mesh(build_mesh(ours, stage[1]), build_mesh(theirs, options.mesh_options()))
 
 
 def test_bad_stage_options_are_option_errors():
-    mesh = load(CRATE)
     with pytest.raises(OptionError, match="GridOptions.mode"):
-        voxelize(mesh, GridOptions(block_size=0.1, mode="shader"))
-    with pytest.raises(OptionError, match="unknown mesher"):
-        build_mesh(voxelize(mesh, GridOptions(block_size=0.1)), MeshOptions(mesher="marching"))
+        GridOptions(block_size=0.1, mode="shader")
+    with pytest.raises(OptionError, match="MeshOptions.mesh is 'marching', not one of cubes, culled, greedy"):
+        MeshOptions(mesh="marching")
+
+
+@pytest.mark.parametrize("make, words", [
+    # the issue's two: a misspelt colour mode averaged, a misspelt source meant "all"
+    (lambda: GridOptions(block_size=1, color_mode="dominat"),
+     "GridOptions.color_mode is 'dominat', not one of average, dominant"),
+    (lambda: GridOptions(block_size=1, color_source="visibel"),
+     "GridOptions.color_source is 'visibel', not one of visible, all"),
+    (lambda: GridOptions(block_size=1, mode="solidd"), "GridOptions.mode is 'solidd', not one of surface, solid"),
+    (lambda: GridOptions(block_size=0), "GridOptions.block_size must be a finite number above 0, not 0"),
+    (lambda: GridOptions(block_size=float("nan")), "GridOptions.block_size must be a finite number above 0"),
+    (lambda: GridOptions(block_size=1, texture="no"), "GridOptions.texture must be True or False, not 'no'"),
+    (lambda: GridOptions(block_size=1, max_blocks=0), "GridOptions.max_blocks must be a whole number at least 1"),
+    (lambda: GridOptions(block_size=1, diffuse_color=(1, 0, 0)), "GridOptions.diffuse_color must be None or four"),
+    (lambda: ShaderOptions(block_size=-1), "ShaderOptions.block_size must be a finite number above 0, not -1"),
+    (lambda: ShaderOptions(block_size=1, offset_scale=float("inf")), "ShaderOptions.offset_scale must be a finite"),
+    (lambda: ShaderOptions(block_size=1, discard=None), "ShaderOptions.discard must be True or False, not None"),
+    (lambda: MeshOptions(mesh="greedy", watertight=True), "MeshOptions.watertight builds culled faces"),
+    (lambda: LoadOptions(max_triangles=0), "LoadOptions.max_triangles must be a whole number at least 1, not 0"),
+    (lambda: LoadOptions(max_texture_pixels=2.5), "LoadOptions.max_texture_pixels must be a whole number"),
+    (lambda: PaletteOptions(palette=65537), "PaletteOptions.palette must be a whole number between 1 and 65,536"),
+    (lambda: PaletteOptions(palette=2, palette_file="x.png"), "palette or palette_file, not both"),
+    (lambda: PreviewOptions(view="isometric"), "PreviewOptions.view is 'isometric', not one of iso, front"),
+    (lambda: PreviewOptions(size=(8, 8)), "PreviewOptions.size must be between 16x16 and 16384x16384, not 8x8"),
+    (lambda: PreviewOptions(light_dir=(0, 0, 0)), "PreviewOptions.light_dir must be three finite numbers"),
+    (lambda: PreviewOptions(shininess=-1), "PreviewOptions.shininess must be a number >= 0, not -1"),
+])
+def test_every_stage_option_checks_itself_when_built(make, words):
+    with pytest.raises(OptionError, match=re.escape(words)) as caught:
+        make()
+    assert caught.value.exit_code == 2
+
+
+def test_right_values_of_every_kind_are_taken():
+    assert GridOptions(block_size=np.float32(0.5), texture=np.bool_(False), max_blocks=np.int64(5)).max_blocks == 5
+    assert GridOptions(block_size=2, mode="solid", color_mode="dominant", color_source="all",
+                       diffuse_color=(1.0, 0.5, 0.0, 1.0)).color_source == "all"
+    assert MeshOptions(mesh="culled", watertight=True).watertight and PaletteOptions(palette=65536).palette == 65536
+
+
+def test_the_stages_take_their_own_options_only():
+    mesh = load(CRATE)
+    with pytest.raises(TypeError, match="voxelize takes GridOptions or ShaderOptions, not ConvertOptions"):
+        voxelize(mesh, ConvertOptions(block_size=0.1))
+    grid = voxelize(mesh, GridOptions(block_size=0.1))
+    with pytest.raises(TypeError, match="build_mesh takes MeshOptions, not ConvertOptions"):
+        build_mesh(grid, ConvertOptions())
+    with pytest.raises(TypeError, match="apply_palette takes PaletteOptions, not ConvertOptions"):
+        apply_palette(grid, ConvertOptions(palette=2))
+
+
+def test_the_defaults_have_one_home():
+    from voxelize_cli import choices
+    from voxelize_cli.cli import convert_cli
+
+    flags = {p.name: p.default for p in convert_cli.params}
+    assert ConvertOptions().color_mode == GridOptions(1).color_mode == flags["color_mode"] == choices.DEFAULT_COLOR_MODE
+    assert ConvertOptions().color_source == GridOptions(1).color_source == flags["color_source"] == "visible"
+    look = PreviewOptions()
+    assert look.size == (800, 800) == tuple(int(n) for n in flags["preview_size"].split("x"))
+    assert look.light_dir == tuple(float(c) for c in flags["light_dir"].split(","))
+    # the library's preview colours are the command line's sRGB defaults, decoded: #898989 is 137/255
+    assert look.specular_color == pytest.approx([((137 / 255 + 0.055) / 1.055) ** 2.4] * 3, abs=1e-12)
+    assert flags["specular_color"] == choices.DEFAULT_SPECULAR_COLOR and flags["shininess"] == look.shininess
 
 
 def test_the_top_level_names():
@@ -70,12 +148,12 @@ def test_the_palette_stage_takes_its_own_options():
 
     grid = voxelize(load(CRATE), GridOptions(block_size=0.1))
     assert apply_palette(grid) == (grid, None)  # no palette: the same blocks
-    fewer, error = apply_palette(grid, PaletteOptions(colors=2))
+    fewer, error = apply_palette(grid, PaletteOptions(palette=2))
     assert len(np.unique(fewer.colors, axis=0)) <= 2 and error > 0
-    same, same_error = apply_palette(grid, ConvertOptions(palette=2))
+    same, same_error = apply_palette(grid, ConvertOptions(palette=2).palette_options())
     assert np.array_equal(same.colors, fewer.colors) and same_error == error
     with pytest.raises(OptionError, match="not both"):
-        apply_palette(grid, PaletteOptions(colors=2, palette_file="x.png"))
+        PaletteOptions(palette=2, palette_file="x.png")
 
 
 def test_read_model_says_which_files_it_read():

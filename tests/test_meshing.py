@@ -308,13 +308,14 @@ def test_a_voxel_grid_checks_its_cells():
 
 def test_one_block_per_cell_meshes_take_a_voxel_grid_only():
     from voxelize_cli.api import build_mesh
-    from voxelize_cli.data import BlockList, MeshOptions
+    from voxelize_cli.data import BlockList
     from voxelize_cli.errors import OptionError
+    from voxelize_cli.options import MeshOptions
 
     grid = blocks_of([(0, 0, 0), (1, 0, 0)])
     shader = BlockList(centers=grid.center_points(), cells=grid.cells, colors=grid.colors, block_size=1.0)
     assert build_mesh(shader).triangle_count == 24  # cubes, the shader mode's default
     assert build_mesh(grid).triangle_count == 12  # greedy: one rectangle per side of the 2 x 1 x 1 box
-    for options in (MeshOptions(mesher="greedy"), MeshOptions(mesher="culled"), MeshOptions(watertight=True)):
+    for options in (MeshOptions(mesh="greedy"), MeshOptions(mesh="culled"), MeshOptions(watertight=True)):
         with pytest.raises(OptionError, match="one block per cell"):
             build_mesh(shader, options)

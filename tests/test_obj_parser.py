@@ -19,10 +19,10 @@ from hypothesis import strategies as st
 from oracles.obj_python import read_obj as python_read_obj
 
 from voxelize_cli import _parsers
-from voxelize_cli.data import LoadOptions
 from voxelize_cli.errors import ParseError, VoxelizeWarning
 from voxelize_cli.io.companions import ModelFiles
 from voxelize_cli.io.obj import read_obj
+from voxelize_cli.options import LoadOptions
 
 OPTIONS = LoadOptions()
 #: generated files per run (more for a longer search: VOXELIZE_OBJ_EXAMPLES=5000)

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from voxelize_cli import load
 from voxelize_cli.colors import SRGB_BYTE_TO_LINEAR
-from voxelize_cli.data import ShaderOptions
+from voxelize_cli.options import ShaderOptions
 from voxelize_cli.voxelizers.block_colors import sample_bilinear, wrap_indices
 from voxelize_cli.voxelizers.shader import voxelize_shader
 
@@ -95,7 +95,7 @@ def test_diffuse_colour_replaces_only_untextured_materials(tmp_path):
     orange = tuple(parse_hex_color("#ff8800"))
     textured = voxelize_shader(load(path), ShaderOptions(block_size=1.0, diffuse_color=orange))
     assert textured.colors[0].tolist() == [255, 0, 0, 255]  # the red texel, not tinted
-    flat = voxelize_shader(load(path), ShaderOptions(block_size=1.0, diffuse_color=orange, use_texture=False))
+    flat = voxelize_shader(load(path), ShaderOptions(block_size=1.0, diffuse_color=orange, texture=False))
     assert flat.colors[0].tolist() == [255, 136, 0, 255]
 
 
@@ -240,7 +240,8 @@ def test_average_colours_summed_a_window_of_blocks_at_a_time_are_the_same_bytes(
     # (textured), plain pieces at their centroids (colored) and sampled ones (both: vertex colours x texture).
     import trimesh
 
-    from voxelize_cli.data import GridOptions, Material, SourceMesh
+    from voxelize_cli.data import Material, SourceMesh
+    from voxelize_cli.options import GridOptions
     from voxelize_cli.voxelizers import block_colors as colors_module
     from voxelize_cli.voxelizers import surface
     from voxelize_cli.voxelizers.visibility import exposed_faces, visible_pieces

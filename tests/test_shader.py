@@ -8,8 +8,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from voxelize_cli.data import Material, ShaderOptions, SourceMesh
+from voxelize_cli.data import Material, SourceMesh
 from voxelize_cli.meshing.cubes import mesh_cubes
+from voxelize_cli.options import ShaderOptions
 from voxelize_cli.voxelizers.shader import discard_mask, voxelize_shader
 
 
@@ -119,9 +120,9 @@ def test_block_colour_is_the_linear_mean_of_the_corners():
 def test_no_texture_gives_the_diffuse_colour():
     colors = [[1, 0, 0, 1], [0, 1, 0, 1], [0, 0, 1, 1]]
     mesh = mesh_of([[0, 0, 0], [1, 0, 0], [0, 1, 0]], colors=colors, base=(0.5, 0.5, 0.5, 1))
-    plain = voxelize_shader(mesh, ShaderOptions(block_size=1.0, use_texture=False))
+    plain = voxelize_shader(mesh, ShaderOptions(block_size=1.0, texture=False))
     assert plain.colors.tolist() == [[188, 188, 188, 255]]  # linear 0.5 is sRGB 0.7354 -> 188
-    orange = voxelize_shader(mesh, ShaderOptions(block_size=1.0, use_texture=False, diffuse_color=(1.0, 0.5, 0.0, 1.0)))
+    orange = voxelize_shader(mesh, ShaderOptions(block_size=1.0, texture=False, diffuse_color=(1.0, 0.5, 0.0, 1.0)))
     assert orange.colors.tolist() == [[255, 188, 0, 255]]
 
 

@@ -7,7 +7,8 @@ import threading
 
 import pytest
 
-from voxelize_cli.signals import DeferredStops, Terminated
+from voxelize_cli.errors import Terminated
+from voxelize_cli.signals import DeferredStops
 
 
 @pytest.fixture(autouse=True)

@@ -60,7 +60,6 @@ def test_voxel_formats_skip_meshing(tmp_path):
 
 
 def test_the_offered_names_are_the_registered_ones():
-    from voxelize_cli.data import COLOR_MODES
     from voxelize_cli.io import reader_extensions, writer_names
     from voxelize_cli.meshing import MESHERS
     from voxelize_cli.preview import VIEWS
@@ -71,7 +70,7 @@ def test_the_offered_names_are_the_registered_ones():
     assert choices.OUTPUT_FORMATS == tuple(writer_names())
     assert choices.INPUT_EXTENSIONS == tuple(reader_extensions())
     assert choices.VIEWS == tuple(VIEWS)
-    assert choices.COLOR_MODES == COLOR_MODES
+    assert (*choices.GRID_MODES, "shader") == choices.MODES  # GridOptions takes the first two, ShaderOptions the last
 
 
 def test_textured_colours_do_not_depend_on_the_threads(monkeypatch):
@@ -82,7 +81,7 @@ def test_textured_colours_do_not_depend_on_the_threads(monkeypatch):
     results = []
     for threads in ("1", "2", "3"):
         monkeypatch.setenv("VOXELIZE_THREADS", threads)
-        results.append(voxelize(mesh, ConvertOptions(resolution=48)))
+        results.append(voxelize(mesh, ConvertOptions(resolution=48).voxelize_options(mesh)))
     assert len(results[0]) > 3 * 2000  # enough textured pieces for three threads
     for other in results[1:]:
         np.testing.assert_array_equal(other.cells, results[0].cells)

@@ -11,11 +11,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from voxelize_cli import load
-from voxelize_cli.data import LoadOptions
 from voxelize_cli.errors import EmptyMeshError, ParseError
 from voxelize_cli.io import ply_read
 from voxelize_cli.io.companions import ModelFiles
 from voxelize_cli.io.trimesh_read import read_with_trimesh
+from voxelize_cli.options import LoadOptions
 
 
 def by_trimesh(path):

@@ -13,8 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from voxelize_cli import ConvertOptions, load, voxelize
-from voxelize_cli.data import GridOptions, Material, SourceMesh
+from voxelize_cli.data import Material, SourceMesh
 from voxelize_cli.errors import LimitError
+from voxelize_cli.options import GridOptions
 from voxelize_cli.voxelizers.solid import voxelize_solid
 from voxelize_cli.voxelizers.surface import voxelize_surface
 
@@ -137,7 +138,8 @@ def test_vertex_on_a_cell_corner():
 
 
 def test_one_block_per_cell_sorted():
-    blocks = voxelize(load_sphere(), ConvertOptions(resolution=20))
+    sphere = load_sphere()
+    blocks = voxelize(sphere, ConvertOptions(resolution=20).voxelize_options(sphere))
     cells = blocks.cells
     assert len(np.unique(cells, axis=0)) == len(cells)
     assert (np.lexsort(cells.T[::-1]) == np.arange(len(cells))).all()

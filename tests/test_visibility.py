@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from voxelize_cli import _kernels
-from voxelize_cli.data import GridOptions, Material, SourceMesh
+from voxelize_cli.data import Material, SourceMesh
+from voxelize_cli.options import GridOptions
 from voxelize_cli.voxelizers import kernels, visibility
 from voxelize_cli.voxelizers.solid import voxelize_solid
 from voxelize_cli.voxelizers.surface import voxelize_surface

@@ -233,7 +233,7 @@ def test_palette_options_through_convert(tmp_path):
         assert {tuple(c) for c in data["colors"][:, :3].tolist()} <= {(255, 0, 0), (0, 0, 255), (255, 255, 255)}
     report = convert(samples / "globe.glb", tmp_path / "g.vox", resolution=12, palette=4)
     assert report.colors <= 4
-    blocks, error = apply_palette(blocks_of(L_CELLS, L_COLORS), ConvertOptions(palette=2))
+    blocks, error = apply_palette(blocks_of(L_CELLS, L_COLORS), ConvertOptions(palette=2).palette_options())
     assert len(np.unique(blocks.colors[:, :3], axis=0)) == 2 and error > 0
 
 

@@ -116,7 +116,8 @@ def test_gltf_json_is_what_pygltflib_wrote(mesher, metadata):
 
     options = ConvertOptions(resolution=12, mode="shader" if mesher == "cubes" else "surface",
                              watertight=mesher == "watertight")
-    mesh = build_mesh(voxelize(load(ROOT / "samples" / "globe.glb"), options), options)
+    globe = load(ROOT / "samples" / "globe.glb")
+    mesh = build_mesh(voxelize(globe, options.voxelize_options(globe)), options.mesh_options())
     oracle_mesh = mesh
     if mesher == "watertight":  # the oracle writes per-vertex colours: give it the split that glTF gets
         split, colors = gltf_write.split_by_color(mesh)
@@ -161,7 +162,8 @@ def test_streamed_gltf_chunks_join_to_the_whole_arrays(mesher, monkeypatch):
 
     monkeypatch.setattr(gltf_write, "STREAM_ROWS", 11)
     options = ConvertOptions(resolution=9, mode="shader" if mesher == "cubes" else "surface")
-    mesh = build_mesh(voxelize(load(ROOT / "samples" / "globe.glb"), options), options)
+    globe = load(ROOT / "samples" / "globe.glb")
+    mesh = build_mesh(voxelize(globe, options.voxelize_options(globe)), options.mesh_options())
     assert mesh.quad_count % 11 != 0
     for write in ("write_glb", "write_gltf"):
         ours, theirs = getattr(gltf_write, write)(mesh, "o.gltf"), getattr(gltf_pygltflib, write)(mesh, "o.gltf")

@@ -28,8 +28,8 @@ _PUBLIC = {
     "ConvertOptions": ".api", "FileReport": ".api", "build_mesh": ".api", "convert": ".api", "voxelize": ".api",
     "VoxelizeError": ".errors", "VoxelizeWarning": ".errors",
     "load": ".io", "save": ".io",
-    "GridOptions": ".data", "ShaderOptions": ".data", "MeshOptions": ".data", "LoadOptions": ".data",
-    "PaletteOptions": ".data", "apply_palette": ".api", "read_model": ".io",
+    "GridOptions": ".options", "ShaderOptions": ".options", "MeshOptions": ".options", "LoadOptions": ".options",
+    "PaletteOptions": ".options", "apply_palette": ".api", "read_model": ".io",
 }
 
 __all__ = [*_PUBLIC, "__version__"]

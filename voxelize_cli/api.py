@@ -16,6 +16,10 @@ import numpy as np
 
 from . import __version__
 from .choices import (
+    COLOR_MODES,
+    COLOR_SOURCES,
+    DEFAULT_COLOR_MODE,
+    DEFAULT_COLOR_SOURCE,
     DEFAULT_MAX_BLOCKS,
     DEFAULT_MAX_TEXTURE_PIXELS,
     DEFAULT_MAX_TRIANGLES,
@@ -27,20 +31,7 @@ from .choices import (
     UNITS,
 )
 from .colors import parse_hex_color, rgba_keys
-from .data import (
-    COLOR_MODES,
-    COLOR_SOURCES,
-    BlockList,
-    CubeMesh,
-    GridOptions,
-    LoadOptions,
-    MeshOptions,
-    PaletteOptions,
-    QuadMesh,
-    ShaderOptions,
-    SourceMesh,
-    VoxelGrid,
-)
+from .data import BlockList, CubeMesh, QuadMesh, SourceMesh, VoxelGrid
 from .errors import InputError, OptionError, OutputError, VoxelizeError, VoxelizeWarning
 from .io import LoadedModel, read_model, save, writer_for
 from .io.atomic import refuse_replacing, write_files_atomically
@@ -48,6 +39,7 @@ from .io.companions import FileIdentity
 from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
 from .meshing.certify import certify_manifold
 from .meshing.frame import needs_local_frame, to_local_frame
+from .options import GridOptions, LoadOptions, MeshOptions, PaletteOptions, ShaderOptions
 from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 from .voxelizers.grid import bounds, distinct, used_points
@@ -90,8 +82,8 @@ class ConvertOptions:
     block_size: float | None = None
     resolution: int | None = None
     mode: str = DEFAULT_MODE
-    color_mode: str = "average"
-    color_source: str = COLOR_SOURCES[0]
+    color_mode: str = DEFAULT_COLOR_MODE
+    color_source: str = DEFAULT_COLOR_SOURCE
     mesh: str | None = None
     watertight: bool = False
     palette: int | None = None
@@ -118,13 +110,13 @@ class ConvertOptions:
 
     def load_options(self) -> LoadOptions:
         """The reading stage's options."""
-        return LoadOptions(load_textures=self.texture, allow_external_paths=self.allow_external_paths,
+        return LoadOptions(texture=self.texture, allow_external_paths=self.allow_external_paths,
                            max_texture_pixels=self.max_texture_pixels, max_triangles=self.max_triangles)
 
     def voxelize_options(self, mesh: SourceMesh) -> GridOptions | ShaderOptions:
         """The voxelizing stage's options for `mesh` (whose extent sets the block size from `resolution`)."""
         diffuse = None if self.diffuse_color is None else tuple(parse_hex_color(self.diffuse_color))
-        common = {"block_size": block_size_for(mesh, self), "use_texture": self.texture,
+        common = {"block_size": block_size_for(mesh, self), "texture": self.texture,
                   "diffuse_color": diffuse, "max_blocks": self.max_blocks}
         if self.mode == "shader":
             return ShaderOptions(discard=self.discard, offset_scale=self.offset_scale, **common)
@@ -132,11 +124,11 @@ class ConvertOptions:
 
     def palette_options(self) -> PaletteOptions:
         """The palette stage's options."""
-        return PaletteOptions(colors=self.palette, palette_file=self.palette_file)
+        return PaletteOptions(palette=self.palette, palette_file=self.palette_file)
 
     def mesh_options(self) -> MeshOptions:
         """The meshing stage's options."""
-        return MeshOptions(mesher=None if self.watertight else self.mesher, watertight=self.watertight)
+        return MeshOptions(mesh=None if self.watertight else self.mesher, watertight=self.watertight)  # type: ignore[arg-type]
 
     def check(self) -> ConvertOptions:
         """Raise `OptionError` for impossible values; return self."""
@@ -246,29 +238,24 @@ def block_size_for(mesh: SourceMesh, options: ConvertOptions) -> float:
     return longest / (options.resolution or DEFAULT_RESOLUTION)
 
 
-def voxelize(mesh: SourceMesh, options: GridOptions | ShaderOptions | ConvertOptions) -> VoxelGrid | BlockList:
+def voxelize(mesh: SourceMesh, options: GridOptions | ShaderOptions) -> VoxelGrid | BlockList:
     """Blocks of a loaded mesh: surface or solid mode for `GridOptions` (its ``mode``), the Voxel
-    Shader mode for `ShaderOptions`; a `ConvertOptions` gives its own (`ConvertOptions.voxelize_options`)."""
-    if isinstance(options, ConvertOptions):
-        options = options.voxelize_options(mesh)
+    Shader algorithm for `ShaderOptions` (`ConvertOptions.voxelize_options` gives the command's)."""
     if isinstance(options, ShaderOptions):
         return VOXELIZERS["shader"](mesh, options)
-    if options.mode not in ("surface", "solid"):
-        raise OptionError(f"GridOptions.mode is 'surface' or 'solid', not {options.mode!r} (shader mode takes "
-                          "ShaderOptions)")
+    if not isinstance(options, GridOptions):
+        raise TypeError(f"voxelize takes GridOptions or ShaderOptions, not {type(options).__name__}")
     return VOXELIZERS[options.mode](mesh, options)
 
 
-def build_mesh(blocks: VoxelGrid | BlockList, options: MeshOptions | ConvertOptions | None = None) -> QuadMesh | CubeMesh:
-    """Turn blocks into triangles: `MeshOptions.mesher` (by default greedy, or cubes for shader-mode blocks,
+def build_mesh(blocks: VoxelGrid | BlockList, options: MeshOptions | None = None) -> QuadMesh | CubeMesh:
+    """Turn blocks into triangles: `MeshOptions.mesh` (by default greedy, or cubes for shader-mode blocks,
     which may share cells), or a closed 2-manifold with `MeshOptions.watertight`."""
-    if isinstance(options, ConvertOptions):
-        options = options.mesh_options()
     options = options or MeshOptions()
+    if not isinstance(options, MeshOptions):
+        raise TypeError(f"build_mesh takes MeshOptions, not {type(options).__name__}")
     grid = isinstance(blocks, VoxelGrid)
-    mesher = "watertight" if options.watertight else options.mesher or (DEFAULT_MESHER if grid else DEFAULT_SHADER_MESHER)
-    if mesher != "watertight" and mesher not in MESHERS:
-        raise OptionError(f"unknown mesher {mesher!r}; choose one of {', '.join(MESHERS)}")
+    mesher = "watertight" if options.watertight else options.mesh or (DEFAULT_MESHER if grid else DEFAULT_SHADER_MESHER)
     if not grid and (mesher == "watertight" or mesher in ONE_BLOCK_PER_CELL):
         raise OptionError(f"the {mesher} mesh needs one block per cell (a VoxelGrid, from surface or solid mode), "
                           "which shader mode does not give; use --mesh cubes")
@@ -279,21 +266,19 @@ def build_mesh(blocks: VoxelGrid | BlockList, options: MeshOptions | ConvertOpti
     return replace(make(local), offset=offset, scale=scale)
 
 
-def apply_palette(blocks: VoxelGrid | BlockList, options: PaletteOptions | ConvertOptions | None = None,
+def apply_palette(blocks: VoxelGrid | BlockList, options: PaletteOptions | None = None,
                   ) -> tuple[VoxelGrid | BlockList, float | None]:
-    """The blocks with colours reduced (`PaletteOptions.colors`) or mapped (`PaletteOptions.palette_file`), and
+    """The blocks with colours reduced (`PaletteOptions.palette`) or mapped (`PaletteOptions.palette_file`), and
     the mean OKLab error x 100 that caused (None: nothing changed)."""
-    if isinstance(options, ConvertOptions):
-        options = options.palette_options()
     options = options or PaletteOptions()
-    if options.colors is None and options.palette_file is None:
+    if not isinstance(options, PaletteOptions):
+        raise TypeError(f"apply_palette takes PaletteOptions, not {type(options).__name__}")
+    if not options.changes_colors:
         return blocks, None
-    if options.colors is not None and options.palette_file is not None:
-        raise OptionError("give --palette or --palette-file, not both")
     from .palette import map_to_palette, read_palette_file, reduce_colors
 
-    if options.colors is not None:
-        colors, _, error = reduce_colors(blocks.colors, options.colors)
+    if options.palette is not None:
+        colors, _, error = reduce_colors(blocks.colors, options.palette)
     else:
         colors, _, error = map_to_palette(blocks.colors, read_palette_file(options.palette_file))
     return replace(blocks, colors=colors), error
@@ -389,7 +374,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         On any user error; nothing is written then, and an existing output is left untouched.
     """
     options = replace(options or ConvertOptions(), **overrides).check()
-    preview_options = (preview_options or PreviewOptions()).check()
+    preview_options = preview_options or PreviewOptions()
     started = time.perf_counter()
     output = Path(output_path) if output_path is not None else default_output(input_path, options.format)
     fmt = writer_for(output, options.format)  # fail on an unknown output format before any work
@@ -413,12 +398,12 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             if preview is not None:
                 refuse_replacing(Path(preview).parent, [Path(preview).name], read)
             stage("voxelizing")
-            blocks = voxelize(mesh, options)
+            blocks = voxelize(mesh, options.voxelize_options(mesh))
             if len(blocks) == 0:
                 raise OutputError(f"no blocks to write: the discard test removed all {len(mesh.faces)} triangles; "
                                   "use --no-discard or a smaller --block-size", path=str(input_path))
             before = blocks.colors
-            blocks, color_error = apply_palette(blocks, options)
+            blocks, color_error = apply_palette(blocks, options.palette_options())
             worst = None
             if color_error is not None:
                 from .palette import worst_channel_error
@@ -433,7 +418,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             watertight = fmt.takes == "mesh" and (options.watertight or fmt.watertight)
             if fmt.takes == "mesh" or preview is not None:
                 stage("meshing")
-                cubes = build_mesh(blocks, MeshOptions(watertight=True) if watertight else options)
+                cubes = build_mesh(blocks, MeshOptions(watertight=True) if watertight else options.mesh_options())
                 if watertight:
                     certify_manifold(cubes, len(blocks), blocks.block_size)
             stage("writing")

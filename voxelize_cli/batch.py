@@ -12,15 +12,19 @@ import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .api import ConvertOptions, FileReport, convert, options_fingerprint, output_name
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
-from .io import reader_extensions, writer_for
+from .io import LoadedModel, reader_extensions, writer_for
 from .io.companions import FileIdentity
 from .io.registry import read_metadata
 from .io.textures import SHARED_TEXTURE_BYTES, share_decoded_textures
 from .signals import DeferredStops
 from .threads import worker_threads
+
+if TYPE_CHECKING:
+    from .preview import PreviewOptions
 
 _STOP_POLL_SECONDS = 0.1  # how soon a batch of several processes acts on Ctrl-C or SIGTERM
 
@@ -191,12 +195,32 @@ class _WorkerTerminated(BaseException):
     """A worker told to stop (SIGTERM: its parent was interrupted or died) while converting."""
 
 
-def _convert_job(job: Job, options: ConvertOptions, preview: dict) -> FileReport:
-    """Convert one job; user errors become a failed report (so one bad file does not stop a batch)."""
+@dataclass(frozen=True)
+class PreviewRequest:
+    """The preview picture a batch (of one model) makes besides its output.
+
+    Attributes
+    ----------
+    path : str or None
+        The PNG to write; None: no picture.
+    options : PreviewOptions or None
+        Its look; None: the defaults.
+    compare : bool
+        The source model beside the voxels.
+    """
+
+    path: str | None = None
+    options: PreviewOptions | None = None
+    compare: bool = False
+
+
+def _convert_job(job: Job, options: ConvertOptions, preview: PreviewRequest | None,
+                 on_stage: Callable[[str], None] | None = None) -> FileReport:
+    """Convert one job in a worker (or this process), which a stop signal unwinds cleanly (`convert_job`)."""
     global _busy, _stopping
     _busy, _stopping = True, False
     try:
-        return _convert_job_now(job, options, preview)
+        return convert_job(job, options, preview, on_stage=on_stage)
     except _WorkerTerminated:  # the atomic writer has removed its temp files on the way out
         os._exit(143)
     finally:
@@ -205,11 +229,17 @@ def _convert_job(job: Job, options: ConvertOptions, preview: dict) -> FileReport
             os._exit(143)
 
 
-def _convert_job_now(job: Job, options: ConvertOptions, preview: dict) -> FileReport:
+def convert_job(job: Job, options: ConvertOptions, preview: PreviewRequest | None = None, *,
+                on_stage: Callable[[str], None] | None = None,
+                on_read: Callable[[LoadedModel], None] | None = None) -> FileReport:
+    """Convert one job; a user error (or a bug) becomes a failed report, so one bad file does not stop a
+    batch. `on_stage` and `on_read` are `api.convert`'s."""
+    preview = preview or PreviewRequest()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VoxelizeWarning)  # the report lists them
         try:
-            return convert(job.input, job.output, options, **preview)
+            return convert(job.input, job.output, options, preview=preview.path, preview_options=preview.options,
+                           preview_compare=preview.compare, on_stage=on_stage, on_read=on_read)
         except VoxelizeError as err:
             if isinstance(err, OptionError):
                 err.with_path(str(job.input))
@@ -284,7 +314,7 @@ def _die_with_parent() -> None:
         os._exit(143)
 
 
-def run_jobs(jobs: list[Job], options: ConvertOptions, preview: dict, workers: int,
+def run_jobs(jobs: list[Job], options: ConvertOptions, preview: PreviewRequest | None, workers: int,
              on_done: Callable[[int, FileReport], None] | None = None,
              on_stage: Callable[[str], None] | None = None) -> list[FileReport]:
     """Convert `jobs` with up to `workers` processes; reports in job order.
@@ -299,7 +329,7 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: dict, workers: i
         share_decoded_textures(SHARED_TEXTURE_BYTES if len(jobs) > 1 else 0)
         try:
             for i, job in enumerate(jobs):
-                reports[i] = _convert_job(job, options, dict(preview, on_stage=on_stage))
+                reports[i] = _convert_job(job, options, preview, on_stage)
                 if on_done:
                     on_done(i, reports[i])
         finally:

@@ -16,13 +16,21 @@ from . import __version__
 from .choices import (
     COLOR_MODES,
     COLOR_SOURCES,
+    DEFAULT_BACKGROUND,
+    DEFAULT_COLOR_MODE,
+    DEFAULT_COLOR_SOURCE,
+    DEFAULT_LIGHT_DIR,
     DEFAULT_MAX_BLOCKS,
     DEFAULT_MAX_TEXTURE_PIXELS,
     DEFAULT_MAX_TRIANGLES,
     DEFAULT_MODE,
     DEFAULT_OFFSET_SCALE,
+    DEFAULT_PREVIEW_SIZE,
     DEFAULT_RESOLUTION,
+    DEFAULT_SHININESS,
+    DEFAULT_SPECULAR_COLOR,
     DEFAULT_UNIT,
+    DEFAULT_VIEW,
     INPUT_EXTENSIONS,
     MESHERS,
     MODES,
@@ -30,8 +38,7 @@ from .choices import (
     UNITS,
     VIEWS,
 )
-from .errors import OptionError, VoxelizeError, VoxelizeWarning
-from .signals import Terminated
+from .errors import OptionError, VoxelizeError, VoxelizeWarning, how_stopped
 
 # Everything else is imported where it is used: --help and --version must not pay for numpy.
 if TYPE_CHECKING:
@@ -77,30 +84,38 @@ def preview_options_from(size: str, view: str, light_dir: str, specular_color: s
                          background: str) -> PreviewOptions:
     """The preview options from their command-line spellings (`OptionError` for bad ones)."""
     from .colors import parse_hex_color
-    from .preview import PreviewOptions
+    from .preview import PREVIEW_FLAGS, PreviewOptions
 
     w, h = _floats(size.lower(), 2, "--preview-size", sep="x")
     if w != int(w) or h != int(h):
         raise OptionError(f"--preview-size takes whole pixels, like 800x600, not {size!r}")
-    return PreviewOptions(size=(int(w), int(h)), view=view, light_dir=_floats(light_dir, 3, "--light-dir"),
-                          specular_color=tuple(float(c) for c in parse_hex_color(specular_color)[:3]),
-                          shininess=shininess,
-                          background=tuple(float(c) for c in parse_hex_color(background)[:3])).check()
+    r, g, b = _floats(light_dir, 3, "--light-dir")
+    try:
+        return PreviewOptions(size=(int(w), int(h)), view=view, light_dir=(r, g, b),  # type: ignore[arg-type]
+                              specular_color=_rgb(parse_hex_color(specular_color)), shininess=shininess,
+                              background=_rgb(parse_hex_color(background)))
+    except OptionError as err:
+        raise err.with_flag(PREVIEW_FLAGS) from None
+
+
+def _rgb(rgba) -> tuple[float, float, float]:
+    return float(rgba[0]), float(rgba[1]), float(rgba[2])
 
 
 def preview_look_options(command):
     """The look of the picture, shared by ``--preview`` and ``voxelize preview``."""
     decorators = [
-        click.option("--preview-size", default="800x800", show_default=True, metavar="WxH",
+        click.option("--preview-size", default="x".join(map(str, DEFAULT_PREVIEW_SIZE)), show_default=True, metavar="WxH",
                      help="Picture size in pixels (each half, with --preview-compare)."),
-        click.option("--preview-view", type=click.Choice(VIEWS), default="iso", show_default=True,
+        click.option("--preview-view", type=click.Choice(VIEWS), default=DEFAULT_VIEW, show_default=True,
                      help="Camera: three-quarter view (iso), or from the front (+z), side (+x) or top (+y)."),
-        click.option("--light-dir", default="-0.4,-1,-0.7", show_default=True, metavar="X,Y,Z",
+        click.option("--light-dir", default=",".join(f"{c:g}" for c in DEFAULT_LIGHT_DIR), show_default=True,
+                     metavar="X,Y,Z",
                      help="Direction the light travels."),
-        click.option("--specular-color", default="#898989", show_default=True, metavar="#RRGGBB",
+        click.option("--specular-color", default=DEFAULT_SPECULAR_COLOR, show_default=True, metavar="#RRGGBB",
                      help="Colour of the Blinn highlights (sRGB)."),
-        click.option("--shininess", type=float, default=32.0, show_default=True, help="Blinn exponent."),
-        click.option("--preview-background", default="#2d3035", show_default=True, metavar="#RRGGBB",
+        click.option("--shininess", type=float, default=DEFAULT_SHININESS, show_default=True, help="Blinn exponent."),
+        click.option("--preview-background", default=DEFAULT_BACKGROUND, show_default=True, metavar="#RRGGBB",
                      help="Background colour (sRGB)."),
     ]
     for decorator in reversed(decorators):
@@ -168,10 +183,10 @@ def cli() -> None:
 @click.option("--mode", type=click.Choice(MODES), default=DEFAULT_MODE, show_default=True,
               help="surface: one block per cell the surface passes through; solid: surface plus the inside; "
                    "shader: the Voxel Shader algorithm (a geometry shader), one block per kept triangle.")
-@click.option("--color-mode", type=click.Choice(COLOR_MODES), default="average", show_default=True,
+@click.option("--color-mode", type=click.Choice(COLOR_MODES), default=DEFAULT_COLOR_MODE, show_default=True,
               help="Block colour in surface/solid modes: the area-weighted mean of the surface inside the block, "
                    "or the colour covering most of it.")
-@click.option("--color-source", type=click.Choice(COLOR_SOURCES), default=COLOR_SOURCES[0], show_default=True,
+@click.option("--color-source", type=click.Choice(COLOR_SOURCES), default=DEFAULT_COLOR_SOURCE, show_default=True,
               help="Which surface colours a block: visible, what is seen from outside through the block's exposed "
                    "faces (a cap hides the neck inside it; blocks with no exposed face take the nearest visible "
                    "colour); all, every surface inside the block.")
@@ -233,7 +248,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
 
         start_obj(inputs[0])  # parsed on the other core while the imports below run on this one
     from .api import ConvertOptions, options_fingerprint
-    from .batch import not_run_report, plan, run_jobs, skipped_report, up_to_date
+    from .batch import PreviewRequest, not_run_report, plan, run_jobs, skipped_report, up_to_date
     from .preview import PreviewUnavailable
     from .progress import Progress
     from .threads import worker_threads
@@ -280,7 +295,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
         raise click.UsageError("no model files found in the inputs "
                                f"(looked for {', '.join(INPUT_EXTENSIONS)})")
 
-    preview = {"preview": preview_path, "preview_options": look, "preview_compare": preview_compare}
+    preview = PreviewRequest(preview_path, look, preview_compare)
     try:
         fingerprint = options_fingerprint(options)  # reads the files that options name
     except VoxelizeError as err:
@@ -330,9 +345,9 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     if report_path is not None:
         _write_report(reports, report_path)
     if interrupted is not None:
-        terminated = isinstance(interrupted, Terminated)
-        click.echo("voxelize: terminated" if terminated else "voxelize: interrupted", err=True)
-        click.get_current_context().exit(143 if terminated else 130)
+        line, code = how_stopped(interrupted)
+        click.echo(line, err=True)
+        click.get_current_context().exit(code)
     failed = sum(r.status == "failed" for r in reports)
     click.get_current_context().exit(1 if failed else PreviewUnavailable.exit_code
                                      if any(r.preview_error for r in reports) else 0)
@@ -431,22 +446,15 @@ def main(argv: list[str] | None = None) -> int:
         command = err.ctx.command_path if err.ctx is not None and err.ctx.command is not convert_cli else "voxelize"
         click.echo(f"voxelize: error: {' '.join(err.format_message().split())} (see {command} --help)", err=True)
         return 2
-    except click.Abort as err:  # click turns KeyboardInterrupt (so SIGTERM's Terminated) into Abort
-        if isinstance(err.__cause__, Terminated):
-            click.echo("voxelize: terminated", err=True)
-            return 143
-        click.echo("voxelize: interrupted", err=True)
-        return 130
-    except Terminated:
-        click.echo("voxelize: terminated", err=True)
-        return 143
+    except (click.Abort, KeyboardInterrupt) as err:  # click turns KeyboardInterrupt (and Terminated) into Abort
+        stop = err.__cause__ if isinstance(err, click.Abort) else err
+        line, code = how_stopped(stop if isinstance(stop, KeyboardInterrupt) else KeyboardInterrupt())
+        click.echo(line, err=True)
+        return code
     except click.exceptions.Exit as done:
         return done.exit_code
     except SystemExit as done:
         return int(done.code or 0)
-    except KeyboardInterrupt:
-        click.echo("voxelize: interrupted", err=True)
-        return 130
     except Exception as err:  # a bug, not a user error: still one line, and a way to report it
         if os.environ.get("VOXELIZE_TRACEBACK") or "-v" in args or "--verbose" in args:
             import traceback

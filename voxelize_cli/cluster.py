@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .api import ConvertOptions, FileReport, option_files
-from .batch import Job, _convert_job_now, failed_report, internal_error_line
+from .batch import Job, convert_job, failed_report, internal_error_line
 from .errors import MissingDependencyError, VoxelizeError, VoxelizeWarning
 from .io.atomic import refuse_replacing, write_files_atomically
 from .io.companions import ModelFiles
@@ -218,7 +218,7 @@ def convert_bundle(b: Bundle) -> dict:
         seen: list = []
         job = Job(root / b.model, out / b.output_name)
         options = replace(b.options, **{name: str(root / place) for name, place in b.option_files.items()})
-        report = _convert_job_now(job, options, {"on_read": seen.append})
+        report = convert_job(job, options, on_read=seen.append)
         outputs = {p.name: p.read_bytes() for p in sorted(out.iterdir())} if report.status == "converted" else {}
         unresolved = [(raw, os.path.relpath(base, root)) for raw, base in (seen[0].unresolved if seen else ())]
         return {"report": _relocated(report, str(root), str(out)), "outputs": outputs, "unresolved": unresolved,
@@ -516,7 +516,7 @@ def convert_many(inputs: list[str | os.PathLike], out_dir: str | os.PathLike | N
 
     chosen = [work[i] for i in todo]
     if client is None:
-        run_jobs(chosen, options, {}, 1, on_done=done)
+        run_jobs(chosen, options, None, 1, on_done=done)
     else:
         run_jobs_on_cluster(chosen, options, client, on_done=done)
     return reports

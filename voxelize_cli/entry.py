@@ -7,7 +7,8 @@ import os
 import signal
 import sys
 
-from .signals import Terminated, raise_terminated
+from .errors import how_stopped
+from .signals import raise_terminated
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -18,12 +19,9 @@ def main(argv: list[str] | None = None) -> int:
         from .cli import main as run  # imports numpy-free click code: a few tenths of a second to interrupt
 
         code = run(argv)
-    except Terminated:
-        sys.stderr.write("voxelize: terminated\n")
-        code = 143
-    except KeyboardInterrupt:
-        sys.stderr.write("voxelize: interrupted\n")
-        code = 130
+    except KeyboardInterrupt as stop:  # before the CLI's own handling is imported
+        line, code = how_stopped(stop)
+        sys.stderr.write(line + "\n")
     if argv is None:
         _exit_now(code)
     return code

@@ -66,9 +66,25 @@ class LimitError(VoxelizeError):
 
 
 class OptionError(VoxelizeError):
-    """An impossible combination or value of options."""
+    """An impossible combination or value of options.
+
+    An option object's own check names its field, as the library spells it (``PreviewOptions.size``), and
+    keeps that name in `field`; the command line shows its flag instead (`with_flag`).
+    """
 
     exit_code = 2
+
+    def __init__(self, message: str, *, path: str | None = None, line: int | None = None,
+                 field: str | None = None):
+        self.field = field
+        super().__init__(message, path=path, line=line)
+
+    def with_flag(self, flags: dict[str, str]) -> OptionError:
+        """The same error with its field's name replaced by the flag that `flags` gives for it, if any."""
+        if self.field in flags:
+            self.message = self.message.replace(self.field, flags[self.field])
+            self.args = (self.one_line(),)
+        return self
 
 
 class OutputError(VoxelizeError):
@@ -81,6 +97,18 @@ class FormatLimitError(OutputError):
 
 class MissingDependencyError(VoxelizeError):
     """An optional extra is not installed."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``timeout``, ``docker stop``, a CI cancel button): handled like Ctrl-C, exit 143."""
+
+
+def how_stopped(stop: KeyboardInterrupt) -> tuple[str, int]:
+    """The one line and the exit code of a run that Ctrl-C (130) or SIGTERM (`Terminated`, 143) stopped: the
+    shell's own codes, 128 + the signal's number."""
+    if isinstance(stop, Terminated):
+        return "voxelize: terminated", 143
+    return "voxelize: interrupted", 130
 
 
 class VoxelizeWarning(UserWarning):

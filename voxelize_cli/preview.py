@@ -17,13 +17,24 @@ context: Mesa's llvmpipe without a GPU, the GPU where there is one, no display e
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .colors import SRGB_BYTE_TO_LINEAR, finite_vertex_colors, linear_to_srgb
+from .choices import (
+    DEFAULT_BACKGROUND,
+    DEFAULT_LIGHT_DIR,
+    DEFAULT_PREVIEW_SIZE,
+    DEFAULT_SHININESS,
+    DEFAULT_SPECULAR_COLOR,
+    DEFAULT_VIEW,
+    View,
+)
+from .choices import VIEWS as VIEWS_NAMES
+from .colors import SRGB_BYTE_TO_LINEAR, finite_vertex_colors, linear_to_srgb, parse_hex_color
 from .data import WRAP_CODES, CubeMesh, SourceMesh
 from .errors import MissingDependencyError, OptionError
+from .options import check_choice
 
 
 class PreviewUnavailable(MissingDependencyError):
@@ -41,44 +52,59 @@ VIEWS = {
 }
 
 
+def _linear_rgb(hex_color: str) -> tuple[float, float, float]:
+    r, g, b, _ = (float(c) for c in parse_hex_color(hex_color))
+    return r, g, b
+
+
 @dataclass(frozen=True)
 class PreviewOptions:
-    """How to render a preview.
+    """How to render a preview; checked when built (`OptionError` naming the field).
 
     Attributes
     ----------
     size : (int, int)
-        Width and height in pixels (of each half with `compare`).
+        Width and height in pixels (of each half with `compare`), 16 .. 16384 each.
     view : str
         A name from `VIEWS`.
     light_dir : (3,) float
-        Direction the light travels (towards the model), any length.
+        Direction the light travels (towards the model), any length but 0.
     specular_color : (3,) float
         Linear RGB of the highlights.
     shininess : float
-        Blinn exponent.
+        Blinn exponent (>= 0).
     background : (3,) float
         Linear RGB behind the model.
     """
 
-    size: tuple[int, int] = (800, 800)
-    view: str = "iso"
-    light_dir: tuple[float, float, float] = (-0.4, -1.0, -0.7)
-    specular_color: tuple[float, float, float] = (0.25, 0.25, 0.25)
-    shininess: float = 32.0
-    background: tuple[float, float, float] = (0.026, 0.030, 0.037)  # sRGB #2d3035
+    size: tuple[int, int] = DEFAULT_PREVIEW_SIZE
+    view: View = DEFAULT_VIEW
+    light_dir: tuple[float, float, float] = DEFAULT_LIGHT_DIR
+    specular_color: tuple[float, float, float] = field(default_factory=lambda: _linear_rgb(DEFAULT_SPECULAR_COLOR))
+    shininess: float = DEFAULT_SHININESS
+    background: tuple[float, float, float] = field(default_factory=lambda: _linear_rgb(DEFAULT_BACKGROUND))
 
-    def check(self) -> PreviewOptions:
+    def __post_init__(self) -> None:
         w, h = self.size
         if not (16 <= w <= 16384 and 16 <= h <= 16384):
-            raise OptionError(f"--preview-size must be between 16x16 and 16384x16384, not {w}x{h}")
-        if self.view not in VIEWS:
-            raise OptionError(f"unknown --preview-view {self.view!r}; choose one of {', '.join(VIEWS)}")
+            raise OptionError(f"PreviewOptions.size must be between 16x16 and 16384x16384, not {w}x{h}",
+                              field="PreviewOptions.size")
+        check_choice("PreviewOptions", "view", self.view, VIEWS_NAMES)
         if not (np.isfinite(self.light_dir).all() and np.linalg.norm(self.light_dir) > 0):
-            raise OptionError("--light-dir must be three finite numbers, not all zero")
+            raise OptionError("PreviewOptions.light_dir must be three finite numbers, not all zero",
+                              field="PreviewOptions.light_dir")
         if not (math.isfinite(self.shininess) and self.shininess >= 0):
-            raise OptionError(f"--shininess must be a number >= 0, not {self.shininess}")
+            raise OptionError(f"PreviewOptions.shininess must be a number >= 0, not {self.shininess}",
+                              field="PreviewOptions.shininess")
+
+    def check(self) -> PreviewOptions:
+        """Self: the options were checked when they were built."""
         return self
+
+
+#: the command line's flag for each field, for its messages (`OptionError.with_flag`)
+PREVIEW_FLAGS = {"PreviewOptions.size": "--preview-size", "PreviewOptions.view": "--preview-view",
+                 "PreviewOptions.light_dir": "--light-dir", "PreviewOptions.shininess": "--shininess"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,7 +144,7 @@ def batches_of_blocks(mesh: CubeMesh) -> list[Batch]:
     return [Batch(positions=np.ascontiguousarray(positions, np.float32), colors=linear)]
 
 
-def batches_of_source(mesh: SourceMesh, use_texture: bool = True) -> list[Batch]:
+def batches_of_source(mesh: SourceMesh, texture: bool = True) -> list[Batch]:
     """A loaded model, one batch per material: material colour x vertex colour, x texture where it has one."""
     out = []
     for m, material in enumerate(mesh.materials):
@@ -127,9 +153,9 @@ def batches_of_source(mesh: SourceMesh, use_texture: bool = True) -> list[Batch]
             continue
         corners = mesh.faces[faces].reshape(-1)
         colors = np.tile(np.asarray(material.base_color, np.float32), (len(corners), 1))
-        if use_texture and mesh.vertex_colors is not None:
+        if texture and mesh.vertex_colors is not None:
             colors *= finite_vertex_colors(mesh.vertex_colors[corners]).astype(np.float32)
-        textured = use_texture and material.texture is not None and mesh.uv is not None
+        textured = texture and material.texture is not None and mesh.uv is not None
         out.append(Batch(positions=np.ascontiguousarray(mesh.vertices[corners], np.float32), colors=colors,
                          uv=np.ascontiguousarray(mesh.uv[corners], np.float32) if textured else None,
                          texture=material.texture if textured else None, wrap=material.wrap))

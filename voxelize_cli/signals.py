@@ -5,9 +5,7 @@ from __future__ import annotations
 import signal
 import threading
 
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (``timeout``, ``docker stop``, a CI cancel button): handled like Ctrl-C, exit 143."""
+from .errors import Terminated
 
 
 def raise_terminated(signum, frame) -> None:
@@ -60,4 +58,4 @@ class DeferredStops:
             self.check()
 
 
-__all__ = ["Terminated", "raise_terminated", "DeferredStops"]
+__all__ = ["raise_terminated", "DeferredStops"]

@@ -99,11 +99,12 @@ def outcome(path: Path, suffix: str, options: dict) -> dict:
         except VoxelizeError as err:
             return {"error": str(err).replace(str(path), "MODEL")}
         files = {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in sorted(Path(tmp).iterdir())}
-    blocks = voxelize(load(path), ConvertOptions(resolution=RESOLUTION, **options))
+    mesh, command = load(path), ConvertOptions(resolution=RESOLUTION, **options)
+    blocks = voxelize(mesh, command.voxelize_options(mesh))
     if options.get("palette"):
         from voxelize_cli.api import apply_palette
 
-        blocks, _ = apply_palette(blocks, ConvertOptions(resolution=RESOLUTION, **options))
+        blocks, _ = apply_palette(blocks, command.palette_options())
     histogram = collections.Counter(bytes(c).hex() for c in blocks.colors.tolist())
     return {"blocks": report.blocks, "output_triangles": report.output_triangles,
             "colors": dict(sorted(histogram.items())), "files": files}

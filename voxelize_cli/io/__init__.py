@@ -10,8 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data import LoadOptions, SourceMesh
+from ..data import SourceMesh
 from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseError, VoxelizeError
+from ..options import LoadOptions
 
 # The format modules register themselves in the registry on import.
 from . import gltf_read, gltf_write, obj, obj_write, ply_read, ply_write, print_write, stl_read, voxel_write  # noqa: F401

@@ -16,8 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .. import prefetch
-from ..data import LoadOptions, SourceMesh
+from ..data import SourceMesh
 from ..errors import VoxelizeWarning
+from ..options import LoadOptions
 
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]+:")  # file:, http:, ... (two letters or more: not a drive)
 _HINT = "; use --allow-external-paths to read it"

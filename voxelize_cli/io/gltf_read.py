@@ -293,7 +293,7 @@ class _MaterialTable:
         pbr = _obj(mat.get("pbrMetallicRoughness", {}), f"material {name!r}'s pbrMetallicRoughness")
         factor = _numbers(pbr.get("baseColorFactor", [1, 1, 1, 1]), 4, f"material {name!r}'s baseColorFactor")
         info = pbr.get("baseColorTexture")
-        if not isinstance(info, dict) or not self.options.load_textures:
+        if not isinstance(info, dict) or not self.options.texture:
             return Material(name=name, base_color=factor), (np.eye(3), 0)
         texture = self.gltf.get("textures", info.get("index"))
         sampler = self.gltf.get("samplers", texture["sampler"]) if "sampler" in texture else {}

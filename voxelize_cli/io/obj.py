@@ -203,7 +203,7 @@ def _materials(used: dict[str, int], library: dict[str, MtlMaterial], files: Mod
                 warnings.warn(f"material {name!r} is not defined in any mtllib; using white", VoxelizeWarning, stacklevel=3)
             mtl = MtlMaterial(name=name, folder=Path("."))
         texture, tried = (None, None)
-        if mtl.map_kd and files.options.load_textures:
+        if mtl.map_kd and files.options.texture:
             texture, tried = load_texture(files, mtl.folder, mtl.map_kd, name)
         # A texture replaces Kd (as Blender's importer does); Kd stays the colour without one.
         base = np.array([*((1.0, 1.0, 1.0) if texture is not None else mtl.kd), mtl.opacity], dtype=np.float64)

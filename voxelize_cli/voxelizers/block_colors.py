@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..colors import SRGB_BYTE_TO_LINEAR, finite_vertex_colors, linear_to_rgba_bytes, rgba_keys, rgba_of_keys
-from ..data import GridOptions, SourceMesh
+from ..data import SourceMesh
+from ..options import GridOptions
 from ..threads import worker_threads
 from . import kernels
 from .grid import used_vertices
@@ -66,16 +67,16 @@ def sample_nearest(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, str] = 
     return out
 
 
-def base_colors(mesh: SourceMesh, use_texture: bool, diffuse: np.ndarray | None) -> np.ndarray:
+def base_colors(mesh: SourceMesh, texture: bool, diffuse: np.ndarray | None) -> np.ndarray:
     """(materials, 4) float64 linear base colour of each material, `diffuse` applied where no texture is sampled."""
     bases = np.array([m.base_color for m in mesh.materials], dtype=np.float64)
     if diffuse is not None:
-        untextured = [not use_texture or m.texture is None or mesh.uv is None for m in mesh.materials]
+        untextured = [not texture or m.texture is None or mesh.uv is None for m in mesh.materials]
         bases[np.array(untextured)] = diffuse
     return bases
 
 
-def surface_colors(mesh: SourceMesh, tri: np.ndarray, bary: np.ndarray, *, use_texture: bool = True,
+def surface_colors(mesh: SourceMesh, tri: np.ndarray, bary: np.ndarray, *, texture: bool = True,
                    diffuse: np.ndarray | None = None, filtered: bool = True) -> np.ndarray:
     """Linear RGBA of the surface at points inside triangles.
 
@@ -94,8 +95,8 @@ def surface_colors(mesh: SourceMesh, tri: np.ndarray, bary: np.ndarray, *, use_t
     (q, 4) float64
     """
     mat = mesh.face_material[tri]
-    out = base_colors(mesh, use_texture, diffuse)[mat]
-    if not use_texture:
+    out = base_colors(mesh, texture, diffuse)[mat]
+    if not texture:
         return out
     corners = mesh.faces[tri]
     if mesh.uv is not None:
@@ -119,9 +120,9 @@ def surface_colors(mesh: SourceMesh, tri: np.ndarray, bary: np.ndarray, *, use_t
 _PIECES_PER_CHUNK = 1 << 21  # dominant colours: bounds the per-piece temporaries (colours, samples) to ~200 MB
 
 
-def _textured(mesh: SourceMesh, use_texture: bool) -> np.ndarray:
+def _textured(mesh: SourceMesh, texture: bool) -> np.ndarray:
     """(materials,) bool: which materials sample a texture."""
-    return np.array([use_texture and mesh.uv is not None and m.texture is not None for m in mesh.materials])
+    return np.array([texture and mesh.uv is not None and m.texture is not None for m in mesh.materials])
 
 
 def _bary(b12: np.ndarray) -> np.ndarray:
@@ -138,13 +139,13 @@ def uniform_color(mesh: SourceMesh, options: GridOptions) -> np.ndarray | None:
     """(4,) linear RGBA when every face has the same flat colour (no texture, one colour everywhere), else None."""
     diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
     used = np.flatnonzero(np.bincount(mesh.face_material, minlength=len(mesh.materials)))
-    if _textured(mesh, options.use_texture)[used].any():
+    if _textured(mesh, options.texture)[used].any():
         return None
-    bases = base_colors(mesh, options.use_texture, diffuse)[used]
+    bases = base_colors(mesh, options.texture, diffuse)[used]
     if not (bases == bases[0]).all():
         return None
     color = bases[0].copy()
-    if options.use_texture and mesh.vertex_colors is not None:
+    if options.texture and mesh.vertex_colors is not None:
         vc = finite_vertex_colors(mesh.vertex_colors[used_vertices(mesh)])
         if not (vc == vc[0]).all():
             return None
@@ -155,12 +156,12 @@ def uniform_color(mesh: SourceMesh, options: GridOptions) -> np.ndarray | None:
 def shade_table(mesh: SourceMesh, options: GridOptions) -> tuple | None:
     """The `kernels.texture_table` that the surface pass shades its pieces by (`surface.surface_pieces`), when
     `block_colors` will want the shades: average colours of textured materials without vertex colours."""
-    textured = _textured(mesh, options.use_texture)
+    textured = _textured(mesh, options.texture)
     if options.color_mode != "average" or not textured.any() or mesh.vertex_colors is not None:
         return None
     diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
     return kernels.texture_table(mesh.materials, textured, mesh.face_material, mesh.uv,
-                                 base_colors(mesh, options.use_texture, diffuse))
+                                 base_colors(mesh, options.texture, diffuse))
 
 
 def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible: np.ndarray | None = None) -> np.ndarray:
@@ -188,15 +189,15 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible
     """
     diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
     dominant = options.color_mode == "dominant"
-    use_texture = options.use_texture
+    texture = options.texture
 
     def colors_at(tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
-        return surface_colors(mesh, tri, bary, use_texture=use_texture, diffuse=diffuse, filtered=not dominant)
+        return surface_colors(mesh, tri, bary, texture=texture, diffuse=diffuse, filtered=not dominant)
 
-    textured = _textured(mesh, use_texture)
+    textured = _textured(mesh, texture)
     # pieces whose colour varies in a way the centroid does not capture are sampled
     varies = textured.copy()
-    if dominant and use_texture and mesh.vertex_colors is not None:
+    if dominant and texture and mesh.vertex_colors is not None:
         varies[:] = True  # the nearest corner's colour changes inside a piece
     if dominant:
         weights = np.zeros(k)
@@ -252,10 +253,10 @@ def _average_colors(mesh: SourceMesh, pieces, options: GridOptions, visible: np.
     time: each window's sums (every piece passed over but its own blocks') are encoded before the next is
     summed, so the sums never take 40 bytes for every block at once. Each block adds the same values in the
     same order as in one window. Returns the blocks of no weight (touched only), rising."""
-    use_texture = options.use_texture
-    vc = np.zeros((0, 4)) if mesh.vertex_colors is None or not use_texture else \
+    texture = options.texture
+    vc = np.zeros((0, 4)) if mesh.vertex_colors is None or not texture else \
         finite_vertex_colors(mesh.vertex_colors)
-    bases = base_colors(mesh, use_texture, diffuse)
+    bases = base_colors(mesh, texture, diffuse)
     k, untouched = len(out), []
     table = kernels.texture_table(mesh.materials, textured, mesh.face_material, mesh.uv, bases) \
         if textured.any() else None
@@ -315,19 +316,19 @@ def first_pieces(block: np.ndarray, blocks: np.ndarray, k: int) -> np.ndarray:
     return hit[at]
 
 
-def corner_colors(mesh: SourceMesh, *, use_texture: bool = True, diffuse: np.ndarray | None = None,
+def corner_colors(mesh: SourceMesh, *, texture: bool = True, diffuse: np.ndarray | None = None,
                   faces: np.ndarray | None = None) -> np.ndarray:
     """Linear RGBA of the surface at each corner of the chosen faces.
 
     The colour is texture x material base colour x vertex colour (glTF's rule). With
-    `use_texture` False, textures and vertex colours are ignored and every corner gets its
+    `texture` False, textures and vertex colours are ignored and every corner gets its
     material's base colour. `diffuse` replaces the base colour wherever no texture is sampled
-    (every material when `use_texture` is False), as the Voxel Shader's diffuse colour does.
+    (every material when `texture` is False), as the Voxel Shader's diffuse colour does.
 
     Parameters
     ----------
     mesh : SourceMesh
-    use_texture : bool
+    texture : bool
     diffuse : (4,) float64 or None
     faces : (f,) int64 or None
         Which faces; all when None.
@@ -338,8 +339,8 @@ def corner_colors(mesh: SourceMesh, *, use_texture: bool = True, diffuse: np.nda
     """
     face_ids = np.arange(len(mesh.faces)) if faces is None else faces
     mat_of_face = mesh.face_material[face_ids]
-    out = np.repeat(base_colors(mesh, use_texture, diffuse)[mat_of_face][:, None, :], 3, axis=1)
-    if not use_texture:
+    out = np.repeat(base_colors(mesh, texture, diffuse)[mat_of_face][:, None, :], 3, axis=1)
+    if not texture:
         return out
     corners = mesh.faces[face_ids]
     if mesh.uv is not None:

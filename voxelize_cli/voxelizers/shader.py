@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..colors import linear_to_rgba_bytes
-from ..data import BlockList, ShaderOptions, SourceMesh
+from ..data import BlockList, SourceMesh
+from ..options import ShaderOptions
 from .block_colors import corner_colors
 from .grid import check_block_size, check_max_blocks
 
@@ -63,7 +64,7 @@ def voxelize_shader(mesh: SourceMesh, options: ShaderOptions) -> BlockList:
     snapped = cells * s
     centers = snapped + (centre[kept] - snapped) * options.offset_scale
     diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
-    colors = corner_colors(mesh, use_texture=options.use_texture, diffuse=diffuse, faces=kept).mean(axis=1)
+    colors = corner_colors(mesh, texture=options.texture, diffuse=diffuse, faces=kept).mean(axis=1)
     return BlockList(
         centers=centers,
         cells=cells,

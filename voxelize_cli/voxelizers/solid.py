@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..data import GridOptions, SourceMesh, VoxelGrid
+from ..data import SourceMesh, VoxelGrid
 from ..errors import LimitError
+from ..options import GridOptions
 from . import kernels
 from .block_colors import uniform_color
 from .grid import check_block_size, check_max_blocks, padded_frame, used_points

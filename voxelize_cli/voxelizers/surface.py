@@ -16,8 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..colors import linear_to_rgba_bytes
-from ..data import GridOptions, SourceMesh, VoxelGrid
+from ..data import SourceMesh, VoxelGrid
 from ..errors import LimitError
+from ..options import GridOptions
 from ..threads import worker_threads
 from . import kernels
 from .block_colors import block_colors, shade_table, uniform_color
