@@ -1,6 +1,6 @@
 PYTHON ?= python3
 
-.PHONY: install test lint samples
+.PHONY: install test lint typecheck samples
 
 install:
 	$(PYTHON) -m pip install -e .
@@ -14,6 +14,11 @@ test:
 
 lint:
 	ruff check voxelize_cli tests samples bench
+
+# mypy on the package, with the settings in pyproject.toml ([tool.mypy])
+typecheck:
+	$(PYTHON) -m pip install -q -e '.[typecheck]'
+	$(PYTHON) -m mypy
 
 samples:
 	$(PYTHON) samples/make_samples.py

@@ -46,8 +46,8 @@ start = time.perf_counter()
 mesh = mesher(blocks)
 seconds = time.perf_counter() - start
 peak = status("VmHWM")
-size = sum(a.nbytes for a in (mesh.positions, mesh.normals, mesh.colors, mesh.indices, mesh.face_colors)
-           if a is not None)
+size = sum(a.nbytes for a in (mesh.positions, mesh.vertex_normals(), mesh.vertex_colors(), mesh.indices,
+                              mesh.triangle_colors() if mesh.vertex_colors() is None else None) if a is not None)
 print(json.dumps({"seconds": seconds, "extra_mib": (peak - before) / 1024, "output_mib": size / 2**20,
                   "triangles": len(mesh.indices)}))
 """

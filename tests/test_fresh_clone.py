@@ -80,12 +80,12 @@ def declared_floors() -> dict[str, str]:
 
 def test_every_dependency_declares_the_oldest_release_ci_tests():
     """Each floor in pyproject.toml is the release .ci/oldest-constraints.txt pins for CI's oldest run (the
-    packaging tool `build` aside: it is not installed there)."""
+    packaging tool `build` and the type checker `mypy` aside: they are not installed there)."""
     pinned = dict(line.split("==") for line in CONSTRAINTS.read_text().split("\n")
                   if line.strip() and not line.startswith("#"))
     pinned = {name.lower(): version for name, version in pinned.items()}
     floors = declared_floors()
-    floors.pop("build")
+    floors.pop("build"), floors.pop("mypy")
     assert floors == pinned
 
 

@@ -32,8 +32,7 @@ CRATE = ROOT / "samples" / "crate.obj"
 
 def same_mesh(a, b) -> bool:
     return (type(a) is type(b) and np.array_equal(a.positions, b.positions) and np.array_equal(a.indices, b.indices)
-            and np.array_equal(a.colors if a.face_colors is None else a.face_colors,
-                               b.colors if b.face_colors is None else b.face_colors))
+            and np.array_equal(a.triangle_colors(), b.triangle_colors()))
 
 
 def test_the_three_lines_of_the_issue(tmp_path):

@@ -143,7 +143,7 @@ def test_one_block_per_cell_sorted():
     cells = blocks.cells
     assert len(np.unique(cells, axis=0)) == len(cells)
     assert (np.lexsort(cells.T[::-1]) == np.arange(len(cells))).all()
-    assert blocks.centers is None  # at the cells' centres
+    assert not hasattr(blocks, "centers")  # a VoxelGrid's blocks sit at their cells' centres
     np.testing.assert_allclose(blocks.center_points(), cells * blocks.block_size)
 
 

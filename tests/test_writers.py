@@ -11,7 +11,7 @@ import pytest
 import trimesh
 from conftest import ROOT, assert_valid_gltf
 
-from voxelize_cli import load, save
+from voxelize_cli import build_mesh, load, save
 from voxelize_cli.data import BlockList
 from voxelize_cli.meshing.cubes import mesh_cubes
 
@@ -208,3 +208,19 @@ def test_each_format_reads_back_its_own_metadata(tmp_path, suffix):
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / ("j" + suffix)).write_bytes(b"not what voxelize writes")
     assert read_metadata(tmp_path / "junk" / ("j" + suffix)) is None
+
+
+def test_each_writer_takes_its_own_type(tmp_path):
+    from voxelize_cli.data import VoxelGrid
+
+    grid = VoxelGrid(cells=np.zeros((1, 3), np.int64), colors=np.full((1, 4), 255, np.uint8), block_size=1.0)
+    quads = build_mesh(grid)  # greedy: a QuadMesh
+    with pytest.raises(TypeError, match="the glb writer takes QuadMesh or CubeMesh, not VoxelGrid"):
+        save(grid, tmp_path / "x.glb")
+    with pytest.raises(TypeError, match="the vox writer takes VoxelGrid or BlockList, not QuadMesh"):
+        save(quads, tmp_path / "x.vox")
+    with pytest.raises(TypeError, match="the stl writer takes CubeMesh, not QuadMesh"):
+        save(quads, tmp_path / "x.stl")  # printing formats take the watertight mesh
+    assert not list(tmp_path.iterdir())
+    # one cube: 6 quads of its one colour, 2 triangles each
+    assert quads.triangle_colors().tolist() == [[255, 255, 255, 255]] * 12 and quads.vertex_normals().shape == (24, 3)

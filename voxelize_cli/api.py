@@ -29,6 +29,10 @@ from .choices import (
     DEFAULT_SHADER_MESHER,
     DEFAULT_UNIT,
     UNITS,
+    ColorMode,
+    ColorSource,
+    Mesher,
+    Mode,
 )
 from .colors import parse_hex_color, rgba_keys
 from .data import BlockList, CubeMesh, QuadMesh, SourceMesh, VoxelGrid
@@ -81,10 +85,10 @@ class ConvertOptions:
 
     block_size: float | None = None
     resolution: int | None = None
-    mode: str = DEFAULT_MODE
-    color_mode: str = DEFAULT_COLOR_MODE
-    color_source: str = DEFAULT_COLOR_SOURCE
-    mesh: str | None = None
+    mode: Mode = DEFAULT_MODE
+    color_mode: ColorMode = DEFAULT_COLOR_MODE
+    color_source: ColorSource = DEFAULT_COLOR_SOURCE
+    mesh: Mesher | None = None
     watertight: bool = False
     palette: int | None = None
     palette_file: str | None = None
@@ -115,12 +119,16 @@ class ConvertOptions:
 
     def voxelize_options(self, mesh: SourceMesh) -> GridOptions | ShaderOptions:
         """The voxelizing stage's options for `mesh` (whose extent sets the block size from `resolution`)."""
-        diffuse = None if self.diffuse_color is None else tuple(parse_hex_color(self.diffuse_color))
-        common = {"block_size": block_size_for(mesh, self), "texture": self.texture,
-                  "diffuse_color": diffuse, "max_blocks": self.max_blocks}
-        if self.mode == "shader":
-            return ShaderOptions(discard=self.discard, offset_scale=self.offset_scale, **common)
-        return GridOptions(mode=self.mode, color_mode=self.color_mode, color_source=self.color_source, **common)
+        diffuse = None
+        if self.diffuse_color is not None:
+            r, g, b, a = (float(c) for c in parse_hex_color(self.diffuse_color))
+            diffuse = (r, g, b, a)
+        size, mode = block_size_for(mesh, self), self.mode
+        if mode == "shader":
+            return ShaderOptions(block_size=size, discard=self.discard, offset_scale=self.offset_scale,
+                                 texture=self.texture, diffuse_color=diffuse, max_blocks=self.max_blocks)
+        return GridOptions(block_size=size, mode=mode, color_mode=self.color_mode, color_source=self.color_source,
+                           texture=self.texture, diffuse_color=diffuse, max_blocks=self.max_blocks)
 
     def palette_options(self) -> PaletteOptions:
         """The palette stage's options."""
@@ -128,7 +136,9 @@ class ConvertOptions:
 
     def mesh_options(self) -> MeshOptions:
         """The meshing stage's options."""
-        return MeshOptions(mesh=None if self.watertight else self.mesher, watertight=self.watertight)  # type: ignore[arg-type]
+        if self.watertight:
+            return MeshOptions(watertight=True)
+        return MeshOptions(mesh=self.mesh or (DEFAULT_SHADER_MESHER if self.mode == "shader" else DEFAULT_MESHER))
 
     def check(self) -> ConvertOptions:
         """Raise `OptionError` for impossible values; return self."""
@@ -280,6 +290,7 @@ def apply_palette(blocks: VoxelGrid | BlockList, options: PaletteOptions | None 
     if options.palette is not None:
         colors, _, error = reduce_colors(blocks.colors, options.palette)
     else:
+        assert options.palette_file is not None
         colors, _, error = map_to_palette(blocks.colors, read_palette_file(options.palette_file))
     return replace(blocks, colors=colors), error
 
@@ -410,20 +421,22 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
 
                 worst = worst_channel_error(before, blocks.colors)
             metadata = output_metadata(input_path, model, options)
-            counts = {"block_size": blocks.block_size, "blocks": len(blocks),
-                      "triangles": int(blocks.stats.get("triangles", len(mesh.faces))),
-                      "discarded": int(blocks.stats.get("discarded", 0)),
-                      "colors": len(distinct(rgba_keys(blocks.colors)))}
-            cubes = None  # voxel formats store the blocks: no triangles unless a preview shows them
-            watertight = fmt.takes == "mesh" and (options.watertight or fmt.watertight)
-            if fmt.takes == "mesh" or preview is not None:
+            block_size, block_count = blocks.block_size, len(blocks)
+            triangle_count = int(blocks.stats.get("triangles", len(mesh.faces)))
+            discarded = int(blocks.stats.get("discarded", 0))
+            color_count = len(distinct(rgba_keys(blocks.colors)))
+            cubes: QuadMesh | CubeMesh | None = None  # voxel formats store the blocks: no triangles unless a preview
+            watertight = fmt.takes_mesh and (options.watertight or fmt.watertight)
+            if fmt.takes_mesh or preview is not None:
                 stage("meshing")
                 cubes = build_mesh(blocks, MeshOptions(watertight=True) if watertight else options.mesh_options())
                 if watertight:
-                    certify_manifold(cubes, len(blocks), blocks.block_size)
+                    assert isinstance(cubes, CubeMesh)
+                    certify_manifold(cubes, block_count, block_size)
             stage("writing")
-            if fmt.takes == "mesh":
+            if fmt.takes_mesh:
                 del blocks  # the mesh is all that is left to write: its memory, not both, while the file is made
+                assert cubes is not None
                 save(cubes, output, options.format, metadata, read, writer_options={"unit": options.unit})
             else:
                 save(blocks, output, options.format, metadata, read)
@@ -433,6 +446,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
     if preview is not None:
         stage("rendering")
         try:
+            assert cubes is not None
             image = preview_image(cubes, preview_options, source=mesh if preview_compare else None)
             write_files_atomically(Path(preview).parent, {Path(preview).name: png_bytes(image)})
         except PreviewUnavailable as err:
@@ -444,15 +458,16 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         input=str(input_path),
         output=str(output),
         mode=options.mode,
-        block_size=counts["block_size"],
-        triangles=counts["triangles"],
-        blocks=counts["blocks"],
-        discarded=counts["discarded"],
-        mesh=("watertight" if watertight else options.mesher) if fmt.takes == "mesh" else None,
+        block_size=block_size,
+        triangles=triangle_count,
+        blocks=block_count,
+        discarded=discarded,
+        mesh=("watertight" if watertight else options.mesher) if cubes is not None and fmt.takes_mesh else None,
         manifold=True if watertight else None,
-        output_triangles=cubes.triangle_count if fmt.takes == "mesh" else None,
-        triangles_vs_cubes=round(cubes.triangle_count / (12 * counts["blocks"]), 4) if fmt.takes == "mesh" else None,
-        colors=counts["colors"],
+        output_triangles=cubes.triangle_count if cubes is not None and fmt.takes_mesh else None,
+        triangles_vs_cubes=round(cubes.triangle_count / (12 * block_count), 4)
+        if cubes is not None and fmt.takes_mesh else None,
+        colors=color_count,
         color_error=None if color_error is None else round(color_error, 3),
         color_error_max=worst,
         preview=None if preview is None or preview_error else str(preview),

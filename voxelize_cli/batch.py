@@ -106,14 +106,15 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
     found: list[tuple[str, str | None]] = []  # (file, the folder it was found in), as pathlib would spell them
     for raw in inputs:
         if os.path.isdir(raw):
-            root = str(Path(raw))
-            found += [(p, root) for p in _walk(root)]
+            top = str(Path(raw))
+            found += [(p, top) for p in _walk(top)]
         else:
             found.append((str(Path(raw)), None))
     folders: dict[str, str] = {}
     if target_dir is not None:
         found = [(p, root) for p, root in found if not _inside(_real(p, folders), target_dir)]
-    unique, seen_inputs = [], set()
+    unique: list[tuple[str, str | None]] = []
+    seen_inputs = set()
     for path, root in found:  # a file named twice (or found twice) is converted once
         key = os.path.normcase(os.path.abspath(path))
         if key not in seen_inputs:
@@ -125,7 +126,10 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
             raise OptionError(f"-o names one output, but several inputs were given ({len(found)} model files); "
                               "use --out-dir")
         return [Job(Path(found[0][0]), Path(output))]
-    jobs, seen, places, folder_paths = [], {}, {}, {}
+    jobs: list[Job] = []
+    seen: dict[str, str] = {}
+    places: dict[tuple[str, str | None], str] = {}
+    folder_paths: dict[str, Path] = {}
 
     def path_in(folder: str, name: str) -> Path:  # a Path made from its folder's: pathlib parses just the name
         parent = folder_paths.get(folder)
@@ -329,9 +333,9 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: PreviewRequest |
         share_decoded_textures(SHARED_TEXTURE_BYTES if len(jobs) > 1 else 0)
         try:
             for i, job in enumerate(jobs):
-                reports[i] = _convert_job(job, options, preview, on_stage)
+                report = reports[i] = _convert_job(job, options, preview, on_stage)
                 if on_done:
-                    on_done(i, reports[i])
+                    on_done(i, report)
         finally:
             share_decoded_textures(0)  # this process may go on (the library's caller): let them go
         return reports  # type: ignore[return-value]
@@ -350,7 +354,7 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: PreviewRequest |
             pending = set(futures)
             while pending:
                 done, pending = wait(pending, timeout=_STOP_POLL_SECONDS, return_when=FIRST_COMPLETED)
-                for future in sorted(done, key=futures.get):
+                for future in sorted(done, key=lambda f: futures[f]):
                     i = futures[future]
                     reports[i] = _report_of(future, jobs[i], options)
                     if on_done:

@@ -15,15 +15,15 @@ Mode = Literal["surface", "solid", "shader"]
 GridMode = Literal["surface", "solid"]
 MODES: tuple[str, ...] = get_args(Mode)
 GRID_MODES: tuple[str, ...] = get_args(GridMode)
-DEFAULT_MODE = "surface"
+DEFAULT_MODE: Mode = "surface"
 #: ``--color-mode``: the area-weighted mean, or the colour covering the largest area
 ColorMode = Literal["average", "dominant"]
 COLOR_MODES: tuple[str, ...] = get_args(ColorMode)
-DEFAULT_COLOR_MODE = "average"
+DEFAULT_COLOR_MODE: ColorMode = "average"
 #: ``--color-source``: the surface seen from outside, or every surface in the block
 ColorSource = Literal["visible", "all"]
 COLOR_SOURCES: tuple[str, ...] = get_args(ColorSource)
-DEFAULT_COLOR_SOURCE = "visible"
+DEFAULT_COLOR_SOURCE: ColorSource = "visible"
 #: ``--mesh``
 Mesher = Literal["cubes", "culled", "greedy"]
 MESHERS: tuple[str, ...] = get_args(Mesher)
@@ -42,7 +42,8 @@ VIEWS: tuple[str, ...] = get_args(View)
 #: blocks along the longest side when neither --resolution nor --block-size is given
 DEFAULT_RESOLUTION = 64
 #: the default meshers: one block per cell (surface, solid), and the Voxel Shader's overlapping blocks (shader)
-DEFAULT_MESHER, DEFAULT_SHADER_MESHER = "greedy", "cubes"
+DEFAULT_MESHER: Mesher = "greedy"
+DEFAULT_SHADER_MESHER: Mesher = "cubes"
 #: ``--max-blocks``, ``--max-triangles``, ``--max-texture-pixels``
 DEFAULT_MAX_BLOCKS = 20_000_000
 DEFAULT_MAX_TRIANGLES = 50_000_000
@@ -56,7 +57,7 @@ MAX_PALETTE = 65536
 #: ``--preview-view``, ``--light-dir`` (the direction the light travels), ``--specular-color`` and
 #: ``--preview-background`` (sRGB), ``--shininess`` (the Blinn exponent)
 DEFAULT_PREVIEW_SIZE = (800, 800)
-DEFAULT_VIEW = "iso"
+DEFAULT_VIEW: View = "iso"
 DEFAULT_LIGHT_DIR = (-0.4, -1.0, -0.7)
 DEFAULT_SPECULAR_COLOR = "#898989"
 DEFAULT_SHININESS = 32.0

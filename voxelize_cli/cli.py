@@ -37,6 +37,10 @@ from .choices import (
     OUTPUT_FORMATS,
     UNITS,
     VIEWS,
+    ColorMode,
+    ColorSource,
+    Mesher,
+    Mode,
 )
 from .errors import OptionError, VoxelizeError, VoxelizeWarning, how_stopped
 
@@ -133,6 +137,7 @@ class _ConvertCommand(click.Command):
 
     def format_epilog(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         group = ctx.find_root().command
+        assert isinstance(group, click.Group)
         rows = [(name, command.get_short_help_str(80)) for name, command in group.commands.items()
                 if command is not self]
         if rows:
@@ -233,7 +238,8 @@ def cli() -> None:
 @click.version_option(__version__, "--version", prog_name="voxelize")
 def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None, force: bool,
         format_name: str | None, block_size: float | None, unit: str,
-        resolution: int | None, mode: str, color_mode: str, color_source: str, mesh: str | None, watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
+        resolution: int | None, mode: Mode, color_mode: ColorMode, color_source: ColorSource, mesh: Mesher | None,
+        watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
         diffuse_color: str | None, palette: int | None, palette_file: str | None, max_blocks: int,
         max_triangles: int, max_texture_pixels: int, allow_external_paths: bool, report_path: str | None, preview_path: str | None,
         preview_compare: bool, preview_size: str, preview_view: str, light_dir: str, specular_color: str,

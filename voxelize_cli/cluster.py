@@ -25,7 +25,7 @@ import tempfile
 import time
 import urllib.parse
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -177,7 +177,7 @@ def _companions(job: Job, options: ConvertOptions) -> list[Path]:
     return found
 
 
-def bundle(job: Job, options: ConvertOptions, extra: list[Path] = ()) -> Bundle:
+def bundle(job: Job, options: ConvertOptions, extra: Sequence[Path] = ()) -> Bundle:
     """The model of `job` and its companions (and `extra` files) as bytes, each under the path its reference
     leads to from the model's folder (not where a symlink points: the worker's reader looks the reference
     up), relative to the folder that holds them all (the model's own, unless a reference climbs out of it).
@@ -217,7 +217,8 @@ def convert_bundle(b: Bundle) -> dict:
             target.write_bytes(data)
         seen: list = []
         job = Job(root / b.model, out / b.output_name)
-        options = replace(b.options, **{name: str(root / place) for name, place in b.option_files.items()})
+        options = replace(b.options, **{name: str(root / place)  # type: ignore[arg-type]  # FILE_OPTIONS are str
+                                        for name, place in b.option_files.items()})
         report = convert_job(job, options, on_read=seen.append)
         outputs = {p.name: p.read_bytes() for p in sorted(out.iterdir())} if report.status == "converted" else {}
         unresolved = [(raw, os.path.relpath(base, root)) for raw, base in (seen[0].unresolved if seen else ())]
@@ -341,8 +342,8 @@ def _run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
         lost = client.status != "running"
         for i, job in enumerate(jobs):  # not back, or never sent (the scheduler was lost first)
             if reports[i] is None:
-                err = undelivered.get(i)
-                why = _task_failure(err, lost or err is None, address)
+                failure = undelivered.get(i)
+                why = _task_failure(failure, lost or failure is None, address)
                 finish(i, failed_report(job, options, f"{job.input}: {why}"))
     except BaseException:  # Ctrl-C: cancel what is pending; what came back is written and reported
         client.cancel(list(futures))

@@ -144,8 +144,6 @@ class VoxelGrid:
     colors: np.ndarray
     block_size: float
     stats: Mapping[str, int] = field(default_factory=dict)
-    #: a grid's blocks sit at their cells' centres (`BlockList.centers` holds the shader mode's nudges)
-    centers = None
 
     def __post_init__(self) -> None:
         cells, colors = self.cells, self.colors
@@ -174,6 +172,7 @@ class _InModelSpace:
     translation and scale) or write model-space float64 (PLY doubles, OBJ text).
     """
 
+    positions: np.ndarray
     offset: tuple[float, float, float]
     scale: float
 
@@ -193,7 +192,8 @@ class _InModelSpace:
 class CubeMesh(_InModelSpace):
     """Triangles on shared vertices, each triangle with its own colour (the watertight mesh): no normals,
     as the faces are flat and glTF readers compute flat normals. Meshes whose vertices carry colour and
-    normal are a `QuadMesh`; writers take either, and read what each has.
+    normal are a `QuadMesh`; writers take either (`Mesh`), and read what each has through the methods both
+    define (`triangle_colors`, `vertex_colors`, `vertex_normals`).
 
     Attributes
     ----------
@@ -208,16 +208,26 @@ class CubeMesh(_InModelSpace):
 
     positions: np.ndarray
     indices: np.ndarray
-    face_colors: np.ndarray
+    face_colors: np.ndarray | None  # None only within the glTF writer, which moves the colours to the vertices
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     scale: float = 1.0
-    #: the layout has no normals and no colours per vertex
-    normals = None
-    colors = None
 
     @property
     def triangle_count(self) -> int:
         return len(self.indices)
+
+    def triangle_colors(self) -> np.ndarray:
+        """(t, 4) uint8 sRGB RGBA of each triangle."""
+        assert self.face_colors is not None, "a CubeMesh whose colours moved to its vertices (the glTF writer's)"
+        return self.face_colors
+
+    def vertex_colors(self) -> None:
+        """None: the colours are per triangle."""
+        return None
+
+    def vertex_normals(self) -> None:
+        """None: readers compute the flat faces' normals."""
+        return None
 
 
 #: the outward unit normal of each face direction 0..5: +X, -X, +Y, -Y, +Z, -Z (an axis times the sign, so the
@@ -253,8 +263,6 @@ class QuadMesh(_InModelSpace):
     quad_colors: np.ndarray
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     scale: float = 1.0
-    #: the layout has no colours per triangle
-    face_colors = None
 
     @property
     def quad_count(self) -> int:
@@ -291,3 +299,21 @@ class QuadMesh(_InModelSpace):
     def indices(self) -> np.ndarray:
         """(2 q, 3) uint32."""
         return self.indices_of(0, self.quad_count)
+
+    def triangle_colors(self) -> np.ndarray:
+        """(2 q, 4) uint8 sRGB RGBA of each triangle (its quad's)."""
+        return np.repeat(self.quad_colors, 2, axis=0)
+
+    def vertex_colors(self) -> np.ndarray:
+        """`colors`: (4 q, 4) uint8 sRGB RGBA per vertex."""
+        return self.colors
+
+    def vertex_normals(self) -> np.ndarray:
+        """`normals`: (4 q, 3) float32."""
+        return self.normals
+
+
+#: what voxelizers make: one block per cell (surface, solid), or the Voxel Shader algorithm's blocks
+Blocks = VoxelGrid | BlockList
+#: what meshers make and mesh writers take
+Mesh = QuadMesh | CubeMesh

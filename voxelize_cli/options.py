@@ -46,13 +46,14 @@ def check_choice(owner: str, name: str, value: object, choices: Sequence[str]) -
 
 def check_positive(owner: str, name: str, value: object) -> None:
     """`OptionError` unless `value` is a finite number above 0."""
-    if _is_bool(value) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value > 0):
+    if _is_bool(value) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and float(value) > 0):
         raise OptionError(f"{owner}.{name} must be a finite number above 0, not {value!r}", field=f"{owner}.{name}")
 
 
 def check_count(owner: str, name: str, value: object, low: int = 1, high: int | None = None) -> None:
     """`OptionError` unless `value` is a whole number in low .. high."""
-    if _is_bool(value) or not isinstance(value, numbers.Integral) or value < low or (high is not None and value > high):
+    if _is_bool(value) or not isinstance(value, numbers.Integral) or int(value) < low or \
+            (high is not None and int(value) > high):
         where = f"at least {low:,}" if high is None else f"between {low:,} and {high:,}"
         raise OptionError(f"{owner}.{name} must be a whole number {where}, not {value!r}", field=f"{owner}.{name}")
 

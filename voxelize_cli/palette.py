@@ -78,7 +78,7 @@ def reduce_colors(colors: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, f
         pixels = np.repeat(unique, weights, axis=0)
         image = Image.fromarray(pixels[None].astype(np.uint8), "RGB")
         quantized = image.quantize(colors=n, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
-        proposal = np.array(quantized.getpalette()[: 3 * n], np.uint8).reshape(-1, 3)
+        proposal = np.array((quantized.getpalette() or [])[: 3 * n], np.uint8).reshape(-1, 3)
         used = np.unique(np.asarray(quantized).reshape(-1))
         centres = oklab(proposal[used])
         points = oklab(unique)

@@ -32,7 +32,7 @@ from .choices import (
 )
 from .choices import VIEWS as VIEWS_NAMES
 from .colors import SRGB_BYTE_TO_LINEAR, finite_vertex_colors, linear_to_srgb, parse_hex_color
-from .data import WRAP_CODES, CubeMesh, SourceMesh
+from .data import WRAP_CODES, CubeMesh, QuadMesh, SourceMesh
 from .errors import MissingDependencyError, OptionError
 from .options import check_choice
 
@@ -130,13 +130,11 @@ class Batch:
     wrap: tuple[str, str] = ("repeat", "repeat")
 
 
-def batches_of_blocks(mesh: CubeMesh) -> list[Batch]:
+def batches_of_blocks(mesh: CubeMesh | QuadMesh) -> list[Batch]:
     """The voxel mesh as one untextured batch (vertex or per-triangle colours)."""
     corners = mesh.indices.reshape(-1)
-    if mesh.colors is not None:
-        colors = mesh.colors[corners]
-    else:
-        colors = np.repeat(mesh.face_colors, 3, axis=0)
+    per_vertex = mesh.vertex_colors()
+    colors = per_vertex[corners] if per_vertex is not None else np.repeat(mesh.triangle_colors(), 3, axis=0)
     linear = np.empty((len(corners), 4), np.float32)
     linear[:, :3] = SRGB_BYTE_TO_LINEAR[colors[:, :3]]
     linear[:, 3] = colors[:, 3] / 255.0
@@ -155,9 +153,10 @@ def batches_of_source(mesh: SourceMesh, texture: bool = True) -> list[Batch]:
         colors = np.tile(np.asarray(material.base_color, np.float32), (len(corners), 1))
         if texture and mesh.vertex_colors is not None:
             colors *= finite_vertex_colors(mesh.vertex_colors[corners]).astype(np.float32)
-        textured = texture and material.texture is not None and mesh.uv is not None
+        uv = mesh.uv if texture and material.texture is not None else None
+        textured = uv is not None
         out.append(Batch(positions=np.ascontiguousarray(mesh.vertices[corners], np.float32), colors=colors,
-                         uv=np.ascontiguousarray(mesh.uv[corners], np.float32) if textured else None,
+                         uv=None if uv is None else np.ascontiguousarray(uv[corners], np.float32),
                          texture=material.texture if textured else None, wrap=material.wrap))
     return out
 
@@ -338,7 +337,7 @@ def png_bytes(image: np.ndarray) -> bytes:
     return out.getvalue()
 
 
-def preview_image(voxels: CubeMesh, options: PreviewOptions, source: SourceMesh | None = None) -> np.ndarray:
+def preview_image(voxels: CubeMesh | QuadMesh, options: PreviewOptions, source: SourceMesh | None = None) -> np.ndarray:
     """The voxel mesh rendered; with `source`, the source model on the left and the voxels on the right,
     with the same camera (framing both) and light."""
     blocks = batches_of_blocks(voxels)

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Callable
+from types import FrameType
+from typing import Any
 
 from .errors import Terminated
 
@@ -31,7 +34,7 @@ class DeferredStops:
 
     def __init__(self) -> None:
         self.asked: int | None = None
-        self._previous: dict[int, object] = {}
+        self._previous: dict[int, Callable[[int, FrameType | None], Any] | int | None] = {}
 
     def __enter__(self) -> DeferredStops:
         if threading.current_thread() is threading.main_thread():

@@ -34,14 +34,15 @@ def _primitive_faces(mesh: CubeMesh) -> list[tuple[np.ndarray, g.Material]]:
     Colours per triangle: one primitive per distinct colour (in packed-RGBA order), sharing the
     vertices, each with that colour (linear) as its base colour.
     """
-    if mesh.face_colors is None:
+    face_colors = getattr(mesh, "face_colors", None)  # a QuadMesh has colours per vertex only
+    if face_colors is None:
         return [(mesh.indices, _material("voxels", [1.0, 1.0, 1.0]))]
-    packed = np.ascontiguousarray(mesh.face_colors, dtype=np.uint8).view(">u4").reshape(-1)
+    packed = np.ascontiguousarray(face_colors, dtype=np.uint8).view(">u4").reshape(-1)
     order = np.argsort(packed, kind="stable")
     starts = np.flatnonzero(np.r_[True, packed[order][1:] != packed[order][:-1]])
     out = []
     for start, stop in zip(starts, np.r_[starts[1:], len(order)]):
-        rgba = mesh.face_colors[order[start]]
+        rgba = face_colors[order[start]]
         rgb = [float(c) for c in SRGB_BYTE_TO_LINEAR[rgba[:3]]]
         out.append((mesh.indices[np.sort(order[start:stop])], _material("#" + bytes(rgba[:3]).hex(), rgb)))
     return out
@@ -59,12 +60,13 @@ def _document(mesh: CubeMesh, bin_uri: str | None, metadata: dict | None) -> tup
     positions = np.ascontiguousarray(mesh.positions, dtype="<f4")
     arrays = [(positions, _FLOAT, "VEC3", _ARRAY_BUFFER)]
     attributes = {"POSITION": 0}
-    if mesh.normals is not None:
+    normals, vertex_colors = getattr(mesh, "normals", None), getattr(mesh, "colors", None)  # a QuadMesh's
+    if normals is not None:
         attributes["NORMAL"] = len(arrays)
-        arrays.append((np.ascontiguousarray(mesh.normals, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER))
-    if mesh.colors is not None:
+        arrays.append((np.ascontiguousarray(normals, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER))
+    if vertex_colors is not None:
         attributes["COLOR_0"] = len(arrays)
-        colors = _SRGB_TO_LINEAR_F4[np.ascontiguousarray(mesh.colors[:, :3])]
+        colors = _SRGB_TO_LINEAR_F4[np.ascontiguousarray(vertex_colors[:, :3])]
         arrays.append((np.ascontiguousarray(colors, dtype="<f4"), _FLOAT, "VEC3", _ARRAY_BUFFER))
     primitives, materials = [], []
     for faces, material in _primitive_faces(mesh):

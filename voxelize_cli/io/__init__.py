@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data import SourceMesh
+from ..data import Blocks, Mesh, SourceMesh
 from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseError, VoxelizeError
 from ..options import LoadOptions
 
@@ -89,8 +89,9 @@ def validate_source(mesh: SourceMesh, path: str) -> SourceMesh:
     return mesh
 
 
-def save(mesh, output: str | os.PathLike, format_name: str | None = None, metadata: dict | None = None,
-         protected: Iterable[Path] = (), writer_options: dict | None = None) -> list[Path]:
+def save(mesh: Mesh | Blocks, output: str | os.PathLike, format_name: str | None = None,
+         metadata: dict | None = None, protected: Iterable[Path] = (), writer_options: dict | None = None,
+         ) -> list[Path]:
     """Write `mesh` (a QuadMesh or CubeMesh, or a VoxelGrid for voxel formats) to `output` atomically, with
     any side files beside it, and `metadata` where the format has room; return the paths written.
     `writer_options` (such as ``unit``) go to the formats that take them.
@@ -100,6 +101,7 @@ def save(mesh, output: str | os.PathLike, format_name: str | None = None, metada
     """
     output = Path(output)
     fmt = writer_for(output, format_name)
+    fmt.check_takes(mesh)
     try:  # writers may encode lazily, while the file is written
         chosen = {k: v for k, v in (writer_options or {}).items() if k in fmt.options}
         files = fmt.write(mesh, output.name, metadata, **chosen)

@@ -5,13 +5,17 @@ from __future__ import annotations
 import os
 import tempfile
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from ..errors import OutputError
 
 #: a temp file of a writer on another machine (a shared folder) is stale only after this long
 _STALE_ELSEWHERE_SECONDS = 24 * 3600
+
+
+#: a bytes-like piece of a file, as writers give them
+Chunk = bytes | bytearray | memoryview
 
 
 def refuse_replacing(folder: Path, names: Iterable[str], protected: Iterable[Path], what: str = "the input") -> None:
@@ -78,7 +82,7 @@ def _running(pid: int) -> bool:
     return True
 
 
-def write_files_atomically(folder: Path, files: dict[str, bytes | Iterable]) -> list[Path]:
+def write_files_atomically(folder: Path, files: Mapping[str, bytes | Iterable[Chunk]]) -> list[Path]:
     """Write every `{name: data}` into `folder`, each replaced atomically.
 
     `data` is bytes or an iterable of bytes-like chunks (written in order as they come, never joined in memory).
@@ -100,14 +104,15 @@ def write_files_atomically(folder: Path, files: dict[str, bytes | Iterable]) -> 
     try:
         for name, data in files.items():
             remove_stale_temps(folder, name)
-            fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(name), suffix=".tmp", dir=folder)
-            temps.append((name, Path(tmp)))
+            fd, made = tempfile.mkstemp(prefix=_temp_prefix(name), suffix=".tmp", dir=folder)
+            temps.append((name, Path(made)))
             with os.fdopen(fd, "wb") as fh:
-                for chunk in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:
+                chunks: Iterable[Chunk] = [data] if isinstance(data, (bytes, bytearray, memoryview)) else data
+                for chunk in chunks:
                     fh.write(chunk)
                 fh.flush()
                 os.fsync(fh.fileno())
-            os.chmod(tmp, 0o644)
+            os.chmod(made, 0o644)
         for name, tmp in reversed(temps):
             os.replace(tmp, folder / name)
     except OSError as err:

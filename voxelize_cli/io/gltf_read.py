@@ -297,8 +297,9 @@ class _MaterialTable:
             return Material(name=name, base_color=factor), (np.eye(3), 0)
         texture = self.gltf.get("textures", info.get("index"))
         sampler = self.gltf.get("samplers", texture["sampler"]) if "sampler" in texture else {}
-        wrap = tuple(_WRAP.get(mode, "repeat") if type(mode) is int else "repeat"
-                     for mode in (sampler.get("wrapS", 10497), sampler.get("wrapT", 10497)))
+        wrap_u, wrap_v = (_WRAP.get(mode, "repeat") if type(mode) is int else "repeat"
+                          for mode in (sampler.get("wrapS", 10497), sampler.get("wrapT", 10497)))
+        wrap = (wrap_u, wrap_v)
         source = texture.get("source")
         for ext in _obj(texture.get("extensions", {}), f"texture {info.get('index')}'s extensions").values():
             # EXT_texture_webp and the like

@@ -66,8 +66,10 @@ def _indices(mesh: CubeMesh | QuadMesh, faces: np.ndarray | None, dtype: str) ->
     """The indices of one primitive as `dtype`: `faces` (t, 3), or all of a QuadMesh's triangles, streamed."""
     if faces is not None:
         return np.ascontiguousarray(faces.reshape(-1), dtype=dtype)
-    q, size = mesh.quad_count, np.dtype(dtype).itemsize
-    return _Stream(6 * q, 6 * q * size, lambda: (mesh.indices_of(a, b).astype(dtype) for a, b in _slices(q)))
+    assert isinstance(mesh, QuadMesh)  # a CubeMesh's primitives list their faces
+    quads = mesh
+    q, size = quads.quad_count, np.dtype(dtype).itemsize
+    return _Stream(6 * q, 6 * q * size, lambda: (quads.indices_of(a, b).astype(dtype) for a, b in _slices(q)))
 
 
 def _primitive_faces(mesh: CubeMesh | QuadMesh) -> list[tuple[np.ndarray | None, dict]]:
@@ -111,7 +113,7 @@ def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | N
     n_vertices = len(mesh.positions)
     index_type, index_dtype = (_USHORT, "<u2") if n_vertices < 65535 else (_UINT, "<u4")
     positions = np.ascontiguousarray(mesh.positions, dtype="<f4")
-    arrays = [(positions, _FLOAT, "VEC3", _ARRAY_BUFFER)]
+    arrays: list[tuple[np.ndarray | _Stream, int, str, int]] = [(positions, _FLOAT, "VEC3", _ARRAY_BUFFER)]
     attributes = {"POSITION": 0}
     for name, values in _vertex_attributes(mesh):
         attributes[name] = len(arrays)
@@ -119,7 +121,8 @@ def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | N
     if corner_colors is not None:
         attributes["COLOR_0"] = len(arrays)
         arrays.append((np.ascontiguousarray(_SRGB_TO_LINEAR_F4[corner_colors[:, :3]]), _FLOAT, "VEC3", _ARRAY_BUFFER))
-    primitives, materials = [], []
+    primitives: list[dict] = []
+    materials: list[dict] = []
     for faces, material in _primitive_faces(mesh):
         primitives.append({"attributes": dict(attributes), "indices": len(arrays), "mode": 4,
                            "material": len(materials)})
@@ -129,19 +132,22 @@ def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | N
     size = 0
     views, accessors = [], []
     for i, (arr, component, kind, target) in enumerate(arrays):
-        chunks.append(b"\0" * (-size % 4))
-        size += len(chunks[-1])
+        padding = b"\0" * (-size % 4)
+        chunks.append(padding)
+        size += len(padding)
         views.append({"buffer": 0, "byteOffset": size, "byteLength": arr.nbytes, "target": target})
-        chunks.append(arr if isinstance(arr, _Stream) else memoryview(arr).cast("B"))
+        chunks.append(arr if isinstance(arr, _Stream) else arr.data.cast("B"))
         size += arr.nbytes
         accessor = {"bufferView": i, "byteOffset": 0, "componentType": component, "normalized": False,
                     "count": arr.count if isinstance(arr, _Stream) else len(arr), "type": kind}
         if i == 0:  # per column: an axis-0 reduction of millions of rows is several times slower
+            assert isinstance(arr, np.ndarray)  # the positions
             accessor["max"] = [float(arr[:, a].max()) for a in range(3)]
             accessor["min"] = [float(arr[:, a].min()) for a in range(3)]
         accessors.append(accessor)
-    chunks.append(b"\0" * (-size % 4))
-    size += len(chunks[-1])
+    padding = b"\0" * (-size % 4)
+    chunks.append(padding)
+    size += len(padding)
     doc = {
         "accessors": accessors,
         "asset": {"extras": copy.deepcopy(metadata) if metadata else None, "generator": f"voxelize {__version__}",
@@ -173,7 +179,7 @@ def _flatten(chunks: list) -> Iterator[bytes | memoryview]:
     for chunk in chunks:
         if isinstance(chunk, _Stream):
             for part in chunk.chunks():
-                yield memoryview(np.ascontiguousarray(part)).cast("B")
+                yield np.ascontiguousarray(part).data.cast("B")
         else:
             yield chunk
 

@@ -61,7 +61,7 @@ def parse_map_statement(tokens: list[str]) -> tuple[dict[str, list[str]], str]:
     while i < len(tokens) and tokens[i].lower() in _MAP_OPTIONS:
         name = tokens[i].lower()
         lo, hi = _MAP_OPTIONS[name]
-        args = []
+        args: list[str] = []
         i += 1
         while len(args) < hi and i < len(tokens) - 1 and (len(args) < lo or _floats([tokens[i]]) is not None):
             args.append(tokens[i])

@@ -24,23 +24,22 @@ _MAX_LIBRARIES = prefetch.MAX_LIBRARIES  # distinct mtllib names read per OBJ
 def _error(kind: str, line: int, what: str | None, value: int, count: int, text: bytes | None,
            path: Path) -> ParseError:
     """The one-line error for the first problem the compiled parser found."""
-    where = {"path": str(path), "line": line}
-    shown = None if text is None else text.decode("utf-8", errors="replace")
+    shown = "" if text is None else text.decode("utf-8", errors="replace")
     if kind == "count":
         widths = "3 or 4 or 6 or 7" if what == "v" else "1 or 2 or 3"
-        return ParseError(f"a '{what}' line has {value} numbers (expected {widths})", **where)
+        return ParseError(f"a '{what}' line has {value} numbers (expected {widths})", path=str(path), line=line)
     if kind == "number":
-        return ParseError(f"cannot read the numbers of this '{what}' line: {shown.strip()!r}", **where)
+        return ParseError(f"cannot read the numbers of this '{what}' line: {shown.strip()!r}", path=str(path), line=line)
     if kind == "corner":
-        return ParseError(f"cannot read the face corner {shown!r}", **where)
+        return ParseError(f"cannot read the face corner {shown!r}", path=str(path), line=line)
     if kind == "zero":
-        return ParseError(f"{what} index 0 is not valid (OBJ indices start at 1)", **where)
+        return ParseError(f"{what} index 0 is not valid (OBJ indices start at 1)", path=str(path), line=line)
     if kind == "huge":
-        return ParseError(f"{what} index {int(shown)} is far beyond any real model; the file is corrupt", **where)
+        return ParseError(f"{what} index {int(shown)} is far beyond any real model; the file is corrupt", path=str(path), line=line)
     if kind == "range":
         return ParseError(f"a face refers to {what} {value + 1} (counting from 1) but only {count} are defined; "
-                          "the file is corrupt, re-export it", **where)
-    return ParseError(f"more than {value:,} different materials; the file is corrupt", **where)
+                          "the file is corrupt, re-export it", path=str(path), line=line)
+    return ParseError(f"more than {value:,} different materials; the file is corrupt", path=str(path), line=line)
 
 
 def read_obj(path: Path, files: ModelFiles) -> SourceMesh:
@@ -74,7 +73,8 @@ def read_obj(path: Path, files: ModelFiles) -> SourceMesh:
         warnings.warn(f"{skipped_count - len(skipped):,} more faces with fewer than 3 corners were skipped",
                       VoxelizeWarning, stacklevel=2)
     if error is not None:
-        raise _error(*error, path)
+        kind, line, what, value, count, text = error
+        raise _error(kind, line, what, value, count, text, path)
     blocks, names, has_colors = result[4:]
     positions, rgb, vt, corners, sizes, face_mat, uniq_v, uniq_vt, uniq_mat = (
         np.frombuffer(block, dtype=dtype).reshape(shape)

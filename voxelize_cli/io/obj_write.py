@@ -16,7 +16,7 @@ from pathlib import Path, PurePath
 import numpy as np
 
 from .. import __version__
-from ..data import CubeMesh
+from ..data import Mesh
 from .registry import register_writer, world_positions
 
 OBJ_TAG = "# voxelize-metadata "
@@ -43,13 +43,13 @@ def _lines(prefix: str, values: np.ndarray, fmt: str) -> str:
     return out.getvalue()
 
 
-def write_obj(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[str, bytes]:
+def write_obj(mesh: Mesh, name: str, metadata: dict | None = None) -> dict[str, bytes]:
     """Encode `mesh` as name.obj + name.mtl + name_palette.png."""
     from PIL import Image
 
     stem = PurePath(name).stem
     mtl_name, png_name = f"{stem}.mtl", f"{stem}_palette.png"
-    face_rgb = mesh.face_colors[:, :3] if mesh.face_colors is not None else mesh.colors[mesh.indices[:, 0], :3]
+    face_rgb = mesh.triangle_colors()[:, :3]
     keys = (face_rgb[:, 0].astype(np.int64) << 16) | (face_rgb[:, 1].astype(np.int64) << 8) | face_rgb[:, 2]
     unique, face_palette = np.unique(keys, return_inverse=True)
     palette = np.column_stack([unique >> 16, (unique >> 8) & 255, unique & 255]).astype(np.uint8)
@@ -64,8 +64,9 @@ def write_obj(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[s
     header += f"mtllib {mtl_name}\nusemtl palette\n"
     positions = (world_positions(mesh), "%.17g %.17g %.17g") if mesh.framed else (mesh.positions, "%.9g %.9g %.9g")
     parts = [header, _lines("v", *positions), _lines("vt", uv, "%.6f %.6f")]
-    if mesh.normals is not None:
-        normals, normal_index = np.unique(np.round(mesh.normals, 6), axis=0, return_inverse=True)
+    vertex_normals = mesh.vertex_normals()
+    if vertex_normals is not None:
+        normals, normal_index = np.unique(np.round(vertex_normals, 6), axis=0, return_inverse=True)
         parts.append(_lines("vn", normals, "%.6g %.6g %.6g"))
         n = normal_index.reshape(-1)[mesh.indices] + 1
         faces = np.stack([v, t, n], axis=2).reshape(len(v), 9)

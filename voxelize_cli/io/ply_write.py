@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..data import CubeMesh
+from ..data import Mesh
 from .registry import register_writer, world_positions
 
 _POSITION = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
@@ -18,27 +18,29 @@ _RGB = [("red", "u1"), ("green", "u1"), ("blue", "u1")]
 _PLY_TYPES = {"<f4": "float", "<f8": "double", "u1": "uchar"}
 
 
-def write_ply(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[str, list]:
+def write_ply(mesh: Mesh, name: str, metadata: dict | None = None) -> dict[str, list]:
     """Encode `mesh` as binary PLY; colours (per vertex or per face) are sRGB bytes, as shown."""
     # A mesh in a local frame (far from the origin, or extreme sizes) is written in model space as doubles:
     # PLY has no transform, and float32 would lose it.
     positions = world_positions(mesh) if mesh.framed else mesh.positions
-    vertex_fields = ((_POSITION_DOUBLE if mesh.framed else _POSITION) + (_NORMAL if mesh.normals is not None else [])
-                     + (_RGB if mesh.colors is not None else []))
+    normals, colors = mesh.vertex_normals(), mesh.vertex_colors()
+    face_colors = mesh.triangle_colors() if colors is None else None  # per vertex where the vertices have them
+    vertex_fields = ((_POSITION_DOUBLE if mesh.framed else _POSITION) + (_NORMAL if normals is not None else [])
+                     + (_RGB if colors is not None else []))
     vertices = np.empty(len(mesh.positions), dtype=np.dtype(vertex_fields))
     for i, axis in enumerate("xyz"):
         vertices[axis] = positions[:, i]
-        if mesh.normals is not None:
-            vertices["n" + axis] = mesh.normals[:, i]
-    face_fields = [("n", "u1"), ("vertex_indices", "<u4", (3,))] + (_RGB if mesh.face_colors is not None else [])
+        if normals is not None:
+            vertices["n" + axis] = normals[:, i]
+    face_fields = [("n", "u1"), ("vertex_indices", "<u4", (3,))] + (_RGB if face_colors is not None else [])
     faces = np.empty(len(mesh.indices), dtype=np.dtype(face_fields))
     faces["n"] = 3
     faces["vertex_indices"] = mesh.indices
     for i, (channel, _) in enumerate(_RGB):
-        if mesh.colors is not None:
-            vertices[channel] = mesh.colors[:, i]
-        if mesh.face_colors is not None:
-            faces[channel] = mesh.face_colors[:, i]
+        if colors is not None:
+            vertices[channel] = colors[:, i]
+        if face_colors is not None:
+            faces[channel] = face_colors[:, i]
     header = "\n".join([
         "ply",
         "format binary_little_endian 1.0",
@@ -49,11 +51,11 @@ def write_ply(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[s
         *(f"property {_PLY_TYPES[t]} {p}" for p, t in vertex_fields),
         f"element face {len(faces)}",
         "property list uchar uint vertex_indices",
-        *(f"property {_PLY_TYPES[t]} {p}" for p, t in face_fields[2:]),
+        *(f"property {_PLY_TYPES[str(t)]} {p}" for p, t, *_ in face_fields[2:]),
         "end_header",
         "",
     ]).encode("ascii")
-    return {name: [header, memoryview(vertices).cast("B"), memoryview(faces).cast("B")]}
+    return {name: [header, vertices.data.cast("B"), faces.data.cast("B")]}
 
 
 _METADATA_TAG = "comment voxelize-metadata "

@@ -41,16 +41,13 @@ _METADATA_NAME = "voxelize:metadata"
 _NAMESPACE = "https://github.com/voxelize/voxelize/3mf"
 
 
-def _face_colors(mesh: CubeMesh) -> np.ndarray:
-    """(t, 4) uint8 sRGB RGBA of each triangle."""
-    return mesh.face_colors if mesh.face_colors is not None else mesh.colors[mesh.indices[:, 0]]
 
 
 def _model_xml(mesh: CubeMesh, metadata: dict | None, unit: str) -> bytes:
     positions = world_positions(mesh)
-    rgba = np.ascontiguousarray(_face_colors(mesh), np.uint8)
-    palette, material = np.unique(rgba.view(np.uint32).reshape(-1), return_inverse=True)
-    palette = palette.view(np.uint8).reshape(-1, 4)
+    rgba = np.ascontiguousarray(mesh.triangle_colors(), np.uint8)
+    keys, material = np.unique(rgba.view(np.uint32).reshape(-1), return_inverse=True)
+    palette = keys.view(np.uint8).reshape(-1, 4)
     out = io.StringIO()
     out.write('<?xml version="1.0" encoding="UTF-8"?>\n')
     out.write(f'<model unit="{unit}" xml:lang="en-US" xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02"'
@@ -122,8 +119,9 @@ def write_stl(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[s
     triangles["normal"] = normals
     triangles["corners"] = corners
     header = f"voxelize {__version__} watertight mesh".encode("ascii").ljust(80, b" ")
-    return {name: [header, np.uint32(len(triangles)).tobytes(), memoryview(triangles).cast("B")]}
+    return {name: [header, np.uint32(len(triangles)).tobytes(), triangles.data.cast("B")]}
 
 
-register_writer("3mf", ".3mf", write_3mf, read_metadata=read_3mf_metadata, watertight=True, options=("unit",))
-register_writer("stl", ".stl", write_stl, watertight=True)
+register_writer("3mf", ".3mf", write_3mf, takes=(CubeMesh,), read_metadata=read_3mf_metadata, watertight=True,
+                options=("unit",))
+register_writer("stl", ".stl", write_stl, takes=(CubeMesh,), watertight=True)

@@ -5,21 +5,32 @@ back the metadata voxelize wrote into its files. `io.load` and `io.save` look fo
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
+from ..data import BlockList, CubeMesh, QuadMesh, VoxelGrid
 from ..errors import FormatLimitError, UnknownFormatError
+from .atomic import Chunk
 
 if TYPE_CHECKING:
     import numpy as np
 
-#: a reader turns a path into a SourceMesh, under LoadOptions
-Reader = Callable
-#: A writer turns a mesh (or blocks) into {file name: bytes, or an iterable of bytes-like chunks}; the first
-#: entry is the main file. Chunks may be made as they are asked for (the file is written as they come).
-Writer = Callable[..., dict[str, bytes | Iterable]]
+    from ..data import SourceMesh
+    from .companions import ModelFiles
+
+#: A reader turns a model's path into a SourceMesh, reading every companion file (MTL, textures, buffers)
+#: through `ModelFiles`, which applies the LoadOptions and the path policy and records what was read.
+Reader = Callable[[Path, "ModelFiles"], "SourceMesh"]
+#: A writer's files: {file name: bytes, or an iterable of bytes-like chunks}; the first entry is the main file.
+#: Chunks may be made as they are asked for (the file is written as they come).
+Files = Mapping[str, bytes | Iterable[Chunk]]
+#: A writer: write(mesh or blocks, file name, metadata or None, **its options) -> Files.
+Writer = Callable[..., Files]
+#: what a writer takes: triangles (the default), or the blocks themselves (voxel formats)
+MESHES: tuple[type, ...] = (QuadMesh, CubeMesh)
+BLOCKS: tuple[type, ...] = (VoxelGrid, BlockList)
 #: reads back the metadata dict voxelize wrote into a file of the format, or None
 MetadataReader = Callable[[Path], dict | None]
 
@@ -36,14 +47,26 @@ class WriterFormat:
     name: str
     extension: str
     write: Writer
-    #: "mesh": the writer takes a QuadMesh or CubeMesh; "blocks": a VoxelGrid (or shader blocks, one per cell)
-    takes: str = "mesh"
+    #: the types the writer takes: `MESHES` (a QuadMesh or CubeMesh) or `BLOCKS` (a VoxelGrid, or shader blocks
+    #: one per cell)
+    takes: tuple[type, ...] = MESHES
     #: how to read back the metadata (options fingerprint, companions) from a file it wrote; None: no room
     read_metadata: MetadataReader | None = None
     #: the format holds printable solids: always the watertight mesh (as --watertight gives)
     watertight: bool = False
     #: keyword options of `write` beyond the mesh, name and metadata (from `save`'s writer_options)
     options: tuple[str, ...] = ()
+
+    @property
+    def takes_mesh(self) -> bool:
+        """Whether the writer takes triangles (else the blocks)."""
+        return all(issubclass(t, MESHES) for t in self.takes)
+
+    def check_takes(self, data: Any) -> None:
+        """TypeError unless `data` is of a type the writer takes."""
+        if not isinstance(data, self.takes):
+            raise TypeError(f"the {self.name} writer takes {' or '.join(t.__name__ for t in self.takes)}, "
+                            f"not {type(data).__name__}")
 
 
 _READERS: dict[str, ReaderFormat] = {}
@@ -60,12 +83,12 @@ def register_reader(name: str, extensions: tuple[str, ...], read: Reader) -> Non
         _READERS[ext] = fmt
 
 
-def register_writer(name: str, extension: str, write: Writer, takes: str = "mesh",
+def register_writer(name: str, extension: str, write: Writer, takes: tuple[type, ...] = MESHES,
                     read_metadata: MetadataReader | None = None, watertight: bool = False,
                     options: tuple[str, ...] = ()) -> None:
     """Register a writer under `name`, the format that files ending in `extension` get.
 
-    `takes` is "mesh" or "blocks" (voxel formats); `read_metadata` reads back what `write` recorded;
+    `takes` is `MESHES` or `BLOCKS` (voxel formats); `read_metadata` reads back what `write` recorded;
     `watertight`: the format always gets the watertight mesh; `options`: the keyword options `write` takes.
     """
     if name in _WRITERS:

@@ -213,6 +213,6 @@ def triangulate_polygons(positions: np.ndarray, polygons: np.ndarray) -> np.ndar
         out[chosen] = np.take_along_axis(polygons[chosen], local.reshape(len(chosen), 3 * (k - 2)),
                                          axis=1).reshape(-1, k - 2, 3)
         done[chosen] = True
-    for i in np.flatnonzero(~done):
-        out[i] = triangulate_polygon(positions, polygons[i])
+    for left in np.flatnonzero(~done):
+        out[left] = triangulate_polygon(positions, polygons[left])
     return out.reshape(-1, 3)

@@ -35,12 +35,12 @@ def read_with_trimesh(data: bytes, file_type: str) -> SourceMesh:
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
     colors = None
-    kind = getattr(mesh.visual, "kind", None)
-    if kind == "vertex":
-        colors = rgba_bytes_to_linear(np.asarray(mesh.visual.vertex_colors, dtype=np.uint8))
-    elif kind == "face":
+    visual = mesh.visual  # colours per vertex or per face; a texture's kind is "texture" (not read here)
+    if isinstance(visual, trimesh.visual.ColorVisuals) and visual.kind == "vertex":
+        colors = rgba_bytes_to_linear(np.asarray(visual.vertex_colors, dtype=np.uint8))
+    elif isinstance(visual, trimesh.visual.ColorVisuals) and visual.kind == "face":
         # One colour per face: give every face its own three vertices to carry it.
-        face_colors = rgba_bytes_to_linear(np.asarray(mesh.visual.face_colors, dtype=np.uint8))
+        face_colors = rgba_bytes_to_linear(np.asarray(visual.face_colors, dtype=np.uint8))
         vertices = vertices[faces].reshape(-1, 3)
         colors = np.repeat(face_colors, 3, axis=0)
         faces = np.arange(len(vertices), dtype=np.int64).reshape(-1, 3)

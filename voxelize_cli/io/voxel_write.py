@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data import BlockList, VoxelGrid
+from ..data import Blocks, VoxelGrid
 from ..errors import FormatLimitError, VoxelizeWarning
 from ..palette import reduce_colors, worst_channel_error
 from ..voxelizers.grid import bounds
-from .registry import register_writer
+from .registry import BLOCKS, register_writer
 
 VOX_MAX_SIDE = 256
 VOX_MAX_COLORS = 255
@@ -34,7 +34,7 @@ VOX_WORLD = (-1000, 999)  # MagicaVoxel clips models placed outside this range
 BINVOX_MAX_SIDE = 2048
 
 
-def _unique_cells(blocks: VoxelGrid | BlockList) -> None:
+def _unique_cells(blocks: Blocks) -> None:
     """A voxel file holds one block per cell: a VoxelGrid does by its type; shader-mode blocks may not."""
     if isinstance(blocks, VoxelGrid):
         return
@@ -59,7 +59,7 @@ def _dict(items: dict[str, str]) -> bytes:
     return struct.pack("<i", len(items)) + b"".join(_string(k) + _string(v) for k, v in items.items())
 
 
-def vox_cells(blocks: BlockList) -> np.ndarray:
+def vox_cells(blocks: Blocks) -> np.ndarray:
     """(k, 3) int64 cells in MagicaVoxel's z-up axes: (x, y, z) -> (x, -z, y)."""
     c = blocks.cells
     return np.column_stack([c[:, 0], -c[:, 2], c[:, 1]])
@@ -70,7 +70,7 @@ def _rgb_keys(rgb: np.ndarray) -> np.ndarray:
     return (rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]
 
 
-def write_vox(blocks: VoxelGrid | BlockList, name: str, metadata: dict | None = None) -> dict[str, bytes]:
+def write_vox(blocks: Blocks, name: str, metadata: dict | None = None) -> dict[str, bytes]:
     """Encode the blocks as a MagicaVoxel .vox file (palette reduced to 255 colours if needed)."""
     _unique_cells(blocks)
     colors = blocks.colors
@@ -122,7 +122,7 @@ def write_vox(blocks: VoxelGrid | BlockList, name: str, metadata: dict | None = 
 
 # ---------------------------------------------------------------- .binvox
 
-def write_binvox(blocks: VoxelGrid | BlockList, name: str, metadata: dict | None = None) -> dict[str, bytes]:
+def write_binvox(blocks: Blocks, name: str, metadata: dict | None = None) -> dict[str, bytes]:
     """Encode the blocks' occupancy as .binvox (version 1), in place in model space."""
     _unique_cells(blocks)
     s = blocks.block_size
@@ -164,7 +164,7 @@ def _npy(array: np.ndarray) -> bytes:
     return out.getvalue()
 
 
-def write_npz(blocks: VoxelGrid | BlockList, name: str, metadata: dict | None = None) -> dict[str, bytes]:
+def write_npz(blocks: Blocks, name: str, metadata: dict | None = None) -> dict[str, bytes]:
     """Encode the blocks as .npz arrays (coords, colors, block_size, origin), deterministically."""
     import zipfile  # here, not at the top: only .npz needs it, and it is 2.5 ms of every start-up
 
@@ -187,12 +187,12 @@ def write_npz(blocks: VoxelGrid | BlockList, name: str, metadata: dict | None = 
     return {name: out.getvalue()}
 
 
-register_writer("vox", ".vox", write_vox, takes="blocks")
-register_writer("binvox", ".binvox", write_binvox, takes="blocks")
+register_writer("vox", ".vox", write_vox, takes=BLOCKS)
+register_writer("binvox", ".binvox", write_binvox, takes=BLOCKS)
 def read_npz_metadata(path: Path) -> dict | None:
     """The ``metadata`` array that `write_npz` stored."""
     with np.load(path, allow_pickle=False) as data:
         return json.loads(str(data["metadata"])) if "metadata" in data.files else None
 
 
-register_writer("npz", ".npz", write_npz, takes="blocks", read_metadata=read_npz_metadata)
+register_writer("npz", ".npz", write_npz, takes=BLOCKS, read_metadata=read_npz_metadata)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..data import BlockList, QuadMesh
+from ..data import Blocks, QuadMesh
 
 
 def _cube_corners() -> np.ndarray:
@@ -27,12 +27,12 @@ def _cube_corners() -> np.ndarray:
 CUBE_CORNERS = _cube_corners()
 
 
-def mesh_cubes(blocks: BlockList) -> QuadMesh:
+def mesh_cubes(blocks: Blocks) -> QuadMesh:
     """Emit a full cube for every block, in block order: 6 quads, in the template's order.
 
     Parameters
     ----------
-    blocks : BlockList
+    blocks : VoxelGrid or BlockList
         ``center_points()`` (k, 3), ``colors (k, 4)``, ``block_size``.
 
     Returns

@@ -16,12 +16,12 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _meshing
-from ..data import BlockList, CubeMesh, QuadMesh
+from ..data import Blocks, CubeMesh, QuadMesh
 from ..errors import LimitError
 from ..voxelizers.grid import bounds
 
 
-def _cells(blocks: BlockList) -> np.ndarray:
+def _cells(blocks: Blocks) -> np.ndarray:
     cells = np.ascontiguousarray(blocks.cells, dtype=np.int64)
     if len(cells):
         lo, hi = bounds(cells)
@@ -41,7 +41,7 @@ def _unpacked(packed: bytes) -> np.ndarray:
     return np.frombuffer(packed, np.uint8).reshape(-1, 4)
 
 
-def block_quads(blocks: BlockList, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def block_quads(blocks: Blocks, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exposed faces of the blocks, merged into one-colour rectangles when `merge`.
 
     Returns
@@ -57,7 +57,7 @@ def block_quads(blocks: BlockList, merge: bool) -> tuple[np.ndarray, np.ndarray,
     return np.frombuffer(corners, np.int64).reshape(-1, 4, 3), np.frombuffer(dirs, np.uint8), _unpacked(colors)
 
 
-def _mesh_quads(blocks: BlockList, merge: bool) -> QuadMesh:
+def _mesh_quads(blocks: Blocks, merge: bool) -> QuadMesh:
     # The compiled mesher writes float32 positions itself (corner x s / 2, rounded as numpy rounds), so
     # the int64 corners and a float64 copy of them (192 bytes a quad) are never made.
     positions, dirs, colors = _meshing.block_faces(_cells(blocks), _packed_colors(blocks.colors), merge,
@@ -66,17 +66,17 @@ def _mesh_quads(blocks: BlockList, merge: bool) -> QuadMesh:
                     directions=np.frombuffer(dirs, np.uint8), quad_colors=_unpacked(colors))
 
 
-def mesh_culled(blocks: BlockList) -> QuadMesh:
+def mesh_culled(blocks: Blocks) -> QuadMesh:
     """Only the faces between a block and an empty cell; 4 vertices and 2 triangles each."""
     return _mesh_quads(blocks, merge=False)
 
 
-def mesh_greedy(blocks: BlockList) -> QuadMesh:
+def mesh_greedy(blocks: Blocks) -> QuadMesh:
     """Culled faces merged into maximal one-colour rectangles, plane by plane."""
     return _mesh_quads(blocks, merge=True)
 
 
-def mesh_watertight(blocks: BlockList) -> CubeMesh:
+def mesh_watertight(blocks: Blocks) -> CubeMesh:
     """A closed, oriented 2-manifold of the culled faces: shared vertices, colour per triangle.
 
     Every edge belongs to exactly two triangles and every vertex's triangles make one fan; there are no

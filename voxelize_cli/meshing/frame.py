@@ -34,7 +34,9 @@ def to_local_frame(blocks: VoxelGrid | BlockList) -> tuple[VoxelGrid | BlockList
     model space is ``offset + scale x local``."""
     origin = blocks.cells.min(axis=0)
     s = float(blocks.block_size)
-    offset = tuple(float(v) for v in origin.astype(np.float64) * s)
+    x, y, z = (float(v) for v in origin.astype(np.float64) * s)
+    offset = (x, y, z)
+    local: VoxelGrid | BlockList
     if isinstance(blocks, VoxelGrid):
         local = replace(blocks, cells=blocks.cells - origin, block_size=1.0)
     else:

@@ -160,6 +160,7 @@ def shade_table(mesh: SourceMesh, options: GridOptions) -> tuple | None:
     if options.color_mode != "average" or not textured.any() or mesh.vertex_colors is not None:
         return None
     diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
+    assert mesh.uv is not None  # a material is textured only where the mesh has uv (`_textured`)
     return kernels.texture_table(mesh.materials, textured, mesh.face_material, mesh.uv,
                                  base_colors(mesh, options.texture, diffuse))
 
@@ -258,8 +259,8 @@ def _average_colors(mesh: SourceMesh, pieces, options: GridOptions, visible: np.
         finite_vertex_colors(mesh.vertex_colors)
     bases = base_colors(mesh, texture, diffuse)
     k, untouched = len(out), []
-    table = kernels.texture_table(mesh.materials, textured, mesh.face_material, mesh.uv, bases) \
-        if textured.any() else None
+    uv = mesh.uv if textured.any() else None  # a material is textured only where the mesh has uv (`_textured`)
+    table = None if uv is None else kernels.texture_table(mesh.materials, textured, mesh.face_material, uv, bases)
     # four ranges a thread in all, as in one window (a range's call walks all the pieces)
     parts_per_thread = max(1, round(4 * min(k, _BLOCKS_PER_WINDOW) / max(k, 1)))
     # what the threads' shares need, found without a per-block array unless several threads share a window
@@ -283,9 +284,9 @@ def _average_colors(mesh: SourceMesh, pieces, options: GridOptions, visible: np.
             kernels.accumulate_plain(pieces.tri, pieces.block, pieces.area, pieces.centroid, mesh.face_material,
                                      mesh.faces, bases, varies, vc, rows, use=visible, first_block=lo,
                                      into=(sums, weights))
-        if table is not None:
+        if table is not None and uv is not None:
             kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
-                                        mesh.face_material, mesh.uv, mesh.materials, bases, textured,
+                                        mesh.face_material, uv, mesh.materials, bases, textured,
                                         None if len(vc) == 0 else vc, sums, weights,
                                         threads=worker_threads(), use=visible, shaded=pieces.shade, first_block=lo,
                                         table=table, parts_per_thread=parts_per_thread,

@@ -12,6 +12,7 @@ import functools
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .. import _kernels
 from ..data import WRAP_CODES
@@ -20,11 +21,11 @@ from ..data import WRAP_CODES
 _PIECES_PER_THREAD = 2000
 
 
-def _f64(a: np.ndarray) -> np.ndarray:
+def _f64(a: ArrayLike) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
-def _i64(a: np.ndarray) -> np.ndarray:
+def _i64(a: ArrayLike) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.int64)
 
 
@@ -354,7 +355,7 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     # unless many are left to be sampled (each call checks and walks all the pieces).
     rows = len(weights)
     if block_pieces is None or (shaded is not None and work is None):  # counted here: a pass over the pieces
-        pieces_of, sampled_of = window_counts(block, None if shaded is None else arguments[18], first_block, rows)
+        pieces_of, sampled_of = window_counts(block, None if shaded is None else _f64(shaded), first_block, rows)
         block_pieces = block_pieces or (lambda: pieces_of)
         work = int(sampled_of.sum()) if work is None else work
     # with shades, the pieces to be sampled decide the threads; without, all the pieces (each is sampled)
@@ -379,7 +380,7 @@ def window_counts(block: np.ndarray, shaded: np.ndarray | None, first_block: int
     if shaded is None:
         return pieces, np.zeros(rows, np.int64)
     sampled = shaded[:, 0] < 0
-    if not whole:
+    if inside is not None:
         sampled &= inside
     return pieces, np.bincount(block[np.flatnonzero(sampled)] - first_block, minlength=rows)
 
@@ -438,7 +439,9 @@ def _in_block_ranges(kernel, arguments: tuple, k: int, pieces: int | None, threa
     thread. `work` (default: `pieces`) is how many pieces need real work, which decides how many threads are
     worth starting; `pieces` None: ``starts()[-1]`` (then `work` must be given). The kernels release the GIL,
     and each block's result does not depend on the ranges."""
-    threads = min(threads, max(1, (pieces if work is None else work) // _PIECES_PER_THREAD))
+    busy = pieces if work is None else work
+    assert busy is not None  # `pieces` None comes with `work`
+    threads = min(threads, max(1, busy // _PIECES_PER_THREAD))
     if threads == 1:
         kernel(*arguments, 0, k)
         return

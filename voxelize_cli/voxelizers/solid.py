@@ -103,8 +103,8 @@ def _solid_colors(cells: np.ndarray, colors: np.ndarray, solid: np.ndarray) -> n
         return np.repeat(colors[:1], len(solid), axis=0)
     from scipy import ndimage  # imported here: it takes a fifth of a second and only this case needs it
 
-    origin, dims = padded_frame(cells)  # inside the frame that check_solid_limits budgeted
-    dims = tuple(dims)
+    origin, frame_dims = padded_frame(cells)  # inside the frame that check_solid_limits budgeted
+    dims = tuple(int(d) for d in frame_dims)
     local = tuple((cells - origin).T)
     empty = np.ones(dims, bool)
     empty[local] = False
