@@ -341,13 +341,13 @@ def test_a_file_that_kills_its_workers_fails_alone(tmp_path):
 def test_the_mtllib_scan_finds_what_a_line_by_line_reading_finds(parts):
     import re
 
-    from voxelize_cli.cluster import _references
+    from voxelize_cli.io.obj import mtllib_lines
 
     data = b"".join(parts)
     lines = re.split(rb"\r?\n", data)
-    expected = [(line.lstrip(b" \t")[len(b"mtllib"):].decode("utf-8", "replace").strip(), "mtllib")
+    expected = [line.lstrip(b" \t")[len(b"mtllib"):].decode("utf-8", "replace").strip()
                 for line in lines if re.match(rb"[ \t]*mtllib[ \t]", line)]
-    assert _references(Path("m.obj"), data) == expected
+    assert mtllib_lines(data) == expected
 
 
 def test_companions_reached_through_symlinks_and_parent_folders_travel_under_the_names_read(tmp_path, cluster):
@@ -401,3 +401,29 @@ def test_the_palette_file_travels_with_each_job_and_its_content_decides_the_rebu
     again = batch("remote", "--scheduler", cluster.address)
     assert again.returncode == 0 and "3 converted" in again.stderr, again.stderr
     assert tree(tmp_path / "remote") != tree(tmp_path / "local")
+
+
+def test_each_format_names_the_companions_its_reader_opens(tmp_path):
+    from voxelize_cli.io.companions import ModelFiles
+    from voxelize_cli.io.registry import reader_for
+    from voxelize_cli.options import LoadOptions
+
+    for suffix in ("obj", "mtl", "png"):
+        shutil.copy(ROOT / "samples" / f"crate.{suffix}", tmp_path)
+    obj = tmp_path / "crate.obj"
+    finder = reader_for(obj).companions
+    assert finder(obj, obj.read_bytes(), ModelFiles(obj, LoadOptions())) == [tmp_path / "crate.mtl",
+                                                                               tmp_path / "crate.png"]
+    assert finder(obj, obj.read_bytes(), ModelFiles(obj, LoadOptions(texture=False))) == [tmp_path / "crate.mtl"]
+    # a glTF: its external buffer and image (URI-escaped), not its data URIs; what is not there is not named
+    (tmp_path / "b 1.bin").write_bytes(b"\0" * 4)
+    doc = {"asset": {"version": "2.0"}, "buffers": [{"uri": "b%201.bin", "byteLength": 4},
+                                                    {"uri": "data:application/octet-stream;base64,AAAA"}],
+           "images": [{"uri": "crate.png"}, {"uri": "gone.png"}]}
+    gltf = tmp_path / "m.gltf"
+    gltf.write_text(json.dumps(doc))
+    finder = reader_for(gltf).companions
+    assert finder(gltf, gltf.read_bytes(), ModelFiles(gltf, LoadOptions())) == [tmp_path / "b 1.bin",
+                                                                                tmp_path / "crate.png"]
+    assert finder(gltf, b"{not json", ModelFiles(gltf, LoadOptions())) == []
+    assert reader_for(tmp_path / "x.ply").companions is None and reader_for(tmp_path / "x.stl").companions is None

@@ -9,21 +9,18 @@ plans, skips what is up to date, and writes every output atomically, so no files
 outputs are byte-identical to a local ``--jobs 1`` run (the metadata records paths relative to the model's
 folder, and the bytes and hashes of the same files).
 
-Which companions a model needs is found on the client by the same lookups the readers make (`ModelFiles`),
-from the references an OBJ's ``mtllib`` lines and its MTL files, or a glTF's buffers and images, name. Should
-a worker look for a file that was not sent (a reference this scan did not see), it says so, and the client
-sends the job again with that file, up to `ROUNDS` times.
+Which companions a model needs, its format says (`io.registry.ReaderFormat.companions`, registered beside
+each reader: an OBJ's MTL libraries and their textures, a glTF's buffers and images), found by the same
+lookups the reader makes (`ModelFiles`). Should a worker look for a file that was not sent (a reference that
+quick reading did not see, such as an ``mtllib`` on a continuation line), it says so, and the client sends
+the job again with that file, up to `ROUNDS` times.
 """
 
 from __future__ import annotations
 
-import json
 import os
-import re
-import struct
 import tempfile
 import time
-import urllib.parse
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
@@ -34,6 +31,7 @@ from .batch import Job, convert_job, failed_report, internal_error_line
 from .errors import MissingDependencyError, VoxelizeError, VoxelizeWarning
 from .io.atomic import refuse_replacing, write_files_atomically
 from .io.companions import ModelFiles
+from .io.registry import reader_for
 from .signals import DeferredStops
 
 #: environment variables naming the scheduler, in the order they are read (Dask's own is the second)
@@ -117,64 +115,15 @@ class Bundle:
 _OPTION_FILES = ".voxelize-option-files"  # the bundle's folder for the files that options name
 
 
-_MTLLIB = re.compile(rb"[ \t]*mtllib[ \t]+([^\r\n]*)")
-
-
-def _references(path: Path, data: bytes) -> list[tuple[str, str]]:
-    """(reference, kind) of the companion files a model file names: an OBJ's ``mtllib`` lines, a glTF's
-    (or GLB's) buffers and images that are not data URIs. Best effort: a worker asks for what this misses."""
-    suffix = path.suffix.lower()
-    if suffix == ".obj":  # each "mtllib" found by bytes.find (a line-anchored regex is 10x slower), then judged
-        found, at = [], data.find(b"mtllib")
-        while at >= 0:
-            line = data.rfind(b"\n", 0, at) + 1
-            line = max(line, data.rfind(b"\r", 0, at) + 1)
-            match = _MTLLIB.match(data, line)
-            if match is not None and match.start(1) > at:
-                found.append((match.group(1).decode("utf-8", "replace").strip(), "mtllib"))
-            at = data.find(b"mtllib", at + 6)
-        return found
-    if suffix in (".gltf", ".glb"):
-        try:
-            if suffix == ".glb":
-                length, kind = struct.unpack_from("<II", data, 12)
-                data = data[20:20 + length] if kind == 0x4E4F534A else b"{}"
-            doc = json.loads(data)
-            uris = [item.get("uri") for key in ("buffers", "images") for item in doc.get(key, [])
-                    if isinstance(item, dict)]
-        except (ValueError, struct.error, AttributeError, TypeError):
-            return []
-        return [(urllib.parse.unquote(u), "uri") for u in uris if isinstance(u, str) and not u.startswith("data:")]
-    return []
-
-
 def _companions(job: Job, options: ConvertOptions) -> list[Path]:
-    """The files `job`'s model will read, found as its reader finds them (with MTL libraries' textures)."""
-    from .io.mtl import read_mtl
-
+    """The files `job`'s model will read, as its format finds them (`io.registry.ReaderFormat.companions`)."""
+    fmt = reader_for(job.input)
+    if fmt.companions is None:
+        return []
     files = ModelFiles(job.input, options.load_options())
-    found: list[Path] = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VoxelizeWarning)  # refusals and misses are the worker's to report
-        for raw, kind in _references(job.input, job.input.read_bytes()):
-            whole = files.find(raw)
-            names = [raw] if whole is not None or kind != "mtllib" else raw.split()
-            for name in names:
-                path = whole if name == raw else files.find(name)
-                if path is None or path in found:
-                    continue
-                found.append(path)
-                if kind == "mtllib" and options.texture:
-                    try:
-                        library = read_mtl(path, path.read_bytes())
-                    except (VoxelizeError, OSError, ValueError):
-                        continue
-                    for material in library.values():
-                        if material.map_kd:
-                            texture = files.find(material.map_kd, material.folder)
-                            if texture is not None and texture not in found:
-                                found.append(texture)
-    return found
+        return fmt.companions(job.input, job.input.read_bytes(), files)
 
 
 def bundle(job: Job, options: ConvertOptions, extra: Sequence[Path] = ()) -> Bundle:

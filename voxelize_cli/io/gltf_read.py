@@ -562,4 +562,25 @@ def _merge(parts: list[dict], materials: tuple[Material, ...]) -> SourceMesh:
     )
 
 
-register_reader("gltf", (".gltf", ".glb"), read_gltf)
+def companion_files(path: Path, data: bytes, files: ModelFiles) -> list[Path]:
+    """The files that reading the glTF (or GLB) `data` opens, found as `_Document.resource` finds them: every
+    buffer's and (when textures are read) every image's URI that is not a data URI. A file that does not
+    parse names none (its reader says why)."""
+    try:
+        doc = _parse_glb(data)[0] if data[:4] == b"glTF" else _parse_json(data)
+    except ParseError:
+        return []
+    kinds = ("buffers", "images") if files.options.texture else ("buffers",)
+    found: list[Path] = []
+    for kind in kinds:
+        items = doc.get(kind, []) if isinstance(doc, dict) else []
+        for item in items if isinstance(items, list) else []:
+            uri = item.get("uri") if isinstance(item, dict) else None
+            if isinstance(uri, str) and not uri.startswith("data:"):
+                companion = files.find(urllib.parse.unquote(uri))
+                if companion is not None and companion not in found:
+                    found.append(companion)
+    return found
+
+
+register_reader("gltf", (".gltf", ".glb"), read_gltf, companion_files)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 from .. import _parsers, prefetch
 from ..colors import srgb_to_linear
 from ..data import Material, SourceMesh
-from ..errors import ParseError, VoxelizeWarning
+from ..errors import ParseError, VoxelizeError, VoxelizeWarning
 from ..threads import worker_threads
 from .companions import ModelFiles
 from .mtl import MtlMaterial, read_mtl
@@ -94,11 +95,15 @@ _COLUMNS = (np.float64, np.float64, np.float64, np.int64, np.int64, np.int32, np
 _SHAPES = ((-1, 3), (-1, 3), (-1, 2), (-1,), (-1,), (-1,), (-1,), (-1,), (-1,))
 
 
+def _library_names(files: ModelFiles, rest: str) -> list[str]:
+    """The MTL files an `mtllib` line names: several, or one whose name has spaces (when that file is there)."""
+    return [rest] if files.find(rest) else rest.split()
+
+
 def _read_libraries(files: ModelFiles, rest: str) -> dict[str, MtlMaterial]:
-    """Read the MTL files an `mtllib` line names (several, or one whose name has spaces)."""
-    names = [rest] if files.find(rest) else rest.split()
+    """Read the MTL files an `mtllib` line names."""
     out: dict[str, MtlMaterial] = {}
-    for name in names:
+    for name in _library_names(files, rest):
         found = files.find(name)
         if found is None:
             warnings.warn(f"material library not found: {files.folder / name}; "
@@ -213,4 +218,45 @@ def _materials(used: dict[str, int], library: dict[str, MtlMaterial], files: Mod
     return tuple(out), defs
 
 
-register_reader("obj", (".obj",), read_obj)
+_MTLLIB = re.compile(rb"[ \t]*mtllib[ \t]+([^\r\n]*)")
+
+
+def mtllib_lines(data: bytes) -> list[str]:
+    """What follows ``mtllib`` on each line of the OBJ `data` that starts with it (blanks before it allowed),
+    stripped: each ``mtllib`` found by bytes.find (a line-anchored regex is 10x slower), then judged. A quick
+    scan: a library named on a continuation line (``mtllib \\``) is not seen."""
+    found, at = [], data.find(b"mtllib")
+    while at >= 0:
+        line = data.rfind(b"\n", 0, at) + 1
+        line = max(line, data.rfind(b"\r", 0, at) + 1)
+        match = _MTLLIB.match(data, line)
+        if match is not None and match.start(1) > at:
+            found.append(match.group(1).decode("utf-8", "replace").strip())
+        at = data.find(b"mtllib", at + 6)
+    return found
+
+
+def companion_files(path: Path, data: bytes, files: ModelFiles) -> list[Path]:
+    """The files that reading the OBJ `data` opens, found as `read_obj` finds them: the MTL libraries its
+    ``mtllib`` lines name (`mtllib_lines`) and, when textures are read, every library's ``map_Kd`` image."""
+    found: list[Path] = []
+    for rest in mtllib_lines(data):
+        for name in _library_names(files, rest):
+            library = files.find(name)
+            if library is None or library in found:
+                continue
+            found.append(library)
+            if not files.options.texture:
+                continue
+            try:
+                materials = read_mtl(library, library.read_bytes())
+            except (VoxelizeError, OSError, ValueError):
+                continue  # the worker's reader says what is wrong with it
+            for material in materials.values():
+                texture = files.find(material.map_kd, material.folder) if material.map_kd else None
+                if texture is not None and texture not in found:
+                    found.append(texture)
+    return found
+
+
+register_reader("obj", (".obj",), read_obj, companion_files)

@@ -23,6 +23,9 @@ if TYPE_CHECKING:
 #: A reader turns a model's path into a SourceMesh, reading every companion file (MTL, textures, buffers)
 #: through `ModelFiles`, which applies the LoadOptions and the path policy and records what was read.
 Reader = Callable[[Path, "ModelFiles"], "SourceMesh"]
+#: The files a model file names and its reader would open (found through `ModelFiles`, as the reader finds
+#: them), from the model's bytes without parsing its geometry: what a cluster's worker needs beside it.
+CompanionFinder = Callable[[Path, bytes, "ModelFiles"], "list[Path]"]
 #: A writer's files: {file name: bytes, or an iterable of bytes-like chunks}; the first entry is the main file.
 #: Chunks may be made as they are asked for (the file is written as they come).
 Files = Mapping[str, bytes | Iterable[Chunk]]
@@ -40,6 +43,8 @@ class ReaderFormat:
     name: str
     extensions: tuple[str, ...]
     read: Reader
+    #: the companion files a model of the format names; None: it names none
+    companions: CompanionFinder | None = None
 
 
 @dataclass(frozen=True)
@@ -73,12 +78,14 @@ _READERS: dict[str, ReaderFormat] = {}
 _WRITERS: dict[str, WriterFormat] = {}
 
 
-def register_reader(name: str, extensions: tuple[str, ...], read: Reader) -> None:
-    """Register a reader for file names ending in `extensions` (lower case, with the dot)."""
+def register_reader(name: str, extensions: tuple[str, ...], read: Reader,
+                    companions: CompanionFinder | None = None) -> None:
+    """Register a reader for file names ending in `extensions` (lower case, with the dot), and the finder of
+    the companion files its models name (None: they name none)."""
     for ext in extensions:
         if ext in _READERS:
             raise ValueError(f"a reader for {ext} is registered already ({_READERS[ext].name})")
-    fmt = ReaderFormat(name, extensions, read)
+    fmt = ReaderFormat(name, extensions, read, companions)
     for ext in extensions:
         _READERS[ext] = fmt
 
