@@ -2,7 +2,7 @@
 
 Run:  python bench/bench_plan.py [--files 100000] [--folders 100] [--repeat 3]
 
-Makes --files empty OBJ files in --folders folders (in a temporary folder), then times `batch.plan` of the top
+Makes --files empty OBJ files in --folders folders (in a temporary folder), then times `plan.plan` of the top
 folder with an --out-dir, the up-to-date check of every job (no output exists yet: each check fails at its
 first look), and both again once every output exists but is not one of ours (each check opens it). Best of
 --repeat; the machine's file cache is warm after the first.
@@ -23,7 +23,8 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     from voxelize_cli.api import options_fingerprint
-    from voxelize_cli.batch import ConvertOptions, plan, up_to_date
+    from voxelize_cli.api import ConvertOptions
+    from voxelize_cli.plan import plan, up_to_date
 
     fingerprint = options_fingerprint(ConvertOptions())
     with tempfile.TemporaryDirectory() as tmp:

@@ -278,7 +278,7 @@ def test_the_plan_of_a_tricky_tree_by_hand(tmp_path, monkeypatch):
     name order; hidden and symlinked folders not walked; a symlinked file taken, a dangling one skipped with a
     warning; our own outputs, other extensions and --out-dir itself (inside the folder) never inputs; upper-case
     extensions taken; a file named twice converted once; a folder given as ``./in/``."""
-    from voxelize_cli.batch import plan
+    from voxelize_cli.plan import plan
 
     root = tmp_path / "in"
     for name in ("b.obj", "a.OBJ", "c.txt", "x.voxel.glb", "sub/d.ply", "sub/deep/e.stl", ".hidden/f.obj",

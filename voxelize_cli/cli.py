@@ -42,7 +42,7 @@ from .choices import (
     Mesher,
     Mode,
 )
-from .errors import OptionError, VoxelizeError, VoxelizeWarning, how_stopped
+from .errors import InputError, OptionError, VoxelizeError, VoxelizeWarning, how_stopped
 
 # Everything else is imported where it is used: --help and --version must not pay for numpy.
 if TYPE_CHECKING:
@@ -253,11 +253,10 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
         from .prefetch import start_obj
 
         start_obj(inputs[0])  # parsed on the other core while the imports below run on this one
-    from .api import ConvertOptions, options_fingerprint
-    from .batch import PreviewRequest, not_run_report, plan, run_jobs, skipped_report, up_to_date
+    from .api import ConvertOptions
+    from .batch import PreviewRequest, convert_many, plan
     from .preview import PreviewUnavailable
     from .progress import Progress
-    from .threads import worker_threads
 
     options = ConvertOptions(
         block_size=block_size, resolution=resolution, mode=mode, color_mode=color_mode, color_source=color_source, mesh=mesh,
@@ -302,56 +301,28 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
                                f"(looked for {', '.join(INPUT_EXTENSIONS)})")
 
     preview = PreviewRequest(preview_path, look, preview_compare)
-    try:
-        fingerprint = options_fingerprint(options)  # reads the files that options name
-    except VoxelizeError as err:
-        raise click.UsageError(err.one_line()) from None
-    extra = (Path(preview_path),) if preview_path else ()
-    todo = [i for i, job in enumerate(work) if force or not up_to_date(job, fingerprint, extra)]
-    reports = [skipped_report(job, options) for job in work]
-    for i in todo:  # until its conversion reports: never counted as up to date, even after Ctrl-C
-        reports[i] = not_run_report(work[i], options)
-    client = None
-    if address is not None and todo:  # before any progress: an unreachable scheduler is one line
+    progress = Progress([str(job.input) for job in work], quiet=quiet, verbose=verbose)
+
+    def connect_to_cluster():
         from .cluster import connect
 
-        try:
-            client = connect(address, quiet=True)
-        except VoxelizeError as err:
-            click.echo(f"voxelize: error: {err.one_line()}", err=True)
-            click.get_current_context().exit(err.exit_code)
-    progress = Progress([str(job.input) for job in work], quiet=quiet, verbose=verbose)
-    converting = set(todo)
-    for i in range(len(work)):
-        if i not in converting:
-            progress.file_done(i, reports[i])
-    progress.start()
-    workers = min(jobs or worker_threads(), max(1, len(todo)))
+        return connect(address, quiet=True)
 
-    def done(k: int, report: FileReport) -> None:
-        reports[todo[k]] = report
-        progress.file_done(todo[k], report)
-
-    interrupted: KeyboardInterrupt | None = None
     try:
-        if client is not None:
-            from .cluster import run_jobs_on_cluster
-
-            run_jobs_on_cluster([work[i] for i in todo], options, client, on_done=done)
-        else:
-            run_jobs([work[i] for i in todo], options, preview, workers, on_done=done, on_stage=progress.stage)
-    except KeyboardInterrupt as err:  # Ctrl-C or SIGTERM: the summary and the report still say what was done
-        interrupted = err
-    finally:
-        if client is not None:
-            from .cluster import close_client
-
-            close_client(client)
+        result = convert_many(work, options, force=force, preview=preview, workers=jobs,
+                              connect=connect_to_cluster if address is not None else None,
+                              on_done=progress.file_done, on_start=progress.start, on_stage=progress.stage)
+    except InputError as err:  # a file that an option names cannot be read: a usage error
+        raise click.UsageError(err.one_line()) from None
+    except VoxelizeError as err:  # no Dask, or no scheduler there: one line, before any progress
+        click.echo(f"voxelize: error: {err.one_line()}", err=True)
+        click.get_current_context().exit(err.exit_code)
+    reports = result.reports
     progress.finish(reports)
     if report_path is not None:
         _write_report(reports, report_path)
-    if interrupted is not None:
-        line, code = how_stopped(interrupted)
+    if result.stopped is not None:
+        line, code = how_stopped(result.stopped)
         click.echo(line, err=True)
         click.get_current_context().exit(code)
     failed = sum(r.status == "failed" for r in reports)

@@ -27,11 +27,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .api import ConvertOptions, FileReport, option_files
-from .batch import Job, convert_job, failed_report, internal_error_line
+from .batch import convert_job, failed_report, internal_error_line
 from .errors import MissingDependencyError, VoxelizeError, VoxelizeWarning
 from .io.atomic import refuse_replacing, write_files_atomically
 from .io.companions import ModelFiles
 from .io.registry import reader_for
+from .plan import Job
 from .signals import DeferredStops
 
 #: environment variables naming the scheduler, in the order they are read (Dask's own is the second)
@@ -444,32 +445,17 @@ def convert_many(inputs: list[str | os.PathLike], out_dir: str | os.PathLike | N
     on_done : callable or None
         ``on_done(i, report)`` as each file of the plan is done (skipped ones first).
     """
-    from .api import options_fingerprint
-    from .batch import plan, run_jobs, skipped_report, up_to_date
+    from .batch import convert_many as run_batch
+    from .plan import plan
 
     options = (options or ConvertOptions()).check()
     work = plan([str(p) for p in inputs], None, None if out_dir is None else str(out_dir), options.format)
     for job in work:
         job.output.parent.mkdir(parents=True, exist_ok=True)
-    fingerprint = options_fingerprint(options)
-    todo = [i for i, job in enumerate(work) if force or not up_to_date(job, fingerprint)]
-    reports = [skipped_report(job, options) for job in work]
-    converting = set(todo)
-    for i in range(len(work)):
-        if i not in converting and on_done:
-            on_done(i, reports[i])
-
-    def done(k: int, report: FileReport) -> None:
-        reports[todo[k]] = report
-        if on_done:
-            on_done(todo[k], report)
-
-    chosen = [work[i] for i in todo]
-    if client is None:
-        run_jobs(chosen, options, None, 1, on_done=done)
-    else:
-        run_jobs_on_cluster(chosen, options, client, on_done=done)
-    return reports
+    result = run_batch(work, options, force=force, workers=1, client=client, on_done=on_done)
+    if result.stopped is not None:
+        raise result.stopped
+    return result.reports
 
 
 __all__ = ["ClusterError", "SCHEDULER_VARIABLES", "connect", "convert_many", "run_jobs_on_cluster",
