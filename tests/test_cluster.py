@@ -272,8 +272,8 @@ def test_companions_the_scan_misses_are_sent_when_a_worker_asks(tmp_path, cluste
 
 def test_groups_taper_at_the_end_of_a_batch(tmp_path):
     from voxelize_cli.api import ConvertOptions
-    from voxelize_cli.plan import Job
     from voxelize_cli.cluster import _group_size, _groups
+    from voxelize_cli.plan import Job
 
     # 200 files on 2 threads: 200 // (8 x 2) = 12 a task, until fewer than 2 tasks' worth a thread remain:
     # then a quarter of what remains (rounded up): 44 left -> 11, 33 -> 9, 24 -> 6, 18 -> 5, 13 -> 4, 9 -> 3,

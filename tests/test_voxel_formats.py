@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
+from conftest import ROOT
 from PIL import Image
 
 from voxelize_cli import save
@@ -127,13 +129,40 @@ def test_vox_splits_a_long_model_and_keeps_the_first_colour(tmp_path):
 
 
 def test_vox_with_many_colours_gets_255_with_a_warning(tmp_path):
+    from voxelize_cli.errors import FormatLimitError
+    from voxelize_cli.palette import fit_colors
+
     rng = np.random.default_rng(1)
     cells = [(x, y, 0) for x in range(30) for y in range(30)]
     colors = [tuple(rng.integers(0, 256, 3).tolist()) + (255,) for _ in cells]
-    with pytest.warns(UserWarning, match="255 colours"):
-        save(blocks_of(cells, colors), tmp_path / "many.vox")
+    blocks = blocks_of(cells, colors)
+    # the writer takes no more than the format holds; the pipeline's palette stage reduces them first
+    with pytest.raises(FormatLimitError, match=".vox holds 255 colours, not the blocks' 900"):
+        save(blocks, tmp_path / "many.vox")
+    assert not (tmp_path / "many.vox").exists()
+    with pytest.warns(UserWarning, match=".vox holds 255 colours; the blocks' 900 colours were reduced"):
+        fewer = fit_colors(blocks.colors, 255, ".vox")
+    assert fit_colors(fewer, 255, ".vox") is fewer  # 255 or fewer: as they are, no warning
+    save(dataclasses.replace(blocks, colors=fewer), tmp_path / "many.vox")
     world, _, used, _ = read_vox(tmp_path / "many.vox")
     assert len(world) == 900 and len(used) <= 255 and 0 not in used
+
+
+def test_a_vox_conversion_of_many_colours_reduces_them_with_a_warning(tmp_path):
+    from voxelize_cli import convert
+
+    from voxelize_cli import load, voxelize
+
+    globe = load(ROOT / "samples" / "globe.glb")
+    blocks = voxelize(globe, ConvertOptions(resolution=48).voxelize_options(globe))
+    count = len(np.unique(blocks.colors[:, :3], axis=0))
+    assert count > 255  # the globe's texture gives more colours than a .vox holds
+    with pytest.warns(UserWarning):
+        report = convert(ROOT / "samples" / "globe.glb", tmp_path / "g.vox", resolution=48)
+    assert report.colors == count  # the blocks' own colours, as the report counts them
+    assert any(f".vox holds 255 colours; the blocks' {count} colours were reduced" in w for w in report.warnings)
+    _, _, used, _ = read_vox(tmp_path / "g.vox")
+    assert 0 < len(used) <= 255
 
 
 def read_binvox_by_the_spec(path: Path):

@@ -434,6 +434,10 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
                     assert isinstance(cubes, CubeMesh)
                     certify_manifold(cubes, block_count, block_size)
             stage("writing")
+            if fmt.max_colors is not None:  # the format holds so many colours (.vox): reduced, with a warning
+                from .palette import fit_colors
+
+                blocks = replace(blocks, colors=fit_colors(blocks.colors, fmt.max_colors, fmt.extension))
             if fmt.takes_mesh:
                 del blocks  # the mesh is all that is left to write: its memory, not both, while the file is made
                 assert cubes is not None

@@ -9,12 +9,13 @@ its palette colour, times 100 (about one unit per just-noticeable difference).
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from .colors import SRGB_BYTE_TO_LINEAR
-from .errors import InputError, OptionError
+from .errors import InputError, OptionError, VoxelizeWarning
 
 _KMEANS_ROUNDS = 8
 _CHUNK = 1 << 16
@@ -113,6 +114,27 @@ def worst_channel_error(before: np.ndarray, after: np.ndarray) -> int:
     if len(before) == 0:
         return 0
     return int(np.abs(before[:, :3].astype(np.int16) - after[:, :3].astype(np.int16)).max())
+
+
+def distinct_rgb(colors: np.ndarray) -> int:
+    """How many distinct RGB colours (k, 4) uint8 `colors` hold (alpha aside)."""
+    rgb = colors[:, :3].astype(np.int64)
+    return len(np.unique((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]))
+
+
+def fit_colors(colors: np.ndarray, limit: int, holder: str) -> np.ndarray:
+    """(k, 4) uint8 `colors` with at most `limit` distinct RGB colours, for a format that holds no more
+    (`holder`, such as ".vox"): as they are, or reduced as ``--palette`` reduces them, with a warning that says
+    how far they moved."""
+    count = distinct_rgb(colors)
+    if count <= limit:
+        return colors
+    reduced, _, error = reduce_colors(colors, limit)
+    worst = worst_channel_error(colors, reduced)
+    warnings.warn(f"{holder} holds {limit} colours; the blocks' {count:,} colours were reduced (mean error "
+                  f"{error:.1f}, the worst block {worst}/255 off in a channel); use --palette N to choose",
+                  VoxelizeWarning, stacklevel=2)
+    return reduced
 
 
 def read_palette_file(path: str | Path) -> np.ndarray:

@@ -61,6 +61,8 @@ class WriterFormat:
     watertight: bool = False
     #: keyword options of `write` beyond the mesh, name and metadata (from `save`'s writer_options)
     options: tuple[str, ...] = ()
+    #: the most distinct RGB colours the format holds (None: any number); the pipeline reduces more to these
+    max_colors: int | None = None
 
     @property
     def takes_mesh(self) -> bool:
@@ -92,15 +94,16 @@ def register_reader(name: str, extensions: tuple[str, ...], read: Reader,
 
 def register_writer(name: str, extension: str, write: Writer, takes: tuple[type, ...] = MESHES,
                     read_metadata: MetadataReader | None = None, watertight: bool = False,
-                    options: tuple[str, ...] = ()) -> None:
+                    options: tuple[str, ...] = (), max_colors: int | None = None) -> None:
     """Register a writer under `name`, the format that files ending in `extension` get.
 
     `takes` is `MESHES` or `BLOCKS` (voxel formats); `read_metadata` reads back what `write` recorded;
-    `watertight`: the format always gets the watertight mesh; `options`: the keyword options `write` takes.
+    `watertight`: the format always gets the watertight mesh; `options`: the keyword options `write` takes;
+    `max_colors`: the most colours the format holds (`api.convert` reduces more to these first).
     """
     if name in _WRITERS:
         raise ValueError(f"a writer named {name} is registered already")
-    _WRITERS[name] = WriterFormat(name, extension, write, takes, read_metadata, watertight, options)
+    _WRITERS[name] = WriterFormat(name, extension, write, takes, read_metadata, watertight, options, max_colors)
 
 
 def reader_extensions() -> list[str]:

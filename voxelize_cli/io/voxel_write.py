@@ -24,7 +24,6 @@ import numpy as np
 
 from ..data import Blocks, VoxelGrid
 from ..errors import FormatLimitError, VoxelizeWarning
-from ..palette import reduce_colors, worst_channel_error
 from ..voxelizers.grid import bounds
 from .registry import BLOCKS, register_writer
 
@@ -71,17 +70,14 @@ def _rgb_keys(rgb: np.ndarray) -> np.ndarray:
 
 
 def write_vox(blocks: Blocks, name: str, metadata: dict | None = None) -> dict[str, bytes]:
-    """Encode the blocks as a MagicaVoxel .vox file (palette reduced to 255 colours if needed)."""
+    """Encode the blocks as a MagicaVoxel .vox file; they may have at most 255 colours (`api.convert` reduces
+    more to those, `palette.fit_colors`)."""
     _unique_cells(blocks)
     colors = blocks.colors
     keys = np.unique(_rgb_keys(colors[:, :3]))
     if len(keys) > VOX_MAX_COLORS:
-        colors, _, error = reduce_colors(blocks.colors, VOX_MAX_COLORS)
-        worst = worst_channel_error(blocks.colors, colors)
-        warnings.warn(f".vox holds {VOX_MAX_COLORS} colours; the blocks' {len(keys):,} colours were reduced "
-                      f"(mean error {error:.1f}, the worst block {worst}/255 off in a channel); use --palette N "
-                      "to choose", VoxelizeWarning, stacklevel=2)
-        keys = np.unique(_rgb_keys(colors[:, :3]))
+        raise FormatLimitError(f".vox holds {VOX_MAX_COLORS} colours, not the blocks' {len(keys):,}; reduce them "
+                               "first (palette.fit_colors, or --palette N)")
     index = np.searchsorted(keys, _rgb_keys(colors[:, :3])) + 1  # palette index 0 means empty
     cells = vox_cells(blocks)
     lo, hi = bounds(cells)
@@ -187,7 +183,7 @@ def write_npz(blocks: Blocks, name: str, metadata: dict | None = None) -> dict[s
     return {name: out.getvalue()}
 
 
-register_writer("vox", ".vox", write_vox, takes=BLOCKS)
+register_writer("vox", ".vox", write_vox, takes=BLOCKS, max_colors=VOX_MAX_COLORS)
 register_writer("binvox", ".binvox", write_binvox, takes=BLOCKS)
 def read_npz_metadata(path: Path) -> dict | None:
     """The ``metadata`` array that `write_npz` stored."""
