@@ -8,7 +8,7 @@ import pytest
 from voxelize_cli import load
 from voxelize_cli.colors import rgba_bytes_to_linear
 from voxelize_cli.errors import InputError
-from voxelize_cli.io.ply_read import _fast_read
+from voxelize_cli.io.ply import _fast_read
 
 VERTS = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float64)
 FACES = np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2]], np.int64)

@@ -19,9 +19,9 @@ from voxelize_cli import convert
 from voxelize_cli.colors import rgba_keys
 from voxelize_cli.data import CubeMesh, VoxelGrid
 from voxelize_cli.errors import OptionError, OutputError
-from voxelize_cli.io.print_write import write_3mf
 from voxelize_cli.io.registry import read_metadata
 from voxelize_cli.io.text_columns import decimal_field, integer_field, join_rows
+from voxelize_cli.io.threemf import write_3mf
 from voxelize_cli.meshing import WATERTIGHT
 from voxelize_cli.meshing.certify import certify_manifold
 
@@ -94,7 +94,7 @@ def test_3mf_records_the_unit(tmp_path, unit):
 def test_stl_by_hand(tmp_path):
     warnings.simplefilter("ignore")
     grid = VoxelGrid(cells=np.array([[0, 0, 0]]), colors=np.full((1, 4), 255, np.uint8), block_size=3.0)
-    from voxelize_cli.io.print_write import write_stl
+    from voxelize_cli.io.stl import write_stl
 
     data = b"".join(bytes(c) for c in write_stl(WATERTIGHT(grid), "a.stl")["a.stl"])
     assert len(data) == 80 + 4 + 12 * 50 and struct.unpack("<I", data[80:84]) == (12,)

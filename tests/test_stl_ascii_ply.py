@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from voxelize_cli import load
 from voxelize_cli.errors import EmptyMeshError, ParseError
-from voxelize_cli.io import ply_read
+from voxelize_cli.io import ply as ply_read
 from voxelize_cli.io.companions import ModelFiles
 from voxelize_cli.io.trimesh_read import read_with_trimesh
 from voxelize_cli.options import LoadOptions

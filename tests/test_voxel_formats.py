@@ -149,9 +149,7 @@ def test_vox_with_many_colours_gets_255_with_a_warning(tmp_path):
 
 
 def test_a_vox_conversion_of_many_colours_reduces_them_with_a_warning(tmp_path):
-    from voxelize_cli import convert
-
-    from voxelize_cli import load, voxelize
+    from voxelize_cli import convert, load, voxelize
 
     globe = load(ROOT / "samples" / "globe.glb")
     blocks = voxelize(globe, ConvertOptions(resolution=48).voxelize_options(globe))

@@ -98,7 +98,7 @@ def test_large_meshes_use_uint32_indices(tmp_path):
 
 def test_glb_over_4_gib_is_refused_with_advice():
     from voxelize_cli.errors import FormatLimitError
-    from voxelize_cli.io.gltf_write import check_glb_length
+    from voxelize_cli.io.gltf.write import check_glb_length
     check_glb_length(2**32 - 1)
     with pytest.raises(FormatLimitError, match="4 GiB limit.*--format ply"):
         check_glb_length(2**32)
@@ -112,7 +112,7 @@ def test_gltf_json_is_what_pygltflib_wrote(mesher, metadata):
     from oracles import gltf_pygltflib
 
     from voxelize_cli.api import ConvertOptions, build_mesh, voxelize
-    from voxelize_cli.io import gltf_write
+    from voxelize_cli.io.gltf import write as gltf_write
 
     options = ConvertOptions(resolution=12, mode="shader" if mesher == "cubes" else "surface",
                              watertight=mesher == "watertight")
@@ -135,7 +135,7 @@ def test_watertight_gltf_colours_split_by_hand():
     # a red block beside a blue one: 12 shared vertices, of which the 4 on the plane between them carry both
     # colours (the red block's faces and the blue block's meet there): 16 vertices, one primitive
     from voxelize_cli.data import VoxelGrid
-    from voxelize_cli.io import gltf_write
+    from voxelize_cli.io.gltf import write as gltf_write
     from voxelize_cli.meshing import WATERTIGHT
 
     grid = VoxelGrid(cells=np.array([[0, 0, 0], [1, 0, 0]]), colors=np.array([[255, 0, 0, 255], [0, 0, 255, 255]],
@@ -158,7 +158,7 @@ def test_streamed_gltf_chunks_join_to_the_whole_arrays(mesher, monkeypatch):
     from oracles import gltf_pygltflib
 
     from voxelize_cli.api import ConvertOptions, build_mesh, voxelize
-    from voxelize_cli.io import gltf_write
+    from voxelize_cli.io.gltf import write as gltf_write
 
     monkeypatch.setattr(gltf_write, "STREAM_ROWS", 11)
     options = ConvertOptions(resolution=9, mode="shader" if mesher == "cubes" else "surface")

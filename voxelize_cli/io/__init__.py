@@ -14,8 +14,9 @@ from ..data import Blocks, Mesh, SourceMesh
 from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseError, VoxelizeError
 from ..options import LoadOptions
 
-# The format modules register themselves in the registry on import.
-from . import gltf_read, gltf_write, obj, obj_write, ply_read, ply_write, print_write, stl_read, voxel_write  # noqa: F401
+# The format modules register themselves in the registry on import (the order of their writers is the order
+# an unknown extension's message lists them in).
+from . import gltf, obj, ply, threemf, stl, voxel_write  # noqa: F401  # isort: skip
 from .atomic import refuse_replacing, write_files_atomically
 from .companions import FileIdentity, LoadedModel, ModelFiles
 from .registry import reader_extensions, reader_for, register_reader, register_writer, writer_for, writer_names

@@ -1,4 +1,4 @@
-"""PLY files other than plain triangle meshes (`ply_read`), through trimesh: the general fallback.
+"""PLY files other than plain triangle meshes (`ply`), through trimesh: the general fallback.
 
 Vertex or face colours are kept.
 """

@@ -1,10 +1,13 @@
-"""STL reader (binary and ASCII), straight into numpy: one triangle per facet, three vertices of its own.
+"""STL: the reader (binary and ASCII), straight into numpy: one triangle per facet, three vertices of its own.
 
 Binary: an 80-byte header, a uint32 facet count, then 50 bytes a facet (normal, three corners as
 float32, a uint16 attribute); a file whose length matches its count is binary, whatever its header says
 (many binary files start with "solid"). ASCII: the three numbers after every ``vertex`` keyword, read by
 the compiled line reader. As trimesh reads them: no vertices are merged, facet normals and attributes
 are not used (the winding gives the front), and there are no colours.
+
+The writer: binary STL of the watertight mesh (`registry.WriterFormat.watertight`), float32 model-space
+corners and unit normals; no colour and no unit (slicers take millimetres), no room for metadata.
 """
 
 from __future__ import annotations
@@ -13,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import _parsers
-from ..data import Material, SourceMesh
+from .. import __version__, _parsers
+from ..data import CubeMesh, Material, SourceMesh
 from ..errors import ParseError
 from .companions import ModelFiles
-from .registry import register_reader
+from .registry import register_reader, register_writer, world_positions
 
 _FACET = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
 
@@ -52,4 +55,17 @@ def read_stl(path: Path, files: ModelFiles) -> SourceMesh:
                       materials=(Material(name="", base_color=np.ones(4)),))
 
 
+def write_stl(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[str, list]:
+    """Encode `mesh` as binary STL (float32 model-space corners, unit normals; no colour)."""
+    corners = world_positions(mesh)[mesh.indices]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    triangles = np.zeros(len(mesh.indices), _FACET)
+    triangles["normal"] = normals
+    triangles["corners"] = corners
+    header = f"voxelize {__version__} watertight mesh".encode("ascii").ljust(80, b" ")
+    return {name: [header, np.uint32(len(triangles)).tobytes(), triangles.data.cast("B")]}
+
+
 register_reader("stl", (".stl",), read_stl)
+register_writer("stl", ".stl", write_stl, takes=(CubeMesh,), watertight=True)

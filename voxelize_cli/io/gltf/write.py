@@ -16,11 +16,11 @@ from pathlib import Path, PurePath
 
 import numpy as np
 
-from .. import __version__
-from ..colors import SRGB_BYTE_TO_LINEAR, rgba_keys, rgba_of_keys
-from ..data import CubeMesh, QuadMesh
-from ..errors import FormatLimitError
-from .registry import beyond_float64, register_writer
+from ... import __version__
+from ...colors import SRGB_BYTE_TO_LINEAR, rgba_keys, rgba_of_keys
+from ...data import CubeMesh, QuadMesh
+from ...errors import FormatLimitError
+from ..registry import beyond_float64, register_writer
 
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
 _SRGB_TO_LINEAR_F4 = SRGB_BYTE_TO_LINEAR.astype("<f4")

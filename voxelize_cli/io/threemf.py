@@ -1,13 +1,11 @@
-"""Printable formats: 3MF (core specification, colours as base materials) and binary STL. Both take the
-watertight mesh (`registry.WriterFormat.watertight`), which `meshing.certify` has certified manifold.
+"""3MF (core specification, colours as base materials), a printable format: it takes the watertight mesh
+(`registry.WriterFormat.watertight`), which `meshing.certify` has certified manifold.
 
-3MF: one mesh object with shared vertices, each triangle's colour a base material of one `basematerials`
+One mesh object with shared vertices, each triangle's colour a base material of one `basematerials`
 group (the core specification's own colours, which readers without the materials extension read too),
 the model's unit on the root (millimetre by default: a block of --block-size 2 is 2 mm), coordinates to
 the nanometre (in microns: to the picometre), written in numpy (`text_columns`). The archive is
 deterministic (fixed member times and order). The voxelize metadata is a namespaced model metadata entry.
-
-STL: binary, no colour and no unit (slicers take millimetres), no room for metadata.
 """
 
 from __future__ import annotations
@@ -107,21 +105,5 @@ def read_3mf_metadata(path: Path) -> dict | None:
     return None
 
 
-_STL_TRIANGLE = np.dtype([("normal", "<f4", (3,)), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
-
-
-def write_stl(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[str, list]:
-    """Encode `mesh` as binary STL (float32 model-space corners, unit normals; no colour)."""
-    corners = world_positions(mesh)[mesh.indices]
-    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    triangles = np.zeros(len(mesh.indices), _STL_TRIANGLE)
-    triangles["normal"] = normals
-    triangles["corners"] = corners
-    header = f"voxelize {__version__} watertight mesh".encode("ascii").ljust(80, b" ")
-    return {name: [header, np.uint32(len(triangles)).tobytes(), triangles.data.cast("B")]}
-
-
 register_writer("3mf", ".3mf", write_3mf, takes=(CubeMesh,), read_metadata=read_3mf_metadata, watertight=True,
                 options=("unit",))
-register_writer("stl", ".stl", write_stl, takes=(CubeMesh,), watertight=True)
