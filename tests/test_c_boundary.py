@@ -137,10 +137,12 @@ def textured_args(**changes):
     key = int(np.frombuffer(surface_hits()[1], np.int64)[0])
     cell = [key // (DIMS[1] * DIMS[2]), key // DIMS[2] % DIMS[1], key % DIMS[2]]  # ORIGIN is 0
     args = {"points": POINTS, "faces": FACES, "tri": np.array([0], np.int64), "cells": np.array([cell] * 6, np.int64),
-            "block": np.array([0], np.int64), **table_args(), "vertex_colors": np.zeros((0, 4)),
-            "use": np.zeros(0, np.uint8), "shaded": np.zeros((0, 5))}
-    args.update(changes)
-    return list(args.values())
+            "block": np.array([0], np.int64), "vertex_colors": np.zeros((0, 4)), "use": np.zeros(0, np.uint8),
+            "shaded": np.zeros((0, 5))}
+    table = table_args(**{name: value for name, value in changes.items() if name not in args})
+    args.update({name: value for name, value in changes.items() if name in args})
+    values = list(args.values())
+    return [*values[:5], tuple(table.values()), *values[5:]]
 
 
 def accumulate_textured(block_lo=0, block_hi=1, k=1, first_block=0, **changes):

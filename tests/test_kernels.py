@@ -522,6 +522,7 @@ def shaded_sums(mesh, pieces, k, shaded):
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.floats(0.05, 0.6), st.booleans())
 @example(434942419, 0.12958008288702944, True)  # a sliver: its block's sums differ by 3e-9 relative
+@example(5172, 0.055, True)  # a piece of 2.7e-8 of a face whose uvs span no area: sampled, as the rest of its face
 def test_the_surface_pass_shades_each_piece_as_the_colour_pass_would(seed, s, flat_uv):
     """Shading a piece where the surface pass clips it gives the colour pass's sums (which clip each piece
     again, cell by cell) to rounding: the same polygon, cut a row, a column and a cell at a time there, so its

@@ -46,9 +46,8 @@ static PyMethodDef methods[] = {
      "sample_bilinear(texels, width, height, wrap_u, wrap_v, uv, lut, out): bilinear samples in linear light"},
     {"unpack_keys", py_unpack_keys, METH_VARARGS, "unpack_keys(keys, origin, dims, out): (n, 3) cells into out"},
     {"accumulate_textured", py_accumulate_textured, METH_VARARGS,
-     "accumulate_textured(points, faces, tri, cells, block, face_material, uv, skip, base, texels, offset, width, "
-     "height, wrap_u, wrap_v, lut, vertex_colors, use, shaded, sums, weights, spacing, block_lo, block_hi, "
-     "first_block)"},
+     "accumulate_textured(points, faces, tri, cells, block, table, vertex_colors, use, shaded, sums, weights, "
+     "spacing, block_lo, block_hi, first_block); table: texture_table's tuple of 11 arrays"},
     {"encode_means", py_encode_means, METH_VARARGS,
      "encode_means(sums, weights, thresholds, out): sRGB bytes of sums / weights where weights > 0"},
     {"outside_faces", py_outside_faces, METH_VARARGS,

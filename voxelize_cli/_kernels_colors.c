@@ -534,6 +534,16 @@ static void shade_piece(const shade_source *src, int64_t t, double pos[MAX_POLY]
     const double *uv = src->uv;
     const double u0 = uv[2 * f[0]], u1 = uv[2 * f[1]], u2 = uv[2 * f[2]];
     const double v0 = uv[2 * f[0] + 1], v1 = uv[2 * f[1] + 1], v2 = uv[2 * f[2] + 1];
+    /* A face whose uvs span no area maps each piece onto a segment, where a piece's texel polygon has only the
+     * rounding's area: judged once for the face, so a tiny piece (whose own test that noise can pass) is
+     * sampled as the rest of its face is. */
+    const double du1 = (u1 - u0) * (double)view.width, du2 = (u2 - u0) * (double)view.width;
+    const double dv1 = (v1 - v0) * (double)view.height, dv2 = (v2 - v0) * (double)view.height;
+    const double spread = fabs(du1) + fabs(du2) + fabs(dv1) + fabs(dv2);
+    if (!(fabs(du1 * dv2 - du2 * dv1) > 1e-9 * spread * spread)) {
+        out[0] = -1;
+        return;
+    }
     for (int c = 0; c < k; c++) {
         double b1 = bary[c][0], b2 = bary[c][1], b0 = 1.0 - b1 - b2;
         texel[c][0] = (b0 * u0 + b1 * u1 + b2 * u2) * (double)view.width - 0.5;
@@ -548,78 +558,29 @@ static void shade_piece(const shade_source *src, int64_t t, double pos[MAX_POLY]
     for (int c = 0; c < 4; c++) out[1 + c] = area * (tint[c] * mean[c]);
 }
 
-/*
- * accumulate_textured(points, faces, tri, cells, block, <the table: face_material .. lut>, vertex_colors, use,
- * shaded, sums (out), weights (out), spacing, block_lo, block_hi, first_block): each textured
- * piece's area x colour into its block's sums, for the pieces of blocks block_lo .. block_hi - 1. use: (h,) 0
- * skips a piece, or empty: all. shaded: (h, SHADE) each piece's `shade_piece` from the surface pass (the same
- * table), or empty: shaded here. With vertex colours every piece is sampled. cells: (k, 3) each block's
- * cell, which a piece is clipped to again where it is shaded or sampled here. The sums' row r is block
- * first_block + r (as in accumulate_plain), and every block of the range has a row.
- */
-static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
-    enum { N = 5 + TABLE_ARRAYS + 5 };
-    PyObject *objs[N];
+/* One call of accumulate_textured, its arguments checked: built once, then summed (`sum_textured`). */
+typedef struct {
+    const double *points, *vertex_colors, *shaded; /* vertex_colors: NULL without; shaded: NULL, shaded here */
+    const int64_t *faces, *tri, *cells, *block;
+    const uint8_t *use;                             /* NULL: every piece */
+    double *sums, *weights;
+    size_t pieces;
+    shade_source source;
     double spacing;
-    long long block_lo, block_hi; /* only the pieces of blocks in [block_lo, block_hi): one thread's share */
-    long long first_block;        /* the block of the sums' and weights' first row */
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOOOdLLL", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
-                          &objs[5], &objs[6], &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &objs[12], &objs[13],
-                          &objs[14], &objs[15], &objs[16], &objs[17], &objs[18], &objs[19], &objs[20], &spacing,
-                          &block_lo, &block_hi, &first_block))
-        return NULL;
-    if (!(spacing > 0)) {
-        PyErr_SetString(PyExc_ValueError, "spacing must be positive");
-        return NULL;
-    }
-    if (block_lo < 0 || block_hi < block_lo) {
-        PyErr_SetString(PyExc_ValueError, "the block range must satisfy 0 <= lo <= hi");
-        return NULL;
-    }
-    elem_type types[N] = {F64, I64, I64, I64, I64};
-    const char *names[N] = {"points", "faces", "tri", "cells", "block"};
-    for (int i = 0; i < TABLE_ARRAYS; i++) types[5 + i] = TABLE_TYPES[i], names[5 + i] = TABLE_NAMES[i];
-    const elem_type rest[5] = {F64, U8, F64, F64, F64};
-    const char *const rest_names[5] = {"vertex_colors", "use", "shaded", "sums", "weights"};
-    for (int i = 0; i < 5; i++) types[5 + TABLE_ARRAYS + i] = rest[i], names[5 + TABLE_ARRAYS + i] = rest_names[i];
-    buffer b[N];
-    if (!get_arrays(objs, b, types, names, N, N - 2)) return NULL;
-    const buffer *table = b + 5, *vc_b = b + 16, *use_b = b + 17, *shaded_b = b + 18;
-    size_t n, m, h = COUNT(int64_t, b[2]), n_mat, n_vc, k, n_cells, n_use = COUNT(uint8_t, *use_b),
-                 n_shaded = COUNT(double, *shaded_b);
-    int valid = check_rows(&b[0], 3, (size_t)-1, "points", &n) && check_rows(&b[1], 3, (size_t)-1, "faces", &m) &&
-                check_rows(&b[3], 3, (size_t)-1, "cells", &n_cells) && check_rows(&b[4], 1, h, "block", NULL) &&
-                check_table(table, n, m, &n_mat) && check_rows(vc_b, 4, (size_t)-1, "vertex_colors", &n_vc) &&
-                (n_vc == 0 || check_rows(vc_b, 4, n, "vertex_colors", NULL)) &&
-                (n_use == 0 || check_rows(use_b, 1, h, "use", NULL)) &&
-                (n_shaded == 0 || check_rows(shaded_b, SHADE, h, "shaded", NULL)) &&
-                check_rows(&b[19], 4, (size_t)-1, "sums", &k) && check_rows(&b[20], 1, k, "weights", NULL) &&
-                check_indices(AS(int64_t, b[1]), 3 * m, (int64_t)n, "faces") &&
-                check_indices(AS(int64_t, b[2]), h, (int64_t)m, "tri") && check_window(first_block, k) &&
-                check_indices(AS(int64_t, b[4]), h, (int64_t)n_cells, "block");
-    if (valid && n_shaded && n_vc) {
-        PyErr_SetString(PyExc_ValueError, "shaded pieces take no vertex colours (those pieces are sampled)");
-        valid = 0;
-    }
-    if (valid && (block_lo < first_block || (uint64_t)(block_hi - first_block) > (uint64_t)k)) {
-        PyErr_Format(PyExc_ValueError, "the blocks [%lld, %lld) are not all among the %zu from first_block %lld",
-                     block_lo, block_hi, k, first_block);
-        valid = 0;
-    }
-    if (!valid) {
-        release_all(b, N);
-        return NULL;
-    }
-    const double *pts = AS(double, b[0]), *vc = AS(double, *vc_b);
-    const int64_t *fcs = AS(int64_t, b[1]), *tris = AS(int64_t, b[2]), *cells = AS(int64_t, b[3]),
-                  *blocks = AS(int64_t, b[4]);
-    const shade_source src = source_of(table, fcs);
-    const uint8_t *use = n_use ? AS(uint8_t, *use_b) : NULL;
-    const double *shaded = n_shaded ? AS(double, *shaded_b) : NULL;
-    double *sums = AS(double, b[19]), *weights = AS(double, b[20]);
-    int with_vc = n_vc > 0;
+    int64_t block_lo, block_hi, first_block;
+} textured_call;
+
+/* accumulate_textured's work, without the GIL; 0 when out of memory. */
+static int sum_textured(const textured_call *call) {
+    const double *pts = call->points, *vc = call->vertex_colors, *shaded = call->shaded, spacing = call->spacing;
+    const int64_t *fcs = call->faces, *tris = call->tri, *cells = call->cells, *blocks = call->block;
+    const int64_t block_lo = call->block_lo, block_hi = call->block_hi, first_block = call->first_block;
+    const uint8_t *use = call->use;
+    double *sums = call->sums, *weights = call->weights;
+    const shade_source src = call->source;
+    const size_t h = call->pieces;
+    const int with_vc = vc != NULL;
     int ok = 1;
-    Py_BEGIN_ALLOW_THREADS;
     pattern pt = {0};
     double color[4];
     for (size_t p = 0; p < h && ok; p++) {
@@ -668,6 +629,86 @@ static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
         weights[blk] = weight;
     }
     free(pt.b1), free(pt.b2), free(pt.w);
+    return ok;
+}
+
+/*
+ * accumulate_textured(points, faces, tri, cells, block, table, vertex_colors, use, shaded, sums (out),
+ * weights (out), spacing, block_lo, block_hi, first_block): each textured piece's area x colour into its
+ * block's sums, for the pieces of blocks block_lo .. block_hi - 1. table: the tuple of TABLE_ARRAYS arrays
+ * that kernels.texture_table makes (face_material .. lut). use: (h,) 0 skips a piece, or empty: all. shaded:
+ * (h, SHADE) each piece's `shade_piece` from the surface pass (the same table), or empty: shaded here. With
+ * vertex colours every piece is sampled. cells: (k, 3) each block's cell, which a piece is clipped to again
+ * where it is shaded or sampled here. The sums' row r is block first_block + r (as in accumulate_plain), and
+ * every block of the range has a row.
+ */
+static PyObject *py_accumulate_textured(PyObject *self, PyObject *args) {
+    enum { N = 5 + TABLE_ARRAYS + 5 };
+    PyObject *objs[N], *table_obj;
+    double spacing;
+    long long block_lo, block_hi; /* only the pieces of blocks in [block_lo, block_hi): one thread's share */
+    long long first_block;        /* the block of the sums' and weights' first row */
+    if (!PyArg_ParseTuple(args, "OOOOOO!OOOOOdLLL", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &PyTuple_Type,
+                          &table_obj, &objs[16], &objs[17], &objs[18], &objs[19], &objs[20], &spacing, &block_lo,
+                          &block_hi, &first_block))
+        return NULL;
+    if (PyTuple_GET_SIZE(table_obj) != TABLE_ARRAYS) {
+        PyErr_SetString(PyExc_ValueError, "the texture table is a tuple of 11 arrays");
+        return NULL;
+    }
+    for (int i = 0; i < TABLE_ARRAYS; i++) objs[5 + i] = PyTuple_GET_ITEM(table_obj, i);
+    if (!(spacing > 0)) {
+        PyErr_SetString(PyExc_ValueError, "spacing must be positive");
+        return NULL;
+    }
+    if (block_lo < 0 || block_hi < block_lo) {
+        PyErr_SetString(PyExc_ValueError, "the block range must satisfy 0 <= lo <= hi");
+        return NULL;
+    }
+    elem_type types[N] = {F64, I64, I64, I64, I64};
+    const char *names[N] = {"points", "faces", "tri", "cells", "block"};
+    for (int i = 0; i < TABLE_ARRAYS; i++) types[5 + i] = TABLE_TYPES[i], names[5 + i] = TABLE_NAMES[i];
+    const elem_type rest[5] = {F64, U8, F64, F64, F64};
+    const char *const rest_names[5] = {"vertex_colors", "use", "shaded", "sums", "weights"};
+    for (int i = 0; i < 5; i++) types[5 + TABLE_ARRAYS + i] = rest[i], names[5 + TABLE_ARRAYS + i] = rest_names[i];
+    buffer b[N];
+    if (!get_arrays(objs, b, types, names, N, N - 2)) return NULL;
+    const buffer *table = b + 5, *vc_b = b + 16, *use_b = b + 17, *shaded_b = b + 18;
+    size_t n, m, h = COUNT(int64_t, b[2]), n_mat, n_vc, k, n_cells, n_use = COUNT(uint8_t, *use_b),
+                 n_shaded = COUNT(double, *shaded_b);
+    int valid = check_rows(&b[0], 3, (size_t)-1, "points", &n) && check_rows(&b[1], 3, (size_t)-1, "faces", &m) &&
+                check_rows(&b[3], 3, (size_t)-1, "cells", &n_cells) && check_rows(&b[4], 1, h, "block", NULL) &&
+                check_table(table, n, m, &n_mat) && check_rows(vc_b, 4, (size_t)-1, "vertex_colors", &n_vc) &&
+                (n_vc == 0 || check_rows(vc_b, 4, n, "vertex_colors", NULL)) &&
+                (n_use == 0 || check_rows(use_b, 1, h, "use", NULL)) &&
+                (n_shaded == 0 || check_rows(shaded_b, SHADE, h, "shaded", NULL)) &&
+                check_rows(&b[19], 4, (size_t)-1, "sums", &k) && check_rows(&b[20], 1, k, "weights", NULL) &&
+                check_indices(AS(int64_t, b[1]), 3 * m, (int64_t)n, "faces") &&
+                check_indices(AS(int64_t, b[2]), h, (int64_t)m, "tri") && check_window(first_block, k) &&
+                check_indices(AS(int64_t, b[4]), h, (int64_t)n_cells, "block");
+    if (valid && n_shaded && n_vc) {
+        PyErr_SetString(PyExc_ValueError, "shaded pieces take no vertex colours (those pieces are sampled)");
+        valid = 0;
+    }
+    if (valid && (block_lo < first_block || (uint64_t)(block_hi - first_block) > (uint64_t)k)) {
+        PyErr_Format(PyExc_ValueError, "the blocks [%lld, %lld) are not all among the %zu from first_block %lld",
+                     block_lo, block_hi, k, first_block);
+        valid = 0;
+    }
+    if (!valid) {
+        release_all(b, N);
+        return NULL;
+    }
+    const textured_call call = {
+        .points = AS(double, b[0]), .vertex_colors = n_vc ? AS(double, *vc_b) : NULL,
+        .shaded = n_shaded ? AS(double, *shaded_b) : NULL, .faces = AS(int64_t, b[1]), .tri = AS(int64_t, b[2]),
+        .cells = AS(int64_t, b[3]), .block = AS(int64_t, b[4]), .use = n_use ? AS(uint8_t, *use_b) : NULL,
+        .sums = AS(double, b[19]), .weights = AS(double, b[20]), .pieces = h,
+        .source = source_of(table, AS(int64_t, b[1])), .spacing = spacing, .block_lo = block_lo,
+        .block_hi = block_hi, .first_block = first_block};
+    int ok;
+    Py_BEGIN_ALLOW_THREADS;
+    ok = sum_textured(&call);
     Py_END_ALLOW_THREADS;
     release_all(b, N);
     if (!ok) return PyErr_NoMemory();

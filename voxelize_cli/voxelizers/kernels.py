@@ -345,7 +345,7 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     block = _i64(block)
     arguments = (
         _f64(points), _i64(faces), _i64(tri), _i64(cells), block,
-        *(texture_table(materials, textured, face_material, uv, base) if table is None else table), vc,
+        texture_table(materials, textured, face_material, uv, base) if table is None else table, vc,
         _use(use),
         np.zeros((0, 5)) if shaded is None else _f64(shaded),
         sums, weights, float(spacing))
