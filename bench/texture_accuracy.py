@@ -27,16 +27,16 @@ CHUNK = 2_000  # pieces sampled at once (a piece may have thousands of samples)
 
 def reference_colors(mesh, pieces, k: int, visible: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """(covered (k,) bool, (covered, 4) uint8 sRGB): the visible pieces sampled `spacing` apart by
-    `kernels.piece_samples`, coloured by `surface_colors` (bilinear, linear light), area-weighted per block."""
+    `color_kernels.piece_samples`, coloured by `surface_colors` (bilinear, linear light), area-weighted per block."""
     from voxelize_cli.colors import linear_to_rgba_bytes
-    from voxelize_cli.voxelizers import kernels
+    from voxelize_cli.voxelizers import color_kernels
     from voxelize_cli.voxelizers.block_colors import surface_colors
 
     chosen = np.flatnonzero(visible)
     sums, total = np.zeros((k, 4)), np.zeros(k)
     for start in range(0, len(chosen), CHUNK):
         part = chosen[start:start + CHUNK]
-        which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, pieces.tri[part], pieces.block[part],
+        which, bary, weight = color_kernels.piece_samples(pieces.points, pieces.faces, pieces.tri[part], pieces.block[part],
                                                     pieces.cells, spacing)
         color = surface_colors(mesh, pieces.tri[part][which], bary)
         block = pieces.block[part][which]

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from voxelize_cli import _kernels
 from voxelize_cli.data import Material, SourceMesh
 from voxelize_cli.options import GridOptions
-from voxelize_cli.voxelizers import kernels, surface
+from voxelize_cli.voxelizers import color_kernels, kernels, surface
 from voxelize_cli.voxelizers.block_colors import shade_table
 
 
@@ -152,7 +152,7 @@ def test_slices_hold_equal_estimated_cells():
 
 
 def _texels_table(uv, width, height, skip=0):
-    """The first eight arrays of a `kernels.texture_table` of one material, as `face_texels` reads them (no texels)."""
+    """The first eight arrays of a `color_kernels.texture_table` of one material, as `face_texels` reads them (no texels)."""
     m = len(uv) // 3
     return (np.zeros(m, np.int64), np.asarray(uv, np.float64), np.array([skip], np.uint8), np.ones((1, 4)),
             np.zeros(0, np.uint8), np.zeros(1, np.int64), np.array([width]), np.array([height]))
@@ -163,8 +163,8 @@ def test_slices_weigh_the_texels_that_shading_cuts():
     uv = np.zeros((24, 2))
     uv[:3] = [[0, 0], [1, 0], [0, 1]]  # face 0: half the texture; the others map to a point
     table = _texels_table(uv, 400, 800)  # face 0: 160,000 texels, 0.3 x 160,000 = 48,000 cells more
-    np.testing.assert_array_equal(kernels.face_texels(table, faces), [160000.0] + [0.0] * 7)
-    assert kernels.face_texels(_texels_table(uv, 400, 800, skip=1), faces).tolist() == [0.0] * 8
+    np.testing.assert_array_equal(color_kernels.face_texels(table, faces), [160000.0] + [0.0] * 7)
+    assert color_kernels.face_texels(_texels_table(uv, 400, 800, skip=1), faces).tolist() == [0.0] * 8
     np.testing.assert_allclose(surface.face_work(points, faces, table), [58000.0] + [10000.0] * 7)
     # 128,000 in all, eight targets 16,000 apart against the running sums 58,000, 68,000, ... 128,000
     assert surface.slice_bounds(points, faces, 2, table).tolist() == [0, 1, 3, 4, 6, 8]
@@ -173,7 +173,7 @@ def test_slices_weigh_the_texels_that_shading_cuts():
     np.testing.assert_allclose(surface.face_work(points, faces, _texels_table(uv, 1 << 20, 1 << 20))[0],
                                10000 + 0.3 * 256 * 10000)
     uv[1] = [np.inf, 0]
-    assert kernels.face_texels(table, faces)[0] == 2.0**62
+    assert color_kernels.face_texels(table, faces)[0] == 2.0**62
 
 
 def test_few_large_faces_split_over_threads_alike(monkeypatch):
@@ -261,7 +261,7 @@ def sampled_block_means(mesh, pieces, k: int, spacing: float) -> tuple[np.ndarra
     from voxelize_cli.colors import linear_to_rgba_bytes
     from voxelize_cli.voxelizers.block_colors import surface_colors
 
-    which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, pieces.tri, pieces.block, pieces.cells,
+    which, bary, weight = color_kernels.piece_samples(pieces.points, pieces.faces, pieces.tri, pieces.block, pieces.cells,
                                                 spacing)
     color = surface_colors(mesh, pieces.tri[which], bary)
     block = pieces.block[which]
@@ -512,7 +512,7 @@ def shaded_sums(mesh, pieces, k, shaded):
     """accumulate_textured's block sums and weights, with the surface pass's shades or without them."""
     sums, weights = np.zeros((k, 4)), np.zeros(k)
     textured = np.array([m.texture is not None for m in mesh.materials])
-    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
+    color_kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
                                 mesh.face_material, mesh.uv, mesh.materials,
                                 np.array([m.base_color for m in mesh.materials]), textured, None, sums, weights,
                                 shaded=pieces.shade if shaded else None)
@@ -614,12 +614,12 @@ def test_encoding_means_gives_the_bytes_of_linear_to_rgba_bytes():
     sums = values * weights[:, None]
     sums[::7] = 1e300
     out = np.full((len(values), 4), 7, np.uint8)
-    kernels.encode_means(sums, weights, out)
+    color_kernels.encode_means(sums, weights, out)
     covered = weights > 0
     np.testing.assert_array_equal(out[covered], linear_to_rgba_bytes(sums[covered] / weights[covered, None]))
     assert (out[~covered] == 7).all()
     nan = np.zeros((1, 4), np.uint8) + 9
-    kernels.encode_means(np.full((1, 4), np.nan), np.ones(1), nan)
+    color_kernels.encode_means(np.full((1, 4), np.nan), np.ones(1), nan)
     assert (nan == 0).all()
     with pytest.raises(ValueError, match="thresholds must rise"):
         _kernels.encode_means(sums, weights, thresholds[::-1].copy(), out)
@@ -633,9 +633,9 @@ def test_window_counts_by_hand():
     block = np.array([2, 0, 2, 3, 1, 2])
     shaded = np.zeros((6, 5))
     shaded[[0, 3, 4], 0] = -1  # pieces 0 (block 2), 3 (block 3) and 4 (block 1) are to be sampled
-    pieces, sampled = kernels.window_counts(block, shaded)  # every block
+    pieces, sampled = color_kernels.window_counts(block, shaded)  # every block
     assert pieces.tolist() == [1, 1, 3, 1] and sampled.tolist() == [0, 1, 1, 1]
-    pieces, sampled = kernels.window_counts(block, shaded, 2, 3)  # blocks 2, 3, 4
+    pieces, sampled = color_kernels.window_counts(block, shaded, 2, 3)  # blocks 2, 3, 4
     assert pieces.tolist() == [3, 1, 0] and sampled.tolist() == [1, 1, 0]
-    pieces, sampled = kernels.window_counts(block, None, 1, 1)
+    pieces, sampled = color_kernels.window_counts(block, None, 1, 1)
     assert pieces.tolist() == [1] and sampled.tolist() == [0]

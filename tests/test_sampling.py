@@ -152,14 +152,14 @@ def one_piece_mean(vertices: np.ndarray, uv: np.ndarray, texture: np.ndarray, wr
     """The weight and linear RGBA mean (4,) that the colour pass gives the one piece of a triangle inside one
     block (vertices (3, 3) within 0.5 of the origin, block size 1), for corner uvs (3, 2) on texture."""
     from voxelize_cli.data import Material, SourceMesh
-    from voxelize_cli.voxelizers import kernels, surface
+    from voxelize_cli.voxelizers import color_kernels, surface
 
     mesh = SourceMesh(vertices=vertices, faces=np.array([[0, 1, 2]]), uv=uv, vertex_colors=None,
                       face_material=np.array([0]), materials=(Material("t", np.ones(4), texture, wrap),))
     pieces, cells = surface.surface_pieces(mesh, 1.0)
     assert len(cells) == 1 and len(pieces.tri) == 1
     sums, weights = np.zeros((1, 4)), np.zeros(1)
-    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
+    color_kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
                                 mesh.face_material, uv, mesh.materials, np.ones((1, 4)),
                                 np.array([True]), None, sums, weights)
     return weights[0], sums[0] / weights[0]
@@ -196,7 +196,7 @@ def test_a_piece_mapped_onto_a_line_of_the_texture_gets_that_lines_colours(uv):
     line, as dense samples do: its pieces' area in texture space is rounding, never a weight to divide by (the
     bug it caught: 252 instead of 193 for such a piece)."""
     from voxelize_cli.data import Material, SourceMesh
-    from voxelize_cli.voxelizers import kernels, surface
+    from voxelize_cli.voxelizers import color_kernels, surface
 
     texture = np.random.default_rng(1).integers(0, 256, (8, 8, 4), dtype=np.uint8)
     uv = np.array(uv, np.float64)
@@ -206,7 +206,7 @@ def test_a_piece_mapped_onto_a_line_of_the_texture_gets_that_lines_colours(uv):
     pieces, cells = surface.surface_pieces(mesh, 0.25)  # pieces cut by the cells: their uvs are interpolated
     assert len(cells) > 4
     sums, weights = np.zeros((len(cells), 4)), np.zeros(len(cells))
-    kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
+    color_kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
                                 mesh.face_material, uv, mesh.materials, np.ones((1, 4)),
                                 np.array([True]), None, sums, weights)
     # the pieces tile the triangle: their area-weighted mean is the triangle's (within the sampler's accuracy)

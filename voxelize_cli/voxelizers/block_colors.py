@@ -8,7 +8,7 @@ from ..colors import SRGB_BYTE_TO_LINEAR, finite_vertex_colors, linear_to_rgba_b
 from ..data import SourceMesh
 from ..options import GridOptions
 from ..threads import worker_threads
-from . import kernels
+from . import color_kernels
 from .grid import used_vertices
 
 
@@ -49,7 +49,7 @@ def sample_bilinear(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, str] =
     (n, 4) float64
         Linear RGBA.
     """
-    return kernels.sample_bilinear(texture, uv, wrap)
+    return color_kernels.sample_bilinear(texture, uv, wrap)
 
 
 def sample_nearest(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, str] = ("repeat", "repeat")) -> np.ndarray:
@@ -154,14 +154,14 @@ def uniform_color(mesh: SourceMesh, options: GridOptions) -> np.ndarray | None:
 
 
 def shade_table(mesh: SourceMesh, options: GridOptions) -> tuple | None:
-    """The `kernels.texture_table` that the surface pass shades its pieces by (`surface.surface_pieces`), when
+    """The `color_kernels.texture_table` that the surface pass shades its pieces by (`surface.surface_pieces`), when
     `block_colors` will want the shades: average colours of textured materials without vertex colours."""
     textured = _textured(mesh, options.texture)
     if options.color_mode != "average" or not textured.any() or mesh.vertex_colors is not None:
         return None
     diffuse = None if options.diffuse_color is None else np.asarray(options.diffuse_color, dtype=np.float64)
     assert mesh.uv is not None  # a material is textured only where the mesh has uv (`_textured`)
-    return kernels.texture_table(mesh.materials, textured, mesh.face_material, mesh.uv,
+    return color_kernels.texture_table(mesh.materials, textured, mesh.face_material, mesh.uv,
                                  base_colors(mesh, options.texture, diffuse))
 
 
@@ -173,7 +173,7 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible
     area-weighted mean colour in linear light. An untextured piece's mean colour is the colour at
     its centroid (material colour times linearly interpolated vertex colour: exact); a textured
     piece's mean of the bilinear texture is integrated exactly, or sampled where that does not apply
-    (`kernels.accumulate_textured`; `kernels.piece_samples` for dominant colours).
+    (`color_kernels.accumulate_textured`; `color_kernels.piece_samples` for dominant colours).
     ``dominant``: the colour covering the largest area (ties go to the smaller packed colour),
     from nearest texels and nearest-corner vertex colours, so no colour is invented. A cell that
     the surface only touches (area 0) takes the colour of its lowest-numbered triangle's piece.
@@ -221,7 +221,7 @@ def block_colors(mesh: SourceMesh, pieces, k: int, options: GridOptions, visible
                 vote(block[plain], area[part][plain], colors_at(tri[plain], _bary(pieces.centroid[part][plain])))
             chosen = np.flatnonzero(sampled if visible is None else sampled & visible[part])
             if len(chosen):
-                which, bary, weight = kernels.piece_samples(pieces.points, pieces.faces, tri[chosen], block[chosen],
+                which, bary, weight = color_kernels.piece_samples(pieces.points, pieces.faces, tri[chosen], block[chosen],
                                                             pieces.cells, 0.25)
                 vote(block[chosen][which], weight, colors_at(tri[chosen][which], bary))
     out = np.empty((k, 4), np.uint8)
@@ -260,7 +260,7 @@ def _average_colors(mesh: SourceMesh, pieces, options: GridOptions, visible: np.
     bases = base_colors(mesh, texture, diffuse)
     k, untouched = len(out), []
     uv = mesh.uv if textured.any() else None  # a material is textured only where the mesh has uv (`_textured`)
-    table = None if uv is None else kernels.texture_table(mesh.materials, textured, mesh.face_material, uv, bases)
+    table = None if uv is None else color_kernels.texture_table(mesh.materials, textured, mesh.face_material, uv, bases)
     # four ranges a thread in all, as in one window (a range's call walks all the pieces)
     parts_per_thread = max(1, round(4 * min(k, _BLOCKS_PER_WINDOW) / max(k, 1)))
     # what the threads' shares need, found without a per-block array unless several threads share a window
@@ -281,11 +281,11 @@ def _average_colors(mesh: SourceMesh, pieces, options: GridOptions, visible: np.
         sums[:] = 0
         weights[:] = 0
         if plain:
-            kernels.accumulate_plain(pieces.tri, pieces.block, pieces.area, pieces.centroid, mesh.face_material,
+            color_kernels.accumulate_plain(pieces.tri, pieces.block, pieces.area, pieces.centroid, mesh.face_material,
                                      mesh.faces, bases, varies, vc, rows, use=visible, first_block=lo,
                                      into=(sums, weights))
         if table is not None and uv is not None:
-            kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
+            color_kernels.accumulate_textured(pieces.points, pieces.faces, pieces.tri, pieces.cells, pieces.block, 0.25,
                                         mesh.face_material, uv, mesh.materials, bases, textured,
                                         None if len(vc) == 0 else vc, sums, weights,
                                         threads=worker_threads(), use=visible, shaded=pieces.shade, first_block=lo,
@@ -293,7 +293,7 @@ def _average_colors(mesh: SourceMesh, pieces, options: GridOptions, visible: np.
                                         work=None if sampled is None else int(np.searchsorted(sampled, lo + rows) -
                                                                               np.searchsorted(sampled, lo)),
                                         block_pieces=lambda lo=lo, rows=rows: block_pieces(lo, rows))
-        kernels.encode_means(sums, weights, out[lo:lo + rows])
+        color_kernels.encode_means(sums, weights, out[lo:lo + rows])
         untouched.append(lo + np.flatnonzero(weights <= 0))
     return np.concatenate(untouched) if untouched else np.zeros(0, np.int64)
 

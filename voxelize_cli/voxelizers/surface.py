@@ -20,7 +20,7 @@ from ..data import SourceMesh, VoxelGrid
 from ..errors import LimitError
 from ..options import GridOptions
 from ..threads import worker_threads
-from . import kernels
+from . import color_kernels, kernels
 from .block_colors import block_colors, shade_table, uniform_color
 from .grid import bounds, check_block_size, check_max_blocks, distinct, unpack_keys, used_points
 from .visibility import exposed_faces, visible_pieces
@@ -103,10 +103,10 @@ def face_cells(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 def face_work(points: np.ndarray, faces: np.ndarray, table: tuple | None = None) -> np.ndarray:
     """(m,) float64: the estimated work of each face in cells, `face_cells`, plus with a texture table that
-    shades the pieces its texels (`kernels.face_texels`, at most `_TEXELS_PER_CELL` a cell) at `_TEXEL_COST`."""
+    shades the pieces its texels (`color_kernels.face_texels`, at most `_TEXELS_PER_CELL` a cell) at `_TEXEL_COST`."""
     work = face_cells(points, faces)
     if table is not None:
-        work += _TEXEL_COST * np.minimum(kernels.face_texels(table, faces), _TEXELS_PER_CELL * work)
+        work += _TEXEL_COST * np.minimum(color_kernels.face_texels(table, faces), _TEXELS_PER_CELL * work)
     return work
 
 
@@ -172,7 +172,7 @@ def surface_pieces(mesh: SourceMesh, s: float, table: tuple | None = None) -> tu
     s : float
         Block size.
     table : tuple or None
-        A `kernels.texture_table` (`block_colors.shade_table`): the pieces are shaded by it as they are
+        A `color_kernels.texture_table` (`block_colors.shade_table`): the pieces are shaded by it as they are
         clipped, so the colours need not clip them again.
 
     Returns
