@@ -22,7 +22,8 @@ def main() -> None:
     parser.add_argument("--folders", type=int, default=100)
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
-    from voxelize_cli.api import ConvertOptions, options_fingerprint
+    from voxelize_cli.api import ConvertOptions
+    from voxelize_cli.identity import options_fingerprint
     from voxelize_cli.plan import plan, up_to_date
 
     fingerprint = options_fingerprint(ConvertOptions())

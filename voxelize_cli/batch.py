@@ -13,8 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .api import ConvertOptions, FileReport, convert, options_fingerprint
+from .api import ConvertOptions, FileReport, convert
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
+from .identity import options_fingerprint
 from .io import LoadedModel
 from .io.textures import SHARED_TEXTURE_BYTES, share_decoded_textures
 from .plan import Job, plan, up_to_date
@@ -315,7 +316,7 @@ def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = Fals
     Raises
     ------
     VoxelizeError
-        A file that an option names cannot be read (`api.options_fingerprint`), or `connect`'s error.
+        A file that an option names cannot be read (`identity.options_fingerprint`), or `connect`'s error.
     """
     fingerprint = options_fingerprint(options)  # reads the files that options name
     extra = (Path(preview.path),) if preview is not None and preview.path else ()

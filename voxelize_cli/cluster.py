@@ -26,9 +26,10 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from .api import ConvertOptions, FileReport, option_files
+from .api import ConvertOptions, FileReport
 from .batch import convert_job, failed_report, internal_error_line
 from .errors import MissingDependencyError, VoxelizeError, VoxelizeWarning
+from .identity import option_files
 from .io.atomic import refuse_replacing, write_files_atomically
 from .io.companions import ModelFiles
 from .io.registry import reader_for
@@ -109,7 +110,7 @@ class Bundle:
     asked: set[tuple[str, str]] = field(default_factory=set)
     #: how many times the job has gone out with this bundle or an earlier one
     rounds: int = 1
-    #: the files that options name (`api.option_files`), by field: where each is among `files`
+    #: the files that options name (`identity.option_files`), by field: where each is among `files`
     option_files: dict[str, str] = field(default_factory=dict)
 
 
