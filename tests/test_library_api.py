@@ -166,3 +166,26 @@ def test_read_model_says_which_files_it_read():
         assert identity.size == path.stat().st_size
         assert identity.sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
     assert model.identity.sha256 == hashlib.sha256(CRATE.read_bytes()).hexdigest() and model.missing == ()
+
+
+def test_the_library_names_fields_and_the_command_line_its_flags():
+    from voxelize_cli.cli import _field_flags
+
+    with pytest.raises(OptionError) as caught:
+        ConvertOptions(block_size=1.0, resolution=2).check()
+    assert caught.value.one_line() == "give block_size or resolution, not both"
+    assert caught.value.with_flag(_field_flags()).one_line() == "give --block-size or --resolution, not both"
+    with pytest.raises(OptionError) as caught:
+        ConvertOptions(mode="shader", watertight=True).check()
+    assert caught.value.one_line() == ("watertight needs one block per cell, which shader mode does not give; use mode "
+                                       "surface or solid, or mesh cubes")
+    assert caught.value.with_flag(_field_flags()).one_line() == (
+        "--watertight needs one block per cell, which shader mode does not give; use --mode surface or solid, or "
+        "--mesh cubes")
+    with pytest.raises(OptionError, match="^palette must be between 1 and 65536 colours, not 0$"):
+        voxelize_cli.convert(CRATE, "unused.glb", palette=0)
+    with pytest.raises(OptionError) as caught:
+        PreviewOptions(size=(8, 8))
+    flags = {"PreviewOptions.size": "--preview-size"}
+    assert caught.value.with_flag(flags).with_flag(_field_flags()).one_line() == (  # flags given before are kept
+        "--preview-size must be between 16x16 and 16384x16384, not 8x8")

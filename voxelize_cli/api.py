@@ -138,42 +138,44 @@ class ConvertOptions:
         return MeshOptions(mesh=self.mesh or (DEFAULT_SHADER_MESHER if self.mode == "shader" else DEFAULT_MESHER))
 
     def check(self) -> ConvertOptions:
-        """Raise `OptionError` for impossible values; return self."""
+        """Raise `OptionError` for impossible values, naming the fields (the command line shows its flags);
+        return self."""
+
+        def refuse(message: str, *fields: str) -> OptionError:
+            return OptionError(message, fields=fields)
+
         if self.block_size is not None and self.resolution is not None:
-            raise OptionError("give --block-size or --resolution, not both")
+            raise refuse("give {block_size} or {resolution}, not both", "block_size", "resolution")
         if self.block_size is not None and not (math.isfinite(self.block_size) and self.block_size > 0):
-            raise OptionError(f"--block-size must be a positive number, not {self.block_size}")
+            raise refuse(f"{{block_size}} must be a positive number, not {self.block_size}", "block_size")
         if self.resolution is not None and self.resolution < 1:
-            raise OptionError(f"--resolution must be at least 1, not {self.resolution}")
+            raise refuse(f"{{resolution}} must be at least 1, not {self.resolution}", "resolution")
         if not math.isfinite(self.offset_scale):
-            raise OptionError(f"--offset-scale must be a finite number, not {self.offset_scale}")
+            raise refuse(f"{{offset_scale}} must be a finite number, not {self.offset_scale}", "offset_scale")
         if self.max_texture_pixels < 1 or self.max_triangles < 1:
-            raise OptionError("--max-texture-pixels and --max-triangles must be at least 1")
+            raise refuse("{max_texture_pixels} and {max_triangles} must be at least 1", "max_texture_pixels",
+                         "max_triangles")
         if self.max_blocks < 1:
-            raise OptionError(f"--max-blocks must be at least 1, not {self.max_blocks}")
-        if self.mode not in VOXELIZERS:
-            raise OptionError(f"unknown --mode {self.mode!r}; choose one of {', '.join(VOXELIZERS)}")
-        if self.color_mode not in COLOR_MODES:
-            raise OptionError(f"unknown --color-mode {self.color_mode!r}; choose one of {', '.join(COLOR_MODES)}")
-        if self.unit not in UNITS:
-            raise OptionError(f"unknown --unit {self.unit!r}; choose one of {', '.join(UNITS)}")
-        if self.color_source not in COLOR_SOURCES:
-            raise OptionError(f"unknown --color-source {self.color_source!r}; choose one of {', '.join(COLOR_SOURCES)}")
+            raise refuse(f"{{max_blocks}} must be at least 1, not {self.max_blocks}", "max_blocks")
+        for name, value, choices in (("mode", self.mode, tuple(VOXELIZERS)), ("color_mode", self.color_mode, COLOR_MODES),
+                                     ("unit", self.unit, UNITS), ("color_source", self.color_source, COLOR_SOURCES)):
+            if value not in choices:
+                raise refuse(f"unknown {{{name}}} {value!r}; choose one of {', '.join(choices)}", name)
         if self.mesh is not None and self.mesh not in MESHERS:
-            raise OptionError(f"unknown --mesh {self.mesh!r}; choose one of {', '.join(MESHERS)}")
+            raise refuse(f"unknown {{mesh}} {self.mesh!r}; choose one of {', '.join(MESHERS)}", "mesh")
         if self.mode == "shader" and (self.mesh in ONE_BLOCK_PER_CELL or self.watertight):
-            what = "--watertight" if self.watertight else f"--mesh {self.mesh}"
-            raise OptionError(f"{what} needs one block per cell, which shader mode does not give; "
-                              "use --mode surface or solid, or --mesh cubes")
+            what = "{watertight}" if self.watertight else f"{{mesh}} {self.mesh}"
+            raise refuse(f"{what} needs one block per cell, which shader mode does not give; "
+                         "use {mode} surface or solid, or {mesh} cubes", "watertight", "mesh", "mode")
         if self.watertight and self.mesh not in (None, "culled"):
-            raise OptionError(f"--watertight builds culled faces with shared vertices; drop --mesh {self.mesh} "
-                              "(merged rectangles would leave T-junctions)")
+            raise refuse(f"{{watertight}} builds culled faces with shared vertices; drop {{mesh}} {self.mesh} "
+                         "(merged rectangles would leave T-junctions)", "watertight", "mesh")
         if self.diffuse_color is not None:
             parse_hex_color(self.diffuse_color)
         if self.palette is not None and self.palette_file is not None:
-            raise OptionError("give --palette or --palette-file, not both")
+            raise refuse("give {palette} or {palette_file}, not both", "palette", "palette_file")
         if self.palette is not None and not 1 <= self.palette <= 65536:
-            raise OptionError(f"--palette must be between 1 and 65536 colours, not {self.palette}")
+            raise refuse(f"{{palette}} must be between 1 and 65536 colours, not {self.palette}", "palette")
         return self
 
 

@@ -294,6 +294,8 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
                 job.output.parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise click.UsageError(f"cannot create --out-dir {out_dir}: {err.strerror or err}") from None
+    except OptionError as err:  # the library names fields: the command line, its flags
+        raise click.UsageError(err.with_flag(_field_flags()).one_line()) from None
     except VoxelizeError as err:
         raise click.UsageError(err.one_line()) from None
     if not work:
@@ -328,6 +330,17 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     failed = sum(r.status == "failed" for r in reports)
     click.get_current_context().exit(1 if failed else PreviewUnavailable.exit_code
                                      if any(r.preview_error for r in reports) else 0)
+
+
+def _field_flags() -> dict[str, str]:
+    """Each `ConvertOptions` field -> the flag that sets it (``texture`` -> ``--no-texture``), from the
+    conversion's own parameters."""
+    flags = {}
+    for param in convert_cli.params:
+        if isinstance(param, click.Option) and param.name:
+            field = {"format_name": "format"}.get(param.name, param.name.removeprefix("no_"))
+            flags[field] = max(param.opts, key=len)
+    return flags
 
 
 def _worth_reading_ahead(inputs: tuple[str, ...], output: str | None, out_dir: str | None,

@@ -68,22 +68,31 @@ class LimitError(VoxelizeError):
 class OptionError(VoxelizeError):
     """An impossible combination or value of options.
 
-    An option object's own check names its field, as the library spells it (``PreviewOptions.size``), and
-    keeps that name in `field`; the command line shows its flag instead (`with_flag`).
+    The library's checks name the options by their fields: the message writes each of `fields` as
+    ``{name}`` (``"{block_size} must be positive"``), shown as the name itself (``block_size``,
+    ``PreviewOptions.size``), and the command line shows its flag there instead (`with_flag`).
     """
 
     exit_code = 2
 
     def __init__(self, message: str, *, path: str | None = None, line: int | None = None,
-                 field: str | None = None):
-        self.field = field
-        super().__init__(message, path=path, line=line)
+                 fields: tuple[str, ...] = ()):
+        self.template, self.fields = message, fields
+        self._flags: dict[str, str] = {}
+        super().__init__(self._filled({}), path=path, line=line)
+
+    def _filled(self, flags: dict[str, str]) -> str:
+        text = self.template
+        for name in self.fields:
+            text = text.replace("{" + name + "}", flags.get(name, name))
+        return text
 
     def with_flag(self, flags: dict[str, str]) -> OptionError:
-        """The same error with its field's name replaced by the flag that `flags` gives for it, if any."""
-        if self.field in flags:
-            self.message = self.message.replace(self.field, flags[self.field])
-            self.args = (self.one_line(),)
+        """The same error, naming each field by the flag that `flags` (or an earlier call's) gives for it (the
+        field where none)."""
+        self._flags.update(flags)
+        self.message = self._filled(self._flags)
+        self.args = (self.one_line(),)
         return self
 
 

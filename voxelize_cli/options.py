@@ -41,13 +41,15 @@ def _is_bool(value: object) -> bool:
 def check_choice(owner: str, name: str, value: object, choices: Sequence[str]) -> None:
     """`OptionError` unless `value` is one of `choices`: ``GridOptions.color_mode 'x' is not one of ...``."""
     if not isinstance(value, str) or value not in choices:
-        raise OptionError(f"{owner}.{name} is {value!r}, not one of {', '.join(choices)}", field=f"{owner}.{name}")
+        raise OptionError(f"{{{owner}.{name}}} is {value!r}, not one of {', '.join(choices)}",
+                          fields=(f"{owner}.{name}",))
 
 
 def check_positive(owner: str, name: str, value: object) -> None:
     """`OptionError` unless `value` is a finite number above 0."""
     if _is_bool(value) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and float(value) > 0):
-        raise OptionError(f"{owner}.{name} must be a finite number above 0, not {value!r}", field=f"{owner}.{name}")
+        raise OptionError(f"{{{owner}.{name}}} must be a finite number above 0, not {value!r}",
+                          fields=(f"{owner}.{name}",))
 
 
 def check_count(owner: str, name: str, value: object, low: int = 1, high: int | None = None) -> None:
@@ -55,13 +57,14 @@ def check_count(owner: str, name: str, value: object, low: int = 1, high: int | 
     if _is_bool(value) or not isinstance(value, numbers.Integral) or int(value) < low or \
             (high is not None and int(value) > high):
         where = f"at least {low:,}" if high is None else f"between {low:,} and {high:,}"
-        raise OptionError(f"{owner}.{name} must be a whole number {where}, not {value!r}", field=f"{owner}.{name}")
+        raise OptionError(f"{{{owner}.{name}}} must be a whole number {where}, not {value!r}",
+                          fields=(f"{owner}.{name}",))
 
 
 def check_flag(owner: str, name: str, value: object) -> None:
     """`OptionError` unless `value` is True or False (a string such as "no" would count as true)."""
     if not _is_bool(value):
-        raise OptionError(f"{owner}.{name} must be True or False, not {value!r}", field=f"{owner}.{name}")
+        raise OptionError(f"{{{owner}.{name}}} must be True or False, not {value!r}", fields=(f"{owner}.{name}",))
 
 
 def check_linear_rgba(owner: str, name: str, value: object) -> None:
@@ -73,8 +76,8 @@ def check_linear_rgba(owner: str, name: str, value: object) -> None:
     except (TypeError, ValueError):
         numbers = []
     if len(numbers) != 4 or not all(0.0 <= c <= 1.0 for c in numbers):
-        raise OptionError(f"{owner}.{name} must be None or four numbers (linear RGBA) in 0 .. 1, not {value!r}",
-                          field=f"{owner}.{name}")
+        raise OptionError(f"{{{owner}.{name}}} must be None or four numbers (linear RGBA) in 0 .. 1, not {value!r}",
+                          fields=(f"{owner}.{name}",))
 
 
 @dataclass(frozen=True)

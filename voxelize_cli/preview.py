@@ -87,15 +87,15 @@ class PreviewOptions:
     def __post_init__(self) -> None:
         w, h = self.size
         if not (16 <= w <= 16384 and 16 <= h <= 16384):
-            raise OptionError(f"PreviewOptions.size must be between 16x16 and 16384x16384, not {w}x{h}",
-                              field="PreviewOptions.size")
+            raise OptionError(f"{{PreviewOptions.size}} must be between 16x16 and 16384x16384, not {w}x{h}",
+                              fields=("PreviewOptions.size",))
         check_choice("PreviewOptions", "view", self.view, VIEWS_NAMES)
         if not (np.isfinite(self.light_dir).all() and np.linalg.norm(self.light_dir) > 0):
-            raise OptionError("PreviewOptions.light_dir must be three finite numbers, not all zero",
-                              field="PreviewOptions.light_dir")
+            raise OptionError("{PreviewOptions.light_dir} must be three finite numbers, not all zero",
+                              fields=("PreviewOptions.light_dir",))
         if not (math.isfinite(self.shininess) and self.shininess >= 0):
-            raise OptionError(f"PreviewOptions.shininess must be a number >= 0, not {self.shininess}",
-                              field="PreviewOptions.shininess")
+            raise OptionError(f"{{PreviewOptions.shininess}} must be a number >= 0, not {self.shininess}",
+                              fields=("PreviewOptions.shininess",))
 
     def check(self) -> PreviewOptions:
         """Self: the options were checked when they were built."""
