@@ -9,6 +9,7 @@ import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -101,7 +102,7 @@ class ConvertOptions:
     unit: str = DEFAULT_UNIT
 
     @property
-    def mesher(self) -> str:
+    def mesher(self) -> Mesher | Literal["watertight"]:
         """The mesher that runs: `mesh`, else the mode's default; ``watertight`` for `watertight`."""
         if self.watertight:
             return "watertight"
@@ -133,9 +134,8 @@ class ConvertOptions:
 
     def mesh_options(self) -> MeshOptions:
         """The meshing stage's options."""
-        if self.watertight:
-            return MeshOptions(watertight=True)
-        return MeshOptions(mesh=self.mesh or (DEFAULT_SHADER_MESHER if self.mode == "shader" else DEFAULT_MESHER))
+        mesher = self.mesher
+        return MeshOptions(watertight=True) if mesher == "watertight" else MeshOptions(mesh=mesher)
 
     def check(self) -> ConvertOptions:
         """Raise `OptionError` for impossible values, naming the fields (the command line shows its flags);

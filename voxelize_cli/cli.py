@@ -87,8 +87,7 @@ def _floats(text: str, n: int, name: str, sep: str = ",") -> tuple[float, ...]:
 def preview_options_from(size: str, view: str, light_dir: str, specular_color: str, shininess: float,
                          background: str) -> PreviewOptions:
     """The preview options from their command-line spellings (`OptionError` for bad ones)."""
-    from .colors import parse_hex_color
-    from .preview import PREVIEW_FLAGS, PreviewOptions
+    from .preview import PREVIEW_FLAGS, PreviewOptions, linear_rgb
 
     w, h = _floats(size.lower(), 2, "--preview-size", sep="x")
     if w != int(w) or h != int(h):
@@ -96,14 +95,10 @@ def preview_options_from(size: str, view: str, light_dir: str, specular_color: s
     r, g, b = _floats(light_dir, 3, "--light-dir")
     try:
         return PreviewOptions(size=(int(w), int(h)), view=view, light_dir=(r, g, b),  # type: ignore[arg-type]
-                              specular_color=_rgb(parse_hex_color(specular_color)), shininess=shininess,
-                              background=_rgb(parse_hex_color(background)))
+                              specular_color=linear_rgb(specular_color), shininess=shininess,
+                              background=linear_rgb(background))
     except OptionError as err:
         raise err.with_flag(PREVIEW_FLAGS) from None
-
-
-def _rgb(rgba) -> tuple[float, float, float]:
-    return float(rgba[0]), float(rgba[1]), float(rgba[2])
 
 
 def preview_look_options(command):

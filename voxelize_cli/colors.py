@@ -57,6 +57,12 @@ def linear_to_rgba_bytes(rgba: np.ndarray) -> np.ndarray:
     return out
 
 
+def rgb_keys(rgb: np.ndarray) -> np.ndarray:
+    """(k, 3) (or the first 3 of (k, 4)) uint8 colours as (k,) int64 keys R << 16 | G << 8 | B."""
+    rgb = rgb[:, :3].astype(np.int64)
+    return (rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]
+
+
 def rgba_keys(rgba: np.ndarray) -> np.ndarray:
     """(..., 4) uint8 RGBA as (...) uint32 keys R << 24 | G << 16 | B << 8 | A: one number a colour, ordered
     by red, then green, blue and alpha (the order of glTF primitives and of dominant-colour ties)."""

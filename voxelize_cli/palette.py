@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .colors import SRGB_BYTE_TO_LINEAR
+from .colors import SRGB_BYTE_TO_LINEAR, rgb_keys
 from .errors import InputError, OptionError, VoxelizeWarning
 
 _KMEANS_ROUNDS = 8
@@ -118,8 +118,7 @@ def worst_channel_error(before: np.ndarray, after: np.ndarray) -> int:
 
 def distinct_rgb(colors: np.ndarray) -> int:
     """How many distinct RGB colours (k, 4) uint8 `colors` hold (alpha aside)."""
-    rgb = colors[:, :3].astype(np.int64)
-    return len(np.unique((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]))
+    return len(np.unique(rgb_keys(colors)))
 
 
 def fit_colors(colors: np.ndarray, limit: int, holder: str) -> np.ndarray:

@@ -52,7 +52,8 @@ VIEWS = {
 }
 
 
-def _linear_rgb(hex_color: str) -> tuple[float, float, float]:
+def linear_rgb(hex_color: str) -> tuple[float, float, float]:
+    """The linear RGB of an sRGB '#rrggbb' (`OptionError` for another spelling)."""
     r, g, b, _ = (float(c) for c in parse_hex_color(hex_color))
     return r, g, b
 
@@ -80,9 +81,9 @@ class PreviewOptions:
     size: tuple[int, int] = DEFAULT_PREVIEW_SIZE
     view: View = DEFAULT_VIEW
     light_dir: tuple[float, float, float] = DEFAULT_LIGHT_DIR
-    specular_color: tuple[float, float, float] = field(default_factory=lambda: _linear_rgb(DEFAULT_SPECULAR_COLOR))
+    specular_color: tuple[float, float, float] = field(default_factory=lambda: linear_rgb(DEFAULT_SPECULAR_COLOR))
     shininess: float = DEFAULT_SHININESS
-    background: tuple[float, float, float] = field(default_factory=lambda: _linear_rgb(DEFAULT_BACKGROUND))
+    background: tuple[float, float, float] = field(default_factory=lambda: linear_rgb(DEFAULT_BACKGROUND))
 
     def __post_init__(self) -> None:
         w, h = self.size
@@ -96,10 +97,6 @@ class PreviewOptions:
         if not (math.isfinite(self.shininess) and self.shininess >= 0):
             raise OptionError(f"{{PreviewOptions.shininess}} must be a number >= 0, not {self.shininess}",
                               fields=("PreviewOptions.shininess",))
-
-    def check(self) -> PreviewOptions:
-        """Self: the options were checked when they were built."""
-        return self
 
 
 #: the command line's flag for each field, for its messages (`OptionError.with_flag`)
@@ -261,7 +258,6 @@ def render(batches: list[Batch], options: PreviewOptions, bounds: tuple[np.ndarr
     `bounds` (min (3,), max (3,)) fixes the framing (to show two models with the same camera);
     by default the batches' own bounds.
     """
-    options.check()
     moderngl, ctx = _context()
     try:
         return _render(moderngl, ctx, batches, options, bounds)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..colors import rgb_keys
 from ..data import Blocks, VoxelGrid
 from ..errors import FormatLimitError, VoxelizeWarning
 from ..voxelizers.grid import bounds
@@ -64,21 +65,16 @@ def vox_cells(blocks: Blocks) -> np.ndarray:
     return np.column_stack([c[:, 0], -c[:, 2], c[:, 1]])
 
 
-def _rgb_keys(rgb: np.ndarray) -> np.ndarray:
-    rgb = rgb.astype(np.int64)
-    return (rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]
-
-
 def write_vox(blocks: Blocks, name: str, metadata: dict | None = None) -> dict[str, bytes]:
     """Encode the blocks as a MagicaVoxel .vox file; they may have at most 255 colours (`api.convert` reduces
     more to those, `palette.fit_colors`)."""
     _unique_cells(blocks)
     colors = blocks.colors
-    keys = np.unique(_rgb_keys(colors[:, :3]))
+    keys = np.unique(rgb_keys(colors))
     if len(keys) > VOX_MAX_COLORS:
         raise FormatLimitError(f".vox holds {VOX_MAX_COLORS} colours, not the blocks' {len(keys):,}; reduce them "
                                "first (palette.fit_colors, or --palette N)")
-    index = np.searchsorted(keys, _rgb_keys(colors[:, :3])) + 1  # palette index 0 means empty
+    index = np.searchsorted(keys, rgb_keys(colors)) + 1  # palette index 0 means empty
     cells = vox_cells(blocks)
     lo, hi = bounds(cells)
     local = cells - lo
