@@ -247,23 +247,28 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path):
     assert not (tmp_path / "c.glb").exists()
 
 
-def test_companions_the_scan_misses_are_sent_when_a_worker_asks(tmp_path, cluster, monkeypatch):
-    # An MTL library named on a continuation line (mtllib \ crate.mtl): the client's quick scan does not see
-    # it, the worker looks for it, and the job goes out again with it; the output is the local one.
+def test_a_library_on_a_continuation_line_goes_out_with_the_first_bundle(tmp_path, cluster):
+    # An MTL library named on a continuation line (mtllib \ crate.mtl) and a comment after a name: the
+    # bundle holds the library and its texture from the start (no job goes out twice), and the output is
+    # the local one.
     from voxelize_cli import ConvertOptions, convert
-    from voxelize_cli.cluster import connect, convert_many
+    from voxelize_cli.cluster import bundle, connect, convert_many
+    from voxelize_cli.plan import Job
 
     source = tmp_path / "src"
     source.mkdir()
     for suffix in ("mtl", "png"):
         shutil.copy(ROOT / "samples" / f"crate.{suffix}", source)
-    text = (ROOT / "samples" / "crate.obj").read_text().replace("mtllib crate.mtl", "mtllib \\\ncrate.mtl")
+    text = (ROOT / "samples" / "crate.obj").read_text().replace("mtllib crate.mtl", "mtllib \\\ncrate.mtl # wood")
     (source / "crate.obj").write_text(text)
-    local = convert(source / "crate.obj", tmp_path / "local.glb", ConvertOptions(resolution=16))
+    options = ConvertOptions(resolution=16)
+    local = convert(source / "crate.obj", tmp_path / "local.glb", options)
     assert not local.warnings  # the continuation line reads the library
+    sent = bundle(Job(source / "crate.obj", tmp_path / "out" / "crate.voxel.glb"), options)
+    assert sorted(sent.files) == ["./crate.obj", "crate.mtl", "crate.png"]
     client = connect(cluster.address)
     try:
-        (report,) = convert_many([source / "crate.obj"], tmp_path / "out", ConvertOptions(resolution=16), client)
+        (report,) = convert_many([source / "crate.obj"], tmp_path / "out", options, client)
     finally:
         client.close(timeout=5)
     assert report.status == "converted" and not report.warnings
@@ -336,18 +341,21 @@ def test_a_file_that_kills_its_workers_fails_alone(tmp_path):
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(st.sampled_from([b"mtllib", b" ", b"\t", b"\n", b"\r\n", b"a.mtl", b"b c.mtl", b"#", b"v 1 2 3",
-                                 b"xmtllib", b"mtllib\n", b"\xff"]), max_size=24))
-def test_the_mtllib_scan_finds_what_a_line_by_line_reading_finds(parts):
-    import re
-
-    from voxelize_cli.io.obj import mtllib_lines
+@given(st.lists(st.sampled_from([b"mtllib", b" ", b"\t", b"\n", b"\r\n", b"\r", b"\\", b"a.mtl", b"b c.mtl", b"#",
+                                 b"v 1 2 3", b"f 1 2 x", b"xmtllib", b"mtllib\n", b"\xff", b"\xc2\xa0"]),
+                max_size=24))
+def test_the_libraries_bundled_are_the_libraries_the_parser_reads(parts):
+    # obj_libraries walks the lines as parse_obj does; where parse_obj stops at a bad line, the libraries it
+    # names are the first of obj_libraries' (which reads on: a file that fails needs no more)
+    from voxelize_cli import _parsers
 
     data = b"".join(parts)
-    lines = re.split(rb"\r?\n", data)
-    expected = [line.lstrip(b" \t")[len(b"mtllib"):].decode("utf-8", "replace").strip()
-                for line in lines if re.match(rb"[ \t]*mtllib[ \t]", line)]
-    assert mtllib_lines(data) == expected
+    for cap in (0, 1, 2, 64):
+        read = [raw for _, raw in _parsers.parse_obj(data, cap)[3]][:cap]
+        bundled = _parsers.obj_libraries(data, cap)
+        assert bundled[:len(read)] == read and len(bundled) <= cap
+        if _parsers.parse_obj(data, cap)[0] is None:
+            assert bundled == read
 
 
 def test_companions_reached_through_symlinks_and_parent_folders_travel_under_the_names_read(tmp_path, cluster):

@@ -352,6 +352,7 @@ typedef struct {
      * its own rows until the chunks are merged: these columns list those corners (int64 offsets) */
     int later_chunk;
     column relative_v, relative_t;
+    int libraries_only; /* obj_libraries: every statement but mtllib is passed over */
     int64_t lines; /* lines walked */
 } obj_state;
 
@@ -534,6 +535,7 @@ static int statement(obj_state *s, const unsigned char *p, const unsigned char *
     const unsigned char *key_end = skip_token(p, end);
     size_t key = (size_t)(key_end - p);
     const unsigned char *rest = skip_space(key_end, end);
+    if (s->libraries_only && !(key == 6 && memcmp(p, "mtllib", 6) == 0)) return 0;
     if (key == 1 && p[0] == 'v') return vertex_line(s, rest, end, line, 1);
     if (key == 1 && p[0] == 'f') return face_line(s, rest, end, line);
     if (key == 2 && p[0] == 'v' && p[1] == 't') return vertex_line(s, rest, end, line, 0);
@@ -967,6 +969,44 @@ done:
     return out;
 }
 
+/* obj_libraries(data, max_libraries) -> [name, ...]: the MTL libraries that parse_obj(data, max_libraries)
+ * names, found by the same walk over the same logical lines (continuations, comments, whitespace), only
+ * with every other statement passed over and nothing stopping at a bad line: what a reader of the file
+ * may open, for a caller that ships the files before the file is read (the cluster's bundles). */
+static PyObject *py_obj_libraries(PyObject *self, PyObject *args) {
+    Py_buffer data;
+    long long max_libraries;
+    if (!PyArg_ParseTuple(args, "y*L", &data, &max_libraries)) return NULL;
+    if (max_libraries < 0 || max_libraries > (1 << 20)) {
+        PyBuffer_Release(&data);
+        PyErr_SetString(PyExc_ValueError, "obj_libraries needs 0 <= max_libraries <= 2^20");
+        return NULL;
+    }
+    obj_state s;
+    PyObject *out = NULL;
+    if (!state_init(&s, max_libraries, 0)) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    s.libraries_only = 1;
+    int walked;
+    Py_BEGIN_ALLOW_THREADS;
+    walked = parse_lines(&s, data.buf, (const unsigned char *)data.buf + data.len);
+    Py_END_ALLOW_THREADS;
+    if (walked < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    out = names_list(&s.libraries);
+    /* parse_obj keeps one name past the cap, to warn of the rest: that one is not read */
+    if (out && PyList_GET_SIZE(out) > max_libraries && PyList_SetSlice(out, max_libraries, PY_SSIZE_T_MAX, NULL) < 0)
+        Py_CLEAR(out);
+done:
+    state_free(&s);
+    PyBuffer_Release(&data);
+    return out;
+}
+
 /* ---------------------------------------------------------------- plain number lines (ASCII PLY, STL) */
 
 /* ascii_rows(data, offset, rows, width) -> ((rows, width) float64 block, offset after them) or None.
@@ -1093,6 +1133,8 @@ static PyMethodDef methods[] = {
     {"parse_obj", py_parse_obj, METH_VARARGS,
      "parse_obj(data: bytes, max_libraries, threads=1, min_chunk=4 MiB) -> (error, skipped_count, skipped, "
      "libraries) or (None, skipped_count, skipped, libraries, columns, materials, has_colors)"},
+    {"obj_libraries", py_obj_libraries, METH_VARARGS,
+     "obj_libraries(data: bytes, max_libraries) -> [name: bytes, ...], the MTL libraries parse_obj names"},
     {"ascii_rows", py_ascii_rows, METH_VARARGS,
      "ascii_rows(data, offset, rows, width) -> ((rows, width) float64 block, offset after) or None"},
     {"stl_vertices", py_stl_vertices, METH_VARARGS,

@@ -36,7 +36,7 @@ from .colors import parse_hex_color, rgba_keys
 from .data import BlockList, CubeMesh, QuadMesh, SourceMesh, VoxelGrid
 from .errors import InputError, OptionError, OutputError, VoxelizeError, VoxelizeWarning
 from .identity import option_files, output_metadata
-from .io import LoadedModel, read_model, save, writer_for
+from .io import read_model, save, writer_for
 from .io.atomic import refuse_replacing, write_files_atomically
 from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
 from .meshing.certify import certify_manifold
@@ -297,8 +297,7 @@ def apply_palette(blocks: VoxelGrid | BlockList, options: PaletteOptions | None 
 def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None = None,
             options: ConvertOptions | None = None, *, preview: str | os.PathLike | None = None,
             preview_options: PreviewOptions | None = None, preview_compare: bool = False,
-            on_stage: Callable[[str], None] | None = None, on_read: Callable[[LoadedModel], None] | None = None,
-            **overrides) -> FileReport:
+            on_stage: Callable[[str], None] | None = None, **overrides) -> FileReport:
     """Convert one model file to a voxel mesh file.
 
     Parameters
@@ -316,8 +315,6 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         The preview shows the source model (left) beside the voxels (right).
     on_stage : callable or None
         Called with "reading", "voxelizing", "meshing", "writing", "rendering" as each begins.
-    on_read : callable or None
-        Called with the `LoadedModel` once the model is read (what files it read, and looked for in vain).
     **overrides
         Fields of `ConvertOptions`, e.g. ``block_size=0.1``.
 
@@ -349,8 +346,6 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             stage = on_stage or (lambda name: None)
             stage("reading")
             model = read_model(input_path, options.load_options())
-            if on_read is not None:
-                on_read(model)
             mesh = model.mesh
             read = [Path(input_path), *model.companions, *model.missing,  # what no output may replace
                     *option_files(options).values()]

@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING
 from .api import ConvertOptions, FileReport, convert
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .identity import options_fingerprint
-from .io import LoadedModel
 from .io.textures import SHARED_TEXTURE_BYTES, share_decoded_textures
 from .plan import Job, plan, up_to_date
 from .signals import DeferredStops
@@ -70,16 +69,15 @@ def _convert_job(job: Job, options: ConvertOptions, preview: PreviewRequest | No
 
 
 def convert_job(job: Job, options: ConvertOptions, preview: PreviewRequest | None = None, *,
-                on_stage: Callable[[str], None] | None = None,
-                on_read: Callable[[LoadedModel], None] | None = None) -> FileReport:
+                on_stage: Callable[[str], None] | None = None) -> FileReport:
     """Convert one job; a user error (or a bug) becomes a failed report, so one bad file does not stop a
-    batch. `on_stage` and `on_read` are `api.convert`'s."""
+    batch. `on_stage` is `api.convert`'s."""
     preview = preview or PreviewRequest()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VoxelizeWarning)  # the report lists them
         try:
             return convert(job.input, job.output, options, preview=preview.path, preview_options=preview.options,
-                           preview_compare=preview.compare, on_stage=on_stage, on_read=on_read)
+                           preview_compare=preview.compare, on_stage=on_stage)
         except VoxelizeError as err:
             if isinstance(err, OptionError):
                 err.with_path(str(job.input))

@@ -11,9 +11,8 @@ folder, and the bytes and hashes of the same files).
 
 Which companions a model needs, its format says (`io.registry.ReaderFormat.companions`, registered beside
 each reader: an OBJ's MTL libraries and their textures, a glTF's buffers and images), found by the same
-lookups the reader makes (`ModelFiles`). Should a worker look for a file that was not sent (a reference that
-quick reading did not see, such as an ``mtllib`` on a continuation line), it says so, and the client sends
-the job again with that file, up to `ROUNDS` times.
+lookups the reader makes (`ModelFiles`) in the references the reader itself sees (an OBJ's ``mtllib`` lines
+by the parser's own walk, continuation lines and all): a job goes out once, with every file it may open.
 """
 
 from __future__ import annotations
@@ -22,7 +21,7 @@ import os
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -38,8 +37,6 @@ from .signals import DeferredStops
 
 #: environment variables naming the scheduler, in the order they are read (Dask's own is the second)
 SCHEDULER_VARIABLES = ("VOXELIZE_SCHEDULER", "DASK_SCHEDULER_ADDRESS")
-#: how many times a job may go out before its missing companions count as missing
-ROUNDS = 4
 #: small files travel together: at most this many in one task, of at most this many bytes in all ...
 GROUP_FILES, GROUP_BYTES = 16, 8 << 20
 #: ... and no fewer tasks than this many for each worker thread; this many tasks a thread are sent ahead
@@ -106,10 +103,6 @@ class Bundle:
     files: dict[str, bytes]
     output_name: str
     options: ConvertOptions
-    #: references looked up in vain so far, with the folder each is relative to (relative to root)
-    asked: set[tuple[str, str]] = field(default_factory=set)
-    #: how many times the job has gone out with this bundle or an earlier one
-    rounds: int = 1
     #: the files that options name (`identity.option_files`), by field: where each is among `files`
     option_files: dict[str, str] = field(default_factory=dict)
 
@@ -128,12 +121,12 @@ def _companions(job: Job, options: ConvertOptions) -> list[Path]:
         return fmt.companions(job.input, job.input.read_bytes(), files)
 
 
-def bundle(job: Job, options: ConvertOptions, extra: Sequence[Path] = ()) -> Bundle:
-    """The model of `job` and its companions (and `extra` files) as bytes, each under the path its reference
+def bundle(job: Job, options: ConvertOptions) -> Bundle:
+    """The model of `job` and its companions as bytes, each under the path its reference
     leads to from the model's folder (not where a symlink points: the worker's reader looks the reference
     up), relative to the folder that holds them all (the model's own, unless a reference climbs out of it).
     """
-    companions = list(dict.fromkeys([*_companions(job, options), *extra]))
+    companions = list(dict.fromkeys(_companions(job, options)))
     model_folder = os.path.abspath(job.input.parent)
     places = [os.path.abspath(p) for p in companions]  # as the references lead, ".." taken lexically
     root = os.path.commonpath([model_folder, *(os.path.dirname(place) for place in places)])
@@ -148,8 +141,8 @@ def bundle(job: Job, options: ConvertOptions, extra: Sequence[Path] = ()) -> Bun
 # ---------------------------------------------------------------- on a worker
 
 def convert_bundle(b: Bundle) -> dict:
-    """Run on a worker: convert the bundle's model in a private folder; the report, the output files' bytes,
-    the references looked up in vain (relative to the bundle's root), and the worker's address."""
+    """Run on a worker: convert the bundle's model in a private folder; the report, the output files' bytes
+    and the worker's address."""
     try:
         from distributed import get_worker
 
@@ -166,15 +159,12 @@ def convert_bundle(b: Bundle) -> dict:
             target = root / name
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(data)
-        seen: list = []
         job = Job(root / b.model, out / b.output_name)
         options = replace(b.options, **{name: str(root / place)  # type: ignore[arg-type]  # FILE_OPTIONS are str
                                         for name, place in b.option_files.items()})
-        report = convert_job(job, options, on_read=seen.append)
+        report = convert_job(job, options)
         outputs = {p.name: p.read_bytes() for p in sorted(out.iterdir())} if report.status == "converted" else {}
-        unresolved = [(raw, os.path.relpath(base, root)) for raw, base in (seen[0].unresolved if seen else ())]
-        return {"report": _relocated(report, str(root), str(out)), "outputs": outputs, "unresolved": unresolved,
-                "worker": worker}
+        return {"report": _relocated(report, str(root), str(out)), "outputs": outputs, "worker": worker}
 
 
 def convert_bundles(bundles: list[Bundle]) -> list[dict]:
@@ -224,7 +214,7 @@ def _run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
     address = client.scheduler.address
 
     def submit(group: list[int]):
-        key = f"voxelize-{group[0]}-{group[-1]}-{bundles[group[0]].rounds}-{time.monotonic_ns()}"
+        key = f"voxelize-{group[0]}-{group[-1]}-{time.monotonic_ns()}"
         future = client.submit(convert_bundles, [bundles[i] for i in group], key=key, pure=False)
         futures[future] = group
         return future
@@ -281,11 +271,6 @@ def _run_jobs_on_cluster(jobs: list[Job], options: ConvertOptions, client,
                         undelivered.update(dict.fromkeys(group, err))
                     continue
                 for i, result in zip(group, results):
-                    again = _missing_companions(jobs[i], options, bundles[i], result["unresolved"])
-                    if again is not None:
-                        bundles[i] = again
-                        send_again([i], None)
-                        continue
                     writes[writer.submit(_write_result, jobs[i], options, bundles.pop(i), result)] = i
             report_writes(block=False)
             top_up()
@@ -373,27 +358,6 @@ def _client_root(job: Job, b: Bundle) -> Path:
     """The client's folder that the bundle's paths are relative to."""
     return Path(os.path.normpath(os.path.join(os.path.abspath(job.input.parent),
                                               os.path.relpath(".", os.path.dirname(b.model)))))
-
-
-def _missing_companions(job: Job, options: ConvertOptions, b: Bundle, unresolved) -> Bundle | None:
-    """The bundle again with the files that the worker looked for in vain and the client has, or None
-    (nothing to add, or the job has gone out `ROUNDS` times)."""
-    asked = {(raw, base) for raw, base in unresolved} - b.asked
-    if not asked or b.rounds >= ROUNDS:
-        return None
-    root = _client_root(job, b)
-    files = ModelFiles(job.input, options.load_options())
-    extra = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", VoxelizeWarning)
-        for raw, base in sorted(asked):  # the lookup the worker made, made here
-            found = files.find(raw, Path(os.path.normpath(root / base)))
-            if found is not None and os.path.relpath(os.path.abspath(found), root) not in b.files:
-                extra.append(found)
-    if not extra:
-        return None
-    sent = [root / name for name in b.files if name != b.model]
-    return replace(bundle(job, options, [*sent, *extra]), asked=b.asked | asked, rounds=b.rounds + 1)
 
 
 def _write_result(job: Job, options: ConvertOptions, b: Bundle, result: dict) -> FileReport:

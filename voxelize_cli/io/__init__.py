@@ -62,8 +62,7 @@ def read_model(path: str | os.PathLike, options: LoadOptions = LoadOptions()) ->
     if len(mesh.faces) > options.max_triangles:
         raise LimitError(f"the model has {len(mesh.faces):,} triangles, more than --max-triangles "
                          f"{options.max_triangles:,}; raise it if the machine has the memory", path=str(path))
-    return LoadedModel(validate_source(mesh, str(path)), identity, dict(files.read), tuple(files.missing),
-                       tuple(files.unresolved))
+    return LoadedModel(validate_source(mesh, str(path)), identity, dict(files.read), tuple(files.missing))
 
 
 def validate_source(mesh: SourceMesh, path: str) -> SourceMesh:

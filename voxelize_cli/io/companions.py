@@ -59,15 +59,12 @@ class LoadedModel:
         The companion files read (MTL, textures, buffers), in the order first read.
     missing : tuple of Path
         Companion files the model names that were not found.
-    unresolved : tuple of (str, Path)
-        Each reference that nothing answered, as written, with the folder it is relative to.
     """
 
     mesh: SourceMesh
     identity: FileIdentity
     companions: Mapping[Path, FileIdentity]
     missing: tuple[Path, ...]
-    unresolved: tuple[tuple[str, Path], ...] = ()
 
 
 def clean_reference(raw: str) -> str:
@@ -91,8 +88,6 @@ class ModelFiles:
         Every companion read, in the order first read.
     missing : list of Path
         Every companion looked for and not found.
-    unresolved : list of (str, Path)
-        Every reference that found nothing, and the folder it was relative to.
     """
 
     def __init__(self, model: Path, options: LoadOptions):
@@ -101,7 +96,6 @@ class ModelFiles:
         self.options = options
         self.read: dict[Path, FileIdentity] = {}
         self.missing: list[Path] = []
-        self.unresolved: list[tuple[str, Path]] = []
         self._root = self.folder.resolve()
         self._folders: dict[str, Path] = {}  # see `resolved`
         self._model_identity: _Hashing | None = None
@@ -171,8 +165,6 @@ class ModelFiles:
         if found is not None:
             refused = self._outside(raw, found)  # a fallback may have found another file, or a symlink out
             return (None, refused) if refused is not None else (found, None)
-        if (raw, base) not in self.unresolved:
-            self.unresolved.append((raw, base))
         return None, None
 
     def find(self, raw: str, base: Path | None = None) -> Path | None:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import re
 import warnings
 from pathlib import Path, PurePath
 
@@ -228,30 +227,13 @@ def _materials(used: dict[str, int], library: dict[str, MtlMaterial], files: Mod
     return tuple(out), defs
 
 
-_MTLLIB = re.compile(rb"[ \t]*mtllib[ \t]+([^\r\n]*)")
-
-
-def mtllib_lines(data: bytes) -> list[str]:
-    """What follows ``mtllib`` on each line of the OBJ `data` that starts with it (blanks before it allowed),
-    stripped: each ``mtllib`` found by bytes.find (a line-anchored regex is 10x slower), then judged. A quick
-    scan: a library named on a continuation line (``mtllib \\``) is not seen."""
-    found, at = [], data.find(b"mtllib")
-    while at >= 0:
-        line = data.rfind(b"\n", 0, at) + 1
-        line = max(line, data.rfind(b"\r", 0, at) + 1)
-        match = _MTLLIB.match(data, line)
-        if match is not None and match.start(1) > at:
-            found.append(match.group(1).decode("utf-8", "replace").strip())
-        at = data.find(b"mtllib", at + 6)
-    return found
-
-
 def companion_files(path: Path, data: bytes, files: ModelFiles) -> list[Path]:
-    """The files that reading the OBJ `data` opens, found as `read_obj` finds them: the MTL libraries its
-    ``mtllib`` lines name (`mtllib_lines`) and, when textures are read, every library's ``map_Kd`` image."""
+    """The files that reading the OBJ `data` may open, found as `read_obj` finds them: the MTL libraries that
+    the parser names (`_parsers.obj_libraries`, the same walk over the same lines) and, when textures are read,
+    every library's ``map_Kd`` image."""
     found: list[Path] = []
-    for rest in mtllib_lines(data):
-        for name in _library_names(files, rest):
+    for raw in _parsers.obj_libraries(data, _MAX_LIBRARIES):
+        for name in _library_names(files, raw.decode("utf-8", errors="replace")):
             library = files.find(name)
             if library is None or library in found:
                 continue
