@@ -15,8 +15,6 @@ from pathlib import Path
 
 import pytest
 from conftest import ROOT, need_models
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 pytest.importorskip("distributed")
 
@@ -338,24 +336,6 @@ def test_a_file_that_kills_its_workers_fails_alone(tmp_path):
     assert "every Dask worker that took it died while converting it" in files["crate04poison.obj"]["error"]
     assert [name for name, f in files.items() if f["status"] != "converted"] == ["crate04poison.obj"]
     assert len(list((tmp_path / "out").iterdir())) == 47
-
-
-@settings(max_examples=300, deadline=None)
-@given(st.lists(st.sampled_from([b"mtllib", b" ", b"\t", b"\n", b"\r\n", b"\r", b"\\", b"a.mtl", b"b c.mtl", b"#",
-                                 b"v 1 2 3", b"f 1 2 x", b"xmtllib", b"mtllib\n", b"\xff", b"\xc2\xa0"]),
-                max_size=24))
-def test_the_libraries_bundled_are_the_libraries_the_parser_reads(parts):
-    # obj_libraries walks the lines as parse_obj does; where parse_obj stops at a bad line, the libraries it
-    # names are the first of obj_libraries' (which reads on: a file that fails needs no more)
-    from voxelize_cli import _parsers
-
-    data = b"".join(parts)
-    for cap in (0, 1, 2, 64):
-        read = [raw for _, raw in _parsers.parse_obj(data, cap)[3]][:cap]
-        bundled = _parsers.obj_libraries(data, cap)
-        assert bundled[:len(read)] == read and len(bundled) <= cap
-        if _parsers.parse_obj(data, cap)[0] is None:
-            assert bundled == read
 
 
 def test_companions_reached_through_symlinks_and_parent_folders_travel_under_the_names_read(tmp_path, cluster):

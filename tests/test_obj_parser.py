@@ -379,3 +379,21 @@ def test_a_huge_concave_face_is_refused_in_one_line(tmp_path):
     with pytest.raises(ParseError, match="a concave face with 150,000 corners: voxelize ear-clips faces of up to "
                                          "100,000 corners"):
         read_obj(*reading(huge_face(tmp_path, 150_000, star=True)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.sampled_from([b"mtllib", b" ", b"\t", b"\n", b"\r\n", b"\r", b"\\", b"a.mtl", b"b c.mtl", b"#",
+                                 b"v 1 2 3", b"f 1 2 x", b"xmtllib", b"mtllib\n", b"\xff", b"\xc2\xa0"]),
+                max_size=24))
+def test_the_libraries_bundled_are_the_libraries_the_parser_reads(parts):
+    # obj_libraries walks the lines as parse_obj does; where parse_obj stops at a bad line, the libraries it
+    # names are the first of obj_libraries' (which reads on: a file that fails needs no more)
+    from voxelize_cli import _parsers
+
+    data = b"".join(parts)
+    for cap in (0, 1, 2, 64):
+        read = [raw for _, raw in _parsers.parse_obj(data, cap)[3]][:cap]
+        bundled = _parsers.obj_libraries(data, cap)
+        assert bundled[:len(read)] == read and len(bundled) <= cap
+        if _parsers.parse_obj(data, cap)[0] is None:
+            assert bundled == read

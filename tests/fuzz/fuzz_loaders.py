@@ -104,9 +104,13 @@ def mutate(data: bytes, ops: list[tuple[str, int, int]]) -> bytes:
 
 
 def load_bytes(loader: str, data: bytes) -> str | None:
-    """Load `data` as a `loader` file; the crash description, or None when it behaved."""
+    """Load `data` as a `loader` file, after listing the files it names as the cluster does (which must not
+    fail at all); the crash description, or None when it behaved."""
     from voxelize_cli import load
     from voxelize_cli.errors import VoxelizeError
+    from voxelize_cli.io.companions import ModelFiles
+    from voxelize_cli.io.registry import reader_for
+    from voxelize_cli.options import LoadOptions
 
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -114,6 +118,14 @@ def load_bytes(loader: str, data: bytes) -> str | None:
         path = folder / f"model.{loader}"
         path.write_bytes(data)
         started = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                companions = reader_for(path).companions
+                if companions is not None:
+                    companions(path, data, ModelFiles(path, LoadOptions()))
+        except Exception as err:  # noqa: BLE001 - a bundle must always be made
+            return f"companions: {err.__class__.__name__}: {err}"
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
