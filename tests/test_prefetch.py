@@ -1,5 +1,5 @@
-"""Reading ahead (`voxelize_cli.prefetch`): a one-OBJ command parses its input while it imports the pipeline,
-and what it writes or says is exactly what it would without."""
+"""Reading ahead (`voxelize_cli.prefetch`): a one-OBJ command parses its input while it imports the pipeline
+and passes the `ReadAhead` down to the reader, and what it writes or says is exactly what it would without."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ import sys
 import pytest
 from conftest import ROOT
 
-from voxelize_cli import load, prefetch
 from voxelize_cli.cli import _worth_reading_ahead
+from voxelize_cli.io import read_model
+from voxelize_cli.prefetch import ReadAhead
 
 PROBE = r"""
 import sys, threading
@@ -42,13 +43,6 @@ def run(mode: str, *args: str, cwd=None) -> tuple[int, str, list[str]]:
     rest = "\n".join(ln for ln in lines if not ln.startswith("PARSES ")).strip()
     rest = re.sub(r"\(\d+\.\d+ s\)", "(time)", rest)  # the summary's seconds
     return done.returncode, rest, [name for name in parses.split(",") if name]
-
-
-@pytest.fixture(autouse=True)
-def nothing_pending():
-    prefetch._forget()
-    yield
-    prefetch._forget()
 
 
 def test_the_read_ahead_parse_is_the_only_one_and_the_output_is_the_same(tmp_path):
@@ -83,52 +77,67 @@ TRIANGLE = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
 TWO = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n"
 
 
-def wait_for_read_ahead(path) -> None:
-    prefetch.start_obj(str(path))
-    prefetch._pending.thread.join()
-    assert prefetch._pending.parsed is not None
+def wait_for_read_ahead(path) -> ReadAhead:
+    ahead = ReadAhead(str(path))
+    ahead.thread.join()
+    assert ahead.parsed is not None
+    return ahead
+
+
+def load(path, ahead: ReadAhead):
+    return read_model(path, read_ahead=ahead).mesh
 
 
 def test_a_file_rewritten_after_the_read_ahead_is_read_again(tmp_path):
     path = tmp_path / "m.obj"
     path.write_text(TRIANGLE)
-    wait_for_read_ahead(path)
+    ahead = wait_for_read_ahead(path)
     path.write_text(TWO)  # another size
-    assert len(load(path).faces) == 2
-    assert prefetch._pending is None
+    assert len(load(path, ahead).faces) == 2
+    assert ahead.data is ahead.taken is ahead.parsed is None  # dropped, not held
 
 
 def test_a_same_size_rewrite_is_read_again(tmp_path):
     path = tmp_path / "m.obj"
     path.write_text(TRIANGLE)
     before = os.stat(path)
-    wait_for_read_ahead(path)
+    ahead = wait_for_read_ahead(path)
     path.write_text(TRIANGLE.replace("v 1 0 0", "v 2 0 0"))
     os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns))  # even with the old modification time
-    assert load(path).vertices[1, 0] == 2.0
+    assert load(path, ahead).vertices[1, 0] == 2.0
 
 
 def test_a_file_replaced_by_another_is_read_again(tmp_path):
     path, other = tmp_path / "m.obj", tmp_path / "other.obj"
     path.write_text(TRIANGLE)
     other.write_text(TRIANGLE.replace("v 0 1 0", "v 0 3 0"))
-    wait_for_read_ahead(path)
+    ahead = wait_for_read_ahead(path)
     os.replace(other, path)
-    assert load(path).vertices[2, 1] == 3.0
+    assert load(path, ahead).vertices[2, 1] == 3.0
 
 
 def test_an_unchanged_file_uses_the_read_ahead(tmp_path, monkeypatch):
     path = tmp_path / "m.obj"
     path.write_text(TWO)
-    wait_for_read_ahead(path)
+    ahead = wait_for_read_ahead(path)
     from voxelize_cli import _parsers
 
     def refuse(*args):
         raise AssertionError("parsed again")
 
     monkeypatch.setattr(_parsers, "parse_obj", refuse)
-    assert len(load(path).faces) == 2
-    assert prefetch._pending is None  # taken once: its memory is not held
+    assert len(load(path, ahead).faces) == 2
+    assert ahead.data is ahead.taken is ahead.parsed is None  # taken once: its memory is not held
+    with pytest.raises(AssertionError, match="parsed again"):  # and once only
+        load(path, ahead)
+
+
+def test_a_read_ahead_of_another_file_is_not_taken(tmp_path, monkeypatch):
+    path, other = tmp_path / "m.obj", tmp_path / "other.obj"
+    path.write_text(TRIANGLE)
+    other.write_text(TWO)
+    ahead = wait_for_read_ahead(other)
+    assert len(load(path, ahead).faces) == 1
 
 
 def test_when_to_read_ahead(tmp_path, monkeypatch):

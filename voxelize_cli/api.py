@@ -42,6 +42,7 @@ from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
 from .meshing.certify import certify_manifold
 from .meshing.frame import needs_local_frame, to_local_frame
 from .options import GridOptions, LoadOptions, MeshOptions, PaletteOptions, ShaderOptions
+from .prefetch import ReadAhead
 from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 from .voxelizers.grid import bounds, distinct, used_points
@@ -297,7 +298,8 @@ def apply_palette(blocks: VoxelGrid | BlockList, options: PaletteOptions | None 
 def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None = None,
             options: ConvertOptions | None = None, *, preview: str | os.PathLike | None = None,
             preview_options: PreviewOptions | None = None, preview_compare: bool = False,
-            on_stage: Callable[[str], None] | None = None, **overrides) -> FileReport:
+            on_stage: Callable[[str], None] | None = None, read_ahead: ReadAhead | None = None,
+            **overrides) -> FileReport:
     """Convert one model file to a voxel mesh file.
 
     Parameters
@@ -315,6 +317,8 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         The preview shows the source model (left) beside the voxels (right).
     on_stage : callable or None
         Called with "reading", "voxelizing", "meshing", "writing", "rendering" as each begins.
+    read_ahead : prefetch.ReadAhead or None
+        The input read (and parsed) ahead while voxelize started; used only if it is still that file.
     **overrides
         Fields of `ConvertOptions`, e.g. ``block_size=0.1``.
 
@@ -345,7 +349,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             warnings.simplefilter("always", VoxelizeWarning)
             stage = on_stage or (lambda name: None)
             stage("reading")
-            model = read_model(input_path, options.load_options())
+            model = read_model(input_path, options.load_options(), read_ahead)
             mesh = model.mesh
             read = [Path(input_path), *model.companions, *model.missing,  # what no output may replace
                     *option_files(options).values()]

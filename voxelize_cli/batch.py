@@ -18,6 +18,7 @@ from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .identity import options_fingerprint
 from .io.textures import SHARED_TEXTURE_BYTES, share_decoded_textures
 from .plan import Job, plan, up_to_date
+from .prefetch import ReadAhead
 from .signals import DeferredStops
 from .threads import worker_threads
 
@@ -54,12 +55,12 @@ class PreviewRequest:
 
 
 def _convert_job(job: Job, options: ConvertOptions, preview: PreviewRequest | None,
-                 on_stage: Callable[[str], None] | None = None) -> FileReport:
+                 on_stage: Callable[[str], None] | None = None, read_ahead: ReadAhead | None = None) -> FileReport:
     """Convert one job in a worker (or this process), which a stop signal unwinds cleanly (`convert_job`)."""
     global _busy, _stopping
     _busy, _stopping = True, False
     try:
-        return convert_job(job, options, preview, on_stage=on_stage)
+        return convert_job(job, options, preview, on_stage=on_stage, read_ahead=read_ahead)
     except _WorkerTerminated:  # the atomic writer has removed its temp files on the way out
         os._exit(143)
     finally:
@@ -69,15 +70,15 @@ def _convert_job(job: Job, options: ConvertOptions, preview: PreviewRequest | No
 
 
 def convert_job(job: Job, options: ConvertOptions, preview: PreviewRequest | None = None, *,
-                on_stage: Callable[[str], None] | None = None) -> FileReport:
+                on_stage: Callable[[str], None] | None = None, read_ahead: ReadAhead | None = None) -> FileReport:
     """Convert one job; a user error (or a bug) becomes a failed report, so one bad file does not stop a
-    batch. `on_stage` is `api.convert`'s."""
+    batch. `on_stage` and `read_ahead` are `api.convert`'s."""
     preview = preview or PreviewRequest()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", VoxelizeWarning)  # the report lists them
         try:
             return convert(job.input, job.output, options, preview=preview.path, preview_options=preview.options,
-                           preview_compare=preview.compare, on_stage=on_stage)
+                           preview_compare=preview.compare, on_stage=on_stage, read_ahead=read_ahead)
         except VoxelizeError as err:
             if isinstance(err, OptionError):
                 err.with_path(str(job.input))
@@ -154,11 +155,12 @@ def _die_with_parent() -> None:
 
 def run_jobs(jobs: list[Job], options: ConvertOptions, preview: PreviewRequest | None, workers: int,
              on_done: Callable[[int, FileReport], None] | None = None,
-             on_stage: Callable[[str], None] | None = None) -> list[FileReport]:
+             on_stage: Callable[[str], None] | None = None, read_ahead: ReadAhead | None = None) -> list[FileReport]:
     """Convert `jobs` with up to `workers` processes; reports in job order.
 
     `on_done(i, report)` is called in this process as each job finishes; `on_stage(name)` (one
-    process only) as a conversion moves from stage to stage. Ctrl-C (KeyboardInterrupt) cancels
+    process only) as a conversion moves from stage to stage; `read_ahead` (one process only) is offered
+    to each job's reader. Ctrl-C (KeyboardInterrupt) cancels
     what has not started and propagates; the workers get it too, and the atomic writer leaves no
     partial file.
     """
@@ -167,7 +169,7 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: PreviewRequest |
         share_decoded_textures(SHARED_TEXTURE_BYTES if len(jobs) > 1 else 0)
         try:
             for i, job in enumerate(jobs):
-                report = reports[i] = _convert_job(job, options, preview, on_stage)
+                report = reports[i] = _convert_job(job, options, preview, on_stage, read_ahead)
                 if on_done:
                     on_done(i, report)
         finally:
@@ -284,7 +286,7 @@ def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = Fals
                  connect: Callable[[], object] | None = None,
                  on_done: Callable[[int, FileReport], None] | None = None,
                  on_start: Callable[[], None] | None = None,
-                 on_stage: Callable[[str], None] | None = None) -> BatchResult:
+                 on_stage: Callable[[str], None] | None = None, read_ahead: ReadAhead | None = None) -> BatchResult:
     """Convert the jobs of a plan (`plan.plan`) that are not up to date: here, in up to `workers` processes, or
     on a Dask cluster (`client`, or `connect`). The command line and `cluster.convert_many` both run this.
 
@@ -310,6 +312,9 @@ def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = Fals
         Called once the skipped jobs are reported, before the first conversion.
     on_stage : callable or None
         ``on_stage(name)`` as a conversion moves from stage to stage (one process here only).
+    read_ahead : prefetch.ReadAhead or None
+        A model file read (and parsed) ahead: the reader takes it if a job converted in this process reads
+        that very file, unchanged.
 
     Raises
     ------
@@ -344,7 +349,7 @@ def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = Fals
             run_jobs_on_cluster(chosen, options, client, on_done=done)
         else:
             run_jobs(chosen, options, preview, min(workers or worker_threads(), max(1, len(todo))), on_done=done,
-                     on_stage=on_stage)
+                     on_stage=on_stage, read_ahead=read_ahead)
     except KeyboardInterrupt as stop:  # Ctrl-C or SIGTERM: the reports still say what was done
         return BatchResult(reports, stop)
     finally:

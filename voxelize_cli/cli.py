@@ -244,10 +244,11 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     Writes the blocks as a mesh (GLB, glTF or PLY), coloured from the model's textures,
     vertex colours or material colours.
     """
+    read_ahead = None
     if _worth_reading_ahead(inputs, output, out_dir, format_name, force, scheduler):
-        from .prefetch import start_obj
+        from .prefetch import ReadAhead
 
-        start_obj(inputs[0])  # parsed on the other core while the imports below run on this one
+        read_ahead = ReadAhead(inputs[0])  # parsed on the other core while the imports below run on this one
     from .api import ConvertOptions
     from .batch import PreviewRequest, convert_many, plan
     from .preview import PreviewUnavailable
@@ -308,7 +309,8 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     try:
         result = convert_many(work, options, force=force, preview=preview, workers=jobs,
                               connect=connect_to_cluster if address is not None else None,
-                              on_done=progress.file_done, on_start=progress.start, on_stage=progress.stage)
+                              on_done=progress.file_done, on_start=progress.start, on_stage=progress.stage,
+                              read_ahead=read_ahead)
     except InputError as err:  # a file that an option names cannot be read: a usage error
         raise click.UsageError(err.one_line()) from None
     except VoxelizeError as err:  # no Dask, or no scheduler there: one line, before any progress

@@ -13,6 +13,7 @@ import numpy as np
 from ..data import Blocks, Mesh, SourceMesh
 from ..errors import EmptyMeshError, InputError, LimitError, OutputError, ParseError, VoxelizeError
 from ..options import LoadOptions
+from ..prefetch import ReadAhead
 
 # The format modules register themselves in the registry on import (the order of their writers is the order
 # an unknown extension's message lists them in).
@@ -36,9 +37,11 @@ def load(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> Sourc
     return read_model(path, options).mesh
 
 
-def read_model(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> LoadedModel:
+def read_model(path: str | os.PathLike, options: LoadOptions = LoadOptions(),
+               read_ahead: ReadAhead | None = None) -> LoadedModel:
     """Read any supported model file: the validated `SourceMesh`, and the identity of the file and of every
-    companion file it read (MTL, textures, buffers), and those it named but lacked.
+    companion file it read (MTL, textures, buffers), and those it named but lacked. `read_ahead`: the file
+    read (and parsed) ahead, used if it is still this file (`prefetch.ReadAhead`).
 
     Raises
     ------
@@ -51,7 +54,7 @@ def read_model(path: str | os.PathLike, options: LoadOptions = LoadOptions()) ->
         raise InputError("no such file; check the path", path=str(path))
     if not path.is_file():
         raise InputError("not a regular file; give a model file", path=str(path))
-    files = ModelFiles(path, options)
+    files = ModelFiles(path, options, read_ahead)
     try:
         mesh = fmt.read(path, files)
         identity = files.model_identity()

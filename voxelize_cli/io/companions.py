@@ -15,10 +15,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from .. import prefetch
 from ..data import SourceMesh
 from ..errors import VoxelizeWarning
 from ..options import LoadOptions
+from ..prefetch import ReadAhead
 
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]+:")  # file:, http:, ... (two letters or more: not a drive)
 _HINT = "; use --allow-external-paths to read it"
@@ -84,16 +84,20 @@ class ModelFiles:
     folder : Path
         The model's folder; references are relative to it (or to an MTL file's folder).
     options : LoadOptions
+    read_ahead : ReadAhead or None
+        The model file read (and parsed) ahead, which `read_model` and the OBJ reader take when it is of this
+        very file, unchanged.
     read : dict of Path to FileIdentity
         Every companion read, in the order first read.
     missing : list of Path
         Every companion looked for and not found.
     """
 
-    def __init__(self, model: Path, options: LoadOptions):
+    def __init__(self, model: Path, options: LoadOptions, read_ahead: ReadAhead | None = None):
         self.model = model
         self.folder = model.parent
         self.options = options
+        self.read_ahead = read_ahead
         self.read: dict[Path, FileIdentity] = {}
         self.missing: list[Path] = []
         self._root = self.folder.resolve()
@@ -102,7 +106,7 @@ class ModelFiles:
 
     def read_model(self) -> bytes:
         """The model file's bytes (what a reader parses); their identity is hashed meanwhile, in a thread."""
-        data = prefetch.take_bytes(self.model)  # read already, while voxelize was starting
+        data = self.read_ahead.take_bytes(self.model) if self.read_ahead is not None else None
         if data is None:
             data = self.model.read_bytes()
         self._model_identity = _Hashing(data)

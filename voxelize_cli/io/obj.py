@@ -17,18 +17,17 @@ from pathlib import Path, PurePath
 
 import numpy as np
 
-from .. import __version__, _parsers, prefetch
+from .. import __version__, _parsers
 from ..colors import srgb_to_linear
 from ..data import Material, Mesh, SourceMesh
 from ..errors import ParseError, VoxelizeError, VoxelizeWarning
+from ..prefetch import MAX_LIBRARIES as _MAX_LIBRARIES  # distinct mtllib names read per OBJ
 from ..threads import worker_threads
 from .companions import ModelFiles
 from .mtl import MtlMaterial, read_mtl
 from .registry import register_reader, register_writer, world_positions
 from .textures import load_texture
 from .triangulate import BATCH_SIZES, triangulate_polygon, triangulate_polygons, triangulate_quads
-
-_MAX_LIBRARIES = prefetch.MAX_LIBRARIES  # distinct mtllib names read per OBJ
 
 
 def _error(kind: str, line: int, what: str | None, value: int, count: int, text: bytes | None,
@@ -59,7 +58,8 @@ def read_obj(path: Path, files: ModelFiles) -> SourceMesh:
     textures and polygon triangulation are read and done here.
     """
     data = files.read_model()
-    result = prefetch.take_obj_parse(data, _MAX_LIBRARIES)  # parsed while voxelize was starting
+    ahead = files.read_ahead  # parsed while voxelize was starting?
+    result = ahead.take_obj_parse(data, _MAX_LIBRARIES) if ahead is not None else None
     if result is None:
         result = _parsers.parse_obj(data, _MAX_LIBRARIES, worker_threads())
     del data
