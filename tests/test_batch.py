@@ -277,25 +277,33 @@ def test_the_plan_of_a_tricky_tree_by_hand(tmp_path, monkeypatch):
     """Which files a folder gives and where their outputs go, written out by hand: files before folders, each in
     name order; hidden and symlinked folders not walked; a symlinked file taken, a dangling one skipped with a
     warning; our own outputs, other extensions and --out-dir itself (inside the folder) never inputs; upper-case
-    extensions taken; a file named twice converted once; a folder given as ``./in/``."""
+    extensions taken; a file named twice converted once; a folder given as ``./in/``; names whose only dots
+    lead them (``.obj``, ``...obj``) have no extension, as os.path.splitext says; a symlink into --out-dir is
+    no input; a symlink at an output's place that leads out of --out-dir is refused."""
+    from voxelize_cli.errors import OptionError
     from voxelize_cli.plan import plan
 
     root = tmp_path / "in"
     for name in ("b.obj", "a.OBJ", "c.txt", "x.voxel.glb", "sub/d.ply", "sub/deep/e.stl", ".hidden/f.obj",
-                 "out/g.obj", "z/h.glb"):
+                 "out/g.obj", "z/h.glb", ".obj", "...obj", "y..obj"):
         (root / name).parent.mkdir(parents=True, exist_ok=True)
         (root / name).write_text("")
     (root / "linked").symlink_to(root / "sub", target_is_directory=True)
     (root / "alias.obj").symlink_to(root / "b.obj")
     (root / "gone.obj").symlink_to(root / "nothing.obj")
+    (root / "into.obj").symlink_to(root / "out" / "g.obj")
     monkeypatch.chdir(tmp_path)  # back where it was after the test: a later one may resolve "."
     with pytest.warns(Warning, match="gone.obj: a symlink loop or a symlink to nothing"):
         jobs = plan(["./in/", "in/b.obj"], out_dir="in/out")
     out = (tmp_path / "in" / "out").resolve()
     assert [(str(j.input), j.output) for j in jobs] == [
         ("in/a.OBJ", out / "a.voxel.glb"), ("in/alias.obj", out / "alias.voxel.glb"), ("in/b.obj", out / "b.voxel.glb"),
-        ("in/sub/d.ply", out / "sub" / "d.voxel.glb"), ("in/sub/deep/e.stl", out / "sub" / "deep" / "e.voxel.glb"),
-        ("in/z/h.glb", out / "z" / "h.voxel.glb")]
+        ("in/y..obj", out / "y..voxel.glb"), ("in/sub/d.ply", out / "sub" / "d.voxel.glb"),
+        ("in/sub/deep/e.stl", out / "sub" / "deep" / "e.voxel.glb"), ("in/z/h.glb", out / "z" / "h.voxel.glb")]
+    (out / "z").mkdir()
+    (out / "z" / "h.voxel.glb").symlink_to(tmp_path / "elsewhere.glb")
+    with pytest.raises(OptionError, match=r"in/z/h.glb would be written outside --out-dir"), pytest.warns(Warning):
+        plan(["./in/"], out_dir="in/out")
     beside = plan(["in/sub"], format_name="ply")
     assert [(str(j.input), str(j.output)) for j in beside] == [("in/sub/d.ply", "in/sub/d.voxel.ply"),
                                                               ("in/sub/deep/e.stl", "in/sub/deep/e.voxel.ply")]

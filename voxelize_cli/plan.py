@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 from .api import output_name
@@ -19,24 +19,68 @@ from .io.companions import FileIdentity
 from .io.registry import read_metadata
 
 
-@dataclass(frozen=True)
 class Job:
-    """One input file and the output it goes to."""
+    """One input file and the output it goes to.
 
-    input: Path
-    output: Path
+    Kept as the paths' text (a plan of 100,000 jobs makes no `Path` until one is asked for); `input` and
+    `output` are the `Path` of each, made once.
+    """
+
+    __slots__ = ("input_text", "output_text", "__dict__")
+
+    def __init__(self, input: str | os.PathLike, output: str | os.PathLike):
+        self.input_text, self.output_text = os.fspath(input), os.fspath(output)
+
+    @cached_property
+    def input(self) -> Path:
+        return Path(self.input_text)
+
+    @cached_property
+    def output(self) -> Path:
+        return Path(self.output_text)
+
+    def __eq__(self, other: object) -> bool:  # as the Paths compare ("./m.obj" is "m.obj")
+        return isinstance(other, Job) and (self.input, self.output) == (other.input, other.output)
+
+    def __hash__(self) -> int:
+        return hash((self.input, self.output))
+
+    def __repr__(self) -> str:
+        return f"Job({self.input_text!r}, {self.output_text!r})"
+
+    def __reduce__(self):  # the text travels to worker processes, not the Paths made from it
+        return Job, (self.input_text, self.output_text)
 
 
-def _walk(folder: str) -> Iterator[str]:
-    """Supported model files under `folder`, recursively, in sorted order, a folder's files before its folders
-    (symlinked folders not followed, hidden ones skipped), as `folder` joined with their names. One directory
+#: a folder's model files as a plan finds them: the folder, the folder it was found in (None: the file was
+#: named itself), and each file's name, stem and whether it is a symlink (None: not known yet)
+_Group = tuple[str, str | None, list[tuple[str, str, bool | None]]]
+
+
+#: whether the file system folds case (Windows): names are compared as ``os.path.normcase`` spells them
+_FOLDS = os.path.normcase("Aa") != "Aa"
+
+
+def _stem(name: str) -> str:
+    """``os.path.splitext(name)[0]``, as pathlib's stem (a name ending in "." keeps it)."""
+    return name if name.endswith(".") else os.path.splitext(name)[0]
+
+
+def _prefix(folder: str) -> str:
+    """What joins a bare name onto `folder` (``os.path.join(folder, name) == _prefix(folder) + name``)."""
+    return folder if not folder or folder.endswith(os.sep) else folder + os.sep
+
+
+def _walk(folder: str, root: str, extensions: frozenset[str]) -> Iterator[_Group]:
+    """Model files (of `extensions`) under `folder`, recursively, a folder at a time in sorted order, a
+    folder's files before its folders (symlinked folders not followed, hidden ones skipped). One directory
     read a folder (`os.scandir`, whose entries know their type): no system call a file, but for symlinks."""
-    extensions = set(reader_extensions())
     try:
         entries = sorted(os.scandir(folder), key=lambda entry: entry.name)
     except OSError:  # unreadable, or gone meanwhile: as os.walk, nothing from it
         return
-    folders = []
+    folders: list[str] = []
+    files: list[tuple[str, str, bool | None]] = []
     for entry in entries:
         try:
             is_folder = entry.is_dir()
@@ -46,28 +90,57 @@ def _walk(folder: str) -> Iterator[str]:
             if not entry.name.startswith(".") and not entry.is_symlink():
                 folders.append(entry.path)
             continue
-        if os.path.splitext(entry.name)[1].lower() not in extensions or ".voxel." in entry.name:  # ours: no input
-            continue
-        if entry.is_symlink() and not os.path.exists(entry.path):
+        name = entry.name
+        dot = name.rfind(".")  # os.path.splitext's extension, without its calls: not from leading dots
+        if dot <= 0 or name[dot:].lower() not in extensions or ".voxel." in name or not name[:dot].strip("."):
+            continue  # not a model file, or one of ours (no input)
+        stem = name[:dot]
+        link = entry.is_symlink()
+        if link and not os.path.exists(entry.path):
             warnings.warn(f"{entry.path}: a symlink loop or a symlink to nothing; skipped", VoxelizeWarning,
                           stacklevel=2)
             continue
-        yield entry.path
+        files.append((name, stem, link))
+    if files:
+        yield folder, root, files
     for path in folders:
-        yield from _walk(path)
+        yield from _walk(path, root, extensions)
 
 
-def _real(path: str, folders: dict[str, str]) -> str:
-    """``os.path.realpath(path)``, each folder's own kept in `folders`: one lstat for the file instead of one
-    for every component of its path (a batch plans thousands of files in a few folders)."""
-    folder, name = os.path.split(path)
-    if name in ("", ".", ".."):
-        return os.path.realpath(path)
-    real = folders.get(folder)
-    if real is None:
-        real = folders[folder] = os.path.realpath(folder or os.curdir)
-    full = os.path.join(real, name)
-    return os.path.realpath(full) if os.path.islink(full) else full
+class _Folders:
+    """What a plan asks of its folders, each asked once (a batch plans thousands of files in a few folders):
+    absolute and real paths, whether a folder lies below `target_dir`, and the names in it that are symlinks."""
+
+    def __init__(self, target_dir: str | None) -> None:
+        self.target_dir = target_dir
+        self._links: dict[str, frozenset[str]] = {}
+
+    def absolute(self, folder: str) -> str:
+        return os.path.normcase(os.path.abspath(folder or os.curdir))
+
+    def inside(self, folder: str) -> bool:
+        """Whether every file of `folder` that is not a symlink really lies below `target_dir` (a file's real
+        path is its folder's joined with its name)."""
+        assert self.target_dir is not None
+        real = os.path.realpath(folder or os.curdir)
+        return real == self.target_dir or _inside(real, self.target_dir)
+
+    def link_inside(self, folder: str, name: str) -> bool:
+        """Whether the symlink `name` in `folder` leads below `target_dir`."""
+        assert self.target_dir is not None
+        return _inside(os.path.realpath(_prefix(folder) + name), self.target_dir)
+
+    def symlinks(self, folder: str) -> frozenset[str]:
+        """The names in `folder` that are symlinks, from one read of it (none if it is not there yet)."""
+        links = self._links.get(folder)
+        if links is None:
+            try:
+                with os.scandir(folder or os.curdir) as entries:
+                    links = frozenset(entry.name for entry in entries if entry.is_symlink())
+            except OSError:
+                links = frozenset()
+            self._links[folder] = links
+        return links
 
 
 def _inside(path: str, folder: str) -> bool:
@@ -83,8 +156,9 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
     the folder it was found in (a file given directly goes to the top of `out_dir`), else beside
     the input as ``<stem>.voxel.<ext>``. Files inside `out_dir` are never inputs.
 
-    Paths are handled as text with each folder read and resolved once (`_walk`, `_real`): 100,000 files in
-    100 folders plan in about 4 s (`bench/bench_plan.py`), most of it building the jobs' Paths.
+    Paths are handled as text, a folder at a time: each folder is read and resolved once (`_walk`,
+    `_Folders`), and no system call is made a file but for symlinks. 100,000 files in 100 folders plan in
+    about a third of a second (`bench/bench_plan.py`).
 
     Raises
     ------
@@ -93,60 +167,66 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
     """
     extension = writer_for(Path("x.glb"), format_name).extension
     target_dir = os.path.realpath(out_dir) if out_dir is not None else None
-    found: list[tuple[str, str | None]] = []  # (file, the folder it was found in), as pathlib would spell them
+    folders = _Folders(target_dir)
+    groups: list[_Group] = []  # as pathlib would spell them
+    extensions = frozenset(reader_extensions())
     for raw in inputs:
         if os.path.isdir(raw):
             top = str(Path(raw))
-            found += [(p, top) for p in _walk(top)]
+            groups += _walk(top, top, extensions)
         else:
-            found.append((str(Path(raw)), None))
-    folders: dict[str, str] = {}
-    if target_dir is not None:
-        found = [(p, root) for p, root in found if not _inside(_real(p, folders), target_dir)]
-    unique: list[tuple[str, str | None]] = []
-    seen_inputs = set()
-    for path, root in found:  # a file named twice (or found twice) is converted once
-        key = os.path.normcase(os.path.abspath(path))
-        if key not in seen_inputs:
-            seen_inputs.add(key)
-            unique.append((path, root))
-    found = unique
+            folder, name = os.path.split(str(Path(raw)))
+            groups.append((folder, None, [(name, _stem(name), None)]))
     if output is not None:
+        found = [(folder, name) for folder, _, files in _inputs(groups, folders) for name, _ in files]
         if len(inputs) > 1 or len(found) != 1:
             raise OptionError(f"-o names one output, but several inputs were given ({len(found)} model files); "
                               "use --out-dir")
-        return [Job(Path(found[0][0]), Path(output))]
+        return [Job(_prefix(found[0][0]) + found[0][1], str(Path(output)))]
     jobs: list[Job] = []
     seen: dict[str, str] = {}
-    places: dict[tuple[str, str | None], str] = {}
-    folder_paths: dict[str, Path] = {}
-
-    def path_in(folder: str, name: str) -> Path:  # a Path made from its folder's: pathlib parses just the name
-        parent = folder_paths.get(folder)
-        if parent is None:
-            parent = folder_paths[folder] = Path(folder)
-        return parent / name
-
-    for path, root in found:
-        folder, name = os.path.split(path)
-        stem = name if name.endswith(".") else os.path.splitext(name)[0]  # as pathlib's stem
+    for folder, root, files in _inputs(groups, folders):
         if target_dir is None:
-            target = os.path.join(folder, output_name(stem, extension))
-        else:
-            place = places.get((folder, root))
-            if place is None:  # the folder's place below --out-dir, as found below its root
-                relative = os.path.relpath(folder or os.curdir, root) if root is not None else os.curdir
-                place = places[folder, root] = target_dir if relative == os.curdir else os.path.join(target_dir,
-                                                                                                       relative)
-            target = os.path.join(place, output_name(stem, extension))
-            if not _inside(_real(target, folders), target_dir):
+            place = folder
+        else:  # the folder's place below --out-dir, as found below its root
+            relative = os.path.relpath(folder or os.curdir, root) if root is not None else os.curdir
+            place = target_dir if relative == os.curdir else os.path.join(target_dir, relative)
+        inside = target_dir is None or folders.inside(place)
+        links = folders.symlinks(place) if target_dir is not None else frozenset()
+        source, prefix, absolute = _prefix(folder), _prefix(place), _prefix(folders.absolute(place))
+        for name, stem in files:
+            target_name = output_name(stem, extension)
+            path, target = source + name, prefix + target_name
+            if not (folders.link_inside(prefix, target_name) if target_name in links else inside):
                 raise OptionError(f"{path} would be written outside --out-dir ({target}); refusing")
-        key = os.path.normcase(os.path.abspath(target))
-        if key in seen:
-            raise OptionError(f"{seen[key]} and {path} would both write {target}; rename one or convert them apart")
-        seen[key] = path
-        jobs.append(Job(path_in(folder, name), path_in(*os.path.split(target))))
+            key = absolute + (os.path.normcase(target_name) if _FOLDS else target_name)
+            if key in seen:
+                raise OptionError(f"{seen[key]} and {path} would both write {target}; rename one or convert them "
+                                  "apart")
+            seen[key] = path
+            jobs.append(Job(path, target))
     return jobs
+
+
+def _inputs(groups: list[_Group], folders: _Folders) -> Iterator[tuple[str, str | None, list[tuple[str, str]]]]:
+    """Each group's files that are inputs, as (name, stem): none inside --out-dir (`folders.target_dir`), and a
+    file named twice (or found twice) once, where first found."""
+    seen = set()
+    for folder, root, files in groups:
+        if folders.target_dir is not None:
+            inside = folders.inside(folder)
+            links = folders.symlinks(folder) if any(link is None for _, _, link in files) else frozenset()
+            files = [(name, stem, link) for name, stem, link in files
+                     if not (folders.link_inside(folder, name) if link or name in links else inside)]
+        prefix = _prefix(folders.absolute(folder))
+        kept = []
+        for name, stem, _ in files:
+            key = prefix + (os.path.normcase(name) if _FOLDS else name)
+            if key not in seen:
+                seen.add(key)
+                kept.append((name, stem))
+        if kept:
+            yield folder, root, kept
 
 
 def up_to_date(job: Job, fingerprint: str, extra_outputs: tuple[Path, ...] = ()) -> bool:
