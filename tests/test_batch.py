@@ -302,7 +302,7 @@ def test_the_plan_of_a_tricky_tree_by_hand(tmp_path, monkeypatch):
         ("in/sub/deep/e.stl", out / "sub" / "deep" / "e.voxel.glb"), ("in/z/h.glb", out / "z" / "h.voxel.glb")]
     (out / "z").mkdir()
     (out / "z" / "h.voxel.glb").symlink_to(tmp_path / "elsewhere.glb")
-    with pytest.raises(OptionError, match=r"in/z/h.glb would be written outside --out-dir"), pytest.warns(Warning):
+    with pytest.raises(OptionError, match=r"in/z/h.glb would be written outside out_dir"), pytest.warns(Warning):
         plan(["./in/"], out_dir="in/out")
     beside = plan(["in/sub"], format_name="ply")
     assert [(str(j.input), str(j.output)) for j in beside] == [("in/sub/d.ply", "in/sub/d.voxel.ply"),

@@ -5,6 +5,7 @@ what the command (ConvertOptions) gives."""
 from __future__ import annotations
 
 import re
+import shutil
 
 import numpy as np
 import pytest
@@ -166,6 +167,47 @@ def test_read_model_says_which_files_it_read():
         assert identity.size == path.stat().st_size
         assert identity.sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
     assert model.identity.sha256 == hashlib.sha256(CRATE.read_bytes()).hexdigest() and model.missing == ()
+
+
+def test_a_batch_is_prepared_with_its_options_checked_by_field(tmp_path):
+    # batch.prepare: the checks the command line made itself, in the library, by field; the command line shows
+    # its flags (-o as its messages always wrote it). A path is never read for placeholders.
+    from voxelize_cli.batch import PreviewRequest, make_output_folders, prepare
+    from voxelize_cli.cli import _field_flags
+
+    for name in ("a.obj", "{out_dir}.obj"):
+        shutil.copy(CRATE, tmp_path / name)
+    cases = [
+        (dict(workers=0), "workers must be at least 1, not 0", "--jobs must be at least 1, not 0"),
+        (dict(output="x.glb", out_dir="o"), "give output or out_dir, not both", "give -o or --out-dir, not both"),
+        (dict(output="x.glb"), "output names one output, but several inputs were given (2 model files); use out_dir",
+         "-o names one output, but several inputs were given (2 model files); use --out-dir"),
+        (dict(preview=PreviewRequest("p.png")), "preview names one picture, but several inputs were given",
+         "--preview names one picture, but several inputs were given"),
+    ]
+    for kwargs, library, command_line in cases:
+        with pytest.raises(OptionError) as caught:
+            prepare([tmp_path], ConvertOptions(), **kwargs)
+        assert caught.value.one_line() == library
+        assert caught.value.with_flag(_field_flags()).one_line() == command_line
+    with pytest.raises(OptionError) as caught:
+        prepare([tmp_path / "a.obj"], ConvertOptions(), preview=PreviewRequest(compare=True))
+    assert caught.value.with_flag(_field_flags()).one_line() == "--preview-compare needs --preview FILE.png"
+    with pytest.raises(OptionError, match="^give block_size or resolution, not both$"):
+        prepare([tmp_path], ConvertOptions(block_size=1.0, resolution=2))
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "sub").symlink_to(tmp_path.parent, target_is_directory=True)
+    (tmp_path / "deep" / "sub").mkdir(parents=True)
+    shutil.copy(CRATE, tmp_path / "deep" / "sub" / "{out_dir}.obj")
+    with pytest.raises(OptionError) as caught:
+        prepare([tmp_path / "deep"], ConvertOptions(), out_dir=tmp_path / "out")
+    assert caught.value.with_flag(_field_flags()).one_line() == (
+        f"{tmp_path}/deep/sub/{{out_dir}}.obj would be written outside --out-dir "
+        f"({tmp_path}/out/sub/{{out_dir}}.voxel.glb); refusing")
+    work = prepare([tmp_path / "deep"], ConvertOptions(), out_dir=tmp_path / "new")
+    assert [job.output for job in work] == [tmp_path / "new" / "sub" / "{out_dir}.voxel.glb"]
+    make_output_folders(work, tmp_path / "new")
+    assert (tmp_path / "new" / "sub").is_dir() and not any((tmp_path / "new" / "sub").iterdir())
 
 
 def test_the_library_names_fields_and_the_command_line_its_flags():

@@ -281,6 +281,53 @@ class BatchResult:
     stopped: KeyboardInterrupt | None = None
 
 
+def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output: str | os.PathLike | None = None,
+            out_dir: str | os.PathLike | None = None, preview: PreviewRequest | None = None,
+            workers: int | None = None) -> list[Job]:
+    """A batch's jobs (`plan.plan`), once its options and their combination are checked: what
+    `convert_many` runs, for the command line and `cluster.convert_many` alike.
+
+    Parameters
+    ----------
+    inputs : list of path
+        Model files, and folders walked for them.
+    options : ConvertOptions
+    output, out_dir : path or None
+        One output file (one input only), or a folder that the outputs mirror the inputs' layout in.
+    preview : PreviewRequest or None
+        A picture besides the output (one input only).
+    workers : int or None
+        Processes for `convert_many` (at least 1).
+
+    Raises
+    ------
+    OptionError
+        Naming the fields (``block_size``, ``workers``, ``output``, ``out_dir``, ``preview``, ...).
+    """
+    options.check()
+    if workers is not None and workers < 1:
+        raise OptionError(f"{{workers}} must be at least 1, not {workers}", fields=("workers",))
+    if output is not None and out_dir is not None:
+        raise OptionError("give {output} or {out_dir}, not both", fields=("output", "out_dir"))
+    work = plan([os.fspath(p) for p in inputs], None if output is None else os.fspath(output),
+                None if out_dir is None else os.fspath(out_dir), options.format)
+    if preview is not None and preview.path is not None and len(work) > 1:
+        raise OptionError("{preview} names one picture, but several inputs were given", fields=("preview",))
+    if preview is not None and preview.compare and preview.path is None:
+        raise OptionError("{preview_compare} needs {preview} FILE.png", fields=("preview_compare", "preview"))
+    return work
+
+
+def make_output_folders(work: list[Job], out_dir: str | os.PathLike | None) -> None:
+    """Create `out_dir` and, below it, each job's output folder (each folder once); nothing without `out_dir`
+    (outputs beside their inputs, or the one the caller named, go where folders are)."""
+    if out_dir is None:
+        return
+    os.makedirs(out_dir, exist_ok=True)
+    for folder in dict.fromkeys(os.path.dirname(job.output_text) for job in work):
+        os.makedirs(folder, exist_ok=True)
+
+
 def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = False,
                  preview: PreviewRequest | None = None, workers: int | None = None, client: object | None = None,
                  connect: Callable[[], object] | None = None,
@@ -360,5 +407,5 @@ def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = Fals
     return BatchResult(reports)
 
 
-__all__ = ["BatchResult", "Job", "PreviewRequest", "convert_many", "convert_job", "plan", "up_to_date", "run_jobs",
-           "skipped_report", "not_run_report"]
+__all__ = ["BatchResult", "Job", "PreviewRequest", "convert_many", "convert_job", "make_output_folders", "plan",
+           "prepare", "up_to_date", "run_jobs", "skipped_report", "not_run_report"]

@@ -250,7 +250,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
 
         read_ahead = ReadAhead(inputs[0])  # parsed on the other core while the imports below run on this one
     from .api import ConvertOptions
-    from .batch import PreviewRequest, convert_many, plan
+    from .batch import PreviewRequest, convert_many, make_output_folders, prepare
     from .preview import PreviewUnavailable
     from .progress import Progress
 
@@ -262,20 +262,15 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
         max_triangles=max_triangles, max_texture_pixels=max_texture_pixels, allow_external_paths=allow_external_paths,
     )
     try:
-        options.check()
-        if jobs is not None and jobs < 1:
-            raise OptionError(f"--jobs must be at least 1, not {jobs}")
-        if output is not None and out_dir is not None:
-            raise OptionError("give -o or --out-dir, not both")
-        with warnings.catch_warnings(record=True) as caught:  # links that lead nowhere: one line each
-            warnings.simplefilter("always", VoxelizeWarning)
-            work = plan(list(inputs), output, out_dir, format_name)
-        for warning in caught:
-            click.echo(f"voxelize: warning: {warning.message}", err=True)
-        if preview_path is not None and len(work) > 1:
-            raise OptionError("--preview names one picture, but several inputs were given")
-        if preview_compare and preview_path is None:
-            raise OptionError("--preview-compare needs --preview FILE.png")
+        caught: list = []
+        try:
+            with warnings.catch_warnings(record=True) as caught:  # links that lead nowhere: one line each
+                warnings.simplefilter("always", VoxelizeWarning)
+                work = prepare(list(inputs), options, output=output, out_dir=out_dir, workers=jobs,
+                               preview=PreviewRequest(preview_path, compare=preview_compare))
+        finally:
+            for warning in caught:
+                click.echo(f"voxelize: warning: {warning.message}", err=True)
         from .cluster import scheduler_address
 
         address = scheduler_address(scheduler)
@@ -284,10 +279,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
                               "VOXELIZE_SCHEDULER and DASK_SCHEDULER_ADDRESS) to make it")
         look = preview_options_from(preview_size, preview_view, light_dir, specular_color, shininess,
                                     preview_background)
-        if out_dir is not None:
-            Path(out_dir).mkdir(parents=True, exist_ok=True)
-            for job in work:
-                job.output.parent.mkdir(parents=True, exist_ok=True)
+        make_output_folders(work, out_dir)
     except OSError as err:
         raise click.UsageError(f"cannot create --out-dir {out_dir}: {err.strerror or err}") from None
     except OptionError as err:  # the library names fields: the command line, its flags
@@ -333,10 +325,11 @@ def _field_flags() -> dict[str, str]:
     """Each `ConvertOptions` field -> the flag that sets it (``texture`` -> ``--no-texture``), from the
     conversion's own parameters."""
     flags = {}
+    fields = {"format_name": "format", "jobs": "workers", "preview_path": "preview"}  # where the names differ
     for param in convert_cli.params:
         if isinstance(param, click.Option) and param.name:
-            field = {"format_name": "format"}.get(param.name, param.name.removeprefix("no_"))
-            flags[field] = max(param.opts, key=len)
+            flags[fields.get(param.name, param.name.removeprefix("no_"))] = max(param.opts, key=len)
+    flags["output"] = "-o"  # as the messages have always called it
     return flags
 
 

@@ -411,12 +411,11 @@ def convert_many(inputs: list[str | os.PathLike], out_dir: str | os.PathLike | N
         ``on_done(i, report)`` as each file of the plan is done (skipped ones first).
     """
     from .batch import convert_many as run_batch
-    from .plan import plan
+    from .batch import make_output_folders, prepare
 
-    options = (options or ConvertOptions()).check()
-    work = plan([str(p) for p in inputs], None, None if out_dir is None else str(out_dir), options.format)
-    for job in work:
-        job.output.parent.mkdir(parents=True, exist_ok=True)
+    options = options or ConvertOptions()
+    work = prepare(inputs, options, out_dir=out_dir)
+    make_output_folders(work, out_dir)
     result = run_batch(work, options, force=force, workers=1, client=client, on_done=on_done)
     if result.stopped is not None:
         raise result.stopped

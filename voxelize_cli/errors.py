@@ -5,6 +5,8 @@ Broken invariants inside voxelize stay plain assertions (bugs, with a traceback)
 
 from __future__ import annotations
 
+import re
+
 
 class VoxelizeError(Exception):
     """A failure the user can act on.
@@ -70,22 +72,27 @@ class OptionError(VoxelizeError):
 
     The library's checks name the options by their fields: the message writes each of `fields` as
     ``{name}`` (``"{block_size} must be positive"``), shown as the name itself (``block_size``,
-    ``PreviewOptions.size``), and the command line shows its flag there instead (`with_flag`).
+    ``PreviewOptions.size``), and the command line shows its flag there instead (`with_flag`). Text that is
+    not ours (a path) goes in `values`, written as ``{key}`` too: filled in one pass, it is never read for
+    placeholders itself.
     """
 
     exit_code = 2
 
     def __init__(self, message: str, *, path: str | None = None, line: int | None = None,
-                 fields: tuple[str, ...] = ()):
-        self.template, self.fields = message, fields
+                 fields: tuple[str, ...] = (), values: dict[str, str] | None = None):
+        self.template, self.fields, self.values = message, fields, dict(values or {})
         self._flags: dict[str, str] = {}
         super().__init__(self._filled({}), path=path, line=line)
 
     def _filled(self, flags: dict[str, str]) -> str:
-        text = self.template
-        for name in self.fields:
-            text = text.replace("{" + name + "}", flags.get(name, name))
-        return text
+        def fill(match: re.Match) -> str:
+            name = match.group(1)
+            if name in self.fields:
+                return flags.get(name, name)
+            return self.values.get(name, match.group(0))
+
+        return re.sub(r"\{([\w.]+)\}", fill, self.template)
 
     def with_flag(self, flags: dict[str, str]) -> OptionError:
         """The same error, naming each field by the flag that `flags` (or an earlier call's) gives for it (the

@@ -163,7 +163,8 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
     Raises
     ------
     OptionError
-        ``-o`` with several inputs, or two inputs that would write the same output.
+        `output` with several inputs, an output that would land outside `out_dir`, or two inputs that would
+        write the same output (naming the fields ``output`` and ``out_dir``).
     """
     extension = writer_for(Path("x.glb"), format_name).extension
     target_dir = os.path.realpath(out_dir) if out_dir is not None else None
@@ -180,8 +181,8 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
     if output is not None:
         found = [(folder, name) for folder, _, files in _inputs(groups, folders) for name, _ in files]
         if len(inputs) > 1 or len(found) != 1:
-            raise OptionError(f"-o names one output, but several inputs were given ({len(found)} model files); "
-                              "use --out-dir")
+            raise OptionError(f"{{output}} names one output, but several inputs were given ({len(found)} model "
+                              "files); use {out_dir}", fields=("output", "out_dir"))
         return [Job(_prefix(found[0][0]) + found[0][1], str(Path(output)))]
     jobs: list[Job] = []
     seen: dict[str, str] = {}
@@ -198,7 +199,8 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
             target_name = output_name(stem, extension)
             path, target = source + name, prefix + target_name
             if not (folders.link_inside(prefix, target_name) if target_name in links else inside):
-                raise OptionError(f"{path} would be written outside --out-dir ({target}); refusing")
+                raise OptionError("{input} would be written outside {out_dir} ({target}); refusing",
+                                  fields=("out_dir",), values={"input": path, "target": target})
             key = absolute + (os.path.normcase(target_name) if _FOLDS else target_name)
             if key in seen:
                 raise OptionError(f"{seen[key]} and {path} would both write {target}; rename one or convert them "
