@@ -169,6 +169,36 @@ def test_read_model_says_which_files_it_read():
     assert model.identity.sha256 == hashlib.sha256(CRATE.read_bytes()).hexdigest() and model.missing == ()
 
 
+def test_every_stage_field_is_a_conversion_field_with_the_same_default():
+    # ConvertOptions builds the stages' options by field name: a stage field missing here, or defaulting to
+    # something else, would be a second home for an option. The derived ones are listed by hand.
+    from dataclasses import MISSING, fields
+
+    from voxelize_cli.options import GridOptions, LoadOptions, MeshOptions, PaletteOptions, ShaderOptions
+
+    derived = {"block_size", "diffuse_color"}  # from resolution and the model; from sRGB hex
+    defaults = {f.name: f.default for f in fields(ConvertOptions)}
+    for stage in (LoadOptions, GridOptions, ShaderOptions, MeshOptions, PaletteOptions):
+        for f in fields(stage):
+            if f.name in derived:
+                continue
+            assert f.name in defaults, (stage.__name__, f.name)
+            assert f.default is not MISSING and f.default == defaults[f.name], (stage.__name__, f.name)
+    options = ConvertOptions(texture=False, max_triangles=7, palette=3, mesh="culled", color_source="all",
+                             mode="solid", diffuse_color="#ff0000", resolution=4)
+    mesh = load(CRATE)
+    assert options.load_options() == LoadOptions(texture=False, max_triangles=7)
+    assert options.palette_options() == PaletteOptions(palette=3)
+    assert options.mesh_options() == MeshOptions(mesh="culled")
+    assert ConvertOptions(watertight=True).mesh_options() == MeshOptions(watertight=True)
+    assert ConvertOptions(mode="shader").mesh_options() == MeshOptions(mesh="cubes")
+    grid = options.voxelize_options(mesh)
+    assert grid == GridOptions(block_size=grid.block_size, mode="solid", color_source="all", texture=False,
+                               diffuse_color=(1.0, 0.0, 0.0, 1.0))
+    extent = float((mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)).max())
+    assert grid.block_size == pytest.approx(extent / 4)
+
+
 def test_a_batch_is_prepared_with_its_options_checked_by_field(tmp_path):
     # batch.prepare: the checks the command line made itself, in the library, by field; the command line shows
     # its flags (-o as its messages always wrote it). A path is never read for placeholders.

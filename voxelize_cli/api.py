@@ -7,9 +7,9 @@ import os
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 
@@ -47,10 +47,16 @@ from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_imag
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 from .voxelizers.grid import bounds, distinct, used_points
 
+_Stage = TypeVar("_Stage", LoadOptions, GridOptions, ShaderOptions, MeshOptions, PaletteOptions)
+
 
 @dataclass(frozen=True)
 class ConvertOptions:
-    """Everything `convert` takes besides the file names (the CLI's options).
+    """Everything `convert` takes besides the file names (the CLI's options), one flat record that the stages'
+    options are built from: each stage field is the field of the same name here, with the same default
+    (`load_options`, `voxelize_options`, `mesh_options`, `palette_options`); only the block size (from
+    `resolution`, once the model is read), the diffuse colour (from sRGB hex) and the mesher (its default)
+    are derived. Its fields are also what the output's fingerprint records (`identity.options_fingerprint`).
 
     Attributes
     ----------
@@ -111,10 +117,15 @@ class ConvertOptions:
             return self.mesh
         return DEFAULT_SHADER_MESHER if self.mode == "shader" else DEFAULT_MESHER
 
+    def _stage(self, stage: type[_Stage], **given: Any) -> _Stage:
+        """The options of `stage`: each of its fields is the field of that name here (one name per idea, one
+        default: a test holds the stages' fields and defaults to these), but for those `given`."""
+        shared = {f.name: getattr(self, f.name) for f in fields(stage) if f.name not in given}
+        return stage(**shared, **given)
+
     def load_options(self) -> LoadOptions:
         """The reading stage's options."""
-        return LoadOptions(texture=self.texture, allow_external_paths=self.allow_external_paths,
-                           max_texture_pixels=self.max_texture_pixels, max_triangles=self.max_triangles)
+        return self._stage(LoadOptions)
 
     def voxelize_options(self, mesh: SourceMesh) -> GridOptions | ShaderOptions:
         """The voxelizing stage's options for `mesh` (whose extent sets the block size from `resolution`)."""
@@ -122,21 +133,18 @@ class ConvertOptions:
         if self.diffuse_color is not None:
             r, g, b, a = (float(c) for c in parse_hex_color(self.diffuse_color))
             diffuse = (r, g, b, a)
-        size, mode = block_size_for(mesh, self), self.mode
-        if mode == "shader":
-            return ShaderOptions(block_size=size, discard=self.discard, offset_scale=self.offset_scale,
-                                 texture=self.texture, diffuse_color=diffuse, max_blocks=self.max_blocks)
-        return GridOptions(block_size=size, mode=mode, color_mode=self.color_mode, color_source=self.color_source,
-                           texture=self.texture, diffuse_color=diffuse, max_blocks=self.max_blocks)
+        size = block_size_for(mesh, self)
+        if self.mode == "shader":
+            return self._stage(ShaderOptions, block_size=size, diffuse_color=diffuse)
+        return self._stage(GridOptions, block_size=size, diffuse_color=diffuse)
 
     def palette_options(self) -> PaletteOptions:
         """The palette stage's options."""
-        return PaletteOptions(palette=self.palette, palette_file=self.palette_file)
+        return self._stage(PaletteOptions)
 
     def mesh_options(self) -> MeshOptions:
-        """The meshing stage's options."""
-        mesher = self.mesher
-        return MeshOptions(watertight=True) if mesher == "watertight" else MeshOptions(mesh=mesher)
+        """The meshing stage's options: `mesher` unless watertight."""
+        return self._stage(MeshOptions, mesh=None if self.watertight else self.mesher)
 
     def check(self) -> ConvertOptions:
         """Raise `OptionError` for impossible values, naming the fields (the command line shows its flags);

@@ -150,7 +150,8 @@ class ShaderOptions:
         check_flag("ShaderOptions", "discard", self.discard)
         if _is_bool(self.offset_scale) or not isinstance(self.offset_scale, numbers.Real) or \
                 not math.isfinite(self.offset_scale):
-            raise OptionError(f"ShaderOptions.offset_scale must be a finite number, not {self.offset_scale!r}")
+            raise OptionError(f"{{ShaderOptions.offset_scale}} must be a finite number, not {self.offset_scale!r}",
+                              fields=("ShaderOptions.offset_scale",))
 
 
 @dataclass(frozen=True)
@@ -183,8 +184,8 @@ class GridOptions:
     def __post_init__(self) -> None:
         _check_blocks("GridOptions", self)
         if self.mode == "shader":
-            raise OptionError("GridOptions.mode is 'surface' or 'solid', not 'shader' (the Voxel Shader algorithm "
-                              "takes ShaderOptions)")
+            raise OptionError("{GridOptions.mode} is 'surface' or 'solid', not 'shader' (the Voxel Shader algorithm "
+                              "takes ShaderOptions)", fields=("GridOptions.mode",))
         check_choice("GridOptions", "mode", self.mode, GRID_MODES)
         check_choice("GridOptions", "color_mode", self.color_mode, COLOR_MODES)
         check_choice("GridOptions", "color_source", self.color_source, COLOR_SOURCES)
@@ -211,8 +212,9 @@ class MeshOptions:
             check_choice("MeshOptions", "mesh", self.mesh, MESHERS)
         check_flag("MeshOptions", "watertight", self.watertight)
         if self.watertight and self.mesh not in (None, "culled"):
-            raise OptionError(f"MeshOptions.watertight builds culled faces with shared vertices, not {self.mesh} "
-                              "(merged rectangles would leave T-junctions); leave MeshOptions.mesh None")
+            raise OptionError(f"{{MeshOptions.watertight}} builds culled faces with shared vertices, not {self.mesh} "
+                              "(merged rectangles would leave T-junctions); leave {MeshOptions.mesh} None",
+                              fields=("MeshOptions.watertight", "MeshOptions.mesh"))
 
 
 @dataclass(frozen=True)
@@ -234,7 +236,8 @@ class PaletteOptions:
         if self.palette is not None:
             check_count("PaletteOptions", "palette", self.palette, 1, MAX_PALETTE)
         if self.palette is not None and self.palette_file is not None:
-            raise OptionError("PaletteOptions takes palette or palette_file, not both")
+            raise OptionError("PaletteOptions takes {palette} or {palette_file}, not both",
+                              fields=("palette", "palette_file"))
 
     @property
     def changes_colors(self) -> bool:
