@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import _kernels
 from ..data import WRAP_CODES
-from .kernels import _f64, _i64, _in_block_ranges, _use
+from .kernels import as_f64, as_i64, in_block_ranges, use_mask
 
 
 def piece_samples(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, block: np.ndarray, cells: np.ndarray,
@@ -41,7 +41,7 @@ def piece_samples(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, block:
         Barycentric coordinates in the sample's face.
     weight : (q,) float64
     """
-    piece, bary, weight = _kernels.piece_samples(_f64(points), _i64(faces), _i64(tri), _i64(block), _i64(cells),
+    piece, bary, weight = _kernels.piece_samples(as_f64(points), as_i64(faces), as_i64(tri), as_i64(block), as_i64(cells),
                                                  float(spacing))
     return np.frombuffer(piece, np.int64), np.frombuffer(bary, np.float64).reshape(-1, 3), \
         np.frombuffer(weight, np.float64)
@@ -86,9 +86,9 @@ def accumulate_plain(tri: np.ndarray, block: np.ndarray, area: np.ndarray, centr
         Sum of area.
     """
     sums, weights = (np.zeros((k, 4)), np.zeros(k)) if into is None else into
-    vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
-    _kernels.accumulate_plain(_i64(tri), _i64(block), _f64(area), _f64(centroid), _i64(face_material), _i64(faces),
-                              _f64(base), np.ascontiguousarray(skip, dtype=np.uint8), vc, _use(use), sums, weights,
+    vc = np.zeros((0, 4)) if vertex_colors is None else as_f64(vertex_colors)
+    _kernels.accumulate_plain(as_i64(tri), as_i64(block), as_f64(area), as_f64(centroid), as_i64(face_material), as_i64(faces),
+                              as_f64(base), np.ascontiguousarray(skip, dtype=np.uint8), vc, use_mask(use), sums, weights,
                               first_block)
     return sums, weights
 
@@ -122,9 +122,9 @@ def texture_table(materials, textured: np.ndarray, face_material: np.ndarray, uv
         width.append(texture.shape[1])
         wrap_u.append(WRAP_CODES.get(material.wrap[0], 0))
         wrap_v.append(WRAP_CODES.get(material.wrap[1], 0))
-    return (_i64(face_material), _f64(uv), np.ascontiguousarray(~np.asarray(textured, bool), dtype=np.uint8),
-            _f64(base), np.concatenate(chunks), _i64(offset), _i64(width), _i64(height), _i64(wrap_u),
-            _i64(wrap_v), _f64(SRGB_BYTE_TO_LINEAR))
+    return (as_i64(face_material), as_f64(uv), np.ascontiguousarray(~np.asarray(textured, bool), dtype=np.uint8),
+            as_f64(base), np.concatenate(chunks), as_i64(offset), as_i64(width), as_i64(height), as_i64(wrap_u),
+            as_i64(wrap_v), as_f64(SRGB_BYTE_TO_LINEAR))
 
 
 def face_texels(table: tuple, faces: np.ndarray) -> np.ndarray:
@@ -184,7 +184,7 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
         `texture_table(materials, textured, face_material, uv, base)` where the caller has it already (one
         window of blocks after another need not build it again).
     parts_per_thread : int
-        Block ranges a thread (`_in_block_ranges`): fewer for a window of a few of the blocks, since each
+        Block ranges a thread (`in_block_ranges`): fewer for a window of a few of the blocks, since each
         range's call checks and walks all the pieces.
     work : int or None
         With `shaded`: how many pieces of the sums' blocks have a shade of -1 (to be sampled), where the
@@ -193,13 +193,13 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
         ``block_pieces()``: (k,) int64, the pieces of each of the sums' blocks, asked for only where several
         threads share the work (or there are no shades); None: counted here.
     """
-    vc = np.zeros((0, 4)) if vertex_colors is None else _f64(vertex_colors)
-    block = _i64(block)
+    vc = np.zeros((0, 4)) if vertex_colors is None else as_f64(vertex_colors)
+    block = as_i64(block)
     arguments = (
-        _f64(points), _i64(faces), _i64(tri), _i64(cells), block,
+        as_f64(points), as_i64(faces), as_i64(tri), as_i64(cells), block,
         texture_table(materials, textured, face_material, uv, base) if table is None else table, vc,
-        _use(use),
-        np.zeros((0, 5)) if shaded is None else _f64(shaded),
+        use_mask(use),
+        np.zeros((0, 5)) if shaded is None else as_f64(shaded),
         sums, weights, float(spacing))
     # Every call walks the pieces in order and sums only its own blocks, so each block adds its samples in
     # the same order as one thread would: the colours do not depend on the ranges (in two halves, Spot's
@@ -207,11 +207,11 @@ def accumulate_textured(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, 
     # unless many are left to be sampled (each call checks and walks all the pieces).
     rows = len(weights)
     if block_pieces is None or (shaded is not None and work is None):  # counted here: a pass over the pieces
-        pieces_of, sampled_of = window_counts(block, None if shaded is None else _f64(shaded), first_block, rows)
+        pieces_of, sampled_of = window_counts(block, None if shaded is None else as_f64(shaded), first_block, rows)
         block_pieces = block_pieces or (lambda: pieces_of)
         work = int(sampled_of.sum()) if work is None else work
     # with shades, the pieces to be sampled decide the threads; without, all the pieces (each is sampled)
-    _in_block_ranges(lambda *a: _kernels.accumulate_textured(*a[:-2], a[-2] + first_block, a[-1] + first_block,
+    in_block_ranges(lambda *a: _kernels.accumulate_textured(*a[:-2], a[-2] + first_block, a[-1] + first_block,
                                                              first_block),
                      arguments, rows, None if shaded is not None else int(block_pieces().sum()), threads,
                      lambda: np.r_[0, np.cumsum(block_pieces())], work=work if shaded is not None else None,
@@ -223,7 +223,7 @@ def window_counts(block: np.ndarray, shaded: np.ndarray | None, first_block: int
     """((rows,) int64, (rows,) int64): the pieces of each of the blocks first_block .. first_block + rows - 1,
     and those of them whose shade (`shaded`, (h, 5) or None: none) is -1, to be sampled. rows: None, all
     blocks from first_block up to the last piece's."""
-    block = _i64(block)
+    block = as_i64(block)
     last = int(block.max(initial=-1))
     rows = max(0, last + 1 - first_block) if rows is None else rows
     whole = first_block == 0 and last < rows and int(block.min(initial=0)) >= 0  # every piece: no mask, no copy
@@ -255,7 +255,7 @@ def encode_means(sums: np.ndarray, weights: np.ndarray, out: np.ndarray) -> None
     weights : (k,) float64
     out : (k, 4) uint8
     """
-    _kernels.encode_means(_f64(sums), _f64(weights), _srgb_thresholds(), out)
+    _kernels.encode_means(as_f64(sums), as_f64(weights), _srgb_thresholds(), out)
 
 
 def sample_bilinear(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, str] = ("repeat", "repeat")) -> np.ndarray:
@@ -264,8 +264,8 @@ def sample_bilinear(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, str] =
     from ..colors import SRGB_BYTE_TO_LINEAR
 
     texture = np.ascontiguousarray(texture, np.uint8)
-    uv = _f64(uv).reshape(-1, 2)
+    uv = as_f64(uv).reshape(-1, 2)
     out = np.empty((len(uv), 4))
     _kernels.sample_bilinear(texture, texture.shape[1], texture.shape[0], WRAP_CODES[wrap[0]], WRAP_CODES[wrap[1]],
-                             uv, _f64(SRGB_BYTE_TO_LINEAR), out)
+                             uv, as_f64(SRGB_BYTE_TO_LINEAR), out)
     return out

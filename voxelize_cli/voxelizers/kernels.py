@@ -19,15 +19,15 @@ from .. import _kernels
 _PIECES_PER_THREAD = 2000
 
 
-def _f64(a: ArrayLike) -> np.ndarray:
+def as_f64(a: ArrayLike) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
-def _i64(a: ArrayLike) -> np.ndarray:
+def as_i64(a: ArrayLike) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.int64)
 
 
-def _use(use: np.ndarray | None) -> np.ndarray:
+def use_mask(use: np.ndarray | None) -> np.ndarray:
     """A `use` mask as the compiled loops take it: (h,) uint8 (a bool mask's own bytes), or empty for all."""
     if use is None:
         return np.zeros(0, np.uint8)
@@ -98,7 +98,7 @@ def surface_hits_raw(points: np.ndarray, faces: np.ndarray, origin: np.ndarray, 
     if mode is None:
         mode = TEXTURED if table is not None else CLIPPED if clip else PIECES
     extra = () if table is None else (table,)
-    return _kernels.surface_hits(_f64(points), _i64(faces), int(start), int(stop), *_frame(origin, dims), mode,
+    return _kernels.surface_hits(as_f64(points), as_i64(faces), int(start), int(stop), *_frame(origin, dims), mode,
                                  *extra)
 
 
@@ -152,7 +152,7 @@ def rank_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     first : (k,) int64
         Smallest i with ``inverse[i] == j``.
     """
-    keys = _i64(keys)
+    keys = as_i64(keys)
     unique, inverse, first = np.empty(len(keys), np.int64), np.empty(len(keys), np.int64), np.empty(len(keys), np.int64)
     k = _kernels.rank_keys(keys, unique, inverse, first)
     return unique[:k], inverse, first[:k]
@@ -189,21 +189,21 @@ def piece_visibility(points: np.ndarray, faces: np.ndarray, tri: np.ndarray, blo
     -------
     (h,) bool
     """
-    block = _i64(block)
+    block = as_i64(block)
     k = len(cells)
     start, order = np.empty(k + 1, np.int64), np.empty(len(block), np.int64)
     _kernels.group_by(block, start, order)  # the pieces of each block together
     visible = np.zeros(len(block), np.uint8)
-    arguments = (_f64(points), _i64(faces), _i64(tri), _f64(area), _f64(centroid), _i64(cells),
+    arguments = (as_f64(points), as_i64(faces), as_i64(tri), as_f64(area), as_f64(centroid), as_i64(cells),
                  np.ascontiguousarray(exposed, np.uint8), order, start, visible)
     # each call checks all its inputs and a piece's test is quick: a range of fewer than 50,000 pieces costs
     # more than it evens out (Spot in eight ranges: 9.0 -> 10.2 ms)
-    _in_block_ranges(_kernels.piece_visibility, arguments, k, len(block), threads, lambda: start,
+    in_block_ranges(_kernels.piece_visibility, arguments, k, len(block), threads, lambda: start,
                      smallest_range=50_000)
     return visible.view(bool)
 
 
-def _in_block_ranges(kernel, arguments: tuple, k: int, pieces: int | None, threads: int, starts,
+def in_block_ranges(kernel, arguments: tuple, k: int, pieces: int | None, threads: int, starts,
                      smallest_range: int = 0, work: int | None = None, parts_per_thread: int = 4) -> None:
     """``kernel(*arguments, lo, hi)`` on ranges [lo, hi) of the k blocks with about as many pieces each, up to
     `parts_per_thread` ranges a thread taken as threads come free, none of fewer than `smallest_range` pieces:
@@ -230,14 +230,14 @@ def _in_block_ranges(kernel, arguments: tuple, k: int, pieces: int | None, threa
 def surface_measures(points: np.ndarray, faces: np.ndarray) -> tuple[float, float]:
     """(sum of the areas, sum of the bounding boxes' longest sides) of the faces (m, 3) int64 into points
     (n, 3) float64."""
-    return _kernels.surface_measures(_f64(points), _i64(faces))
+    return _kernels.surface_measures(as_f64(points), as_i64(faces))
 
 
 def edge_sums(faces: np.ndarray) -> tuple[int, int]:
     """Sums (mod 2^64) of a mixing hash of the directed edges a -> b, b -> c, c -> a of the faces (m, 3)
     int64, and of the reversed edges. Equal multisets of edges give equal sums, so different sums prove that
     a mesh is open, with no sort (a scan, which is open, is told so at once); equal sums prove nothing."""
-    return _kernels.edge_sums(_i64(faces))
+    return _kernels.edge_sums(as_i64(faces))
 
 
 def flood_outside(grid: np.ndarray, dims: tuple[int, int, int]) -> int:
@@ -271,7 +271,7 @@ def outside_faces(keys: np.ndarray, dims: np.ndarray, exposed: np.ndarray) -> No
     exposed : (k,) uint8
         Written: bit 2a, the face towards -a; bit 2a + 1, towards +a (`visibility.FACES`).
     """
-    _kernels.outside_faces(_i64(keys), tuple(int(d) for d in dims), exposed)
+    _kernels.outside_faces(as_i64(keys), tuple(int(d) for d in dims), exposed)
 
 
 def interior_runs(cells: np.ndarray) -> np.ndarray:
@@ -288,7 +288,7 @@ def interior_runs(cells: np.ndarray) -> np.ndarray:
     (r, 4) int64
         Rows (x, y, z_first, z_last), in (x, y, z) order.
     """
-    return np.frombuffer(_kernels.interior_runs(_i64(cells)), np.int64).reshape(-1, 4)
+    return np.frombuffer(_kernels.interior_runs(as_i64(cells)), np.int64).reshape(-1, 4)
 
 
 def run_cells(runs: np.ndarray) -> int:
@@ -299,7 +299,7 @@ def run_cells(runs: np.ndarray) -> int:
 def solid_cells(cells: np.ndarray, runs: np.ndarray) -> np.ndarray:
     """(k + cells of the runs, 3) int64: `cells` and the cells of `interior_runs(cells)`, in (x, y, z) order."""
     out = np.empty((len(cells) + run_cells(runs), 3), np.int64)
-    _kernels.solid_cells(_i64(cells), _i64(runs), out)
+    _kernels.solid_cells(as_i64(cells), as_i64(runs), out)
     return out
 
 

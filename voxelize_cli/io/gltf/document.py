@@ -23,35 +23,35 @@ def _is_index(value) -> bool:
     return type(value) is int and value >= 0  # not bool, which is an int to Python
 
 
-def _index(value, what: str) -> int:
+def checked_index(value, what: str) -> int:
     """A non-negative integer (an index, a count, an offset)."""
     if not _is_index(value):
         raise ParseError(f"{what} is {json.dumps(value)[:40]}, not a non-negative integer; the file is corrupt")
     return value
 
 
-def _obj(value, what: str) -> dict:
+def checked_object(value, what: str) -> dict:
     """A JSON object."""
     if not isinstance(value, dict):
         raise ParseError(f"{what} is {json.dumps(value)[:40]}, not a JSON object; the file is corrupt")
     return value
 
 
-def _numbers(value, count: int, what: str) -> np.ndarray:
+def checked_numbers(value, count: int, what: str) -> np.ndarray:
     """(count,) float64 from a JSON array of `count` numbers."""
     if not isinstance(value, list) or len(value) != count or not all(type(x) in (int, float) for x in value):
         raise ParseError(f"{what} is {json.dumps(value)[:40]}, not an array of {count} numbers; the file is corrupt")
     return np.asarray(value, dtype=np.float64)
 
 
-def _number(value, what: str) -> float:
+def checked_number(value, what: str) -> float:
     """A JSON number."""
     if type(value) not in (int, float):
         raise ParseError(f"{what} is {json.dumps(value)[:40]}, not a number; the file is corrupt")
     return float(value)
 
 
-class _Document:
+class Document:
     """A parsed glTF JSON document with lazy access to its buffers."""
 
     def __init__(self, files: ModelFiles, doc: dict, glb_bin: bytes | None):
@@ -113,7 +113,7 @@ class _Document:
         if not _is_index(start) or not _is_index(length) or start + length > len(data):
             raise ParseError(f"bufferView {index} reaches past the end of its buffer; the file is corrupt or truncated")
         stride = view.get("byteStride")
-        return data, start, length, None if stride is None else _index(stride, f"bufferView {index}'s byteStride")
+        return data, start, length, None if stride is None else checked_index(stride, f"bufferView {index}'s byteStride")
 
     def count(self, index) -> int:
         """The element count of accessor `index`, checked."""
@@ -155,15 +155,15 @@ class _Document:
         return out
 
     def _apply_sparse(self, index: int, acc: dict, out: np.ndarray, dtype: np.dtype, width: int) -> np.ndarray:
-        sparse = _obj(acc["sparse"], f"accessor {index}'s sparse")
+        sparse = checked_object(acc["sparse"], f"accessor {index}'s sparse")
         n = sparse.get("count", 0)
-        where = _obj(sparse.get("indices", {}), f"accessor {index}'s sparse indices")
+        where = checked_object(sparse.get("indices", {}), f"accessor {index}'s sparse indices")
         component = where.get("componentType")
         idx_dtype = _COMPONENT.get(component) if type(component) is int else None
         if idx_dtype is None or not _is_index(n):
             raise ParseError(f"accessor {index} has invalid sparse data")
         indices = self._raw(where, np.dtype(idx_dtype).newbyteorder("<"), 1, n, index).ravel()
-        values = self._raw(_obj(sparse.get("values", {}), f"accessor {index}'s sparse values"), dtype, width, n, index)
+        values = self._raw(checked_object(sparse.get("values", {}), f"accessor {index}'s sparse values"), dtype, width, n, index)
         if len(indices) and indices.max() >= len(out):
             raise ParseError(f"accessor {index} has sparse indices past its count")
         out[indices.astype(np.int64)] = values
@@ -171,14 +171,14 @@ class _Document:
 
     def _raw(self, ref: dict, dtype: np.dtype, width: int, count: int, index: int) -> np.ndarray:
         data, start, length, _ = self.view_bytes(ref.get("bufferView", -1))
-        offset = _index(ref.get("byteOffset", 0), f"accessor {index}'s sparse byteOffset")
+        offset = checked_index(ref.get("byteOffset", 0), f"accessor {index}'s sparse byteOffset")
         nbytes = dtype.itemsize * width * count
         if offset + nbytes > length:
             raise ParseError(f"accessor {index}'s sparse data reaches past its bufferView")
         return np.frombuffer(data, dtype=dtype, count=width * count, offset=start + offset).reshape(count, width)
 
 
-def _parse_glb(data: bytes) -> tuple[dict, bytes | None]:
+def parse_glb(data: bytes) -> tuple[dict, bytes | None]:
     if len(data) < 20:
         raise ParseError("truncated GLB: shorter than its 20-byte header; re-export the file")
     magic, version, length = struct.unpack_from("<4sII", data, 0)
@@ -195,7 +195,7 @@ def _parse_glb(data: bytes) -> tuple[dict, bytes | None]:
         if len(body) < chunk_len:
             raise ParseError("truncated GLB: a chunk ends past the end of the file; re-export or re-download it")
         if chunk_type == b"JSON" and doc is None:
-            doc = _parse_json(body)
+            doc = parse_json(body)
         elif chunk_type == b"BIN\x00" and bin_chunk is None:
             bin_chunk = body
         pos += 8 + chunk_len + (-chunk_len % 4 if chunk_type != b"JSON" else 0)
@@ -204,7 +204,7 @@ def _parse_glb(data: bytes) -> tuple[dict, bytes | None]:
     return doc, bin_chunk
 
 
-def _parse_json(raw: bytes) -> dict:
+def parse_json(raw: bytes) -> dict:
     try:
         return json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:

@@ -13,7 +13,7 @@ from ...errors import LimitError, MissingResourceError, ParseError, VoxelizeWarn
 from ..companions import ModelFiles
 from ..registry import register_reader
 from ..textures import decode_texture_bytes
-from .document import _Document, _index, _number, _numbers, _obj, _parse_glb, _parse_json
+from .document import Document, checked_index, checked_number, checked_numbers, checked_object, parse_glb, parse_json
 
 _WRAP = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
 _MAX_NODE_DEPTH = 256
@@ -54,26 +54,26 @@ def _node_matrix_unchecked(node: dict) -> np.ndarray:
 
 def _texture_transform(info: dict) -> tuple[np.ndarray, int]:
     """(3, 3) KHR_texture_transform matrix of a textureInfo, and the texCoord set it reads."""
-    ext = _obj(info.get("extensions", {}), "a textureInfo's extensions").get("KHR_texture_transform")
-    tex_coord = _index(info.get("texCoord", 0), "a textureInfo's texCoord")
+    ext = checked_object(info.get("extensions", {}), "a textureInfo's extensions").get("KHR_texture_transform")
+    tex_coord = checked_index(info.get("texCoord", 0), "a textureInfo's texCoord")
     if not isinstance(ext, dict):
         return np.eye(3), tex_coord
-    ox, oy = _numbers(ext.get("offset", [0.0, 0.0]), 2, "KHR_texture_transform.offset")
-    rot = _number(ext.get("rotation", 0.0), "KHR_texture_transform.rotation")
-    sx, sy = _numbers(ext.get("scale", [1.0, 1.0]), 2, "KHR_texture_transform.scale")
+    ox, oy = checked_numbers(ext.get("offset", [0.0, 0.0]), 2, "KHR_texture_transform.offset")
+    rot = checked_number(ext.get("rotation", 0.0), "KHR_texture_transform.rotation")
+    sx, sy = checked_numbers(ext.get("scale", [1.0, 1.0]), 2, "KHR_texture_transform.scale")
     c, s = np.cos(rot), np.sin(rot)
     translation = np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]], dtype=np.float64)
     # u' = cos u + sin v, v' = -sin u + cos v: the turn that Blender, three.js and the Khronos sample
     # TextureTransformTest agree on (the extension's GLSL listing has it the other way, KhronosGroup/glTF#1563)
     rotation = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]], dtype=np.float64)
     scale = np.diag([sx, sy, 1.0])
-    return translation @ rotation @ scale, _index(ext.get("texCoord", tex_coord), "KHR_texture_transform.texCoord")
+    return translation @ rotation @ scale, checked_index(ext.get("texCoord", tex_coord), "KHR_texture_transform.texCoord")
 
 
 class _MaterialTable:
     """glTF materials turned into ours, with images decoded once each."""
 
-    def __init__(self, gltf: _Document):
+    def __init__(self, gltf: Document):
         self.gltf = gltf
         self.options = gltf.files.options
         self.materials: list[Material] = [Material(name="", base_color=np.ones(4))]  # 0: glTF's default material
@@ -85,7 +85,7 @@ class _MaterialTable:
         """(our material index, uv transform (3, 3), texCoord set) for glTF material `index`."""
         if index is None:
             return 0, np.eye(3), 0
-        if _index(index, "a primitive's material") not in self.by_index:
+        if checked_index(index, "a primitive's material") not in self.by_index:
             self.by_index[index] = len(self.materials)
             material, transform = self._convert(index)
             self.materials.append(material)
@@ -95,8 +95,8 @@ class _MaterialTable:
     def _convert(self, index: int) -> tuple[Material, tuple[np.ndarray, int]]:
         mat = self.gltf.get("materials", index)
         name = str(mat.get("name", f"material {index}"))
-        pbr = _obj(mat.get("pbrMetallicRoughness", {}), f"material {name!r}'s pbrMetallicRoughness")
-        factor = _numbers(pbr.get("baseColorFactor", [1, 1, 1, 1]), 4, f"material {name!r}'s baseColorFactor")
+        pbr = checked_object(mat.get("pbrMetallicRoughness", {}), f"material {name!r}'s pbrMetallicRoughness")
+        factor = checked_numbers(pbr.get("baseColorFactor", [1, 1, 1, 1]), 4, f"material {name!r}'s baseColorFactor")
         info = pbr.get("baseColorTexture")
         if not isinstance(info, dict) or not self.options.texture:
             return Material(name=name, base_color=factor), (np.eye(3), 0)
@@ -106,7 +106,7 @@ class _MaterialTable:
                           for mode in (sampler.get("wrapS", 10497), sampler.get("wrapT", 10497)))
         wrap = (wrap_u, wrap_v)
         source = texture.get("source")
-        for ext in _obj(texture.get("extensions", {}), f"texture {info.get('index')}'s extensions").values():
+        for ext in checked_object(texture.get("extensions", {}), f"texture {info.get('index')}'s extensions").values():
             # EXT_texture_webp and the like
             if isinstance(ext, dict) and "source" in ext:
                 source = ext["source"] if source is None else source
@@ -135,7 +135,7 @@ class _MaterialTable:
         return self.images[index], where
 
 
-def _primitive_faces(gltf: _Document, prim: dict, n_vertices: int) -> np.ndarray | None:
+def _primitive_faces(gltf: Document, prim: dict, n_vertices: int) -> np.ndarray | None:
     """(t, 3) triangle indices of a primitive, or None for points and lines."""
     mode = prim.get("mode", 4)
     if "indices" in prim:
@@ -167,12 +167,12 @@ def read_gltf(path: Path, files: ModelFiles) -> SourceMesh:
     """Read every triangle primitive of the default scene, node transforms applied."""
     data = files.read_model()
     if data[:4] == b"glTF":
-        doc, bin_chunk = _parse_glb(data)
+        doc, bin_chunk = parse_glb(data)
     elif path.suffix.lower() == ".glb":
         raise ParseError("not a GLB file (wrong magic bytes); check the file or its extension")
     else:
-        doc, bin_chunk = _parse_json(data), None
-    gltf = _Document(files, doc, bin_chunk)
+        doc, bin_chunk = parse_json(data), None
+    gltf = Document(files, doc, bin_chunk)
     table = _MaterialTable(gltf)
     parts: list[dict] = []
     for matrix, mesh_index in _scene_meshes(gltf, files.options.max_triangles):
@@ -184,11 +184,11 @@ def read_gltf(path: Path, files: ModelFiles) -> SourceMesh:
     return _merge(parts, tuple(table.materials))
 
 
-def _primitive_triangles(gltf: _Document, prim) -> int:
+def _primitive_triangles(gltf: Document, prim) -> int:
     """How many triangles a primitive holds, from its accessors' counts (nothing decoded)."""
     if not isinstance(prim, dict):
         raise ParseError("a mesh primitive is not a JSON object; the file is corrupt")
-    attrs = _obj(prim.get("attributes", {}), "a primitive's attributes")
+    attrs = checked_object(prim.get("attributes", {}), "a primitive's attributes")
     if "POSITION" not in attrs:
         return 0
     count = gltf.count(prim["indices"] if "indices" in prim else attrs["POSITION"])
@@ -206,18 +206,18 @@ def _list(obj: dict, key: str, what: str) -> list:
     return value
 
 
-def _scene_roots(gltf: _Document) -> list:
+def _scene_roots(gltf: Document) -> list:
     """The root nodes of the default scene (or, with no scene, every node that is nobody's child)."""
     doc = gltf.doc
     nodes = _list(doc, "nodes", "the file")
     if doc.get("scenes"):
         roots = _list(gltf.get("scenes", doc.get("scene", 0)), "nodes", "the scene")
-        return [_index(root, "a scene's node") for root in roots]
+        return [checked_index(root, "a scene's node") for root in roots]
     children = {c for i in range(len(nodes)) for c in _children(gltf, i)}
     return [i for i in range(len(nodes)) if i not in children]
 
 
-def _children(gltf: _Document, index) -> list[int]:
+def _children(gltf: Document, index) -> list[int]:
     """Node `index`'s children: a JSON array of node indices."""
     children = _list(gltf.get("nodes", index), "children", f"node {index}")
     if not all(type(c) is int for c in children):
@@ -225,7 +225,7 @@ def _children(gltf: _Document, index) -> list[int]:
     return children
 
 
-def _instance_counts(gltf: _Document, roots: list) -> dict[int, int]:
+def _instance_counts(gltf: Document, roots: list) -> dict[int, int]:
     """How many times each node reachable from `roots` is instanced (nodes that share children multiply:
     a few dozen can mean 2^40), counted over the node graph without walking the instances.
 
@@ -262,7 +262,7 @@ def _instance_counts(gltf: _Document, roots: list) -> dict[int, int]:
     return counts
 
 
-def _scene_meshes(gltf: _Document, max_triangles: int):
+def _scene_meshes(gltf: Document, max_triangles: int):
     """Yield (world matrix (4, 4), mesh index) for each mesh instance of the default scene.
 
     The instances are counted first: a scene of more than `max_triangles` triangles over all instances,
@@ -274,7 +274,7 @@ def _scene_meshes(gltf: _Document, max_triangles: int):
     for index, count in counts.items():
         node = gltf.get("nodes", index)
         if count and "mesh" in node:
-            mesh_index = _index(node["mesh"], f"node {index}'s mesh")
+            mesh_index = checked_index(node["mesh"], f"node {index}'s mesh")
             if mesh_index not in per_mesh:
                 mesh = gltf.get("meshes", mesh_index)
                 per_mesh[mesh_index] = sum(_primitive_triangles(gltf, prim)
@@ -298,8 +298,8 @@ def _scene_meshes(gltf: _Document, max_triangles: int):
             stack.append((child, world, depth + 1))
 
 
-def _read_primitive(gltf: _Document, prim: dict, matrix: np.ndarray, table: _MaterialTable) -> dict | None:
-    attrs = _obj(prim.get("attributes", {}), "a primitive's attributes")
+def _read_primitive(gltf: Document, prim: dict, matrix: np.ndarray, table: _MaterialTable) -> dict | None:
+    attrs = checked_object(prim.get("attributes", {}), "a primitive's attributes")
     if "POSITION" not in attrs:
         return None
     local = gltf.accessor(attrs["POSITION"]).astype(np.float64)
@@ -368,11 +368,11 @@ def _merge(parts: list[dict], materials: tuple[Material, ...]) -> SourceMesh:
 
 
 def companion_files(path: Path, data: bytes, files: ModelFiles) -> list[Path]:
-    """The files that reading the glTF (or GLB) `data` opens, found as `_Document.resource` finds them: every
+    """The files that reading the glTF (or GLB) `data` opens, found as `Document.resource` finds them: every
     buffer's and (when textures are read) every image's URI that is not a data URI. A file that does not
     parse names none (its reader says why)."""
     try:
-        doc = _parse_glb(data)[0] if data[:4] == b"glTF" else _parse_json(data)
+        doc = parse_glb(data)[0] if data[:4] == b"glTF" else parse_json(data)
     except ParseError:
         return []
     kinds = ("buffers", "images") if files.options.texture else ("buffers",)
