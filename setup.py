@@ -15,7 +15,9 @@ setup(
                   extra_compile_args=FLAGS),
         Extension("voxelize_cli._meshing", sources=["voxelize_cli/_meshing.c"], depends=["voxelize_cli/_common.h"],
                   extra_compile_args=FLAGS),
-        Extension("voxelize_cli._parsers", sources=["voxelize_cli/_parsers.c"], depends=["voxelize_cli/_common.h"],
+        # _parsers.c likewise includes _parsers_*.c and _parsers_text.h
+        Extension("voxelize_cli._parsers", sources=["voxelize_cli/_parsers.c"],
+                  depends=["voxelize_cli/_common.h", *sorted(glob.glob("voxelize_cli/_parsers_*.[ch]"))],
                   extra_compile_args=FLAGS),
     ]
 )
