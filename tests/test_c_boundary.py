@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from voxelize_cli import _kernels, _meshing
 
@@ -364,3 +366,34 @@ def test_a_frame_that_holds_the_face_gives_its_cells():
     assert cells[:, 0].min() == 10 and cells[:, 0].max() == 13 and (cells[:, 2] == 0).all()
     with pytest.raises(ValueError, match="dims must be at least 1"):
         _kernels.unpack_keys(np.zeros(1, np.int64), ORIGIN, (4, 0, 4), np.empty((1, 3), np.int64))
+
+
+@pytest.mark.parametrize("args, words", [
+    ((np.zeros((4, 3), np.float32), np.zeros(1, np.uint32), 4), "positions must hold uint32"),
+    ((np.zeros((4, 2), np.uint32), np.zeros(1, np.uint32), 4), "rows of 3"),
+    ((np.zeros(12, np.uint32), np.zeros(1, np.uint32), 4), "rows of 3"),
+    ((np.zeros((4, 3), np.uint32), np.zeros((1, 1), np.uint32), 4), "one-dimensional"),
+    ((np.zeros((4, 3), np.uint32), np.zeros(2, np.uint32), 4), "one row for each 4 positions"),
+    ((np.zeros((6, 3), np.uint32), np.zeros(1, np.uint32), 4), "one row for each 4 positions"),
+    ((np.zeros((4, 3), np.uint32), np.zeros(1, np.uint32), 0), "per must be at least 1"),
+    ((np.zeros((4, 3), np.uint32), np.zeros(1, np.int64), 4), "colors must hold uint32"),
+    ((np.zeros((8, 3), np.uint32)[::2], np.zeros(1, np.uint32), 4), "C-contiguous"),
+])
+def test_weld_corners_checks_what_it_is_given(args, words):
+    with pytest.raises(ValueError, match=words):
+        _meshing.weld_corners(*args)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 4), st.lists(st.tuples(st.integers(0, 2), st.integers(0, 2), st.integers(0, 2)), min_size=1,
+                                   max_size=60), st.data())
+def test_weld_corners_makes_equal_vertices_one_in_order_of_first_occurrence(per, points, data):
+    n = len(points) - len(points) % per or per
+    positions = np.array((points * per)[:n], np.uint32).reshape(-1, 3)
+    colors = np.array(data.draw(st.lists(st.integers(0, 1), min_size=n // per, max_size=n // per)), np.uint32)
+    first, inverse = (np.frombuffer(b, t) for b, t in zip(_meshing.weld_corners(positions, colors, per),
+                                                         (np.int64, np.uint32)))
+    keys = [(*map(int, positions[i]), int(colors[i // per])) for i in range(n)]
+    expected_first = [i for i in range(n) if keys[i] not in keys[:i]]  # by hand: first occurrences, in order
+    assert first.tolist() == expected_first
+    assert [keys[first[j]] for j in inverse] == keys  # each vertex is the one of its key

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from types import SimpleNamespace
 
 import numpy as np
 import pygltflib
@@ -31,30 +30,73 @@ def test_trimesh_reloads_counts_and_colours(tmp_path, name):
     assert written[0] == tmp_path / name
     scene = trimesh.load(str(tmp_path / name), process=False)
     mesh = scene if isinstance(scene, trimesh.Trimesh) else next(iter(scene.geometry.values()))
-    assert len(mesh.vertices) == 48 and len(mesh.faces) == 24
     np.testing.assert_allclose(mesh.bounds, [[-0.5, -0.5, -0.5], [1.5, 0.5, 0.5]])
-    if name.endswith(".ply"):  # PLY stores the sRGB bytes as they are
+    if name.endswith(".ply"):  # PLY: 24 vertices a cube, the sRGB bytes as they are
+        assert len(mesh.vertices) == 48 and len(mesh.faces) == 24
         colors = np.asarray(mesh.visual.vertex_colors)[:, :3]
         assert (colors[:24] == 188).all() and (colors[24:] == [255, 0, 0]).all()
-    else:  # trimesh keeps COLOR_0 beside the material as the raw linear floats; sRGB 188 is linear 0.50289
-        colors = np.asarray(mesh.visual.vertex_attributes["color"])[:, :3]
-        np.testing.assert_allclose(colors[:24], 0.50289, atol=1e-5)
-        np.testing.assert_allclose(colors[24:], np.tile([1, 0, 0], (24, 1)))
+        return
+    # glTF: each cube's 8 corners once in its colour (the 4 on the plane between them once in each), no normals;
+    # trimesh keeps COLOR_0 as the raw normalized shorts: sRGB 188 is linear ((188/255 + 0.055) / 1.055) ** 2.4
+    # = 0.502886, 32957 / 65535
+    assert len(mesh.vertices) == 16 and len(mesh.faces) == 24
+    colors = np.asarray(mesh.visual.vertex_attributes["color"])
+    grey = round(((188 / 255 + 0.055) / 1.055) ** 2.4 * 65535)
+    assert grey == 32957
+    corners = {(x, y, z) for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)}
+    expected = {(p, (grey,) * 3) for p in corners} | {((x + 1, y, z), (65535, 0, 0)) for x, y, z in corners}
+    found = {(tuple(map(float, v)), tuple(map(int, c))) for v, c in zip(mesh.vertices, colors)}
+    assert found == expected
 
 
-def test_gltf_color_0_is_linear_float(tmp_path):
+def test_gltf_color_0_is_linear_normalized_ushort(tmp_path):
     save(mesh_cubes(two_blocks()), tmp_path / "out.glb")
     doc = pygltflib.GLTF2().load(str(tmp_path / "out.glb"))
     prim = doc.meshes[0].primitives[0]
+    assert set(prim.attributes.__dict__) >= {"POSITION", "COLOR_0"} and prim.attributes.NORMAL is None
     acc = doc.accessors[prim.attributes.COLOR_0]
-    assert (acc.componentType, acc.type) == (5126, "VEC3")
+    assert (acc.componentType, acc.type, acc.normalized) == (5123, "VEC3", True)
     view = doc.bufferViews[acc.bufferView]
-    blob = doc.binary_blob()
-    values = np.frombuffer(blob, "<f4", count=acc.count * 3, offset=view.byteOffset).reshape(-1, 3)
-    # sRGB byte 188 decodes to ((188/255 + 0.055) / 1.055) ** 2.4 = 0.50289 in linear light
-    np.testing.assert_allclose(values[0], [0.50289] * 3, atol=1e-5)
+    assert view.byteStride == 8 and view.byteLength == 8 * acc.count  # rows 4-byte aligned
+    values = np.frombuffer(doc.binary_blob(), "<u2", count=acc.count * 4, offset=view.byteOffset).reshape(-1, 4)
+    # sRGB byte 188 decodes to ((188/255 + 0.055) / 1.055) ** 2.4 = 0.502886 in linear light: 32957 / 65535
+    assert values[0].tolist() == [32957, 32957, 32957, 0]
     assert doc.materials[prim.material].pbrMetallicRoughness.baseColorFactor == [1.0, 1.0, 1.0, 1.0]
-    assert doc.accessors[prim.indices].componentType == 5123  # 48 vertices fit in uint16
+    assert doc.accessors[prim.indices].componentType == 5123  # 16 vertices fit in uint16
+
+
+def test_every_srgb_byte_comes_back_from_its_normalized_ushort():
+    # the reader's view: value / 65535 is linear light; its sRGB encoding, rounded, is the byte we had
+    from voxelize_cli.io.gltf.write import _SRGB_TO_LINEAR_U16
+
+    linear = _SRGB_TO_LINEAR_U16 / 65535.0
+    srgb = np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * linear ** (1 / 2.4) - 0.055)
+    assert (np.round(srgb * 255) == np.arange(256)).all()
+    # a normalized unsigned byte could not: 73 of the 256, the darkest, would fall on a neighbour's value
+    bytes_ = np.round(_SRGB_TO_LINEAR_U16 / 65535.0 * 255) / 255
+    back = np.round(np.where(bytes_ <= 0.0031308, 12.92 * bytes_, 1.055 * bytes_ ** (1 / 2.4) - 0.055) * 255)
+    assert (back != np.arange(256)).sum() == 73
+
+
+def test_one_colour_is_the_material_and_identical_corners_are_one_vertex(tmp_path):
+    # two blocks of one colour, culled: 10 quads (40 corners) on the 12 corner points of the 1 x 1 x 2 box;
+    # one colour, so no COLOR_0: the material holds it (linear 0.502886, the float32 COLOR_0 had)
+    from voxelize_cli.colors import SRGB_BYTE_TO_LINEAR
+    from voxelize_cli.data import VoxelGrid
+    from voxelize_cli.meshing import MESHERS
+
+    grid = VoxelGrid(cells=np.array([[0, 0, 0], [1, 0, 0]]), colors=np.full((2, 4), [188, 188, 188, 255], np.uint8),
+                     block_size=1.0)
+    mesh = MESHERS["culled"](grid)
+    assert mesh.quad_count == 10
+    save(mesh, tmp_path / "one.glb")
+    doc = pygltflib.GLTF2().load(str(tmp_path / "one.glb"))
+    prim = doc.meshes[0].primitives[0]
+    assert prim.attributes.COLOR_0 is None and prim.attributes.NORMAL is None
+    assert doc.accessors[prim.attributes.POSITION].count == 12 and doc.accessors[prim.indices].count == 60
+    factor = doc.materials[prim.material].pbrMetallicRoughness.baseColorFactor
+    assert factor == [float(np.float32(SRGB_BYTE_TO_LINEAR[188]))] * 3 + [1.0]
+    assert_valid_gltf(tmp_path / "one.glb")
 
 
 def test_gltf_writes_its_bin_beside_it(tmp_path):
@@ -86,13 +128,24 @@ def test_outputs_are_byte_identical_across_runs(tmp_path):
     assert (tmp_path / "a.ply").read_bytes() == (tmp_path / "b.ply").read_bytes()
 
 
-def test_large_meshes_use_uint32_indices(tmp_path):
-    k = 3000  # 72,000 vertices
+def test_large_meshes_are_cut_into_primitives_of_uint16_indices(tmp_path):
+    # 9000 cubes along a diagonal, 8 corners each (whole cubes share none): 72,000 vertices. The pieces end where
+    # the triangles reach the next 65535 - 65535 // 32 = 63,488 new vertices: 7,936 cubes, then the 1,064 left
+    k = 9000
     blocks = BlockList(centers=np.arange(k * 3, dtype=float).reshape(k, 3), cells=np.zeros((k, 3), int),
                        colors=np.full((k, 4), 200, np.uint8), block_size=1.0)
-    save(mesh_cubes(blocks), tmp_path / "big.glb")
+    mesh = mesh_cubes(blocks)
+    save(mesh, tmp_path / "big.glb")
     doc = pygltflib.GLTF2().load(str(tmp_path / "big.glb"))
-    assert doc.accessors[doc.meshes[0].primitives[0].indices].componentType == 5125
+    prims = doc.meshes[0].primitives
+    assert [doc.accessors[p.attributes.POSITION].count for p in prims] == [7936 * 8, 1064 * 8]
+    assert [doc.accessors[p.indices].count for p in prims] == [7936 * 36, 1064 * 36]
+    assert {doc.accessors[p.indices].componentType for p in prims} == {5123}
+    positions, _, triangles, _ = gltf_arrays(tmp_path / "big.glb")
+    def rows_sorted(a):  # the same triangles, corners in the same turn, in another order
+        a = a.reshape(-1, 9)
+        return a[np.lexsort(a.T[::-1])]
+    np.testing.assert_array_equal(rows_sorted(positions[triangles]), rows_sorted(mesh.positions[mesh.indices]))
     assert_valid_gltf(tmp_path / "big.glb")
 
 
@@ -104,31 +157,77 @@ def test_glb_over_4_gib_is_refused_with_advice():
         check_glb_length(2**32)
 
 
-@pytest.mark.parametrize("mesher", ["greedy", "watertight", "cubes"])
-@pytest.mark.parametrize("metadata", [None, {"generator": "voxelize", "options": "0123456789abcdef",
-                                             "companions": ["t\u00fcr.png"], "missing": [], "x": {"a": None}}])
-def test_gltf_json_is_what_pygltflib_wrote(mesher, metadata):
-    # The writer builds its JSON by hand; the pygltflib-based writer it replaced is the oracle, byte for byte.
-    from oracles import gltf_pygltflib
+def gltf_arrays(path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, list]:
+    """(positions (v, 3) float32, COLOR_0 (v, 3) normalized shorts or None, triangles (t, 3), base colour) of
+    the one mesh of a .glb, its primitives joined, read with pygltflib and the spec's accessor rules
+    (byteStride, component types)."""
+    doc = pygltflib.GLTF2().load(str(path))
+    blob = doc.binary_blob()
+    parts = [primitive_arrays(doc, blob, prim) for prim in doc.meshes[0].primitives]
+    offsets = np.cumsum([0] + [len(p) for p, _, _ in parts])
+    colors = None if parts[0][1] is None else np.concatenate([c for _, c, _ in parts])
+    triangles = np.concatenate([t.astype(np.int64) + offset for (_, _, t), offset in zip(parts, offsets)])
+    material = doc.materials[doc.meshes[0].primitives[0].material].pbrMetallicRoughness.baseColorFactor
+    return np.concatenate([p for p, _, _ in parts]), colors, triangles, material
 
+
+def primitive_arrays(doc, blob, prim) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+
+    def read(index, dtype, width):
+        acc = doc.accessors[index]
+        view = doc.bufferViews[acc.bufferView]
+        stride = view.byteStride or width * np.dtype(dtype).itemsize
+        rows = np.frombuffer(blob, np.uint8, count=stride * acc.count, offset=view.byteOffset + acc.byteOffset)
+        return rows.reshape(acc.count, stride)[:, :width * np.dtype(dtype).itemsize].copy().view(dtype)
+
+    positions = read(prim.attributes.POSITION, "<f4", 3)
+    colors = None if prim.attributes.COLOR_0 is None else read(prim.attributes.COLOR_0, "<u2", 3)
+    assert doc.accessors[prim.indices].componentType == 5123  # uint16, always
+    return positions, colors, read(prim.indices, "<u2", 1).reshape(-1, 3)
+
+
+@pytest.mark.parametrize("mesher", ["greedy", "culled", "watertight", "cubes"])
+def test_gltf_holds_each_triangle_exactly_with_its_colour(tmp_path, mesher):
+    # every triangle of the mesh, in order, with the very float32 corners and the sRGB colour of its quad (or
+    # triangle), whatever sharing the writer did; valid for the Khronos validator, 0 errors and 0 warnings
     from voxelize_cli.api import ConvertOptions, build_mesh, voxelize
-    from voxelize_cli.io.gltf import write as gltf_write
+    from voxelize_cli.colors import SRGB_BYTE_TO_LINEAR
+    from voxelize_cli.io.gltf.write import _SRGB_TO_LINEAR_U16
 
     options = ConvertOptions(resolution=12, mode="shader" if mesher == "cubes" else "surface",
-                             watertight=mesher == "watertight")
+                             watertight=mesher == "watertight", mesh=None if mesher in ("cubes", "watertight") else mesher)
     globe = load(ROOT / "samples" / "globe.glb")
     mesh = build_mesh(voxelize(globe, options.voxelize_options(globe)), options.mesh_options())
-    oracle_mesh = mesh
-    if mesher == "watertight":  # the oracle writes per-vertex colours: give it the split that glTF gets
-        split, colors = gltf_write.split_by_color(mesh)
-        oracle_mesh = SimpleNamespace(positions=split.positions, indices=split.indices, normals=None, colors=colors,
-                                      face_colors=None)
-    for write in ("write_glb", "write_gltf"):
-        ours = getattr(gltf_write, write)(mesh, "o.gltf", metadata)
-        theirs = getattr(gltf_pygltflib, write)(oracle_mesh, "o.gltf", metadata)
-        assert list(ours) == list(theirs)
-        for name in ours:
-            assert b"".join(map(bytes, ours[name])) == b"".join(map(bytes, theirs[name]))
+    save(mesh, tmp_path / "m.glb")
+    assert_valid_gltf(tmp_path / "m.glb")
+    positions, colors, triangles, factor = gltf_arrays(tmp_path / "m.glb")
+    assert len(positions) < 3 * len(mesh.indices)  # corners are shared
+    np.testing.assert_array_equal(positions[triangles].view(np.uint32), mesh.positions[mesh.indices].view(np.uint32))
+    want = mesh.triangle_colors()[:, :3]  # (t, 3) sRGB bytes
+    assert colors is not None and factor == [1.0, 1.0, 1.0, 1.0]
+    corner = colors[triangles]  # (t, 3 corners, 3 channels)
+    assert (corner == corner[:, :1]).all()  # one colour a triangle
+    assert (corner[:, 0] == _SRGB_TO_LINEAR_U16[want]).all()
+    assert len(np.unique(_SRGB_TO_LINEAR_U16)) == 256 and SRGB_BYTE_TO_LINEAR[0] == 0
+
+
+def test_gltf_json_and_metadata(tmp_path):
+    # what a reader finds besides the arrays: the metadata in asset.extras (empty lists dropped), one node, mesh,
+    # material and primitive, and the same bytes from .glb and .gltf + .bin
+    from voxelize_cli.io.gltf import write as gltf_write
+
+    metadata = {"generator": "voxelize", "options": "0123456789abcdef", "companions": ["t\u00fcr.png"],
+                "missing": [], "x": {"a": None}}
+    mesh = mesh_cubes(two_blocks())
+    glb = b"".join(map(bytes, gltf_write.write_glb(mesh, "o.glb", metadata)["o.glb"]))
+    files = gltf_write.write_gltf(mesh, "o.gltf", metadata)
+    doc = json.loads(b"".join(map(bytes, files["o.gltf"])))
+    assert doc["asset"]["extras"] == {"generator": "voxelize", "options": "0123456789abcdef",
+                                      "companions": ["t\u00fcr.png"], "x": {}}
+    assert doc["buffers"] == [{"uri": "o.bin", "byteLength": len(b"".join(map(bytes, files["o.bin"])))}]
+    assert [len(doc[k]) for k in ("nodes", "meshes", "materials")] == [1, 1, 1]
+    assert glb.endswith(b"".join(map(bytes, files["o.bin"])))
+    assert doc["accessors"][0]["min"] == [-0.5, -0.5, -0.5] and doc["accessors"][0]["max"] == [1.5, 0.5, 0.5]
 
 
 def test_watertight_gltf_colours_split_by_hand():
@@ -136,12 +235,13 @@ def test_watertight_gltf_colours_split_by_hand():
     # colours (the red block's faces and the blue block's meet there): 16 vertices, one primitive
     from voxelize_cli.data import VoxelGrid
     from voxelize_cli.io.gltf import write as gltf_write
+    from voxelize_cli.io.gltf.layout import split_by_color
     from voxelize_cli.meshing import WATERTIGHT
 
     grid = VoxelGrid(cells=np.array([[0, 0, 0], [1, 0, 0]]), colors=np.array([[255, 0, 0, 255], [0, 0, 255, 255]],
                      np.uint8), block_size=1.0)
     mesh = WATERTIGHT(grid)
-    split, colors = gltf_write.split_by_color(mesh)
+    split, colors = split_by_color(mesh)
     assert len(mesh.positions) == 12 and len(split.positions) == 16 and split.face_colors is None
     corner = colors[split.indices]  # (t, 3, 4): each triangle's corners have its colour
     assert (corner == mesh.face_colors[:, None, :]).all()
@@ -149,26 +249,6 @@ def test_watertight_gltf_colours_split_by_hand():
     doc = json.loads(bytes(b"".join(map(bytes, gltf_write.write_gltf(mesh, "w.gltf")["w.gltf"]))))
     assert len(doc["meshes"][0]["primitives"]) == 1 and len(doc["materials"]) == 1
     assert set(doc["meshes"][0]["primitives"][0]["attributes"]) == {"POSITION", "COLOR_0"}
-
-
-@pytest.mark.parametrize("mesher", ["greedy", "cubes"])
-def test_streamed_gltf_chunks_join_to_the_whole_arrays(mesher, monkeypatch):
-    # The writer makes NORMAL, COLOR_0 and the indices a few quads at a time: with 7 quads a chunk (uneven
-    # pieces, a short last one) the bytes are still those of the whole arrays (the pygltflib oracle).
-    from oracles import gltf_pygltflib
-
-    from voxelize_cli.api import ConvertOptions, build_mesh, voxelize
-    from voxelize_cli.io.gltf import write as gltf_write
-
-    monkeypatch.setattr(gltf_write, "STREAM_ROWS", 11)
-    options = ConvertOptions(resolution=9, mode="shader" if mesher == "cubes" else "surface")
-    globe = load(ROOT / "samples" / "globe.glb")
-    mesh = build_mesh(voxelize(globe, options.voxelize_options(globe)), options.mesh_options())
-    assert mesh.quad_count % 11 != 0
-    for write in ("write_glb", "write_gltf"):
-        ours, theirs = getattr(gltf_write, write)(mesh, "o.gltf"), getattr(gltf_pygltflib, write)(mesh, "o.gltf")
-        for name in theirs:
-            assert b"".join(map(bytes, ours[name])) == b"".join(map(bytes, theirs[name]))
 
 
 def test_quad_mesh_expands_to_four_vertices_a_quad():

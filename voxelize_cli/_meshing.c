@@ -454,12 +454,103 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
     return finish(cols, 5, status);
 }
 
+/* ---------------------------------------------------------------- welding: identical vertices shared */
+
+static inline uint64_t corner_hash(const uint32_t *p, uint32_t color) {
+    uint64_t h = ((uint64_t)p[0] << 32 | p[1]) * 0x9E3779B97F4A7C15ULL;
+    h ^= ((uint64_t)p[2] << 32 | color) + 0x632BE59BD9B4E019ULL + (h << 6) + (h >> 2);
+    h *= 0xC2B2AE3D27D4EB4FULL;
+    return h ^ (h >> 29);
+}
+
+/* weld_corners(positions (n, 3) uint32, colors (n / per,) uint32, per) -> (first, inverse) buffers: the
+ * vertices of a mesh whose vertex i has position row i (compared as bits) and colour colors[i / per], made
+ * one where both are equal. first: int64 (u,), the first vertex of each distinct one, in order of first
+ * occurrence; inverse: uint32 (n,), the distinct vertex of each. */
+static PyObject *py_weld_corners(PyObject *self, PyObject *args) {
+    PyObject *positions_obj, *colors_obj;
+    Py_ssize_t per;
+    if (!PyArg_ParseTuple(args, "OOn", &positions_obj, &colors_obj, &per)) return NULL;
+    if (per < 1) {
+        PyErr_SetString(PyExc_ValueError, "per must be at least 1 (vertices of one colour)");
+        return NULL;
+    }
+    PyObject *objs[2] = {positions_obj, colors_obj};
+    static const elem_type types[2] = {U32, U32};
+    static const char *const names[2] = {"positions", "colors"};
+    buffer b[2];
+    if (!get_arrays(objs, b, types, names, 2, 2)) return NULL;
+    size_t n, groups;
+    if (!check_rows(&b[0], 3, (size_t)-1, "positions", &n) || !check_rows(&b[1], 1, (size_t)-1, "colors", &groups)) {
+        release_all(b, 2);
+        return NULL;
+    }
+    if (n % (size_t)per != 0 || n / (size_t)per != groups) {
+        PyErr_Format(PyExc_ValueError, "colors must have one row for each %zd positions: %zu positions, %zu colors",
+                     per, n, groups);
+        release_all(b, 2);
+        return NULL;
+    }
+    if (n >= UINT32_MAX) {
+        PyErr_SetString(PyExc_ValueError, "weld_corners takes fewer than 2^32 - 1 vertices");
+        release_all(b, 2);
+        return NULL;
+    }
+    const uint32_t *pos = AS(uint32_t, b[0]), *col = AS(uint32_t, b[1]);
+    column first, inverse;
+    int ok = column_init(&first, sizeof(int64_t), n / 2 + 1) & column_init(&inverse, sizeof(uint32_t), n + 1);
+    uint32_t *slots = NULL;
+    Py_BEGIN_ALLOW_THREADS;
+    size_t size = 16;
+    while (size < 2 * n) size *= 2;
+    uint64_t mask = size - 1;
+    if (ok) ok = (slots = malloc(size * sizeof(uint32_t))) != NULL;
+    if (ok) {
+        huge_pages(slots, size * sizeof(uint32_t));
+        memset(slots, 0xFF, size * sizeof(uint32_t)); /* UINT32_MAX: empty */
+        uint32_t *inv = (uint32_t *)inverse.data;
+        for (size_t i = 0; i < n && ok; i++) {
+            const uint32_t *p = pos + 3 * i;
+            uint32_t c = col[i / (size_t)per];
+            uint64_t s = corner_hash(p, c) & mask;
+            for (;;) {
+                uint32_t at = slots[s];
+                if (at == UINT32_MAX) { /* new: its first occurrence is vertex i */
+                    if (!column_reserve(&first, 1)) {
+                        ok = 0;
+                        break;
+                    }
+                    slots[s] = inv[i] = (uint32_t)first.len;
+                    ((int64_t *)first.data)[first.len++] = (int64_t)i;
+                    break;
+                }
+                size_t j = (size_t)((int64_t *)first.data)[at];
+                const uint32_t *q = pos + 3 * j;
+                if (q[0] == p[0] && q[1] == p[1] && q[2] == p[2] && col[j / (size_t)per] == c) {
+                    inv[i] = at;
+                    break;
+                }
+                s = (s + 1) & mask;
+            }
+        }
+        inverse.len = n;
+    }
+    free(slots);
+    Py_END_ALLOW_THREADS;
+    release_all(b, 2);
+    column *cols[2] = {&first, &inverse};
+    return finish_columns(cols, 2, ok);
+}
+
 static PyMethodDef methods[] = {
     {"block_faces", py_block_faces, METH_VARARGS,
      "block_faces(cells, colors_u32, merge[, scale]) -> (corners, dir_u8, color_u32) buffers: culled or greedy quads"},
     {"watertight_faces", py_watertight_faces, METH_VARARGS,
      "watertight_faces(cells) -> (points, quad_vertices, dir, block, contact) buffers: culled quads, shared "
      "vertices, and per quad the bits of its edges where blocks touch along an edge only"},
+    {"weld_corners", py_weld_corners, METH_VARARGS,
+     "weld_corners(positions_u32 (n, 3), colors_u32 (n / per,), per) -> (first_i64, inverse_u32) buffers: equal "
+     "vertices (position bits and colour) made one, in order of first occurrence"},
     {NULL, NULL, 0, NULL},
 };
 

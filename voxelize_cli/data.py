@@ -256,6 +256,10 @@ class QuadMesh(_InModelSpace):
         sRGB-encoded RGBA per quad.
     offset, scale
         As `CubeMesh`.
+    whole_cubes : bool
+        The quads are whole cubes, six a block in a row (`meshing.cubes`), which may touch or coincide (the
+        Voxel Shader's blocks): a writer that shares vertices shares them within a cube only, so that no two
+        of its triangles become one (readers such as Blender drop a face whose corners another has).
     """
 
     positions: np.ndarray
@@ -263,6 +267,7 @@ class QuadMesh(_InModelSpace):
     quad_colors: np.ndarray
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     scale: float = 1.0
+    whole_cubes: bool = False
 
     @property
     def quad_count(self) -> int:

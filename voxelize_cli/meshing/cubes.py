@@ -44,4 +44,4 @@ def mesh_cubes(blocks: Blocks) -> QuadMesh:
     s = blocks.block_size
     positions = (blocks.center_points()[:, None, :] + CUBE_CORNERS[None] * s).astype(np.float32).reshape(-1, 3)
     return QuadMesh(positions=positions, directions=np.tile(np.arange(6, dtype=np.uint8), k),
-                    quad_colors=np.repeat(blocks.colors, 6, axis=0))
+                    quad_colors=np.repeat(blocks.colors, 6, axis=0), whole_cubes=True)
