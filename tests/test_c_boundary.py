@@ -368,32 +368,84 @@ def test_a_frame_that_holds_the_face_gives_its_cells():
         _kernels.unpack_keys(np.zeros(1, np.int64), ORIGIN, (4, 0, 4), np.empty((1, 3), np.int64))
 
 
+NO_ORDER = np.zeros(0, np.int64)
+
+
 @pytest.mark.parametrize("args, words", [
-    ((np.zeros((4, 3), np.float32), np.zeros(1, np.uint32), 4), "positions must hold uint32"),
-    ((np.zeros((4, 2), np.uint32), np.zeros(1, np.uint32), 4), "rows of 3"),
-    ((np.zeros(12, np.uint32), np.zeros(1, np.uint32), 4), "rows of 3"),
-    ((np.zeros((4, 3), np.uint32), np.zeros((1, 1), np.uint32), 4), "one-dimensional"),
-    ((np.zeros((4, 3), np.uint32), np.zeros(2, np.uint32), 4), "one row for each 4 positions"),
-    ((np.zeros((6, 3), np.uint32), np.zeros(1, np.uint32), 4), "one row for each 4 positions"),
-    ((np.zeros((4, 3), np.uint32), np.zeros(1, np.uint32), 0), "per must be at least 1"),
-    ((np.zeros((4, 3), np.uint32), np.zeros(1, np.int64), 4), "colors must hold uint32"),
-    ((np.zeros((8, 3), np.uint32)[::2], np.zeros(1, np.uint32), 4), "C-contiguous"),
+    ((np.zeros((4, 3), np.float32), np.zeros(1, np.uint32), NO_ORDER), "positions must hold uint32"),
+    ((np.zeros((4, 2), np.uint32), np.zeros(1, np.uint32), NO_ORDER), "rows of 3"),
+    ((np.zeros(12, np.uint32), np.zeros(1, np.uint32), NO_ORDER), "rows of 3"),
+    ((np.zeros((4, 3), np.uint32), np.zeros((1, 1), np.uint32), NO_ORDER), "one-dimensional"),
+    ((np.zeros((4, 3), np.uint32), np.zeros(2, np.uint32), NO_ORDER), "4 positions a key"),
+    ((np.zeros((6, 3), np.uint32), np.zeros(1, np.uint32), NO_ORDER), "4 positions a key"),
+    ((np.zeros((4, 3), np.uint32), np.zeros(1, np.int64), NO_ORDER), "keys must hold uint32"),
+    ((np.zeros((8, 3), np.uint32)[::2], np.zeros(1, np.uint32), NO_ORDER), "C-contiguous"),
+    ((np.zeros((8, 3), np.uint32), np.zeros(2, np.uint32), np.zeros(1, np.int64)), "an order of every quad"),
+    ((np.zeros((8, 3), np.uint32), np.zeros(2, np.uint32), np.array([0, 2])), "order holds 2 at 1"),
+    ((np.zeros((8, 3), np.uint32), np.zeros(2, np.uint32), np.array([1, 1])), "every quad once"),
+    ((np.zeros((8, 3), np.uint32), np.zeros(2, np.uint32), np.array([0, 1], np.int32)), "order must hold int64"),
 ])
-def test_weld_corners_checks_what_it_is_given(args, words):
+def test_weld_quads_checks_what_it_is_given(args, words):
     with pytest.raises(ValueError, match=words):
-        _meshing.weld_corners(*args)
+        _meshing.weld_quads(*args)
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.integers(1, 4), st.lists(st.tuples(st.integers(0, 2), st.integers(0, 2), st.integers(0, 2)), min_size=1,
-                                   max_size=60), st.data())
-def test_weld_corners_makes_equal_vertices_one_in_order_of_first_occurrence(per, points, data):
-    n = len(points) - len(points) % per or per
-    positions = np.array((points * per)[:n], np.uint32).reshape(-1, 3)
-    colors = np.array(data.draw(st.lists(st.integers(0, 1), min_size=n // per, max_size=n // per)), np.uint32)
-    first, inverse = (np.frombuffer(b, t) for b, t in zip(_meshing.weld_corners(positions, colors, per),
-                                                         (np.int64, np.uint32)))
-    keys = [(*map(int, positions[i]), int(colors[i // per])) for i in range(n)]
-    expected_first = [i for i in range(n) if keys[i] not in keys[:i]]  # by hand: first occurrences, in order
-    assert first.tolist() == expected_first
-    assert [keys[first[j]] for j in inverse] == keys  # each vertex is the one of its key
+@given(st.lists(st.tuples(st.integers(0, 2), st.integers(0, 2), st.integers(0, 2)), min_size=4, max_size=60),
+       st.data())
+def test_weld_quads_makes_equal_corners_one_in_order_of_first_use(points, data):
+    q = len(points) // 4
+    positions = np.array(points[:4 * q], np.uint32).reshape(-1, 3)
+    keys = np.array(data.draw(st.lists(st.integers(0, 1), min_size=q, max_size=q)), np.uint32)
+    order = np.array(data.draw(st.permutations(range(q))), np.int64) if data.draw(st.booleans()) else NO_ORDER
+    first, triangles = _meshing.weld_quads(positions, keys, order)
+    first, triangles = np.frombuffer(first, np.int64), np.frombuffer(triangles, np.uint32).reshape(-1, 3)
+    quads = order.tolist() if len(order) else list(range(q))
+    rows = [4 * quad + c for quad in quads for c in range(4)]  # the corners in the order they are met
+    key_of = {row: (*map(int, positions[row]), int(keys[row // 4])) for row in rows}
+    expected_first = [row for i, row in enumerate(rows) if key_of[row] not in [key_of[r] for r in rows[:i]]]
+    assert first.tolist() == expected_first  # by hand: first occurrences, in the order met
+    corner = [row for quad in quads for c in (0, 1, 2, 0, 2, 3) for row in [4 * quad + c]]
+    assert [key_of[first[v]] for v in triangles.reshape(-1)] == [key_of[row] for row in corner]
+
+
+@pytest.mark.parametrize("args, words", [
+    ((np.zeros((1, 3), np.uint32), 0, 3), "index 0 .. -1, not 0"),
+    ((np.array([[0, 1, 5]], np.uint32), 5, 3), "index 0 .. 4, not 5"),
+    ((np.zeros((1, 3), np.uint32), 1, 2), "3 <= most <= 65536"),
+    ((np.zeros((1, 3), np.uint32), 1, 65537), "3 <= most <= 65536"),
+    ((np.zeros((1, 3), np.uint32), -1, 3), "0 <= vertices"),
+    ((np.zeros((1, 3), np.int64), 1, 3), "triangles must hold uint32"),
+    ((np.zeros((1, 2), np.uint32), 1, 3), "rows of 3"),
+])
+def test_cut_pieces_checks_what_it_is_given(args, words):
+    with pytest.raises(ValueError, match=words):
+        _meshing.cut_pieces(*args)
+
+
+def test_cut_pieces_by_hand():
+    # a strip of 4 triangles on vertices 0..5, at most 4 vertices a run: (0 1 2) (1 2 3) fill the first run's 4;
+    # (2 3 4) would make 5: a new run, then (3 4 5) fits (2 3 4 5)
+    triangles = np.array([[0, 1, 2], [1, 2, 3], [2, 3, 4], [3, 4, 5]], np.uint32)
+    runs, starts, vertices, local = (np.frombuffer(a, t) for a, t in zip(_meshing.cut_pieces(triangles, 6, 4),
+                                                                        (np.int64, np.int64, np.int64, np.uint16)))
+    assert runs.tolist() == [0, 2, 4] and starts.tolist() == [0, 4, 8]
+    assert vertices.tolist() == [0, 1, 2, 3, 2, 3, 4, 5]
+    assert local.reshape(-1, 3).tolist() == [[0, 1, 2], [1, 2, 3], [0, 1, 2], [1, 2, 3]]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(3, 12), st.lists(st.tuples(*[st.integers(0, 30)] * 3), max_size=80))
+def test_cut_pieces_keeps_every_triangle_in_runs_of_few_vertices(most, rows):
+    triangles = np.array(rows, np.uint32).reshape(-1, 3)
+    runs, starts, vertices, local = (np.frombuffer(a, t) for a, t in zip(_meshing.cut_pieces(triangles, 31, most),
+                                                                        (np.int64, np.int64, np.int64, np.uint16)))
+    local = local.reshape(-1, 3)
+    assert runs[0] == 0 and runs[-1] == len(triangles) and (np.diff(runs) > 0).all() or len(triangles) == 0
+    for r in range(len(runs) - 1):
+        used = vertices[starts[r]:starts[r + 1]]
+        assert len(used) <= most and len(set(used.tolist())) == len(used)
+        np.testing.assert_array_equal(used[local[runs[r]:runs[r + 1]]], triangles[runs[r]:runs[r + 1]])
+        if r + 1 < len(runs) - 1:  # a run ends only where the next triangle would not fit
+            nxt = set(triangles[runs[r + 1]].tolist())
+            assert len(set(used.tolist()) | nxt) > most

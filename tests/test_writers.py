@@ -129,8 +129,9 @@ def test_outputs_are_byte_identical_across_runs(tmp_path):
 
 
 def test_large_meshes_are_cut_into_primitives_of_uint16_indices(tmp_path):
-    # 9000 cubes along a diagonal, 8 corners each (whole cubes share none): 72,000 vertices. The pieces end where
-    # the triangles reach the next 65535 - 65535 // 32 = 63,488 new vertices: 7,936 cubes, then the 1,064 left
+    # 9000 cubes along a diagonal, 8 corners each (whole cubes share none): 72,000 vertices. A piece takes the
+    # triangles while their vertices fit in 65,535: 8,191 whole cubes and part of the next, whose vertices the
+    # second piece has again (at most 8 more), then the rest
     k = 9000
     blocks = BlockList(centers=np.arange(k * 3, dtype=float).reshape(k, 3), cells=np.zeros((k, 3), int),
                        colors=np.full((k, 4), 200, np.uint8), block_size=1.0)
@@ -138,8 +139,9 @@ def test_large_meshes_are_cut_into_primitives_of_uint16_indices(tmp_path):
     save(mesh, tmp_path / "big.glb")
     doc = pygltflib.GLTF2().load(str(tmp_path / "big.glb"))
     prims = doc.meshes[0].primitives
-    assert [doc.accessors[p.attributes.POSITION].count for p in prims] == [7936 * 8, 1064 * 8]
-    assert [doc.accessors[p.indices].count for p in prims] == [7936 * 36, 1064 * 36]
+    counts = [doc.accessors[p.attributes.POSITION].count for p in prims]
+    assert len(counts) == 2 and 8191 * 8 <= counts[0] <= 65535 and 72000 <= sum(counts) <= 72008
+    assert sum(doc.accessors[p.indices].count for p in prims) == k * 36
     assert {doc.accessors[p.indices].componentType for p in prims} == {5123}
     positions, _, triangles, _ = gltf_arrays(tmp_path / "big.glb")
     def rows_sorted(a):  # the same triangles, corners in the same turn, in another order

@@ -454,92 +454,193 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
     return finish(cols, 5, status);
 }
 
-/* ---------------------------------------------------------------- welding: identical vertices shared */
+/* ---------------------------------------------------------------- glTF layout: shared vertices, pieces */
 
-static inline uint64_t corner_hash(const uint32_t *p, uint32_t color) {
+static inline uint64_t corner_hash(const uint32_t *p, uint32_t key) {
     uint64_t h = ((uint64_t)p[0] << 32 | p[1]) * 0x9E3779B97F4A7C15ULL;
-    h ^= ((uint64_t)p[2] << 32 | color) + 0x632BE59BD9B4E019ULL + (h << 6) + (h >> 2);
+    h ^= ((uint64_t)p[2] << 32 | key) + 0x632BE59BD9B4E019ULL + (h << 6) + (h >> 2);
     h *= 0xC2B2AE3D27D4EB4FULL;
     return h ^ (h >> 29);
 }
 
-/* weld_corners(positions (n, 3) uint32, colors (n / per,) uint32, per) -> (first, inverse) buffers: the
- * vertices of a mesh whose vertex i has position row i (compared as bits) and colour colors[i / per], made
- * one where both are equal. first: int64 (u,), the first vertex of each distinct one, in order of first
- * occurrence; inverse: uint32 (n,), the distinct vertex of each. */
-static PyObject *py_weld_corners(PyObject *self, PyObject *args) {
-    PyObject *positions_obj, *colors_obj;
-    Py_ssize_t per;
-    if (!PyArg_ParseTuple(args, "OOn", &positions_obj, &colors_obj, &per)) return NULL;
-    if (per < 1) {
-        PyErr_SetString(PyExc_ValueError, "per must be at least 1 (vertices of one colour)");
+static const int QUAD_CORNERS[6] = {0, 1, 2, 0, 2, 3}; /* data.QUAD_TRIANGLES (the writer tests compare them) */
+
+/* weld_quads(positions (4 q, 3) uint32, keys (q,) uint32, order (q,) int64 or empty) -> (first, triangles)
+ * buffers: the quads' corners (corner c of quad i is row 4 i + c, compared as bits) made one where the
+ * position and the quad's key (its colour, say) are equal, the quads taken in `order` (empty: as they are).
+ * first: int64 (u,), the row of each distinct vertex's first occurrence, in that order; triangles: uint32
+ * (2 q, 3), the quads' two triangles each, in that order, as distinct vertices. */
+static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
+    PyObject *positions_obj, *keys_obj, *order_obj;
+    if (!PyArg_ParseTuple(args, "OOO", &positions_obj, &keys_obj, &order_obj)) return NULL;
+    PyObject *objs[3] = {positions_obj, keys_obj, order_obj};
+    static const elem_type types[3] = {U32, U32, I64};
+    static const char *const names[3] = {"positions", "keys", "order"};
+    buffer b[3];
+    if (!get_arrays(objs, b, types, names, 3, 3)) return NULL;
+    size_t n, q, ordered;
+    if (!check_rows(&b[0], 3, (size_t)-1, "positions", &n) || !check_rows(&b[1], 1, (size_t)-1, "keys", &q) ||
+        !check_rows(&b[2], 1, (size_t)-1, "order", &ordered)) {
+        release_all(b, 3);
         return NULL;
     }
-    PyObject *objs[2] = {positions_obj, colors_obj};
-    static const elem_type types[2] = {U32, U32};
-    static const char *const names[2] = {"positions", "colors"};
-    buffer b[2];
-    if (!get_arrays(objs, b, types, names, 2, 2)) return NULL;
-    size_t n, groups;
-    if (!check_rows(&b[0], 3, (size_t)-1, "positions", &n) || !check_rows(&b[1], 1, (size_t)-1, "colors", &groups)) {
-        release_all(b, 2);
+    if (n != 4 * q || (ordered != 0 && ordered != q) || n >= UINT32_MAX) {
+        PyErr_Format(PyExc_ValueError, "weld_quads takes 4 positions a key (%zu positions, %zu keys), an order of "
+                     "every quad or none (%zu), and fewer than 2^32 - 1 positions", n, q, ordered);
+        release_all(b, 3);
         return NULL;
     }
-    if (n % (size_t)per != 0 || n / (size_t)per != groups) {
-        PyErr_Format(PyExc_ValueError, "colors must have one row for each %zd positions: %zu positions, %zu colors",
-                     per, n, groups);
-        release_all(b, 2);
+    const int64_t *order = AS(int64_t, b[2]);
+    if (ordered && !check_indices(order, q, (int64_t)q, "order")) {
+        release_all(b, 3);
         return NULL;
     }
-    if (n >= UINT32_MAX) {
-        PyErr_SetString(PyExc_ValueError, "weld_corners takes fewer than 2^32 - 1 vertices");
-        release_all(b, 2);
-        return NULL;
+    if (ordered) { /* each quad once: a repeated one would be welded twice, a missing one lost */
+        unsigned char *seen = calloc(q, 1);
+        int repeated = 0;
+        for (size_t k = 0; seen && k < q && !repeated; k++) repeated = seen[order[k]]++;
+        if (!seen || repeated) {
+            free(seen);
+            if (repeated) PyErr_SetString(PyExc_ValueError, "order must hold every quad once");
+            else PyErr_NoMemory();
+            release_all(b, 3);
+            return NULL;
+        }
+        free(seen);
     }
-    const uint32_t *pos = AS(uint32_t, b[0]), *col = AS(uint32_t, b[1]);
-    column first, inverse;
-    int ok = column_init(&first, sizeof(int64_t), n / 2 + 1) & column_init(&inverse, sizeof(uint32_t), n + 1);
-    uint32_t *slots = NULL;
+    const uint32_t *pos = AS(uint32_t, b[0]), *key = AS(uint32_t, b[1]);
+    /* seen: each distinct vertex's position bits and key, in order of first use: what a lookup compares with,
+     * read where it was written lately (the quads come in slabs), not at its row among all the corners */
+    column first, triangles, seen;
+    int ok = column_init(&first, sizeof(int64_t), n / 2 + 1) & column_init(&triangles, 3 * sizeof(uint32_t), 2 * q + 1) &
+             column_init(&seen, 4 * sizeof(uint32_t), n / 2 + 1);
+    uint32_t *slots = NULL, *ids = NULL;
     Py_BEGIN_ALLOW_THREADS;
     size_t size = 16;
-    while (size < 2 * n) size *= 2;
+    while (size < n + n / 2) size *= 2; /* at most 2/3 full, should every corner be distinct */
     uint64_t mask = size - 1;
-    if (ok) ok = (slots = malloc(size * sizeof(uint32_t))) != NULL;
+    if (ok) ok = (slots = malloc(size * sizeof(uint32_t))) != NULL && (ids = malloc(4 * sizeof(uint32_t))) != NULL;
     if (ok) {
         huge_pages(slots, size * sizeof(uint32_t));
         memset(slots, 0xFF, size * sizeof(uint32_t)); /* UINT32_MAX: empty */
-        uint32_t *inv = (uint32_t *)inverse.data;
-        for (size_t i = 0; i < n && ok; i++) {
-            const uint32_t *p = pos + 3 * i;
-            uint32_t c = col[i / (size_t)per];
-            uint64_t s = corner_hash(p, c) & mask;
-            for (;;) {
-                uint32_t at = slots[s];
-                if (at == UINT32_MAX) { /* new: its first occurrence is vertex i */
-                    if (!column_reserve(&first, 1)) {
-                        ok = 0;
+        uint32_t *tri = (uint32_t *)triangles.data;
+        /* Memory, not arithmetic, is the cost: the corners of the quad 2 AHEAD on are fetched, and the hash
+         * slots of the one AHEAD on (whose corners came in by then), while this one is welded. */
+        enum { AHEAD = 8 };
+        for (size_t k = 0; k < q && ok; k++) {
+            if (k + 2 * AHEAD < q) {
+                size_t later = ordered ? (size_t)order[k + 2 * AHEAD] : k + 2 * AHEAD;
+                __builtin_prefetch(pos + 12 * later), __builtin_prefetch(pos + 12 * later + 8);
+                __builtin_prefetch(key + later);
+            }
+            if (k + AHEAD < q) {
+                size_t ahead = ordered ? (size_t)order[k + AHEAD] : k + AHEAD;
+                for (int c = 0; c < 4; c++)
+                    __builtin_prefetch(slots + (corner_hash(pos + 3 * (4 * ahead + c), key[ahead]) & mask));
+            }
+            size_t quad = ordered ? (size_t)order[k] : k;
+            for (int c = 0; c < 4 && ok; c++) {
+                size_t row = 4 * quad + (size_t)c;
+                const uint32_t *p = pos + 3 * row;
+                uint64_t s = corner_hash(p, key[quad]) & mask;
+                for (;;) {
+                    uint32_t at = slots[s];
+                    if (at == UINT32_MAX) { /* new: this row is its first occurrence */
+                        if (!column_reserve(&first, 1) || !column_reserve(&seen, 1)) {
+                            ok = 0;
+                            break;
+                        }
+                        slots[s] = ids[c] = (uint32_t)first.len;
+                        uint32_t *v = (uint32_t *)seen.data + 4 * seen.len++;
+                        v[0] = p[0], v[1] = p[1], v[2] = p[2], v[3] = key[quad];
+                        ((int64_t *)first.data)[first.len++] = (int64_t)row;
                         break;
                     }
-                    slots[s] = inv[i] = (uint32_t)first.len;
-                    ((int64_t *)first.data)[first.len++] = (int64_t)i;
-                    break;
+                    const uint32_t *o = (const uint32_t *)seen.data + 4 * (size_t)at;
+                    if (o[0] == p[0] && o[1] == p[1] && o[2] == p[2] && o[3] == key[quad]) {
+                        ids[c] = at;
+                        break;
+                    }
+                    s = (s + 1) & mask;
                 }
-                size_t j = (size_t)((int64_t *)first.data)[at];
-                const uint32_t *q = pos + 3 * j;
-                if (q[0] == p[0] && q[1] == p[1] && q[2] == p[2] && col[j / (size_t)per] == c) {
-                    inv[i] = at;
-                    break;
-                }
-                s = (s + 1) & mask;
             }
+            for (int t = 0; t < 6; t++) tri[6 * k + (size_t)t] = ids[QUAD_CORNERS[t]];
         }
-        inverse.len = n;
+        triangles.len = 2 * q;
     }
-    free(slots);
+    free(slots), free(ids), free(seen.data);
     Py_END_ALLOW_THREADS;
-    release_all(b, 2);
-    column *cols[2] = {&first, &inverse};
+    release_all(b, 3);
+    column *cols[2] = {&first, &triangles};
     return finish_columns(cols, 2, ok);
+}
+
+/* cut_pieces(triangles (t, 3) uint32, vertices, most) -> (triangle_bounds, vertex_bounds, vertices, local)
+ * buffers: the triangles cut, in order, into runs that use at most `most` vertices each (a run ends before
+ * the triangle that would bring more). Run r is triangles triangle_bounds[r] .. triangle_bounds[r + 1]
+ * (int64, r + 2 entries), on its vertices vertex_ids[vertex_bounds[r] .. vertex_bounds[r + 1]] (int64, in
+ * order of first use in the run); local: uint16 (t, 3), each corner's place among its run's vertices. */
+static PyObject *py_cut_pieces(PyObject *self, PyObject *args) {
+    PyObject *triangles_obj;
+    Py_ssize_t vertices, most;
+    if (!PyArg_ParseTuple(args, "Onn", &triangles_obj, &vertices, &most)) return NULL;
+    if (vertices < 0 || vertices >= (Py_ssize_t)UINT32_MAX || most < 3 || most > 65536) {
+        PyErr_SetString(PyExc_ValueError, "cut_pieces needs 0 <= vertices < 2^32 - 1 and 3 <= most <= 65536");
+        return NULL;
+    }
+    buffer b;
+    if (!get_array(triangles_obj, &b, U32, 0, "triangles")) return NULL;
+    size_t t;
+    if (!check_rows(&b, 3, (size_t)-1, "triangles", &t)) {
+        release(&b);
+        return NULL;
+    }
+    const uint32_t *tri = AS(uint32_t, b);
+    for (size_t i = 0; i < 3 * t; i++)
+        if (tri[i] >= (uint32_t)vertices) {
+            PyErr_Format(PyExc_ValueError, "triangles must index 0 .. %zd, not %u", vertices - 1, tri[i]);
+            release(&b);
+            return NULL;
+        }
+    column tb, vb, ids, local;
+    int ok = column_init(&tb, sizeof(int64_t), 64) & column_init(&vb, sizeof(int64_t), 64) &
+             column_init(&ids, sizeof(int64_t), (size_t)vertices + 16) & column_init(&local, 3 * sizeof(uint16_t), t + 1);
+    uint32_t *stamp = NULL, *place = NULL; /* per vertex: the run (+ 1) that numbered it, and its place there */
+    Py_BEGIN_ALLOW_THREADS;
+    if (ok) ok = (stamp = calloc((size_t)vertices + 1, sizeof(uint32_t))) != NULL &&
+                 (place = malloc(((size_t)vertices + 1) * sizeof(uint32_t))) != NULL;
+    uint32_t run = 1;
+    size_t in_run = 0;
+    if (ok) ok = column_append_i64(&tb, 0) && column_append_i64(&vb, 0);
+    uint16_t *out = ok ? (uint16_t *)local.data : NULL;
+    for (size_t i = 0; i < t && ok; i++) {
+        const uint32_t *v = tri + 3 * i;
+        size_t fresh = 0; /* corners new to the run (a vertex named twice in a triangle counts once) */
+        for (int c = 0; c < 3; c++)
+            fresh += stamp[v[c]] != run && (c == 0 || v[c] != v[0]) && (c < 2 || v[c] != v[1]);
+        if (in_run + fresh > (size_t)most) { /* this triangle starts the next run */
+            ok = column_append_i64(&tb, (int64_t)i) && column_append_i64(&vb, (int64_t)ids.len);
+            run++, in_run = 0;
+        }
+        for (int c = 0; c < 3 && ok; c++) {
+            if (stamp[v[c]] != run) {
+                if (!column_reserve(&ids, 1)) {
+                    ok = 0;
+                    break;
+                }
+                stamp[v[c]] = run, place[v[c]] = (uint32_t)in_run++;
+                ((int64_t *)ids.data)[ids.len++] = v[c];
+            }
+            out[3 * i + (size_t)c] = (uint16_t)place[v[c]];
+        }
+    }
+    if (ok) ok = column_append_i64(&tb, (int64_t)t) && column_append_i64(&vb, (int64_t)ids.len);
+    local.len = t;
+    free(stamp), free(place);
+    Py_END_ALLOW_THREADS;
+    release(&b);
+    column *cols[4] = {&tb, &vb, &ids, &local};
+    return finish_columns(cols, 4, ok);
 }
 
 static PyMethodDef methods[] = {
@@ -548,9 +649,12 @@ static PyMethodDef methods[] = {
     {"watertight_faces", py_watertight_faces, METH_VARARGS,
      "watertight_faces(cells) -> (points, quad_vertices, dir, block, contact) buffers: culled quads, shared "
      "vertices, and per quad the bits of its edges where blocks touch along an edge only"},
-    {"weld_corners", py_weld_corners, METH_VARARGS,
-     "weld_corners(positions_u32 (n, 3), colors_u32 (n / per,), per) -> (first_i64, inverse_u32) buffers: equal "
-     "vertices (position bits and colour) made one, in order of first occurrence"},
+    {"weld_quads", py_weld_quads, METH_VARARGS,
+     "weld_quads(positions_u32 (4 q, 3), keys_u32 (q,), order_i64 (q,) or empty) -> (first_i64, triangles_u32) "
+     "buffers: corners with equal position bits and quad key made one, in order of first use"},
+    {"cut_pieces", py_cut_pieces, METH_VARARGS,
+     "cut_pieces(triangles_u32 (t, 3), vertices, most) -> (triangle_bounds_i64, vertex_bounds_i64, vertices_i64, "
+     "local_u16) buffers: runs of triangles of at most `most` vertices each"},
     {NULL, NULL, 0, NULL},
 };
 

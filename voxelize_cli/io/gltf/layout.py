@@ -5,6 +5,8 @@ cut into primitives ("pieces") of at most 65,535 vertices, so that every index i
 A big mesh is cut along x: its quads (or triangles) are put in order of slabs across the model first, so a
 piece is a slab of the surface and shares few vertices with the next one (about 1% of the vertices are
 written twice, for the dragon at 256 blocks; cut in the meshers' order, a piece would reach most of them).
+The welding and the cutting are compiled (`_meshing.weld_quads`, `_meshing.cut_pieces`): linear in the
+corners, a hash table and one pass.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 
 from ... import _meshing
 from ...colors import rgba_keys, rgba_of_keys
-from ...data import QUAD_TRIANGLES, CubeMesh, QuadMesh
+from ...data import CubeMesh, QuadMesh
 
 #: the most vertices a piece holds: indices 0 .. 65534 (65535 is the primitive restart value, which glTF
 #: forbids in indices)
@@ -50,19 +52,20 @@ class Layout:
 
 
 def layout(mesh: CubeMesh | QuadMesh) -> Layout:
-    """The glTF layout of `mesh` (its triangles in order, but for a big mesh, whose pieces are slabs)."""
+    """The glTF layout of `mesh`: its triangles in order, but for a mesh of more than `MAX_PIECE_VERTICES`
+    corners (quads) or vertices (a CubeMesh), which may need cutting, in slabs."""
     colors: np.ndarray | None
     if isinstance(mesh, QuadMesh):
-        positions, colors, triangles = _welded_quads(mesh)
-        if len(positions) > MAX_PIECE_VERTICES:
+        order = np.zeros(0, np.int64)
+        if 4 * mesh.quad_count > MAX_PIECE_VERTICES:  # it may need cutting: in slabs
             corners = mesh.positions.reshape(-1, 4, 3)
-            positions, colors, triangles = _welded_quads(mesh, _slab_order(corners[:, :, 0].mean(axis=1)))
+            order = _slab_order(corners[:, 0, 0] + corners[:, 2, 0])  # opposite corners: twice the centre's x
+        positions, colors, triangles = _welded_quads(mesh, order)
     else:
         split, colors = split_by_color(mesh)
         positions, triangles = np.ascontiguousarray(split.positions, np.float32), split.indices.astype(np.uint32)
         if len(positions) > MAX_PIECE_VERTICES:
-            triangles = triangles[_slab_order(positions[triangles][:, :, 0].mean(axis=1))]
-            positions, colors, triangles = _in_order_of_use(positions, colors, triangles)
+            triangles = triangles[_slab_order(positions[triangles][:, :, 0].sum(axis=1))]
     color = None
     if colors is not None and len(colors) and (colors == colors[0]).all():
         color, colors = colors[0].copy(), None
@@ -74,25 +77,21 @@ def _slab_order(x: np.ndarray) -> np.ndarray:
     slabs across the model."""
     lo, hi = float(x.min()), float(x.max())
     scale = 65535.0 / (hi - lo) if hi > lo else 0.0
-    return np.argsort(((x.astype(np.float64) - lo) * scale).astype(np.uint16), kind="stable")
+    return np.argsort(((x.astype(np.float64) - lo) * scale).astype(np.uint16), kind="stable").astype(np.int64)
 
 
-def _welded_quads(mesh: QuadMesh, order: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The quads (in `order`, else as they are) with their corners welded where position and colour are
-    equal (`_meshing.weld_corners`), within each cube only for `QuadMesh.whole_cubes`: (u, 3) float32
+def _welded_quads(mesh: QuadMesh, order: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The quads (in `order`; empty: as they are) with their corners welded where position and colour are
+    equal (`_meshing.weld_quads`), within each cube only for `QuadMesh.whole_cubes`: (u, 3) float32
     positions and (u, 4) uint8 colours in order of first use, and (2 q, 3) uint32 triangles."""
-    corners = np.ascontiguousarray(mesh.positions, dtype=np.float32).reshape(-1, 4, 3)
+    positions = np.ascontiguousarray(mesh.positions, dtype=np.float32)
     colors = np.ascontiguousarray(mesh.quad_colors, dtype=np.uint8)
     # what besides the position tells two corners apart: the colour, or for whole cubes the cube
     keys = (np.arange(mesh.quad_count, dtype=np.uint32) // 6 if mesh.whole_cubes
             else colors.view(np.uint32).reshape(-1))
-    if order is not None:
-        corners, colors, keys = corners[order], colors[order], keys[order]
-    flat = np.ascontiguousarray(corners.reshape(-1, 3))
-    first, inverse = _meshing.weld_corners(flat.view(np.uint32), np.ascontiguousarray(keys), 4)
+    first, triangles = _meshing.weld_quads(positions.view(np.uint32), np.ascontiguousarray(keys), order)
     first = np.frombuffer(first, np.int64)
-    triangles = np.frombuffer(inverse, np.uint32).reshape(-1, 4)[:, QUAD_TRIANGLES.reshape(-1)].reshape(-1, 3)
-    return flat[first], colors[first // 4], triangles
+    return positions[first], colors[first // 4], np.frombuffer(triangles, np.uint32).reshape(-1, 3)
 
 
 def split_by_color(mesh: CubeMesh) -> tuple[CubeMesh, np.ndarray | None]:
@@ -120,36 +119,17 @@ def split_by_color(mesh: CubeMesh) -> tuple[CubeMesh, np.ndarray | None]:
     return split, colors
 
 
-def _in_order_of_use(positions: np.ndarray, colors: np.ndarray | None,
-                     triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """The vertices renumbered in the order the triangles first use them (every vertex is used)."""
-    used, first = np.unique(triangles.reshape(-1), return_index=True)
-    order = used[np.argsort(first, kind="stable")]
-    rank = np.empty(len(positions), np.uint32)
-    rank[order] = np.arange(len(order), dtype=np.uint32)
-    return positions[order], None if colors is None else colors[order], rank[triangles]
-
-
 def _cut(positions: np.ndarray, colors: np.ndarray | None, triangles: np.ndarray) -> list[Piece]:
-    """Runs of the triangles (vertices numbered in order of first use) of at most `MAX_PIECE_VERTICES`
-    vertices each: a run ends where the triangles reach the next `span` new vertices, and a run that also
-    reaches too many earlier ones makes all runs shorter."""
+    """The triangles in order, in runs of at most `MAX_PIECE_VERTICES` vertices (`_meshing.cut_pieces`: a run
+    ends before the triangle that would bring more), each on its own vertices."""
     if len(positions) <= MAX_PIECE_VERTICES:
         return [Piece(positions, colors, triangles.astype(np.uint16))]
-    reach = np.maximum.accumulate(triangles.max(axis=1))  # (t,) the highest vertex used so far
-    span = MAX_PIECE_VERTICES - MAX_PIECE_VERTICES // 32
-    while True:
-        bounds = [0, *np.searchsorted(reach, np.arange(span, len(positions), span)).tolist(), len(triangles)]
-        pieces = []
-        for start, stop in zip(bounds, bounds[1:]):
-            if start == stop:
-                continue
-            run = triangles[start:stop]
-            used = np.unique(run)
-            if len(used) > MAX_PIECE_VERTICES:
-                break
-            pieces.append(Piece(positions[used], None if colors is None else colors[used],
-                                np.searchsorted(used, run).astype(np.uint16)))
-        else:
-            return pieces
-        span = max(1, span * 7 // 8)
+    runs, starts, vertices, local = _meshing.cut_pieces(np.ascontiguousarray(triangles, np.uint32), len(positions),
+                                                        MAX_PIECE_VERTICES)
+    runs, starts, vertices = (np.frombuffer(a, np.int64) for a in (runs, starts, vertices))
+    local = np.frombuffer(local, np.uint16).reshape(-1, 3)
+    pieces = []
+    for r in range(len(runs) - 1):
+        used = vertices[starts[r]:starts[r + 1]]
+        pieces.append(Piece(positions[used], None if colors is None else colors[used], local[runs[r]:runs[r + 1]]))
+    return pieces
