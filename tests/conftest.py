@@ -42,6 +42,19 @@ def validate_gltf(*paths: Path) -> list[dict]:
     return json.loads(out.stdout)
 
 
+def assert_gltfpack_reads(path: Path, tmp: Path) -> None:
+    """gltfpack (npm, beside the validator) reads `path` and writes it again, exit 0, nothing on stderr; skip
+    locally if it is not installed (never in CI)."""
+    node, tool = shutil.which("node"), VALIDATOR_DIR / "node_modules" / "gltfpack" / "cli.js"
+    if node is None or not tool.is_file():
+        if IN_CI:
+            pytest.fail("gltfpack is not installed: run npm install --prefix tests/gltf_validator")
+        pytest.skip("gltfpack not installed (npm install --prefix tests/gltf_validator)")
+    done = subprocess.run([node, str(tool), "-i", str(path), "-o", str(tmp / "gltfpack.glb")], capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0 and not done.stderr.strip(), done.stderr
+
+
 def assert_valid_gltf(*paths: Path) -> None:
     for report in validate_gltf(*paths):
         assert report["errors"] == 0, report

@@ -8,7 +8,7 @@ import numpy as np
 import pygltflib
 import pytest
 import trimesh
-from conftest import ROOT, assert_valid_gltf
+from conftest import ROOT, assert_gltfpack_reads, assert_valid_gltf
 
 from voxelize_cli import build_mesh, load, save
 from voxelize_cli.data import BlockList
@@ -149,6 +149,7 @@ def test_large_meshes_are_cut_into_primitives_of_uint16_indices(tmp_path):
         return a[np.lexsort(a.T[::-1])]
     np.testing.assert_array_equal(rows_sorted(positions[triangles]), rows_sorted(mesh.positions[mesh.indices]))
     assert_valid_gltf(tmp_path / "big.glb")
+    assert_gltfpack_reads(tmp_path / "big.glb", tmp_path)
 
 
 def test_glb_over_4_gib_is_refused_with_advice():
@@ -202,6 +203,7 @@ def test_gltf_holds_each_triangle_exactly_with_its_colour(tmp_path, mesher):
     mesh = build_mesh(voxelize(globe, options.voxelize_options(globe)), options.mesh_options())
     save(mesh, tmp_path / "m.glb")
     assert_valid_gltf(tmp_path / "m.glb")
+    assert_gltfpack_reads(tmp_path / "m.glb", tmp_path)
     positions, colors, triangles, factor = gltf_arrays(tmp_path / "m.glb")
     assert len(positions) < 3 * len(mesh.indices)  # corners are shared
     np.testing.assert_array_equal(positions[triangles].view(np.uint32), mesh.positions[mesh.indices].view(np.uint32))
