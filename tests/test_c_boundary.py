@@ -380,9 +380,9 @@ NO_ORDER = np.zeros(0, np.int64)
     ((np.zeros((6, 3), np.uint32), np.zeros(1, np.uint32), NO_ORDER), "4 positions a key"),
     ((np.zeros((4, 3), np.uint32), np.zeros(1, np.int64), NO_ORDER), "keys must hold uint32"),
     ((np.zeros((8, 3), np.uint32)[::2], np.zeros(1, np.uint32), NO_ORDER), "C-contiguous"),
-    ((np.zeros((8, 3), np.uint32), np.zeros(2, np.uint32), np.zeros(1, np.int64)), "an order of every quad"),
+    ((np.zeros((8, 3), np.uint32), np.zeros(2, np.uint32), np.array([0, 1, 0])), "an order of at most every quad"),
     ((np.zeros((8, 3), np.uint32), np.zeros(2, np.uint32), np.array([0, 2])), "order holds 2 at 1"),
-    ((np.zeros((8, 3), np.uint32), np.zeros(2, np.uint32), np.array([1, 1])), "every quad once"),
+    ((np.zeros((8, 3), np.uint32), np.zeros(2, np.uint32), np.array([1, 1])), "each quad at most once"),
     ((np.zeros((8, 3), np.uint32), np.zeros(2, np.uint32), np.array([0, 1], np.int32)), "order must hold int64"),
 ])
 def test_weld_quads_checks_what_it_is_given(args, words):
@@ -397,7 +397,8 @@ def test_weld_quads_makes_equal_corners_one_in_order_of_first_use(points, data):
     q = len(points) // 4
     positions = np.array(points[:4 * q], np.uint32).reshape(-1, 3)
     keys = np.array(data.draw(st.lists(st.integers(0, 1), min_size=q, max_size=q)), np.uint32)
-    order = np.array(data.draw(st.permutations(range(q))), np.int64) if data.draw(st.booleans()) else NO_ORDER
+    some = data.draw(st.permutations(range(q)))[:data.draw(st.integers(1, q))]  # a part of the quads, or all
+    order = np.array(some, np.int64) if data.draw(st.booleans()) else NO_ORDER
     first, triangles = _meshing.weld_quads(positions, keys, order)
     first, triangles = np.frombuffer(first, np.int64), np.frombuffer(triangles, np.uint32).reshape(-1, 3)
     quads = order.tolist() if len(order) else list(range(q))

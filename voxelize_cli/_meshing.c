@@ -465,11 +465,11 @@ static inline uint64_t corner_hash(const uint32_t *p, uint32_t key) {
 
 static const int QUAD_CORNERS[6] = {0, 1, 2, 0, 2, 3}; /* data.QUAD_TRIANGLES (the writer tests compare them) */
 
-/* weld_quads(positions (4 q, 3) uint32, keys (q,) uint32, order (q,) int64 or empty) -> (first, triangles)
- * buffers: the quads' corners (corner c of quad i is row 4 i + c, compared as bits) made one where the
- * position and the quad's key (its colour, say) are equal, the quads taken in `order` (empty: as they are).
- * first: int64 (u,), the row of each distinct vertex's first occurrence, in that order; triangles: uint32
- * (2 q, 3), the quads' two triangles each, in that order, as distinct vertices. */
+/* weld_quads(positions (4 q, 3) uint32, keys (q,) uint32, order (m,) int64 or empty) -> (first, triangles)
+ * buffers: the corners of the quads `order` names (each at most once, in that order; empty: every quad, as
+ * they are) made one where the position (corner c of quad i is row 4 i + c, compared as bits) and the quad's
+ * key (its colour, say) are equal. first: int64 (u,), the row of each distinct vertex's first occurrence, in
+ * that order; triangles: uint32 (2 m, 3), each quad's two triangles, in that order, as distinct vertices. */
 static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
     PyObject *positions_obj, *keys_obj, *order_obj;
     if (!PyArg_ParseTuple(args, "OOO", &positions_obj, &keys_obj, &order_obj)) return NULL;
@@ -484,24 +484,24 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
         release_all(b, 3);
         return NULL;
     }
-    if (n != 4 * q || (ordered != 0 && ordered != q) || n >= UINT32_MAX) {
+    if (n != 4 * q || ordered > q || n >= UINT32_MAX) {
         PyErr_Format(PyExc_ValueError, "weld_quads takes 4 positions a key (%zu positions, %zu keys), an order of "
-                     "every quad or none (%zu), and fewer than 2^32 - 1 positions", n, q, ordered);
+                     "at most every quad (%zu), and fewer than 2^32 - 1 positions", n, q, ordered);
         release_all(b, 3);
         return NULL;
     }
     const int64_t *order = AS(int64_t, b[2]);
-    if (ordered && !check_indices(order, q, (int64_t)q, "order")) {
+    if (ordered && !check_indices(order, ordered, (int64_t)q, "order")) {
         release_all(b, 3);
         return NULL;
     }
-    if (ordered) { /* each quad once: a repeated one would be welded twice, a missing one lost */
+    if (ordered) { /* each quad at most once: a repeated one would be welded twice */
         unsigned char *seen = calloc(q, 1);
         int repeated = 0;
-        for (size_t k = 0; seen && k < q && !repeated; k++) repeated = seen[order[k]]++;
+        for (size_t k = 0; seen && k < ordered && !repeated; k++) repeated = seen[order[k]]++;
         if (!seen || repeated) {
             free(seen);
-            if (repeated) PyErr_SetString(PyExc_ValueError, "order must hold every quad once");
+            if (repeated) PyErr_SetString(PyExc_ValueError, "order must name each quad at most once");
             else PyErr_NoMemory();
             release_all(b, 3);
             return NULL;
@@ -509,15 +509,16 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
         free(seen);
     }
     const uint32_t *pos = AS(uint32_t, b[0]), *key = AS(uint32_t, b[1]);
+    size_t m = ordered ? ordered : q, corners = 4 * m; /* the quads welded, and their corners */
     /* seen: each distinct vertex's position bits and key, in order of first use: what a lookup compares with,
      * read where it was written lately (the quads come in slabs), not at its row among all the corners */
     column first, triangles, seen;
-    int ok = column_init(&first, sizeof(int64_t), n / 2 + 1) & column_init(&triangles, 3 * sizeof(uint32_t), 2 * q + 1) &
-             column_init(&seen, 4 * sizeof(uint32_t), n / 2 + 1);
+    int ok = column_init(&first, sizeof(int64_t), corners / 2 + 1) &
+             column_init(&triangles, 3 * sizeof(uint32_t), 2 * m + 1) & column_init(&seen, 4 * sizeof(uint32_t), corners / 2 + 1);
     uint32_t *slots = NULL, *ids = NULL;
     Py_BEGIN_ALLOW_THREADS;
     size_t size = 16;
-    while (size < n + n / 2) size *= 2; /* at most 2/3 full, should every corner be distinct */
+    while (size < corners + corners / 2) size *= 2; /* at most 2/3 full, should every corner be distinct */
     uint64_t mask = size - 1;
     if (ok) ok = (slots = malloc(size * sizeof(uint32_t))) != NULL && (ids = malloc(4 * sizeof(uint32_t))) != NULL;
     if (ok) {
@@ -527,13 +528,13 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
         /* Memory, not arithmetic, is the cost: the corners of the quad 2 AHEAD on are fetched, and the hash
          * slots of the one AHEAD on (whose corners came in by then), while this one is welded. */
         enum { AHEAD = 8 };
-        for (size_t k = 0; k < q && ok; k++) {
-            if (k + 2 * AHEAD < q) {
+        for (size_t k = 0; k < m && ok; k++) {
+            if (k + 2 * AHEAD < m) {
                 size_t later = ordered ? (size_t)order[k + 2 * AHEAD] : k + 2 * AHEAD;
                 __builtin_prefetch(pos + 12 * later), __builtin_prefetch(pos + 12 * later + 8);
                 __builtin_prefetch(key + later);
             }
-            if (k + AHEAD < q) {
+            if (k + AHEAD < m) {
                 size_t ahead = ordered ? (size_t)order[k + AHEAD] : k + AHEAD;
                 for (int c = 0; c < 4; c++)
                     __builtin_prefetch(slots + (corner_hash(pos + 3 * (4 * ahead + c), key[ahead]) & mask));
@@ -566,7 +567,7 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
             }
             for (int t = 0; t < 6; t++) tri[6 * k + (size_t)t] = ids[QUAD_CORNERS[t]];
         }
-        triangles.len = 2 * q;
+        triangles.len = 2 * m;
     }
     free(slots), free(ids), free(seen.data);
     Py_END_ALLOW_THREADS;

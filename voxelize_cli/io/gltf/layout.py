@@ -18,6 +18,12 @@ import numpy as np
 from ... import _meshing
 from ...colors import rgba_keys, rgba_of_keys
 from ...data import CubeMesh, QuadMesh
+from ...threads import worker_threads
+
+#: quads welded together: a bigger mesh is welded a run of slabs this long at a time, the runs on all cores
+#: (a vertex where two runs meet is written in both, as where two pieces meet); a constant, so the output does
+#: not depend on the machine
+WELD_RUN_QUADS = 1 << 20
 
 #: the most vertices a piece holds: indices 0 .. 65534 (65535 is the primitive restart value, which glTF
 #: forbids in indices)
@@ -82,16 +88,29 @@ def _slab_order(x: np.ndarray) -> np.ndarray:
 
 def _welded_quads(mesh: QuadMesh, order: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The quads (in `order`; empty: as they are) with their corners welded where position and colour are
-    equal (`_meshing.weld_quads`), within each cube only for `QuadMesh.whole_cubes`: (u, 3) float32
-    positions and (u, 4) uint8 colours in order of first use, and (2 q, 3) uint32 triangles."""
+    equal (`_meshing.weld_quads`), within each cube only for `QuadMesh.whole_cubes`, `WELD_RUN_QUADS` quads
+    at a time: (u, 3) float32 positions and (u, 4) uint8 colours in order of first use, and (2 q, 3) uint32
+    triangles."""
     positions = np.ascontiguousarray(mesh.positions, dtype=np.float32)
     colors = np.ascontiguousarray(mesh.quad_colors, dtype=np.uint8)
     # what besides the position tells two corners apart: the colour, or for whole cubes the cube
-    keys = (np.arange(mesh.quad_count, dtype=np.uint32) // 6 if mesh.whole_cubes
-            else colors.view(np.uint32).reshape(-1))
-    first, triangles = _meshing.weld_quads(positions.view(np.uint32), np.ascontiguousarray(keys), order)
-    first = np.frombuffer(first, np.int64)
-    return positions[first], colors[first // 4], np.frombuffer(triangles, np.uint32).reshape(-1, 3)
+    keys = np.ascontiguousarray(np.arange(mesh.quad_count, dtype=np.uint32) // 6 if mesh.whole_cubes
+                                else colors.view(np.uint32).reshape(-1))
+    bits = positions.view(np.uint32)
+    if len(order) <= WELD_RUN_QUADS:
+        welded = [_meshing.weld_quads(bits, keys, order)]
+    else:  # the compiled weld lets go of the GIL: the runs go on all cores
+        from concurrent.futures import ThreadPoolExecutor
+
+        runs = [order[start:start + WELD_RUN_QUADS] for start in range(0, len(order), WELD_RUN_QUADS)]
+        with ThreadPoolExecutor(min(worker_threads(), len(runs))) as pool:
+            welded = list(pool.map(lambda run: _meshing.weld_quads(bits, keys, run), runs))
+    firsts = [np.frombuffer(first, np.int64) for first, _ in welded]
+    offsets = np.cumsum([0] + [len(f) for f in firsts[:-1]])
+    triangles = np.concatenate([np.frombuffer(t, np.uint32).reshape(-1, 3) + np.uint32(offset)
+                                for (_, t), offset in zip(welded, offsets)])
+    first = np.concatenate(firsts)
+    return positions[first], colors[first // 4], triangles
 
 
 def split_by_color(mesh: CubeMesh) -> tuple[CubeMesh, np.ndarray | None]:
