@@ -61,21 +61,27 @@ def assert_valid_gltf(*paths: Path) -> None:
         assert report["warnings"] == 0, report
 
 
-def blender_probe(path: Path) -> dict:
-    """What Blender sees of a file (skips when Blender is not installed)."""
+def run_blender(script: Path, *args: str) -> dict:
+    """Run `script` in Blender headless (``-- args``) and read its ``PROBE {json}`` line (skips when Blender is
+    not installed)."""
     blender = shutil.which("blender")
     if blender is None:
         pytest.skip("Blender is not installed")
-    if not BLENDER_PROBE.is_file():
-        pytest.skip(f"Blender is installed but its probe script {BLENDER_PROBE} is absent (../shared/tools)")
     # Blender finds its Python through PATH; keep a pyenv or virtualenv interpreter out of its way.
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYENV", "PYTHON", "VIRTUAL_ENV"))}
     env["PATH"] = "/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
-    out = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(BLENDER_PROBE),
-                          "--", str(path)], capture_output=True, text=True, timeout=300, env=env)
-    assert out.returncode == 0, out.stderr[-2000:]
+    out = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(script),
+                          "--", *args], capture_output=True, text=True, timeout=300, env=env)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     line = next(x for x in out.stdout.splitlines() if x.startswith("PROBE "))
     return json.loads(line[len("PROBE "):])
+
+
+def blender_probe(path: Path) -> dict:
+    """What Blender sees of a file (../shared/tools/blender_probe.py; skips when Blender is not installed)."""
+    if shutil.which("blender") is not None and not BLENDER_PROBE.is_file():
+        pytest.skip(f"Blender is installed but its probe script {BLENDER_PROBE} is absent (../shared/tools)")
+    return run_blender(BLENDER_PROBE, str(path))
 
 
 # A 2 x 2 texture, row 0 at the top: red, green / blue, white.

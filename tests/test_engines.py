@@ -68,3 +68,14 @@ def test_three_js_sees_our_triangles_bounds_and_exact_colours_and_shades_them_fl
     assert crate_seen["colors"] == hex_colors(mesh.triangle_colors())
     assert big_seen["meshes"] == 2 and big_seen["triangles"] == 12 * k and big_seen["colors"] == ["285ac8"]
     np.testing.assert_allclose(big_seen["max"], [3 * k - 2.5, 3 * k - 1.5, 3 * k - 0.5])  # centre (3k-3, 3k-2, 3k-1) + 0.5
+
+
+def test_blender_shades_every_face_of_our_glb_flat(tmp_path):
+    # no NORMAL: Blender's importer computes them, and must shade each face flat, every corner with its face's
+    # normal, as when the files carried normals; and every triangle is a face (none merged)
+    from conftest import run_blender
+
+    report = convert(ROOT / "samples" / "crate.obj", tmp_path / "crate.glb", resolution=16)
+    seen = run_blender(Path(__file__).parent / "blender_shading.py", str(tmp_path / "crate.glb"))
+    assert seen["polygons"] == report.output_triangles
+    assert seen["smooth"] == 0 and seen["off_face_normal"] == 0, seen

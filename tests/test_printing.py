@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import IN_CI, ROOT, need_models
+from conftest import IN_CI, ROOT, need_models, run_blender
 
 from voxelize_cli import convert
 from voxelize_cli.colors import rgba_keys
@@ -221,20 +221,7 @@ def test_prusaslicer_slices_the_3mf_and_the_stl(tmp_path):
 
 def blender_manifold(path: Path, merge: bool = False) -> dict:
     """What Blender sees of a watertight output (tests/blender_manifold.py); skips without Blender."""
-    import json
-    import os
-
-    blender = shutil.which("blender")
-    if blender is None:
-        pytest.skip("Blender is not installed")
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYENV", "PYTHON", "VIRTUAL_ENV"))}
-    env["PATH"] = "/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
-    out = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P",
-                          str(Path(__file__).parent / "blender_manifold.py"), "--", str(path),
-                          *(["merge"] if merge else [])], capture_output=True, text=True, timeout=300, env=env)
-    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-    line = next(line for line in out.stdout.splitlines() if line.startswith("PROBE "))
-    return json.loads(line[len("PROBE "):])
+    return run_blender(Path(__file__).parent / "blender_manifold.py", str(path), *(["merge"] if merge else []))
 
 
 def test_blender_sees_the_watertight_routes_manifold_and_coloured(tmp_path):
