@@ -114,16 +114,25 @@ class _Folders:
     def __init__(self, target_dir: str | None) -> None:
         self.target_dir = target_dir
         self._links: dict[str, frozenset[str]] = {}
+        self._absolute: dict[str, str] = {}
+        self._inside: dict[str, bool] = {}
 
     def absolute(self, folder: str) -> str:
-        return os.path.normcase(os.path.abspath(folder or os.curdir))
+        """``os.path.normcase(os.path.abspath(folder))`` (the current folder for "")."""
+        absolute = self._absolute.get(folder)
+        if absolute is None:
+            absolute = self._absolute[folder] = os.path.normcase(os.path.abspath(folder or os.curdir))
+        return absolute
 
     def inside(self, folder: str) -> bool:
         """Whether every file of `folder` that is not a symlink really lies below `target_dir` (a file's real
         path is its folder's joined with its name)."""
         assert self.target_dir is not None
-        real = os.path.realpath(folder or os.curdir)
-        return real == self.target_dir or _inside(real, self.target_dir)
+        inside = self._inside.get(folder)
+        if inside is None:
+            real = os.path.realpath(folder or os.curdir)
+            inside = self._inside[folder] = real == self.target_dir or _inside(real, self.target_dir)
+        return inside
 
     def link_inside(self, folder: str, name: str) -> bool:
         """Whether the symlink `name` in `folder` leads below `target_dir`."""
