@@ -42,9 +42,13 @@ def validate_gltf(*paths: Path) -> list[dict]:
     return json.loads(out.stdout)
 
 
+#: what gltfpack says of any quantized input (its own re-quantizing may lose precision), not a complaint
+GLTFPACK_QUANTIZED_NOTE = "Warning: file uses quantized geometry; repacking may result in increased quantization error"
+
+
 def assert_gltfpack_reads(path: Path, tmp: Path) -> None:
-    """gltfpack (npm, beside the validator) reads `path` and writes it again, exit 0, nothing on stderr; skip
-    locally if it is not installed (never in CI)."""
+    """gltfpack (npm, beside the validator) reads `path` and writes it again, exit 0, nothing on stderr but its
+    note on quantized input; skip locally if it is not installed (never in CI)."""
     node, tool = shutil.which("node"), VALIDATOR_DIR / "node_modules" / "gltfpack" / "cli.js"
     if node is None or not tool.is_file():
         if IN_CI:
@@ -52,7 +56,8 @@ def assert_gltfpack_reads(path: Path, tmp: Path) -> None:
         pytest.skip("gltfpack not installed (npm install --prefix tests/gltf_validator)")
     done = subprocess.run([node, str(tool), "-i", str(path), "-o", str(tmp / "gltfpack.glb")], capture_output=True,
                           text=True, timeout=300)
-    assert done.returncode == 0 and not done.stderr.strip(), done.stderr
+    said = [line for line in done.stderr.splitlines() if line.strip() and line.strip() != GLTFPACK_QUANTIZED_NOTE]
+    assert done.returncode == 0 and not said, done.stderr
 
 
 def assert_valid_gltf(*paths: Path) -> None:

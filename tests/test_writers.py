@@ -9,6 +9,7 @@ import pygltflib
 import pytest
 import trimesh
 from conftest import ROOT, assert_gltfpack_reads, assert_valid_gltf
+from gltf_arrays import gltf_mesh
 
 from voxelize_cli import build_mesh, load, save
 from voxelize_cli.data import BlockList
@@ -143,7 +144,8 @@ def test_large_meshes_are_cut_into_primitives_of_uint16_indices(tmp_path):
     assert len(counts) == 2 and 8191 * 8 <= counts[0] <= 65535 and 72000 <= sum(counts) <= 72008
     assert sum(doc.accessors[p.indices].count for p in prims) == k * 36
     assert {doc.accessors[p.indices].componentType for p in prims} == {5123}
-    positions, _, triangles, _ = gltf_arrays(tmp_path / "big.glb")
+    read = gltf_mesh(tmp_path / "big.glb")
+    positions, triangles = read.stored, read.triangles
     def rows_sorted(a):  # the same triangles, corners in the same turn, in another order
         a = a.reshape(-1, 9)
         return a[np.lexsort(a.T[::-1])]
@@ -158,35 +160,6 @@ def test_glb_over_4_gib_is_refused_with_advice():
     check_glb_length(2**32 - 1)
     with pytest.raises(FormatLimitError, match="4 GiB limit.*--format ply"):
         check_glb_length(2**32)
-
-
-def gltf_arrays(path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, list]:
-    """(positions (v, 3) float32, COLOR_0 (v, 3) normalized shorts or None, triangles (t, 3), base colour) of
-    the one mesh of a .glb, its primitives joined, read with pygltflib and the spec's accessor rules
-    (byteStride, component types)."""
-    doc = pygltflib.GLTF2().load(str(path))
-    blob = doc.binary_blob()
-    parts = [primitive_arrays(doc, blob, prim) for prim in doc.meshes[0].primitives]
-    offsets = np.cumsum([0] + [len(p) for p, _, _ in parts])
-    colors = None if parts[0][1] is None else np.concatenate([c for _, c, _ in parts])
-    triangles = np.concatenate([t.astype(np.int64) + offset for (_, _, t), offset in zip(parts, offsets)])
-    material = doc.materials[doc.meshes[0].primitives[0].material].pbrMetallicRoughness.baseColorFactor
-    return np.concatenate([p for p, _, _ in parts]), colors, triangles, material
-
-
-def primitive_arrays(doc, blob, prim) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-
-    def read(index, dtype, width):
-        acc = doc.accessors[index]
-        view = doc.bufferViews[acc.bufferView]
-        stride = view.byteStride or width * np.dtype(dtype).itemsize
-        rows = np.frombuffer(blob, np.uint8, count=stride * acc.count, offset=view.byteOffset + acc.byteOffset)
-        return rows.reshape(acc.count, stride)[:, :width * np.dtype(dtype).itemsize].copy().view(dtype)
-
-    positions = read(prim.attributes.POSITION, "<f4", 3)
-    colors = None if prim.attributes.COLOR_0 is None else read(prim.attributes.COLOR_0, "<u2", 3)
-    assert doc.accessors[prim.indices].componentType == 5123  # uint16, always
-    return positions, colors, read(prim.indices, "<u2", 1).reshape(-1, 3)
 
 
 @pytest.mark.parametrize("mesher", ["greedy", "culled", "watertight", "cubes"])
@@ -204,7 +177,8 @@ def test_gltf_holds_each_triangle_exactly_with_its_colour(tmp_path, mesher):
     save(mesh, tmp_path / "m.glb")
     assert_valid_gltf(tmp_path / "m.glb")
     assert_gltfpack_reads(tmp_path / "m.glb", tmp_path)
-    positions, colors, triangles, factor = gltf_arrays(tmp_path / "m.glb")
+    read = gltf_mesh(tmp_path / "m.glb")
+    positions, colors, triangles, factor = read.stored, read.colors, read.triangles, read.base_color
     assert len(positions) < 3 * len(mesh.indices)  # corners are shared
     np.testing.assert_array_equal(positions[triangles].view(np.uint32), mesh.positions[mesh.indices].view(np.uint32))
     want = mesh.triangle_colors()[:, :3]  # (t, 3) sRGB bytes

@@ -38,6 +38,7 @@ from .errors import InputError, OptionError, OutputError, VoxelizeError, Voxeliz
 from .identity import option_files, output_metadata
 from .io import read_model, save, writer_for
 from .io.atomic import refuse_replacing, write_files_atomically
+from .io.registry import WriterFormat, writer_formats
 from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
 from .meshing.certify import certify_manifold
 from .meshing.frame import needs_local_frame, to_local_frame
@@ -46,6 +47,10 @@ from .prefetch import ReadAhead
 from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 from .voxelizers.grid import bounds, distinct, used_points
+
+#: options that only some writers take (`WriterFormat.options`), refused for the others: they ask for something
+#: those cannot do (`unit`, which 3MF takes, has a meaning by default and is left alone elsewhere)
+WRITER_ONLY_OPTIONS = ("quantize", "compress")
 
 _Stage = TypeVar("_Stage", LoadOptions, GridOptions, ShaderOptions, MeshOptions, PaletteOptions)
 
@@ -86,6 +91,11 @@ class ConvertOptions:
         See `ShaderOptions`; `diffuse_color` is '#rrggbb' (sRGB).
     unit : str
         One of `choices.UNITS`: what a model unit is in a 3MF output (the format records it).
+    quantize : bool
+        glTF/GLB only: positions as exact lattice integers (KHR_mesh_quantization), a node transform placing them.
+    compress : bool
+        glTF/GLB only: quantize, and code every buffer view with EXT_meshopt_compression (needs the
+        ``compress`` extra, meshoptimizer's Python bindings).
     """
 
     block_size: float | None = None
@@ -107,6 +117,8 @@ class ConvertOptions:
     diffuse_color: str | None = None
     max_blocks: int = DEFAULT_MAX_BLOCKS
     unit: str = DEFAULT_UNIT
+    quantize: bool = False
+    compress: bool = False
 
     @property
     def mesher(self) -> Mesher | Literal["watertight"]:
@@ -185,7 +197,19 @@ class ConvertOptions:
             raise refuse("give {palette} or {palette_file}, not both", "palette", "palette_file")
         if self.palette is not None and not 1 <= self.palette <= 65536:
             raise refuse(f"{{palette}} must be between 1 and 65536 colours, not {self.palette}", "palette")
+        if self.compress:
+            from .io.gltf.meshopt import codec
+
+            codec()  # installed, or an OptionError that says how
         return self
+
+    def check_writer(self, fmt: WriterFormat) -> None:
+        """`OptionError` when a writer's option is set (`quantize`, `compress`) but `fmt` does not take it."""
+        for name in WRITER_ONLY_OPTIONS:
+            if getattr(self, name) and name not in fmt.options:
+                takers = ", ".join(f.extension for f in writer_formats() if name in f.options)
+                raise OptionError(f"{{{name}}} applies to {takers} outputs, not {fmt.extension}; drop it or write "
+                                  f"one of those", fields=(name,))
 
 
 @dataclass
@@ -350,6 +374,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         what = "shader mode" if options.mode == "shader" else f"--mesh {options.mesh}"
         raise OptionError(f"{fmt.name} output is a closed, printable mesh (--watertight), which {what} cannot give; "
                           "use --mode surface or solid without --mesh")
+    options.check_writer(fmt)
     if Path(input_path).exists() and output.exists() and output.resolve() == Path(input_path).resolve():
         raise OutputError("the output would overwrite the input; choose another -o", path=str(output))
     try:  # every error of the run names a file: the output's its own, any other the input
@@ -396,7 +421,8 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             if fmt.takes_mesh:
                 del blocks  # the mesh is all that is left to write: its memory, not both, while the file is made
                 assert cubes is not None
-                save(cubes, output, options.format, metadata, read, writer_options={"unit": options.unit})
+                save(cubes, output, options.format, metadata, read,
+                     writer_options={"unit": options.unit, "quantize": options.quantize, "compress": options.compress})
             else:
                 save(blocks, output, options.format, metadata, read)
     except VoxelizeError as err:

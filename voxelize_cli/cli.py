@@ -175,6 +175,13 @@ def cli() -> None:
 @click.option("--format", "format_name", type=click.Choice(OUTPUT_FORMATS),
               help="Output format, overriding the extension: glb, gltf (+ .bin), ply (binary), obj (+ .mtl + palette "
                    "PNG), vox (MagicaVoxel), binvox, npz; for printing 3mf (colours, units) and stl, always watertight.")
+@click.option("--quantize", is_flag=True,
+              help="glTF/GLB: store positions as exact integer grid coordinates (KHR_mesh_quantization), about "
+                   "a fifth smaller; readers need that extension (Blender, three.js and gltfpack have it).")
+@click.option("--compress", is_flag=True,
+              help="glTF/GLB: --quantize and EXT_meshopt_compression, about a fifth of the default size; "
+                   "three.js (with MeshoptDecoder) and gltfpack read it, Blender does not. Needs "
+                   "pip install 'voxelize-cli[compress]'.")
 @click.option("--block-size", type=float, help="Edge of a block, in model units.")
 @click.option("--unit", type=click.Choice(UNITS), default=DEFAULT_UNIT, show_default=True,
               help="What a model unit is, recorded in 3MF output: --block-size 2 --unit millimeter makes 2 mm blocks.")
@@ -232,7 +239,7 @@ def cli() -> None:
               help="Print details of every file (and, should voxelize itself fail, the traceback to report).")
 @click.version_option(__version__, "--version", prog_name="voxelize")
 def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None, force: bool,
-        format_name: str | None, block_size: float | None, unit: str,
+        format_name: str | None, quantize: bool, compress: bool, block_size: float | None, unit: str,
         resolution: int | None, mode: Mode, color_mode: ColorMode, color_source: ColorSource, mesh: Mesher | None,
         watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
         diffuse_color: str | None, palette: int | None, palette_file: str | None, max_blocks: int,
@@ -256,7 +263,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
 
     options = ConvertOptions(
         block_size=block_size, resolution=resolution, mode=mode, color_mode=color_mode, color_source=color_source, mesh=mesh,
-        watertight=watertight, format=format_name, unit=unit,
+        watertight=watertight, format=format_name, unit=unit, quantize=quantize, compress=compress,
         discard=not no_discard, offset_scale=offset_scale, texture=not no_texture,
         diffuse_color=diffuse_color, palette=palette, palette_file=palette_file, max_blocks=max_blocks,
         max_triangles=max_triangles, max_texture_pixels=max_texture_pixels, allow_external_paths=allow_external_paths,

@@ -175,6 +175,7 @@ class _InModelSpace:
     positions: np.ndarray
     offset: tuple[float, float, float]
     scale: float
+    grid: float | None
 
     @property
     def framed(self) -> bool:
@@ -204,6 +205,10 @@ class CubeMesh(_InModelSpace):
         sRGB-encoded RGBA per triangle.
     offset, scale
         The positions' frame: model space is ``offset + scale x positions`` (see `_InModelSpace`).
+    grid : float or None
+        Every position is an integer times this (in the frame's units): half a block, as corners lie on
+        the lattice of the cells' corners and centres. None: not known to be (a writer that quantizes
+        positions keeps them as they are).
     """
 
     positions: np.ndarray
@@ -211,6 +216,7 @@ class CubeMesh(_InModelSpace):
     face_colors: np.ndarray | None  # None only within the glTF writer, which moves the colours to the vertices
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     scale: float = 1.0
+    grid: float | None = None
 
     @property
     def triangle_count(self) -> int:
@@ -254,7 +260,7 @@ class QuadMesh(_InModelSpace):
         Face direction 0..5 (`FACE_NORMALS`).
     quad_colors : (q, 4) uint8
         sRGB-encoded RGBA per quad.
-    offset, scale
+    offset, scale, grid
         As `CubeMesh`.
     whole_cubes : bool
         The quads are whole cubes, six a block in a row (`meshing.cubes`), which may touch or coincide (the
@@ -267,6 +273,7 @@ class QuadMesh(_InModelSpace):
     quad_colors: np.ndarray
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     scale: float = 1.0
+    grid: float | None = None
     whole_cubes: bool = False
 
     @property

@@ -8,7 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import asdict
+from dataclasses import fields as dataclass_fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -34,6 +34,9 @@ def option_files(options: ConvertOptions) -> dict[str, Path]:
 def options_fingerprint(options: ConvertOptions) -> str:
     """A short hash of the options and the version: equal fingerprints make equal outputs from equal inputs.
 
+    Only the options set away from their defaults count (with the version, which a change of a default comes
+    with): an option added later leaves the fingerprints of outputs made without it as they were.
+
     A file that an option names counts by its size and SHA-256, not by its path: editing the file changes
     the fingerprint (the outputs made with it are rebuilt), and a copy of it elsewhere (a cluster worker's)
     gives the same one.
@@ -43,7 +46,8 @@ def options_fingerprint(options: ConvertOptions) -> str:
     InputError
         When such a file cannot be read.
     """
-    fields = asdict(options)
+    fields = {f.name: getattr(options, f.name) for f in dataclass_fields(options)
+              if getattr(options, f.name) != f.default}
     for name, path in option_files(options).items():
         try:
             identity = FileIdentity.of_file(path)

@@ -114,6 +114,11 @@ def writer_names() -> list[str]:
     return sorted(_WRITERS)
 
 
+def writer_formats() -> list[WriterFormat]:
+    """Every registered writer, in the order registered."""
+    return list(_WRITERS.values())
+
+
 def reader_for(path: Path) -> ReaderFormat:
     """The reader for the extension of `path`."""
     ext = path.suffix.lower()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..data import Blocks, QuadMesh
+from ..data import Blocks, QuadMesh, VoxelGrid
 
 
 def _cube_corners() -> np.ndarray:
@@ -43,5 +43,7 @@ def mesh_cubes(blocks: Blocks) -> QuadMesh:
     k = len(blocks)
     s = blocks.block_size
     positions = (blocks.center_points()[:, None, :] + CUBE_CORNERS[None] * s).astype(np.float32).reshape(-1, 3)
+    # grid blocks' corners lie on the half-block lattice; the Voxel Shader's cubes are nudged off it
     return QuadMesh(positions=positions, directions=np.tile(np.arange(6, dtype=np.uint8), k),
-                    quad_colors=np.repeat(blocks.colors, 6, axis=0), whole_cubes=True)
+                    quad_colors=np.repeat(blocks.colors, 6, axis=0), whole_cubes=True,
+                    grid=s / 2 if isinstance(blocks, VoxelGrid) else None)

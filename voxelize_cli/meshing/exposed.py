@@ -63,7 +63,8 @@ def _mesh_quads(blocks: Blocks, merge: bool) -> QuadMesh:
     positions, dirs, colors = _meshing.block_faces(_cells(blocks), _packed_colors(blocks.colors), merge,
                                                    blocks.block_size / 2)
     return QuadMesh(positions=np.frombuffer(positions, np.float32).reshape(-1, 3),
-                    directions=np.frombuffer(dirs, np.uint8), quad_colors=_unpacked(colors))
+                    directions=np.frombuffer(dirs, np.uint8), quad_colors=_unpacked(colors),
+                    grid=blocks.block_size / 2)
 
 
 def mesh_culled(blocks: Blocks) -> QuadMesh:
@@ -97,7 +98,8 @@ def mesh_watertight(blocks: Blocks) -> CubeMesh:
     points, indices, triangle_quad = _split_shared_edges(points, quads, block, contact)
     quad_colors = blocks.colors[block]
     return CubeMesh(positions=(points * (blocks.block_size / 2)).astype(np.float32), indices=indices,
-                    face_colors=np.repeat(quad_colors, 2, axis=0) if triangle_quad is None else quad_colors[triangle_quad])
+                    face_colors=np.repeat(quad_colors, 2, axis=0) if triangle_quad is None else quad_colors[triangle_quad],
+                    grid=blocks.block_size / 2)
 
 
 def _split_shared_edges(points: np.ndarray, quads: np.ndarray, block: np.ndarray, contact: np.ndarray):

@@ -1,6 +1,8 @@
-"""glTF 2.0 writers: binary .glb and .gltf with a .bin beside it (Khronos glTF 2.0 spec), core glTF only:
-the mesh laid out by `layout` (shared vertices, no normals, primitives of uint16 indices), positions as
-float32, colours as normalized unsigned shorts.
+"""glTF 2.0 writers: binary .glb and .gltf with a .bin beside it (Khronos glTF 2.0 spec): the mesh laid out
+by `layout` (shared vertices, no normals, primitives of uint16 indices), colours as normalized unsigned shorts.
+By default core glTF only, positions as float32; `quantize` stores them as lattice integers
+(KHR_mesh_quantization, `quantize`), `compress` also codes every buffer view (EXT_meshopt_compression,
+`meshopt`). Both extensions are then required: a reader without them cannot open the file.
 
 The JSON is built from plain dicts (importing pygltflib, and dataclasses_json and marshmallow with it, cost
 70 ms of every conversion), keys in pygltflib's order with its defaults.
@@ -9,6 +11,7 @@ The JSON is built from plain dicts (importing pygltflib, and dataclasses_json an
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import struct
 from pathlib import Path, PurePath
@@ -16,11 +19,12 @@ from pathlib import Path, PurePath
 import numpy as np
 
 from ... import __version__
-from ...colors import SRGB_BYTE_TO_LINEAR
+from ...colors import SRGB_BYTE_TO_LINEAR, linear_to_srgb
 from ...data import CubeMesh, QuadMesh
 from ...errors import FormatLimitError
 from ..registry import beyond_float64, register_writer
-from .layout import layout
+from .layout import Piece, layout
+from .quantize import GridFrame, grid_positions
 
 _FLOAT, _USHORT = 5126, 5123
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -30,6 +34,29 @@ _SRGB_TO_LINEAR_F4 = SRGB_BYTE_TO_LINEAR.astype("<f4")
 #: exactly (the nearest sRGB byte of value / 65535 is the byte, with 0.023 of a step to spare); a normalized
 #: unsigned byte would merge 73 of the 256, the darkest, into their neighbours.
 _SRGB_TO_LINEAR_U16 = np.round(SRGB_BYTE_TO_LINEAR * 65535).astype("<u2")
+#: within this fraction of an sRGB step of its byte, a short decodes to that byte with room to spare
+_COMPACT_MARGIN = 0.45
+
+
+@functools.cache  # 30 ms, for --compress only
+def _compact_shorts() -> np.ndarray:
+    """(256,) uint16: for each sRGB byte, the normalized short with the most trailing zero bits among those
+    whose sRGB value lies within `_COMPACT_MARGIN` of a step of the byte (the nearest to the exact value among
+    them). A reader that encodes sRGB and rounds gets the byte back, as from `_SRGB_TO_LINEAR_U16`; 175 of the
+    256 have a low byte of 0, which the meshopt codec codes in almost nothing (a quarter of the milk truck's
+    colour bytes)."""
+    shorts = np.arange(65536)
+    srgb = linear_to_srgb(shorts / 65535.0) * 255.0
+    nearest = np.round(srgb).astype(np.int64)
+    trailing = np.zeros(65536, np.int64)
+    for bit in range(16):  # trailing zero bits of each short (0 has the most)
+        trailing += (shorts % (2 << bit) == 0)
+    table = np.empty(256, np.uint16)
+    for byte in range(256):
+        ok = np.flatnonzero((nearest == byte) & (np.abs(srgb - byte) <= _COMPACT_MARGIN))
+        best = ok[trailing[ok] == trailing[ok].max()]
+        table[byte] = best[np.argmin(np.abs(best - int(_SRGB_TO_LINEAR_U16[byte])))]
+    return table.astype("<u2")
 
 
 def _material(name: str, rgb: list[float]) -> dict:
@@ -37,83 +64,143 @@ def _material(name: str, rgb: list[float]) -> dict:
             "emissiveFactor": [0.0, 0.0, 0.0], "alphaMode": "OPAQUE", "doubleSided": False, "name": name}
 
 
-def _color_rows(colors: np.ndarray) -> np.ndarray:
-    """COLOR_0 as normalized unsigned shorts (`_SRGB_TO_LINEAR_U16`): (v, 4) rows of 8 bytes (an attribute's
-    rows are 4-byte aligned), the fourth short unused."""
+def _color_rows(colors: np.ndarray, table: np.ndarray = _SRGB_TO_LINEAR_U16) -> np.ndarray:
+    """COLOR_0 as normalized unsigned shorts (`table`, of each sRGB byte): (v, 4) rows of 8 bytes (an
+    attribute's rows are 4-byte aligned), the fourth short unused."""
     rows = np.zeros((len(colors), 4), "<u2")
-    rows[:, :3] = _SRGB_TO_LINEAR_U16[colors[:, :3]]
+    rows[:, :3] = table[colors[:, :3]]
     return rows
 
 
-def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | None) -> tuple[dict, list[memoryview], int]:
+def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | None, *, quantize: bool = False,
+              compress: bool = False) -> tuple[dict, list[memoryview], int]:
     """The glTF document for `mesh`, its binary buffer as chunks (joining would copy it), and the buffer's size.
 
-    One mesh whose primitives are the pieces of `layout.layout`: POSITION (float32), COLOR_0 when the vertices
-    have more than one colour (else that colour is the material's, as COLOR_0 would have given it), and
-    uint16 indices; one material, white unless it holds the one colour.
+    One mesh whose primitives are the pieces of `layout.layout`: POSITION (float32, or with `quantize` lattice
+    integers, `quantize.grid_positions`), COLOR_0 when the vertices have more than one colour (else that colour
+    is the material's, as COLOR_0 would have given it), and uint16 indices; one material, white unless it holds
+    the one colour. With `compress` (which quantizes), every buffer view is EXT_meshopt_compression's, in the
+    order that codes best (`meshopt.compression_order`), the colours the shorts that code best
+    (`_compact_shorts`); the views' uncompressed layout is a fallback buffer that holds no bytes.
     """
     shape = layout(mesh)
+    pieces = shape.pieces
+    if compress:
+        from . import meshopt
+
+        pieces = [_reordered(piece, *meshopt.compression_order(piece.triangles, len(piece.positions)))
+                  for piece in pieces]
+    grid = grid_positions(mesh, [piece.positions for piece in pieces]) if quantize or compress else None
     rgb = [1.0, 1.0, 1.0] if shape.color is None else [float(c) for c in _SRGB_TO_LINEAR_F4[shape.color[:3]]]
     chunks: list[memoryview] = []
     views: list[dict] = []
     accessors: list[dict] = []
     size = 0
+    fallback_size = 0  # the uncompressed views' bytes, in the fallback buffer (compress)
 
-    def add(data: np.ndarray, component: int, kind: str, target: int, *, stride: int | None = None,
-            normalized: bool = False) -> int:
-        """Append `data` as a buffer view and an accessor of its rows; the accessor's index."""
+    def pad() -> None:
         nonlocal size
         chunks.append(memoryview(b"\0" * (-size % 4)))
         size += len(chunks[-1])
-        view = {"buffer": 0, "byteOffset": size, "byteLength": data.nbytes, "target": target}
+
+    def add(data: np.ndarray, component: int, kind: str, target: int, *, stride: int | None = None,
+            normalized: bool = False, bounds: bool = False) -> int:
+        """Append `data` ((n, k) rows, or (n,) indices) as a buffer view and an accessor of its rows; the accessor's index.
+        `bounds`: the accessor gets min and max (POSITION's, of its first three columns)."""
+        nonlocal size, fallback_size
+        data = np.ascontiguousarray(data)
+        pad()
+        if compress:
+            encoded = (meshopt.encode_attributes(data) if target == _ARRAY_BUFFER
+                       else meshopt.encode_triangles(data.reshape(-1, 3), int(data.max()) + 1))
+            view: dict = {"buffer": 1, "byteOffset": fallback_size, "byteLength": data.nbytes}
+            fallback_size += data.nbytes + (-data.nbytes % 4)
+            view["extensions"] = {"EXT_meshopt_compression": {
+                "buffer": 0, "byteOffset": size, "byteLength": len(encoded),
+                "byteStride": data.strides[0], "mode": "ATTRIBUTES" if target == _ARRAY_BUFFER else "TRIANGLES",
+                "count": len(data)}}
+            chunks.append(memoryview(encoded))
+            size += len(encoded)
+        else:
+            view = {"buffer": 0, "byteOffset": size, "byteLength": data.nbytes}
+            chunks.append(data.data.cast("B"))
+            size += data.nbytes
+        view["target"] = target
         if stride is not None:
             view["byteStride"] = stride
         views.append(view)
-        chunks.append(np.ascontiguousarray(data).data.cast("B"))
-        size += data.nbytes
         accessor = {"bufferView": len(views) - 1, "byteOffset": 0, "componentType": component,
                     "normalized": normalized, "count": len(data), "type": kind}
-        if kind == "VEC3" and component == _FLOAT:  # POSITION: per column (an axis-0 reduction is slower)
-            accessor["max"] = [float(data[:, a].max()) for a in range(3)]
-            accessor["min"] = [float(data[:, a].min()) for a in range(3)]
+        if bounds:  # per column (an axis-0 reduction is slower)
+            accessor["max"] = [_number(data[:, a].max()) for a in range(3)]
+            accessor["min"] = [_number(data[:, a].min()) for a in range(3)]
         accessors.append(accessor)
         return len(accessors) - 1
 
     primitives = []
-    for piece in shape.pieces:
-        attributes = {"POSITION": add(piece.positions.astype("<f4", copy=False), _FLOAT, "VEC3", _ARRAY_BUFFER)}
+    for i, piece in enumerate(pieces):
+        if grid is None:
+            position = add(piece.positions.astype("<f4", copy=False), _FLOAT, "VEC3", _ARRAY_BUFFER, bounds=True)
+        else:
+            rows = grid[0][i]
+            position = add(rows.rows, rows.component, "VEC3", _ARRAY_BUFFER, stride=rows.rows.strides[0],
+                           bounds=True)
+        attributes = {"POSITION": position}
         if piece.colors is not None:
-            attributes["COLOR_0"] = add(_color_rows(piece.colors), _USHORT, "VEC3", _ARRAY_BUFFER, stride=8,
+            table = _compact_shorts() if compress else _SRGB_TO_LINEAR_U16
+            attributes["COLOR_0"] = add(_color_rows(piece.colors, table), _USHORT, "VEC3", _ARRAY_BUFFER, stride=8,
                                         normalized=True)
         indices = add(piece.triangles.astype("<u2", copy=False).reshape(-1), _USHORT, "SCALAR",
                       _ELEMENT_ARRAY_BUFFER)
         primitives.append({"attributes": attributes, "indices": indices, "mode": 4, "material": 0})
-    chunks.append(memoryview(b"\0" * (-size % 4)))
-    size += len(chunks[-1])
+    pad()
+    extensions = (["KHR_mesh_quantization"] if grid is not None else []) + (["EXT_meshopt_compression"] if compress else [])
+    buffers: list[dict] = [{"uri": bin_uri, "byteLength": size}]
+    if compress:
+        buffers.append({"byteLength": fallback_size, "extensions": {"EXT_meshopt_compression": {"fallback": True}}})
     doc = {
+        "extensionsUsed": extensions,
+        "extensionsRequired": extensions,
         "accessors": accessors,
         "asset": {"extras": copy.deepcopy(metadata) if metadata else None, "generator": f"voxelize {__version__}",
                   "version": "2.0"},
         "bufferViews": views,
-        "buffers": [{"uri": bin_uri, "byteLength": size}],
+        "buffers": buffers,
         "materials": [_material("voxels", rgb)],
         "meshes": [{"primitives": primitives, "name": "voxels"}],
-        "nodes": [{"mesh": 0, "name": "voxels", **_node_frame(mesh)}],
+        "nodes": [{"mesh": 0, "name": "voxels", **_node_frame(mesh, None if grid is None else grid[1])}],
         "scene": 0,
         "scenes": [{"nodes": [0]}],
     }
     return doc, chunks, size
 
 
-def _node_frame(mesh: CubeMesh | QuadMesh) -> dict:
-    """The node's translation and scale for a mesh in a local frame (`CubeMesh.offset`): glTF keeps them in
-    float64 JSON, so far-away and extreme-sized models stay exact; none for a mesh in model space."""
-    if not mesh.framed:
+def _reordered(piece: Piece, triangles: np.ndarray, vertices: np.ndarray) -> Piece:
+    """`piece` with `triangles` on its `vertices` (old index of each new vertex)."""
+    return Piece(piece.positions[vertices], None if piece.colors is None else piece.colors[vertices],
+                 triangles.astype(np.uint16))
+
+
+def _number(value: np.generic) -> int | float:
+    """A JSON number for an accessor bound: an int for an integer component, else a float."""
+    return int(value) if np.issubdtype(value.dtype, np.integer) else float(value)
+
+
+def _node_frame(mesh: CubeMesh | QuadMesh, grid: GridFrame | None) -> dict:
+    """The node's translation and scale: the lattice's for quantized positions (`grid`), else a local frame's
+    (`CubeMesh.offset`), none for float positions in model space. glTF keeps them in float64 JSON, so far-away
+    and extreme-sized models stay exact."""
+    if grid is not None:
+        offset, scale = grid.translation, grid.scale
+    elif mesh.framed:
+        offset, scale = mesh.offset, mesh.scale
+    else:
         return {}
-    frame = [*mesh.offset, mesh.scale]
-    if not all(np.isfinite(frame)) or not 0 < mesh.scale < np.inf:
+    if not all(np.isfinite([*offset, scale])) or not 0 < scale < np.inf:
         raise beyond_float64()
-    return {"scale": [mesh.scale] * 3, "translation": list(mesh.offset)}
+    if grid is not None and not mesh.framed and not any(offset):
+        return {"scale": [scale] * 3}
+    return {"scale": [scale] * 3, "translation": list(offset)}
 
 
 def _drop_empty(values: dict) -> dict:
@@ -142,9 +229,11 @@ def check_glb_length(length: int) -> None:
                                "use a larger --block-size, or --format ply")
 
 
-def write_glb(mesh: CubeMesh | QuadMesh, name: str, metadata: dict | None = None) -> dict[str, list[bytes | memoryview]]:
-    """Encode `mesh` as one .glb file: 12-byte header, JSON chunk, BIN chunk, each 4-byte aligned."""
-    doc, blob, blob_size = _document(mesh, None, metadata)
+def write_glb(mesh: CubeMesh | QuadMesh, name: str, metadata: dict | None = None, *, quantize: bool = False,
+              compress: bool = False) -> dict[str, list[bytes | memoryview]]:
+    """Encode `mesh` as one .glb file: 12-byte header, JSON chunk, BIN chunk, each 4-byte aligned (`quantize`,
+    `compress`: see `_document`)."""
+    doc, blob, blob_size = _document(mesh, None, metadata, quantize=quantize, compress=compress)
     body = _json_bytes(doc)
     body += b" " * (-len(body) % 4)
     length = 12 + 8 + len(body) + 8 + blob_size
@@ -154,10 +243,12 @@ def write_glb(mesh: CubeMesh | QuadMesh, name: str, metadata: dict | None = None
     return {name: [*head, *blob]}
 
 
-def write_gltf(mesh: CubeMesh | QuadMesh, name: str, metadata: dict | None = None) -> dict[str, list[bytes | memoryview]]:
-    """Encode `mesh` as a .gltf JSON file plus a .bin buffer named after it."""
+def write_gltf(mesh: CubeMesh | QuadMesh, name: str, metadata: dict | None = None, *, quantize: bool = False,
+               compress: bool = False) -> dict[str, list[bytes | memoryview]]:
+    """Encode `mesh` as a .gltf JSON file plus a .bin buffer named after it (`quantize`, `compress`: see
+    `_document`)."""
     bin_name = PurePath(name).with_suffix(".bin").name
-    doc, blob, _ = _document(mesh, bin_name, metadata)
+    doc, blob, _ = _document(mesh, bin_name, metadata, quantize=quantize, compress=compress)
     return {name: [_json_bytes(doc)], bin_name: list(blob)}
 
 
@@ -184,5 +275,7 @@ def read_gltf_metadata(path: Path) -> dict | None:
         return _extras(json.loads(fh.read(1 << 26)))
 
 
-register_writer("glb", ".glb", write_glb, read_metadata=read_glb_metadata)
-register_writer("gltf", ".gltf", write_gltf, read_metadata=read_gltf_metadata)
+#: the writers' options (`ConvertOptions` fields of these names): only glTF takes them
+GLTF_OPTIONS = ("quantize", "compress")
+register_writer("glb", ".glb", write_glb, read_metadata=read_glb_metadata, options=GLTF_OPTIONS)
+register_writer("gltf", ".gltf", write_gltf, read_metadata=read_gltf_metadata, options=GLTF_OPTIONS)
