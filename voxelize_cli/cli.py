@@ -176,10 +176,10 @@ def cli() -> None:
               help="Output format, overriding the extension: glb, gltf (+ .bin), ply (binary), obj (+ .mtl + palette "
                    "PNG), vox (MagicaVoxel), binvox, npz; for printing 3mf (colours, units) and stl, always watertight.")
 @click.option("--quantize", is_flag=True,
-              help="glTF/GLB: store positions as exact integer grid coordinates (KHR_mesh_quantization), about "
-                   "a fifth smaller; readers need that extension (Blender, three.js and gltfpack have it).")
+              help="glTF/GLB: store positions as exact integer grid coordinates (KHR_mesh_quantization), 15-19% "
+                   "smaller; readers need that extension (Blender, three.js and gltfpack have it).")
 @click.option("--compress", is_flag=True,
-              help="glTF/GLB: --quantize and EXT_meshopt_compression, about a fifth of the default size; "
+              help="glTF/GLB: --quantize and EXT_meshopt_compression, about a sixth of the default size; "
                    "three.js (with MeshoptDecoder) and gltfpack read it, Blender does not. Needs "
                    "pip install 'voxelize-cli[compress]'.")
 @click.option("--block-size", type=float, help="Edge of a block, in model units.")

@@ -9,6 +9,7 @@ code what a triangle shares with the ones just before it.
 
 from __future__ import annotations
 
+import functools
 from types import ModuleType
 
 import numpy as np
@@ -19,13 +20,17 @@ from ...errors import OptionError
 INSTALL_HINT = "pip install 'voxelize-cli[compress]' (meshoptimizer's Python bindings)"
 
 
+@functools.cache
 def codec() -> ModuleType:
-    """The meshoptimizer module, or `OptionError` saying how to install it."""
+    """The meshoptimizer module, set to encode the extension's bitstream versions (process-wide settings, made
+    once: the encoders run on several threads), or `OptionError` saying how to install it."""
     try:
         import meshoptimizer
     except ImportError:
         raise OptionError(f"{{compress}} needs the meshoptimizer package: {INSTALL_HINT}",
                           fields=("compress",)) from None
+    meshoptimizer.encode_vertex_version(0)
+    meshoptimizer.encode_index_version(1)
     return meshoptimizer
 
 
@@ -63,7 +68,6 @@ def encode_attributes(rows: np.ndarray) -> bytes:
     filter NONE."""
     meshopt = codec()
     rows = np.ascontiguousarray(rows)
-    meshopt.encode_vertex_version(0)
     return meshopt.encode_vertex_buffer(rows, len(rows), rows.itemsize * rows.shape[1])
 
 
@@ -71,6 +75,5 @@ def encode_triangles(triangles: np.ndarray, vertex_count: int) -> bytes:
     """(t, 3) triangles as mode TRIANGLES (decoded to any index size; a triangle may come back rotated, its
     corners in the same cyclic order)."""
     meshopt = codec()
-    meshopt.encode_index_version(1)
     return meshopt.encode_index_buffer(np.ascontiguousarray(triangles, np.uint32).reshape(-1),
                                        3 * len(triangles), vertex_count)

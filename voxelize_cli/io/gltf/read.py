@@ -173,6 +173,7 @@ def read_gltf(path: Path, files: ModelFiles) -> SourceMesh:
     else:
         doc, bin_chunk = parse_json(data), None
     gltf = Document(files, doc, bin_chunk)
+    _refuse_undecodable(doc)
     table = _MaterialTable(gltf)
     parts: list[dict] = []
     for matrix, mesh_index in _scene_meshes(gltf, files.options.max_triangles):
@@ -182,6 +183,20 @@ def read_gltf(path: Path, files: ModelFiles) -> SourceMesh:
             if part is not None:
                 parts.append(part)
     return _merge(parts, tuple(table.materials))
+
+
+#: required extensions whose geometry voxelize cannot decode (without them, a reader finds no data or wrong data)
+UNDECODED_EXTENSIONS = ("EXT_meshopt_compression", "KHR_meshopt_compression", "KHR_draco_mesh_compression")
+
+
+def _refuse_undecodable(doc: dict) -> None:
+    """ParseError, saying what to do, for a file that requires compressed geometry."""
+    required = doc.get("extensionsRequired", [])
+    found = [name for name in UNDECODED_EXTENSIONS if isinstance(required, list) and name in required]
+    if found:
+        raise ParseError(f"its geometry is compressed with {', '.join(found)}, which voxelize does not decode; "
+                         "convert an uncompressed copy (voxelize writes one without --compress; "
+                         "gltfpack -i FILE -o plain.glb makes one)")
 
 
 def _primitive_triangles(gltf: Document, prim) -> int:

@@ -14,7 +14,9 @@ import copy
 import functools
 import json
 import struct
+from collections.abc import Callable
 from pathlib import Path, PurePath
+from typing import TypeVar
 
 import numpy as np
 
@@ -22,10 +24,13 @@ from ... import __version__
 from ...colors import SRGB_BYTE_TO_LINEAR, linear_to_srgb
 from ...data import CubeMesh, QuadMesh
 from ...errors import FormatLimitError
+from ...threads import worker_threads
 from ..registry import beyond_float64, register_writer
 from .layout import Piece, layout
 from .quantize import GridFrame, grid_positions
 
+T = TypeVar("T")
+R = TypeVar("R")
 _FLOAT, _USHORT = 5126, 5123
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 #: (256,) float32: the linear value of each sRGB byte, as a material's base colour holds it
@@ -88,47 +93,24 @@ def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | N
     if compress:
         from . import meshopt
 
-        pieces = [_reordered(piece, *meshopt.compression_order(piece.triangles, len(piece.positions)))
-                  for piece in pieces]
+        pieces = _in_parallel(lambda piece: _reordered(piece, *meshopt.compression_order(
+            piece.triangles, len(piece.positions))), pieces)
     grid = grid_positions(mesh, [piece.positions for piece in pieces]) if quantize or compress else None
     rgb = [1.0, 1.0, 1.0] if shape.color is None else [float(c) for c in _SRGB_TO_LINEAR_F4[shape.color[:3]]]
-    chunks: list[memoryview] = []
     views: list[dict] = []
+    payloads: list[np.ndarray] = []  # each view's rows
     accessors: list[dict] = []
-    size = 0
-    fallback_size = 0  # the uncompressed views' bytes, in the fallback buffer (compress)
-
-    def pad() -> None:
-        nonlocal size
-        chunks.append(memoryview(b"\0" * (-size % 4)))
-        size += len(chunks[-1])
 
     def add(data: np.ndarray, component: int, kind: str, target: int, *, stride: int | None = None,
             normalized: bool = False, bounds: bool = False) -> int:
-        """Append `data` ((n, k) rows, or (n,) indices) as a buffer view and an accessor of its rows; the accessor's index.
-        `bounds`: the accessor gets min and max (POSITION's, of its first three columns)."""
-        nonlocal size, fallback_size
+        """Append `data` ((n, k) rows, or (n,) indices) as a buffer view (coded later with `compress`) and an
+        accessor of its rows; the accessor's index. `bounds`: the accessor gets min and max (POSITION's)."""
         data = np.ascontiguousarray(data)
-        pad()
-        if compress:
-            encoded = (meshopt.encode_attributes(data) if target == _ARRAY_BUFFER
-                       else meshopt.encode_triangles(data.reshape(-1, 3), int(data.max()) + 1))
-            view: dict = {"buffer": 1, "byteOffset": fallback_size, "byteLength": data.nbytes}
-            fallback_size += data.nbytes + (-data.nbytes % 4)
-            view["extensions"] = {"EXT_meshopt_compression": {
-                "buffer": 0, "byteOffset": size, "byteLength": len(encoded),
-                "byteStride": data.strides[0], "mode": "ATTRIBUTES" if target == _ARRAY_BUFFER else "TRIANGLES",
-                "count": len(data)}}
-            chunks.append(memoryview(encoded))
-            size += len(encoded)
-        else:
-            view = {"buffer": 0, "byteOffset": size, "byteLength": data.nbytes}
-            chunks.append(data.data.cast("B"))
-            size += data.nbytes
-        view["target"] = target
+        view: dict = {"buffer": 0, "byteOffset": 0, "byteLength": data.nbytes, "target": target}  # placed later
         if stride is not None:
             view["byteStride"] = stride
         views.append(view)
+        payloads.append(data)
         accessor = {"bufferView": len(views) - 1, "byteOffset": 0, "componentType": component,
                     "normalized": normalized, "count": len(data), "type": kind}
         if bounds:  # per column (an axis-0 reduction is slower)
@@ -153,7 +135,7 @@ def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | N
         indices = add(piece.triangles.astype("<u2", copy=False).reshape(-1), _USHORT, "SCALAR",
                       _ELEMENT_ARRAY_BUFFER)
         primitives.append({"attributes": attributes, "indices": indices, "mode": 4, "material": 0})
-    pad()
+    chunks, size, fallback_size = _place_views(views, payloads, compress)
     extensions = (["KHR_mesh_quantization"] if grid is not None else []) + (["EXT_meshopt_compression"] if compress else [])
     buffers: list[dict] = [{"uri": bin_uri, "byteLength": size}]
     if compress:
@@ -173,6 +155,47 @@ def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | N
         "scenes": [{"nodes": [0]}],
     }
     return doc, chunks, size
+
+
+def _place_views(views: list[dict], payloads: list[np.ndarray], compress: bool,
+                 ) -> tuple[list[memoryview], int, int]:
+    """Place each view's rows in the binary buffer (4-byte aligned), or with `compress` their meshopt code there
+    and their layout in the fallback buffer (1), filling in `views`: the buffer's chunks, its size, and the
+    fallback buffer's size."""
+    chunks: list[memoryview] = []
+    size = fallback_size = 0
+    coded: list[bytes] = []
+    if compress:
+        from . import meshopt
+
+        coded = _in_parallel(lambda data: meshopt.encode_attributes(data) if data.ndim == 2
+                             else meshopt.encode_triangles(data.reshape(-1, 3), int(data.max()) + 1), payloads)
+    for i, (view, data) in enumerate(zip(views, payloads)):
+        chunks.append(memoryview(b"\0" * (-size % 4)))
+        size += len(chunks[-1])
+        if compress:
+            view.update(buffer=1, byteOffset=fallback_size)
+            fallback_size += data.nbytes + (-data.nbytes % 4)
+            view["extensions"] = {"EXT_meshopt_compression": {
+                "buffer": 0, "byteOffset": size, "byteLength": len(coded[i]), "byteStride": data.strides[0],
+                "mode": "ATTRIBUTES" if data.ndim == 2 else "TRIANGLES", "count": len(data)}}
+            chunks.append(memoryview(coded[i]))
+        else:
+            view.update(buffer=0, byteOffset=size)
+            chunks.append(data.data.cast("B"))
+        size += len(chunks[-1])
+    chunks.append(memoryview(b"\0" * (-size % 4)))
+    return chunks, size + len(chunks[-1]), fallback_size
+
+
+def _in_parallel(work: Callable[[T], R], items: list[T]) -> list[R]:
+    """`work` of each item, in order, on all cores (meshoptimizer lets go of the GIL)."""
+    if len(items) < 2:
+        return [work(item) for item in items]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(min(worker_threads(), len(items))) as pool:
+        return list(pool.map(work, items))
 
 
 def _reordered(piece: Piece, triangles: np.ndarray, vertices: np.ndarray) -> Piece:
