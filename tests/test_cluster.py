@@ -308,6 +308,18 @@ def test_small_files_travel_in_groups_and_come_back_as_local_ones(tmp_path, clus
     assert {f["status"] for f in files} == {"converted"}
 
 
+def test_compressed_glb_from_the_cluster_is_the_local_one(tmp_path, cluster):
+    # --compress travels with the options and codes on the workers (their threads too): the same bytes
+    source = many_crates(tmp_path, 4)
+    local = voxelize(str(source), "--out-dir", str(tmp_path / "local"), "--jobs", "1", "--resolution", "12",
+                     "--compress")
+    remote = voxelize(str(source), "--out-dir", str(tmp_path / "remote"), "--resolution", "12", "--compress",
+                      "--scheduler", cluster.address)
+    assert local.returncode == remote.returncode == 0, remote.stderr
+    assert tree(tmp_path / "local") == tree(tmp_path / "remote") and len(tree(tmp_path / "local")) == 4
+    assert all(b"EXT_meshopt_compression" in path.read_bytes() for path in (tmp_path / "remote").iterdir())
+
+
 def test_a_file_that_kills_its_workers_fails_alone(tmp_path):
     # Workers with a nanny (a dead worker is restarted) that die on a model named *poison*; the scheduler
     # gives up on a task after its first death (allowed-failures 0). The poison shares its task with two

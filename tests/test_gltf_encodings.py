@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from conftest import ROOT, assert_gltfpack_reads, assert_valid_gltf, run_blender
 from gltf_arrays import canonical_triangles, gltf_mesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from voxelize_cli import convert, save
 from voxelize_cli.api import ConvertOptions, build_mesh, voxelize
@@ -138,6 +140,26 @@ def test_a_lattice_beyond_16_bits_from_the_origin_is_shifted_and_checked(tmp_pat
     assert read.stored.dtype == np.uint8 and read.stored.min() == 0  # 79,999 .. 80,003, less 79,999
     assert read.doc.nodes[0].translation == [79999 * 0.05, -0.05, -0.05]
     np.testing.assert_array_equal(read.float32_positions()[read.triangles], plain.float32_positions()[plain.triangles])
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(cells=st.lists(st.tuples(*[st.integers(-6, 6)] * 3), min_size=1, max_size=30, unique=True),
+       origin=st.tuples(*[st.integers(-50, 50) | st.integers(-2**21, 2**21)] * 3),
+       size=st.floats(1e-4, 1e4, allow_nan=False).filter(lambda s: s > 0))
+def test_quantized_positions_are_never_wrong(tmp_path, cells, origin, size):
+    # any blocks, anywhere (in model space or a local frame), any size: the quantized file decodes to the
+    # default file's positions, as integers when they are exact, else as the same float32 positions
+    mesh = build_mesh(grid([tuple(c + o for c, o in zip(cell, origin)) for cell in cells], size))
+    save(mesh, tmp_path / "f.glb")
+    save(mesh, tmp_path / "q.glb", writer_options={"quantize": True})
+    plain, read = gltf_mesh(tmp_path / "f.glb"), gltf_mesh(tmp_path / "q.glb")
+    if not np.issubdtype(read.stored.dtype, np.integer):  # float positions kept: the default's
+        np.testing.assert_array_equal(read.stored, plain.stored)
+    elif mesh.framed:
+        np.testing.assert_array_equal(read.positions, plain.positions)
+    else:
+        np.testing.assert_array_equal(read.float32_positions(), plain.stored)
+    np.testing.assert_array_equal(read.triangles, plain.triangles)
 
 
 def test_the_voxel_shaders_nudged_cubes_keep_float_positions(tmp_path):
