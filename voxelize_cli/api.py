@@ -37,7 +37,7 @@ from .data import BlockList, CubeMesh, QuadMesh, SourceMesh, VoxelGrid
 from .errors import InputError, OptionError, OutputError, VoxelizeError, VoxelizeWarning
 from .identity import option_files, output_metadata
 from .io import read_model, save, writer_for
-from .io.atomic import refuse_replacing, write_files_atomically
+from .io.atomic import check_name_fits, refuse_replacing, write_files_atomically
 from .io.registry import WriterFormat, writer_formats
 from .meshing import MESHERS, ONE_BLOCK_PER_CELL, WATERTIGHT
 from .meshing.certify import certify_manifold
@@ -204,7 +204,12 @@ class ConvertOptions:
         return self
 
     def check_writer(self, fmt: WriterFormat) -> None:
-        """`OptionError` when a writer's option is set (`quantize`, `compress`) but `fmt` does not take it."""
+        """`OptionError` when the options ask what `fmt` cannot give: a printing format (always watertight) with
+        the shader mode or merged faces, or a writer's option (`quantize`, `compress`) it does not take."""
+        if fmt.watertight and (self.mode == "shader" or self.mesh not in (None, "culled")):
+            what = "{mode} shader" if self.mode == "shader" else f"{{mesh}} {self.mesh}"
+            raise OptionError(f"{fmt.name} output is a closed, printable mesh ({{watertight}}), which {what} cannot "
+                              "give; use {mode} surface or solid without {mesh}", fields=("watertight", "mode", "mesh"))
         for name in WRITER_ONLY_OPTIONS:
             if getattr(self, name) and name not in fmt.options:
                 takers = ", ".join(f.extension for f in writer_formats() if name in f.options)
@@ -370,11 +375,8 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
     started = time.perf_counter()
     output = Path(output_path) if output_path is not None else default_output(input_path, options.format)
     fmt = writer_for(output, options.format)  # fail on an unknown output format before any work
-    if fmt.watertight and (options.mode == "shader" or options.mesh not in (None, "culled")):
-        what = "shader mode" if options.mode == "shader" else f"--mesh {options.mesh}"
-        raise OptionError(f"{fmt.name} output is a closed, printable mesh (--watertight), which {what} cannot give; "
-                          "use --mode surface or solid without --mesh")
     options.check_writer(fmt)
+    check_name_fits(output.parent, output.name)
     if Path(input_path).exists() and output.exists() and output.resolve() == Path(input_path).resolve():
         raise OutputError("the output would overwrite the input; choose another -o", path=str(output))
     try:  # every error of the run names a file: the output's its own, any other the input

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .api import WRITER_ONLY_OPTIONS, ConvertOptions, FileReport, convert
+from .api import ConvertOptions, FileReport, convert
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .identity import options_fingerprint
 from .io import writer_for
@@ -316,9 +316,8 @@ def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output:
         raise OptionError("{preview} names one picture, but several inputs were given", fields=("preview",))
     if preview is not None and preview.compare and preview.path is None:
         raise OptionError("{preview_compare} needs {preview} FILE.png", fields=("preview_compare", "preview"))
-    if any(getattr(options, name) for name in WRITER_ONLY_OPTIONS):  # each output's writer takes them
-        for extension in dict.fromkeys(os.path.splitext(job.output_text)[1].lower() for job in work):
-            options.check_writer(writer_for(Path("x" + extension), options.format))
+    for extension in dict.fromkeys(os.path.splitext(job.output_text)[1].lower() for job in work):
+        options.check_writer(writer_for(Path("x" + extension), options.format))  # each output's writer can
     return work
 
 

@@ -42,7 +42,7 @@ from .choices import (
     Mesher,
     Mode,
 )
-from .errors import InputError, OptionError, VoxelizeError, VoxelizeWarning, how_stopped
+from .errors import InputError, OptionError, VoxelizeError, VoxelizeWarning, how_stopped, printable
 
 # Everything else is imported where it is used: --help and --version must not pay for numpy.
 if TYPE_CHECKING:
@@ -277,7 +277,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
                                preview=PreviewRequest(preview_path, compare=preview_compare))
         finally:
             for warning in caught:
-                click.echo(f"voxelize: warning: {warning.message}", err=True)
+                _say(f"voxelize: warning: {warning.message}")
         from .cluster import scheduler_address
 
         address = scheduler_address(scheduler)
@@ -313,7 +313,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     except InputError as err:  # a file that an option names cannot be read: a usage error
         raise click.UsageError(err.one_line()) from None
     except VoxelizeError as err:  # no Dask, or no scheduler there: one line, before any progress
-        click.echo(f"voxelize: error: {err.one_line()}", err=True)
+        _say(f"voxelize: error: {err.one_line()}")
         click.get_current_context().exit(err.exit_code)
     reports = result.reports
     progress.finish(reports)
@@ -321,7 +321,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
         _write_report(reports, report_path)
     if result.stopped is not None:
         line, code = how_stopped(result.stopped)
-        click.echo(line, err=True)
+        _say(line)
         click.get_current_context().exit(code)
     failed = sum(r.status == "failed" for r in reports)
     click.get_current_context().exit(1 if failed else PreviewUnavailable.exit_code
@@ -366,10 +366,32 @@ def _worth_reading_ahead(inputs: tuple[str, ...], output: str | None, out_dir: s
         return True
 
 
+def _say(line: str) -> None:
+    """One line on stderr, its control characters escaped (`errors.printable`: names are data)."""
+    click.echo(printable(line), err=True)
+
+
+def _decodable(value):
+    """`value` (the report's dicts, lists and strings) with the bytes of file names that are not UTF-8 (lone
+    surrogates, as Python reads such names) written as ``\\xNN`` text: the report stays valid UTF-8 JSON,
+    which strict parsers accept."""
+    if isinstance(value, str):
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            return value.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+        return value
+    if isinstance(value, dict):
+        return {key: _decodable(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_decodable(item) for item in value]
+    return value
+
+
 def _write_report(reports: list[FileReport], report_path: str) -> None:
     from .io.atomic import write_files_atomically
 
-    data = (json.dumps({"files": [r.to_dict() for r in reports]}, indent=2) + "\n").encode("utf-8")
+    data = (json.dumps(_decodable({"files": [r.to_dict() for r in reports]}), indent=2) + "\n").encode("utf-8")
     if report_path == "-":
         sys.stdout.buffer.write(data)
         sys.stdout.flush()
@@ -378,7 +400,7 @@ def _write_report(reports: list[FileReport], report_path: str) -> None:
     try:
         write_files_atomically(path.parent, {path.name: data})
     except VoxelizeError as err:
-        click.echo(f"voxelize: error: {err.one_line()}", err=True)
+        _say(f"voxelize: error: {err.one_line()}")
         click.get_current_context().exit(err.exit_code)
 
 
@@ -406,9 +428,9 @@ def preview_cli(model: str, output: str | None, preview_size: str, preview_view:
         write_files_atomically(target.parent, {target.name: png_bytes(image)})
     except VoxelizeError as err:
         err.with_path(model)
-        click.echo(f"voxelize: error: {err.one_line()}", err=True)
+        _say(f"voxelize: error: {err.one_line()}")
         click.get_current_context().exit(err.exit_code)
-    click.echo(f"{model} -> {target}", err=True)
+    _say(f"{model} -> {target}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -431,12 +453,12 @@ def main(argv: list[str] | None = None) -> int:
         code = cli.main(args=args, prog_name="voxelize", standalone_mode=False)
     except click.UsageError as err:
         command = err.ctx.command_path if err.ctx is not None and err.ctx.command is not convert_cli else "voxelize"
-        click.echo(f"voxelize: error: {' '.join(err.format_message().split())} (see {command} --help)", err=True)
+        _say(f"voxelize: error: {' '.join(err.format_message().split())} (see {command} --help)")
         return 2
     except (click.Abort, KeyboardInterrupt) as err:  # click turns KeyboardInterrupt (and Terminated) into Abort
         stop = err.__cause__ if isinstance(err, click.Abort) else err
         line, code = how_stopped(stop if isinstance(stop, KeyboardInterrupt) else KeyboardInterrupt())
-        click.echo(line, err=True)
+        _say(line)
         return code
     except click.exceptions.Exit as done:
         return done.exit_code
@@ -447,8 +469,8 @@ def main(argv: list[str] | None = None) -> int:
             import traceback
 
             traceback.print_exc()
-        click.echo(f"voxelize: internal error: {err.__class__.__name__}: {str(err)[:200]} "
-                   "(please report it with the command and the file; -v shows the traceback)", err=True)
+        _say(f"voxelize: internal error: {err.__class__.__name__}: {str(err)[:200]} "
+             "(please report it with the command and the file; -v shows the traceback)")
         return 1
     return code if isinstance(code, int) else 0
 

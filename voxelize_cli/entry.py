@@ -14,6 +14,7 @@ from .signals import raise_terminated
 def main(argv: list[str] | None = None) -> int:
     """The command with `argv` (default: the process's own arguments); as the console script (no `argv`),
     the process ends here, without the interpreter's teardown."""
+    _fill_closed_streams()
     try:
         signal.signal(signal.SIGTERM, raise_terminated)
         from .cli import main as run  # imports numpy-free click code: a few tenths of a second to interrupt
@@ -25,6 +26,23 @@ def main(argv: list[str] | None = None) -> int:
     if argv is None:
         _exit_now(code)
     return code
+
+
+def _fill_closed_streams() -> None:
+    """Give a closed standard stream (``>&-``, ``2>&-``) the null device: the run does its work whatever the
+    streams are, and what cannot be printed is dropped. Filling descriptors 0-2 also keeps a file opened
+    later (an output) from taking one of them, where a child process would print into it."""
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            os.open(os.devnull, os.O_RDWR)  # the lowest free descriptor: this one
+    if sys.stdout is None:
+        sys.stdout = open(os.devnull, "w")
+    if sys.stderr is None:
+        sys.stderr = open(os.devnull, "w")
+    if sys.stdin is None:
+        sys.stdin = open(os.devnull)
 
 
 def _exit_now(code: int) -> None:

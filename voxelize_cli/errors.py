@@ -8,6 +8,16 @@ from __future__ import annotations
 import re
 
 
+def printable(text: str) -> str:
+    """`text` with its control characters (newline, CR, ESC, DEL, C1) and undecodable bytes of file names
+    (lone surrogates) escaped as ``\\n``, ``\\x1b``, ``\\udce9``...: a name is data, and printed raw it would
+    reach the terminal as a command."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() or c == " " else c.encode("unicode_escape", "backslashreplace")
+                   .decode("ascii") for c in text)
+
+
 class VoxelizeError(Exception):
     """A failure the user can act on.
 

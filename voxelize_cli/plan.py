@@ -249,7 +249,7 @@ def up_to_date(job: Job, fingerprint: str, extra_outputs: tuple[Path, ...] = ())
     artifact caches restore old ones). `extra_outputs` (a preview picture) must exist too.
     """
     try:
-        if any(not p.is_file() for p in extra_outputs):
+        if any(not p.is_file() for p in extra_outputs) or not job.output.is_file():  # a FIFO is never read
             return False
         meta = read_metadata(job.output)
         if meta is None or meta.get("options") != fingerprint:

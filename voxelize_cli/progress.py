@@ -14,6 +14,7 @@ import time
 from typing import TextIO
 
 from .api import FileReport
+from .errors import printable
 
 STAGE_AFTER_SECONDS = 1.0
 
@@ -42,7 +43,7 @@ class Progress:
         if self._drawn:
             self.stream.write("\r\x1b[2K")
             self._drawn = False
-        self.stream.write(line + "\n")
+        self.stream.write(printable(line) + "\n")
         self.stream.flush()
 
     def _draw(self) -> None:
@@ -57,7 +58,7 @@ class Progress:
         width = 24
         filled = int(width * count / total) if total else width
         bar = "#" * filled + "-" * (width - filled)
-        self.stream.write(f"\r\x1b[2K[{bar}] {count}/{total}{eta} {current}{stage}"[:200])
+        self.stream.write("\r\x1b[2K" + printable(f"[{bar}] {count}/{total}{eta} {current}{stage}")[:200])
         self.stream.flush()
         self._drawn = True
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 import time
 from collections.abc import Iterable, Mapping
@@ -41,9 +42,40 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
+#: the longest name a file system commonly allows, in bytes (ext4, XFS, APFS, NTFS in UTF-16 units)
+NAME_MAX = 255
+#: a name longer than this (in bytes) stands in temp names as its start and a hash (room for the rest)
+_TEMP_STEM_BYTES = 120
+
+
+def check_name_fits(folder: Path, name: str) -> None:
+    """`OutputError` naming the fix when `name` is longer than `folder`'s file system allows."""
+    size = len(os.fsencode(name))
+    try:
+        most = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):
+        most = NAME_MAX
+    if size > most:
+        raise OutputError(f"the output name is {size} bytes, more than the {most} the file system allows; "
+                          "choose a shorter -o (or rename the input)", path=str(Path(folder) / name))
+
+
+def _temp_stem(name: str) -> str:
+    """`name` as its temp files spell it: itself, or when long its first bytes and a hash of it, so that a
+    temp name fits wherever the name itself does."""
+    raw = os.fsencode(name)
+    if len(raw) <= _TEMP_STEM_BYTES:
+        return name
+    import hashlib
+
+    start = raw[:_TEMP_STEM_BYTES - 17].decode("utf-8", "ignore")  # whole characters only
+    return f"{start}~{hashlib.sha256(raw).hexdigest()[:16]}"
+
+
 def _temp_prefix(name: str) -> str:
-    """Temp files are ``.<name>.<host>.<pid>.<random>.tmp``: who made one tells whether it is stale."""
-    return f".{name}.{_host()}.{os.getpid()}."
+    """Temp files are ``.<name>.<host>.<pid>.<random>.tmp`` (a long name shortened, `_temp_stem`): who made one
+    tells whether it is stale."""
+    return f".{_temp_stem(name)}.{_host()}.{os.getpid()}."
 
 
 def _host() -> str:
@@ -54,7 +86,7 @@ def _host() -> str:
 def remove_stale_temps(folder: Path, name: str) -> None:
     """Remove temp files of `name` that a killed writer left (SIGKILL, power loss): made on this machine by
     a process that no longer runs, or on any machine more than a day ago. Live writers' files stay."""
-    prefix, host = f".{name}.", _host()
+    prefix, host = f".{_temp_stem(name)}.", _host()
     try:
         entries = [e for e in os.scandir(folder) if e.name.startswith(prefix) and e.name.endswith(".tmp")]
     except OSError:
@@ -82,8 +114,31 @@ def _running(pid: int) -> bool:
     return True
 
 
+def _is_stream(path: Path) -> bool:
+    """Whether `path` is a FIFO or a character device (``/dev/null``, ``/dev/stdout``): written into, never
+    replaced."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return stat.S_ISFIFO(mode) or stat.S_ISCHR(mode)
+
+
+def _stream_into(path: Path, data: bytes | Iterable[Chunk]) -> None:
+    """Write `data` into the FIFO or device at `path` as it comes (no temp file: it cannot be renamed onto)."""
+    try:
+        with open(path, "ab") as fh:  # append: never truncate what the device or pipe already holds
+            for chunk in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:
+                fh.write(chunk)
+    except OSError as err:
+        raise OutputError(f"cannot write into it ({err.strerror or err})", path=str(path)) from None
+
+
 def write_files_atomically(folder: Path, files: Mapping[str, bytes | Iterable[Chunk]]) -> list[Path]:
     """Write every `{name: data}` into `folder`, each replaced atomically.
+
+    A FIFO or character device is not replaced: a single file is streamed into it (no atomicity there), and
+    several files (a glTF and its .bin) are refused.
 
     `data` is bytes or an iterable of bytes-like chunks (written in order as they come, never joined in memory).
 
@@ -100,6 +155,16 @@ def write_files_atomically(folder: Path, files: Mapping[str, bytes | Iterable[Ch
     folder = Path(folder)
     if not folder.is_dir():
         raise OutputError("the output folder does not exist; create it first", path=str(folder))
+    for name in files:
+        check_name_fits(folder, name)
+    special = [name for name in files if _is_stream(folder / name)]
+    if special:
+        if len(files) > 1:
+            raise OutputError(f"{special[0]} is a FIFO or a device, which can take one file, but this output is "
+                              f"{len(files)} ({', '.join(files)}); write to a regular file, or use a single-file "
+                              "format (glb, ply, stl, 3mf, vox, binvox, npz)", path=str(folder / special[0]))
+        _stream_into(folder / special[0], files[special[0]])
+        return [folder / special[0]]
     temps: list[tuple[str, Path]] = []
     try:
         for name, data in files.items():
