@@ -53,7 +53,7 @@ def test_a_fifo_output_gets_the_bytes_and_stays_a_fifo(tmp_path):
     os.mkfifo(fifo)
     for extra in ([], ["--force"]):  # the up-to-date check must not open it (it would block)
         got: list[bytes] = []
-        reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+        reader = threading.Thread(target=lambda into=got: into.append(fifo.read_bytes()))
         reader.start()
         done = run(CRATE, "--resolution", "4", "--format", "glb", "-o", fifo, *extra, timeout=60)
         reader.join(60)
