@@ -131,3 +131,45 @@ def test_a_printing_format_with_what_it_cannot_hold_exits_2(tmp_path, args):
     line = one_line(done.stderr)
     assert done.returncode == 2 and ("closed, printable" in line or "one block per cell" in line), line
     assert not any(tmp_path.iterdir())
+
+
+# --- a scheduler address that is not a Dask scheduler ------------------------------------------------------------
+
+@pytest.mark.parametrize("speaks", ["nothing", "http"])
+def test_a_server_that_is_not_a_dask_scheduler_fails_within_a_bounded_time(monkeypatch, speaks):
+    # a port that accepts TCP and never speaks Dask (or answers as a web server): ClusterError within the
+    # bound (shortened here; 30 s by default), not minutes
+    import socket
+    import time
+
+    pytest.importorskip("distributed")
+    from voxelize_cli import cluster
+    from voxelize_cli.cluster import ClusterError
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    held = []
+
+    def serve():
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if speaks == "http":
+                conn.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: 2\r\n\r\nok")
+
+    threading.Thread(target=serve, daemon=True).start()
+    monkeypatch.setattr(cluster, "ANSWER_SECONDS", 3.0)
+    started = time.monotonic()
+    try:
+        with pytest.raises(ClusterError) as caught:
+            cluster.connect(f"tcp://127.0.0.1:{server.getsockname()[1]}", timeout=2.0, quiet=True)
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
+    assert time.monotonic() - started < 3 * 3.0 + 5
+    assert "127.0.0.1" in str(caught.value) and "\n" not in str(caught.value)

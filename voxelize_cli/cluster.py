@@ -60,6 +60,10 @@ def scheduler_address(option: str | None) -> str | None:
     return None
 
 
+#: how long a scheduler has to answer, whatever it does with the connection
+ANSWER_SECONDS = 30.0
+
+
 def connect(address: str, timeout: float = 10.0, quiet: bool = False):
     """A `distributed.Client` of the scheduler at `address`; `ClusterError` (one line) when unreachable.
     `quiet`: Dask logs nothing short of a crash (the command line's reports say what failed and why)."""
@@ -74,11 +78,34 @@ def connect(address: str, timeout: float = 10.0, quiet: bool = False):
         for name in ["distributed", *logging.root.manager.loggerDict]:
             if name == "distributed" or name.startswith("distributed."):
                 logging.getLogger(name).setLevel(logging.CRITICAL)
-    try:
-        return Client(address, timeout=timeout, set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as err:
+    made: dict = {}
+
+    def make() -> None:
+        try:
+            made["client"] = Client(address, timeout=timeout, set_as_default=False)
+        except BaseException as err:  # noqa: BLE001 - handed to the caller's thread below
+            made["error"] = err
+
+    # distributed bounds the TCP connection, not a peer that accepts it and never speaks Dask (it waited
+    # minutes): the client is made on a thread of its own, given `ANSWER_SECONDS`
+    import threading
+
+    maker = threading.Thread(target=make, name="voxelize-connect", daemon=True)
+    maker.start()
+    maker.join(ANSWER_SECONDS)
+    if maker.is_alive():
+        raise ClusterError(f"the server at {address} accepted the connection but did not answer as a Dask scheduler "
+                           f"within {ANSWER_SECONDS:.0f} s; check the address (a Dask scheduler's port, 8786 by "
+                           "default)")
+    err = made.get("error")
+    # a peer that is not a Dask scheduler gives anything (a web server's reply read as a frame length asked
+    # for exabytes: MemoryError)
+    if isinstance(err, Exception):
         raise ClusterError(f"cannot reach the Dask scheduler at {address} ({err.__class__.__name__}: "
                            f"{str(err)[:200]}); start one (dask scheduler) or check the address") from None
+    if err is not None:
+        raise err
+    return made["client"]
 
 
 def close_client(client, timeout: float = 5.0) -> None:
