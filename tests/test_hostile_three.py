@@ -173,3 +173,117 @@ def test_a_server_that_is_not_a_dask_scheduler_fails_within_a_bounded_time(monke
             conn.close()
     assert time.monotonic() - started < 3 * 3.0 + 5
     assert "127.0.0.1" in str(caught.value) and "\n" not in str(caught.value)
+
+
+# --- the compiled readers and what they are given --------------------------------------------------------------
+
+def test_a_byte_order_mark_hides_no_statement(tmp_path):
+    # a UTF-8 BOM before the first line of an OBJ (it hid the first vertex) and of an MTL (its first newmtl)
+    from voxelize_cli.io import load
+
+    (tmp_path / "m.mtl").write_bytes(b"\xef\xbb\xbfnewmtl red\nKd 1 0 0\n")
+    (tmp_path / "m.obj").write_bytes(b"\xef\xbb\xbfv 5 6 7\nv 0 0 0\nv 1 0 0\nmtllib m.mtl\nusemtl red\nf 1 2 3\n")
+    mesh = load(tmp_path / "m.obj")
+    assert mesh.vertices.tolist() == [[5, 6, 7], [0, 0, 0], [1, 0, 0]]
+    face = mesh.materials[mesh.face_material[0]]
+    assert face.name == "red" and list(face.base_color[:3]) == [1, 0, 0]
+
+
+def test_a_texture_index_before_the_first_is_an_error_whatever_it_resolves_to(tmp_path):
+    # relative -2 with one vt resolves to -1, which was the parser's "none" mark: now a range error as -3 is
+    from voxelize_cli import _parsers
+
+    for rel in (-2, -3):
+        error = _parsers.parse_obj(f"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/{rel} 2/1 3/1\n".encode(), 16, 1)[0]
+        assert error is not None and error[0] == "range" and error[2] == "texture coordinate", (rel, error)
+    # in a later chunk of a parse on several threads too (its relative indices are rebased when merged)
+    head = "".join(f"v {i} 0 0\nvt 0 0\n" for i in range(3000)).encode()
+    tail = "".join("f 1/1 2/1 3/1\n" for _ in range(3000)).encode() + b"f 1/-3001 2/1 3/1\n"
+    error = _parsers.parse_obj(head + tail, 16, 2, 1 << 12)[0]
+    assert error is not None and error[0] == "range", error
+
+
+def test_the_parallel_obj_parse_frees_every_chunk(tmp_path):
+    # every chunk's columns (py_parse_obj freed only the first's): 40 parses on two threads lost 18 MB before
+    import ctypes
+
+    from voxelize_cli import _parsers
+
+    class MallInfo(ctypes.Structure):
+        _fields_ = [(n, ctypes.c_size_t) for n in
+                    "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallinfo2.restype = MallInfo
+    except (OSError, AttributeError):
+        pytest.skip("glibc's mallinfo2 is not here")
+
+    def allocated() -> int:
+        info = libc.mallinfo2()
+        return info.uordblks + info.hblkhd
+
+    if allocated() == 0:
+        pytest.skip("malloc is not glibc's (a sanitizer's)")
+    data = ("".join(f"v {i} {i % 7} {i % 11}\nvt 0.{i % 9} 0.5\n" for i in range(6000)) +
+            "".join(f"f {i + 1}/{i + 1} {i + 2}/{i + 2} {i + 3}/{i + 3}\n" for i in range(5990))).encode()
+    for _ in range(3):
+        _parsers.parse_obj(data, 16, 2, 1 << 12)
+    before = allocated()
+    for _ in range(40):
+        _parsers.parse_obj(data, 16, 2, 1 << 12)
+    assert allocated() - before < 1 << 20
+
+
+def test_library_and_texture_names_that_are_not_utf8_are_found(tmp_path):
+    # mtllib and map_Kd name files by their bytes: Latin-1 names (not UTF-8) are found as the disk has them
+    from PIL import Image
+
+    from voxelize_cli.io import load
+
+    mtl, png = b"mat\xe9.mtl", b"tex\xe9.png"
+    Image.new("RGB", (2, 2), (10, 200, 30)).save(os.path.join(os.fsencode(tmp_path), png))
+    with open(os.path.join(os.fsencode(tmp_path), mtl), "wb") as fh:
+        fh.write(b"newmtl t\nKd 1 1 1\nmap_Kd " + png + b"\n")
+    (tmp_path / "m.obj").write_bytes(b"mtllib " + mtl + b"\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\n"
+                                     b"usemtl t\nf 1/1 2/2 3/3\n")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "not found" warning
+        mesh = load(tmp_path / "m.obj")
+    assert mesh.materials[mesh.face_material[0]].texture is not None
+
+
+@pytest.mark.parametrize("header, words", [
+    ("element vertex 9223372036854775000\nproperty float x\nproperty float y\nproperty float z\nelement face 1\n"
+     "property list uchar int vertex_indices\n", "truncated or corrupt"),
+    ("element vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 3\n"
+     "property list uchar int vertex_indices\n", "truncated or corrupt"),
+    ("element vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\n"
+     "property list uchar float vertex_indices\n", "float"),
+])
+def test_ascii_ply_headers_that_lie_are_one_line(tmp_path, header, words):
+    path = tmp_path / "m.ply"
+    path.write_text("ply\nformat ascii 1.0\n" + header + "end_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    done = run(path, "--resolution", "4")
+    line = one_line(done.stderr)
+    assert done.returncode == 1 and words in line and "internal error" not in line, line
+
+
+def test_a_ply_face_index_past_its_type_is_an_error_not_a_wrap(tmp_path):
+    path = tmp_path / "m.ply"
+    path.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                    "element face 1\nproperty list uchar uint vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n"
+                    "3 0 1 4294967298\n")  # 2^32 + 2 wrapped to 2
+    done = run(path, "--resolution", "4")
+    assert done.returncode == 1 and "4294967298" in one_line(done.stderr)
+
+
+def test_a_watertight_model_beyond_float64_volumes_is_certified(tmp_path):
+    # 10^300-unit blocks: the volume in model units is past float64 (OverflowError); certified in the frame
+    path = tmp_path / "huge.obj"
+    path.write_text("v 0 0 0\nv 1e300 0 0\nv 0 1e300 0\nv 0 0 1e300\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    done = run(path, "--resolution", "4", "--watertight", "--report", tmp_path / "r.json")
+    assert done.returncode == 0, done.stderr
+    assert json.loads((tmp_path / "r.json").read_text())["files"][0]["manifold"] is True

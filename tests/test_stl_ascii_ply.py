@@ -138,7 +138,14 @@ def test_ascii_ply_reads_as_trimesh_reads_it(tmp_path, seed, kind, number, chann
     assert_same(load(tmp_path / "r.ply"), by_trimesh(tmp_path / "r.ply"))
 
 
-@pytest.mark.parametrize("change", ["quads", "blank line", "nan", "fraction index", "short"])
+def test_a_short_ascii_ply_is_an_error_not_a_smaller_mesh():
+    # a face fewer than the header declares (trimesh read such a file as if whole: issue 30)
+    data = ascii_ply(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float), np.array([[0, 1, 2], [0, 2, 3]]))
+    with pytest.raises(ParseError, match="truncated"):
+        ply_read._fast_read(data[:-8])
+
+
+@pytest.mark.parametrize("change", ["quads", "blank line", "nan", "fraction index"])
 def test_unusual_ascii_ply_goes_to_trimesh(tmp_path, change):
     vertices = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
     faces = np.array([[0, 1, 2, 3]]) if change == "quads" else np.array([[0, 1, 2], [0, 2, 3]])
@@ -149,8 +156,6 @@ def test_unusual_ascii_ply_goes_to_trimesh(tmp_path, change):
         data = data.replace(b"1.0 1.0 0.0", b"1.0 nan 0.0")
     elif change == "fraction index":
         data = data.replace(b"3 0 2 3", b"3 0 2.5 3")
-    elif change == "short":
-        data = data[:-8]
     assert ply_read._fast_read(data) is None
     (tmp_path / "u.ply").write_bytes(data)
     # the reader itself (load would also refuse the NaN)

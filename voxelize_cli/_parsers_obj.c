@@ -12,6 +12,10 @@ enum { E_NONE, E_COUNT, E_NUMBER, E_CORNER, E_ZERO, E_HUGE, E_RANGE, E_MATERIALS
  * count, smallest first, then in file order): per count, its first line and the first line whose numbers
  * do not read. Line 0: none. */
 #define COUNTS 9
+/* a corner's texture coordinate index when it has none: no index resolves to it (a relative index that
+ * resolves to -1, before the first vt, is an error like any other out of range) */
+#define NO_TEXTURE INT64_MIN
+
 typedef struct {
     int64_t first_line[COUNTS], bad_line[COUNTS];
     text bad_text[COUNTS];
@@ -24,7 +28,7 @@ typedef struct {
     column colors;    /* float64 x3, rows without colours 1.0; allocated at the first coloured vertex */
     column uvs;       /* float64 x2, NaN where the line had one value */
     column corner_v;  /* int64: 0-based vertex index (unchecked: forward references allowed) */
-    column corner_t;  /* int64: 0-based texture coordinate index, -1 for none */
+    column corner_t;  /* int64: 0-based texture coordinate index, NO_TEXTURE for none */
     column sizes;     /* int64 corners per face */
     column material;  /* int32 material per face */
     column face_line; /* int64 line of each face */
@@ -200,11 +204,11 @@ static int face_line(obj_state *s, const unsigned char *rest, const unsigned cha
         if (has_t && !ct) { /* the first texture coordinate: the corners before it have none */
             size_t before = s->corner_v.len + (size_t)k;
             if (!column_init(&s->corner_t, sizeof(int64_t), before + (size_t)corners + 1024)) return -1;
-            for (size_t i = 0; i < before; i++) ((int64_t *)s->corner_t.data)[i] = -1;
+            for (size_t i = 0; i < before; i++) ((int64_t *)s->corner_t.data)[i] = NO_TEXTURE;
             s->corner_t.len = s->corner_v.len;
             ct = (int64_t *)s->corner_t.data + s->corner_t.len;
         }
-        if (ct) ct[k] = -1;
+        if (ct) ct[k] = NO_TEXTURE;
         if (has_t && (r = resolve(s, ti, t_huge, n_vt, line, "texture coordinate", t_start,
                                   (size_t)(t_end - t_start), &ct[k])) != 0)
             return r < 0 ? -1 : 0;
@@ -305,11 +309,11 @@ static void check_ranges(obj_state *s) {
     for (int pass = 0; pass < 2 && !s->error; pass++) {
         const int64_t *idx = (const int64_t *)(pass ? s->corner_t.data : s->corner_v.data);
         if (!idx) break; /* no corner has a texture coordinate */
-        int64_t count = (int64_t)(pass ? s->uvs.len : s->positions.len), lowest = pass ? -1 : 0;
+        int64_t count = (int64_t)(pass ? s->uvs.len : s->positions.len);
         size_t c = 0;
         for (size_t f = 0; f < s->sizes.len && !s->error; f++)
             for (int64_t k = 0; k < sizes[f]; k++, c++)
-                if (idx[c] >= count || idx[c] < lowest) {
+                if ((idx[c] >= count || idx[c] < 0) && !(pass && idx[c] == NO_TEXTURE)) {
                     s->error = E_RANGE, s->error_line = lines[f], s->error_value = idx[c], s->error_count = count;
                     s->what = pass ? "texture coordinate" : "vertex";
                     break;
@@ -348,7 +352,7 @@ static int unweld(obj_state *s, column *out_v, column *out_t, column *out_m) {
     for (size_t f = 0; f < s->sizes.len && ok; f++) {
         int64_t m = mat[f];
         for (int64_t k = 0; k < sizes[f]; k++, c++) {
-            int64_t v = cv[c], t = ct ? ct[c] : -1, found = first[v];
+            int64_t v = cv[c], t = ct && ct[c] != NO_TEXTURE ? ct[c] : -1, found = first[v];
             int64_t *uv = (int64_t *)out_v->data, *ut = (int64_t *)out_t->data;
             int32_t *um = (int32_t *)out_m->data;
             if (found >= 0 && !(ut[found] == t && um[found] == m)) { /* another corner of this position */
@@ -516,7 +520,7 @@ static int merge_chunks(obj_state *a, obj_state *b) {
     size_t faces_before = a->sizes.len, corners_before = a->corner_v.len;
     size_t v_before = a->positions.len, vt_before = a->uvs.len;
     const double white[3] = {1.0, 1.0, 1.0};
-    const int64_t none = -1;
+    const int64_t none = NO_TEXTURE;
     int ok = lazy_extend(&a->colors, a->positions.len, &b->colors, b->positions.len, 3 * sizeof(double), white) &&
              lazy_extend(&a->corner_t, a->corner_v.len, &b->corner_t, b->corner_v.len, sizeof(int64_t), &none) &&
              column_extend(&a->positions, &b->positions) && column_extend(&a->uvs, &b->uvs) &&
@@ -564,6 +568,13 @@ static const unsigned char *chunk_end(const unsigned char *at, const unsigned ch
 
 #define MAX_CHUNKS 16
 
+/* past a UTF-8 byte order mark at the start (some Windows tools write one), which is no statement: read as
+ * one, it hid the first line's statement */
+static const unsigned char *skip_bom(const void *buf, const unsigned char *end) {
+    const unsigned char *p = buf;
+    return end - p >= 3 && p[0] == 0xEF && p[1] == 0xBB && p[2] == 0xBF ? p + 3 : p;
+}
+
 static PyObject *py_parse_obj(PyObject *self, PyObject *args) {
     Py_buffer data;
     long long max_libraries, threads = 1, min_chunk = 1 << 22;
@@ -573,16 +584,17 @@ static PyObject *py_parse_obj(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "parse_obj needs 0 <= max_libraries <= 2^20, threads >= 1, min_chunk >= 1");
         return NULL;
     }
-    const unsigned char *start = data.buf, *end = start + data.len;
+    const unsigned char *end = (const unsigned char *)data.buf + data.len, *start = skip_bom(data.buf, end);
+    long long size = (long long)(end - start);
     /* chunks of at least min_chunk bytes, one per thread, cut after lines that do not continue */
     int n = (int)(threads < MAX_CHUNKS ? threads : MAX_CHUNKS);
-    if ((long long)data.len / n < min_chunk) n = (int)((long long)data.len / min_chunk > 0 ? data.len / min_chunk : 1);
+    if (size / n < min_chunk) n = (int)(size / min_chunk > 0 ? size / min_chunk : 1);
     if (n > MAX_CHUNKS) n = MAX_CHUNKS;
     const unsigned char *bounds[MAX_CHUNKS + 1];
     bounds[0] = start;
     int chunks = 1;
     for (int i = 1; i < n; i++) {
-        const unsigned char *cut = chunk_end(start + (size_t)data.len * (size_t)i / (size_t)n, start, end);
+        const unsigned char *cut = chunk_end(start + (size_t)size * (size_t)i / (size_t)n, start, end);
         if (cut > bounds[chunks - 1] && cut < end) bounds[chunks++] = cut;
     }
     bounds[chunks] = end;
@@ -659,7 +671,7 @@ static PyObject *py_parse_obj(PyObject *self, PyObject *args) {
         Py_XDECREF(blocks), Py_XDECREF(skipped), Py_XDECREF(materials), Py_XDECREF(libraries), Py_XDECREF(has_colors);
 done:
     free(uv_out.data), free(ut_out.data), free(um_out.data);
-    state_free(s);
+    for (int i = 0; i < chunks; i++) state_free(&states[i]); /* every chunk's: merging copies, it moves nothing */
     PyBuffer_Release(&data);
     return out;
 }
@@ -686,7 +698,8 @@ static PyObject *py_obj_libraries(PyObject *self, PyObject *args) {
     s.libraries_only = 1;
     int walked;
     Py_BEGIN_ALLOW_THREADS;
-    walked = parse_lines(&s, data.buf, (const unsigned char *)data.buf + data.len);
+    const unsigned char *end = (const unsigned char *)data.buf + data.len;
+    walked = parse_lines(&s, skip_bom(data.buf, end), end);
     Py_END_ALLOW_THREADS;
     if (walked < 0) {
         PyErr_NoMemory();

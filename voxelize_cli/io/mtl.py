@@ -74,14 +74,17 @@ def read_mtl(path: Path, data: bytes) -> dict[str, MtlMaterial]:
     """Parse the MTL file `path`, which holds `data`; unknown statements are ignored, bad numbers warn."""
     materials: dict[str, MtlMaterial] = {}
     current: MtlMaterial | None = None
-    text = data.decode("utf-8", errors="replace")
+    # a byte order mark is not a statement (it hid the first newmtl); file names keep the bytes they have
+    # on disk (surrogate escapes), names of materials read as OBJ's usemtl reads them
+    text = data.decode("utf-8-sig", errors="surrogateescape")
     for lineno, raw in enumerate(text.splitlines(), 1):
         parts = raw.split("#", 1)[0].split() if not raw.lstrip().lower().startswith("map_") else raw.split()
         if not parts:
             continue
         key = parts[0].lower()
         if key == "newmtl":
-            current = MtlMaterial(name=" ".join(parts[1:]), folder=path.parent)
+            name = " ".join(parts[1:]).encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+            current = MtlMaterial(name=name, folder=path.parent)
             materials[current.name] = current
         elif current is None:
             continue

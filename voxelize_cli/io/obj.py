@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import warnings
 from pathlib import Path, PurePath
 
@@ -78,7 +79,7 @@ def read_obj(path: Path, files: ModelFiles) -> SourceMesh:
                           VoxelizeWarning, stacklevel=2)
         else:
             libraries_read += 1
-            library.update(_read_libraries(files, raw.decode("utf-8", errors="replace")))
+            library.update(_read_libraries(files, os.fsdecode(raw)))  # a name's bytes, as the disk has them
     if skipped_count > len(skipped):
         warnings.warn(f"{skipped_count - len(skipped):,} more faces with fewer than 3 corners were skipped",
                       VoxelizeWarning, stacklevel=2)
@@ -233,7 +234,7 @@ def companion_files(path: Path, data: bytes, files: ModelFiles) -> list[Path]:
     every library's ``map_Kd`` image."""
     found: list[Path] = []
     for raw in _parsers.obj_libraries(data, _MAX_LIBRARIES):
-        for name in _library_names(files, raw.decode("utf-8", errors="replace")):
+        for name in _library_names(files, os.fsdecode(raw)):
             library = files.find(name)
             if library is None or library in found:
                 continue

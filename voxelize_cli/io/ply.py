@@ -88,7 +88,11 @@ def _fast_read(data: bytes) -> SourceMesh | None:
     name, kind = face_props[0]
     if name not in ("vertex_indices", "vertex_index") or not isinstance(kind, tuple):
         return None
+    if kind[0][0] not in "iu" or kind[1][0] not in "iu":
+        raise ParseError(f"the face list's {'count' if kind[0][0] not in 'iu' else 'index'} type is a float; "
+                         "PLY face lists hold integers: the file is corrupt or wrongly exported")
     if order == "ascii":
+        _check_ascii_counts(data, offset, len(vertex_props), n_vertices, n_faces)
         rows = _ascii_rows(data, offset, vertex_props, n_vertices, n_faces, kind)
         if rows is None:
             return None
@@ -121,6 +125,15 @@ def _fast_read(data: bytes) -> SourceMesh | None:
                       materials=(Material(name="", base_color=np.ones(4)),))
 
 
+def _check_ascii_counts(data: bytes, offset: int, width: int, n_vertices: int, n_faces: int) -> None:
+    """ParseError when the header declares more rows than the lines after it (a truncated file, or counts
+    no file holds): a row is a line, so there must be a line for every vertex and face."""
+    lines = data.count(b"\n", offset) + (0 if data.endswith(b"\n") or len(data) == offset else 1)
+    if n_vertices + n_faces > lines:
+        raise ParseError(f"the header declares {n_vertices:,} vertices and {n_faces:,} faces, but only {lines:,} "
+                         "lines follow it; the file is truncated or corrupt")
+
+
 def _ascii_rows(data: bytes, offset: int, vertex_props, n_vertices: int, n_faces: int, kind):
     """The vertex and face rows of an ASCII triangle PLY as structured arrays of the declared types, or None
     when a line is not plain (another count, a blank line, a number the fast reader leaves to Python)."""
@@ -138,11 +151,12 @@ def _ascii_rows(data: bytes, offset: int, vertex_props, n_vertices: int, n_faces
     for i, (name, k) in enumerate(vertex_props):
         limits = np.iinfo(k) if k[0] in "iu" else None
         if limits is not None and len(values) and (values[:, i].min() < limits.min or values[:, i].max() > limits.max):
-            return None
+            raise ParseError(f"a vertex's {name} is outside its declared type ({k}); the file is corrupt")
         vertex_rows[name] = values[:, i]  # a float property is rounded to its type, as trimesh casts it
     limits = np.iinfo(kind[1])
     if len(corners) and (corners[:, 1:].min() < limits.min or corners[:, 1:].max() > limits.max):
-        return None
+        worst = corners[:, 1:].max() if corners[:, 1:].max() > limits.max else corners[:, 1:].min()
+        raise ParseError(f"a face index ({worst:.0f}) is outside its declared type ({kind[1]}); the file is corrupt")
     face_rows = np.empty(n_faces, np.dtype([("n", np.int64), ("i", np.int64, 3)]))
     face_rows["n"] = corners[:, 0]
     face_rows["i"] = corners[:, 1:]

@@ -25,12 +25,13 @@ def certify_manifold(mesh: CubeMesh, blocks: int, block_size: float) -> None:
     if status != manifold3d.Error.NoError:
         raise OutputError(f"the watertight mesh failed manifold3d's check ({error_name(status)}), so it was not "
                           "written; this is a bug in voxelize: please report it with the model and options")
-    volume = solid.volume() * mesh.scale**3
-    expected = blocks * block_size**3
+    # in the mesh's frame: a model-space volume of 10^300-unit blocks is past float64 (OverflowError)
+    volume = solid.volume()
+    expected = blocks * (block_size / mesh.scale) ** 3
     if not math.isclose(volume, expected, rel_tol=1e-6):
-        raise OutputError(f"the watertight mesh encloses {volume:.6g} cubic units, not the blocks' {expected:.6g}, "
-                          "so it was not written; this is a bug in voxelize: please report it with the model "
-                          "and options")
+        raise OutputError(f"the watertight mesh encloses {volume:.6g} cubic units of its frame, not the blocks' "
+                          f"{expected:.6g}, so it was not written; this is a bug in voxelize: please report it with "
+                          "the model and options")
 
 
 def error_name(status) -> str:
