@@ -143,7 +143,7 @@ def test_output_may_not_overwrite_the_input(tmp_path, capsys):
                      b"element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
     before = path.read_bytes()
     code, _, err = run([path, "-o", path, "--block-size", "1"], capsys)
-    assert code == 1 and "overwrite the input" in one_line_error(err)
+    assert code == 2 and "overwrite the input" in one_line_error(err)  # planned before any work: a usage error
     assert path.read_bytes() == before
 
 

@@ -287,3 +287,48 @@ def test_a_watertight_model_beyond_float64_volumes_is_certified(tmp_path):
     done = run(path, "--resolution", "4", "--watertight", "--report", tmp_path / "r.json")
     assert done.returncode == 0, done.stderr
     assert json.loads((tmp_path / "r.json").read_text())["files"][0]["manifold"] is True
+
+
+# --- nothing overwritten that the user did not name: the report, and the plan's own files ----------------------
+
+@pytest.mark.parametrize("target", ["b.obj", "crate.voxel.glb", "crate.mtl", "crate.png", "b.voxel.glb"])
+def test_the_report_may_not_replace_an_input_what_one_reads_or_an_output(tmp_path, target):
+    src = crate_in(tmp_path)
+    shutil.copy(src, tmp_path / "b.obj")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    done = run(src, tmp_path / "b.obj", "--resolution", "4", "--report", tmp_path / target)
+    line = one_line(done.stderr)
+    assert done.returncode == 2 and "--report" in line and target in line, line
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # nothing written, nothing replaced
+
+
+def test_an_earlier_report_is_replaced(tmp_path):
+    src = crate_in(tmp_path)
+    for _ in range(2):
+        done = run(src, "--resolution", "4", "--report", tmp_path / "r.json", "--force")
+        assert done.returncode == 0, done.stderr
+    assert json.loads((tmp_path / "r.json").read_text())["files"][0]["status"] == "converted"
+
+
+def test_an_output_or_side_file_that_is_an_input_is_refused_before_anything_is_written(tmp_path):
+    # --format gltf writes a.voxel.gltf and a.voxel.bin; --format obj a.voxel.obj, .mtl and _palette.png: an
+    # input named like one of them (given by name: a walk skips *.voxel.* files) is refused, nothing written
+    src = crate_in(tmp_path, "a")
+    shutil.copy(src, tmp_path / "a.voxel.obj")
+    done = run(src, tmp_path / "a.voxel.obj", "--resolution", "4", "--format", "obj")
+    line = one_line(done.stderr)
+    assert done.returncode == 2 and "a.voxel.obj" in line and "input of this batch" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.obj", "a.voxel.obj", "crate.mtl", "crate.png"]
+
+
+@pytest.mark.parametrize("layout", ["same", "parent"])
+def test_an_out_dir_that_holds_the_input_folder_converts_its_models(tmp_path, layout):
+    # `two --out-dir two` and `src --out-dir .` found "no model files" (everything lay inside --out-dir);
+    # voxelize's own outputs are still left out, so a second run converts nothing new
+    src = crate_in(tmp_path / "src" / "sub")
+    cwd, args = (tmp_path / "src", ["sub", "--out-dir", "sub"]) if layout == "same" else (tmp_path, ["src", "--out-dir", "."])
+    for expect in ("98 blocks", "up to date"):
+        done = run(*args, "--resolution", "4", cwd=cwd)
+        assert done.returncode == 0 and expect in done.stderr.decode(), done.stderr
+    out = src.parent / "crate.voxel.glb" if layout == "same" else tmp_path / "sub" / "crate.voxel.glb"
+    assert out.read_bytes()[:4] == b"glTF"

@@ -17,8 +17,9 @@ from .api import ConvertOptions, FileReport, convert
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .identity import options_fingerprint
 from .io import writer_for
+from .io.registry import WriterFormat
 from .io.textures import SHARED_TEXTURE_BYTES, share_decoded_textures
-from .plan import Job, plan, up_to_date
+from .plan import CASE_FOLDS, Job, plan, up_to_date
 from .prefetch import ReadAhead
 from .signals import DeferredStops
 from .threads import worker_threads
@@ -284,7 +285,7 @@ class BatchResult:
 
 def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output: str | os.PathLike | None = None,
             out_dir: str | os.PathLike | None = None, preview: PreviewRequest | None = None,
-            workers: int | None = None) -> list[Job]:
+            workers: int | None = None, report: str | os.PathLike | None = None) -> list[Job]:
     """A batch's jobs (`plan.plan`), once its options and their combination are checked: what
     `convert_many` runs, for the command line and `cluster.convert_many` alike.
 
@@ -299,6 +300,9 @@ def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output:
         A picture besides the output (one input only).
     workers : int or None
         Processes for `convert_many` (at least 1).
+    report : path or None
+        Where a report of the batch goes (not ``-``, stdout): it may not be any file the batch reads or
+        writes (`check_report_path`).
 
     Raises
     ------
@@ -318,7 +322,95 @@ def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output:
         raise OptionError("{preview_compare} needs {preview} FILE.png", fields=("preview_compare", "preview"))
     for extension in dict.fromkeys(os.path.splitext(job.output_text)[1].lower() for job in work):
         options.check_writer(writer_for(Path("x" + extension), options.format))  # each output's writer can
+    planned = planned_files(work, options)
+    if report is not None:
+        check_report_path(report, work, planned)
     return work
+
+
+def _key(path: str) -> str:
+    return os.path.normcase(os.path.abspath(path))
+
+
+def planned_files(work: list[Job], options: ConvertOptions) -> dict[str, str]:
+    """Every file the batch writes (each output and its side files, `WriterFormat.file_names`), by its absolute
+    path, to the input it comes from. Planned before anything is written: `OptionError` when one would be
+    another job's output or side file, or one of the batch's inputs (a `--format obj` batch whose ``a.obj``
+    writes the ``a.voxel.mtl`` that ``b.obj`` is, say)."""
+    folders: dict[str, str] = {}  # each folder made absolute once (a batch has many files in few folders)
+
+    def key(folder: str, name: str) -> str:
+        absolute = folders.get(folder)
+        if absolute is None:
+            absolute = folders[folder] = os.path.join(_key(folder or os.curdir), "")
+        return absolute + (os.path.normcase(name) if CASE_FOLDS else name)
+
+    inputs = {key(*os.path.split(job.input_text)): job.input_text for job in work}
+    planned: dict[str, str] = {}
+    formats: dict[str, WriterFormat] = {}  # by extension
+    for job in work:
+        folder, name = os.path.split(job.output_text)
+        extension = os.path.splitext(name)[1].lower()
+        fmt = formats.get(extension)
+        if fmt is None:
+            fmt = formats[extension] = writer_for(Path("x" + extension), options.format)
+        mine = key(*os.path.split(job.input_text))
+        for written in fmt.file_names(name):
+            where = key(folder, written)
+            if where == mine:
+                raise OptionError(f"the output {os.path.join(folder, written)} would overwrite the input; choose "
+                                  "another {output}", fields=("output",))
+            if where in inputs:
+                raise OptionError(f"{job.input_text} would write {os.path.join(folder, written)}, which is an input "
+                                  "of this batch; convert them apart, or use {out_dir}", fields=("out_dir",))
+            if planned.setdefault(where, job.input_text) != job.input_text:
+                raise OptionError(f"{planned[where]} and {job.input_text} would both write "
+                                  f"{os.path.join(folder, written)}; rename one or convert them apart")
+    return planned
+
+
+def check_report_path(report: str | os.PathLike, work: list[Job], planned: dict[str, str]) -> None:
+    """`OptionError` when the report would replace an input, a file an input reads (its MTL, textures,
+    buffers: looked up only when the report's path is there already and is not a report), or a file the batch
+    writes."""
+    path = os.fspath(report)
+    folder, name = os.path.split(path)
+    key = os.path.join(_key(folder or os.curdir), "") + os.path.normcase(name)
+    if key in planned:
+        raise OptionError(f"{{report}} {path} is also what {planned[key]} writes; choose another report path",
+                          fields=("report",))
+    if any(os.path.samefile(job.input_text, path) for job in work if os.path.basename(job.input_text) == name
+           and os.path.exists(path) and os.path.exists(job.input_text)):
+        raise OptionError(f"{{report}} {path} is an input of this batch; choose another report path",
+                          fields=("report",))
+    if os.path.isfile(path) and not _is_report(path):
+        from .io import companion_files
+
+        for job in work:
+            try:
+                read = companion_files(job.input)
+            except (OSError, VoxelizeError):
+                continue  # the conversion says what is wrong with the file
+            if any(_key(str(p)) == key or _same_file(p, path) for p in read):
+                raise OptionError(f"{{report}} {path} is a file that {job.input_text} reads; choose another report "
+                                  "path", fields=("report",))
+
+
+def _is_report(path: str) -> bool:
+    """Whether `path` holds a voxelize report (a JSON object with "files"), which a new one may replace."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(64)
+    except OSError:
+        return False
+    return head.lstrip().startswith(b"{") and b'"files"' in head
+
+
+def _same_file(a, b) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def make_output_folders(work: list[Job], out_dir: str | os.PathLike | None) -> None:

@@ -274,7 +274,8 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
             with warnings.catch_warnings(record=True) as caught:  # links that lead nowhere: one line each
                 warnings.simplefilter("always", VoxelizeWarning)
                 work = prepare(list(inputs), options, output=output, out_dir=out_dir, workers=jobs,
-                               preview=PreviewRequest(preview_path, compare=preview_compare))
+                               preview=PreviewRequest(preview_path, compare=preview_compare),
+                               report=None if report_path in (None, "-") else report_path)
         finally:
             for warning in caught:
                 _say(f"voxelize: warning: {warning.message}")
@@ -332,7 +333,8 @@ def _field_flags() -> dict[str, str]:
     """Each `ConvertOptions` field -> the flag that sets it (``texture`` -> ``--no-texture``), from the
     conversion's own parameters."""
     flags = {}
-    fields = {"format_name": "format", "jobs": "workers", "preview_path": "preview"}  # where the names differ
+    fields = {"format_name": "format", "jobs": "workers", "preview_path": "preview",  # where the names differ
+              "report_path": "report"}
     for param in convert_cli.params:
         if isinstance(param, click.Option) and param.name:
             flags[fields.get(param.name, param.name.removeprefix("no_"))] = max(param.opts, key=len)

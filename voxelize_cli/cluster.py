@@ -20,18 +20,16 @@ from __future__ import annotations
 import os
 import tempfile
 import time
-import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .api import ConvertOptions, FileReport
 from .batch import convert_job, failed_report, internal_error_line
-from .errors import MissingDependencyError, VoxelizeError, VoxelizeWarning
+from .errors import MissingDependencyError, VoxelizeError
 from .identity import option_files
+from .io import companion_files
 from .io.atomic import refuse_replacing, write_files_atomically
-from .io.companions import ModelFiles
-from .io.registry import reader_for
 from .plan import Job
 from .signals import DeferredStops
 
@@ -138,14 +136,8 @@ _OPTION_FILES = ".voxelize-option-files"  # the bundle's folder for the files th
 
 
 def _companions(job: Job, options: ConvertOptions) -> list[Path]:
-    """The files `job`'s model will read, as its format finds them (`io.registry.ReaderFormat.companions`)."""
-    fmt = reader_for(job.input)
-    if fmt.companions is None:
-        return []
-    files = ModelFiles(job.input, options.load_options())
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", VoxelizeWarning)  # refusals and misses are the worker's to report
-        return fmt.companions(job.input, job.input.read_bytes(), files)
+    """The files `job`'s model will read (`io.companion_files`; refusals and misses are the worker's to report)."""
+    return companion_files(job.input, options.load_options())
 
 
 def bundle(job: Job, options: ConvertOptions) -> Bundle:

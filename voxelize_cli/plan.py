@@ -58,7 +58,7 @@ _Group = tuple[str, str | None, list[tuple[str, str, bool | None]]]
 
 
 #: whether the file system folds case (Windows): names are compared as ``os.path.normcase`` spells them
-_FOLDS = os.path.normcase("Aa") != "Aa"
+CASE_FOLDS = os.path.normcase("Aa") != "Aa"
 
 
 def _stem(name: str) -> str:
@@ -163,7 +163,8 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
 
     Outputs: `output` (one input only), else under `out_dir` mirroring each file's place below
     the folder it was found in (a file given directly goes to the top of `out_dir`), else beside
-    the input as ``<stem>.voxel.<ext>``. Files inside `out_dir` are never inputs.
+    the input as ``<stem>.voxel.<ext>``. A folder's files inside `out_dir` are not inputs, unless the folder
+    itself is in `out_dir` (`_inputs`).
 
     Paths are handled as text, a folder at a time: each folder is read and resolved once (`_walk`,
     `_Folders`), and no system call is made a file but for symlinks. 100,000 files in 100 folders plan in
@@ -210,7 +211,7 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
             if not (folders.link_inside(prefix, target_name) if target_name in links else inside):
                 raise OptionError("{input} would be written outside {out_dir} ({target}); refusing",
                                   fields=("out_dir",), values={"input": path, "target": target})
-            key = absolute + (os.path.normcase(target_name) if _FOLDS else target_name)
+            key = absolute + (os.path.normcase(target_name) if CASE_FOLDS else target_name)
             if key in seen:
                 raise OptionError(f"{seen[key]} and {path} would both write {target}; rename one or convert them "
                                   "apart")
@@ -220,11 +221,14 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
 
 
 def _inputs(groups: list[_Group], folders: _Folders) -> Iterator[tuple[str, str | None, list[tuple[str, str]]]]:
-    """Each group's files that are inputs, as (name, stem): none inside --out-dir (`folders.target_dir`), and a
-    file named twice (or found twice) once, where first found."""
+    """Each group's files that are inputs, as (name, stem): none that a walk found inside --out-dir
+    (`folders.target_dir`), earlier outputs that would be converted again, unless the walked folder is itself in
+    --out-dir (``src --out-dir .``, ``two --out-dir two``: voxelize's own outputs, ``*.voxel.*``, are left out
+    by the walk all the same); a file named directly is an input wherever it is; a file named twice (or found
+    twice) once, where first found."""
     seen = set()
     for folder, root, files in groups:
-        if folders.target_dir is not None:
+        if folders.target_dir is not None and root is not None and not folders.inside(root):
             inside = folders.inside(folder)
             links = folders.symlinks(folder) if any(link is None for _, _, link in files) else frozenset()
             files = [(name, stem, link) for name, stem, link in files
@@ -232,7 +236,7 @@ def _inputs(groups: list[_Group], folders: _Folders) -> Iterator[tuple[str, str 
         prefix = _prefix(folders.absolute(folder))
         kept = []
         for name, stem, _ in files:
-            key = prefix + (os.path.normcase(name) if _FOLDS else name)
+            key = prefix + (os.path.normcase(name) if CASE_FOLDS else name)
             if key not in seen:
                 seen.add(key)
                 kept.append((name, stem))

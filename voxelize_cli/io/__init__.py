@@ -22,8 +22,31 @@ from .atomic import refuse_replacing, write_files_atomically
 from .companions import FileIdentity, LoadedModel, ModelFiles
 from .registry import reader_extensions, reader_for, register_reader, register_writer, writer_for, writer_names
 
-__all__ = ["load", "read_model", "save", "validate_source", "LoadedModel", "FileIdentity", "reader_extensions", "writer_names", "writer_for", "register_reader",
+__all__ = ["load", "read_model", "companion_files", "save", "validate_source", "LoadedModel", "FileIdentity", "reader_extensions", "writer_names", "writer_for", "register_reader",
            "register_writer"]
+
+
+def companion_files(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> list[Path]:
+    """The files the model at `path` will read (its MTL, textures, buffers), as its format finds them from the
+    model's bytes (`registry.ReaderFormat.companions`), without reading its geometry; refusals and misses are
+    left to the reader to report.
+
+    Raises
+    ------
+    OSError, VoxelizeError
+        The model cannot be read, or its format is unknown.
+    """
+    path = Path(path)
+    fmt = reader_for(path)
+    if fmt.companions is None:
+        return []
+    import warnings
+
+    from ..errors import VoxelizeWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", VoxelizeWarning)
+        return fmt.companions(path, path.read_bytes(), ModelFiles(path, options))
 
 
 def load(path: str | os.PathLike, options: LoadOptions = LoadOptions()) -> SourceMesh:

@@ -276,12 +276,17 @@ def _lines(prefix: str, values: np.ndarray, fmt: str) -> str:
     return out.getvalue()
 
 
+def obj_side_files(name: str) -> tuple[str, str]:
+    """The material library and palette image that `write_obj` writes beside `name`."""
+    stem = PurePath(name).stem
+    return f"{stem}.mtl", f"{stem}_palette.png"
+
+
 def write_obj(mesh: Mesh, name: str, metadata: dict | None = None) -> dict[str, bytes]:
     """Encode `mesh` as name.obj + name.mtl + name_palette.png."""
     from PIL import Image
 
-    stem = PurePath(name).stem
-    mtl_name, png_name = f"{stem}.mtl", f"{stem}_palette.png"
+    mtl_name, png_name = obj_side_files(name)
     face_rgb = mesh.triangle_colors()[:, :3]
     keys = (face_rgb[:, 0].astype(np.int64) << 16) | (face_rgb[:, 1].astype(np.int64) << 8) | face_rgb[:, 2]
     unique, face_palette = np.unique(keys, return_inverse=True)
@@ -322,4 +327,4 @@ def read_obj_metadata(path: Path) -> dict | None:
 
 
 register_reader("obj", (".obj",), read_obj, companion_files)
-register_writer("obj", ".obj", write_obj, read_metadata=read_obj_metadata)
+register_writer("obj", ".obj", write_obj, read_metadata=read_obj_metadata, side_files=obj_side_files)

@@ -63,6 +63,12 @@ class WriterFormat:
     options: tuple[str, ...] = ()
     #: the most distinct RGB colours the format holds (None: any number); the pipeline reduces more to these
     max_colors: int | None = None
+    #: the names of the files the writer writes beside the main one (a glTF's .bin), from the main one's name
+    side_files: Callable[[str], tuple[str, ...]] | None = None
+
+    def file_names(self, name: str) -> tuple[str, ...]:
+        """Every file the writer writes for the main file `name`: that name, then its side files."""
+        return (name, *(self.side_files(name) if self.side_files is not None else ()))
 
     @property
     def takes_mesh(self) -> bool:
@@ -94,16 +100,19 @@ def register_reader(name: str, extensions: tuple[str, ...], read: Reader,
 
 def register_writer(name: str, extension: str, write: Writer, takes: tuple[type, ...] = MESHES,
                     read_metadata: MetadataReader | None = None, watertight: bool = False,
-                    options: tuple[str, ...] = (), max_colors: int | None = None) -> None:
+                    options: tuple[str, ...] = (), max_colors: int | None = None,
+                    side_files: Callable[[str], tuple[str, ...]] | None = None) -> None:
     """Register a writer under `name`, the format that files ending in `extension` get.
 
     `takes` is `MESHES` or `BLOCKS` (voxel formats); `read_metadata` reads back what `write` recorded;
     `watertight`: the format always gets the watertight mesh; `options`: the keyword options `write` takes;
-    `max_colors`: the most colours the format holds (`api.convert` reduces more to these first).
+    `max_colors`: the most colours the format holds (`api.convert` reduces more to these first); `side_files`:
+    the names of the files `write` writes beside the main one.
     """
     if name in _WRITERS:
         raise ValueError(f"a writer named {name} is registered already")
-    _WRITERS[name] = WriterFormat(name, extension, write, takes, read_metadata, watertight, options, max_colors)
+    _WRITERS[name] = WriterFormat(name, extension, write, takes, read_metadata, watertight, options, max_colors,
+                                  side_files)
 
 
 def reader_extensions() -> list[str]:

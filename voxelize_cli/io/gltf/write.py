@@ -266,11 +266,16 @@ def write_glb(mesh: CubeMesh | QuadMesh, name: str, metadata: dict | None = None
     return {name: [*head, *blob]}
 
 
+def gltf_side_files(name: str) -> tuple[str]:
+    """The buffer that `write_gltf` writes beside `name`."""
+    return (PurePath(name).with_suffix(".bin").name,)
+
+
 def write_gltf(mesh: CubeMesh | QuadMesh, name: str, metadata: dict | None = None, *, quantize: bool = False,
                compress: bool = False) -> dict[str, list[bytes | memoryview]]:
     """Encode `mesh` as a .gltf JSON file plus a .bin buffer named after it (`quantize`, `compress`: see
     `_document`)."""
-    bin_name = PurePath(name).with_suffix(".bin").name
+    (bin_name,) = gltf_side_files(name)
     doc, blob, _ = _document(mesh, bin_name, metadata, quantize=quantize, compress=compress)
     return {name: [_json_bytes(doc)], bin_name: list(blob)}
 
@@ -301,4 +306,5 @@ def read_gltf_metadata(path: Path) -> dict | None:
 #: the writers' options (`ConvertOptions` fields of these names): only glTF takes them
 GLTF_OPTIONS = ("quantize", "compress")
 register_writer("glb", ".glb", write_glb, read_metadata=read_glb_metadata, options=GLTF_OPTIONS)
-register_writer("gltf", ".gltf", write_gltf, read_metadata=read_gltf_metadata, options=GLTF_OPTIONS)
+register_writer("gltf", ".gltf", write_gltf, read_metadata=read_gltf_metadata, options=GLTF_OPTIONS,
+                side_files=gltf_side_files)
