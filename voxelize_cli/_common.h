@@ -181,7 +181,7 @@ static inline PyObject *py_join(PyObject *self, PyObject *args) {
     Py_DECREF(seq);
     Py_BEGIN_ALLOW_THREADS;
     for (Py_ssize_t i = 0; i < n; i++) {
-        memcpy(data + at, parts[i], sizes[i]);
+        if (sizes[i]) memcpy(data + at, parts[i], sizes[i]); /* an empty part (or one given twice) has no memory */
         at += sizes[i];
         free(parts[i]);
     }

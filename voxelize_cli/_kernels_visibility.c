@@ -46,7 +46,7 @@ static int scratch_reserve(scratch *sc, size_t count) {
 
 static inline int bin_index(const scratch *sc, double x) { /* x across the cell (0 .. 1) to a bin, clamped */
     double at = floor(x * sc->side);
-    return at < 0 ? 0 : (at >= sc->side ? sc->side - 1 : (int)at);
+    return !(at >= 0) ? 0 : (at >= sc->side ? sc->side - 1 : (int)at); /* NaN to bin 0: never cast */
 }
 
 static inline int64_t bin_of(const scratch *sc, double cu, double cw) {
