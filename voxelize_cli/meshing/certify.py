@@ -29,8 +29,8 @@ def certify_manifold(mesh: CubeMesh, blocks: int, block_size: float) -> None:
     volume = solid.volume()
     expected = blocks * (block_size / mesh.scale) ** 3
     if not math.isclose(volume, expected, rel_tol=1e-6):
-        raise OutputError(f"the watertight mesh encloses {volume:.6g} cubic units of its frame, not the blocks' "
-                          f"{expected:.6g}, so it was not written; this is a bug in voxelize: please report it with "
+        raise OutputError(f"the watertight mesh encloses {volume:.6g} cubic units, not the blocks' {expected:.6g} "
+                          "(in its frame), so it was not written; this is a bug in voxelize: please report it with "
                           "the model and options")
 
 
