@@ -332,3 +332,23 @@ def test_an_out_dir_that_holds_the_input_folder_converts_its_models(tmp_path, la
         assert done.returncode == 0 and expect in done.stderr.decode(), done.stderr
     out = src.parent / "crate.voxel.glb" if layout == "same" else tmp_path / "sub" / "crate.voxel.glb"
     assert out.read_bytes()[:4] == b"glTF"
+
+
+# --- limits from the OS ----------------------------------------------------------------------------------------
+
+def test_a_low_open_file_limit_means_fewer_workers_not_an_internal_error(tmp_path):
+    # RLIMIT_NOFILE 12 with -j 2 on a batch: an internal error and nothing converted before; now one process,
+    # said in one warning, and every file converted
+    import resource
+
+    for i in range(10):
+        crate_in(tmp_path, f"c{i}")
+
+    def low_limit():
+        resource.setrlimit(resource.RLIMIT_NOFILE, (12, 12))
+
+    done = subprocess.run([sys.executable, "-m", "voxelize_cli", str(tmp_path), "--resolution", "4", "-j", "2"],
+                          capture_output=True, text=True, preexec_fn=low_limit, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "10 converted" in done.stderr and "open-file limit (12" in done.stderr and "internal error" not in done.stderr
+    assert len(list(tmp_path.glob("*.voxel.glb"))) == 10

@@ -167,6 +167,8 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: PreviewRequest |
     partial file.
     """
     reports: list[FileReport | None] = [None] * len(jobs)
+    if workers > 1 and len(jobs) > 1:
+        workers = workers_descriptors_allow(workers)
     if workers <= 1 or len(jobs) <= 1:
         share_decoded_textures(SHARED_TEXTURE_BYTES if len(jobs) > 1 else 0)
         try:
@@ -209,6 +211,36 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: PreviewRequest |
             raise
         pool.shutdown(wait=True)
     return reports  # type: ignore[return-value]
+
+
+#: open files a batch needs in this process, and more for each worker process (its pipes, its result queue)
+_BASE_DESCRIPTORS, _DESCRIPTORS_A_WORKER = 16, 8
+
+
+def workers_descriptors_allow(workers: int) -> int:
+    """`workers`, or fewer when the open-file limit (RLIMIT_NOFILE) would not hold their pipes: the soft limit
+    is raised to the hard one first where that helps; fewer workers than asked say so in a warning."""
+    if workers <= 1:
+        return workers
+    try:
+        import resource
+    except ImportError:  # not POSIX
+        return workers
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    need = _BASE_DESCRIPTORS + _DESCRIPTORS_A_WORKER * workers
+    if soft != resource.RLIM_INFINITY and soft < need:
+        raised = need if hard == resource.RLIM_INFINITY else min(need, hard)
+        try:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (raised, hard))
+            soft = raised
+        except (OSError, ValueError):
+            pass
+    if soft == resource.RLIM_INFINITY or soft >= need:
+        return workers
+    fit = max(1, (soft - _BASE_DESCRIPTORS) // _DESCRIPTORS_A_WORKER)
+    warnings.warn(f"the open-file limit ({soft}, ulimit -n) holds {fit} worker process{'es' if fit > 1 else ''}, "
+                  f"not {workers}: converting with {fit}", VoxelizeWarning, stacklevel=2)
+    return fit
 
 
 _WORKER_GRACE_SECONDS = 20  # a terminated worker's job unwinds and removes its temp files well within this

@@ -297,6 +297,15 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     if not work:
         raise click.UsageError("no model files found in the inputs "
                                f"(looked for {', '.join(INPUT_EXTENSIONS)})")
+    if address is None and len(work) > 1:  # as many processes as the open-file limit holds, said here
+        from .batch import workers_descriptors_allow
+        from .threads import worker_threads
+
+        with warnings.catch_warnings(record=True) as limited:
+            warnings.simplefilter("always", VoxelizeWarning)
+            jobs = workers_descriptors_allow(min(jobs or worker_threads(), len(work)))
+        for warning in limited:
+            _say(f"voxelize: warning: {warning.message}")
 
     preview = PreviewRequest(preview_path, look, preview_compare)
     progress = Progress([str(job.input) for job in work], quiet=quiet, verbose=verbose)
