@@ -352,3 +352,48 @@ def test_a_low_open_file_limit_means_fewer_workers_not_an_internal_error(tmp_pat
     assert done.returncode == 0, done.stderr
     assert "10 converted" in done.stderr and "open-file limit (12" in done.stderr and "internal error" not in done.stderr
     assert len(list(tmp_path.glob("*.voxel.glb"))) == 10
+
+
+# --- printing: certify what the file means ---------------------------------------------------------------------
+
+def edges_by_position(path: Path) -> tuple[int, int]:
+    """(edges used by other than two triangles, vertices) of an STL, its corners welded by position."""
+    import numpy as np
+
+    data = path.read_bytes()
+    count = int.from_bytes(data[80:84], "little")
+    facets = np.frombuffer(data, np.dtype([("n", "<f4", 3), ("c", "<f4", (3, 3)), ("a", "<u2")]), count, 84)
+    unique, inverse = np.unique(facets["c"].reshape(-1, 3), axis=0, return_inverse=True)
+    triangles = inverse.reshape(-1, 3)
+    edges = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
+    _, uses = np.unique(edges, axis=0, return_counts=True)
+    return int((uses != 2).sum()), len(unique)
+
+
+def test_blocks_that_share_only_an_edge_are_apart_in_the_stl(tmp_path):
+    # two blocks meeting along one edge: by index the watertight mesh keeps them apart; by position (all an STL
+    # has) the edge had four triangles. Each block's copy of the edge now sits 1e-4 of a block inside its block
+    import numpy as np
+
+    from voxelize_cli import save
+    from voxelize_cli.data import VoxelGrid
+    from voxelize_cli.meshing import WATERTIGHT
+
+    grid = VoxelGrid(cells=np.array([[0, 0, 0], [1, 1, 0]], np.int64), colors=np.full((2, 4), 200, np.uint8),
+                     block_size=2.0)
+    save(WATERTIGHT(grid), tmp_path / "two.stl")
+    bad, vertices = edges_by_position(tmp_path / "two.stl")
+    assert bad == 0 and vertices == 16  # 8 corners a cube, the 2 + 2 on the shared edge apart by position
+
+
+def test_an_stl_of_blocks_too_small_for_float32_is_refused_not_written_empty(tmp_path):
+    # three 0.01 blocks 10^6 units out: float32 steps there are 0.0625, every triangle had zero area, and the
+    # report said manifold
+    path = tmp_path / "far.obj"
+    path.write_text("v 1000000 1000000 1000000\nv 1000000.03 1000000 1000000\nv 1000000 1000000.03 1000000\n"
+                    "v 1000000 1000000 1000000.03\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    done = run(path, "--block-size", "0.01", "-o", tmp_path / "far.stl")
+    line = one_line(done.stderr)
+    assert done.returncode == 1 and "float32" in line and ".3mf" in line, line
+    assert not (tmp_path / "far.stl").exists()
+    assert run(path, "--block-size", "0.01", "-o", tmp_path / "far.3mf").returncode == 0  # 3MF holds them

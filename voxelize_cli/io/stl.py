@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import __version__, _parsers
 from ..data import CubeMesh, Material, SourceMesh
-from ..errors import ParseError
+from ..errors import FormatLimitError, ParseError
 from .companions import ModelFiles
 from .registry import register_reader, register_writer, world_positions
 
@@ -55,10 +55,90 @@ def read_stl(path: Path, files: ModelFiles) -> SourceMesh:
                       materials=(Material(name="", base_color=np.ones(4)),))
 
 
+#: where blocks touch only along an edge or at a corner, each block's copy of the shared vertices moves this
+#: much of a block into its own block: STL has no indices, so a slicer tells vertices apart by position alone
+CONTACT_GAP = 1e-4
+#: the gap must be this many float32 steps at least, or the positions are refused (too far from the origin)
+_GAP_STEPS = 4
+
+
+def stl_positions(mesh: CubeMesh) -> np.ndarray:
+    """(p, 3) float64 model-space positions to write, each vertex at a float32 position of its own, in which
+    every triangle keeps an area.
+
+    The watertight mesh gives blocks that touch only along an edge or at a corner their own copies of the
+    vertices there (by index); by position those copies coincide, and a slicer, which welds by position, sees
+    four faces on an edge. Each copy moves `CONTACT_GAP` of a block into its own block (against the sum of
+    its faces' normals), so that the file means the same closed solids by position. A mesh with no such
+    vertices is written as it is.
+
+    Raises
+    ------
+    FormatLimitError
+        When float32 cannot keep the vertices apart (blocks tiny for their distance from the origin).
+    """
+    positions = world_positions(mesh)
+    _, inverse, counts = np.unique(positions.astype(np.float32), axis=0, return_inverse=True, return_counts=True)
+    shared = counts[inverse.reshape(-1)] > 1
+    if shared.any():
+        block = 2.0 * float(mesh.grid) * float(mesh.scale) if mesh.grid is not None else 0.0
+        around = np.zeros_like(positions)  # the sum of each vertex's faces' normals (area-weighted)
+        for k in range(3):
+            np.add.at(around, mesh.indices[:, k], _normals(positions[mesh.indices]))
+        length = np.linalg.norm(around[shared], axis=1, keepdims=True)
+        step = np.spacing(np.abs(positions[shared]).max(axis=1, keepdims=True).astype(np.float32))
+        gap = CONTACT_GAP * block
+        if not (length > 0).all() or (gap < _GAP_STEPS * step.astype(np.float64)).any():
+            raise _too_close(int(shared.sum()))
+        positions = positions.copy()
+        positions[shared] -= gap * around[shared] / length
+        merged = len(positions) - len(np.unique(positions.astype(np.float32), axis=0))
+        if merged:
+            raise _too_close(merged)
+    stored = positions.astype(np.float32).astype(np.float64)
+    if not (np.linalg.norm(_normals(stored[mesh.indices]), axis=1) > 0).all():
+        raise _too_close(0)
+    return positions
+
+
+def _certify_by_position(stored: np.ndarray, indices: np.ndarray) -> None:
+    """`FormatLimitError` unless the triangles, their vertices welded by float32 position as a slicer welds
+    them, are a closed 2-manifold that manifold3d takes (what the file means, not what the indices meant)."""
+    import manifold3d  # only printing outputs need it
+
+    from ..meshing.certify import error_name
+
+    unique, inverse = np.unique(stored, axis=0, return_inverse=True)
+    welded = inverse.reshape(-1)[indices].astype(np.uint32)
+    try:
+        solid = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.ascontiguousarray(unique, np.float32),
+                                                    tri_verts=np.ascontiguousarray(welded)))
+        status = solid.status()
+    except getattr(manifold3d, "ManifoldError", ()) as err:
+        status = err.code
+    if status != manifold3d.Error.NoError or not solid.volume() > 0:
+        raise FormatLimitError(f"the STL's triangles, welded by position as slicers read them, are not a closed "
+                               f"solid ({error_name(status)}); write .3mf, which keeps its vertices by index")
+
+
+def _normals(corners: np.ndarray) -> np.ndarray:
+    """(t, 3) the cross products of (t, 3, 3) triangles' edges: normals, twice the area long."""
+    return np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+
+
+def _too_close(merged: int) -> FormatLimitError:
+    what = f"{merged:,} of the mesh's vertices fall onto others" if merged else "triangles lose their area"
+    return FormatLimitError(f"STL holds float32 positions, in which {what} (blocks too small for their distance "
+                            "from the origin); use a larger --block-size, move the model near the origin, or write "
+                            ".3mf")
+
+
 def write_stl(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[str, list]:
-    """Encode `mesh` as binary STL (float32 model-space corners, unit normals; no colour)."""
-    corners = world_positions(mesh)[mesh.indices]
-    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    """Encode `mesh` as binary STL (float32 model-space corners, `stl_positions`, unit normals; no colour)."""
+    positions = stl_positions(mesh)
+    _certify_by_position(positions.astype(np.float32), mesh.indices)
+    corners = positions[mesh.indices]
+    normals = _normals(corners)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     triangles = np.zeros(len(mesh.indices), _FACET)
     triangles["normal"] = normals
