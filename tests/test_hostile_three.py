@@ -397,3 +397,15 @@ def test_an_stl_of_blocks_too_small_for_float32_is_refused_not_written_empty(tmp
     assert done.returncode == 1 and "float32" in line and ".3mf" in line, line
     assert not (tmp_path / "far.stl").exists()
     assert run(path, "--block-size", "0.01", "-o", tmp_path / "far.3mf").returncode == 0  # 3MF holds them
+
+
+@pytest.mark.parametrize("args", [["--preview", "crate.voxel.glb"], ["--preview", "crate.obj"],
+                                  ["--preview", "p.png", "--report", "p.png"]])
+def test_the_preview_may_not_replace_the_output_or_the_input_nor_the_report_the_preview(tmp_path, args):
+    # siblings of the report's class: the picture replaced the mesh it shows, and the report the picture
+    src = crate_in(tmp_path)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    done = run(src, "--resolution", "4", *args, cwd=tmp_path)
+    line = one_line(done.stderr)
+    assert done.returncode == 2 and ("--preview" in line or "--report" in line), line
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before

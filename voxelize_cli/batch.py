@@ -355,6 +355,14 @@ def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output:
     for extension in dict.fromkeys(os.path.splitext(job.output_text)[1].lower() for job in work):
         options.check_writer(writer_for(Path("x" + extension), options.format))  # each output's writer can
     planned = planned_files(work, options)
+    if preview is not None and preview.path is not None and work:
+        picture = os.fspath(preview.path)
+        where = os.path.join(_key(os.path.dirname(picture) or os.curdir), "") + os.path.normcase(
+            os.path.basename(picture))
+        if where in planned or os.path.exists(picture) and os.path.samefile(picture, work[0].input_text):
+            raise OptionError(f"{{preview}} {picture} is also a file this conversion reads or writes; choose another "
+                              "picture", fields=("preview",))
+        planned[where] = f"the {picture} preview"
     if report is not None:
         check_report_path(report, work, planned)
     return work
