@@ -409,3 +409,17 @@ def test_the_preview_may_not_replace_the_output_or_the_input_nor_the_report_the_
     line = one_line(done.stderr)
     assert done.returncode == 2 and ("--preview" in line or "--report" in line), line
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+def test_a_side_file_of_one_job_may_not_replace_what_another_reads(tmp_path):
+    # --format obj: a.obj writes a.voxel.mtl, which b.obj names as its own library: refused before anything
+    # is written (b came out white with -j 1, its library replaced by a's palette)
+    a = crate_in(tmp_path, "a")
+    (tmp_path / "b.obj").write_text(a.read_text().replace("crate.mtl", "a.voxel.mtl"))
+    shutil.copy(tmp_path / "crate.mtl", tmp_path / "a.voxel.mtl")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    done = run(a, tmp_path / "b.obj", "--resolution", "4", "--format", "obj", "-j", "1")
+    line = one_line(done.stderr)
+    assert done.returncode == 2 and "a.voxel.mtl" in line and "b.obj reads" in line, line
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+    assert run(a, tmp_path / "b.obj", "--resolution", "4", "-j", "1").returncode == 0  # GLB writes no .mtl

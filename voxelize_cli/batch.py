@@ -355,6 +355,7 @@ def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output:
     for extension in dict.fromkeys(os.path.splitext(job.output_text)[1].lower() for job in work):
         options.check_writer(writer_for(Path("x" + extension), options.format))  # each output's writer can
     planned = planned_files(work, options)
+    check_side_files_spare_companions(work, options, planned)
     if preview is not None and preview.path is not None and work:
         picture = os.fspath(preview.path)
         where = os.path.join(_key(os.path.dirname(picture) or os.curdir), "") + os.path.normcase(
@@ -407,6 +408,33 @@ def planned_files(work: list[Job], options: ConvertOptions) -> dict[str, str]:
                 raise OptionError(f"{planned[where]} and {job.input_text} would both write "
                                   f"{os.path.join(folder, written)}; rename one or convert them apart")
     return planned
+
+
+def check_side_files_spare_companions(work: list[Job], options: ConvertOptions, planned: dict[str, str]) -> None:
+    """`OptionError` when a side file one job writes (an OBJ output's .mtl or palette PNG, a glTF's .bin) is a
+    file another job's model reads: ``b.obj``'s own library named ``a.voxel.mtl`` was replaced by ``a.obj``'s
+    (and b came out white). The models' companions are looked up (`io.companion_files`) only in a batch of
+    several files with a format that writes side files."""
+    if len(work) < 2:
+        return
+    extensions = {os.path.splitext(job.output_text)[1].lower() for job in work}
+    if not any(writer_for(Path("x" + e), options.format).side_files for e in extensions):
+        return
+    from .io import companion_files
+
+    load = options.load_options()
+    for job in work:
+        try:
+            read = companion_files(job.input, load)
+        except (OSError, VoxelizeError):
+            continue  # the conversion says what is wrong with the file
+        for path in read:
+            folder, name = os.path.split(os.fspath(path))
+            where = os.path.join(_key(folder or os.curdir), "") + os.path.normcase(name)
+            writer = planned.get(where)
+            if writer is not None and writer != job.input_text:
+                raise OptionError(f"{writer} would write {path}, which {job.input_text} reads; convert them apart, "
+                                  "or use {out_dir}", fields=("out_dir",))
 
 
 def check_report_path(report: str | os.PathLike, work: list[Job], planned: dict[str, str]) -> None:
