@@ -143,6 +143,8 @@ def test_a_server_that_is_not_a_dask_scheduler_fails_within_a_bounded_time(monke
     import time
 
     pytest.importorskip("distributed")
+    if "asan" in os.environ.get("LD_PRELOAD", ""):  # distributed asks for an exabyte, which ASan aborts on
+        pytest.skip("no compiled code of ours here; under AddressSanitizer distributed's own allocation aborts")
     from voxelize_cli import cluster
     from voxelize_cli.cluster import ClusterError
 
