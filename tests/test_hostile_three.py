@@ -244,7 +244,8 @@ def test_library_and_texture_names_that_are_not_utf8_are_found(tmp_path):
     from voxelize_cli.io import load
 
     mtl, png = b"mat\xe9.mtl", b"tex\xe9.png"
-    Image.new("RGB", (2, 2), (10, 200, 30)).save(os.path.join(os.fsencode(tmp_path), png))
+    Image.new("RGB", (2, 2), (10, 200, 30)).save(os.path.join(os.fsencode(tmp_path), png), format="PNG")  # Pillow 10
+
     with open(os.path.join(os.fsencode(tmp_path), mtl), "wb") as fh:
         fh.write(b"newmtl t\nKd 1 1 1\nmap_Kd " + png + b"\n")
     (tmp_path / "m.obj").write_bytes(b"mtllib " + mtl + b"\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\n"
