@@ -17,6 +17,7 @@ from .api import ConvertOptions, FileReport, convert
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .identity import options_fingerprint
 from .io import writer_for
+from .io.atomic import same_file
 from .io.registry import WriterFormat
 from .io.textures import SHARED_TEXTURE_BYTES, share_decoded_textures
 from .plan import CASE_FOLDS, Job, plan, up_to_date
@@ -358,9 +359,8 @@ def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output:
     check_side_files_spare_companions(work, options, planned)
     if preview is not None and preview.path is not None and work:
         picture = os.fspath(preview.path)
-        where = os.path.join(_key(os.path.dirname(picture) or os.curdir), "") + os.path.normcase(
-            os.path.basename(picture))
-        if where in planned or os.path.exists(picture) and os.path.samefile(picture, work[0].input_text):
+        where = _place(picture)
+        if where in planned or same_file(picture, work[0].input_text):
             raise OptionError(f"{{preview}} {picture} is also a file this conversion reads or writes; choose another "
                               "picture", fields=("preview",))
         planned[where] = f"the {picture} preview"
@@ -369,8 +369,16 @@ def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output:
     return work
 
 
-def _key(path: str) -> str:
-    return os.path.normcase(os.path.abspath(path))
+def _place(path: str | os.PathLike, folders: dict[str, str] | None = None) -> str:
+    """A file's place, to compare: its folder made absolute (once a folder, with a `folders` cache: a batch has
+    many files in few folders) and its name as the file system compares names."""
+    folder, name = os.path.split(os.fspath(path))
+    absolute = folders.get(folder) if folders is not None else None
+    if absolute is None:
+        absolute = os.path.join(os.path.normcase(os.path.abspath(folder or os.curdir)), "")
+        if folders is not None:
+            folders[folder] = absolute
+    return absolute + (os.path.normcase(name) if CASE_FOLDS else name)
 
 
 def planned_files(work: list[Job], options: ConvertOptions) -> dict[str, str]:
@@ -378,15 +386,8 @@ def planned_files(work: list[Job], options: ConvertOptions) -> dict[str, str]:
     path, to the input it comes from. Planned before anything is written: `OptionError` when one would be
     another job's output or side file, or one of the batch's inputs (a `--format obj` batch whose ``a.obj``
     writes the ``a.voxel.mtl`` that ``b.obj`` is, say)."""
-    folders: dict[str, str] = {}  # each folder made absolute once (a batch has many files in few folders)
-
-    def key(folder: str, name: str) -> str:
-        absolute = folders.get(folder)
-        if absolute is None:
-            absolute = folders[folder] = os.path.join(_key(folder or os.curdir), "")
-        return absolute + (os.path.normcase(name) if CASE_FOLDS else name)
-
-    inputs = {key(*os.path.split(job.input_text)): job.input_text for job in work}
+    folders: dict[str, str] = {}
+    inputs = {_place(job.input_text, folders): job.input_text for job in work}
     planned: dict[str, str] = {}
     formats: dict[str, WriterFormat] = {}  # by extension
     for job in work:
@@ -395,9 +396,9 @@ def planned_files(work: list[Job], options: ConvertOptions) -> dict[str, str]:
         fmt = formats.get(extension)
         if fmt is None:
             fmt = formats[extension] = writer_for(Path("x" + extension), options.format)
-        mine = key(*os.path.split(job.input_text))
+        mine = _place(job.input_text, folders)
         for written in fmt.file_names(name):
-            where = key(folder, written)
+            where = _place(os.path.join(folder, written), folders)
             if where == mine:
                 raise OptionError(f"the output {os.path.join(folder, written)} would overwrite the input; choose "
                                   "another {output}", fields=("output",))
@@ -429,9 +430,7 @@ def check_side_files_spare_companions(work: list[Job], options: ConvertOptions, 
         except (OSError, VoxelizeError):
             continue  # the conversion says what is wrong with the file
         for path in read:
-            folder, name = os.path.split(os.fspath(path))
-            where = os.path.join(_key(folder or os.curdir), "") + os.path.normcase(name)
-            writer = planned.get(where)
+            writer = planned.get(_place(path))
             if writer is not None and writer != job.input_text:
                 raise OptionError(f"{writer} would write {path}, which {job.input_text} reads; convert them apart, "
                                   "or use {out_dir}", fields=("out_dir",))
@@ -442,13 +441,15 @@ def check_report_path(report: str | os.PathLike, work: list[Job], planned: dict[
     buffers: looked up only when the report's path is there already and is not a report), or a file the batch
     writes."""
     path = os.fspath(report)
-    folder, name = os.path.split(path)
-    key = os.path.join(_key(folder or os.curdir), "") + os.path.normcase(name)
+    name = os.path.basename(path)
+    key = _place(path)
     if key in planned:
         raise OptionError(f"{{report}} {path} is also what {planned[key]} writes; choose another report path",
                           fields=("report",))
-    if any(os.path.samefile(job.input_text, path) for job in work if os.path.basename(job.input_text) == name
-           and os.path.exists(path) and os.path.exists(job.input_text)):
+    folders: dict[str, str] = {}
+    # the same place, or the same file by another spelling of its folder (a link): names are compared first
+    if any(_place(job.input_text, folders) == key or os.path.basename(job.input_text) == name and same_file(job.input_text, path)
+           for job in work):
         raise OptionError(f"{{report}} {path} is an input of this batch; choose another report path",
                           fields=("report",))
     if os.path.isfile(path) and not _is_report(path):
@@ -459,7 +460,7 @@ def check_report_path(report: str | os.PathLike, work: list[Job], planned: dict[
                 read = companion_files(job.input)
             except (OSError, VoxelizeError):
                 continue  # the conversion says what is wrong with the file
-            if any(_key(str(p)) == key or _same_file(p, path) for p in read):
+            if any(_place(p) == key or same_file(p, path) for p in read):
                 raise OptionError(f"{{report}} {path} is a file that {job.input_text} reads; choose another report "
                                   "path", fields=("report",))
 
@@ -473,12 +474,6 @@ def _is_report(path: str) -> bool:
         return False
     return head.lstrip().startswith(b"{") and b'"files"' in head
 
-
-def _same_file(a, b) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return False
 
 
 def make_output_folders(work: list[Job], out_dir: str | os.PathLike | None) -> None:

@@ -29,13 +29,14 @@ def refuse_replacing(folder: Path, names: Iterable[str], protected: Iterable[Pat
         target = Path(folder) / name
         same = os.path.normcase(os.path.abspath(target)) in keys
         if not same and target.exists():
-            same = any(_same_file(target, p) for p in protected)
+            same = any(same_file(target, p) for p in protected)
         if same:
             raise OutputError(f"writing {name} would replace a file that {what} reads; choose another -o "
                               "(or another output folder)", path=str(target))
 
 
-def _same_file(a: Path, b: Path) -> bool:
+def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    """Whether `a` and `b` are one file (a link, another spelling); False when either is not there."""
     try:
         return os.path.samefile(a, b)
     except OSError:
