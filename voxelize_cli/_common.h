@@ -60,6 +60,46 @@ static inline void zeroed_unmap(void *p, size_t bytes) {
 #endif
 }
 
+/* ---------------------------------------------------------------- tasks on threads */
+
+#include <pthread.h>
+
+/* Most threads a compiled call starts: more than any machine here has cores, few enough for the stack. */
+#define MAX_THREADS 256
+
+typedef void (*task_fn)(void *context, size_t task);
+
+typedef struct {
+    task_fn run;
+    void *context;
+    size_t tasks, next; /* next: the first task not yet taken (taken atomically) */
+} task_queue;
+
+static void *task_worker(void *arg) {
+    task_queue *q = (task_queue *)arg;
+    for (;;) {
+        size_t t = __atomic_fetch_add(&q->next, 1, __ATOMIC_RELAXED);
+        if (t >= q->tasks) return NULL;
+        q->run(q->context, t);
+    }
+}
+
+/* run(context, t) for every t < tasks, on up to `threads` threads (this one among them) that take the tasks
+ * in order as they come free. The tasks must write disjoint memory. Where a thread cannot be started, the
+ * others (at least this one) do its share; with one thread or one task no thread is started. Call without
+ * the GIL. */
+static inline void run_tasks(task_fn run, void *context, size_t tasks, int threads) {
+    task_queue q = {run, context, tasks, 0};
+    if (threads > MAX_THREADS) threads = MAX_THREADS;
+    if ((size_t)threads > tasks) threads = (int)tasks;
+    pthread_t workers[MAX_THREADS];
+    int started[MAX_THREADS];
+    for (int i = 1; i < threads; i++) started[i] = pthread_create(&workers[i], NULL, task_worker, &q) == 0;
+    task_worker(&q);
+    for (int i = 1; i < threads; i++)
+        if (started[i]) pthread_join(workers[i], NULL);
+}
+
 /* ---------------------------------------------------------------- growable output columns */
 
 typedef struct {

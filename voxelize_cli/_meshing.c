@@ -203,7 +203,7 @@ static int greedy_direction(const grid *g, const face *f, size_t n, int d, int m
                             quads *out) {
     int u = FRAME[d][1], v = FRAME[d][2], nrm = FRAME[d][0];
     uint64_t du = (uint64_t)g->dims[u], dv = (uint64_t)g->dims[v];
-    memset(covered, 0, n + 1);
+    memset(covered, 0, n); /* only [0, n): a thread's faces of other planes may follow at covered + n */
     int ok = 1;
     for (size_t i = 0; i < n && ok; i++) {
         if (covered[i]) continue;
@@ -263,13 +263,162 @@ static PyObject *finish(column **cols, int n, int status) {
     return finish_columns(cols, n, status == 1);
 }
 
+/* ---------------------------------------------------------------- the greedy mesher on threads
+ *
+ * One direction's faces on several threads, with the very quads of one thread: the cells are cut into
+ * consecutive ranges, each range's exposed faces found in its own part of the face buffer and counted by
+ * bucket (consecutive layers, LAYER_BUCKETS at most); the faces are then scattered into bucket order
+ * (stable), groups of whole buckets are sorted and meshed as tasks, each into quads of its own, and these
+ * are copied after each other in group order. Rectangles never leave their plane and a group holds whole
+ * planes, so each group's quads are what one thread makes of those planes, in the same order; the keys of
+ * a direction are distinct, so every sort of them gives one order. */
+
+#define LAYER_BUCKETS 1024
+#define CELLS_PER_RANGE 65536 /* the default grain: fewer cells than this a thread, fewer threads */
+
+typedef struct {
+    const grid *g;
+    const uint32_t *colors;
+    int d, merge;
+    face *f, *tmp;
+    unsigned char *covered;
+    size_t ranges, buckets;
+    uint64_t width;      /* layers a bucket */
+    size_t *counts;      /* ranges x buckets: faces of each range in each bucket, then where they go in tmp */
+    size_t *found;       /* ranges: the faces each range found */
+    size_t groups;
+    size_t *group_at;    /* groups + 1: where each group's faces start in bucket order */
+    size_t *radix;       /* groups x RADIX_BUCKETS */
+    quads *out;          /* groups: each group's quads */
+    int *ok;             /* groups */
+    size_t *quad_at;     /* groups: where each group's quads go in the result */
+    quads *result;
+} direction_job;
+
+static inline size_t range_start(const direction_job *j, size_t r) {
+    return (size_t)((unsigned __int128)j->g->k * r / j->ranges);
+}
+
+static void find_range_faces(void *context, size_t r) {
+    direction_job *j = (direction_job *)context;
+    const grid *g = j->g;
+    int nrm = FRAME[j->d][0], u = FRAME[j->d][1], v = FRAME[j->d][2], sign = FRAME[j->d][3];
+    size_t lo = range_start(j, r), hi = range_start(j, r + 1), m = lo;
+    size_t *count = j->counts + r * j->buckets;
+    for (size_t i = lo; i < hi; i++) {
+        int64_t c[3] = {g->cells[3 * i], g->cells[3 * i + 1], g->cells[3 * i + 2]};
+        c[nrm] += sign;
+        if (occupied(g, c)) continue;
+        const int64_t *b = g->cells + 3 * i;
+        uint64_t layer = (uint64_t)(b[nrm] - g->origin[nrm]);
+        uint64_t key = (layer * (uint64_t)g->dims[v] + (uint64_t)(b[v] - g->origin[v])) * (uint64_t)g->dims[u] +
+                       (uint64_t)(b[u] - g->origin[u]);
+        j->f[m++] = (face){key, j->colors[i]};
+        count[layer / j->width]++;
+    }
+    j->found[r] = m - lo;
+}
+
+static void scatter_range_faces(void *context, size_t r) {
+    direction_job *j = (direction_job *)context;
+    const grid *g = j->g;
+    uint64_t per_layer = (uint64_t)g->dims[FRAME[j->d][1]] * (uint64_t)g->dims[FRAME[j->d][2]];
+    size_t lo = range_start(j, r), *at = j->counts + r * j->buckets;
+    for (size_t i = lo; i < lo + j->found[r]; i++) j->tmp[at[j->f[i].key / per_layer / j->width]++] = j->f[i];
+}
+
+static void mesh_group(void *context, size_t gi) {
+    direction_job *j = (direction_job *)context;
+    size_t a = j->group_at[gi], n = j->group_at[gi + 1] - a;
+    quads *out = j->out + gi;
+    out->scale = j->result->scale;
+    j->ok[gi] = column_init(&out->corners, j->result->corners.item, n / 2 + 1) &
+                column_init(&out->dir, 1, n / 2 + 1) & column_init(&out->color, 4, n / 2 + 1);
+    if (!j->ok[gi]) return;
+    face *sorted = radix_sort(j->tmp + a, j->f + a, j->radix + gi * RADIX_BUCKETS, n);
+    j->ok[gi] = greedy_direction(j->g, sorted, n, j->d, j->merge, j->covered + a, out);
+}
+
+static void copy_group_quads(void *context, size_t gi) {
+    direction_job *j = (direction_job *)context;
+    column *from[3] = {&j->out[gi].corners, &j->out[gi].dir, &j->out[gi].color};
+    column *to[3] = {&j->result->corners, &j->result->dir, &j->result->color};
+    for (int c = 0; c < 3; c++) {
+        memcpy(to[c]->data + (to[c]->len + j->quad_at[gi]) * to[c]->item, from[c]->data, from[c]->len * from[c]->item);
+        free(from[c]->data);
+        from[c]->data = NULL;
+    }
+}
+
+/* The quads of direction d on `threads` threads (as greedy_direction on all its faces would make them),
+ * appended to out; status as greedy_direction's (1 done, 0 out of memory). */
+static int direction_on_threads(const grid *g, int d, const uint32_t *colors, int merge, scratch *w, int threads,
+                                quads *out) {
+    direction_job j = {g, colors, d, merge, w->faces, w->tmp, w->covered};
+    uint64_t layers = (uint64_t)g->dims[FRAME[d][0]];
+    j.width = (layers + LAYER_BUCKETS - 1) / LAYER_BUCKETS;
+    j.buckets = (size_t)((layers + j.width - 1) / j.width);
+    j.ranges = (size_t)threads;
+    j.groups = 4 * (size_t)threads < j.buckets ? 4 * (size_t)threads : j.buckets;
+    j.counts = calloc(j.ranges * j.buckets, sizeof(size_t));
+    j.found = malloc(j.ranges * sizeof(size_t));
+    j.group_at = malloc((j.groups + 1) * sizeof(size_t));
+    j.radix = malloc(j.groups * RADIX_BUCKETS * sizeof(size_t));
+    j.out = calloc(j.groups, sizeof(quads));
+    j.ok = calloc(j.groups, sizeof(int));
+    j.quad_at = malloc(j.groups * sizeof(size_t));
+    j.result = out;
+    int ok = j.counts && j.found && j.group_at && j.radix && j.out && j.ok && j.quad_at;
+    if (ok) {
+        run_tasks(find_range_faces, &j, j.ranges, threads);
+        size_t n = 0, *bucket_faces = j.radix; /* the radix counts are free until the groups sort */
+        for (size_t b = 0; b < j.buckets; b++) {
+            bucket_faces[b] = 0;
+            for (size_t r = 0; r < j.ranges; r++) {
+                size_t c = j.counts[r * j.buckets + b];
+                j.counts[r * j.buckets + b] = n + bucket_faces[b];
+                bucket_faces[b] += c;
+            }
+            n += bucket_faces[b];
+        }
+        /* groups of whole buckets, of about n / groups faces each (some empty when one bucket is heavy) */
+        size_t gi = 0, at = 0;
+        j.group_at[0] = 0;
+        for (size_t b = 0; b < j.buckets; b++) {
+            at += bucket_faces[b];
+            while (gi + 1 < j.groups && at >= (size_t)((unsigned __int128)n * (gi + 1) / j.groups))
+                j.group_at[++gi] = at;
+        }
+        while (gi < j.groups) j.group_at[++gi] = n;
+        run_tasks(scatter_range_faces, &j, j.ranges, threads);
+        run_tasks(mesh_group, &j, j.groups, threads);
+        size_t quads_made = 0;
+        for (gi = 0; gi < j.groups; gi++) {
+            ok &= j.ok[gi];
+            j.quad_at[gi] = quads_made;
+            quads_made += j.out[gi].dir.len;
+        }
+        ok = ok && column_reserve(&out->corners, quads_made) && column_reserve(&out->dir, quads_made) &&
+             column_reserve(&out->color, quads_made);
+        if (ok) {
+            run_tasks(copy_group_quads, &j, j.groups, threads);
+            out->corners.len += quads_made, out->dir.len += quads_made, out->color.len += quads_made;
+        }
+    }
+    for (size_t gi = 0; j.out && gi < j.groups; gi++)
+        free(j.out[gi].corners.data), free(j.out[gi].dir.data), free(j.out[gi].color.data);
+    free(j.counts), free(j.found), free(j.group_at), free(j.radix), free(j.out), free(j.ok), free(j.quad_at);
+    return ok;
+}
+
 static PyObject *py_block_faces(PyObject *self, PyObject *args) {
     PyObject *cells_obj, *colors_obj;
-    int merge;
+    int merge, threads = 1;
     double scale = 0;
-    if (!PyArg_ParseTuple(args, "OOp|d", &cells_obj, &colors_obj, &merge, &scale)) return NULL;
-    if (!(scale >= 0)) {
-        PyErr_SetString(PyExc_ValueError, "scale must be >= 0 (0: integer corners)");
+    Py_ssize_t grain = CELLS_PER_RANGE;
+    if (!PyArg_ParseTuple(args, "OOp|din", &cells_obj, &colors_obj, &merge, &scale, &threads, &grain)) return NULL;
+    if (!(scale >= 0) || threads < 1 || grain < 1) {
+        PyErr_SetString(PyExc_ValueError, "scale must be >= 0 (0: integer corners), threads and grain >= 1");
         return NULL;
     }
     PyObject *objs[2] = {cells_obj, colors_obj};
@@ -285,6 +434,8 @@ static PyObject *py_block_faces(PyObject *self, PyObject *args) {
         release_all(b, 2);
         return NULL;
     }
+    size_t most = k / (size_t)grain; /* threads: at least `grain` cells each */
+    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
     out.scale = scale;
     int ok = column_init(&out.corners, scale > 0 ? 48 : 96, k) & column_init(&out.dir, 1, k) &
              column_init(&out.color, 4, k);
@@ -294,6 +445,10 @@ static PyObject *py_block_faces(PyObject *self, PyObject *args) {
     ok = scratch_init(&w, k) & ok;
     status = ok ? grid_init(&g, AS(int64_t, cells), k) : 0;
     for (int d = 0; d < 6 && status == 1; d++) {
+        if (threads > 1) {
+            status = direction_on_threads(&g, d, AS(uint32_t, colors), merge, &w, threads, &out);
+            continue;
+        }
         face *f;
         size_t n = exposed_faces(&g, d, AS(uint32_t, colors), &w, &f);
         status = greedy_direction(&g, f, n, d, merge, w.covered, &out);
@@ -465,6 +620,202 @@ static inline uint64_t corner_hash(const uint32_t *p, uint32_t key) {
 
 static const int QUAD_CORNERS[6] = {0, 1, 2, 0, 2, 3}; /* data.QUAD_TRIANGLES (the writer tests compare them) */
 
+/* ---------------------------------------------------------------- the weld on threads
+ *
+ * The same vertices, in the same order, as the weld below makes on one thread. The corners, in the order of
+ * the quads welded (corner s is corner s % 4 of the s / 4-th quad), are sent by their hash into WELD_PARTS
+ * parts, in order, each with its position bits and key: equal corners meet in one part, and a part is small
+ * enough for its table to stay in the cache. Each part is welded on its own, as a task: every corner learns
+ * the first corner equal to it. A vertex's number is then the count of first corners before its own (a sum
+ * over the corners in ranges, on threads), and a quad's triangles and the vertices' first rows follow. */
+
+#define WELD_PART_BITS 6
+#define WELD_PARTS (1 << WELD_PART_BITS)
+#define QUADS_PER_WELD_RANGE 16384 /* the default grain: fewer quads than this a thread, fewer threads */
+
+typedef struct {
+    uint32_t p[3], key;
+    uint32_t s; /* the corner's place in the order */
+} weld_corner;
+
+typedef struct {
+    const uint32_t *pos, *key;
+    const int64_t *order; /* or NULL: the quads as they are */
+    size_t m;             /* quads welded */
+    size_t ranges;        /* consecutive ranges of quads, one task each */
+    size_t *counts;       /* ranges x WELD_PARTS: corners of each range in each part, then where they go */
+    size_t part_at[WELD_PARTS + 1];
+    weld_corner *parted;  /* 4 m: the corners by part, in order within each */
+    uint32_t *first;      /* 4 m: the first corner equal to each */
+    uint32_t *number;     /* 4 m: for a first corner, its vertex's number */
+    size_t *firsts;       /* ranges: the first corners in each range, then the numbers before the range */
+    int *ok;              /* parts */
+    column first_rows, triangles;
+} weld_job;
+
+static inline size_t weld_range_start(const weld_job *j, size_t r) {
+    return (size_t)((unsigned __int128)j->m * r / j->ranges);
+}
+
+static inline size_t quad_at(const weld_job *j, size_t k) { return j->order ? (size_t)j->order[k] : k; }
+
+static inline uint32_t weld_part(uint64_t h) { return (uint32_t)(h >> (64 - WELD_PART_BITS)); }
+
+/* The corners of the quad WELD_AHEAD places on, fetched while this one is read: in slab order the quads come
+ * from all over the mesh, and memory, not arithmetic, is the cost. */
+#define WELD_AHEAD 16
+static inline void fetch_quad_ahead(const weld_job *j, size_t k, size_t end) {
+    if (!j->order || k + WELD_AHEAD >= end) return;
+    size_t later = (size_t)j->order[k + WELD_AHEAD];
+    __builtin_prefetch(j->pos + 12 * later), __builtin_prefetch(j->pos + 12 * later + 8);
+    __builtin_prefetch(j->key + later);
+}
+
+static void count_weld_parts(void *context, size_t r) {
+    weld_job *j = (weld_job *)context;
+    size_t *count = j->counts + r * WELD_PARTS, end = weld_range_start(j, r + 1);
+    for (size_t k = weld_range_start(j, r); k < end; k++) {
+        fetch_quad_ahead(j, k, end);
+        size_t quad = quad_at(j, k);
+        for (int c = 0; c < 4; c++) count[weld_part(corner_hash(j->pos + 3 * (4 * quad + (size_t)c), j->key[quad]))]++;
+    }
+}
+
+static void scatter_weld_parts(void *context, size_t r) {
+    weld_job *j = (weld_job *)context;
+    size_t *at = j->counts + r * WELD_PARTS, end = weld_range_start(j, r + 1);
+    for (size_t k = weld_range_start(j, r); k < end; k++) {
+        fetch_quad_ahead(j, k, end);
+        size_t quad = quad_at(j, k);
+        for (int c = 0; c < 4; c++) {
+            const uint32_t *p = j->pos + 3 * (4 * quad + (size_t)c);
+            j->parted[at[weld_part(corner_hash(p, j->key[quad]))]++] =
+                (weld_corner){{p[0], p[1], p[2]}, j->key[quad], (uint32_t)(4 * k + (size_t)c)};
+        }
+    }
+}
+
+/* Part t welded: each of its corners' first equal corner (the part holds them in order). */
+static void weld_part_task(void *context, size_t t) {
+    weld_job *j = (weld_job *)context;
+    const weld_corner *w = j->parted + j->part_at[t];
+    size_t n = j->part_at[t + 1] - j->part_at[t], size = 16;
+    while (size < n + n / 2) size *= 2;
+    uint64_t mask = size - 1;
+    uint32_t *slots = malloc(size * sizeof(uint32_t)); /* the place in the part of a first corner */
+    j->ok[t] = slots != NULL;
+    if (!slots) return;
+    memset(slots, 0xFF, size * sizeof(uint32_t));
+    for (size_t i = 0; i < n; i++) {
+        uint64_t s = corner_hash(w[i].p, w[i].key) & mask;
+        for (;;) {
+            uint32_t at = slots[s];
+            if (at == UINT32_MAX) {
+                slots[s] = (uint32_t)i;
+                j->first[w[i].s] = w[i].s;
+                break;
+            }
+            const weld_corner *o = w + at;
+            if (o->p[0] == w[i].p[0] && o->p[1] == w[i].p[1] && o->p[2] == w[i].p[2] && o->key == w[i].key) {
+                j->first[w[i].s] = o->s;
+                break;
+            }
+            s = (s + 1) & mask;
+        }
+    }
+    free(slots);
+}
+
+static void count_firsts(void *context, size_t r) {
+    weld_job *j = (weld_job *)context;
+    size_t n = 0;
+    for (size_t s = 4 * weld_range_start(j, r); s < 4 * weld_range_start(j, r + 1); s++) n += j->first[s] == s;
+    j->firsts[r] = n;
+}
+
+/* The first corners of range r numbered, their rows written. */
+static void number_firsts(void *context, size_t r) {
+    weld_job *j = (weld_job *)context;
+    uint32_t next = (uint32_t)j->firsts[r];
+    int64_t *rows = (int64_t *)j->first_rows.data;
+    for (size_t k = weld_range_start(j, r); k < weld_range_start(j, r + 1); k++)
+        for (size_t c = 0; c < 4; c++) {
+            size_t s = 4 * k + c;
+            if (j->first[s] != s) continue;
+            rows[next] = (int64_t)(4 * quad_at(j, k) + c);
+            j->number[s] = next++;
+        }
+}
+
+/* Range r's triangles: each corner's vertex is its first corner's number. */
+static void weld_triangles(void *context, size_t r) {
+    weld_job *j = (weld_job *)context;
+    uint32_t *tri = (uint32_t *)j->triangles.data;
+    for (size_t k = weld_range_start(j, r); k < weld_range_start(j, r + 1); k++) {
+        uint32_t ids[4];
+        for (size_t c = 0; c < 4; c++) {
+            ids[c] = j->number[j->first[4 * k + c]];
+        }
+        for (int t = 0; t < 6; t++) tri[6 * k + (size_t)t] = ids[QUAD_CORNERS[t]];
+    }
+}
+
+static int weld_on_threads(weld_job *j, int threads) {
+    j->ranges = 4 * (size_t)threads;
+    size_t corners = 4 * j->m;
+    j->counts = calloc(j->ranges * WELD_PARTS, sizeof(size_t));
+    j->firsts = malloc(j->ranges * sizeof(size_t));
+    j->ok = malloc(WELD_PARTS * sizeof(int));
+    j->parted = malloc(corners * sizeof(weld_corner));
+    j->first = malloc(corners * sizeof(uint32_t));
+    j->number = NULL;
+    int ok = j->counts && j->firsts && j->ok && j->parted && j->first &&
+             column_init(&j->triangles, 3 * sizeof(uint32_t), 2 * j->m + 1);
+    if (ok) {
+        huge_pages(j->parted, corners * sizeof(weld_corner));
+        huge_pages(j->first, corners * sizeof(uint32_t));
+        run_tasks(count_weld_parts, j, j->ranges, threads);
+        size_t at = 0;
+        for (size_t t = 0; t < WELD_PARTS; t++) {
+            j->part_at[t] = at;
+            for (size_t r = 0; r < j->ranges; r++) {
+                size_t c = j->counts[r * WELD_PARTS + t];
+                j->counts[r * WELD_PARTS + t] = at;
+                at += c;
+            }
+        }
+        j->part_at[WELD_PARTS] = at;
+        run_tasks(scatter_weld_parts, j, j->ranges, threads);
+        run_tasks(weld_part_task, j, WELD_PARTS, threads);
+        for (size_t t = 0; t < WELD_PARTS; t++) ok &= j->ok[t];
+        free(j->parted);
+        j->parted = NULL;
+        ok = (j->number = malloc(corners * sizeof(uint32_t))) != NULL;
+    }
+    if (ok) {
+        run_tasks(count_firsts, j, j->ranges, threads);
+        size_t total = 0;
+        for (size_t r = 0; r < j->ranges; r++) {
+            size_t n = j->firsts[r];
+            j->firsts[r] = total;
+            total += n;
+        }
+        ok = column_init(&j->first_rows, sizeof(int64_t), total + 1);
+        if (ok) {
+            j->first_rows.len = total;
+            run_tasks(number_firsts, j, j->ranges, threads);
+            run_tasks(weld_triangles, j, j->ranges, threads);
+            j->triangles.len = 2 * j->m;
+        }
+    }
+    free(j->counts), free(j->firsts), free(j->ok), free(j->parted), free(j->first), free(j->number);
+    if (!ok) {
+        free(j->first_rows.data), free(j->triangles.data);
+        j->first_rows.data = j->triangles.data = NULL;
+    }
+    return ok;
+}
+
 /* weld_quads(positions (4 q, 3) uint32, keys (q,) uint32, order (m,) int64 or empty) -> (first, triangles)
  * buffers: the corners of the quads `order` names (each at most once, in that order; empty: every quad, as
  * they are) made one where the position (corner c of quad i is row 4 i + c, compared as bits) and the quad's
@@ -472,7 +823,13 @@ static const int QUAD_CORNERS[6] = {0, 1, 2, 0, 2, 3}; /* data.QUAD_TRIANGLES (t
  * that order; triangles: uint32 (2 m, 3), each quad's two triangles, in that order, as distinct vertices. */
 static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
     PyObject *positions_obj, *keys_obj, *order_obj;
-    if (!PyArg_ParseTuple(args, "OOO", &positions_obj, &keys_obj, &order_obj)) return NULL;
+    int threads = 1;
+    Py_ssize_t grain = QUADS_PER_WELD_RANGE;
+    if (!PyArg_ParseTuple(args, "OOO|in", &positions_obj, &keys_obj, &order_obj, &threads, &grain)) return NULL;
+    if (threads < 1 || grain < 1) {
+        PyErr_SetString(PyExc_ValueError, "weld_quads needs threads and grain >= 1");
+        return NULL;
+    }
     PyObject *objs[3] = {positions_obj, keys_obj, order_obj};
     static const elem_type types[3] = {U32, U32, I64};
     static const char *const names[3] = {"positions", "keys", "order"};
@@ -510,6 +867,20 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
     }
     const uint32_t *pos = AS(uint32_t, b[0]), *key = AS(uint32_t, b[1]);
     size_t m = ordered ? ordered : q, corners = 4 * m; /* the quads welded, and their corners */
+    size_t most = m / (size_t)grain; /* threads: at least `grain` quads each */
+    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
+    if (threads > 1) {
+        weld_job j = {pos, key, ordered ? order : NULL, m};
+        PyObject *result = NULL;
+        int welded;
+        Py_BEGIN_ALLOW_THREADS;
+        welded = weld_on_threads(&j, threads);
+        Py_END_ALLOW_THREADS;
+        release_all(b, 3);
+        column *cols[2] = {&j.first_rows, &j.triangles};
+        result = finish_columns(cols, 2, welded);
+        return result;
+    }
     /* seen: each distinct vertex's position bits and key, in order of first use: what a lookup compares with,
      * read where it was written lately (the quads come in slabs), not at its row among all the corners */
     column first, triangles, seen;
@@ -646,13 +1017,15 @@ static PyObject *py_cut_pieces(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"block_faces", py_block_faces, METH_VARARGS,
-     "block_faces(cells, colors_u32, merge[, scale]) -> (corners, dir_u8, color_u32) buffers: culled or greedy quads"},
+     "block_faces(cells, colors_u32, merge[, scale[, threads[, grain]]]) -> (corners, dir_u8, color_u32) buffers: "
+     "culled or greedy quads, the same for any number of threads (each takes at least `grain` cells)"},
     {"watertight_faces", py_watertight_faces, METH_VARARGS,
      "watertight_faces(cells) -> (points, quad_vertices, dir, block, contact) buffers: culled quads, shared "
      "vertices, and per quad the bits of its edges where blocks touch along an edge only"},
     {"weld_quads", py_weld_quads, METH_VARARGS,
-     "weld_quads(positions_u32 (4 q, 3), keys_u32 (q,), order_i64 (q,) or empty) -> (first_i64, triangles_u32) "
-     "buffers: corners with equal position bits and quad key made one, in order of first use"},
+     "weld_quads(positions_u32 (4 q, 3), keys_u32 (q,), order_i64 (q,) or empty[, threads[, grain]]) -> (first_i64, "
+     "triangles_u32) buffers: corners with equal position bits and quad key made one, in order of first use, the "
+     "same for any number of threads (each takes at least `grain` quads)"},
     {"cut_pieces", py_cut_pieces, METH_VARARGS,
      "cut_pieces(triangles_u32 (t, 3), vertices, most) -> (triangle_bounds_i64, vertex_bounds_i64, vertices_i64, "
      "local_u16) buffers: runs of triangles of at most `most` vertices each"},

@@ -18,7 +18,11 @@ import numpy as np
 from .. import _meshing
 from ..data import Blocks, CubeMesh, QuadMesh
 from ..errors import LimitError
+from ..threads import worker_threads
 from ..voxelizers.grid import bounds
+
+#: the least cells a thread of the compiled mesher takes (fewer blocks: fewer threads, one under twice this)
+GRAIN_CELLS = 65536
 
 
 def _cells(blocks: Blocks) -> np.ndarray:
@@ -61,7 +65,7 @@ def _mesh_quads(blocks: Blocks, merge: bool) -> QuadMesh:
     # The compiled mesher writes float32 positions itself (corner x s / 2, rounded as numpy rounds), so
     # the int64 corners and a float64 copy of them (192 bytes a quad) are never made.
     positions, dirs, colors = _meshing.block_faces(_cells(blocks), _packed_colors(blocks.colors), merge,
-                                                   blocks.block_size / 2)
+                                                   blocks.block_size / 2, worker_threads(), GRAIN_CELLS)
     return QuadMesh(positions=np.frombuffer(positions, np.float32).reshape(-1, 3),
                     directions=np.frombuffer(dirs, np.uint8), quad_colors=_unpacked(colors),
                     grid=blocks.block_size / 2)

@@ -28,6 +28,8 @@ WELD_RUN_QUADS = 1 << 20
 #: the most vertices a piece holds: indices 0 .. 65534 (65535 is the primitive restart value, which glTF
 #: forbids in indices)
 MAX_PIECE_VERTICES = 65535
+#: the least quads a thread of the compiled weld takes (a smaller mesh is welded on fewer threads)
+WELD_GRAIN_QUADS = 16384
 
 
 @dataclass(frozen=True)
@@ -97,14 +99,16 @@ def _welded_quads(mesh: QuadMesh, order: np.ndarray) -> tuple[np.ndarray, np.nda
     keys = np.ascontiguousarray(np.arange(mesh.quad_count, dtype=np.uint32) // 6 if mesh.whole_cubes
                                 else colors.view(np.uint32).reshape(-1))
     bits = positions.view(np.uint32)
+    threads = worker_threads()
     if len(order) <= WELD_RUN_QUADS:
-        welded = [_meshing.weld_quads(bits, keys, order)]
-    else:  # the compiled weld lets go of the GIL: the runs go on all cores
+        welded = [_meshing.weld_quads(bits, keys, order, threads, WELD_GRAIN_QUADS)]
+    else:  # the compiled weld lets go of the GIL: the runs at once, the threads shared among them
         from concurrent.futures import ThreadPoolExecutor
 
         runs = [order[start:start + WELD_RUN_QUADS] for start in range(0, len(order), WELD_RUN_QUADS)]
-        with ThreadPoolExecutor(min(worker_threads(), len(runs))) as pool:
-            welded = list(pool.map(lambda run: _meshing.weld_quads(bits, keys, run), runs))
+        each = max(1, threads // len(runs))
+        with ThreadPoolExecutor(min(threads, len(runs))) as pool:
+            welded = list(pool.map(lambda run: _meshing.weld_quads(bits, keys, run, each, WELD_GRAIN_QUADS), runs))
     firsts = [np.frombuffer(first, np.int64) for first, _ in welded]
     offsets = np.cumsum([0] + [len(f) for f in firsts[:-1]])
     triangles = np.concatenate([np.frombuffer(t, np.uint32).reshape(-1, 3) + np.uint32(offset)

@@ -1,0 +1,130 @@
+"""Every thread count gives the same bytes: the compiled stages that cut their work for threads, by hand and
+as properties (hypothesis) against their one-thread results, with the grain (the least work a thread takes)
+at 1 so that small inputs are cut as big ones are; and whole conversions at 1, 2, 3 and 7 threads."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from voxelize_cli import _meshing
+
+THREADS = (2, 3, 7, 16)
+
+
+def faces_at(cells: np.ndarray, colors: np.ndarray, merge: bool, threads: int, grain: int = 1) -> tuple[bytes, ...]:
+    return tuple(bytes(b) for b in _meshing.block_faces(cells, colors, merge, 0.5, threads, grain))
+
+
+def test_a_slab_of_blocks_meshes_alike_on_threads():
+    # a 5 x 4 x 3 box of one colour but for one block: greedy gives each side one rectangle, the odd block
+    # splitting the sides it touches; by hand, 6 rectangles for the box and the odd block's own faces
+    cells = np.array([(x, y, z) for x in range(5) for y in range(4) for z in range(3)], np.int64)
+    colors = np.zeros(len(cells), np.uint32)
+    positions, dirs, _ = faces_at(cells, colors, True, 1)
+    assert sorted(np.frombuffer(dirs, np.uint8)) == [0, 1, 2, 3, 4, 5]  # six sides, one rectangle each
+    colors[0] = 7  # the corner block (0, 0, 0) in another colour: each of its 3 exposed faces is its own quad,
+    _, dirs, _ = faces_at(cells, colors, True, 1)  # and each of the 3 sides it is on becomes 2 rectangles
+    assert len(dirs) == 6 + 3 + 3
+    for threads in THREADS:
+        assert faces_at(cells, colors, True, threads) == faces_at(cells, colors, True, 1)
+        assert faces_at(cells, colors, False, threads) == faces_at(cells, colors, False, 1)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.sets(st.tuples(st.integers(-3, 3), st.integers(-2, 2), st.integers(-3, 3)), min_size=1, max_size=120),
+       st.data())
+def test_block_faces_are_the_same_on_any_number_of_threads(cells, data):
+    cells = np.array(sorted(cells), np.int64)  # surface mode gives cells in (x, y, z) order; any order works
+    if data.draw(st.booleans()):
+        cells = cells[np.array(data.draw(st.permutations(range(len(cells)))))]
+    colors = np.array(data.draw(st.lists(st.integers(0, 2), min_size=len(cells), max_size=len(cells))), np.uint32)
+    merge = data.draw(st.booleans())
+    one = faces_at(cells, colors, merge, 1)
+    for threads in THREADS:
+        assert faces_at(cells, colors, merge, threads) == one
+
+
+def weld_at(positions, keys, order, threads: int, grain: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    first, triangles = _meshing.weld_quads(positions, keys, order, threads, grain)
+    return np.frombuffer(first, np.int64), np.frombuffer(triangles, np.uint32)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 2), st.integers(0, 2), st.integers(0, 2)), min_size=4, max_size=200),
+       st.data())
+def test_weld_quads_is_the_same_on_any_number_of_threads(points, data):
+    q = len(points) // 4
+    positions = np.array(points[:4 * q], np.uint32).reshape(-1, 3)
+    keys = np.array(data.draw(st.lists(st.integers(0, 1), min_size=q, max_size=q)), np.uint32)
+    some = data.draw(st.permutations(range(q)))[:data.draw(st.integers(1, q))]
+    order = np.array(some, np.int64) if data.draw(st.booleans()) else np.zeros(0, np.int64)
+    first, triangles = weld_at(positions, keys, order, 1)
+    for threads in THREADS:
+        f, t = weld_at(positions, keys, order, threads)
+        assert f.tolist() == first.tolist() and t.tolist() == triangles.tolist()
+
+
+def test_weld_of_shared_corners_by_hand_on_threads():
+    # four unit quads in a row along x, all of one key: 10 distinct corners (5 x 2), numbered as first met
+    quads = [[(x, 0, 0), (x + 1, 0, 0), (x + 1, 1, 0), (x, 1, 0)] for x in range(4)]
+    positions = np.array(quads, np.uint32).reshape(-1, 3)
+    keys = np.zeros(4, np.uint32)
+    for threads in (1, *THREADS):
+        first, triangles = weld_at(positions, keys, np.zeros(0, np.int64), threads)
+        assert first.tolist() == [0, 1, 2, 3, 5, 6, 9, 10, 13, 14]
+        assert triangles.reshape(-1, 3)[2:4].tolist() == [[1, 4, 5], [1, 5, 2]]  # quad 1: corners 1, 4, 5, 2
+
+
+@pytest.mark.parametrize("call", [
+    lambda: _meshing.block_faces(np.zeros((1, 3), np.int64), np.zeros(1, np.uint32), True, 0.5, 0),
+    lambda: _meshing.block_faces(np.zeros((1, 3), np.int64), np.zeros(1, np.uint32), True, 0.5, 2, 0),
+    lambda: _meshing.weld_quads(np.zeros((4, 3), np.uint32), np.zeros(1, np.uint32), np.zeros(0, np.int64), 0),
+    lambda: _meshing.weld_quads(np.zeros((4, 3), np.uint32), np.zeros(1, np.uint32), np.zeros(0, np.int64), 2, 0),
+])
+def test_thread_counts_and_grains_are_checked(call):
+    with pytest.raises(ValueError, match="threads"):
+        call()
+
+
+SAMPLES = Path(__file__).resolve().parent.parent / "samples"
+CONVERSIONS = [("glb", {}), ("glb", {"mesh": "culled"}), ("glb", {"watertight": True}), ("glb", {"mode": "shader"}),
+               ("glb", {"mode": "solid"}), ("glb", {"quantize": True})]
+
+
+@pytest.fixture
+def small_grains(monkeypatch):
+    """The meshers' and the weld's grains at a few blocks, so that a sample is cut as a big model is."""
+    from voxelize_cli.io.gltf import layout
+    from voxelize_cli.meshing import exposed
+
+    monkeypatch.setattr(exposed, "GRAIN_CELLS", 64)
+    monkeypatch.setattr(layout, "WELD_GRAIN_QUADS", 16)
+
+
+@pytest.mark.parametrize("extension, options", CONVERSIONS + [(f, {}) for f in
+                                                              ("gltf", "ply", "obj", "stl", "3mf", "vox", "binvox",
+                                                               "npz")])
+def test_conversions_are_byte_identical_on_1_2_3_and_7_threads(tmp_path, monkeypatch, small_grains, extension,
+                                                              options):
+    from voxelize_cli.api import convert
+    from voxelize_cli.errors import VoxelizeWarning
+
+    outputs = []
+    for threads in ("1", "2", "3", "7"):
+        monkeypatch.setenv("VOXELIZE_THREADS", threads)
+        folder = tmp_path / threads
+        folder.mkdir()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", VoxelizeWarning)  # .vox: the globe's colours reduced to 255
+            report = convert(SAMPLES / "globe.glb", folder / f"globe.{extension}", resolution=40, **options)
+        assert report.blocks >= 7 * 64  # every thread count cuts the mesher's work
+        outputs.append({p.name: p.read_bytes() for p in sorted(folder.iterdir())})
+    assert len(outputs[0]) >= 1
+    for other in outputs[1:]:
+        assert other == outputs[0]
