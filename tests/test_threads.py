@@ -99,12 +99,16 @@ CONVERSIONS = [("glb", {}), ("glb", {"mesh": "culled"}), ("glb", {"watertight": 
 
 @pytest.fixture
 def small_grains(monkeypatch):
-    """The meshers' and the weld's grains at a few blocks, so that a sample is cut as a big model is."""
+    """The meshers', the weld's and the key sorts' grains at a few blocks, so that a sample is cut as a big model
+    is."""
     from voxelize_cli.io.gltf import layout
     from voxelize_cli.meshing import exposed
+    from voxelize_cli.voxelizers import grid, kernels
 
     monkeypatch.setattr(exposed, "GRAIN_CELLS", 64)
     monkeypatch.setattr(layout, "WELD_GRAIN_QUADS", 16)
+    monkeypatch.setattr(grid, "GRAIN_KEYS", 64)
+    monkeypatch.setattr(kernels, "GRAIN_KEYS", 64)
 
 
 @pytest.mark.parametrize("extension, options", CONVERSIONS + [(f, {}) for f in
@@ -128,3 +132,35 @@ def test_conversions_are_byte_identical_on_1_2_3_and_7_threads(tmp_path, monkeyp
     assert len(outputs[0]) >= 1
     for other in outputs[1:]:
         assert other == outputs[0]
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.integers(-2**62, 2**62) | st.integers(0, 40), max_size=300), st.sampled_from(THREADS))
+def test_the_key_sorts_are_numpys_on_any_number_of_threads(values, threads):
+    from voxelize_cli import _kernels
+
+    keys = np.array(values, np.int64)
+    out = np.empty_like(keys)
+    _kernels.sort_keys(keys, out, threads, 1)
+    assert out.tolist() == sorted(values)
+    unique, inverse, first = (np.empty(len(keys), np.int64) for _ in range(3))
+    k = _kernels.rank_keys(keys, unique, inverse, first, threads, 1)
+    expected = sorted(set(values))
+    assert unique[:k].tolist() == expected
+    assert [expected[r] for r in inverse] == values
+    assert first[:k].tolist() == [values.index(v) for v in expected]  # each key's first place
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.sets(st.tuples(st.integers(-4, 4), st.integers(0, 3), st.integers(-5, 5)), max_size=100),
+       st.sampled_from(THREADS))
+def test_cells_unpack_alike_on_any_number_of_threads(cells, threads):
+    from voxelize_cli import _kernels
+
+    origin, dims = (-5, -1, -6), (11, 6, 13)
+    cells = sorted(cells)
+    keys = np.array([((x - origin[0]) * dims[1] + (y - origin[1])) * dims[2] + (z - origin[2]) for x, y, z in cells],
+                    np.int64)
+    out = np.empty((len(keys), 3), np.int64)
+    _kernels.unpack_keys(keys, origin, dims, out, threads, 1)
+    assert out.tolist() == [list(c) for c in cells]

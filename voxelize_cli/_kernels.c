@@ -29,9 +29,11 @@ static PyMethodDef methods[] = {
      "surface_hits(points, faces, start, stop, origin, dims, mode[, table]) -> (tri, key, area, centroid[, shade]) "
      "buffers; mode 0 keys only (some repeats dropped), 1 pieces, 2 clipped pieces, 3 clipped and shaded by the "
      "texture table (face_material, uv, skip, base, texels, offset, width, height, wrap_u, wrap_v, lut)"},
-    {"sort_keys", py_sort_keys, METH_VARARGS, "sort_keys(values, out): out = np.sort(values) of int64 (radix)"},
+    {"sort_keys", py_sort_keys, METH_VARARGS, "sort_keys(values, out[, threads[, grain]]): out = np.sort(values) of int64 (radix), on threads of at least "
+     "`grain` keys each"},
     {"rank_keys", py_rank_keys, METH_VARARGS,
-     "rank_keys(keys, unique_out, inverse_out, first_out) -> k: np.unique's values and inverse, first positions"},
+     "rank_keys(keys, unique_out, inverse_out, first_out[, threads[, grain]]) -> k: np.unique's values and "
+     "inverse, first positions"},
     {"piece_samples", py_piece_samples, METH_VARARGS,
      "piece_samples(points, faces, tri, block, cells, spacing) -> (piece, bary, weight) buffers"},
     {"accumulate_plain", py_accumulate_plain, METH_VARARGS,
@@ -44,7 +46,7 @@ static PyMethodDef methods[] = {
      "edge_sums(faces) -> (forward, reversed): hash sums mod 2^64 of the directed edges and of the reversed ones"},
     {"sample_bilinear", py_sample_bilinear, METH_VARARGS,
      "sample_bilinear(texels, width, height, wrap_u, wrap_v, uv, lut, out): bilinear samples in linear light"},
-    {"unpack_keys", py_unpack_keys, METH_VARARGS, "unpack_keys(keys, origin, dims, out): (n, 3) cells into out"},
+    {"unpack_keys", py_unpack_keys, METH_VARARGS, "unpack_keys(keys, origin, dims, out[, threads[, grain]]): (n, 3) cells into out"},
     {"accumulate_textured", py_accumulate_textured, METH_VARARGS,
      "accumulate_textured(points, faces, tri, cells, block, table, vertex_colors, use, shaded, sums, weights, "
      "spacing, block_lo, block_hi, first_block); table: texture_table's tuple of 11 arrays"},

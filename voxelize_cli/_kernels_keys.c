@@ -86,10 +86,141 @@ static int64_t least_of(const int64_t *v, size_t n) {
     return low;
 }
 
+/* ---------------------------------------------------------------- the radix sort on threads
+ *
+ * The same passes, each on threads: the values are cut into consecutive ranges, each range counts its digits,
+ * the counts give every (digit, range) its place (digit first, then range: stable), and each range moves its
+ * values there. The result is the one-thread sort's, to the bit. */
+
+#define KEYS_PER_RANGE 65536 /* the default grain: fewer keys than this a thread, fewer threads */
+
+typedef struct {
+    const int64_t *v;
+    size_t n, ranges;
+    int64_t lowest;
+    uint64_t *key, *tmp, *src, *dst;
+    int64_t *idx, *tmp_idx, *src_idx, *dst_idx; /* or NULL */
+    size_t (*count)[RADIX_BUCKETS];              /* ranges: the digits' counts, then places, of a pass */
+    int64_t *least;                              /* ranges */
+    uint64_t *bits;                              /* ranges: the bits any value has */
+    int shift;
+} sort_job;
+
+static inline size_t key_range(const sort_job *j, size_t r) { return (size_t)((unsigned __int128)j->n * r / j->ranges); }
+
+static void least_in_range(void *context, size_t r) {
+    sort_job *j = (sort_job *)context;
+    size_t lo = key_range(j, r), hi = key_range(j, r + 1);
+    j->least[r] = lo < hi ? least_of(j->v + lo, hi - lo) : INT64_MAX;
+}
+
+static void offset_range(void *context, size_t r) {
+    sort_job *j = (sort_job *)context;
+    uint64_t bits = 0;
+    for (size_t i = key_range(j, r); i < key_range(j, r + 1); i++) {
+        uint64_t x = (uint64_t)j->v[i] - (uint64_t)j->lowest;
+        j->key[i] = x;
+        if (j->idx) j->idx[i] = (int64_t)i;
+        bits |= x;
+    }
+    j->bits[r] = bits;
+}
+
+static void count_range_digits(void *context, size_t r) {
+    sort_job *j = (sort_job *)context;
+    size_t *c = j->count[r];
+    memset(c, 0, RADIX_BUCKETS * sizeof(size_t));
+    for (size_t i = key_range(j, r); i < key_range(j, r + 1); i++) c[(j->src[i] >> j->shift) & (RADIX_BUCKETS - 1)]++;
+}
+
+static void move_range(void *context, size_t r) {
+    sort_job *j = (sort_job *)context;
+    size_t *c = j->count[r];
+    for (size_t i = key_range(j, r); i < key_range(j, r + 1); i++) {
+        size_t to = c[(j->src[i] >> j->shift) & (RADIX_BUCKETS - 1)]++;
+        j->dst[to] = j->src[i];
+        if (j->idx) j->dst_idx[to] = j->src_idx[i];
+    }
+}
+
+static void copy_back_range(void *context, size_t r) {
+    sort_job *j = (sort_job *)context;
+    size_t lo = key_range(j, r), hi = key_range(j, r + 1);
+    memcpy(j->key + lo, j->src + lo, (hi - lo) * sizeof(uint64_t));
+    if (j->idx) memcpy(j->idx + lo, j->src_idx + lo, (hi - lo) * sizeof(int64_t));
+}
+
+/* radix_sort of v (its least found here) on `threads` threads; the least is returned. count: `threads` rows. */
+static int64_t radix_sort_on_threads(const int64_t *v, size_t n, uint64_t *key, uint64_t *tmp, int64_t *idx,
+                                     int64_t *tmp_idx, size_t (*count)[RADIX_BUCKETS], int64_t *least,
+                                     uint64_t *bits, int threads) {
+    sort_job j = {v, n, (size_t)threads, 0, key, tmp, key, tmp, idx, tmp_idx, idx, tmp_idx, count, least, bits, 0};
+    run_tasks(least_in_range, &j, j.ranges, threads);
+    j.lowest = INT64_MAX;
+    for (size_t r = 0; r < j.ranges; r++) j.lowest = least[r] < j.lowest ? least[r] : j.lowest;
+    run_tasks(offset_range, &j, j.ranges, threads);
+    uint64_t range = 0;
+    for (size_t r = 0; r < j.ranges; r++) range |= bits[r];
+    for (int d = 0; d < RADIX_PASSES && (range >> (d * RADIX_BITS)) != 0; d++) {
+        j.shift = d * RADIX_BITS;
+        run_tasks(count_range_digits, &j, j.ranges, threads);
+        size_t at = 0;
+        int single = 0;
+        for (int b = 0; b < RADIX_BUCKETS; b++) {
+            size_t here = 0;
+            for (size_t r = 0; r < j.ranges; r++) {
+                size_t c = count[r][b];
+                count[r][b] = at + here;
+                here += c;
+            }
+            single |= here == n;
+            at += here;
+        }
+        if (single) continue; /* every value has this digit: nothing moves */
+        run_tasks(move_range, &j, j.ranges, threads);
+        uint64_t *t = j.src;
+        j.src = j.dst, j.dst = t;
+        int64_t *ti = j.src_idx;
+        j.src_idx = j.dst_idx, j.dst_idx = ti;
+    }
+    if (j.src != key) run_tasks(copy_back_range, &j, j.ranges, threads);
+    return j.lowest;
+}
+
+/* How many threads sort n keys: `threads`, but at least `grain` keys each. */
+static int key_threads(size_t n, int threads, Py_ssize_t grain) {
+    size_t most = n / (size_t)grain;
+    return (size_t)threads > most ? (most > 1 ? (int)most : 1) : threads;
+}
+
+typedef struct {
+    int64_t *values;
+    size_t n, ranges;
+    int64_t add;
+} add_job;
+
+static void add_to_range(void *context, size_t r) {
+    add_job *j = (add_job *)context;
+    size_t lo = (size_t)((unsigned __int128)j->n * r / j->ranges), hi = (size_t)((unsigned __int128)j->n * (r + 1) / j->ranges);
+    for (size_t i = lo; i < hi; i++) j->values[i] = (int64_t)((uint64_t)j->values[i] + (uint64_t)j->add);
+}
+
+/* values[:n] += add (mod 2^64) on `threads` threads. */
+static void add_on_threads(int64_t *values, size_t n, int64_t add, int threads) {
+    add_job j = {values, n, (size_t)threads, add};
+    run_tasks(add_to_range, &j, j.ranges, threads);
+}
+
 /* sort_keys(values (h,) int64, out (h,) int64): out = np.sort(values). */
 static PyObject *py_sort_keys(PyObject *self, PyObject *args) {
     PyObject *objs[2];
-    if (!PyArg_ParseTuple(args, "OO", &objs[0], &objs[1])) return NULL;
+    int threads = 1;
+    Py_ssize_t grain = KEYS_PER_RANGE;
+    if (!PyArg_ParseTuple(args, "OO|in", &objs[0], &objs[1], &threads, &grain)) return NULL;
+    if (threads < 1 || grain < 1) {
+        PyErr_SetString(PyExc_ValueError, "sort_keys needs threads and grain >= 1");
+        return NULL;
+    }
     static const elem_type types[2] = {I64, I64};
     static const char *const names[2] = {"values", "out"};
     buffer b[2];
@@ -99,23 +230,91 @@ static PyObject *py_sort_keys(PyObject *self, PyObject *args) {
         release_all(b, 2);
         return NULL;
     }
+    threads = key_threads(n, threads, grain);
     uint64_t *tmp = malloc((n ? n : 1) * sizeof(uint64_t));
-    size_t (*count)[RADIX_BUCKETS] = calloc(RADIX_PASSES, sizeof *count);
-    if (!tmp || !count) {
-        free(tmp), free(count);
+    size_t rows = threads > RADIX_PASSES ? (size_t)threads : RADIX_PASSES;
+    size_t (*count)[RADIX_BUCKETS] = calloc(rows, sizeof *count);
+    int64_t *least = malloc((size_t)threads * sizeof(int64_t));
+    uint64_t *bits = malloc((size_t)threads * sizeof(uint64_t));
+    if (!tmp || !count || !least || !bits) {
+        free(tmp), free(count), free(least), free(bits);
         release_all(b, 2);
         return PyErr_NoMemory();
     }
     const int64_t *v = AS(int64_t, b[0]);
     int64_t *out = AS(int64_t, b[1]);
     Py_BEGIN_ALLOW_THREADS;
-    int64_t low = least_of(v, n);
-    radix_sort(v, n, low, (uint64_t *)out, tmp, NULL, NULL, count);
-    for (size_t i = 0; i < n; i++) out[i] = (int64_t)((uint64_t)out[i] + (uint64_t)low);
+    if (threads > 1) {
+        int64_t low = radix_sort_on_threads(v, n, (uint64_t *)out, tmp, NULL, NULL, count, least, bits, threads);
+        add_on_threads(out, n, low, threads);
+    } else {
+        int64_t low = least_of(v, n);
+        radix_sort(v, n, low, (uint64_t *)out, tmp, NULL, NULL, count);
+        for (size_t i = 0; i < n; i++) out[i] = (int64_t)((uint64_t)out[i] + (uint64_t)low);
+    }
     Py_END_ALLOW_THREADS;
-    free(tmp), free(count);
+    free(tmp), free(count), free(least), free(bits);
     release_all(b, 2);
     Py_RETURN_NONE;
+}
+
+/* The ranks of sorted keys on threads (rank_keys' runs, in ranges): each range counts the runs that start
+ * in it, then writes its runs' keys (plus low) and first positions to out_key and out_first from the place its
+ * count gives, and each key's rank to inverse. */
+typedef struct {
+    const uint64_t *sorted;
+    const int64_t *at;
+    size_t n, ranges;
+    int64_t low;
+    size_t *runs; /* ranges: runs starting in each, then the ranks before it */
+    int64_t *out_key, *out_first, *inverse, *unique, *first;
+    size_t k;
+} rank_job;
+
+static inline size_t rank_range(const rank_job *j, size_t r, size_t n) {
+    return (size_t)((unsigned __int128)n * r / j->ranges);
+}
+
+static void count_runs(void *context, size_t r) {
+    rank_job *j = (rank_job *)context;
+    size_t runs = 0;
+    for (size_t i = rank_range(j, r, j->n); i < rank_range(j, r + 1, j->n); i++)
+        runs += i == 0 || j->sorted[i] != j->sorted[i - 1];
+    j->runs[r] = runs;
+}
+
+static void write_runs(void *context, size_t r) {
+    rank_job *j = (rank_job *)context;
+    size_t k = j->runs[r];
+    for (size_t i = rank_range(j, r, j->n); i < rank_range(j, r + 1, j->n); i++) {
+        if (i == 0 || j->sorted[i] != j->sorted[i - 1]) {
+            j->out_key[k] = (int64_t)(j->sorted[i] + (uint64_t)j->low);
+            j->out_first[k] = j->at[i];
+            k++;
+        }
+        j->inverse[j->at[i]] = (int64_t)k - 1;
+    }
+}
+
+static void copy_runs(void *context, size_t r) {
+    rank_job *j = (rank_job *)context;
+    size_t lo = rank_range(j, r, j->k), hi = rank_range(j, r + 1, j->k);
+    memcpy(j->unique + lo, j->out_key + lo, (hi - lo) * sizeof(int64_t));
+    memcpy(j->first + lo, j->out_first + lo, (hi - lo) * sizeof(int64_t));
+}
+
+static size_t rank_on_threads(int64_t *unique, int64_t *first, int64_t *inverse, size_t h, int64_t low, int64_t *tmp,
+                              int64_t *tmp_idx, size_t *runs, int threads) {
+    rank_job j = {(const uint64_t *)unique, first, h, (size_t)threads, low, runs, tmp, tmp_idx, inverse, unique, first, 0};
+    run_tasks(count_runs, &j, j.ranges, threads);
+    for (size_t r = 0; r < j.ranges; r++) {
+        size_t here = runs[r];
+        runs[r] = j.k;
+        j.k += here;
+    }
+    run_tasks(write_runs, &j, j.ranges, threads);
+    run_tasks(copy_runs, &j, j.ranges, threads);
+    return j.k;
 }
 
 /*
@@ -125,7 +324,13 @@ static PyObject *py_sort_keys(PyObject *self, PyObject *args) {
  */
 static PyObject *py_rank_keys(PyObject *self, PyObject *args) {
     PyObject *objs[4];
-    if (!PyArg_ParseTuple(args, "OOOO", &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
+    int threads = 1;
+    Py_ssize_t grain = KEYS_PER_RANGE;
+    if (!PyArg_ParseTuple(args, "OOOO|in", &objs[0], &objs[1], &objs[2], &objs[3], &threads, &grain)) return NULL;
+    if (threads < 1 || grain < 1) {
+        PyErr_SetString(PyExc_ValueError, "rank_keys needs threads and grain >= 1");
+        return NULL;
+    }
     static const elem_type types[4] = {I64, I64, I64, I64};
     static const char *const names[4] = {"keys", "unique", "inverse", "first"};
     buffer b[4];
@@ -139,11 +344,16 @@ static PyObject *py_rank_keys(PyObject *self, PyObject *args) {
         release_all(b, 4);
         return NULL;
     }
+    threads = key_threads(h, threads, grain);
     uint64_t *tmp = malloc((h ? h : 1) * sizeof(uint64_t));
     int64_t *tmp_idx = malloc((h ? h : 1) * sizeof(int64_t));
-    size_t (*count)[RADIX_BUCKETS] = calloc(RADIX_PASSES, sizeof *count);
-    if (!tmp || !tmp_idx || !count) {
-        free(tmp), free(tmp_idx), free(count);
+    size_t rows = threads > RADIX_PASSES ? (size_t)threads : RADIX_PASSES;
+    size_t (*count)[RADIX_BUCKETS] = calloc(rows, sizeof *count);
+    int64_t *least = malloc((size_t)threads * sizeof(int64_t));
+    uint64_t *bits = malloc((size_t)threads * sizeof(uint64_t));
+    size_t *runs = malloc((size_t)threads * sizeof(size_t));
+    if (!tmp || !tmp_idx || !count || !least || !bits || !runs) {
+        free(tmp), free(tmp_idx), free(count), free(least), free(bits), free(runs);
         release_all(b, 4);
         return PyErr_NoMemory();
     }
@@ -151,18 +361,24 @@ static PyObject *py_rank_keys(PyObject *self, PyObject *args) {
     int64_t *unique = AS(int64_t, b[1]), *inverse = AS(int64_t, b[2]), *first = AS(int64_t, b[3]);
     size_t k = 0;
     Py_BEGIN_ALLOW_THREADS;
-    int64_t low = least_of(keys, h);
-    radix_sort(keys, h, low, (uint64_t *)unique, tmp, first, tmp_idx, count);
-    /* runs of equal keys: the first of each (stable: its least position) is kept, in place (k <= i) */
-    for (size_t i = 0; i < h; i++) {
-        uint64_t x = (uint64_t)unique[i];
-        int64_t at = first[i];
-        if (k == 0 || x != (uint64_t)unique[k - 1]) unique[k] = (int64_t)x, first[k] = at, k++;
-        inverse[at] = (int64_t)k - 1;
+    if (threads > 1) {
+        int64_t low = radix_sort_on_threads(keys, h, (uint64_t *)unique, tmp, first, tmp_idx, count, least, bits,
+                                            threads);
+        k = rank_on_threads(unique, first, inverse, h, low, (int64_t *)tmp, tmp_idx, runs, threads);
+    } else {
+        int64_t low = least_of(keys, h);
+        radix_sort(keys, h, low, (uint64_t *)unique, tmp, first, tmp_idx, count);
+        /* runs of equal keys: the first of each (stable: its least position) is kept, in place (k <= i) */
+        for (size_t i = 0; i < h; i++) {
+            uint64_t x = (uint64_t)unique[i];
+            int64_t at = first[i];
+            if (k == 0 || x != (uint64_t)unique[k - 1]) unique[k] = (int64_t)x, first[k] = at, k++;
+            inverse[at] = (int64_t)k - 1;
+        }
+        for (size_t r = 0; r < k; r++) unique[r] = (int64_t)((uint64_t)unique[r] + (uint64_t)low);
     }
-    for (size_t r = 0; r < k; r++) unique[r] = (int64_t)((uint64_t)unique[r] + (uint64_t)low);
     Py_END_ALLOW_THREADS;
-    free(tmp), free(tmp_idx), free(count);
+    free(tmp), free(tmp_idx), free(count), free(least), free(bits), free(runs);
     release_all(b, 4);
     return PyLong_FromSize_t(k);
 }
@@ -205,13 +421,45 @@ static PyObject *py_edge_sums(PyObject *self, PyObject *args) {
 
 /* ---------------------------------------------------------------- unpack_keys */
 
-/* unpack_keys(keys (n,) int64, origin, dims, out (n, 3) int64): the cells of packed keys, as `unpack`. */
+typedef struct {
+    const int64_t *keys;
+    int64_t *out;
+    size_t n, ranges;
+    const int64_t *origin, *dims;
+} unpack_job;
+
+/* Range r's keys unpacked: sorted keys come in runs of one column (x, y), where only z changes, with no
+ * division; each range starts a run of its own, so the cells do not depend on the ranges. */
+static void unpack_range(void *context, size_t r) {
+    unpack_job *j = (unpack_job *)context;
+    size_t lo = (size_t)((unsigned __int128)j->n * r / j->ranges), hi = (size_t)((unsigned __int128)j->n * (r + 1) / j->ranges);
+    int64_t column_start = 0, x = 0, y = 0;
+    for (size_t i = lo; i < hi; i++) {
+        int64_t key = j->keys[i], *cell = j->out + 3 * i;
+        if (i == lo || key < column_start || key - column_start >= j->dims[2]) {
+            unpack(key, j->origin, j->dims, cell);
+            column_start = key - (cell[2] - j->origin[2]), x = cell[0], y = cell[1];
+            continue;
+        }
+        cell[0] = x, cell[1] = y, cell[2] = key - column_start + j->origin[2];
+    }
+}
+
+/* unpack_keys(keys (n,) int64, origin, dims, out (n, 3) int64[, threads[, grain]]): the cells of packed keys,
+ * as `unpack`. */
 static PyObject *py_unpack_keys(PyObject *self, PyObject *args) {
     PyObject *keys_obj, *out_obj, *origin_obj, *dims_obj;
     int64_t origin[3], dims[3];
-    if (!PyArg_ParseTuple(args, "OO!O!O", &keys_obj, &PyTuple_Type, &origin_obj, &PyTuple_Type, &dims_obj, &out_obj) ||
+    int threads = 1;
+    Py_ssize_t grain = KEYS_PER_RANGE;
+    if (!PyArg_ParseTuple(args, "OO!O!O|in", &keys_obj, &PyTuple_Type, &origin_obj, &PyTuple_Type, &dims_obj, &out_obj,
+                          &threads, &grain) ||
         !parse_frame(origin_obj, dims_obj, origin, dims))
         return NULL;
+    if (threads < 1 || grain < 1) {
+        PyErr_SetString(PyExc_ValueError, "unpack_keys needs threads and grain >= 1");
+        return NULL;
+    }
     PyObject *objs[2] = {keys_obj, out_obj};
     static const elem_type types[2] = {I64, I64};
     static const char *const names[2] = {"keys", "out"};
@@ -228,18 +476,10 @@ static PyObject *py_unpack_keys(PyObject *self, PyObject *args) {
         release_all(b, 2);
         return NULL;
     }
+    threads = key_threads(n, threads, grain);
+    unpack_job j = {keys, out, n, (size_t)threads, origin, dims};
     Py_BEGIN_ALLOW_THREADS;
-    /* Sorted keys come in runs of one column (x, y): within it only z changes, with no division. */
-    int64_t column_start = 0, x = 0, y = 0;
-    for (size_t i = 0; i < n; i++) {
-        int64_t key = keys[i], *cell = out + 3 * i;
-        if (i == 0 || key < column_start || key - column_start >= dims[2]) {
-            unpack(key, origin, dims, cell);
-            column_start = key - (cell[2] - origin[2]), x = cell[0], y = cell[1];
-            continue;
-        }
-        cell[0] = x, cell[1] = y, cell[2] = key - column_start + origin[2];
-    }
+    run_tasks(unpack_range, &j, j.ranges, threads);
     Py_END_ALLOW_THREADS;
     release_all(b, 2);
     Py_RETURN_NONE;

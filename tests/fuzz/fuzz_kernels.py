@@ -79,9 +79,18 @@ def _direct_calls() -> list[tuple[object, str, tuple]]:
     grid = np.zeros(4 * 4 * 4, np.uint8)
     grid[21] = 1
     tri = np.arange(3 * 30, dtype=np.uint32).reshape(-1, 3) % 40
+    # the meshers' and the weld's threaded paths, which real runs take only for large models: a grain of 1
+    cells = np.array([(x, y, z) for x in range(4) for y in range(3) for z in range(3) if (x + y + z) % 5], np.int64)
+    colors = (np.arange(len(cells)) % 3).astype(np.uint32)
+    corners = (np.arange(4 * 24 * 3, dtype=np.uint32) % 7).reshape(-1, 3)
     return [(_kernels, "sort_keys", (keys, np.empty_like(keys))), (_kernels, "drop_repeats", (np.sort(keys),)),
+            (_kernels, "sort_keys", (keys, np.empty_like(keys), 3, 2)),
+            (_kernels, "rank_keys", (keys, *(np.empty_like(keys) for _ in range(3)), 4, 1)),
+            (_kernels, "unpack_keys", (np.sort(keys), (0, 0, 0), (2, 2, 3), np.empty((7, 3), np.int64), 3, 1)),
             (_kernels, "edge_sums", (faces,)), (_kernels, "flood_outside", (grid, (4, 4, 4))),
-            (_meshing, "cut_pieces", (tri, 40, 12))]
+            (_meshing, "cut_pieces", (tri, 40, 12)), (_meshing, "block_faces", (cells, colors, True, 0.5, 3, 1)),
+            (_meshing, "weld_quads", (corners, np.arange(24, dtype=np.uint32) % 2, np.zeros(0, np.int64), 3, 1)),
+            (_meshing, "weld_quads", (corners, np.zeros(24, np.uint32), np.arange(23, -1, -1), 5, 2))]
 
 
 def _copy(value):

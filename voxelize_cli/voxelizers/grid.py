@@ -61,6 +61,10 @@ def padded_frame(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return origin, hi - origin + 2
 
 
+#: the least keys a thread of the compiled sorts and unpacking takes (fewer keys: fewer threads)
+GRAIN_KEYS = 65536
+
+
 def distinct(values: np.ndarray) -> np.ndarray:
     """Sorted distinct values of a (h,) integer array: ``np.unique`` without its import of numpy.ma (tens of
     milliseconds of start-up). Cell keys (int64) take a compiled radix sort (Spot's 907k piece keys at 512: 12
@@ -68,10 +72,11 @@ def distinct(values: np.ndarray) -> np.ndarray:
     the sorted copy); other dtypes take numpy's sort and keep their dtype, with no widened copy (12.5 M colour
     keys of uint32 would take 100 MB more in int64)."""
     from .. import _kernels
+    from ..threads import worker_threads
 
     if values.dtype == np.int64 and values.ndim == 1:
         ordered = np.empty_like(values)
-        _kernels.sort_keys(np.ascontiguousarray(values), ordered)
+        _kernels.sort_keys(np.ascontiguousarray(values), ordered, worker_threads(), GRAIN_KEYS)
         return ordered[:_kernels.drop_repeats(ordered)]
     ordered = np.sort(values)
     return ordered[np.r_[True, ordered[1:] != ordered[:-1]]] if len(ordered) else ordered
@@ -81,10 +86,11 @@ def unpack_keys(keys: np.ndarray, origin: np.ndarray, dims: np.ndarray) -> np.nd
     """(n,) int64 keys ``((x - ox) * dy + (y - oy)) * dz + (z - oz)``, as the compiled kernels pack them, to
     (n, 3) int64 cells, for `origin` (ox, oy, oz) and extent `dims` (dx, dy, dz)."""
     from .. import _kernels
+    from ..threads import worker_threads
 
     out = np.empty((len(keys), 3), np.int64)
     _kernels.unpack_keys(np.ascontiguousarray(keys, np.int64), tuple(int(v) for v in origin),
-                         tuple(int(v) for v in dims), out)
+                         tuple(int(v) for v in dims), out, worker_threads(), GRAIN_KEYS)
     return out
 
 

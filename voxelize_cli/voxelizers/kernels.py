@@ -14,6 +14,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import _kernels
+from ..threads import worker_threads
+from .grid import GRAIN_KEYS
 
 #: textured pieces below which a second thread costs more than it saves
 _PIECES_PER_THREAD = 2000
@@ -154,7 +156,7 @@ def rank_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     keys = as_i64(keys)
     unique, inverse, first = np.empty(len(keys), np.int64), np.empty(len(keys), np.int64), np.empty(len(keys), np.int64)
-    k = _kernels.rank_keys(keys, unique, inverse, first)
+    k = _kernels.rank_keys(keys, unique, inverse, first, worker_threads(), GRAIN_KEYS)
     return unique[:k], inverse, first[:k]
 
 
