@@ -39,20 +39,64 @@ static inline int occupied(const grid *g, const int64_t c[3]) {
  * overflows and none is the hash table's empty mark (-1). */
 #define GRID_MAX_VOLUME 0x1p55
 
+typedef struct {
+    grid *g;
+    size_t ranges;
+    int64_t (*lo)[3], (*hi)[3]; /* ranges: each range's bounds */
+    int *repeated;              /* ranges */
+} grid_job;
+
+static inline size_t cell_range(const grid_job *j, size_t r) { return (size_t)((unsigned __int128)j->g->k * r / j->ranges); }
+
+static void bound_range(void *context, size_t r) {
+    grid_job *j = (grid_job *)context;
+    const int64_t *cells = j->g->cells;
+    size_t start = cell_range(j, r), end = cell_range(j, r + 1);
+    for (int a = 0; a < 3; a++) {
+        int64_t lo = start < end ? cells[3 * start + a] : INT64_MAX, hi = start < end ? lo : INT64_MIN;
+        for (size_t i = start; i < end; i++) {
+            lo = cells[3 * i + a] < lo ? cells[3 * i + a] : lo;
+            hi = cells[3 * i + a] > hi ? cells[3 * i + a] : hi;
+        }
+        j->lo[r][a] = lo, j->hi[r][a] = hi;
+    }
+}
+
+/* Range r's cells into the bitmap (bits of one word may come from several threads: atomic); a bit already
+ * set is a repeated cell. */
+static void mark_range(void *context, size_t r) {
+    grid_job *j = (grid_job *)context;
+    const grid *g = j->g;
+    int repeated = 0;
+    for (size_t i = cell_range(j, r); i < cell_range(j, r + 1); i++) {
+        const int64_t *c = g->cells + 3 * i;
+        int64_t key = pack(g, c[0], c[1], c[2]);
+        uint64_t bit = (uint64_t)1 << (key & 63);
+        repeated |= (__atomic_fetch_or(&g->bits[key >> 6], bit, __ATOMIC_RELAXED) & bit) != 0;
+    }
+    j->repeated[r] = repeated;
+}
+
 /* Index the cells: a bitmap of the grid when it takes no more memory than a hash table of the cells
  * (it is read in the cells' own order, so it streams through the cache), else the table. 0 when out of
- * memory, -1 when a cell is repeated, -2 when the cells span more than GRID_MAX_VOLUME. */
-static int grid_init(grid *g, const int64_t *cells, size_t k) {
+ * memory, -1 when a cell is repeated, -2 when the cells span more than GRID_MAX_VOLUME. The bounds and the
+ * bitmap are made on `threads` threads. */
+static int grid_init(grid *g, const int64_t *cells, size_t k, int threads) {
     g->cells = cells;
     g->k = k;
     g->bits = NULL;
     g->index.keys = g->index.values = NULL;
+    int64_t lo_of[MAX_THREADS][3], hi_of[MAX_THREADS][3];
+    int repeated[MAX_THREADS];
+    grid_job j = {g, (size_t)(threads < MAX_THREADS ? threads : MAX_THREADS), lo_of, hi_of, repeated};
+    if (j.ranges < 1) j.ranges = 1;
+    run_tasks(bound_range, &j, j.ranges, threads);
     double volume = 1;
     for (int a = 0; a < 3; a++) {
         int64_t lo = k ? cells[a] : 0, hi = lo;
-        for (size_t i = 0; i < k; i++) {
-            lo = cells[3 * i + a] < lo ? cells[3 * i + a] : lo;
-            hi = cells[3 * i + a] > hi ? cells[3 * i + a] : hi;
+        for (size_t r = 0; k && r < j.ranges; r++) {
+            lo = lo_of[r][a] < lo ? lo_of[r][a] : lo;
+            hi = hi_of[r][a] > hi ? hi_of[r][a] : hi;
         }
         /* in doubles first: hi - lo + 3 and the lattice's 2 hi + 1 must not overflow int64 */
         volume *= (double)hi - (double)lo + 3;
@@ -66,13 +110,9 @@ static int grid_init(grid *g, const int64_t *cells, size_t k) {
         g->bits = calloc(words, sizeof(uint64_t));
         if (!g->bits) return 0;
         huge_pages(g->bits, words * sizeof(uint64_t));
-        for (size_t i = 0; i < k; i++) {
-            const int64_t *c = cells + 3 * i;
-            int64_t key = pack(g, c[0], c[1], c[2]);
-            uint64_t bit = (uint64_t)1 << (key & 63);
-            if (g->bits[key >> 6] & bit) return -1;
-            g->bits[key >> 6] |= bit;
-        }
+        run_tasks(mark_range, &j, j.ranges, threads);
+        for (size_t r = 0; r < j.ranges; r++)
+            if (repeated[r]) return -1;
         return 1;
     }
     if (!table_init(&g->index, k)) return 0;
@@ -443,7 +483,7 @@ static PyObject *py_block_faces(PyObject *self, PyObject *args) {
     Py_BEGIN_ALLOW_THREADS;
     scratch w;
     ok = scratch_init(&w, k) & ok;
-    status = ok ? grid_init(&g, AS(int64_t, cells), k) : 0;
+    status = ok ? grid_init(&g, AS(int64_t, cells), k, threads) : 0;
     for (int d = 0; d < 6 && status == 1; d++) {
         if (threads > 1) {
             status = direction_on_threads(&g, d, AS(uint32_t, colors), merge, &w, threads, &out);
@@ -538,7 +578,7 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
              column_init(&blocks, 8, 3 * k) & column_init(&contacts, 1, 3 * k);
     int status = 1;
     Py_BEGIN_ALLOW_THREADS;
-    status = ok ? grid_init(&g, AS(int64_t, cells), k) : 0;
+    status = ok ? grid_init(&g, AS(int64_t, cells), k, 1) : 0;
     if (status == 1 && !table_init(&vertex_ids, 6 * k)) status = 0;
     /* lattice points in doubled coordinates, relative to the grid, packed with 3 bits of sheet */
     int64_t lattice[3] = {0, 0, 0};

@@ -18,6 +18,7 @@ import numpy as np
 from ... import _meshing
 from ...colors import rgba_keys, rgba_of_keys
 from ...data import CubeMesh, QuadMesh
+from ...gather import take_rows
 from ...threads import worker_threads
 
 #: quads welded together: a bigger mesh is welded a run of slabs this long at a time, the runs on all cores
@@ -110,11 +111,14 @@ def _welded_quads(mesh: QuadMesh, order: np.ndarray) -> tuple[np.ndarray, np.nda
         with ThreadPoolExecutor(min(threads, len(runs))) as pool:
             welded = list(pool.map(lambda run: _meshing.weld_quads(bits, keys, run, each, WELD_GRAIN_QUADS), runs))
     firsts = [np.frombuffer(first, np.int64) for first, _ in welded]
-    offsets = np.cumsum([0] + [len(f) for f in firsts[:-1]])
-    triangles = np.concatenate([np.frombuffer(t, np.uint32).reshape(-1, 3) + np.uint32(offset)
-                                for (_, t), offset in zip(welded, offsets)])
-    first = np.concatenate(firsts)
-    return positions[first], colors[first // 4], triangles
+    if len(welded) == 1:
+        first, triangles = firsts[0], np.frombuffer(welded[0][1], np.uint32).reshape(-1, 3)
+    else:  # each run's vertices after the runs before it
+        offsets = np.cumsum([0] + [len(f) for f in firsts[:-1]])
+        triangles = np.concatenate([np.frombuffer(t, np.uint32).reshape(-1, 3) + np.uint32(offset)
+                                    for (_, t), offset in zip(welded, offsets)])
+        first = np.concatenate(firsts)
+    return take_rows(positions, first, threads), take_rows(colors, first // 4, threads), triangles
 
 
 def split_by_color(mesh: CubeMesh) -> tuple[CubeMesh, np.ndarray | None]:
@@ -151,8 +155,8 @@ def _cut(positions: np.ndarray, colors: np.ndarray | None, triangles: np.ndarray
                                                         MAX_PIECE_VERTICES)
     runs, starts, vertices = (np.frombuffer(a, np.int64) for a in (runs, starts, vertices))
     local = np.frombuffer(local, np.uint16).reshape(-1, 3)
-    pieces = []
-    for r in range(len(runs) - 1):
-        used = vertices[starts[r]:starts[r + 1]]
-        pieces.append(Piece(positions[used], None if colors is None else colors[used], local[runs[r]:runs[r + 1]]))
-    return pieces
+    # every piece's vertices in one gather, each piece a slice of it
+    positions = take_rows(positions, vertices)
+    colors = None if colors is None else take_rows(colors, vertices)
+    return [Piece(positions[starts[r]:starts[r + 1]], None if colors is None else colors[starts[r]:starts[r + 1]],
+                  local[runs[r]:runs[r + 1]]) for r in range(len(runs) - 1)]
