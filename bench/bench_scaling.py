@@ -110,7 +110,8 @@ timed_w, timed_c = stack[0]
 totals["the rest (imports, click, Python between stages)"] = [inside - timed_w, time.process_time() - entered[1] - timed_c, 1]
 with open(record, "w") as handle:
     json.dump({"rows": totals, "inside": inside, "code": code}, handle)
-sys.exit(code)
+sys.stdout.flush(), sys.stderr.flush()
+os._exit(code)  # as the console script ends (entry._exit_now): no teardown of every module
 """
 
 #: name -> (model, resolution, more voxelize arguments)

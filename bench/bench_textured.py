@@ -1,7 +1,11 @@
 """Textured models, whole process: voxelize with its texture, without it (``--no-texture``), and obj2voxel.
 
-Run:  python bench/bench_textured.py [--repeat 5] [--batch 100]
+Run:  python bench/bench_textured.py [--repeat 5] [--batch 100] [--dragon] [--voxelize PATH]
       OBJ2VOXEL=/path/to/obj2voxel python bench/bench_textured.py   # pairs each OBJ row with obj2voxel
+
+obj2voxel is ``$OBJ2VOXEL``, else what ../shared/tools/peers/build.sh builds:
+``${TMPDIR:-/tmp}/perf/peers/obj2voxel/build/obj2voxel``, run with its default of two threads (``-j`` unset).
+``--dragon`` adds the untextured Stanford dragon as OBJ (exported as bench_obj.py does) at 256 and 1024.
 
 Rows (../shared/models): Spot (5,856 triangles, one 1024 x 1024 PNG) and the spider (1,368 triangles, five
 JPGs) at 128 and 512, bob where the shared models have it, Spot with its texture scaled to 4096 x 4096 (made
@@ -25,7 +29,16 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_obj import MODELS, cell, median, run_timed, warn_if_editable  # noqa: E402
+from bench_obj import MAKE_INPUTS, MODELS, cell, median, run_timed, warn_if_editable  # noqa: E402
+
+
+def find_obj2voxel() -> str | None:
+    """``$OBJ2VOXEL``, else the peers' build folder's obj2voxel if it is there."""
+    given = os.environ.get("OBJ2VOXEL")
+    if given:
+        return given
+    built = Path(os.environ.get("TMPDIR") or "/tmp") / "perf" / "peers" / "obj2voxel" / "build" / "obj2voxel"
+    return str(built) if built.exists() else None
 
 
 def spot_with_big_texture(folder: Path, size: int = 4096) -> Path:
@@ -49,19 +62,26 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--batch", type=int, default=100, help="copies of Spot in the batch row (0: no batch)")
     parser.add_argument("--timeout", type=float, default=600)
+    parser.add_argument("--dragon", action="store_true", help="add the untextured dragon OBJ at 256 and 1024")
+    parser.add_argument("--voxelize", help="the voxelize executable (default: this Python's)")
+    parser.add_argument("--only", nargs="*", help="only the rows whose label and resolution (spot:512) are named")
     args = parser.parse_args()
     warn_if_editable()
     script = Path(sys.executable).parent / "voxelize"
-    voxelize = str(script) if script.exists() else shutil.which("voxelize") or "voxelize"
-    obj2voxel = os.environ.get("OBJ2VOXEL")
+    voxelize = args.voxelize or (str(script) if script.exists() else shutil.which("voxelize") or "voxelize")
+    obj2voxel = find_obj2voxel()
     if not obj2voxel:
-        print("OBJ2VOXEL is not set: voxelize alone\n", file=sys.stderr)
+        print("no obj2voxel (set OBJ2VOXEL, or run ../shared/tools/peers/build.sh): voxelize alone\n", file=sys.stderr)
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         (tmp / "big").mkdir()
         rows = [("Spot", MODELS / "spot" / "spot.obj", 128), ("Spot", MODELS / "spot" / "spot.obj", 512),
                 ("spider", MODELS / "spider" / "spider.obj", 128), ("spider", MODELS / "spider" / "spider.obj", 512),
                 ("bob", MODELS / "bob" / "bob_tri.obj", 128), ("bob", MODELS / "bob" / "bob_tri.obj", 512)]
+        if args.dragon and (MODELS / "stanford_dragon").exists():
+            subprocess.run([sys.executable, "-c", MAKE_INPUTS, tmp, MODELS / "stanford_dragon" / "dragon_vrip_binary.ply"],
+                           check=True)
+            rows += [("dragon (untextured)", tmp / "dragon.obj", 256), ("dragon (untextured)", tmp / "dragon.obj", 1024)]
         rows = [r for r in rows if r[1].exists()]
         if (MODELS / "spot" / "spot_texture.png").exists():
             rows.append(("Spot, texture 4096 x 4096", spot_with_big_texture(tmp / "big"), 512))
@@ -71,6 +91,8 @@ def main() -> None:
                 rows += [(Path(name).stem, MODELS / name, res) for res in (128, 512)]
         print("| model | resolution | voxelize | --no-texture | textured / untextured | obj2voxel | voxelize / obj2voxel |")
         print("| --- | --- | --- | --- | --- | --- | --- |")
+        if args.only:
+            rows = [r for r in rows if f"{r[0].split()[0].lower()}:{r[2]}" in args.only]
         for label, path, res in rows:
             out = str(tmp / "out.glb")
             commands = {"textured": [voxelize, str(path), "-o", out, "--resolution", str(res), "-q", "--force"]}

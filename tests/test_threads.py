@@ -136,7 +136,7 @@ def test_conversions_are_byte_identical_on_1_2_3_and_7_threads(tmp_path, monkeyp
 
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.integers(-2**62, 2**62) | st.integers(0, 40), max_size=300), st.sampled_from(THREADS))
-def test_the_key_sorts_are_numpys_on_any_number_of_threads(values, threads):
+def test_the_key_sorts_are_pythons_on_any_number_of_threads(values, threads):
     from voxelize_cli import _kernels
 
     keys = np.array(values, np.int64)
@@ -149,6 +149,9 @@ def test_the_key_sorts_are_numpys_on_any_number_of_threads(values, threads):
     assert unique[:k].tolist() == expected
     assert [expected[r] for r in inverse] == values
     assert first[:k].tolist() == [values.index(v) for v in expected]  # each key's first place
+    order = np.empty(len(keys), np.int64)
+    _kernels.order_keys(keys, order, threads, 1)
+    assert order.tolist() == sorted(range(len(values)), key=lambda i: values[i])  # stable: ties by position
 
 
 @settings(max_examples=100, deadline=None)

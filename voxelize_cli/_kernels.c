@@ -31,6 +31,8 @@ static PyMethodDef methods[] = {
      "texture table (face_material, uv, skip, base, texels, offset, width, height, wrap_u, wrap_v, lut)"},
     {"sort_keys", py_sort_keys, METH_VARARGS, "sort_keys(values, out[, threads[, grain]]): out = np.sort(values) of int64 (radix), on threads of at least "
      "`grain` keys each"},
+    {"order_keys", py_order_keys, METH_VARARGS,
+     "order_keys(values, order_out[, threads[, grain]]): order = np.argsort(values, kind='stable') of int64 (radix)"},
     {"rank_keys", py_rank_keys, METH_VARARGS,
      "rank_keys(keys, unique_out, inverse_out, first_out[, threads[, grain]]) -> k: np.unique's values and "
      "inverse, first positions"},

@@ -258,6 +258,49 @@ static PyObject *py_sort_keys(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* order_keys(values (n,) int64, order (n,) int64 out[, threads[, grain]]): order = np.argsort(values,
+ * kind="stable"), from the radix sort carrying the positions. */
+static PyObject *py_order_keys(PyObject *self, PyObject *args) {
+    PyObject *objs[2];
+    int threads = 1;
+    Py_ssize_t grain = KEYS_PER_RANGE;
+    if (!PyArg_ParseTuple(args, "OO|in", &objs[0], &objs[1], &threads, &grain)) return NULL;
+    if (threads < 1 || grain < 1) {
+        PyErr_SetString(PyExc_ValueError, "order_keys needs threads and grain >= 1");
+        return NULL;
+    }
+    static const elem_type types[2] = {I64, I64};
+    static const char *const names[2] = {"values", "order"};
+    buffer b[2];
+    if (!get_arrays(objs, b, types, names, 2, 1)) return NULL;
+    size_t n = COUNT(int64_t, b[0]);
+    if (!check_rows(&b[1], 1, n, "order", NULL) || !check_distinct_memory(&b[0], &b[1], "values", "order")) {
+        release_all(b, 2);
+        return NULL;
+    }
+    threads = key_threads(n, threads, grain);
+    uint64_t *key = malloc((n ? n : 1) * sizeof(uint64_t)), *tmp = malloc((n ? n : 1) * sizeof(uint64_t));
+    int64_t *tmp_idx = malloc((n ? n : 1) * sizeof(int64_t));
+    size_t rows = threads > RADIX_PASSES ? (size_t)threads : RADIX_PASSES;
+    size_t (*count)[RADIX_BUCKETS] = calloc(rows, sizeof *count);
+    int64_t *least = malloc((size_t)threads * sizeof(int64_t));
+    uint64_t *bits = malloc((size_t)threads * sizeof(uint64_t));
+    if (!key || !tmp || !tmp_idx || !count || !least || !bits) {
+        free(key), free(tmp), free(tmp_idx), free(count), free(least), free(bits);
+        release_all(b, 2);
+        return PyErr_NoMemory();
+    }
+    const int64_t *v = AS(int64_t, b[0]);
+    int64_t *order = AS(int64_t, b[1]);
+    Py_BEGIN_ALLOW_THREADS;
+    if (threads > 1) radix_sort_on_threads(v, n, key, tmp, order, tmp_idx, count, least, bits, threads);
+    else radix_sort(v, n, least_of(v, n), key, tmp, order, tmp_idx, count);
+    Py_END_ALLOW_THREADS;
+    free(key), free(tmp), free(tmp_idx), free(count), free(least), free(bits);
+    release_all(b, 2);
+    Py_RETURN_NONE;
+}
+
 /* The ranks of sorted keys on threads (rank_keys' runs, in ranges): each range counts the runs that start
  * in it, then writes its runs' keys (plus low) and first positions to out_key and out_first from the place its
  * count gives, and each key's rank to inverse. */

@@ -14,6 +14,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .gather import in_row_ranges
+
 #: Texture wrap modes, as glTF samplers name them.
 WRAP_MODES = ("repeat", "clamp", "mirror")
 #: their numbers in compiled code and shaders (0 repeat, 1 clamp, 2 mirror)
@@ -112,15 +114,21 @@ class BlockList:
         return self.centers
 
 
-def _strictly_increasing(cells: np.ndarray, rows: int = 1 << 20) -> bool:
+def _strictly_increasing(cells: np.ndarray, rows: int = 1 << 18) -> bool:
     """Whether (k, 3) int64 cells are distinct and in (x, y, z) order: each row later than the one before, in
-    slices of `rows`, so the temporaries stay a few MB."""
-    for start in range(0, len(cells) - 1, rows):
-        part = cells[start:start + rows + 1]
-        d = part[1:] - part[:-1]
-        if not ((d[:, 0] > 0) | ((d[:, 0] == 0) & ((d[:, 1] > 0) | ((d[:, 1] == 0) & (d[:, 2] > 0))))).all():
-            return False
-    return True
+    slices of at most `rows` (the temporaries stay a few MB), the slices on all threads."""
+    broken: list[int] = []
+
+    def check(lo: int, hi: int) -> None:
+        for start in range(lo, hi, rows):
+            part = cells[start:min(start + rows, hi) + 1]  # each slice's last row against the next slice's first
+            d = part[1:] - part[:-1]
+            if not ((d[:, 0] > 0) | ((d[:, 0] == 0) & ((d[:, 1] > 0) | ((d[:, 1] == 0) & (d[:, 2] > 0))))).all():
+                broken.append(start)
+                return
+
+    in_row_ranges(check, len(cells) - 1)
+    return not broken
 
 
 @dataclass(frozen=True, eq=False)

@@ -32,11 +32,31 @@ def in_row_ranges(work: Callable[[int, int], None], n: int, threads: int | None 
 
 
 def take_rows(a: np.ndarray, rows: np.ndarray, threads: int | None = None) -> np.ndarray:
-    """``a[rows]`` for a (n, ...) array and (m,) integer rows in range: a new (m, ...) array of a's dtype."""
+    """``a[rows]`` for a (n, ...) array and (m,) integer rows, each in range (not checked: an index out of range
+    is clipped to it): a new (m, ...) array of a's dtype."""
     out = np.empty((len(rows), *a.shape[1:]), a.dtype)
 
-    def part(start: int, stop: int) -> None:
-        np.take(a, rows[start:stop], axis=0, out=out[start:stop])
+    def part(start: int, stop: int) -> None:  # "clip": `out` unbuffered (numpy buffers it with "raise"); the
+        np.take(a, rows[start:stop], axis=0, out=out[start:stop], mode="clip")  # rows are in range, so alike
 
     in_row_ranges(part, len(rows), threads)
+    return out
+
+
+def concatenate(parts: list[np.ndarray], threads: int | None = None) -> np.ndarray:
+    """``np.concatenate(parts)`` of (n_i, ...) arrays of one dtype, the parts copied into place on all threads."""
+    if len(parts) == 1:
+        return parts[0]
+    starts = np.cumsum([0] + [len(p) for p in parts]).tolist()
+    out = np.empty((starts[-1], *parts[0].shape[1:]), parts[0].dtype)
+    threads = worker_threads() if threads is None else threads
+    if threads < 2 or starts[-1] < 2 * GRAIN_ROWS:
+        return np.concatenate(parts, out=out)
+    from concurrent.futures import ThreadPoolExecutor
+
+    def place(i: int) -> None:
+        out[starts[i]:starts[i + 1]] = parts[i]
+
+    with ThreadPoolExecutor(min(threads, len(parts))) as pool:
+        list(pool.map(place, range(len(parts))))
     return out

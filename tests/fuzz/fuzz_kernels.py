@@ -85,6 +85,7 @@ def _direct_calls() -> list[tuple[object, str, tuple]]:
     corners = (np.arange(4 * 24 * 3, dtype=np.uint32) % 7).reshape(-1, 3)
     return [(_kernels, "sort_keys", (keys, np.empty_like(keys))), (_kernels, "drop_repeats", (np.sort(keys),)),
             (_kernels, "sort_keys", (keys, np.empty_like(keys), 3, 2)),
+            (_kernels, "order_keys", (keys, np.empty_like(keys))), (_kernels, "order_keys", (keys, np.empty_like(keys), 3, 1)),
             (_kernels, "rank_keys", (keys, *(np.empty_like(keys) for _ in range(3)), 4, 1)),
             (_kernels, "unpack_keys", (np.sort(keys), (0, 0, 0), (2, 2, 3), np.empty((7, 3), np.int64), 3, 1)),
             (_kernels, "edge_sums", (faces,)), (_kernels, "flood_outside", (grid, (4, 4, 4))),

@@ -18,6 +18,7 @@ import numpy as np
 from ..colors import linear_to_rgba_bytes
 from ..data import SourceMesh, VoxelGrid
 from ..errors import LimitError
+from ..gather import concatenate
 from ..options import GridOptions
 from ..threads import worker_threads
 from . import color_kernels, kernels
@@ -129,7 +130,7 @@ def slice_bounds(points: np.ndarray, faces: np.ndarray, threads: int, table: tup
             return np.array([0, m], np.int64)
         targets = total * np.arange(1, 4 * threads) / (4 * threads)
         inner = np.minimum(np.searchsorted(cumulative, targets, side="right"), m)
-        return np.unique(np.concatenate(([0], inner, [m])).astype(np.int64))  # a face heavier than a slice: fewer
+        return distinct(np.concatenate(([0], inner, [m])).astype(np.int64))  # a face heavier than a slice: fewer
     threads = min(threads, max(1, m // _FACES_PER_THREAD))
     return np.linspace(0, m, 4 * threads + 1).astype(np.int64)
 
@@ -200,7 +201,7 @@ def surface_cells(mesh: SourceMesh, s: float) -> np.ndarray:
     origin, dims = grid_frame(used_points(mesh, points))
     faces = np.ascontiguousarray(mesh.faces, np.int64)
     parts = _in_parallel(lambda a, b: kernels.surface_keys(points, faces, origin, dims, a, b), points, faces)
-    return unpack_keys(distinct(parts[0] if len(parts) == 1 else np.concatenate(parts)), origin, dims)
+    return unpack_keys(distinct(concatenate(parts)), origin, dims)
 
 
 def estimated_blocks(mesh: SourceMesh, s: float) -> int:

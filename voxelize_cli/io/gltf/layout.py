@@ -15,11 +15,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ... import _meshing
+from ... import _kernels, _meshing
 from ...colors import rgba_keys, rgba_of_keys
 from ...data import CubeMesh, QuadMesh
 from ...gather import take_rows
 from ...threads import worker_threads
+from ...voxelizers.grid import GRAIN_KEYS
 
 #: quads welded together: a bigger mesh is welded a run of slabs this long at a time, the runs on all cores
 #: (a vertex where two runs meet is written in both, as where two pieces meet); a constant, so the output does
@@ -86,7 +87,10 @@ def _slab_order(x: np.ndarray) -> np.ndarray:
     slabs across the model."""
     lo, hi = float(x.min()), float(x.max())
     scale = 65535.0 / (hi - lo) if hi > lo else 0.0
-    return np.argsort(((x.astype(np.float64) - lo) * scale).astype(np.uint16), kind="stable").astype(np.int64)
+    order = np.empty(len(x), np.int64)
+    _kernels.order_keys(((x.astype(np.float64) - lo) * scale).astype(np.uint16).astype(np.int64), order,
+                        worker_threads(), GRAIN_KEYS)
+    return order
 
 
 def _welded_quads(mesh: QuadMesh, order: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
