@@ -167,3 +167,32 @@ def test_cells_unpack_alike_on_any_number_of_threads(cells, threads):
     out = np.empty((len(keys), 3), np.int64)
     _kernels.unpack_keys(keys, origin, dims, out, threads, 1)
     assert out.tolist() == [list(c) for c in cells]
+
+
+def test_outside_faces_are_the_same_on_any_number_of_threads():
+    # two hollow 100^3 shells (a cube's surface: 58,808 blocks each; a range takes at least 65,536 keys), one
+    # above the other: only the faces on the cubes' own sides face the outside, on every thread count
+    from voxelize_cli import _kernels
+    from voxelize_cli.voxelizers import visibility
+    from voxelize_cli.voxelizers.grid import padded_frame
+
+    side = np.arange(100)
+    x, y, z = np.meshgrid(side, side, side, indexing="ij")
+    on_shell = (np.minimum.reduce([x, y, z, 99 - x, 99 - y, 99 - z]) == 0)
+    cells = np.column_stack([x[on_shell], y[on_shell], z[on_shell]]).astype(np.int64)
+    cells = np.concatenate([cells, cells + [0, 0, 200]])  # two shells: 117,616 blocks, two ranges' worth
+    origin, dims = padded_frame(cells)
+    keys = visibility._keys(cells, origin, dims)
+    order = np.argsort(keys)  # in (x, y, z) order
+    cells, keys = cells[order], keys[order]
+    results = []
+    for threads in (1, *THREADS):
+        exposed = np.zeros(len(cells), np.uint8)
+        _kernels.outside_faces(keys, tuple(int(d) for d in dims), exposed, threads)
+        results.append(exposed)
+    # by hand: a shell block's faces towards the outside are those on the cube's own sides: x = 0 shows -x, ...
+    lo, hi = cells % 200 == 0, cells % 200 == 99
+    expected = sum((lo[:, a].astype(np.uint8) << (2 * a)) | (hi[:, a].astype(np.uint8) << (2 * a + 1)) for a in range(3))
+    assert (results[0] == expected).all()
+    for other in results[1:]:
+        assert (other == results[0]).all()

@@ -55,7 +55,8 @@ static PyMethodDef methods[] = {
     {"encode_means", py_encode_means, METH_VARARGS,
      "encode_means(sums, weights, thresholds, out): sRGB bytes of sums / weights where weights > 0"},
     {"outside_faces", py_outside_faces, METH_VARARGS,
-     "outside_faces(keys, dims, exposed_out): the blocks' faces towards the outside, from a flood on bits"},
+     "outside_faces(keys, dims, exposed_out[, threads]): the blocks' faces towards the outside, from a flood on "
+     "bits (the flood on one thread, the rest on `threads`)"},
     {"join", py_join, METH_VARARGS, "join(first, rest) -> first, with the memory of the blocks in rest appended"},
     {"group_by", py_group_by, METH_VARARGS, "group_by(group, start_out, order_out): a counting sort"},
     {"piece_visibility", py_piece_visibility, METH_VARARGS,

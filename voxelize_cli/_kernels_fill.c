@@ -181,9 +181,66 @@ static int seed_bits(column *s, const bit_grid *g, int64_t row, int64_t z0, int6
     return 1;
 }
 
+/* outside_faces' work before and after the flood, in ranges of the blocks on threads: the keys checked, the
+ * blocks marked, each block's exposed faces read off the flooded grid. */
+typedef struct {
+    const int64_t *keys;
+    size_t k, ranges;
+    const int64_t *dims;
+    bit_grid *g;
+    uint8_t *exposed;
+    size_t *bad; /* ranges: the first key out of order or on the margin, or k */
+} outside_job;
+
+#define OUTSIDE_KEYS_PER_RANGE 65536
+
+static inline size_t outside_range(const outside_job *j, size_t r) {
+    return (size_t)((unsigned __int128)j->k * r / j->ranges);
+}
+
+static void check_outside_keys(void *context, size_t r) {
+    outside_job *j = (outside_job *)context;
+    const int64_t *keys = j->keys, *dims = j->dims;
+    const int64_t nz = dims[2], dy = dims[2], dx = dims[1] * dims[2], cells = dims[0] * dx;
+    j->bad[r] = j->k;
+    for (size_t i = outside_range(j, r); i < outside_range(j, r + 1); i++) {
+        int64_t key = keys[i], x = key / dx, y = key / dy % dims[1], z = key % nz;
+        if (key < 0 || key >= cells || (i > 0 && key <= keys[i - 1]) || x < 1 || x > dims[0] - 2 || y < 1 ||
+            y > dims[1] - 2 || z < 1 || z > nz - 2) {
+            j->bad[r] = i;
+            return;
+        }
+    }
+}
+
+static void mark_blocks(void *context, size_t r) { /* words shared by two ranges: atomic */
+    outside_job *j = (outside_job *)context;
+    for (size_t i = outside_range(j, r); i < outside_range(j, r + 1); i++)
+        __atomic_fetch_or(&j->g->block[j->keys[i] >> 6], 1ULL << (j->keys[i] & 63), __ATOMIC_RELAXED);
+}
+
+static void read_exposed(void *context, size_t r) {
+    outside_job *j = (outside_job *)context;
+    const int64_t step[3] = {j->dims[1] * j->dims[2], j->dims[2], 1};
+    const uint64_t *outside = j->g->outside;
+    for (size_t i = outside_range(j, r); i < outside_range(j, r + 1); i++) {
+        uint8_t e = 0;
+        for (int a = 0; a < 3; a++) {
+            e |= (uint8_t)(bit_at(outside, j->keys[i] - step[a]) << (2 * a));
+            e |= (uint8_t)(bit_at(outside, j->keys[i] + step[a]) << (2 * a + 1));
+        }
+        j->exposed[i] = e;
+    }
+}
+
 static PyObject *py_outside_faces(PyObject *self, PyObject *args) {
     PyObject *keys_obj, *dims_obj, *out_obj;
-    if (!PyArg_ParseTuple(args, "OO!O", &keys_obj, &PyTuple_Type, &dims_obj, &out_obj)) return NULL;
+    int threads = 1;
+    if (!PyArg_ParseTuple(args, "OO!O|i", &keys_obj, &PyTuple_Type, &dims_obj, &out_obj, &threads)) return NULL;
+    if (threads < 1) {
+        PyErr_SetString(PyExc_ValueError, "outside_faces needs threads >= 1");
+        return NULL;
+    }
     int64_t dims[3];
     if (!parse_grid_dims(dims_obj, 3, "dims must be at least 3 (the blocks and a margin of one cell)", dims))
         return NULL;
@@ -199,28 +256,33 @@ static PyObject *py_outside_faces(PyObject *self, PyObject *args) {
     size_t k = COUNT(int64_t, b[0]);
     const int64_t *keys = AS(int64_t, b[0]);
     const int64_t nz = dims[2], dy = dims[2], dx = dims[1] * dims[2], cells = dims[0] * dx;
-    int valid = check_rows(&b[1], 1, k, "exposed", NULL);
-    for (size_t i = 0; valid && i < k; i++) { /* rising, and off the margin: every neighbour lies in the box */
-        int64_t key = keys[i], x = key / dx, y = key / dy % dims[1], z = key % nz;
-        if (key < 0 || key >= cells || (i > 0 && key <= keys[i - 1]) || x < 1 || x > dims[0] - 2 || y < 1 ||
-            y > dims[1] - 2 || z < 1 || z > nz - 2) {
-            PyErr_Format(PyExc_ValueError, "keys must rise and lie off the box's margin (key %lld at %zu)",
-                         (long long)key, i);
-            valid = 0;
-        }
-    }
-    if (!valid) {
+    if (!check_rows(&b[1], 1, k, "exposed", NULL)) {
         release_all(b, 2);
         return NULL;
     }
-    uint8_t *exposed = AS(uint8_t, b[1]);
+    size_t most = k / OUTSIDE_KEYS_PER_RANGE;
+    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
+    if (threads > MAX_THREADS) threads = MAX_THREADS;
+    size_t bad[MAX_THREADS];
+    bit_grid g = {NULL, NULL};
+    outside_job j = {keys, k, (size_t)threads, dims, &g, AS(uint8_t, b[1]), bad};
+    Py_BEGIN_ALLOW_THREADS; /* rising, and off the margin: every neighbour lies in the box */
+    run_tasks(check_outside_keys, &j, j.ranges, threads);
+    Py_END_ALLOW_THREADS;
+    for (size_t r = 0; r < j.ranges; r++)
+        if (bad[r] < k) {
+            PyErr_Format(PyExc_ValueError, "keys must rise and lie off the box's margin (key %lld at %zu)",
+                         (long long)keys[bad[r]], bad[r]);
+            release_all(b, 2);
+            return NULL;
+        }
     size_t words = (size_t)((cells + 63) >> 6);
-    bit_grid g = {zeroed_map(words * sizeof(uint64_t)), zeroed_map(words * sizeof(uint64_t))};
+    g.block = zeroed_map(words * sizeof(uint64_t)), g.outside = zeroed_map(words * sizeof(uint64_t));
     column s = {0}; /* flat indices of seed cells: a stack */
     int ok = g.block && g.outside && column_init(&s, sizeof(int64_t), 4096);
     Py_BEGIN_ALLOW_THREADS;
     if (ok) {
-        for (size_t i = 0; i < k; i++) g.block[keys[i] >> 6] |= 1ULL << (keys[i] & 63);
+        run_tasks(mark_blocks, &j, j.ranges, threads);
         ok = column_append_i64(&s, 0); /* cell 0 lies in the margin */
     }
     while (ok && s.len) {
@@ -234,17 +296,7 @@ static PyObject *py_outside_faces(PyObject *self, PyObject *args) {
         if (y > 0) ok = ok && seed_bits(&s, &g, row - dy, z0, z1);
         if (y + 1 < dims[1]) ok = ok && seed_bits(&s, &g, row + dy, z0, z1);
     }
-    if (ok) {
-        const int64_t step[3] = {dx, dy, 1};
-        for (size_t i = 0; i < k; i++) {
-            uint8_t e = 0;
-            for (int a = 0; a < 3; a++) {
-                e |= (uint8_t)(bit_at(g.outside, keys[i] - step[a]) << (2 * a));
-                e |= (uint8_t)(bit_at(g.outside, keys[i] + step[a]) << (2 * a + 1));
-            }
-            exposed[i] = e;
-        }
-    }
+    if (ok) run_tasks(read_exposed, &j, j.ranges, threads);
     zeroed_unmap(g.block, words * sizeof(uint64_t)), zeroed_unmap(g.outside, words * sizeof(uint64_t)), free(s.data);
     Py_END_ALLOW_THREADS;
     release_all(b, 2);

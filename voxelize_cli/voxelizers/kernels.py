@@ -273,7 +273,7 @@ def outside_faces(keys: np.ndarray, dims: np.ndarray, exposed: np.ndarray) -> No
     exposed : (k,) uint8
         Written: bit 2a, the face towards -a; bit 2a + 1, towards +a (`visibility.FACES`).
     """
-    _kernels.outside_faces(as_i64(keys), tuple(int(d) for d in dims), exposed)
+    _kernels.outside_faces(as_i64(keys), tuple(int(d) for d in dims), exposed, worker_threads())
 
 
 def interior_runs(cells: np.ndarray) -> np.ndarray:
