@@ -196,3 +196,38 @@ def test_outside_faces_are_the_same_on_any_number_of_threads():
     assert (results[0] == expected).all()
     for other in results[1:]:
         assert (other == results[0]).all()
+
+
+def test_the_threads_option_gives_the_same_bytes_and_refuses_zero(tmp_path, small_grains, capsys):
+    from voxelize_cli.cli import main
+
+    outputs = []
+    for threads in ("1", "3"):
+        out = tmp_path / f"globe{threads}.glb"
+        assert main([str(SAMPLES / "globe.glb"), "-o", str(out), "--resolution", "40", "--threads", threads, "-q"]) == 0
+        outputs.append(out.read_bytes())
+    assert outputs[0] == outputs[1]
+    capsys.readouterr()
+    assert main([str(SAMPLES / "globe.glb"), "-o", str(tmp_path / "x.glb"), "--threads", "0"]) == 2
+    assert "--threads" in capsys.readouterr().err
+    assert not (tmp_path / "x.glb").exists()
+
+
+def test_a_conversion_runs_on_the_threads_it_is_given(tmp_path, monkeypatch):
+    # what the stages ask for is the run's number, not the environment's, and only within the run
+    from voxelize_cli import _meshing, convert
+    from voxelize_cli.threads import run_threads, worker_threads
+
+    monkeypatch.setenv("VOXELIZE_THREADS", "5")
+    seen = []
+    original = _meshing.block_faces
+    monkeypatch.setattr(_meshing, "block_faces", lambda *a: seen.append(a[4]) or original(*a))
+    convert(SAMPLES / "crate.obj", tmp_path / "crate.glb", resolution=8, threads=3)
+    convert(SAMPLES / "crate.obj", tmp_path / "crate.glb", resolution=8)
+    assert seen == [3, 5]
+    with run_threads(2):
+        assert worker_threads() == 2
+    assert worker_threads() == 5
+    with pytest.raises(ValueError, match="at least 1"):
+        with run_threads(0):
+            pass

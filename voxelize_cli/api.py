@@ -45,6 +45,7 @@ from .meshing.frame import needs_local_frame, to_local_frame
 from .options import GridOptions, LoadOptions, MeshOptions, PaletteOptions, ShaderOptions
 from .prefetch import ReadAhead
 from .preview import PreviewOptions, PreviewUnavailable, png_bytes, preview_image
+from .threads import run_threads
 from .voxelizers import DEFAULT_MODE, VOXELIZERS
 from .voxelizers.grid import bounds, distinct, used_points
 
@@ -336,7 +337,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             options: ConvertOptions | None = None, *, preview: str | os.PathLike | None = None,
             preview_options: PreviewOptions | None = None, preview_compare: bool = False,
             on_stage: Callable[[str], None] | None = None, read_ahead: ReadAhead | None = None,
-            **overrides) -> FileReport:
+            threads: int | None = None, **overrides) -> FileReport:
     """Convert one model file to a voxel mesh file.
 
     Parameters
@@ -356,6 +357,9 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
         Called with "reading", "voxelizing", "meshing", "writing", "rendering" as each begins.
     read_ahead : prefetch.ReadAhead or None
         The input read (and parsed) ahead while voxelize started; used only if it is still that file.
+    threads : int or None
+        Threads for this conversion's stages (None: ``VOXELIZE_THREADS``, else every CPU this process may use).
+        The output is the same for any number.
     **overrides
         Fields of `ConvertOptions`, e.g. ``block_size=0.1``.
 
@@ -370,8 +374,15 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
     VoxelizeError
         On any user error; nothing is written then, and an existing output is left untouched.
     """
-    options = replace(options or ConvertOptions(), **overrides).check()
-    preview_options = preview_options or PreviewOptions()
+    with run_threads(threads):
+        return _convert(input_path, output_path, replace(options or ConvertOptions(), **overrides).check(), preview,
+                        preview_options or PreviewOptions(), preview_compare, on_stage, read_ahead)
+
+
+def _convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None, options: ConvertOptions,
+             preview: str | os.PathLike | None, preview_options: PreviewOptions, preview_compare: bool,
+             on_stage: Callable[[str], None] | None, read_ahead: ReadAhead | None) -> FileReport:
+    """`convert`'s work, its options checked, on the run's threads."""
     started = time.perf_counter()
     output = Path(output_path) if output_path is not None else default_output(input_path, options.format)
     fmt = writer_for(output, options.format)  # fail on an unknown output format before any work
@@ -440,7 +451,7 @@ def convert(input_path: str | os.PathLike, output_path: str | os.PathLike | None
             preview_error = err.one_line()
     messages = [str(w.message) for w in caught if issubclass(w.category, VoxelizeWarning)]
     for message in messages:
-        warnings.warn(message, VoxelizeWarning, stacklevel=2)
+        warnings.warn(message, VoxelizeWarning, stacklevel=3)  # at convert's caller
     return FileReport(
         input=str(input_path),
         output=str(output),

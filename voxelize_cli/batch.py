@@ -23,7 +23,7 @@ from .io.textures import SHARED_TEXTURE_BYTES, share_decoded_textures
 from .plan import CASE_FOLDS, Job, plan, up_to_date
 from .prefetch import ReadAhead
 from .signals import DeferredStops
-from .threads import worker_threads
+from .threads import run_threads, worker_threads
 
 if TYPE_CHECKING:
     from .preview import PreviewOptions
@@ -158,8 +158,10 @@ def _die_with_parent() -> None:
 
 def run_jobs(jobs: list[Job], options: ConvertOptions, preview: PreviewRequest | None, workers: int,
              on_done: Callable[[int, FileReport], None] | None = None,
-             on_stage: Callable[[str], None] | None = None, read_ahead: ReadAhead | None = None) -> list[FileReport]:
-    """Convert `jobs` with up to `workers` processes; reports in job order.
+             on_stage: Callable[[str], None] | None = None, read_ahead: ReadAhead | None = None,
+             threads: int | None = None) -> list[FileReport]:
+    """Convert `jobs` with up to `workers` processes, each conversion on `threads` threads (None: the CPUs
+    shared among the processes, so that they and their threads do not multiply); reports in job order.
 
     `on_done(i, report)` is called in this process as each job finishes; `on_stage(name)` (one
     process only) as a conversion moves from stage to stage; `read_ahead` (one process only) is offered
@@ -174,7 +176,8 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: PreviewRequest |
         share_decoded_textures(SHARED_TEXTURE_BYTES if len(jobs) > 1 else 0)
         try:
             for i, job in enumerate(jobs):
-                report = reports[i] = _convert_job(job, options, preview, on_stage, read_ahead)
+                with run_threads(threads):
+                    report = reports[i] = _convert_job(job, options, preview, on_stage, read_ahead)
                 if on_done:
                     on_done(i, report)
         finally:
@@ -185,7 +188,7 @@ def run_jobs(jobs: list[Job], options: ConvertOptions, preview: PreviewRequest |
 
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    threads = max(1, worker_threads() // workers)
+    threads = threads or max(1, worker_threads() // workers)
     with DeferredStops() as stops:  # a signal stops the batch between waits, never inside the pool's locks
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init,
                                    initargs=(threads,))
@@ -491,7 +494,8 @@ def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = Fals
                  connect: Callable[[], object] | None = None,
                  on_done: Callable[[int, FileReport], None] | None = None,
                  on_start: Callable[[], None] | None = None,
-                 on_stage: Callable[[str], None] | None = None, read_ahead: ReadAhead | None = None) -> BatchResult:
+                 on_stage: Callable[[str], None] | None = None, read_ahead: ReadAhead | None = None,
+                 threads: int | None = None) -> BatchResult:
     """Convert the jobs of a plan (`plan.plan`) that are not up to date: here, in up to `workers` processes, or
     on a Dask cluster (`client`, or `connect`). The command line and `cluster.convert_many` both run this.
 
@@ -520,6 +524,9 @@ def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = Fals
     read_ahead : prefetch.ReadAhead or None
         A model file read (and parsed) ahead: the reader takes it if a job converted in this process reads
         that very file, unchanged.
+    threads : int or None
+        Threads for each conversion here (None: the CPUs shared among the processes); the outputs are the same
+        for any number. A cluster's workers keep their own (one a conversion, or their ``VOXELIZE_THREADS``).
 
     Raises
     ------
@@ -554,7 +561,7 @@ def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = Fals
             run_jobs_on_cluster(chosen, options, client, on_done=done)
         else:
             run_jobs(chosen, options, preview, min(workers or worker_threads(), max(1, len(todo))), on_done=done,
-                     on_stage=on_stage, read_ahead=read_ahead)
+                     on_stage=on_stage, read_ahead=read_ahead, threads=threads)
     except KeyboardInterrupt as stop:  # Ctrl-C or SIGTERM: the reports still say what was done
         return BatchResult(reports, stop)
     finally:

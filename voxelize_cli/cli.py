@@ -168,7 +168,10 @@ def cli() -> None:
 @click.option("--out-dir", type=click.Path(file_okay=False, path_type=str),
               help="Write outputs here, mirroring each file's place below the folder it was found in.")
 @click.option("-j", "--jobs", type=int, default=None,
-              help="Files converted in parallel processes (default: the number of CPUs).")
+              help="Files converted in parallel processes (default: the number of CPUs, divided by --threads).")
+@click.option("--threads", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Threads for each file's conversion (default: $VOXELIZE_THREADS, else the CPUs shared among "
+                   "the --jobs processes). The output is the same for any number.")
 @click.option("--force", is_flag=True,
               help="Convert every file, even those whose output is up to date (same options, newer than the "
                    "input and its MTL, textures and buffers).")
@@ -238,7 +241,8 @@ def cli() -> None:
 @click.option("-v", "--verbose", is_flag=True,
               help="Print details of every file (and, should voxelize itself fail, the traceback to report).")
 @click.version_option(__version__, "--version", prog_name="voxelize")
-def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None, force: bool,
+def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None,
+        threads: int | None, force: bool,
         format_name: str | None, quantize: bool, compress: bool, block_size: float | None, unit: str,
         resolution: int | None, mode: Mode, color_mode: ColorMode, color_source: ColorSource, mesh: Mesher | None,
         watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
@@ -255,7 +259,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
     if _worth_reading_ahead(inputs, output, out_dir, format_name, force, scheduler):
         from .prefetch import ReadAhead
 
-        read_ahead = ReadAhead(inputs[0])  # parsed on the other core while the imports below run on this one
+        read_ahead = ReadAhead(inputs[0], threads)  # parsed on the other core while the imports below run here
     from .api import ConvertOptions
     from .batch import PreviewRequest, convert_many, make_output_folders, prepare
     from .preview import PreviewUnavailable
@@ -303,7 +307,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
 
         with warnings.catch_warnings(record=True) as limited:
             warnings.simplefilter("always", VoxelizeWarning)
-            jobs = workers_descriptors_allow(min(jobs or worker_threads(), len(work)))
+            jobs = workers_descriptors_allow(min(jobs or max(1, worker_threads() // (threads or 1)), len(work)))
         for warning in limited:
             _say(f"voxelize: warning: {warning.message}")
 
@@ -319,7 +323,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
         result = convert_many(work, options, force=force, preview=preview, workers=jobs,
                               connect=connect_to_cluster if address is not None else None,
                               on_done=progress.file_done, on_start=progress.start, on_stage=progress.stage,
-                              read_ahead=read_ahead)
+                              read_ahead=read_ahead, threads=threads)
     except InputError as err:  # a file that an option names cannot be read: a usage error
         raise click.UsageError(err.one_line()) from None
     except VoxelizeError as err:  # no Dask, or no scheduler there: one line, before any progress
