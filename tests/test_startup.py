@@ -93,7 +93,8 @@ import os, sys
 from voxelize_cli.cli import main
 main(["--version"])
 import numpy  # what a conversion imports after main has started
-print("BLAS", os.environ.get("OPENBLAS_NUM_THREADS"), len(os.listdir("/proc/self/task")) if os.path.isdir("/proc/self/task") else -1)
+print("BLAS", os.environ.get("OPENBLAS_NUM_THREADS"), len(os.listdir("/proc/self/task")) if os.path.isdir("/proc/self/task") else -1,
+      os.environ.get("OMP_NUM_THREADS"))
 """
 
 
@@ -102,12 +103,12 @@ def test_the_command_keeps_openblas_to_one_thread_unless_told(preset, expected):
     # OpenBLAS's threads cost a conversion 30 ms of start-up and a busy core; a user's own setting is kept
     import os
 
-    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
     if preset is not None:
-        env["OPENBLAS_NUM_THREADS"] = preset
+        env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = preset
     done = subprocess.run([sys.executable, "-c", BLAS_PROBE], capture_output=True, text=True, timeout=120, env=env)
     line = [ln for ln in done.stdout.splitlines() if ln.startswith("BLAS ")][-1].split()
-    assert line[1] == expected
+    assert line[1] == expected and line[3] == expected  # OpenMP runtimes likewise
     if preset is None and line[2] != "-1":
         assert line[2] == "1"  # no thread besides the main one
 

@@ -457,6 +457,9 @@ def main(argv: list[str] | None = None) -> int:
     # numpy's OpenBLAS starts a thread per core at import (30 ms and a busy core on a small machine); voxelize
     # multiplies only 4 x 4 matrices, and its own kernels take the cores. A user's own setting wins.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    # likewise an OpenMP runtime that a BLAS build or another library brings: on a 16-core workstation, Spot at
+    # 128 took 0.59-0.64 s, and 0.44-0.46 s with this and the line above set (../shared/bench/sixteen-cores.md)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     # numpy (and our compiled columns, which follow its switch) ask for transparent huge pages on every
     # array of 4 MB or more. Where the kernel must compact memory to find them (defrag=madvise, and VMs
     # that hand freed memory back to their host), touching a fresh 300 MB then took 3-4 s against 0.15 s in
