@@ -121,6 +121,12 @@ RUNS = {
     "dragon1024-culled": ("dragon.obj", 1024, ["--mesh", "culled"]),
     "dragon1024-watertight": ("dragon.obj", 1024, ["--watertight"]),
     "dragon1024-ply": ("dragon.obj", 1024, ["--format", "ply"]),
+    "dragon1024-obj": ("dragon.obj", 1024, ["--format", "obj"]),
+    "dragon512-3mf": ("dragon.obj", 512, ["--format", "3mf"]),
+    "dragon512-stl": ("dragon.obj", 512, ["--format", "stl"]),
+    "dragon1024-vox": ("dragon.obj", 1024, ["--format", "vox"]),
+    "dragon1024-npz": ("dragon.obj", 1024, ["--format", "npz"]),
+    "dragon1024-solid": ("dragon.obj", 1024, ["--mode", "solid"]),
     "spot128": ("spot", 128, []),
     "spot512": ("spot", 512, []),
     "spot512-solid": ("spot", 512, ["--mode", "solid"]),
@@ -138,6 +144,8 @@ def model_path(name: str, inputs: Path) -> Path:
 
 def one_run(path: Path, resolution: int, extra: list[str], threads: int, out: Path, timeout: float) -> dict:
     """One fresh process converting `path` with the command's own entry, its stages timed (`CHILD`)."""
+    if "--format" in extra:  # the output's extension is the format's
+        out = out.with_suffix("." + extra[extra.index("--format") + 1])
     record = out.with_suffix(".json")
     argv = [sys.executable, "-c", CHILD, json.dumps(STAGE_FUNCTIONS), json.dumps(COMPILED), str(record),
             str(path), "-o", str(out), "--resolution", str(resolution), "--force", "-q", *extra]

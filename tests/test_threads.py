@@ -231,3 +231,64 @@ def test_a_conversion_runs_on_the_threads_it_is_given(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="at least 1"):
         with run_threads(0):
             pass
+
+
+def savetxt(values: np.ndarray, fmt: str) -> bytes:
+    """What numpy's savetxt writes of the rows (each ``fmt % tuple(row)`` and a newline), as Python formats
+    them, for any line format (savetxt itself refuses a "%%")."""
+    return "".join(fmt % tuple(row) + "\n" for row in values.tolist()).encode("ascii")
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.floats(allow_nan=True, allow_infinity=True, width=32),
+                          st.floats(allow_nan=False, allow_infinity=False, min_value=-1e12, max_value=1e12),
+                          st.floats(allow_nan=False, allow_infinity=False)), max_size=60),
+       st.sampled_from(["v %.9g %.9g %.9g", "v %.17g %.17g %.17g", "vn %.6g %.6g %.6g", "x %.0g %.1g %.2g%%"]),
+       st.sampled_from((1, *THREADS)))
+def test_format_rows_writes_what_savetxt_writes(rows, fmt, threads):
+    from voxelize_cli import _parsers
+
+    values = np.array(rows, np.float64).reshape(-1, 3)
+    assert _parsers.format_rows(values, fmt, threads) == savetxt(values, fmt)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.integers(-2**63, 2**63 - 1), st.integers(0, 10**6)), max_size=60),
+       st.sampled_from((1, *THREADS)))
+def test_format_rows_writes_integers_as_savetxt(rows, threads):
+    from voxelize_cli import _parsers
+
+    values = np.array(rows, np.int64).reshape(-1, 2)
+    assert _parsers.format_rows(values, "f %d/%d", threads) == savetxt(values, "f %d/%d")
+    uv = np.abs(values[:, :1].astype(np.float64)) / 2**63
+    assert _parsers.format_rows(np.hstack([uv, uv]), "vt %.6f %.6f", threads) == savetxt(np.hstack([uv, uv]),
+                                                                                       "vt %.6f %.6f")
+
+
+def test_format_rows_on_threads_by_hand_and_its_checks():
+    import io
+
+    from voxelize_cli import _parsers
+
+    values = np.arange(40000 * 3, dtype=np.float64).reshape(-1, 3) / 8  # ranges of 16,384 rows: three threads
+    text = _parsers.format_rows(values, "v %.9g %.9g %.9g", 3)
+    assert text.startswith(b"v 0 0.125 0.25\nv 0.375 0.5 0.625\n") and text.endswith(b"v 14999.625 14999.75 14999.875\n")
+    assert text == _parsers.format_rows(values, "v %.9g %.9g %.9g", 1)
+    written = io.StringIO()
+    np.savetxt(written, values, fmt="v %.9g %.9g %.9g")  # numpy's own, as the OBJ writer used it
+    assert text == written.getvalue().encode("ascii")
+    for fmt, words in [("v %.9g %.9g", "2 conversions for 3"), ("v %d %d %d", "float64 rows take"),
+                       ("v %s %s %s", "conversions are"), ("v %.18g %g %g", "conversions are"),
+                       ("v %.9g %.9g %.9g %.9g", "more conversions")]:
+        with pytest.raises(ValueError, match=words):
+            _parsers.format_rows(values, fmt)
+    with pytest.raises(ValueError, match="int64 rows take"):
+        _parsers.format_rows(np.zeros((2, 1), np.int64), "%.3f")
+    with pytest.raises(ValueError, match="float64 or int64"):
+        _parsers.format_rows(np.zeros((2, 1), np.float32), "%.3f")
+    with pytest.raises(ValueError, match="float64 or int64"):
+        _parsers.format_rows(np.zeros(3), "%.3f")
+    with pytest.raises(ValueError, match="C-contiguous"):
+        _parsers.format_rows(values[:, ::2], "%.3f %.3f")
+    with pytest.raises(ValueError, match="threads"):
+        _parsers.format_rows(values, "v %.9g %.9g %.9g", 0)

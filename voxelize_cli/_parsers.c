@@ -1,5 +1,5 @@
 /*
- * Compiled text-format parsers. `parse_obj` reads a Wavefront OBJ file's geometry in one pass over its
+ * Compiled text-format parsers (and `format_rows`, text lines from numbers, for the writers). `parse_obj` reads a Wavefront OBJ file's geometry in one pass over its
  * bytes (the MTL libraries, textures and triangulation stay in Python: voxelize_cli/io/obj.py).
  *
  * It reproduces the Python reader it replaces, statement for statement: universal newlines, `\`
@@ -20,6 +20,7 @@
 #include "_parsers_text.h"
 #include "_parsers_obj.c"
 #include "_parsers_rows.c"
+#include "_parsers_format.c"
 
 /* ---------------------------------------------------------------- module */
 
@@ -33,6 +34,9 @@ static PyMethodDef methods[] = {
      "ascii_rows(data, offset, rows, width) -> ((rows, width) float64 block, offset after) or None"},
     {"stl_vertices", py_stl_vertices, METH_VARARGS,
      "stl_vertices(data) -> ((n, 3) float64 block, n) or (bad line, None)"},
+    {"format_rows", py_format_rows, METH_VARARGS,
+     "format_rows(values (n, c) float64 or int64, line_format[, threads]) -> bytes: each row as "
+     "line_format % tuple(row) and a newline (numpy's savetxt), on threads"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -1,4 +1,5 @@
-"""Random-argument fuzz of every compiled kernel (`voxelize_cli._kernels`, `voxelize_cli._meshing`).
+"""Random-argument fuzz of every compiled kernel (`voxelize_cli._kernels`, `voxelize_cli._meshing`,
+`voxelize_cli._parsers`).
 
 The calls are recorded from real conversions of the samples (every mode, mesher and colour source), then
 replayed with arguments broken at random: values set to NaN, infinities, int64's extremes, -1 and huge
@@ -36,12 +37,12 @@ CALLS_PER_KERNEL = 4
 
 def record() -> list[tuple[str, str, tuple]]:
     """(module, kernel, args) of the first calls of each kernel in `RUNS`, the arrays copied."""
-    from voxelize_cli import _kernels, _meshing, convert
+    from voxelize_cli import _kernels, _meshing, _parsers, convert
 
     calls: list[tuple[str, str, tuple]] = []
     counts: dict[str, int] = {}
     originals = {}
-    for module in (_kernels, _meshing):
+    for module in (_kernels, _meshing, _parsers):
         for name in dir(module):
             func = getattr(module, name)
             if name.startswith("_") or not callable(func):
@@ -72,7 +73,7 @@ def record() -> list[tuple[str, str, tuple]]:
 
 def _direct_calls() -> list[tuple[object, str, tuple]]:
     """Valid calls of the kernels that the small conversions do not make (sizes they take only when large)."""
-    from voxelize_cli import _kernels, _meshing
+    from voxelize_cli import _kernels, _meshing, _parsers
 
     keys = np.array([9, 3, 3, 7, 0, 9, 2], np.int64)
     faces = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]], np.int64)
@@ -91,7 +92,9 @@ def _direct_calls() -> list[tuple[object, str, tuple]]:
             (_kernels, "edge_sums", (faces,)), (_kernels, "flood_outside", (grid, (4, 4, 4))),
             (_meshing, "cut_pieces", (tri, 40, 12)), (_meshing, "block_faces", (cells, colors, True, 0.5, 3, 1)),
             (_meshing, "weld_quads", (corners, np.arange(24, dtype=np.uint32) % 2, np.zeros(0, np.int64), 3, 1)),
-            (_meshing, "weld_quads", (corners, np.zeros(24, np.uint32), np.arange(23, -1, -1), 5, 2))]
+            (_meshing, "weld_quads", (corners, np.zeros(24, np.uint32), np.arange(23, -1, -1), 5, 2)),
+            (_parsers, "format_rows", (np.linspace(-1e300, 1e300, 60).reshape(-1, 3), "v %.17g %.9f %.0g", 3)),
+            (_parsers, "format_rows", (np.arange(60).reshape(-1, 2), "f %d/%d", 2))]
 
 
 def _copy(value):
@@ -179,9 +182,9 @@ def main() -> int:
         cap = int(args.memory_gib * 2**30)
         resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     sys.path.insert(0, str(ROOT))
-    from voxelize_cli import _kernels, _meshing
+    from voxelize_cli import _kernels, _meshing, _parsers
 
-    modules = {"_kernels": _kernels, "_meshing": _meshing}
+    modules = {"_kernels": _kernels, "_meshing": _meshing, "_parsers": _parsers}
     calls = record()
     if args.show is not None:
         module, name, call_args = case(calls, random.Random(args.show))

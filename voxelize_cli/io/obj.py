@@ -270,10 +270,11 @@ def _palette_image(palette: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return image, uv
 
 
-def _lines(prefix: str, values: np.ndarray, fmt: str) -> str:
-    out = io.StringIO()
-    np.savetxt(out, values, fmt=prefix + " " + fmt)
-    return out.getvalue()
+def _lines(prefix: str, values: np.ndarray, fmt: str) -> bytes:
+    """Each row as ``f"{prefix} {fmt}" % tuple(row)`` and a newline, as numpy's savetxt writes them, in compiled
+    code on all threads (savetxt formats a row at a time in Python: the dragon's mesh at 1024 took 44 s)."""
+    kind = np.float64 if np.issubdtype(values.dtype, np.floating) else np.int64
+    return _parsers.format_rows(np.ascontiguousarray(values, kind), prefix + " " + fmt, worker_threads())
 
 
 def obj_side_files(name: str) -> tuple[str, str]:
@@ -300,8 +301,9 @@ def write_obj(mesh: Mesh, name: str, metadata: dict | None = None) -> dict[str, 
     if metadata:
         header += OBJ_TAG + json.dumps(dict(metadata), sort_keys=True, separators=(",", ":")) + "\n"
     header += f"mtllib {mtl_name}\nusemtl palette\n"
+    header_bytes = header.encode("ascii")
     positions = (world_positions(mesh), "%.17g %.17g %.17g") if mesh.framed else (mesh.positions, "%.9g %.9g %.9g")
-    parts = [header, _lines("v", *positions), _lines("vt", uv, "%.6f %.6f")]
+    parts = [header_bytes, _lines("v", *positions), _lines("vt", uv, "%.6f %.6f")]
     vertex_normals = mesh.vertex_normals()
     if vertex_normals is not None:
         normals, normal_index = np.unique(np.round(vertex_normals, 6), axis=0, return_inverse=True)
@@ -313,7 +315,7 @@ def write_obj(mesh: Mesh, name: str, metadata: dict | None = None) -> dict[str, 
         faces = np.stack([v, t], axis=2).reshape(len(v), 6)
         parts.append(_lines("f", faces, "%d/%d %d/%d %d/%d"))
     mtl = f"# made by voxelize {__version__}\nnewmtl palette\nKd 1 1 1\nKa 0 0 0\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {png_name}\n"
-    return {name: "".join(parts).encode("ascii"), mtl_name: mtl.encode("ascii"), png_name: png.getvalue()}
+    return {name: b"".join(parts), mtl_name: mtl.encode("ascii"), png_name: png.getvalue()}
 
 
 def read_obj_metadata(path: Path) -> dict | None:
