@@ -21,6 +21,7 @@ from ...data import CubeMesh, QuadMesh
 from ...gather import take_rows
 from ...threads import worker_threads
 from ...voxelizers.grid import GRAIN_KEYS
+from ...voxelizers.kernels import rank_keys
 
 #: quads welded together: a bigger mesh is welded a run of slabs this long at a time, the runs on all cores
 #: (a vertex where two runs meet is written in both, as where two pieces meet); a constant, so the output does
@@ -74,8 +75,9 @@ def layout(mesh: CubeMesh | QuadMesh) -> Layout:
     else:
         split, colors = split_by_color(mesh)
         positions, triangles = np.ascontiguousarray(split.positions, np.float32), split.indices.astype(np.uint32)
-        if len(positions) > MAX_PIECE_VERTICES:
-            triangles = triangles[_slab_order(positions[triangles][:, :, 0].sum(axis=1))]
+        if len(positions) > MAX_PIECE_VERTICES:  # the corners' x summed in float32, as numpy sums the three
+            x = take_rows(positions[:, 0], triangles.reshape(-1)).reshape(-1, 3)
+            triangles = take_rows(triangles, _slab_order(x.sum(axis=1)))
     color = None
     if colors is not None and len(colors) and (colors == colors[0]).all():
         color, colors = colors[0].copy(), None
@@ -142,7 +144,7 @@ def split_by_color(mesh: CubeMesh) -> tuple[CubeMesh, np.ndarray | None]:
         return mesh, None
     corner_color = np.repeat(rgba_keys(mesh.face_colors).astype(np.int64), 3)
     pairs = mesh.indices.reshape(-1).astype(np.int64) << 32 | corner_color
-    unique, inverse = np.unique(pairs, return_inverse=True)
+    unique, inverse, _ = rank_keys(pairs)  # np.unique's, by the threaded radix sort
     vertex = (unique >> 32).astype(np.int64)
     colors = rgba_of_keys((unique & 0xFFFFFFFF).astype(np.uint64))
     split = replace(mesh, positions=mesh.positions[vertex], indices=inverse.reshape(-1, 3).astype(np.uint32),
