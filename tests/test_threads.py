@@ -50,6 +50,30 @@ def test_block_faces_are_the_same_on_any_number_of_threads(cells, data):
         assert faces_at(cells, colors, merge, threads) == one
 
 
+@settings(max_examples=150, deadline=None)
+@given(st.sets(st.tuples(st.integers(-3, 3), st.integers(-2, 2), st.integers(-3, 3)), min_size=1, max_size=150))
+def test_watertight_faces_are_the_same_on_any_number_of_threads(cells):
+    cells = np.array(sorted(cells), np.int64)  # in (x, y, z) order, as the modes give them
+    one = [bytes(b) for b in _meshing.watertight_faces(cells, 1)]
+    for threads in THREADS:
+        assert [bytes(b) for b in _meshing.watertight_faces(cells, threads, 1)] == one
+
+
+def test_watertight_faces_by_hand_on_threads():
+    # two blocks that touch along an edge only, and a third far along x: three cubes' faces (18 quads); the
+    # edge's two blocks get a vertex each at either end of it (the sheets), so 8 + 8 + 8 points
+    cells = np.array([[0, 0, 0], [1, 1, 0], [5, 0, 0]], np.int64)
+    for threads in (1, *THREADS):
+        points, quads, dirs, _, contact = (np.frombuffer(b, dtype) for b, dtype in
+                                           zip(_meshing.watertight_faces(cells, threads, 1),
+                                               (np.int64, np.int64, np.int64, np.int64, np.uint8)))
+        assert len(quads) == 18 * 4 and len(points) == 24 * 3
+        assert np.count_nonzero(contact) == 4  # the four faces along the shared edge
+    unsorted = cells[::-1].copy()  # out of x order: one thread, the same as without threads
+    assert [bytes(b) for b in _meshing.watertight_faces(unsorted, 4, 1)] == \
+        [bytes(b) for b in _meshing.watertight_faces(unsorted)]
+
+
 def weld_at(positions, keys, order, threads: int, grain: int = 1) -> tuple[np.ndarray, np.ndarray]:
     first, triangles = _meshing.weld_quads(positions, keys, order, threads, grain)
     return np.frombuffer(first, np.int64), np.frombuffer(triangles, np.uint32)

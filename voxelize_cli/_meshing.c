@@ -561,15 +561,250 @@ static void build_sheets(void) {
     }
 }
 
+/* The lattice point p (doubled coordinates) of corner `corner` of cell's face d, and its key: the point
+ * relative to the grid, packed with 3 bits of its sheet among the faces around it. */
+static int64_t corner_key(const grid *g, const int64_t lattice[3], const int64_t *cell, int d, int corner,
+                          int64_t p[3]) {
+    int nrm = FRAME[d][0], u = FRAME[d][1], v = FRAME[d][2], sign = FRAME[d][3];
+    const int du[4] = {-1, 1, 1, -1}, dv[4] = {-1, -1, 1, 1};
+    p[nrm] = 2 * cell[nrm] + sign, p[u] = 2 * cell[u] + du[corner], p[v] = 2 * cell[v] + dv[corner];
+    /* the 8 cells around p: local bit a set for the cell on the + side along axis a */
+    int mask = 0;
+    for (int l = 0; l < 8; l++) {
+        int64_t c[3];
+        for (int a = 0; a < 3; a++) c[a] = (p[a] + (((l >> a) & 1) ? 1 : -1)) / 2;
+        if (occupied(g, c)) mask |= 1 << l;
+    }
+    int local = 0;
+    for (int a = 0; a < 3; a++) local |= (2 * cell[a] > p[a]) << a;
+    int sheet = SHEET[mask][local][nrm];
+    return ((((p[0] - 2 * g->origin[0]) * lattice[1] + (p[1] - 2 * g->origin[1])) * lattice[2] + (p[2] - 2 * g->origin[2]))
+            << 3) |
+           sheet;
+}
+
+/* Edge e (corner e to e + 1) of cell's face d is an edge contact when the cell beside the block across it is
+ * empty and the one beyond that, past the face, is a block: four faces share the edge. Bit e of the result. */
+static uint8_t edge_contacts(const grid *g, const int64_t *cell, int d) {
+    int nrm = FRAME[d][0], u = FRAME[d][1], v = FRAME[d][2], sign = FRAME[d][3];
+    const int side_u[4] = {0, 1, 0, -1}, side_v[4] = {-1, 0, 1, 0};
+    uint8_t contact = 0;
+    for (int e = 0; e < 4; e++) {
+        int64_t beside[3] = {cell[0], cell[1], cell[2]};
+        beside[u] += side_u[e], beside[v] += side_v[e];
+        if (occupied(g, beside)) continue;
+        beside[nrm] += sign;
+        if (occupied(g, beside)) contact |= (uint8_t)(1 << e);
+    }
+    return contact;
+}
+
+static inline int face_exposed(const grid *g, const int64_t *cell, int d) {
+    int64_t nb[3] = {cell[0], cell[1], cell[2]};
+    nb[FRAME[d][0]] += FRAME[d][3];
+    return !occupied(g, nb);
+}
+
+/* ---------------------------------------------------------------- watertight faces on threads
+ *
+ * The same points and quads as one thread makes: the cells are cut into ranges at changes of x, so that a
+ * range's lattice points can be another range's only on the plane between it and the range before. Each range
+ * counts its quads, then writes them at its place (its corners numbered by first use within the range, in a
+ * table of its own); a range's points on its lower plane that the range before has are that range's, the rest
+ * are new, numbered after the new points of the ranges before it, in the range's order. That is the order of
+ * first use over all the cells, as one table gives it. */
+
+#define CELLS_PER_WATERTIGHT_RANGE 32768
+
+typedef struct {
+    const grid *g;
+    int64_t lattice[3];
+    size_t ranges;
+    size_t *cell_at;   /* ranges + 1: each range's first cell (at a change of x) */
+    size_t *quad_at;   /* ranges + 1: each range's first quad */
+    table *tables;     /* ranges: lattice key -> the range's own number */
+    column *points;    /* ranges: each own point (int64 x 3), in order of first use in the range */
+    column *keys;      /* ranges: each own point's key */
+    uint32_t **global; /* ranges: each own point's number in the whole */
+    size_t *fresh;     /* ranges: points not the range before's, then the numbers before the range's */
+    int64_t *quad_verts, *dirs, *blocks;
+    uint8_t *contacts;
+    int *ok;
+} watertight_job;
+
+static void count_range_quads(void *context, size_t r) {
+    watertight_job *j = (watertight_job *)context;
+    size_t n = 0;
+    for (size_t i = j->cell_at[r]; i < j->cell_at[r + 1]; i++)
+        for (int d = 0; d < 6; d++) n += face_exposed(j->g, j->g->cells + 3 * i, d);
+    j->quad_at[r + 1] = n;
+}
+
+static void write_range_quads(void *context, size_t r) {
+    watertight_job *j = (watertight_job *)context;
+    const grid *g = j->g;
+    size_t q = j->quad_at[r], cells = j->cell_at[r + 1] - j->cell_at[r];
+    column *points = j->points + r, *keys = j->keys + r;
+    int ok = table_init(j->tables + r, 6 * cells) && column_init(points, 24, 4 * cells + 1) &&
+             column_init(keys, 8, 4 * cells + 1);
+    for (size_t i = j->cell_at[r]; i < j->cell_at[r + 1] && ok; i++) {
+        const int64_t *cell = g->cells + 3 * i;
+        for (int d = 0; d < 6 && ok; d++) {
+            if (!face_exposed(g, cell, d)) continue;
+            for (int corner = 0; corner < 4 && ok; corner++) {
+                int64_t p[3], key = corner_key(g, j->lattice, cell, d, corner, p);
+                int64_t id = table_put(j->tables + r, key, (int64_t)points->len);
+                if (id == (int64_t)points->len) {
+                    if (!column_reserve(points, 1) || !column_reserve(keys, 1)) {
+                        ok = 0;
+                        break;
+                    }
+                    memcpy((int64_t *)points->data + 3 * points->len++, p, sizeof(p));
+                    ((int64_t *)keys->data)[keys->len++] = key;
+                }
+                j->quad_verts[4 * q + (size_t)corner] = id;
+            }
+            j->contacts[q] = edge_contacts(g, cell, d);
+            j->dirs[q] = d;
+            j->blocks[q] = (int64_t)i;
+            q++;
+        }
+    }
+    j->ok[r] = ok;
+}
+
+/* Range r's points that the range before has (their keys are in its table): numbered as there, later. */
+static void count_fresh_points(void *context, size_t r) {
+    watertight_job *j = (watertight_job *)context;
+    size_t n = j->points[r].len, fresh = 0;
+    uint32_t *global = j->global[r] = malloc((n ? n : 1) * sizeof(uint32_t));
+    if (!global) {
+        j->ok[r] = 0;
+        return;
+    }
+    const int64_t *keys = (const int64_t *)j->keys[r].data;
+    for (size_t l = 0; l < n; l++) {
+        int64_t before = r > 0 ? table_get(j->tables + r - 1, keys[l]) : -1;
+        global[l] = before >= 0 ? UINT32_MAX : 0; /* UINT32_MAX: the range before's, to be looked up */
+        fresh += before < 0;
+    }
+    j->fresh[r] = fresh;
+}
+
+/* Range r's own points numbered (its fresh ones after the ranges before's), its points copied into place. */
+static void number_range_points(void *context, size_t r) {
+    watertight_job *j = (watertight_job *)context;
+    size_t n = j->points[r].len, next = j->fresh[r];
+    uint32_t *global = j->global[r];
+    const int64_t *keys = (const int64_t *)j->keys[r].data, *p = (const int64_t *)j->points[r].data;
+    int64_t *out = (int64_t *)j->points[j->ranges].data;
+    for (size_t l = 0; l < n; l++) {
+        if (global[l] == UINT32_MAX) continue;
+        memcpy(out + 3 * next, p + 3 * l, 3 * sizeof(int64_t));
+        global[l] = (uint32_t)next++;
+    }
+    (void)keys;
+}
+
+/* Range r's quads renumbered: own fresh points from its numbers, the others from the range before's. */
+static void renumber_range_quads(void *context, size_t r) {
+    watertight_job *j = (watertight_job *)context;
+    const uint32_t *global = j->global[r];
+    const int64_t *keys = (const int64_t *)j->keys[r].data;
+    for (size_t c = 4 * j->quad_at[r]; c < 4 * j->quad_at[r + 1]; c++) {
+        int64_t l = j->quad_verts[c];
+        uint32_t id = global[l];
+        if (id == UINT32_MAX) id = j->global[r - 1][table_get(j->tables + r - 1, keys[l])];
+        j->quad_verts[c] = id;
+    }
+}
+
+/* The watertight faces on `threads` threads into the five columns (as the one-thread loop fills them). */
+static int watertight_on_threads(const grid *g, const int64_t lattice[3], int threads, column *points,
+                                 column *quad_verts, column *dirs, column *blocks, column *contacts) {
+    size_t k = g->k, ranges = 4 * (size_t)threads;
+    watertight_job j = {g, {lattice[0], lattice[1], lattice[2]}, 0};
+    j.cell_at = malloc((ranges + 1) * sizeof(size_t));
+    j.quad_at = calloc(ranges + 1, sizeof(size_t));
+    j.tables = calloc(ranges, sizeof(table));
+    j.points = calloc(ranges + 1, sizeof(column)); /* the last: all the points */
+    j.keys = calloc(ranges, sizeof(column));
+    j.global = calloc(ranges, sizeof(uint32_t *));
+    j.fresh = malloc(ranges * sizeof(size_t));
+    j.ok = calloc(ranges, sizeof(int));
+    int ok = j.cell_at && j.quad_at && j.tables && j.points && j.keys && j.global && j.fresh && j.ok;
+    if (ok) { /* ranges of about k / ranges cells, each starting where x changes (none empty) */
+        size_t n = 0;
+        j.cell_at[0] = 0;
+        for (size_t r = 1; r < ranges; r++) {
+            size_t at = k * r / ranges;
+            if (at <= j.cell_at[n]) continue;
+            while (at < k && g->cells[3 * at] == g->cells[3 * (at - 1)]) at++;
+            if (at < k && at > j.cell_at[n]) j.cell_at[++n] = at;
+        }
+        j.cell_at[++n] = k;
+        j.ranges = n;
+        run_tasks(count_range_quads, &j, j.ranges, threads);
+        for (size_t r = 0; r < j.ranges; r++) j.quad_at[r + 1] += j.quad_at[r];
+        size_t q = j.quad_at[j.ranges];
+        ok = column_reserve(quad_verts, q) && column_reserve(dirs, q) && column_reserve(blocks, q) &&
+             column_reserve(contacts, q);
+        if (ok) {
+            j.quad_verts = (int64_t *)quad_verts->data, j.dirs = (int64_t *)dirs->data;
+            j.blocks = (int64_t *)blocks->data, j.contacts = (uint8_t *)contacts->data;
+            run_tasks(write_range_quads, &j, j.ranges, threads);
+            for (size_t r = 0; r < j.ranges; r++) ok &= j.ok[r];
+        }
+        if (ok) {
+            run_tasks(count_fresh_points, &j, j.ranges, threads);
+            size_t total = 0;
+            for (size_t r = 0; r < j.ranges; r++) {
+                ok &= j.ok[r];
+                size_t fresh = j.fresh[r];
+                j.fresh[r] = total;
+                total += fresh;
+            }
+            ok = ok && total < UINT32_MAX && column_reserve(points, total);
+            if (ok) {
+                j.points[j.ranges] = *points;
+                run_tasks(number_range_points, &j, j.ranges, threads);
+                run_tasks(renumber_range_quads, &j, j.ranges, threads);
+                points->len = total;
+                quad_verts->len = dirs->len = blocks->len = contacts->len = q;
+            }
+        }
+    }
+    for (size_t r = 0; j.tables && r < j.ranges; r++) table_free(j.tables + r);
+    for (size_t r = 0; j.points && r < j.ranges; r++) free(j.points[r].data);
+    for (size_t r = 0; j.keys && r < j.ranges; r++) free(j.keys[r].data);
+    for (size_t r = 0; j.global && r < j.ranges; r++) free(j.global[r]);
+    free(j.cell_at), free(j.quad_at), free(j.tables), free(j.points), free(j.keys), free(j.global), free(j.fresh);
+    free(j.ok);
+    return ok;
+}
+
 static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
     PyObject *cells_obj;
-    if (!PyArg_ParseTuple(args, "O", &cells_obj)) return NULL;
+    int threads = 1;
+    Py_ssize_t grain = CELLS_PER_WATERTIGHT_RANGE;
+    if (!PyArg_ParseTuple(args, "O|in", &cells_obj, &threads, &grain)) return NULL;
+    if (threads < 1 || grain < 1) {
+        PyErr_SetString(PyExc_ValueError, "watertight_faces needs threads and grain >= 1");
+        return NULL;
+    }
     buffer cells;
     if (!get_array(cells_obj, &cells, I64, 0, "cells")) return NULL;
     size_t k;
     if (!check_rows(&cells, 3, (size_t)-1, "cells", &k)) {
         release(&cells);
         return NULL;
+    }
+    size_t most = k / (size_t)grain; /* threads: at least `grain` cells each */
+    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
+    if (threads > 1) { /* ranges at changes of x: the cells must come in x order (the surface and solid modes') */
+        const int64_t *c = AS(int64_t, cells);
+        for (size_t i = 1; i < k && threads > 1; i++)
+            if (c[3 * i] < c[3 * (i - 1)]) threads = 1;
     }
     grid g;
     table vertex_ids = {0};
@@ -578,67 +813,41 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
              column_init(&blocks, 8, 3 * k) & column_init(&contacts, 1, 3 * k);
     int status = 1;
     Py_BEGIN_ALLOW_THREADS;
-    status = ok ? grid_init(&g, AS(int64_t, cells), k, 1) : 0;
-    if (status == 1 && !table_init(&vertex_ids, 6 * k)) status = 0;
+    status = ok ? grid_init(&g, AS(int64_t, cells), k, threads) : 0;
     /* lattice points in doubled coordinates, relative to the grid, packed with 3 bits of sheet */
     int64_t lattice[3] = {0, 0, 0};
     if (status == 1)
         for (int a = 0; a < 3; a++) lattice[a] = 2 * g.dims[a] + 1;
-    for (size_t i = 0; i < k && status == 1; i++) {
-        const int64_t *cell = g.cells + 3 * i;
-        for (int d = 0; d < 6 && status == 1; d++) {
-            int nrm = FRAME[d][0], u = FRAME[d][1], v = FRAME[d][2], sign = FRAME[d][3];
-            int64_t nb[3] = {cell[0], cell[1], cell[2]};
-            nb[nrm] += sign;
-            if (occupied(&g, nb)) continue;
-            if (!column_reserve(&quad_verts, 1) || !column_reserve(&dirs, 1) || !column_reserve(&blocks, 1) ||
-                !column_reserve(&contacts, 1)) {
-                status = 0;
-                break;
-            }
-            int64_t *qv = (int64_t *)quad_verts.data + 4 * quad_verts.len++;
-            const int du[4] = {-1, 1, 1, -1}, dv[4] = {-1, -1, 1, 1};
-            for (int corner = 0; corner < 4; corner++) {
-                int64_t p[3];
-                p[nrm] = 2 * cell[nrm] + sign, p[u] = 2 * cell[u] + du[corner], p[v] = 2 * cell[v] + dv[corner];
-                /* the 8 cells around p: local bit a set for the cell on the + side along axis a */
-                int mask = 0;
-                for (int l = 0; l < 8; l++) {
-                    int64_t c[3];
-                    for (int a = 0; a < 3; a++) c[a] = (p[a] + (((l >> a) & 1) ? 1 : -1)) / 2;
-                    if (occupied(&g, c)) mask |= 1 << l;
+    if (status == 1 && threads > 1) {
+        status = watertight_on_threads(&g, lattice, threads, &points, &quad_verts, &dirs, &blocks, &contacts);
+    } else {
+        if (status == 1 && !table_init(&vertex_ids, 6 * k)) status = 0;
+        for (size_t i = 0; i < k && status == 1; i++) {
+            const int64_t *cell = g.cells + 3 * i;
+            for (int d = 0; d < 6 && status == 1; d++) {
+                if (!face_exposed(&g, cell, d)) continue;
+                if (!column_reserve(&quad_verts, 1) || !column_reserve(&dirs, 1) || !column_reserve(&blocks, 1) ||
+                    !column_reserve(&contacts, 1)) {
+                    status = 0;
+                    break;
                 }
-                int local = 0;
-                for (int a = 0; a < 3; a++) local |= (2 * cell[a] > p[a]) << a;
-                int sheet = SHEET[mask][local][nrm];
-                int64_t key = ((((p[0] - 2 * g.origin[0]) * lattice[1] + (p[1] - 2 * g.origin[1])) * lattice[2] +
-                                (p[2] - 2 * g.origin[2]))
-                               << 3) |
-                              sheet;
-                int64_t id = table_put(&vertex_ids, key, (int64_t)points.len);
-                if (id == (int64_t)points.len) {
-                    if (!column_reserve(&points, 1)) {
-                        status = 0;
-                        break;
+                int64_t *qv = (int64_t *)quad_verts.data + 4 * quad_verts.len++;
+                for (int corner = 0; corner < 4; corner++) {
+                    int64_t p[3], key = corner_key(&g, lattice, cell, d, corner, p);
+                    int64_t id = table_put(&vertex_ids, key, (int64_t)points.len);
+                    if (id == (int64_t)points.len) {
+                        if (!column_reserve(&points, 1)) {
+                            status = 0;
+                            break;
+                        }
+                        memcpy((int64_t *)points.data + 3 * points.len++, p, sizeof(p));
                     }
-                    memcpy((int64_t *)points.data + 3 * points.len++, p, sizeof(p));
+                    qv[corner] = id;
                 }
-                qv[corner] = id;
+                ((uint8_t *)contacts.data)[contacts.len++] = edge_contacts(&g, cell, d);
+                ((int64_t *)dirs.data)[dirs.len++] = d;
+                ((int64_t *)blocks.data)[blocks.len++] = (int64_t)i;
             }
-            /* edge e (corner e to e + 1) is an edge contact when the cell beside the block across it is empty
-               and the one beyond that, past the face, is a block: four faces share the edge */
-            const int side_u[4] = {0, 1, 0, -1}, side_v[4] = {-1, 0, 1, 0};
-            uint8_t contact = 0;
-            for (int e = 0; e < 4; e++) {
-                int64_t beside[3] = {cell[0], cell[1], cell[2]};
-                beside[u] += side_u[e], beside[v] += side_v[e];
-                if (occupied(&g, beside)) continue;
-                beside[nrm] += sign;
-                if (occupied(&g, beside)) contact |= (uint8_t)(1 << e);
-            }
-            ((uint8_t *)contacts.data)[contacts.len++] = contact;
-            ((int64_t *)dirs.data)[dirs.len++] = d;
-            ((int64_t *)blocks.data)[blocks.len++] = (int64_t)i;
         }
     }
     table_free(&vertex_ids);
@@ -1060,8 +1269,9 @@ static PyMethodDef methods[] = {
      "block_faces(cells, colors_u32, merge[, scale[, threads[, grain]]]) -> (corners, dir_u8, color_u32) buffers: "
      "culled or greedy quads, the same for any number of threads (each takes at least `grain` cells)"},
     {"watertight_faces", py_watertight_faces, METH_VARARGS,
-     "watertight_faces(cells) -> (points, quad_vertices, dir, block, contact) buffers: culled quads, shared "
-     "vertices, and per quad the bits of its edges where blocks touch along an edge only"},
+     "watertight_faces(cells[, threads[, grain]]) -> (points, quad_vertices, dir, block, contact) buffers: culled "
+     "quads, shared vertices, and per quad the bits of its edges where blocks touch along an edge only; the same "
+     "for any number of threads (each takes at least `grain` cells; cells out of x order take one)"},
     {"weld_quads", py_weld_quads, METH_VARARGS,
      "weld_quads(positions_u32 (4 q, 3), keys_u32 (q,), order_i64 (q,) or empty[, threads[, grain]]) -> (first_i64, "
      "triangles_u32) buffers: corners with equal position bits and quad key made one, in order of first use, the "

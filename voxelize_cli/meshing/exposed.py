@@ -94,7 +94,7 @@ def mesh_watertight(blocks: Blocks) -> CubeMesh:
     still carry the four faces on one pair of vertices: each block's pair gets a vertex of its own at the
     edge's midpoint (`_split_shared_edges`), so the two copies of the edge are distinct.
     """
-    points, quads, _, block, contact = _meshing.watertight_faces(_cells(blocks))
+    points, quads, _, block, contact = _meshing.watertight_faces(_cells(blocks), worker_threads(), GRAIN_CELLS // 2)
     points = np.frombuffer(points, np.int64).reshape(-1, 3)
     quads = np.frombuffer(quads, np.int64).reshape(-1, 4)
     block = np.frombuffer(block, np.int64)
