@@ -14,13 +14,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import IN_CI, ROOT, need_models, run_blender
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from oracles.text_columns import decimal_field, integer_field, join_rows
 
 from voxelize_cli import convert
 from voxelize_cli.colors import rgba_keys
 from voxelize_cli.data import CubeMesh, VoxelGrid
 from voxelize_cli.errors import OptionError, OutputError
 from voxelize_cli.io.registry import read_metadata
-from voxelize_cli.io.text_columns import decimal_field, integer_field, join_rows
 from voxelize_cli.io.threemf import write_3mf
 from voxelize_cli.meshing import WATERTIGHT
 from voxelize_cli.meshing.certify import certify_manifold
@@ -153,6 +155,36 @@ def test_text_columns():
     x = rng.normal(0, 1000, 10_000)
     back = np.array(join_rows([decimal_field(x), b" "]).decode().split(), float)
     assert np.abs(back - x).max() <= 5e-10 * (1 + 1e-6)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-1e8, 1e8) | st.sampled_from([0.0, -0.0, 0.5e-9, -0.5e-9, 1.5e-9, 2.5e-9, 4.9999999995]),
+                min_size=3, max_size=90).map(lambda v: v[:len(v) // 3 * 3]), st.sampled_from([6, 9]),
+       st.sampled_from([1, 2, 3, 7]))
+def test_the_3mf_text_is_what_numpy_made(values, places, threads):
+    # the compiled "%.Nt" and "%d" against the numpy text columns they replaced (tests/oracles/text_columns.py)
+    from voxelize_cli import _parsers
+
+    xyz = np.array(values, np.float64).reshape(-1, 3)
+    fields = [decimal_field(xyz[:, a], places) for a in range(3)]
+    expected = join_rows([b'<vertex x="', fields[0], b'" y="', fields[1], b'" z="', fields[2], b'"/>\n']) \
+        if len(xyz) else b""
+    fmt = f'<vertex x="%.{places}t" y="%.{places}t" z="%.{places}t"/>'
+    assert _parsers.format_rows(xyz, fmt, threads) == expected
+    ids = np.abs(np.round(xyz * 1000)).astype(np.int64)
+    expected = join_rows([b"<t v1=\"", integer_field(ids[:, 0]), b'" v2="', integer_field(ids[:, 1]), b'" v3="',
+                          integer_field(ids[:, 2]), b'"/>\n']) if len(ids) else b""
+    assert _parsers.format_rows(ids, '<t v1="%d" v2="%d" v3="%d"/>', threads) == expected
+
+
+def test_3mf_text_refuses_what_numpy_refused():
+    from voxelize_cli import _parsers
+
+    for bad in (2.0**62 / 1e9, np.inf, np.nan):
+        with pytest.raises(ValueError, match="2\\^62"):
+            decimal_field(np.array([bad]))
+        with pytest.raises(ValueError, match="2\\^62"):
+            _parsers.format_rows(np.array([[bad]]), "%.9t")
 
 
 def prusa_slicer() -> str:

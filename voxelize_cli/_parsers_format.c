@@ -5,14 +5,17 @@
  * The line format may hold text, "%%" and conversions of the array's kind only: "%d" for int64, "%.Ng" and
  * "%.Nf" (0 <= N <= 17) for float64, one a column. C's printf rounds as Python does (both exactly, half to
  * even on the exact binary value); Python spells every NaN "nan" where C may write "-nan", so NaN is written
- * here. Part of the _parsers module, built as one unit with the others: _parsers.c includes it.
+ * here. One conversion is not Python's: "%.Nt", a decimal of N places (N <= 17) as numpy makes it (the value's
+ * magnitude times 10^N rounded half to even, in float64), without trailing zeros, without a point for a whole
+ * number and without "-0" (3MF's coordinates); a value whose scaled magnitude is not below 2^62 (or is not
+ * finite) is refused. Part of the _parsers module, built as one unit with the others: _parsers.c includes it.
  */
 
 #define FORMAT_MAX_COLUMNS 64
 #define ROWS_PER_FORMAT_RANGE 16384 /* fewer rows than this a thread: fewer threads */
 
 typedef struct {
-    char kind;      /* 'd', 'g' or 'f' */
+    char kind;      /* 'd', 'g', 'f' or 't' */
     int precision;  /* for g and f */
     size_t text_at; /* the text before this conversion: text[text_at .. next text_at) */
     size_t text_len;
@@ -62,17 +65,17 @@ static int parse_line_format(const char *fmt, size_t len, int columns, int is_fl
             int precision = fmt[i + 1] - '0';
             i += 2;
             if (i < len && fmt[i] >= '0' && fmt[i] <= '9') precision = 10 * precision + (fmt[i++] - '0');
-            if (precision > 17 || i >= len || (fmt[i] != 'g' && fmt[i] != 'f')) {
-                PyErr_SetString(PyExc_ValueError, "conversions are %d, %.Ng or %.Nf with N from 0 to 17");
+            if (precision > 17 || i >= len || (fmt[i] != 'g' && fmt[i] != 'f' && fmt[i] != 't')) {
+                PyErr_SetString(PyExc_ValueError, "conversions are %d, %.Ng, %.Nf or %.Nt with N from 0 to 17");
                 return 0;
             }
             c->kind = fmt[i++], c->precision = precision;
         } else {
-            PyErr_SetString(PyExc_ValueError, "conversions are %d, %.Ng or %.Nf with N from 0 to 17");
+            PyErr_SetString(PyExc_ValueError, "conversions are %d, %.Ng, %.Nf or %.Nt with N from 0 to 17");
             return 0;
         }
         if ((c->kind == 'd') == is_float) {
-            PyErr_SetString(PyExc_ValueError, is_float ? "float64 rows take %.Ng or %.Nf conversions"
+            PyErr_SetString(PyExc_ValueError, is_float ? "float64 rows take %.Ng, %.Nf or %.Nt conversions"
                                                         : "int64 rows take %d conversions");
             return 0;
         }
@@ -105,6 +108,44 @@ static inline int put_text(column *c, const char *s, size_t len) {
     return 1;
 }
 
+/* The decimal digits of v (as "%lld" writes them) into out (at least 21 bytes); their count. */
+static int integer_text(int64_t v, char *out) {
+    char digits[20];
+    int n = 0, len = 0;
+    uint64_t u = v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; /* INT64_MIN too */
+    do digits[n++] = (char)('0' + u % 10), u /= 10;
+    while (u);
+    if (v < 0) out[len++] = '-';
+    while (n) out[len++] = digits[--n];
+    out[len] = 0;
+    return len;
+}
+
+/* "%.Nt" of x into out (at least 40 bytes): its length, or -1 when |x| 10^N is not below 2^62 or not finite. */
+static int trimmed_decimal(double x, int places, char *out) {
+    static const double POWERS[18] = {1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13,
+                                      1e14, 1e15, 1e16, 1e17};
+    double scaled = nearbyint(fabs(x) * POWERS[places]); /* numpy's round: half to even */
+    if (!(scaled < 0x1p62)) return -1;                   /* NaN fails too */
+    int64_t fixed = (int64_t)scaled, power = 1;
+    for (int i = 0; i < places; i++) power *= 10;
+    int64_t whole = fixed / power, fraction = fixed % power;
+    int n = 0;
+    if (x < 0 && fixed > 0) out[n++] = '-';
+    n += integer_text(whole, out + n);
+    if (fraction > 0) {
+        char digits[18];
+        for (int i = places - 1; i >= 0; i--) digits[i] = (char)('0' + fraction % 10), fraction /= 10;
+        int last = places - 1;
+        while (digits[last] == '0') last--;
+        out[n++] = '.';
+        memcpy(out + n, digits, (size_t)last + 1);
+        n += last + 1;
+        out[n] = 0;
+    }
+    return n;
+}
+
 static void format_range(void *context, size_t r) {
     format_job *j = (format_job *)context;
     const line_format *f = j->f;
@@ -118,11 +159,20 @@ static void format_range(void *context, size_t r) {
             ok = put_text(out, f->text + c->text_at, c->text_len);
             int n;
             if (!j->is_float) {
-                n = snprintf(number, sizeof number, "%lld", (long long)((const int64_t *)j->values)[i * (size_t)f->columns + (size_t)k]);
+                n = integer_text(((const int64_t *)j->values)[i * (size_t)f->columns + (size_t)k], number);
             } else {
                 double x = ((const double *)j->values)[i * (size_t)f->columns + (size_t)k];
-                if (isnan(x)) n = snprintf(number, sizeof number, "nan");
-                else n = snprintf(number, sizeof number, c->kind == 'g' ? "%.*g" : "%.*f", c->precision, x);
+                if (c->kind == 't') {
+                    n = trimmed_decimal(x, c->precision, number);
+                    if (n < 0) {
+                        j->ok[r] = -1; /* a value this conversion refuses */
+                        return;
+                    }
+                } else if (isnan(x)) {
+                    n = snprintf(number, sizeof number, "nan");
+                } else {
+                    n = snprintf(number, sizeof number, c->kind == 'g' ? "%.*g" : "%.*f", c->precision, x);
+                }
             }
             ok = ok && n > 0 && (size_t)n < sizeof number && put_text(out, number, (size_t)n);
         }
@@ -180,8 +230,9 @@ static PyObject *py_format_rows(PyObject *self, PyObject *args) {
     Py_END_ALLOW_THREADS;
     PyBuffer_Release(&view);
     size_t total = 0;
-    int all = 1;
-    for (size_t r = 0; r < ranges; r++) all &= ok[r], total += parts[r].len;
+    int all = 1, refused = 0;
+    for (size_t r = 0; r < ranges; r++) all &= ok[r] == 1, refused |= ok[r] == -1, total += parts[r].len;
+    if (refused) PyErr_SetString(PyExc_ValueError, "%.Nt takes finite values below 2^62 / 10^N");
     PyObject *result = all ? PyBytes_FromStringAndSize(NULL, (Py_ssize_t)total) : NULL;
     if (result) {
         char *at = PyBytes_AS_STRING(result);

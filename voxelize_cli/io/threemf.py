@@ -4,7 +4,8 @@
 One mesh object with shared vertices, each triangle's colour a base material of one `basematerials`
 group (the core specification's own colours, which readers without the materials extension read too),
 the model's unit on the root (millimetre by default: a block of --block-size 2 is 2 mm), coordinates to
-the nanometre (in microns: to the picometre), written in numpy (`text_columns`). The archive is
+the nanometre (in microns: to the picometre), written in compiled code on all threads (`_parsers.format_rows`,
+whose "%.Nt" is the decimal that numpy's rounding gives, trimmed). The archive is
 deterministic (fixed member times and order). The voxelize metadata is a namespaced model metadata entry.
 """
 
@@ -16,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from .. import __version__, _parsers
 from ..choices import DEFAULT_UNIT
 from ..data import CubeMesh
 from ..errors import FormatLimitError
+from ..threads import worker_threads
 from .registry import register_writer, world_positions
-from .text_columns import decimal_field, integer_field, join_rows
 
 _CONTENT_TYPES = """<?xml version="1.0" encoding="UTF-8"?>
 <Types xmlns="http://schemas.openxmlformats.org/package/2006/content-types">
@@ -59,15 +60,16 @@ def _model_xml(mesh: CubeMesh, metadata: dict | None, unit: str) -> bytes:
                       for r, g, b, a in palette.tolist()))
     out.write('</basematerials>\n<object id="2" type="model" pid="1" pindex="0">\n<mesh>\n<vertices>\n')
     head = out.getvalue().encode("utf-8")
-    try:  # nanometre decimals (positions are multiples of half a block)
-        fields = [decimal_field(positions[:, axis], 6 if unit == "micron" else 9) for axis in range(3)]
+    places = 6 if unit == "micron" else 9
+    threads = worker_threads()
+    try:  # nanometre decimals (positions are multiples of half a block), trimmed
+        vertices = _parsers.format_rows(np.ascontiguousarray(positions, np.float64),
+                                        f'<vertex x="%.{places}t" y="%.{places}t" z="%.{places}t"/>', threads)
     except ValueError:
         raise FormatLimitError("the model's coordinates are too large for 3MF at this block size; scale the model "
                                "down or use a larger --block-size") from None
-    vertices = join_rows([b'<vertex x="', fields[0], b'" y="', fields[1], b'" z="', fields[2], b'"/>\n'])
-    triangles = join_rows([b'<triangle v1="', integer_field(mesh.indices[:, 0]), b'" v2="',
-                           integer_field(mesh.indices[:, 1]), b'" v3="', integer_field(mesh.indices[:, 2]),
-                           b'" pid="1" p1="', integer_field(material.reshape(-1)), b'"/>\n'])
+    rows = np.column_stack([mesh.indices.astype(np.int64), material.reshape(-1).astype(np.int64)])
+    triangles = _parsers.format_rows(rows, '<triangle v1="%d" v2="%d" v3="%d" pid="1" p1="%d"/>', threads)
     tail = b'</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="2"/>\n</build>\n</model>\n'
     return b"".join([head, vertices, b"</vertices>\n<triangles>\n", triangles, tail])
 

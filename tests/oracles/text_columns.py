@@ -1,4 +1,5 @@
-"""Lines of text made from numeric columns in numpy, without a Python loop over the rows: each field is a
+"""The 3MF writer's text columns as numpy made them before `_parsers.format_rows` (its "%.Nt" and "%d"): an
+oracle for the tests. Lines of text made from numeric columns in numpy, without a Python loop over the rows: each field is a
 matrix of ASCII digits padded with zero bytes, the line is the fields and the fixed text between them side by
 side, and the padding is squeezed out of the whole block at once.
 """
