@@ -125,6 +125,7 @@ CONVERSIONS = [("glb", {}), ("glb", {"mesh": "culled"}), ("glb", {"watertight": 
 def small_grains(monkeypatch):
     """The meshers', the weld's and the key sorts' grains at a few blocks, so that a sample is cut as a big model
     is."""
+    from voxelize_cli import gather
     from voxelize_cli.io.gltf import layout
     from voxelize_cli.meshing import exposed
     from voxelize_cli.voxelizers import grid, kernels
@@ -133,6 +134,7 @@ def small_grains(monkeypatch):
     monkeypatch.setattr(layout, "WELD_GRAIN_QUADS", 16)
     monkeypatch.setattr(grid, "GRAIN_KEYS", 64)
     monkeypatch.setattr(kernels, "GRAIN_KEYS", 64)
+    monkeypatch.setattr(gather, "GRAIN_ROWS", 16)
 
 
 @pytest.mark.parametrize("extension, options", CONVERSIONS + [(f, {}) for f in

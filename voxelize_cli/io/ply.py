@@ -20,8 +20,9 @@ import numpy as np
 
 from .. import __version__, _parsers
 from ..colors import rgba_bytes_to_linear
-from ..data import Material, Mesh, SourceMesh
+from ..data import Material, Mesh, QuadMesh, SourceMesh
 from ..errors import ParseError
+from ..gather import in_row_ranges
 from .companions import ModelFiles
 from .registry import register_reader, register_writer, world_positions
 from .trimesh_read import read_with_trimesh
@@ -179,29 +180,52 @@ _RGB = [("red", "u1"), ("green", "u1"), ("blue", "u1")]
 _PLY_TYPES = {"<f4": "float", "<f8": "double", "u1": "uchar"}
 
 
+def _fill_vertices(rows: np.ndarray, positions: np.ndarray, normals: np.ndarray | None,
+                   colors: np.ndarray | None) -> None:
+    """Rows of the vertex table: (n, 3) positions, (n, 3) normals and (n, 4) sRGB colours (their RGB) if given."""
+    for i, axis in enumerate("xyz"):
+        rows[axis] = positions[:, i]
+        if normals is not None:
+            rows["n" + axis] = normals[:, i]
+    for i, (channel, _) in enumerate(_RGB):
+        if colors is not None:
+            rows[channel] = colors[:, i]
+
+
+def _fill_faces(rows: np.ndarray, indices: np.ndarray, colors: np.ndarray | None) -> None:
+    """Rows of the face table: (t, 3) vertex indices and (t, 4) sRGB colours (their RGB) if given."""
+    rows["n"] = 3
+    rows["vertex_indices"] = indices
+    for i, (channel, _) in enumerate(_RGB):
+        if colors is not None:
+            rows[channel] = colors[:, i]
+
+
 def write_ply(mesh: Mesh, name: str, metadata: dict | None = None) -> dict[str, list]:
     """Encode `mesh` as binary PLY; colours (per vertex or per face) are sRGB bytes, as shown."""
     # A mesh in a local frame (far from the origin, or extreme sizes) is written in model space as doubles:
     # PLY has no transform, and float32 would lose it.
     positions = world_positions(mesh) if mesh.framed else mesh.positions
-    normals, colors = mesh.vertex_normals(), mesh.vertex_colors()
-    face_colors = mesh.triangle_colors() if colors is None else None  # per vertex where the vertices have them
-    vertex_fields = ((_POSITION_DOUBLE if mesh.framed else _POSITION) + (_NORMAL if normals is not None else [])
-                     + (_RGB if colors is not None else []))
+    # a QuadMesh has normals and colours per corner, made here a range of quads at a time; a CubeMesh, colours
+    # per triangle
+    quads = isinstance(mesh, QuadMesh)
+    vertex_fields = (_POSITION_DOUBLE if mesh.framed else _POSITION) + (_NORMAL + _RGB if quads else [])
     vertices = np.empty(len(mesh.positions), dtype=np.dtype(vertex_fields))
-    for i, axis in enumerate("xyz"):
-        vertices[axis] = positions[:, i]
-        if normals is not None:
-            vertices["n" + axis] = normals[:, i]
-    face_fields = [("n", "u1"), ("vertex_indices", "<u4", (3,))] + (_RGB if face_colors is not None else [])
-    faces = np.empty(len(mesh.indices), dtype=np.dtype(face_fields))
-    faces["n"] = 3
-    faces["vertex_indices"] = mesh.indices
-    for i, (channel, _) in enumerate(_RGB):
-        if colors is not None:
-            vertices[channel] = colors[:, i]
-        if face_colors is not None:
-            faces[channel] = face_colors[:, i]
+    face_fields = [("n", "u1"), ("vertex_indices", "<u4", (3,))] + ([] if quads else _RGB)
+    if isinstance(mesh, QuadMesh):
+        faces = np.empty(mesh.triangle_count, dtype=np.dtype(face_fields))
+
+        def quad_rows(lo: int, hi: int) -> None:
+            _fill_vertices(vertices[4 * lo:4 * hi], positions[4 * lo:4 * hi], mesh.normals_of(lo, hi),
+                           mesh.colors_of(lo, hi))
+            _fill_faces(faces[2 * lo:2 * hi], mesh.indices_of(lo, hi), None)
+
+        in_row_ranges(quad_rows, mesh.quad_count)  # the interleaved rows in ranges, on all threads
+    else:
+        faces = np.empty(len(mesh.indices), dtype=np.dtype(face_fields))
+        face_colors = mesh.triangle_colors()
+        in_row_ranges(lambda lo, hi: _fill_vertices(vertices[lo:hi], positions[lo:hi], None, None), len(vertices))
+        in_row_ranges(lambda lo, hi: _fill_faces(faces[lo:hi], mesh.indices[lo:hi], face_colors[lo:hi]), len(faces))
     header = "\n".join([
         "ply",
         "format binary_little_endian 1.0",
