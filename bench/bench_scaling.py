@@ -123,7 +123,7 @@ RUNS = {
     "dragon1024-ply": ("dragon.obj", 1024, ["--format", "ply"]),
     "dragon1024-obj": ("dragon.obj", 1024, ["--format", "obj"]),
     "dragon512-3mf": ("dragon.obj", 512, ["--format", "3mf"]),
-    "dragon512-stl": ("dragon.obj", 512, ["--format", "stl"]),
+    "spot512-stl": ("spot", 512, ["--format", "stl"]),
     "dragon1024-vox": ("dragon.obj", 1024, ["--format", "vox"]),
     "dragon1024-npz": ("dragon.obj", 1024, ["--format", "npz"]),
     "dragon1024-solid": ("dragon.obj", 1024, ["--mode", "solid"]),

@@ -94,6 +94,29 @@ def test_weld_quads_is_the_same_on_any_number_of_threads(points, data):
         assert f.tolist() == first.tolist() and t.tolist() == triangles.tolist()
 
 
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), st.integers(0, 2), st.sampled_from([0, 7, 2**31])), max_size=200),
+       st.sampled_from((1, *THREADS)))
+def test_number_rows_numbers_equal_rows_by_first_occurrence(rows, threads):
+    table = np.array(rows, np.uint32).reshape(-1, 3)
+    ids = np.empty(len(table), np.uint32)
+    (first,) = _meshing.number_rows(table, ids, threads, 1)
+    seen: dict = {}
+    expected = [seen.setdefault(row, len(seen)) for row in rows]  # by hand: the number of its first occurrence
+    assert ids.tolist() == expected
+    assert np.frombuffer(first, np.int64).tolist() == [rows.index(row) for row in seen]
+
+
+def test_number_rows_checks_what_it_is_given():
+    rows = np.zeros((4, 3), np.uint32)
+    for args, words in [((rows, np.empty(3, np.uint32)), "ids must have 4 rows"),
+                        ((rows.astype(np.float32), np.empty(4, np.uint32)), "rows must hold uint32"),
+                        ((rows, rows[:, 0]), "C-contiguous"), ((rows, np.empty(4, np.uint32), 0), "threads"),
+                        ((np.zeros((4, 2), np.uint32), np.empty(4, np.uint32)), "rows of 3")]:
+        with pytest.raises(ValueError, match=words):
+            _meshing.number_rows(*args)
+
+
 def test_weld_of_shared_corners_by_hand_on_threads():
     # four unit quads in a row along x, all of one key: 10 distinct corners (5 x 2), numbered as first met
     quads = [[(x, 0, 0), (x + 1, 0, 0), (x + 1, 1, 0), (x, 1, 0)] for x in range(4)]

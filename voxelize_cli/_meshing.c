@@ -888,9 +888,10 @@ typedef struct {
 } weld_corner;
 
 typedef struct {
-    const uint32_t *pos, *key;
+    const uint32_t *pos, *key; /* key: NULL for none (0) */
     const int64_t *order; /* or NULL: the quads as they are */
-    size_t m;             /* quads welded */
+    size_t m;             /* quads welded (or rows, with per = 1) */
+    size_t per;           /* corners an item: 4 (quads, each with its key) or 1 (rows, numbered: ids) */
     size_t ranges;        /* consecutive ranges of quads, one task each */
     size_t *counts;       /* ranges x WELD_PARTS: corners of each range in each part, then where they go */
     size_t part_at[WELD_PARTS + 1];
@@ -899,7 +900,8 @@ typedef struct {
     uint32_t *number;     /* 4 m: for a first corner, its vertex's number */
     size_t *firsts;       /* ranges: the first corners in each range, then the numbers before the range */
     int *ok;              /* parts */
-    column first_rows, triangles;
+    column first_rows, triangles; /* triangles: per = 4; per = 1 writes each row's number to ids */
+    uint32_t *ids;
 } weld_job;
 
 static inline size_t weld_range_start(const weld_job *j, size_t r) {
@@ -910,14 +912,16 @@ static inline size_t quad_at(const weld_job *j, size_t k) { return j->order ? (s
 
 static inline uint32_t weld_part(uint64_t h) { return (uint32_t)(h >> (64 - WELD_PART_BITS)); }
 
+static inline uint32_t key_of(const weld_job *j, size_t item) { return j->key ? j->key[item] : 0; }
+
 /* The corners of the quad WELD_AHEAD places on, fetched while this one is read: in slab order the quads come
  * from all over the mesh, and memory, not arithmetic, is the cost. */
 #define WELD_AHEAD 16
 static inline void fetch_quad_ahead(const weld_job *j, size_t k, size_t end) {
     if (!j->order || k + WELD_AHEAD >= end) return;
     size_t later = (size_t)j->order[k + WELD_AHEAD];
-    __builtin_prefetch(j->pos + 12 * later), __builtin_prefetch(j->pos + 12 * later + 8);
-    __builtin_prefetch(j->key + later);
+    __builtin_prefetch(j->pos + 3 * j->per * later), __builtin_prefetch(j->pos + 3 * j->per * later + 8);
+    if (j->key) __builtin_prefetch(j->key + later);
 }
 
 static void count_weld_parts(void *context, size_t r) {
@@ -926,7 +930,7 @@ static void count_weld_parts(void *context, size_t r) {
     for (size_t k = weld_range_start(j, r); k < end; k++) {
         fetch_quad_ahead(j, k, end);
         size_t quad = quad_at(j, k);
-        for (int c = 0; c < 4; c++) count[weld_part(corner_hash(j->pos + 3 * (4 * quad + (size_t)c), j->key[quad]))]++;
+        for (size_t c = 0; c < j->per; c++) count[weld_part(corner_hash(j->pos + 3 * (j->per * quad + c), key_of(j, quad)))]++;
     }
 }
 
@@ -936,10 +940,10 @@ static void scatter_weld_parts(void *context, size_t r) {
     for (size_t k = weld_range_start(j, r); k < end; k++) {
         fetch_quad_ahead(j, k, end);
         size_t quad = quad_at(j, k);
-        for (int c = 0; c < 4; c++) {
-            const uint32_t *p = j->pos + 3 * (4 * quad + (size_t)c);
-            j->parted[at[weld_part(corner_hash(p, j->key[quad]))]++] =
-                (weld_corner){{p[0], p[1], p[2]}, j->key[quad], (uint32_t)(4 * k + (size_t)c)};
+        uint32_t key = key_of(j, quad);
+        for (size_t c = 0; c < j->per; c++) {
+            const uint32_t *p = j->pos + 3 * (j->per * quad + c);
+            j->parted[at[weld_part(corner_hash(p, key))]++] = (weld_corner){{p[0], p[1], p[2]}, key, (uint32_t)(j->per * k + c)};
         }
     }
 }
@@ -978,7 +982,7 @@ static void weld_part_task(void *context, size_t t) {
 static void count_firsts(void *context, size_t r) {
     weld_job *j = (weld_job *)context;
     size_t n = 0;
-    for (size_t s = 4 * weld_range_start(j, r); s < 4 * weld_range_start(j, r + 1); s++) n += j->first[s] == s;
+    for (size_t s = j->per * weld_range_start(j, r); s < j->per * weld_range_start(j, r + 1); s++) n += j->first[s] == s;
     j->firsts[r] = n;
 }
 
@@ -988,18 +992,22 @@ static void number_firsts(void *context, size_t r) {
     uint32_t next = (uint32_t)j->firsts[r];
     int64_t *rows = (int64_t *)j->first_rows.data;
     for (size_t k = weld_range_start(j, r); k < weld_range_start(j, r + 1); k++)
-        for (size_t c = 0; c < 4; c++) {
-            size_t s = 4 * k + c;
+        for (size_t c = 0; c < j->per; c++) {
+            size_t s = j->per * k + c;
             if (j->first[s] != s) continue;
-            rows[next] = (int64_t)(4 * quad_at(j, k) + c);
+            rows[next] = (int64_t)(j->per * quad_at(j, k) + c);
             j->number[s] = next++;
         }
 }
 
-/* Range r's triangles: each corner's vertex is its first corner's number. */
+/* Range r's triangles (or rows' numbers): each corner's vertex is its first corner's number. */
 static void weld_triangles(void *context, size_t r) {
     weld_job *j = (weld_job *)context;
     uint32_t *tri = (uint32_t *)j->triangles.data;
+    if (j->per == 1) {
+        for (size_t k = weld_range_start(j, r); k < weld_range_start(j, r + 1); k++) j->ids[k] = j->number[j->first[k]];
+        return;
+    }
     for (size_t k = weld_range_start(j, r); k < weld_range_start(j, r + 1); k++) {
         uint32_t ids[4];
         for (size_t c = 0; c < 4; c++) {
@@ -1011,7 +1019,7 @@ static void weld_triangles(void *context, size_t r) {
 
 static int weld_on_threads(weld_job *j, int threads) {
     j->ranges = 4 * (size_t)threads;
-    size_t corners = 4 * j->m;
+    size_t corners = j->per * j->m;
     j->counts = calloc(j->ranges * WELD_PARTS, sizeof(size_t));
     j->firsts = malloc(j->ranges * sizeof(size_t));
     j->ok = malloc(WELD_PARTS * sizeof(int));
@@ -1019,7 +1027,7 @@ static int weld_on_threads(weld_job *j, int threads) {
     j->first = malloc(corners * sizeof(uint32_t));
     j->number = NULL;
     int ok = j->counts && j->firsts && j->ok && j->parted && j->first &&
-             column_init(&j->triangles, 3 * sizeof(uint32_t), 2 * j->m + 1);
+             (j->per == 1 || column_init(&j->triangles, 3 * sizeof(uint32_t), 2 * j->m + 1));
     if (ok) {
         huge_pages(j->parted, corners * sizeof(weld_corner));
         huge_pages(j->first, corners * sizeof(uint32_t));
@@ -1054,7 +1062,7 @@ static int weld_on_threads(weld_job *j, int threads) {
             j->first_rows.len = total;
             run_tasks(number_firsts, j, j->ranges, threads);
             run_tasks(weld_triangles, j, j->ranges, threads);
-            j->triangles.len = 2 * j->m;
+            if (j->per == 4) j->triangles.len = 2 * j->m;
         }
     }
     free(j->counts), free(j->firsts), free(j->ok), free(j->parted), free(j->first), free(j->number);
@@ -1119,7 +1127,7 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
     size_t most = m / (size_t)grain; /* threads: at least `grain` quads each */
     if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
     if (threads > 1) {
-        weld_job j = {pos, key, ordered ? order : NULL, m};
+        weld_job j = {pos, key, ordered ? order : NULL, m, 4};
         PyObject *result = NULL;
         int welded;
         Py_BEGIN_ALLOW_THREADS;
@@ -1194,6 +1202,51 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
     release_all(b, 3);
     column *cols[2] = {&first, &triangles};
     return finish_columns(cols, 2, ok);
+}
+
+/* number_rows(rows (n, 3) uint32, ids (n,) uint32 out[, threads[, grain]]) -> first: rows equal as bits
+ * numbered in order of first occurrence (ids[i]: row i's number; first (u,) int64: each number's first row),
+ * by the weld's parts on threads (one thread: the same work in one task). */
+static PyObject *py_number_rows(PyObject *self, PyObject *args) {
+    PyObject *objs[2];
+    int threads = 1;
+    Py_ssize_t grain = QUADS_PER_WELD_RANGE * 4;
+    if (!PyArg_ParseTuple(args, "OO|in", &objs[0], &objs[1], &threads, &grain)) return NULL;
+    if (threads < 1 || grain < 1) {
+        PyErr_SetString(PyExc_ValueError, "number_rows needs threads and grain >= 1");
+        return NULL;
+    }
+    static const elem_type types[2] = {U32, U32};
+    static const char *const names[2] = {"rows", "ids"};
+    buffer b[2];
+    if (!get_arrays(objs, b, types, names, 2, 1)) return NULL;
+    size_t n;
+    if (!check_rows(&b[0], 3, (size_t)-1, "rows", &n) || !check_rows(&b[1], 1, n, "ids", NULL) ||
+        !check_distinct_memory(&b[0], &b[1], "rows", "ids")) {
+        release_all(b, 2);
+        return NULL;
+    }
+    if (n >= UINT32_MAX) {
+        PyErr_SetString(PyExc_ValueError, "number_rows takes fewer than 2^32 - 1 rows");
+        release_all(b, 2);
+        return NULL;
+    }
+    size_t most = n / (size_t)grain;
+    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
+    weld_job j = {AS(uint32_t, b[0]), NULL, NULL, n, 1};
+    j.ids = AS(uint32_t, b[1]);
+    int ok;
+    Py_BEGIN_ALLOW_THREADS;
+    ok = weld_on_threads(&j, threads);
+    Py_END_ALLOW_THREADS;
+    release_all(b, 2);
+    free(j.triangles.data);
+    if (!ok) {
+        free(j.first_rows.data);
+        return PyErr_NoMemory();
+    }
+    column *cols[1] = {&j.first_rows};
+    return finish_columns(cols, 1, 1);
 }
 
 /* cut_pieces(triangles (t, 3) uint32, vertices, most) -> (triangle_bounds, vertex_bounds, vertices, local)
@@ -1276,6 +1329,9 @@ static PyMethodDef methods[] = {
      "weld_quads(positions_u32 (4 q, 3), keys_u32 (q,), order_i64 (q,) or empty[, threads[, grain]]) -> (first_i64, "
      "triangles_u32) buffers: corners with equal position bits and quad key made one, in order of first use, the "
      "same for any number of threads (each takes at least `grain` quads)"},
+    {"number_rows", py_number_rows, METH_VARARGS,
+     "number_rows(rows_u32 (n, 3), ids_u32_out (n,)[, threads[, grain]]) -> (first_i64,): rows equal as bits "
+     "numbered in order of first occurrence, the same for any number of threads"},
     {"cut_pieces", py_cut_pieces, METH_VARARGS,
      "cut_pieces(triangles_u32 (t, 3), vertices, most) -> (triangle_bounds_i64, vertex_bounds_i64, vertices_i64, "
      "local_u16) buffers: runs of triangles of at most `most` vertices each"},

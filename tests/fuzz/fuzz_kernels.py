@@ -92,6 +92,7 @@ def _direct_calls() -> list[tuple[object, str, tuple]]:
             (_kernels, "edge_sums", (faces,)), (_kernels, "flood_outside", (grid, (4, 4, 4))),
             (_meshing, "cut_pieces", (tri, 40, 12)), (_meshing, "block_faces", (cells, colors, True, 0.5, 3, 1)),
             (_meshing, "watertight_faces", (cells, 3, 1)),
+            (_meshing, "number_rows", (corners, np.empty(len(corners), np.uint32), 3, 1)),
             (_meshing, "weld_quads", (corners, np.arange(24, dtype=np.uint32) % 2, np.zeros(0, np.int64), 3, 1)),
             (_meshing, "weld_quads", (corners, np.zeros(24, np.uint32), np.arange(23, -1, -1), 5, 2)),
             (_parsers, "format_rows", (np.linspace(-1e300, 1e300, 60).reshape(-1, 3), "v %.17g %.9f %.0g", 3)),

@@ -16,9 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__, _parsers
+from .. import __version__, _meshing, _parsers
 from ..data import CubeMesh, Material, SourceMesh
 from ..errors import FormatLimitError, ParseError
+from ..gather import in_row_ranges, take_rows
+from ..threads import worker_threads
 from .companions import ModelFiles
 from .registry import register_reader, register_writer, world_positions
 
@@ -78,13 +80,14 @@ def stl_positions(mesh: CubeMesh) -> np.ndarray:
         When float32 cannot keep the vertices apart (blocks tiny for their distance from the origin).
     """
     positions = world_positions(mesh)
-    _, inverse, counts = np.unique(positions.astype(np.float32), axis=0, return_inverse=True, return_counts=True)
-    shared = counts[inverse.reshape(-1)] > 1
+    ids, first = float32_rows(positions)
+    shared = np.bincount(ids, minlength=len(first))[ids] > 1
     if shared.any():
         block = 2.0 * float(mesh.grid) * float(mesh.scale) if mesh.grid is not None else 0.0
         around = np.zeros_like(positions)  # the sum of each vertex's faces' normals (area-weighted)
+        normals = _normals(_corners(positions, mesh.indices))
         for k in range(3):
-            np.add.at(around, mesh.indices[:, k], _normals(positions[mesh.indices]))
+            np.add.at(around, mesh.indices[:, k], normals)
         length = np.linalg.norm(around[shared], axis=1, keepdims=True)
         step = np.spacing(np.abs(positions[shared]).max(axis=1, keepdims=True).astype(np.float32))
         gap = CONTACT_GAP * block
@@ -92,13 +95,22 @@ def stl_positions(mesh: CubeMesh) -> np.ndarray:
             raise _too_close(int(shared.sum()))
         positions = positions.copy()
         positions[shared] -= gap * around[shared] / length
-        merged = len(positions) - len(np.unique(positions.astype(np.float32), axis=0))
+        merged = len(positions) - len(float32_rows(positions)[1])
         if merged:
             raise _too_close(merged)
     stored = positions.astype(np.float32).astype(np.float64)
-    if not (np.linalg.norm(_normals(stored[mesh.indices]), axis=1) > 0).all():
+    if not (np.linalg.norm(_normals(_corners(stored, mesh.indices)), axis=1) > 0).all():
         raise _too_close(0)
     return positions
+
+
+def float32_rows(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (n, 3) positions as float32, equal rows numbered in order of first occurrence (compiled, on all
+    threads; 0.0 and -0.0 are one, as np.unique has them): (n,) uint32 numbers and (u,) int64 first rows."""
+    stored = np.ascontiguousarray(positions, np.float32) + np.float32(0.0)  # -0.0 + 0.0 is 0.0
+    ids = np.empty(len(stored), np.uint32)
+    (first,) = _meshing.number_rows(stored.view(np.uint32), ids, worker_threads())
+    return ids, np.frombuffer(first, np.int64)
 
 
 def _certify_by_position(stored: np.ndarray, indices: np.ndarray) -> None:
@@ -108,8 +120,8 @@ def _certify_by_position(stored: np.ndarray, indices: np.ndarray) -> None:
 
     from ..meshing.certify import error_name
 
-    unique, inverse = np.unique(stored, axis=0, return_inverse=True)
-    welded = inverse.reshape(-1)[indices].astype(np.uint32)
+    ids, first = float32_rows(stored)  # the welded vertices (in order of first use; the verdict is the same)
+    unique, welded = stored[first], take_rows(ids, indices.reshape(-1)).reshape(-1, 3)
     try:
         solid = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.ascontiguousarray(unique, np.float32),
                                                     tri_verts=np.ascontiguousarray(welded)))
@@ -121,9 +133,22 @@ def _certify_by_position(stored: np.ndarray, indices: np.ndarray) -> None:
                                f"solid ({error_name(status)}); write .3mf, which keeps its vertices by index")
 
 
+def _corners(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """(t, 3, 3) the triangles' corners: ``positions[indices]``, gathered on all threads."""
+    return take_rows(positions, indices.reshape(-1)).reshape(-1, 3, 3)
+
+
 def _normals(corners: np.ndarray) -> np.ndarray:
-    """(t, 3) the cross products of (t, 3, 3) triangles' edges: normals, twice the area long."""
-    return np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    """(t, 3) the cross products of (t, 3, 3) triangles' edges: normals, twice the area long (row ranges on all
+    threads: each row's numbers are np.cross's)."""
+    out = np.empty((len(corners), 3), corners.dtype)
+
+    def part(lo: int, hi: int) -> None:
+        c = corners[lo:hi]
+        out[lo:hi] = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+
+    in_row_ranges(part, len(corners))
+    return out
 
 
 def _too_close(merged: int) -> FormatLimitError:
@@ -137,12 +162,17 @@ def write_stl(mesh: CubeMesh, name: str, metadata: dict | None = None) -> dict[s
     """Encode `mesh` as binary STL (float32 model-space corners, `stl_positions`, unit normals; no colour)."""
     positions = stl_positions(mesh)
     _certify_by_position(positions.astype(np.float32), mesh.indices)
-    corners = positions[mesh.indices]
+    corners = _corners(positions, mesh.indices)
     normals = _normals(corners)
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     triangles = np.zeros(len(mesh.indices), _FACET)
-    triangles["normal"] = normals
-    triangles["corners"] = corners
+
+    def facets(lo: int, hi: int) -> None:
+        unit = normals[lo:hi]
+        unit /= np.linalg.norm(unit, axis=1, keepdims=True)
+        triangles["normal"][lo:hi] = unit
+        triangles["corners"][lo:hi] = corners[lo:hi]
+
+    in_row_ranges(facets, len(triangles))
     header = f"voxelize {__version__} watertight mesh".encode("ascii").ljust(80, b" ")
     return {name: [header, np.uint32(len(triangles)).tobytes(), triangles.data.cast("B")]}
 
