@@ -22,10 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import _kernels
 from ..colors import rgb_keys
 from ..data import Blocks, VoxelGrid
 from ..errors import FormatLimitError, VoxelizeWarning
-from ..voxelizers.grid import bounds
+from ..threads import worker_threads
+from ..voxelizers.grid import GRAIN_KEYS, bounds, distinct
 from .registry import BLOCKS, register_writer
 
 VOX_MAX_SIDE = 256
@@ -69,12 +71,12 @@ def write_vox(blocks: Blocks, name: str, metadata: dict | None = None) -> dict[s
     """Encode the blocks as a MagicaVoxel .vox file; they may have at most 255 colours (`api.convert` reduces
     more to those, `palette.fit_colors`)."""
     _unique_cells(blocks)
-    colors = blocks.colors
-    keys = np.unique(rgb_keys(colors))
+    colors = rgb_keys(blocks.colors)
+    keys = distinct(colors)  # np.unique's, by the threaded radix sort
     if len(keys) > VOX_MAX_COLORS:
         raise FormatLimitError(f".vox holds {VOX_MAX_COLORS} colours, not the blocks' {len(keys):,}; reduce them "
                                "first (palette.fit_colors, or --palette N)")
-    index = np.searchsorted(keys, rgb_keys(colors)) + 1  # palette index 0 means empty
+    index = np.searchsorted(keys, colors) + 1  # palette index 0 means empty
     cells = vox_cells(blocks)
     lo, hi = bounds(cells)
     local = cells - lo
@@ -85,8 +87,13 @@ def write_vox(blocks: Blocks, name: str, metadata: dict | None = None) -> dict[s
                       f"({VOX_WORLD[0]} to {VOX_WORLD[1]}), which clips it; use a larger --block-size",
                       VoxelizeWarning, stacklevel=2)
     tiles = local // VOX_MAX_SIDE
-    order = np.lexsort((tiles[:, 2], tiles[:, 1], tiles[:, 0]))  # tiles in (x, y, z) order
-    tile_keys, starts = np.unique(tiles[order], axis=0, return_index=True)
+    span = tiles.max(axis=0) + 1
+    tile_of = (tiles[:, 0] * span[1] + tiles[:, 1]) * span[2] + tiles[:, 2]  # rising in (x, y, z) order
+    order = np.empty(len(tile_of), np.int64)
+    _kernels.order_keys(tile_of, order, worker_threads(), GRAIN_KEYS)  # stable: np.lexsort's order
+    ordered = tile_of[order]
+    starts = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
+    tile_keys = tiles[order[starts]]
     ends = np.r_[starts[1:], len(order)]
     models, nodes = [], []
     for t, (tile, start, end) in enumerate(zip(tile_keys, starts, ends)):
