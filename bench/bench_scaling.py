@@ -55,6 +55,12 @@ STAGE_FUNCTIONS = {
     "voxelize_cli.io.atomic": ["write_files_atomically"],
 }
 COMPILED = ("voxelize_cli._kernels", "voxelize_cli._meshing", "voxelize_cli._parsers")
+#: rows shown as one: a kernel, and the function that waits for the pool that runs it on several threads
+GROUPS = {"_kernels.surface_hits": "surface pass (_kernels.surface_hits in surface._in_parallel)",
+          "voxelizers.surface._in_parallel": "surface pass (_kernels.surface_hits in surface._in_parallel)",
+          "_kernels.piece_visibility": "visibility and texture sums (in kernels.in_block_ranges)",
+          "_kernels.accumulate_textured": "visibility and texture sums (in kernels.in_block_ranges)",
+          "voxelizers.kernels.in_block_ranges": "visibility and texture sums (in kernels.in_block_ranges)"}
 
 CHILD = r"""
 import importlib.abc, importlib.machinery, json, os, sys, threading, time
@@ -158,7 +164,12 @@ def one_run(path: Path, resolution: int, extra: list[str], threads: int, out: Pa
     if "error" in result:
         raise SystemExit(f"{path} at {resolution}, {threads} threads: {result['error']}")
     inside = json.loads(record.read_text())
-    rows = inside["rows"]
+    rows: dict = {}
+    for name, (wall, cpu, calls) in inside["rows"].items():
+        row = rows.setdefault(GROUPS.get(name, name), [0.0, 0.0, 0])
+        row[0] += wall
+        row[1] += cpu
+        row[2] += calls
     rows["interpreter start"] = [result["seconds"] - inside["inside"], None, 1]
     return {"rows": rows, "seconds": result["seconds"], "cpu": result["cpu_seconds"], "peak": result["peak_mib"]}
 
@@ -193,8 +204,10 @@ def table(label: str, one: dict, two: dict, show: float) -> str:
             rest = [rest[0] + w1, rest[1] + w2, rest[2] + (c2 or w2), rest[3] + serial]
             continue
         cpu = "" if c2 is None else f"{c2:.3f}"
-        lines.append(f"| {name} | {calls} | {w1:.3f} | {w2:.3f} | {cpu} | {w1 / w2 if w2 else 0:.2f}x | "
-                     f"{serial:.3f} | {100 * serial / total1:.1f} |")
+        # a kernel that the pool runs at two threads is timed in the row of the function that waits for it
+        speed = f"{w1 / w2:.2f}x" if w2 else "on a pool"
+        lines.append(f"| {name} | {calls} | {w1:.3f} | {w2:.3f} | {cpu} | {speed} | {serial:.3f} | "
+                     f"{100 * serial / total1:.1f} |")
     lines.append(f"| (rows under {100 * show:.0f}% each) | | {rest[0]:.3f} | {rest[1]:.3f} | {rest[2]:.3f} | | "
                  f"{rest[3]:.3f} | {100 * rest[3] / total1:.1f} |")
     lines += ["", f"**Serial fraction {100 * serial_total / total1:.1f}%** of the one-thread run "

@@ -20,10 +20,11 @@ import numpy as np
 
 from .. import __version__, _parsers
 from ..colors import srgb_to_linear
-from ..data import Material, Mesh, SourceMesh
+from ..data import FACE_NORMALS, Material, Mesh, QuadMesh, SourceMesh
 from ..errors import ParseError, VoxelizeError, VoxelizeWarning
 from ..prefetch import MAX_LIBRARIES as _MAX_LIBRARIES  # distinct mtllib names read per OBJ
 from ..threads import worker_threads
+from ..voxelizers.kernels import rank_keys
 from .companions import ModelFiles
 from .mtl import MtlMaterial, read_mtl
 from .registry import register_reader, register_writer, world_positions
@@ -290,7 +291,7 @@ def write_obj(mesh: Mesh, name: str, metadata: dict | None = None) -> dict[str, 
     mtl_name, png_name = obj_side_files(name)
     face_rgb = mesh.triangle_colors()[:, :3]
     keys = (face_rgb[:, 0].astype(np.int64) << 16) | (face_rgb[:, 1].astype(np.int64) << 8) | face_rgb[:, 2]
-    unique, face_palette = np.unique(keys, return_inverse=True)
+    unique, face_palette, _ = rank_keys(keys)  # np.unique's, by the threaded radix sort
     palette = np.column_stack([unique >> 16, (unique >> 8) & 255, unique & 255]).astype(np.uint8)
     image, uv = _palette_image(palette)
     png = io.BytesIO()
@@ -304,11 +305,13 @@ def write_obj(mesh: Mesh, name: str, metadata: dict | None = None) -> dict[str, 
     header_bytes = header.encode("ascii")
     positions = (world_positions(mesh), "%.17g %.17g %.17g") if mesh.framed else (mesh.positions, "%.9g %.9g %.9g")
     parts = [header_bytes, _lines("v", *positions), _lines("vt", uv, "%.6f %.6f")]
-    vertex_normals = mesh.vertex_normals()
-    if vertex_normals is not None:
-        normals, normal_index = np.unique(np.round(vertex_normals, 6), axis=0, return_inverse=True)
+    if isinstance(mesh, QuadMesh):  # a normal a face direction: the distinct ones of the directions present
+        used = np.flatnonzero(np.bincount(mesh.directions, minlength=6))
+        normals, which = np.unique(np.round(FACE_NORMALS[used], 6), axis=0, return_inverse=True)
+        lookup = np.zeros(6, np.int64)
+        lookup[used] = which.reshape(-1)
         parts.append(_lines("vn", normals, "%.6g %.6g %.6g"))
-        n = normal_index.reshape(-1)[mesh.indices] + 1
+        n = np.repeat(lookup[mesh.directions], 4)[mesh.indices] + 1  # each corner's, as np.unique of all gave
         faces = np.stack([v, t, n], axis=2).reshape(len(v), 9)
         parts.append(_lines("f", faces, "%d/%d/%d %d/%d/%d %d/%d/%d"))
     else:
