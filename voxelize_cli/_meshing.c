@@ -881,6 +881,10 @@ static const int QUAD_CORNERS[6] = {0, 1, 2, 0, 2, 3}; /* data.QUAD_TRIANGLES (t
 #define WELD_PART_BITS 6
 #define WELD_PARTS (1 << WELD_PART_BITS)
 #define QUADS_PER_WELD_RANGE 16384 /* the default grain: fewer quads than this a thread, fewer threads */
+/* The parts move every corner twice more than the one-thread weld, whose table lookups are fetched ahead:
+ * Spot at 512 welds in 0.067-0.071 s on one thread here and in 0.091-0.120 s on two, so fewer threads than
+ * this weld as one thread does (the same result either way). */
+#define WELD_MIN_THREADS 4
 
 typedef struct {
     uint32_t p[3], key;
@@ -1126,7 +1130,7 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
     size_t m = ordered ? ordered : q, corners = 4 * m; /* the quads welded, and their corners */
     size_t most = m / (size_t)grain; /* threads: at least `grain` quads each */
     if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
-    if (threads > 1) {
+    if (threads >= WELD_MIN_THREADS) {
         weld_job j = {pos, key, ordered ? order : NULL, m, 4};
         PyObject *result = NULL;
         int welded;
