@@ -100,6 +100,14 @@ static inline void run_tasks(task_fn run, void *context, size_t tasks, int threa
         if (started[i]) pthread_join(workers[i], NULL);
 }
 
+/* 1 when a call's threads and grain (the least work a thread takes) are at least 1, else 0 with a ValueError
+ * naming the call. */
+static inline int check_threads(int threads, Py_ssize_t grain, const char *call) {
+    if (threads >= 1 && grain >= 1) return 1;
+    PyErr_Format(PyExc_ValueError, "%s needs threads and grain >= 1, not %d and %zd", call, threads, grain);
+    return 0;
+}
+
 /* ---------------------------------------------------------------- growable output columns */
 
 typedef struct {

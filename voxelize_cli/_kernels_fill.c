@@ -236,11 +236,9 @@ static void read_exposed(void *context, size_t r) {
 static PyObject *py_outside_faces(PyObject *self, PyObject *args) {
     PyObject *keys_obj, *dims_obj, *out_obj;
     int threads = 1;
-    if (!PyArg_ParseTuple(args, "OO!O|i", &keys_obj, &PyTuple_Type, &dims_obj, &out_obj, &threads)) return NULL;
-    if (threads < 1) {
-        PyErr_SetString(PyExc_ValueError, "outside_faces needs threads >= 1");
+    if (!PyArg_ParseTuple(args, "OO!O|i", &keys_obj, &PyTuple_Type, &dims_obj, &out_obj, &threads) ||
+        !check_threads(threads, 1, "outside_faces"))
         return NULL;
-    }
     int64_t dims[3];
     if (!parse_grid_dims(dims_obj, 3, "dims must be at least 3 (the blocks and a margin of one cell)", dims))
         return NULL;

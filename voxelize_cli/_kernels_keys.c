@@ -187,6 +187,24 @@ static int64_t radix_sort_on_threads(const int64_t *v, size_t n, uint64_t *key, 
     return j.lowest;
 }
 
+/* What a radix sort needs besides its keys: the digit counts (RADIX_PASSES rows on one thread, a row a range
+ * on several) and each range's least value and bits. */
+typedef struct {
+    size_t (*count)[RADIX_BUCKETS];
+    int64_t *least;
+    uint64_t *bits;
+} sort_scratch;
+
+static int sort_scratch_init(sort_scratch *s, int threads) {
+    size_t rows = threads > RADIX_PASSES ? (size_t)threads : RADIX_PASSES;
+    s->count = calloc(rows, sizeof *s->count);
+    s->least = malloc((size_t)threads * sizeof(int64_t));
+    s->bits = malloc((size_t)threads * sizeof(uint64_t));
+    return s->count && s->least && s->bits;
+}
+
+static void sort_scratch_free(sort_scratch *s) { free(s->count), free(s->least), free(s->bits); }
+
 /* How many threads sort n keys: `threads`, but at least `grain` keys each. */
 static int key_threads(size_t n, int threads, Py_ssize_t grain) {
     size_t most = n / (size_t)grain;
@@ -216,11 +234,9 @@ static PyObject *py_sort_keys(PyObject *self, PyObject *args) {
     PyObject *objs[2];
     int threads = 1;
     Py_ssize_t grain = KEYS_PER_RANGE;
-    if (!PyArg_ParseTuple(args, "OO|in", &objs[0], &objs[1], &threads, &grain)) return NULL;
-    if (threads < 1 || grain < 1) {
-        PyErr_SetString(PyExc_ValueError, "sort_keys needs threads and grain >= 1");
+    if (!PyArg_ParseTuple(args, "OO|in", &objs[0], &objs[1], &threads, &grain) ||
+        !check_threads(threads, grain, "sort_keys"))
         return NULL;
-    }
     static const elem_type types[2] = {I64, I64};
     static const char *const names[2] = {"values", "out"};
     buffer b[2];
@@ -232,12 +248,9 @@ static PyObject *py_sort_keys(PyObject *self, PyObject *args) {
     }
     threads = key_threads(n, threads, grain);
     uint64_t *tmp = malloc((n ? n : 1) * sizeof(uint64_t));
-    size_t rows = threads > RADIX_PASSES ? (size_t)threads : RADIX_PASSES;
-    size_t (*count)[RADIX_BUCKETS] = calloc(rows, sizeof *count);
-    int64_t *least = malloc((size_t)threads * sizeof(int64_t));
-    uint64_t *bits = malloc((size_t)threads * sizeof(uint64_t));
-    if (!tmp || !count || !least || !bits) {
-        free(tmp), free(count), free(least), free(bits);
+    sort_scratch sc;
+    if (!(sort_scratch_init(&sc, threads) & (tmp != NULL))) {
+        free(tmp), sort_scratch_free(&sc);
         release_all(b, 2);
         return PyErr_NoMemory();
     }
@@ -245,15 +258,15 @@ static PyObject *py_sort_keys(PyObject *self, PyObject *args) {
     int64_t *out = AS(int64_t, b[1]);
     Py_BEGIN_ALLOW_THREADS;
     if (threads > 1) {
-        int64_t low = radix_sort_on_threads(v, n, (uint64_t *)out, tmp, NULL, NULL, count, least, bits, threads);
+        int64_t low = radix_sort_on_threads(v, n, (uint64_t *)out, tmp, NULL, NULL, sc.count, sc.least, sc.bits, threads);
         add_on_threads(out, n, low, threads);
     } else {
         int64_t low = least_of(v, n);
-        radix_sort(v, n, low, (uint64_t *)out, tmp, NULL, NULL, count);
+        radix_sort(v, n, low, (uint64_t *)out, tmp, NULL, NULL, sc.count);
         for (size_t i = 0; i < n; i++) out[i] = (int64_t)((uint64_t)out[i] + (uint64_t)low);
     }
     Py_END_ALLOW_THREADS;
-    free(tmp), free(count), free(least), free(bits);
+    free(tmp), sort_scratch_free(&sc);
     release_all(b, 2);
     Py_RETURN_NONE;
 }
@@ -264,11 +277,9 @@ static PyObject *py_order_keys(PyObject *self, PyObject *args) {
     PyObject *objs[2];
     int threads = 1;
     Py_ssize_t grain = KEYS_PER_RANGE;
-    if (!PyArg_ParseTuple(args, "OO|in", &objs[0], &objs[1], &threads, &grain)) return NULL;
-    if (threads < 1 || grain < 1) {
-        PyErr_SetString(PyExc_ValueError, "order_keys needs threads and grain >= 1");
+    if (!PyArg_ParseTuple(args, "OO|in", &objs[0], &objs[1], &threads, &grain) ||
+        !check_threads(threads, grain, "order_keys"))
         return NULL;
-    }
     static const elem_type types[2] = {I64, I64};
     static const char *const names[2] = {"values", "order"};
     buffer b[2];
@@ -281,22 +292,19 @@ static PyObject *py_order_keys(PyObject *self, PyObject *args) {
     threads = key_threads(n, threads, grain);
     uint64_t *key = malloc((n ? n : 1) * sizeof(uint64_t)), *tmp = malloc((n ? n : 1) * sizeof(uint64_t));
     int64_t *tmp_idx = malloc((n ? n : 1) * sizeof(int64_t));
-    size_t rows = threads > RADIX_PASSES ? (size_t)threads : RADIX_PASSES;
-    size_t (*count)[RADIX_BUCKETS] = calloc(rows, sizeof *count);
-    int64_t *least = malloc((size_t)threads * sizeof(int64_t));
-    uint64_t *bits = malloc((size_t)threads * sizeof(uint64_t));
-    if (!key || !tmp || !tmp_idx || !count || !least || !bits) {
-        free(key), free(tmp), free(tmp_idx), free(count), free(least), free(bits);
+    sort_scratch sc;
+    if (!(sort_scratch_init(&sc, threads) & (key != NULL) & (tmp != NULL) & (tmp_idx != NULL))) {
+        free(key), free(tmp), free(tmp_idx), sort_scratch_free(&sc);
         release_all(b, 2);
         return PyErr_NoMemory();
     }
     const int64_t *v = AS(int64_t, b[0]);
     int64_t *order = AS(int64_t, b[1]);
     Py_BEGIN_ALLOW_THREADS;
-    if (threads > 1) radix_sort_on_threads(v, n, key, tmp, order, tmp_idx, count, least, bits, threads);
-    else radix_sort(v, n, least_of(v, n), key, tmp, order, tmp_idx, count);
+    if (threads > 1) radix_sort_on_threads(v, n, key, tmp, order, tmp_idx, sc.count, sc.least, sc.bits, threads);
+    else radix_sort(v, n, least_of(v, n), key, tmp, order, tmp_idx, sc.count);
     Py_END_ALLOW_THREADS;
-    free(key), free(tmp), free(tmp_idx), free(count), free(least), free(bits);
+    free(key), free(tmp), free(tmp_idx), sort_scratch_free(&sc);
     release_all(b, 2);
     Py_RETURN_NONE;
 }
@@ -369,11 +377,9 @@ static PyObject *py_rank_keys(PyObject *self, PyObject *args) {
     PyObject *objs[4];
     int threads = 1;
     Py_ssize_t grain = KEYS_PER_RANGE;
-    if (!PyArg_ParseTuple(args, "OOOO|in", &objs[0], &objs[1], &objs[2], &objs[3], &threads, &grain)) return NULL;
-    if (threads < 1 || grain < 1) {
-        PyErr_SetString(PyExc_ValueError, "rank_keys needs threads and grain >= 1");
+    if (!PyArg_ParseTuple(args, "OOOO|in", &objs[0], &objs[1], &objs[2], &objs[3], &threads, &grain) ||
+        !check_threads(threads, grain, "rank_keys"))
         return NULL;
-    }
     static const elem_type types[4] = {I64, I64, I64, I64};
     static const char *const names[4] = {"keys", "unique", "inverse", "first"};
     buffer b[4];
@@ -390,13 +396,10 @@ static PyObject *py_rank_keys(PyObject *self, PyObject *args) {
     threads = key_threads(h, threads, grain);
     uint64_t *tmp = malloc((h ? h : 1) * sizeof(uint64_t));
     int64_t *tmp_idx = malloc((h ? h : 1) * sizeof(int64_t));
-    size_t rows = threads > RADIX_PASSES ? (size_t)threads : RADIX_PASSES;
-    size_t (*count)[RADIX_BUCKETS] = calloc(rows, sizeof *count);
-    int64_t *least = malloc((size_t)threads * sizeof(int64_t));
-    uint64_t *bits = malloc((size_t)threads * sizeof(uint64_t));
     size_t *runs = malloc((size_t)threads * sizeof(size_t));
-    if (!tmp || !tmp_idx || !count || !least || !bits || !runs) {
-        free(tmp), free(tmp_idx), free(count), free(least), free(bits), free(runs);
+    sort_scratch sc;
+    if (!(sort_scratch_init(&sc, threads) & (tmp != NULL) & (tmp_idx != NULL) & (runs != NULL))) {
+        free(tmp), free(tmp_idx), free(runs), sort_scratch_free(&sc);
         release_all(b, 4);
         return PyErr_NoMemory();
     }
@@ -405,12 +408,12 @@ static PyObject *py_rank_keys(PyObject *self, PyObject *args) {
     size_t k = 0;
     Py_BEGIN_ALLOW_THREADS;
     if (threads > 1) {
-        int64_t low = radix_sort_on_threads(keys, h, (uint64_t *)unique, tmp, first, tmp_idx, count, least, bits,
-                                            threads);
+        int64_t low = radix_sort_on_threads(keys, h, (uint64_t *)unique, tmp, first, tmp_idx, sc.count, sc.least,
+                                            sc.bits, threads);
         k = rank_on_threads(unique, first, inverse, h, low, (int64_t *)tmp, tmp_idx, runs, threads);
     } else {
         int64_t low = least_of(keys, h);
-        radix_sort(keys, h, low, (uint64_t *)unique, tmp, first, tmp_idx, count);
+        radix_sort(keys, h, low, (uint64_t *)unique, tmp, first, tmp_idx, sc.count);
         /* runs of equal keys: the first of each (stable: its least position) is kept, in place (k <= i) */
         for (size_t i = 0; i < h; i++) {
             uint64_t x = (uint64_t)unique[i];
@@ -421,7 +424,7 @@ static PyObject *py_rank_keys(PyObject *self, PyObject *args) {
         for (size_t r = 0; r < k; r++) unique[r] = (int64_t)((uint64_t)unique[r] + (uint64_t)low);
     }
     Py_END_ALLOW_THREADS;
-    free(tmp), free(tmp_idx), free(count), free(least), free(bits), free(runs);
+    free(tmp), free(tmp_idx), free(runs), sort_scratch_free(&sc);
     release_all(b, 4);
     return PyLong_FromSize_t(k);
 }
@@ -497,12 +500,8 @@ static PyObject *py_unpack_keys(PyObject *self, PyObject *args) {
     Py_ssize_t grain = KEYS_PER_RANGE;
     if (!PyArg_ParseTuple(args, "OO!O!O|in", &keys_obj, &PyTuple_Type, &origin_obj, &PyTuple_Type, &dims_obj, &out_obj,
                           &threads, &grain) ||
-        !parse_frame(origin_obj, dims_obj, origin, dims))
+        !parse_frame(origin_obj, dims_obj, origin, dims) || !check_threads(threads, grain, "unpack_keys"))
         return NULL;
-    if (threads < 1 || grain < 1) {
-        PyErr_SetString(PyExc_ValueError, "unpack_keys needs threads and grain >= 1");
-        return NULL;
-    }
     PyObject *objs[2] = {keys_obj, out_obj};
     static const elem_type types[2] = {I64, I64};
     static const char *const names[2] = {"keys", "out"};

@@ -456,9 +456,11 @@ static PyObject *py_block_faces(PyObject *self, PyObject *args) {
     int merge, threads = 1;
     double scale = 0;
     Py_ssize_t grain = CELLS_PER_RANGE;
-    if (!PyArg_ParseTuple(args, "OOp|din", &cells_obj, &colors_obj, &merge, &scale, &threads, &grain)) return NULL;
-    if (!(scale >= 0) || threads < 1 || grain < 1) {
-        PyErr_SetString(PyExc_ValueError, "scale must be >= 0 (0: integer corners), threads and grain >= 1");
+    if (!PyArg_ParseTuple(args, "OOp|din", &cells_obj, &colors_obj, &merge, &scale, &threads, &grain) ||
+        !check_threads(threads, grain, "block_faces"))
+        return NULL;
+    if (!(scale >= 0)) {
+        PyErr_SetString(PyExc_ValueError, "scale must be >= 0 (0: integer corners)");
         return NULL;
     }
     PyObject *objs[2] = {cells_obj, colors_obj};
@@ -787,11 +789,8 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
     PyObject *cells_obj;
     int threads = 1;
     Py_ssize_t grain = CELLS_PER_WATERTIGHT_RANGE;
-    if (!PyArg_ParseTuple(args, "O|in", &cells_obj, &threads, &grain)) return NULL;
-    if (threads < 1 || grain < 1) {
-        PyErr_SetString(PyExc_ValueError, "watertight_faces needs threads and grain >= 1");
+    if (!PyArg_ParseTuple(args, "O|in", &cells_obj, &threads, &grain) || !check_threads(threads, grain, "watertight_faces"))
         return NULL;
-    }
     buffer cells;
     if (!get_array(cells_obj, &cells, I64, 0, "cells")) return NULL;
     size_t k;
@@ -1086,11 +1085,9 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
     PyObject *positions_obj, *keys_obj, *order_obj;
     int threads = 1;
     Py_ssize_t grain = QUADS_PER_WELD_RANGE;
-    if (!PyArg_ParseTuple(args, "OOO|in", &positions_obj, &keys_obj, &order_obj, &threads, &grain)) return NULL;
-    if (threads < 1 || grain < 1) {
-        PyErr_SetString(PyExc_ValueError, "weld_quads needs threads and grain >= 1");
+    if (!PyArg_ParseTuple(args, "OOO|in", &positions_obj, &keys_obj, &order_obj, &threads, &grain) ||
+        !check_threads(threads, grain, "weld_quads"))
         return NULL;
-    }
     PyObject *objs[3] = {positions_obj, keys_obj, order_obj};
     static const elem_type types[3] = {U32, U32, I64};
     static const char *const names[3] = {"positions", "keys", "order"};
@@ -1215,11 +1212,8 @@ static PyObject *py_number_rows(PyObject *self, PyObject *args) {
     PyObject *objs[2];
     int threads = 1;
     Py_ssize_t grain = QUADS_PER_WELD_RANGE * 4;
-    if (!PyArg_ParseTuple(args, "OO|in", &objs[0], &objs[1], &threads, &grain)) return NULL;
-    if (threads < 1 || grain < 1) {
-        PyErr_SetString(PyExc_ValueError, "number_rows needs threads and grain >= 1");
+    if (!PyArg_ParseTuple(args, "OO|in", &objs[0], &objs[1], &threads, &grain) || !check_threads(threads, grain, "number_rows"))
         return NULL;
-    }
     static const elem_type types[2] = {U32, U32};
     static const char *const names[2] = {"rows", "ids"};
     buffer b[2];

@@ -187,11 +187,9 @@ static PyObject *py_format_rows(PyObject *self, PyObject *args) {
     const char *fmt;
     Py_ssize_t fmt_len;
     int threads = 1;
-    if (!PyArg_ParseTuple(args, "Os#|i", &values_obj, &fmt, &fmt_len, &threads)) return NULL;
-    if (threads < 1) {
-        PyErr_SetString(PyExc_ValueError, "format_rows needs threads >= 1");
+    if (!PyArg_ParseTuple(args, "Os#|i", &values_obj, &fmt, &fmt_len, &threads) ||
+        !check_threads(threads, 1, "format_rows"))
         return NULL;
-    }
     Py_buffer view;
     if (PyObject_GetBuffer(values_obj, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_ND) < 0) {
         PyErr_Clear();
