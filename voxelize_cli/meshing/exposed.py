@@ -18,6 +18,7 @@ import numpy as np
 from .. import _meshing
 from ..data import Blocks, CubeMesh, QuadMesh
 from ..errors import LimitError
+from ..gather import in_row_ranges, take_rows
 from ..threads import worker_threads
 from ..voxelizers.grid import bounds
 
@@ -100,8 +101,14 @@ def mesh_watertight(blocks: Blocks) -> CubeMesh:
     block = np.frombuffer(block, np.int64)
     contact = np.frombuffer(contact, np.uint8)
     points, indices, triangle_quad = _split_shared_edges(points, quads, block, contact)
-    quad_colors = blocks.colors[block]
-    return CubeMesh(positions=(points * (blocks.block_size / 2)).astype(np.float32), indices=indices,
+    quad_colors = take_rows(blocks.colors, block)
+    positions = np.empty(points.shape, np.float32)
+
+    def scale(lo: int, hi: int) -> None:  # (points x s / 2) in float64, then float32, in row ranges
+        positions[lo:hi] = points[lo:hi] * (blocks.block_size / 2)
+
+    in_row_ranges(scale, len(points))
+    return CubeMesh(positions=positions, indices=indices,
                     face_colors=np.repeat(quad_colors, 2, axis=0) if triangle_quad is None else quad_colors[triangle_quad],
                     grid=blocks.block_size / 2)
 
