@@ -341,3 +341,18 @@ def test_format_rows_on_threads_by_hand_and_its_checks():
         _parsers.format_rows(values[:, ::2], "%.3f %.3f")
     with pytest.raises(ValueError, match="threads"):
         _parsers.format_rows(values, "v %.9g %.9g %.9g", 0)
+
+
+def test_a_huge_thread_count_starts_at_most_the_work_and_max_threads():
+    # the caller's number never sizes the buffers: 2^31 - 1 threads asked for, a grain of one item
+    from voxelize_cli import _kernels
+
+    cells = np.array([(x, y, z) for x in range(6) for y in range(5) for z in range(5)], np.int64)
+    colors = np.zeros(len(cells), np.uint32)
+    assert faces_at(cells, colors, True, 2**31 - 1) == faces_at(cells, colors, True, 1)
+    assert [bytes(b) for b in _meshing.watertight_faces(cells, 2**31 - 1, 1)] == \
+        [bytes(b) for b in _meshing.watertight_faces(cells)]
+    keys = np.arange(5000, 0, -1, dtype=np.int64)
+    out = np.empty_like(keys)
+    _kernels.sort_keys(keys, out, 2**31 - 1, 1)
+    assert out.tolist() == list(range(1, 5001))

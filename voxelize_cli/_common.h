@@ -108,6 +108,15 @@ static inline int check_threads(int threads, Py_ssize_t grain, const char *call)
     return 0;
 }
 
+/* The threads a call starts for `work` items: `threads`, but at least `grain` items each (so a small input
+ * stays on one thread, with no buffers for more) and at most MAX_THREADS (so no caller's number sizes the
+ * buffers a thread takes). */
+static inline int threads_for(size_t work, int threads, Py_ssize_t grain) {
+    size_t most = work / (size_t)(grain > 0 ? grain : 1);
+    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
+    return threads > MAX_THREADS ? MAX_THREADS : threads;
+}
+
 /* ---------------------------------------------------------------- growable output columns */
 
 typedef struct {

@@ -258,9 +258,7 @@ static PyObject *py_outside_faces(PyObject *self, PyObject *args) {
         release_all(b, 2);
         return NULL;
     }
-    size_t most = k / OUTSIDE_KEYS_PER_RANGE;
-    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
-    if (threads > MAX_THREADS) threads = MAX_THREADS;
+    threads = threads_for(k, threads, OUTSIDE_KEYS_PER_RANGE);
     size_t bad[MAX_THREADS];
     bit_grid g = {NULL, NULL};
     outside_job j = {keys, k, (size_t)threads, dims, &g, AS(uint8_t, b[1]), bad};

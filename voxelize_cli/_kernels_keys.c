@@ -206,10 +206,7 @@ static int sort_scratch_init(sort_scratch *s, int threads) {
 static void sort_scratch_free(sort_scratch *s) { free(s->count), free(s->least), free(s->bits); }
 
 /* How many threads sort n keys: `threads`, but at least `grain` keys each. */
-static int key_threads(size_t n, int threads, Py_ssize_t grain) {
-    size_t most = n / (size_t)grain;
-    return (size_t)threads > most ? (most > 1 ? (int)most : 1) : threads;
-}
+static int key_threads(size_t n, int threads, Py_ssize_t grain) { return threads_for(n, threads, grain); }
 
 typedef struct {
     int64_t *values;

@@ -476,8 +476,7 @@ static PyObject *py_block_faces(PyObject *self, PyObject *args) {
         release_all(b, 2);
         return NULL;
     }
-    size_t most = k / (size_t)grain; /* threads: at least `grain` cells each */
-    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
+    threads = threads_for(k, threads, grain); /* at least `grain` each */
     out.scale = scale;
     int ok = column_init(&out.corners, scale > 0 ? 48 : 96, k) & column_init(&out.dir, 1, k) &
              column_init(&out.color, 4, k);
@@ -798,8 +797,7 @@ static PyObject *py_watertight_faces(PyObject *self, PyObject *args) {
         release(&cells);
         return NULL;
     }
-    size_t most = k / (size_t)grain; /* threads: at least `grain` cells each */
-    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
+    threads = threads_for(k, threads, grain); /* at least `grain` each */
     if (threads > 1) { /* ranges at changes of x: the cells must come in x order (the surface and solid modes') */
         const int64_t *c = AS(int64_t, cells);
         for (size_t i = 1; i < k && threads > 1; i++)
@@ -1125,8 +1123,7 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
     }
     const uint32_t *pos = AS(uint32_t, b[0]), *key = AS(uint32_t, b[1]);
     size_t m = ordered ? ordered : q, corners = 4 * m; /* the quads welded, and their corners */
-    size_t most = m / (size_t)grain; /* threads: at least `grain` quads each */
-    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
+    threads = threads_for(m, threads, grain); /* at least `grain` each */
     if (threads >= WELD_MIN_THREADS) {
         weld_job j = {pos, key, ordered ? order : NULL, m, 4};
         PyObject *result = NULL;
@@ -1229,8 +1226,7 @@ static PyObject *py_number_rows(PyObject *self, PyObject *args) {
         release_all(b, 2);
         return NULL;
     }
-    size_t most = n / (size_t)grain;
-    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
+    threads = threads_for(n, threads, grain); /* at least `grain` each */
     weld_job j = {AS(uint32_t, b[0]), NULL, NULL, n, 1};
     j.ids = AS(uint32_t, b[1]);
     int ok;

@@ -211,9 +211,8 @@ static PyObject *py_format_rows(PyObject *self, PyObject *args) {
         PyBuffer_Release(&view);
         return NULL;
     }
-    size_t rows = (size_t)view.shape[0], most = rows / ROWS_PER_FORMAT_RANGE;
-    if ((size_t)threads > most) threads = most > 1 ? (int)most : 1;
-    if (threads > MAX_THREADS) threads = MAX_THREADS;
+    size_t rows = (size_t)view.shape[0];
+    threads = threads_for(rows, threads, ROWS_PER_FORMAT_RANGE);
     size_t ranges = (size_t)threads * (threads > 1 ? 4 : 1);
     column *parts = calloc(ranges, sizeof(column));
     int *ok = calloc(ranges, sizeof(int));
