@@ -136,7 +136,8 @@ def test_outputs_are_byte_identical_across_runs_and_jobs(assets, tmp_path, capsy
 def test_ctrl_c_leaves_no_partial_files(tmp_path, delay):
     folder = tmp_path / "many"
     folder.mkdir()
-    for i in range(16):  # about 7 s of work on two cores at 300: still under way at the last delay (3.2 s)
+    files = 48  # about 9 s of work on two cores at 300 (16 took 3 s once they ran on all threads): still under
+    for i in range(files):  # way at the last delay (3.2 s), with room for a faster machine
         shutil.copy(SAMPLES / "globe.glb", folder / f"g{i}.glb")
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "voxelize_cli.cli", str(folder), "--out-dir", str(out),
@@ -148,7 +149,7 @@ def test_ctrl_c_leaves_no_partial_files(tmp_path, delay):
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     leftovers = [p for p in out.rglob("*") if p.is_file()]
-    assert len(leftovers) < 16  # the batch was interrupted, not finished
+    assert len(leftovers) < files  # the batch was interrupted, not finished
     assert not [p for p in leftovers if p.name.startswith(".") or p.suffix == ".tmp"]
     for p in leftovers:  # whatever was finished is whole
         assert p.read_bytes()[:4] == b"glTF"
