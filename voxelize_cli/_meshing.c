@@ -697,14 +697,13 @@ static void number_range_points(void *context, size_t r) {
     watertight_job *j = (watertight_job *)context;
     size_t n = j->points[r].len, next = j->fresh[r];
     uint32_t *global = j->global[r];
-    const int64_t *keys = (const int64_t *)j->keys[r].data, *p = (const int64_t *)j->points[r].data;
+    const int64_t *p = (const int64_t *)j->points[r].data;
     int64_t *out = (int64_t *)j->points[j->ranges].data;
     for (size_t l = 0; l < n; l++) {
         if (global[l] == UINT32_MAX) continue;
         memcpy(out + 3 * next, p + 3 * l, 3 * sizeof(int64_t));
         global[l] = (uint32_t)next++;
     }
-    (void)keys;
 }
 
 /* Range r's quads renumbered: own fresh points from its numbers, the others from the range before's. */
