@@ -308,6 +308,21 @@ def test_chunks_carry_materials_relative_indices_and_line_numbers():
     assert parsed(ok, 4) == parsed(ok, 1)
 
 
+@pytest.mark.parametrize("threads", [2, 3, 64])
+def test_columns_made_by_a_later_chunk_fill_the_earlier_ones(threads):
+    # colours and texture coordinates first appear halfway: the chunks before made no such column, and their
+    # rows read white and NO_TEXTURE (`pass` reads the same lines in one pass); four chunks a thread
+    plain = "v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "f 1 2 3\nf -1 -2 -3\n" * 40
+    late = "v 0 0 1 0.5 0.25 0.125\nvt 0.5 0.5\nusemtl m\n" + "f 1/1 2/1 4/1\nf -1/-1 -2/-1 -3/-1\n" * 40
+    data = (plain + late + plain.replace("v 0 ", "v 2 ")).encode()
+    one, many = parsed(data, 1), parsed(data, threads)
+    assert one[0] is None and many == one
+    colors = np.frombuffer(one[4][1], np.float64).reshape(-1, 3)
+    assert colors[:3].tolist() == [[1.0] * 3] * 3 and colors[3].tolist() == [0.5, 0.25, 0.125]
+    materials = np.frombuffer(one[4][5], np.int32)
+    assert one[5][materials[0]] == b"" and one[5][materials[-1]] == b"m"  # the later `plain` keeps material m
+
+
 # ---------------------------------------------------------------- polygons
 
 

@@ -26,7 +26,7 @@
 
 static PyMethodDef methods[] = {
     {"parse_obj", py_parse_obj, METH_VARARGS,
-     "parse_obj(data: bytes, max_libraries, threads=1, min_chunk=4 MiB) -> (error, skipped_count, skipped, "
+     "parse_obj(data: bytes, max_libraries, threads=1, min_chunk=1 MiB) -> (error, skipped_count, skipped, "
      "libraries) or (None, skipped_count, skipped, libraries, columns, materials, has_colors)"},
     {"obj_libraries", py_obj_libraries, METH_VARARGS,
      "obj_libraries(data: bytes, max_libraries) -> [name: bytes, ...], the MTL libraries parse_obj names"},

@@ -443,34 +443,20 @@ static int state_init(obj_state *s, int64_t max_libraries, int later_chunk) {
            (s->library_line = malloc(((size_t)max_libraries + 1) * sizeof(int64_t))) != NULL;
 }
 
-/* Append column b's rows to a (rows of b->item bytes); 0 when out of memory. */
-static int column_extend(column *a, const column *b) {
-    if (!column_reserve(a, b->len)) return 0;
-    memcpy(a->data + a->len * a->item, b->data, b->len * b->item);
-    a->len += b->len;
-    return 1;
-}
+/* Where chunk b's rows go among all the chunks' (its rows before), and what its own numbers mean there. */
+typedef struct {
+    size_t v, vt, corners, faces; /* the rows of the chunks before */
+    int64_t lines;                /* the lines of the chunks before */
+    int64_t current;              /* the material the chunks before end with (b's unknown starting one) */
+    int64_t *to;                  /* b's materials by number among the merged names */
+} chunk_place;
 
-/* A lazily made column (colours, texture coordinate indices) for `rows` rows, filled with `fill` where
- * the chunk had none: make it in a, fill a's rows, then extend with b's (or the fill). */
-static int lazy_extend(column *a, size_t a_rows, const column *b, size_t b_rows, size_t item, const void *fill) {
-    if (!a->data && !b->data) return 1;
-    if (!a->data) {
-        if (!column_init(a, item, a_rows + b_rows)) return 0;
-        for (size_t i = 0; i < a_rows; i++) memcpy(a->data + i * item, fill, item);
-        a->len = a_rows;
-    }
-    if (b->data) return column_extend(a, b);
-    if (!column_reserve(a, b_rows)) return 0;
-    for (size_t i = 0; i < b_rows; i++) memcpy(a->data + (a->len + i) * item, fill, item);
-    a->len += b_rows;
-    return 1;
-}
-
-/* Merge chunk b (the lines right after a's) into a, as if one pass had read both. 0 when out of memory. */
-static int merge_chunks(obj_state *a, obj_state *b) {
+/* Merge what chunk b (the lines right after a's) says besides its rows into a, as if one pass had read both,
+ * and note in `place` where b's rows go. 0 when out of memory; *stop when the merge ends here (an error:
+ * a single pass would have stopped there, and its rows are not wanted). */
+static int merge_chunk_notes(obj_state *a, obj_state *b, chunk_place *place, int *stop) {
     int64_t lines = a->lines;
-    if (a->error) return 1; /* a single pass would have stopped there */
+    if (a->error) return *stop = 1;
     /* what a line-by-line reader meets on the way: skipped faces and libraries */
     for (int64_t i = 0; i < b->skipped && i < MAX_SKIPPED; i++)
         if (a->skipped + i < MAX_SKIPPED)
@@ -489,7 +475,7 @@ static int merge_chunks(obj_state *a, obj_state *b) {
         a->error = b->error, a->error_line = b->error_line + lines, a->what = b->what;
         a->error_value = b->error_value, a->error_text = b->error_text;
         b->error_text.data = NULL;
-        return 1;
+        return *stop = 1;
     }
     row_errors *mine[2] = {&a->v_errors, &a->vt_errors}, *theirs[2] = {&b->v_errors, &b->vt_errors};
     for (int k = 0; k < 2; k++) {
@@ -506,53 +492,112 @@ static int merge_chunks(obj_state *a, obj_state *b) {
     }
     /* b's materials by name among a's, b's unknown starting material as a's last */
     size_t n_names = names_count(&b->materials);
-    int64_t *to = malloc((n_names + 1) * sizeof(int64_t));
-    if (!to) return 0;
+    if (!(place->to = malloc((n_names + 1) * sizeof(int64_t)))) return 0;
     for (size_t i = 0; i < n_names; i++) {
         const char *name;
         size_t n;
         name_at(&b->materials, i, &name, &n);
-        if ((to[i] = names_put(&a->materials, (const unsigned char *)name, n)) < 0) {
-            free(to);
-            return 0;
-        }
+        if ((place->to[i] = names_put(&a->materials, (const unsigned char *)name, n)) < 0) return 0;
     }
-    size_t faces_before = a->sizes.len, corners_before = a->corner_v.len;
-    size_t v_before = a->positions.len, vt_before = a->uvs.len;
+    place->lines = lines, place->current = a->current;
+    if (b->current >= 0) a->current = place->to[b->current];
+    return 1;
+}
+
+/* The chunks' rows joined in order: one column each, chunk after chunk (`rows_gather`, a task a chunk). */
+typedef struct {
+    obj_state *states;
+    chunk_place *places;
+    column positions, colors, uvs, corner_v, corner_t, sizes, material, face_line; /* colors, corner_t: maybe none */
+} rows_gather;
+
+/* Copy n rows of `from` (or `fill`, where the chunk made none of that lazily made column) to `to` at row `at`,
+ * and free the chunk's. */
+static void place_rows(column *to, size_t at, column *from, size_t n, const void *fill) {
+    if (!to->data) return;
+    char *out = to->data + at * to->item;
+    if (from->data) memcpy(out, from->data, n * to->item);
+    else
+        for (size_t i = 0; i < n; i++) memcpy(out + i * to->item, fill, to->item);
+    free(from->data);
+    from->data = NULL;
+}
+
+static void gather_chunk_rows(void *context, size_t i) {
+    rows_gather *g = (rows_gather *)context;
+    obj_state *b = &g->states[i];
+    const chunk_place *at = &g->places[i];
     const double white[3] = {1.0, 1.0, 1.0};
     const int64_t none = NO_TEXTURE;
-    int ok = lazy_extend(&a->colors, a->positions.len, &b->colors, b->positions.len, 3 * sizeof(double), white) &&
-             lazy_extend(&a->corner_t, a->corner_v.len, &b->corner_t, b->corner_v.len, sizeof(int64_t), &none) &&
-             column_extend(&a->positions, &b->positions) && column_extend(&a->uvs, &b->uvs) &&
-             column_extend(&a->corner_v, &b->corner_v) && column_extend(&a->sizes, &b->sizes) &&
-             column_extend(&a->material, &b->material) && column_extend(&a->face_line, &b->face_line);
-    if (ok) {
-        int32_t *mat = (int32_t *)a->material.data;
-        for (size_t f = faces_before; f < a->material.len; f++)
-            mat[f] = mat[f] < 0 ? (int32_t)a->current : (int32_t)to[mat[f]];
-        if (b->current >= 0) a->current = to[b->current];
-        int64_t *line = (int64_t *)a->face_line.data;
-        for (size_t f = faces_before; f < a->face_line.len; f++) line[f] += lines;
-        int64_t *cv = (int64_t *)a->corner_v.data, *ct = (int64_t *)a->corner_t.data;
-        for (size_t i = 0; i < b->relative_v.len; i++)
-            cv[corners_before + (size_t)((int64_t *)b->relative_v.data)[i]] += (int64_t)v_before;
-        for (size_t i = 0; i < b->relative_t.len; i++)
-            ct[corners_before + (size_t)((int64_t *)b->relative_t.data)[i]] += (int64_t)vt_before;
+    size_t v = b->positions.len, corners = b->corner_v.len, faces = b->sizes.len;
+    place_rows(&g->colors, at->v, &b->colors, v, white);
+    place_rows(&g->corner_t, at->corners, &b->corner_t, corners, &none);
+    place_rows(&g->positions, at->v, &b->positions, v, NULL);
+    place_rows(&g->uvs, at->vt, &b->uvs, b->uvs.len, NULL);
+    place_rows(&g->corner_v, at->corners, &b->corner_v, corners, NULL);
+    place_rows(&g->sizes, at->faces, &b->sizes, faces, NULL);
+    place_rows(&g->material, at->faces, &b->material, faces, NULL);
+    place_rows(&g->face_line, at->faces, &b->face_line, faces, NULL);
+    if (i == 0) return; /* the first chunk's numbers are the file's */
+    int32_t *mat = (int32_t *)g->material.data + at->faces;
+    for (size_t f = 0; f < faces; f++) mat[f] = mat[f] < 0 ? (int32_t)at->current : (int32_t)at->to[mat[f]];
+    int64_t *line = (int64_t *)g->face_line.data + at->faces;
+    for (size_t f = 0; f < faces; f++) line[f] += at->lines;
+    int64_t *cv = (int64_t *)g->corner_v.data + at->corners, *ct = (int64_t *)g->corner_t.data + at->corners;
+    for (size_t k = 0; k < b->relative_v.len; k++) cv[((int64_t *)b->relative_v.data)[k]] += (int64_t)at->v;
+    for (size_t k = 0; k < b->relative_t.len; k++) ct[((int64_t *)b->relative_t.data)[k]] += (int64_t)at->vt;
+}
+
+/* Merge chunks 1 .. n - 1 into chunk 0, as if one pass had read them all: their notes in order, then (with
+ * no error) their rows into new columns on threads. 0 when out of memory. */
+static int merge_chunks(obj_state *states, int n, int threads) {
+    obj_state *a = &states[0];
+    if (n == 1) return 1;
+    chunk_place *places = calloc((size_t)n, sizeof(chunk_place));
+    if (!places) return 0;
+    int ok = 1, stop = 0, merged = 1;
+    for (; merged < n && ok && !stop; merged++) ok = merge_chunk_notes(a, &states[merged], &places[merged], &stop);
+    if (ok && !a->error) {
+        rows_gather g = {states, places};
+        int any_colors = 0, any_t = 0;
+        size_t total[4] = {0, 0, 0, 0}; /* v, vt, corners, faces */
+        for (int i = 0; i < n; i++) {
+            obj_state *b = &states[i];
+            places[i].v = total[0], places[i].vt = total[1], places[i].corners = total[2], places[i].faces = total[3];
+            total[0] += b->positions.len, total[1] += b->uvs.len, total[2] += b->corner_v.len, total[3] += b->sizes.len;
+            any_colors |= b->colors.data != NULL, any_t |= b->corner_t.data != NULL;
+        }
+        ok = column_init(&g.positions, 3 * sizeof(double), total[0] + 1) && column_init(&g.uvs, 2 * sizeof(double), total[1] + 1) &&
+             column_init(&g.corner_v, sizeof(int64_t), total[2] + 1) && column_init(&g.sizes, sizeof(int64_t), total[3] + 1) &&
+             column_init(&g.material, sizeof(int32_t), total[3] + 1) && column_init(&g.face_line, sizeof(int64_t), total[3] + 1) &&
+             (!any_colors || column_init(&g.colors, 3 * sizeof(double), total[0] + 1)) &&
+             (!any_t || column_init(&g.corner_t, sizeof(int64_t), total[2] + 1));
+        column *joined[8] = {&g.positions, &g.colors, &g.uvs, &g.corner_v, &g.corner_t, &g.sizes, &g.material, &g.face_line};
+        column *first[8] = {&a->positions, &a->colors, &a->uvs, &a->corner_v, &a->corner_t, &a->sizes, &a->material, &a->face_line};
+        size_t rows[8] = {total[0], total[0], total[1], total[2], total[2], total[3], total[3], total[3]};
+        if (ok) {
+            run_tasks(gather_chunk_rows, &g, (size_t)n, threads);
+            for (int k = 0; k < 8; k++) joined[k]->len = joined[k]->data ? rows[k] : 0;
+        }
+        for (int k = 0; k < 8; k++) {
+            free(first[k]->data);
+            *first[k] = *joined[k]; /* none when out of memory: the caller frees what is left */
+        }
     }
-    free(to);
+    for (int i = 0; i < n; i++) free(places[i].to);
+    free(places);
     return ok;
 }
 
 typedef struct {
-    obj_state *state;
-    const unsigned char *p, *end;
-    int result;
-} chunk_job;
+    obj_state *states;
+    const unsigned char **bounds;
+    int *results;
+} chunks_job;
 
-static void *run_chunk(void *arg) {
-    chunk_job *job = arg;
-    job->result = parse_lines(job->state, job->p, job->end);
-    return NULL;
+static void parse_chunk(void *context, size_t i) {
+    chunks_job *j = (chunks_job *)context;
+    j->results[i] = parse_lines(&j->states[i], j->bounds[i], j->bounds[i + 1]);
 }
 
 /* Where a chunk may end: just past a newline, at or after `at`, whose line does not continue. */
@@ -566,7 +611,10 @@ static const unsigned char *chunk_end(const unsigned char *at, const unsigned ch
     return end;
 }
 
-#define MAX_CHUNKS 16
+/* at most this many chunks: four a thread, so that threads that drew lighter lines (a file's `v` lines read
+ * at three times the bytes a second of its `f` lines) take more */
+#define MAX_CHUNKS 1024
+#define CHUNKS_PER_THREAD 4
 
 /* past a UTF-8 byte order mark at the start (some Windows tools write one), which is no statement: read as
  * one, it hid the first line's statement */
@@ -577,7 +625,7 @@ static const unsigned char *skip_bom(const void *buf, const unsigned char *end) 
 
 static PyObject *py_parse_obj(PyObject *self, PyObject *args) {
     Py_buffer data;
-    long long max_libraries, threads = 1, min_chunk = 1 << 22;
+    long long max_libraries, threads = 1, min_chunk = 1 << 20;
     if (!PyArg_ParseTuple(args, "y*L|LL", &data, &max_libraries, &threads, &min_chunk)) return NULL;
     if (max_libraries < 0 || max_libraries > (1 << 20) || threads < 1 || min_chunk < 1) {
         PyBuffer_Release(&data);
@@ -586,41 +634,35 @@ static PyObject *py_parse_obj(PyObject *self, PyObject *args) {
     }
     const unsigned char *end = (const unsigned char *)data.buf + data.len, *start = skip_bom(data.buf, end);
     long long size = (long long)(end - start);
-    /* chunks of at least min_chunk bytes, one per thread, cut after lines that do not continue */
-    int n = (int)(threads < MAX_CHUNKS ? threads : MAX_CHUNKS);
-    if (size / n < min_chunk) n = (int)(size / min_chunk > 0 ? size / min_chunk : 1);
+    if (threads > MAX_THREADS) threads = MAX_THREADS;
+    /* chunks of at least min_chunk bytes, CHUNKS_PER_THREAD a thread, cut after lines that do not continue */
+    long long n = threads > 1 ? CHUNKS_PER_THREAD * threads : 1;
+    if (size / n < min_chunk) n = size / min_chunk > 0 ? size / min_chunk : 1;
     if (n > MAX_CHUNKS) n = MAX_CHUNKS;
     const unsigned char *bounds[MAX_CHUNKS + 1];
     bounds[0] = start;
     int chunks = 1;
-    for (int i = 1; i < n; i++) {
+    for (long long i = 1; i < n; i++) {
         const unsigned char *cut = chunk_end(start + (size_t)size * (size_t)i / (size_t)n, start, end);
         if (cut > bounds[chunks - 1] && cut < end) bounds[chunks++] = cut;
     }
     bounds[chunks] = end;
-    obj_state states[MAX_CHUNKS];
-    int ok = 1;
-    for (int i = 0; i < chunks; i++) ok &= state_init(&states[i], max_libraries, i > 0);
-    obj_state *s = &states[0];
+    obj_state *states = calloc((size_t)chunks, sizeof(obj_state)); /* a few kB each: not on the stack */
+    int *results = calloc((size_t)chunks, sizeof(int));
+    int ok = states && results, inited = 0;
+    for (; ok && inited < chunks; inited++) ok = state_init(&states[inited], max_libraries, inited > 0);
+    obj_state *s = states;
     PyObject *out = NULL;
     column uv_out = {0}, ut_out = {0}, um_out = {0};
     if (!ok) {
         PyErr_NoMemory();
         goto done;
     }
-    chunk_job jobs[MAX_CHUNKS];
-    pthread_t workers[MAX_CHUNKS];
-    int started[MAX_CHUNKS] = {0};
+    chunks_job job = {states, bounds, results};
     Py_BEGIN_ALLOW_THREADS;
-    for (int i = 0; i < chunks; i++) jobs[i] = (chunk_job){&states[i], bounds[i], bounds[i + 1], 0};
-    for (int i = 1; i < chunks; i++) started[i] = pthread_create(&workers[i], NULL, run_chunk, &jobs[i]) == 0;
-    run_chunk(&jobs[0]);
-    for (int i = 1; i < chunks; i++) {
-        if (started[i]) pthread_join(workers[i], NULL);
-        else run_chunk(&jobs[i]); /* no thread to be had: in this one */
-    }
-    for (int i = 0; i < chunks; i++) ok &= jobs[i].result == 0;
-    for (int i = 1; i < chunks && ok; i++) ok = merge_chunks(s, &states[i]);
+    run_tasks(parse_chunk, &job, (size_t)chunks, (int)threads);
+    for (int i = 0; i < chunks; i++) ok &= results[i] == 0;
+    if (ok) ok = merge_chunks(states, chunks, (int)threads);
     Py_END_ALLOW_THREADS;
     if (!ok) {
         for (int i = 0; i < chunks; i++)
@@ -671,7 +713,8 @@ static PyObject *py_parse_obj(PyObject *self, PyObject *args) {
         Py_XDECREF(blocks), Py_XDECREF(skipped), Py_XDECREF(materials), Py_XDECREF(libraries), Py_XDECREF(has_colors);
 done:
     free(uv_out.data), free(ut_out.data), free(um_out.data);
-    for (int i = 0; i < chunks; i++) state_free(&states[i]); /* every chunk's: merging copies, it moves nothing */
+    for (int i = 0; states && i < inited; i++) state_free(&states[i]); /* every chunk's: merging copies, it moves nothing */
+    free(states), free(results);
     PyBuffer_Release(&data);
     return out;
 }

@@ -21,6 +21,7 @@ import numpy as np
 from .. import __version__, _parsers
 from ..colors import srgb_to_linear
 from ..data import FACE_NORMALS, Material, Mesh, QuadMesh, SourceMesh
+from ..gather import take_rows
 from ..errors import ParseError, VoxelizeError, VoxelizeWarning
 from ..prefetch import MAX_LIBRARIES as _MAX_LIBRARIES  # distinct mtllib names read per OBJ
 from ..threads import worker_threads
@@ -151,7 +152,7 @@ def _assemble(positions: np.ndarray, vt: np.ndarray, colors: np.ndarray | None, 
         Where the textures are found and recorded.
     """
     has_uv = len(vt) > 0 and bool((uniq_vt >= 0).any())
-    vertices = positions[uniq_v]
+    vertices = take_rows(positions, uniq_v)  # the parser's indices are in range
     uv = None
     materials = _materials(used, library, files)
     if has_uv:
@@ -160,7 +161,7 @@ def _assemble(positions: np.ndarray, vt: np.ndarray, colors: np.ndarray | None, 
         offset = np.array([m.uv_offset for m in materials[1]])[uniq_mat]
         uv_obj = uv_obj * scale + offset
         uv = np.stack([uv_obj[:, 0], 1.0 - uv_obj[:, 1]], axis=1)  # OBJ v=0 is the image bottom
-    vcolors = colors[uniq_v] if colors is not None else None
+    vcolors = take_rows(colors, uniq_v) if colors is not None else None
 
     tris, tri_face = _triangulate(vertices, corners, sizes)
     return SourceMesh(
