@@ -94,6 +94,25 @@ def test_weld_quads_is_the_same_on_any_number_of_threads(points, data):
         assert f.tolist() == first.tolist() and t.tolist() == triangles.tolist()
 
 
+#: float32 values whose bits the weld tells apart where their values do not (0.0 and -0.0) or never compare
+#: as floats (NaN): two or three threads skip a range whose bounds a vertex lies outside, as floats
+SPECIAL_FLOATS = np.array([0.0, -0.0, 1.0, -1.0, 2.5, np.inf, -np.inf, np.nan], np.float32).view(np.uint32).tolist()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(*[st.sampled_from(SPECIAL_FLOATS)] * 3), min_size=8, max_size=160), st.integers(2, 5))
+def test_weld_quads_on_threads_compares_bits_not_values(points, threads):
+    q = len(points) // 4
+    positions = np.array(points[:4 * q], np.uint32).reshape(-1, 3)
+    keys = np.zeros(q, np.uint32)
+    first, triangles = weld_at(positions, keys, np.zeros(0, np.int64), threads)
+    rows = [tuple(row) for row in positions.tolist()]
+    expected = [i for i, row in enumerate(rows) if row not in rows[:i]]  # by hand: first occurrences as bits
+    assert first.tolist() == expected
+    corner = [4 * quad + c for quad in range(q) for c in (0, 1, 2, 0, 2, 3)]
+    assert [rows[first[v]] for v in triangles] == [rows[c] for c in corner]
+
+
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 3), st.integers(0, 2), st.sampled_from([0, 7, 2**31])), max_size=200),
        st.sampled_from((1, *THREADS)))

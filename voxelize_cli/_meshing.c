@@ -878,8 +878,8 @@ static const int QUAD_CORNERS[6] = {0, 1, 2, 0, 2, 3}; /* data.QUAD_TRIANGLES (t
 #define WELD_PARTS (1 << WELD_PART_BITS)
 #define QUADS_PER_WELD_RANGE 16384 /* the default grain: fewer quads than this a thread, fewer threads */
 /* The parts move every corner twice more than the one-thread weld, whose table lookups are fetched ahead:
- * Spot at 512 welds in 0.067-0.071 s on one thread here and in 0.091-0.120 s on two, so fewer threads than
- * this weld as one thread does (the same result either way). */
+ * Spot at 512 welds in 0.067-0.071 s on one thread here and in 0.091-0.120 s on two in parts, so fewer
+ * threads than this weld consecutive ranges (`weld_in_ranges`: 0.035-0.044 s on two; the same result). */
 #define WELD_MIN_THREADS 4
 
 typedef struct {
@@ -1073,6 +1073,222 @@ static int weld_on_threads(weld_job *j, int threads) {
     return ok;
 }
 
+/* ---------------------------------------------------------------- the weld of consecutive ranges
+ *
+ * With few threads the parts above cost more than they share out (every corner moved twice more), so two or
+ * three threads weld consecutive ranges of the quads instead, each as one thread does (`weld_range`: its own
+ * table, its vertices numbered in order of first use within it). A vertex of range r is then looked up in
+ * the tables of ranges 0 .. r - 1: found, it is the copy in the first range that has it; not found, it is
+ * new, and the new vertices are numbered range after range, each range's in its own order: the numbers of
+ * the one-thread weld. Quads in slab order share few corners across ranges: a vertex outside a range's
+ * bounds is not looked up there. */
+
+typedef struct {
+    column first, seen; /* the range's vertices: first row (int64), position bits and key (4 x uint32) */
+    uint32_t *slots;    /* the range's table: each slot a vertex of the range (UINT32_MAX: empty) */
+    uint64_t mask;
+    float low[3], high[3]; /* the bounds of its vertices' positions (as floats; NaN in none) */
+    uint64_t *found;    /* ranges after the first: each vertex's first copy (range << 32 | vertex), or ~0: new */
+    uint32_t *number;   /* ranges after the first: each vertex's number */
+    int ok;
+} weld_range_out;
+
+/* Quads k0 .. k1 of the order (every quad: order NULL) welded as one thread does, into `o` and their
+ * triangles into tri (the rows of those quads), as vertices of the range. 0 when out of memory. */
+static int weld_range(const uint32_t *pos, const uint32_t *key, const int64_t *order, size_t k0, size_t k1,
+                      uint32_t *tri, weld_range_out *o) {
+    size_t m = k1 - k0, corners = 4 * m, size = 16;
+    while (size < corners + corners / 2) size *= 2; /* at most 2/3 full, should every corner be distinct */
+    o->mask = size - 1;
+    if (!column_init(&o->first, sizeof(int64_t), corners / 2 + 1) || !column_init(&o->seen, 4 * sizeof(uint32_t), corners / 2 + 1) ||
+        !(o->slots = malloc(size * sizeof(uint32_t))))
+        return 0;
+    uint64_t mask = o->mask;
+    uint32_t *slots = o->slots, ids[4];
+    for (int a = 0; a < 3; a++) o->low[a] = INFINITY, o->high[a] = -INFINITY;
+    huge_pages(slots, size * sizeof(uint32_t));
+    memset(slots, 0xFF, size * sizeof(uint32_t)); /* UINT32_MAX: empty */
+    /* Memory, not arithmetic, is the cost: the corners of the quad 2 AHEAD on are fetched, and the hash slots
+     * of the one AHEAD on (whose corners came in by then), while this one is welded. */
+    enum { AHEAD = 8 };
+    for (size_t k = k0; k < k1; k++) {
+        if (k + 2 * AHEAD < k1) {
+            size_t later = order ? (size_t)order[k + 2 * AHEAD] : k + 2 * AHEAD;
+            __builtin_prefetch(pos + 12 * later), __builtin_prefetch(pos + 12 * later + 8);
+            __builtin_prefetch(key + later);
+        }
+        if (k + AHEAD < k1) {
+            size_t ahead = order ? (size_t)order[k + AHEAD] : k + AHEAD;
+            for (int c = 0; c < 4; c++) __builtin_prefetch(slots + (corner_hash(pos + 3 * (4 * ahead + c), key[ahead]) & mask));
+        }
+        size_t quad = order ? (size_t)order[k] : k;
+        for (int c = 0; c < 4; c++) {
+            size_t row = 4 * quad + (size_t)c;
+            const uint32_t *p = pos + 3 * row;
+            uint64_t s = corner_hash(p, key[quad]) & mask;
+            for (;;) {
+                uint32_t at = slots[s];
+                if (at == UINT32_MAX) { /* new: this row is its first occurrence */
+                    if (!column_reserve(&o->first, 1) || !column_reserve(&o->seen, 1)) return 0;
+                    slots[s] = ids[c] = (uint32_t)o->first.len;
+                    uint32_t *v = (uint32_t *)o->seen.data + 4 * o->seen.len++;
+                    v[0] = p[0], v[1] = p[1], v[2] = p[2], v[3] = key[quad];
+                    ((int64_t *)o->first.data)[o->first.len++] = (int64_t)row;
+                    float f[3];
+                    memcpy(f, p, sizeof f);
+                    for (int a = 0; a < 3; a++) {
+                        if (f[a] < o->low[a]) o->low[a] = f[a];
+                        if (f[a] > o->high[a]) o->high[a] = f[a];
+                    }
+                    break;
+                }
+                const uint32_t *w = (const uint32_t *)o->seen.data + 4 * (size_t)at;
+                if (w[0] == p[0] && w[1] == p[1] && w[2] == p[2] && w[3] == key[quad]) {
+                    ids[c] = at;
+                    break;
+                }
+                s = (s + 1) & mask;
+            }
+        }
+        for (int t = 0; t < 6; t++) tri[6 * k + (size_t)t] = ids[QUAD_CORNERS[t]];
+    }
+    return 1;
+}
+
+static void weld_range_free(weld_range_out *o) {
+    free(o->first.data), free(o->seen.data), free(o->slots), free(o->found), free(o->number);
+    memset(o, 0, sizeof *o);
+}
+
+#define WELD_RANGE_PARTS 4 /* lookup tasks a range after the first, per thread */
+
+typedef struct {
+    const uint32_t *pos, *key;
+    const int64_t *order;
+    size_t m, ranges, parts; /* parts: tasks a range after the first */
+    uint32_t *tri;
+    weld_range_out *out;
+    size_t *fresh; /* (ranges x parts): the new vertices of each part, then the number of its first */
+    int64_t *first_rows;
+} range_weld_job;
+
+static inline size_t share(size_t n, size_t i, size_t of) { return (size_t)((unsigned __int128)n * i / of); }
+
+static void weld_range_task(void *context, size_t r) {
+    range_weld_job *j = (range_weld_job *)context;
+    weld_range_out *o = &j->out[r];
+    o->ok = weld_range(j->pos, j->key, j->order, share(j->m, r, j->ranges), share(j->m, r + 1, j->ranges), j->tri, o);
+    if (o->ok && r > 0)
+        o->ok = (o->found = malloc((o->first.len + 1) * sizeof(uint64_t))) && (o->number = malloc((o->first.len + 1) * sizeof(uint32_t)));
+}
+
+/* Task t: part t % parts of range 1 + t / parts, its vertices looked up in the ranges before; new ones counted. */
+static void find_earlier_copies(void *context, size_t t) {
+    range_weld_job *j = (range_weld_job *)context;
+    size_t r = 1 + t / j->parts, part = t % j->parts, fresh = 0;
+    weld_range_out *o = &j->out[r];
+    const uint32_t *seen = (const uint32_t *)o->seen.data;
+    for (size_t i = share(o->first.len, part, j->parts); i < share(o->first.len, part + 1, j->parts); i++) {
+        const uint32_t *v = seen + 4 * i;
+        uint64_t found = UINT64_MAX;
+        float f[3];
+        memcpy(f, v, sizeof f);
+        for (size_t e = 0; e < r && found == UINT64_MAX; e++) {
+            const weld_range_out *earlier = &j->out[e];
+            /* outside the range's bounds: not among its vertices (slab order: the most of them); a NaN, or a
+             * position equal as bits, is never outside */
+            if (f[0] < earlier->low[0] || f[0] > earlier->high[0] || f[1] < earlier->low[1] ||
+                f[1] > earlier->high[1] || f[2] < earlier->low[2] || f[2] > earlier->high[2])
+                continue;
+            const uint32_t *theirs = (const uint32_t *)earlier->seen.data;
+            for (uint64_t s = corner_hash(v, v[3]) & earlier->mask;; s = (s + 1) & earlier->mask) {
+                uint32_t at = earlier->slots[s];
+                if (at == UINT32_MAX) break;
+                const uint32_t *w = theirs + 4 * (size_t)at;
+                if (w[0] == v[0] && w[1] == v[1] && w[2] == v[2] && w[3] == v[3]) {
+                    found = (uint64_t)e << 32 | at;
+                    break;
+                }
+            }
+        }
+        o->found[i] = found;
+        fresh += found == UINT64_MAX;
+    }
+    j->fresh[t] = fresh;
+}
+
+/* Task t (as above): the part's new vertices numbered from j->fresh[t], their first rows written. */
+static void number_new_copies(void *context, size_t t) {
+    range_weld_job *j = (range_weld_job *)context;
+    size_t r = 1 + t / j->parts, part = t % j->parts, next = j->fresh[t];
+    weld_range_out *o = &j->out[r];
+    for (size_t i = share(o->first.len, part, j->parts); i < share(o->first.len, part + 1, j->parts); i++)
+        if (o->found[i] == UINT64_MAX) {
+            o->number[i] = (uint32_t)next;
+            j->first_rows[next++] = ((const int64_t *)o->first.data)[i];
+        }
+}
+
+/* Task t (as above): the part's other vertices take their first copy's number (range 0's are its own). */
+static void number_old_copies(void *context, size_t t) {
+    range_weld_job *j = (range_weld_job *)context;
+    size_t r = 1 + t / j->parts, part = t % j->parts;
+    weld_range_out *o = &j->out[r];
+    for (size_t i = share(o->first.len, part, j->parts); i < share(o->first.len, part + 1, j->parts); i++) {
+        uint64_t found = o->found[i];
+        if (found == UINT64_MAX) continue;
+        size_t e = (size_t)(found >> 32);
+        uint32_t at = (uint32_t)found;
+        o->number[i] = e == 0 ? at : j->out[e].number[at];
+    }
+}
+
+/* Task t (as above): the part's quads' triangles from the range's vertices to the numbers. */
+static void renumber_range_triangles(void *context, size_t t) {
+    range_weld_job *j = (range_weld_job *)context;
+    size_t r = 1 + t / j->parts, part = t % j->parts;
+    size_t k0 = share(j->m, r, j->ranges), n = share(j->m, r + 1, j->ranges) - k0;
+    const uint32_t *number = j->out[r].number;
+    for (size_t k = k0 + share(n, part, j->parts); k < k0 + share(n, part + 1, j->parts); k++)
+        for (int c = 0; c < 6; c++) j->tri[6 * k + (size_t)c] = number[j->tri[6 * k + (size_t)c]];
+}
+
+/* The quads welded in `ranges` consecutive ranges on `threads` threads: first rows into *first (a new
+ * column), triangles into tri (2 m rows). 0 when out of memory. */
+static int weld_in_ranges(const uint32_t *pos, const uint32_t *key, const int64_t *order, size_t m, uint32_t *tri,
+                          int threads, column *first) {
+    size_t ranges = (size_t)threads, parts = WELD_RANGE_PARTS * (size_t)threads;
+    range_weld_job j = {pos, key, order, m, ranges, parts, tri};
+    j.out = calloc(ranges, sizeof(weld_range_out));
+    j.fresh = calloc((ranges - 1) * parts, sizeof(size_t));
+    int ok = j.out && j.fresh;
+    if (ok) {
+        run_tasks(weld_range_task, &j, ranges, threads);
+        for (size_t r = 0; r < ranges; r++) ok &= j.out[r].ok;
+    }
+    if (ok) {
+        size_t tasks = (ranges - 1) * parts, total = j.out[0].first.len;
+        run_tasks(find_earlier_copies, &j, tasks, threads);
+        for (size_t t = 0; t < tasks; t++) {
+            size_t n = j.fresh[t];
+            j.fresh[t] = total;
+            total += n;
+        }
+        ok = column_init(first, sizeof(int64_t), total + 1);
+        if (ok) {
+            j.first_rows = (int64_t *)first->data;
+            first->len = total;
+            memcpy(j.first_rows, j.out[0].first.data, j.out[0].first.len * sizeof(int64_t));
+            run_tasks(number_new_copies, &j, tasks, threads);
+            run_tasks(number_old_copies, &j, tasks, threads);
+            run_tasks(renumber_range_triangles, &j, tasks, threads);
+        }
+    }
+    for (size_t r = 0; j.out && r < ranges; r++) weld_range_free(&j.out[r]);
+    free(j.out), free(j.fresh);
+    return ok;
+}
+
 /* weld_quads(positions (4 q, 3) uint32, keys (q,) uint32, order (m,) int64 or empty) -> (first, triangles)
  * buffers: the corners of the quads `order` names (each at most once, in that order; empty: every quad, as
  * they are) made one where the position (corner c of quad i is row 4 i + c, compared as bits) and the quad's
@@ -1121,7 +1337,7 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
         free(seen);
     }
     const uint32_t *pos = AS(uint32_t, b[0]), *key = AS(uint32_t, b[1]);
-    size_t m = ordered ? ordered : q, corners = 4 * m; /* the quads welded, and their corners */
+    size_t m = ordered ? ordered : q; /* the quads welded */
     threads = threads_for(m, threads, grain); /* at least `grain` each */
     if (threads >= WELD_MIN_THREADS) {
         weld_job j = {pos, key, ordered ? order : NULL, m, 4};
@@ -1135,68 +1351,21 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
         result = finish_columns(cols, 2, welded);
         return result;
     }
-    /* seen: each distinct vertex's position bits and key, in order of first use: what a lookup compares with,
-     * read where it was written lately (the quads come in slabs), not at its row among all the corners */
-    column first, triangles, seen;
-    int ok = column_init(&first, sizeof(int64_t), corners / 2 + 1) &
-             column_init(&triangles, 3 * sizeof(uint32_t), 2 * m + 1) & column_init(&seen, 4 * sizeof(uint32_t), corners / 2 + 1);
-    uint32_t *slots = NULL, *ids = NULL;
+    /* two or three threads: consecutive ranges; one: the whole as one range (its vertices are the numbers) */
+    column first = {0}, triangles;
+    int ok = column_init(&triangles, 3 * sizeof(uint32_t), 2 * m + 1);
     Py_BEGIN_ALLOW_THREADS;
-    size_t size = 16;
-    while (size < corners + corners / 2) size *= 2; /* at most 2/3 full, should every corner be distinct */
-    uint64_t mask = size - 1;
-    if (ok) ok = (slots = malloc(size * sizeof(uint32_t))) != NULL && (ids = malloc(4 * sizeof(uint32_t))) != NULL;
-    if (ok) {
-        huge_pages(slots, size * sizeof(uint32_t));
-        memset(slots, 0xFF, size * sizeof(uint32_t)); /* UINT32_MAX: empty */
-        uint32_t *tri = (uint32_t *)triangles.data;
-        /* Memory, not arithmetic, is the cost: the corners of the quad 2 AHEAD on are fetched, and the hash
-         * slots of the one AHEAD on (whose corners came in by then), while this one is welded. */
-        enum { AHEAD = 8 };
-        for (size_t k = 0; k < m && ok; k++) {
-            if (k + 2 * AHEAD < m) {
-                size_t later = ordered ? (size_t)order[k + 2 * AHEAD] : k + 2 * AHEAD;
-                __builtin_prefetch(pos + 12 * later), __builtin_prefetch(pos + 12 * later + 8);
-                __builtin_prefetch(key + later);
-            }
-            if (k + AHEAD < m) {
-                size_t ahead = ordered ? (size_t)order[k + AHEAD] : k + AHEAD;
-                for (int c = 0; c < 4; c++)
-                    __builtin_prefetch(slots + (corner_hash(pos + 3 * (4 * ahead + c), key[ahead]) & mask));
-            }
-            size_t quad = ordered ? (size_t)order[k] : k;
-            for (int c = 0; c < 4 && ok; c++) {
-                size_t row = 4 * quad + (size_t)c;
-                const uint32_t *p = pos + 3 * row;
-                uint64_t s = corner_hash(p, key[quad]) & mask;
-                for (;;) {
-                    uint32_t at = slots[s];
-                    if (at == UINT32_MAX) { /* new: this row is its first occurrence */
-                        if (!column_reserve(&first, 1) || !column_reserve(&seen, 1)) {
-                            ok = 0;
-                            break;
-                        }
-                        slots[s] = ids[c] = (uint32_t)first.len;
-                        uint32_t *v = (uint32_t *)seen.data + 4 * seen.len++;
-                        v[0] = p[0], v[1] = p[1], v[2] = p[2], v[3] = key[quad];
-                        ((int64_t *)first.data)[first.len++] = (int64_t)row;
-                        break;
-                    }
-                    const uint32_t *o = (const uint32_t *)seen.data + 4 * (size_t)at;
-                    if (o[0] == p[0] && o[1] == p[1] && o[2] == p[2] && o[3] == key[quad]) {
-                        ids[c] = at;
-                        break;
-                    }
-                    s = (s + 1) & mask;
-                }
-            }
-            for (int t = 0; t < 6; t++) tri[6 * k + (size_t)t] = ids[QUAD_CORNERS[t]];
-        }
-        triangles.len = 2 * m;
+    if (ok && threads > 1) ok = weld_in_ranges(pos, key, ordered ? order : NULL, m, (uint32_t *)triangles.data, threads, &first);
+    else if (ok) {
+        weld_range_out whole = {0};
+        ok = weld_range(pos, key, ordered ? order : NULL, 0, m, (uint32_t *)triangles.data, &whole);
+        first = whole.first, whole.first.data = NULL;
+        weld_range_free(&whole);
     }
-    free(slots), free(ids), free(seen.data);
+    if (ok) triangles.len = 2 * m;
     Py_END_ALLOW_THREADS;
     release_all(b, 3);
+    if (!ok) free(first.data), first.data = NULL;
     column *cols[2] = {&first, &triangles};
     return finish_columns(cols, 2, ok);
 }
