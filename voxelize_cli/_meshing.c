@@ -1093,21 +1093,29 @@ typedef struct {
     int ok;
 } weld_range_out;
 
-/* Quads k0 .. k1 of the order (every quad: order NULL) welded as one thread does, into `o` and their
- * triangles into tri (the rows of those quads), as vertices of the range. 0 when out of memory. */
-static int weld_range(const uint32_t *pos, const uint32_t *key, const int64_t *order, size_t k0, size_t k1,
-                      uint32_t *tri, weld_range_out *o) {
-    size_t m = k1 - k0, corners = 4 * m, size = 16;
+/* The table and columns of a range of m quads, made by the thread that starts the weld: made by the threads
+ * that weld, blocks of this size came from arenas of their own and stayed there (Spot at 512: 22 MiB more
+ * at the peak on two threads than on one). 0 when out of memory. */
+static int weld_range_init(weld_range_out *o, size_t m) {
+    size_t corners = 4 * m, size = 16;
     while (size < corners + corners / 2) size *= 2; /* at most 2/3 full, should every corner be distinct */
     o->mask = size - 1;
     if (!column_init(&o->first, sizeof(int64_t), corners / 2 + 1) || !column_init(&o->seen, 4 * sizeof(uint32_t), corners / 2 + 1) ||
         !(o->slots = malloc(size * sizeof(uint32_t))))
         return 0;
+    huge_pages(o->slots, size * sizeof(uint32_t));
+    return 1;
+}
+
+/* Quads k0 .. k1 of the order (every quad: order NULL) welded as one thread does, into `o` (made by
+ * `weld_range_init` for k1 - k0 quads) and their triangles into tri (the rows of those quads), as vertices
+ * of the range. 0 when out of memory. */
+static int weld_range(const uint32_t *pos, const uint32_t *key, const int64_t *order, size_t k0, size_t k1,
+                      uint32_t *tri, weld_range_out *o) {
     uint64_t mask = o->mask;
     uint32_t *slots = o->slots, ids[4];
     for (int a = 0; a < 3; a++) o->low[a] = INFINITY, o->high[a] = -INFINITY;
-    huge_pages(slots, size * sizeof(uint32_t));
-    memset(slots, 0xFF, size * sizeof(uint32_t)); /* UINT32_MAX: empty */
+    memset(slots, 0xFF, (mask + 1) * sizeof(uint32_t)); /* UINT32_MAX: empty */
     /* Memory, not arithmetic, is the cost: the corners of the quad 2 AHEAD on are fetched, and the hash slots
      * of the one AHEAD on (whose corners came in by then), while this one is welded. */
     enum { AHEAD = 8 };
@@ -1178,8 +1186,6 @@ static void weld_range_task(void *context, size_t r) {
     range_weld_job *j = (range_weld_job *)context;
     weld_range_out *o = &j->out[r];
     o->ok = weld_range(j->pos, j->key, j->order, share(j->m, r, j->ranges), share(j->m, r + 1, j->ranges), j->tri, o);
-    if (o->ok && r > 0)
-        o->ok = (o->found = malloc((o->first.len + 1) * sizeof(uint64_t))) && (o->number = malloc((o->first.len + 1) * sizeof(uint32_t)));
 }
 
 /* Task t: part t % parts of range 1 + t / parts, its vertices looked up in the ranges before; new ones counted. */
@@ -1262,9 +1268,14 @@ static int weld_in_ranges(const uint32_t *pos, const uint32_t *key, const int64_
     j.out = calloc(ranges, sizeof(weld_range_out));
     j.fresh = calloc((ranges - 1) * parts, sizeof(size_t));
     int ok = j.out && j.fresh;
+    for (size_t r = 0; ok && r < ranges; r++) ok = weld_range_init(&j.out[r], share(m, r + 1, ranges) - share(m, r, ranges));
     if (ok) {
         run_tasks(weld_range_task, &j, ranges, threads);
         for (size_t r = 0; r < ranges; r++) ok &= j.out[r].ok;
+    }
+    for (size_t r = 1; ok && r < ranges; r++) {
+        weld_range_out *o = &j.out[r];
+        ok = (o->found = malloc((o->first.len + 1) * sizeof(uint64_t))) && (o->number = malloc((o->first.len + 1) * sizeof(uint32_t)));
     }
     if (ok) {
         size_t tasks = (ranges - 1) * parts, total = j.out[0].first.len;
@@ -1358,7 +1369,7 @@ static PyObject *py_weld_quads(PyObject *self, PyObject *args) {
     if (ok && threads > 1) ok = weld_in_ranges(pos, key, ordered ? order : NULL, m, (uint32_t *)triangles.data, threads, &first);
     else if (ok) {
         weld_range_out whole = {0};
-        ok = weld_range(pos, key, ordered ? order : NULL, 0, m, (uint32_t *)triangles.data, &whole);
+        ok = weld_range_init(&whole, m) && weld_range(pos, key, ordered ? order : NULL, 0, m, (uint32_t *)triangles.data, &whole);
         first = whole.first, whole.first.data = NULL;
         weld_range_free(&whole);
     }

@@ -18,7 +18,7 @@ import numpy as np
 from ... import _kernels, _meshing
 from ...colors import rgba_keys, rgba_of_keys
 from ...data import CubeMesh, QuadMesh
-from ...gather import take_rows
+from ...gather import concatenate, in_row_ranges, take_rows
 from ...threads import worker_threads
 from ...voxelizers.grid import GRAIN_KEYS
 from ...voxelizers.kernels import rank_keys
@@ -119,11 +119,15 @@ def _welded_quads(mesh: QuadMesh, order: np.ndarray) -> tuple[np.ndarray, np.nda
     firsts = [np.frombuffer(first, np.int64) for first, _ in welded]
     if len(welded) == 1:
         first, triangles = firsts[0], np.frombuffer(welded[0][1], np.uint32).reshape(-1, 3)
-    else:  # each run's vertices after the runs before it
-        offsets = np.cumsum([0] + [len(f) for f in firsts[:-1]])
-        triangles = np.concatenate([np.frombuffer(t, np.uint32).reshape(-1, 3) + np.uint32(offset)
-                                    for (_, t), offset in zip(welded, offsets)])
-        first = np.concatenate(firsts)
+    else:  # each run's vertices after the runs before it, added in row ranges on all threads
+        offsets = np.cumsum([0] + [len(f) for f in firsts[:-1]]).tolist()
+        parts = [np.frombuffer(t, np.uint32).reshape(-1, 3) for _, t in welded]
+        starts = np.cumsum([0] + [len(t) for t in parts]).tolist()
+        triangles = np.empty((starts[-1], 3), np.uint32)
+        for part, offset, at in zip(parts, offsets, starts):
+            in_row_ranges(lambda a, b, part=part, offset=offset, at=at:
+                          np.add(part[a:b], np.uint32(offset), out=triangles[at + a:at + b]), len(part), threads)
+        first = concatenate(firsts, threads)
     return take_rows(positions, first, threads), take_rows(colors, first // 4, threads), triangles
 
 
