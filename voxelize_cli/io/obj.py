@@ -21,8 +21,8 @@ import numpy as np
 from .. import __version__, _parsers
 from ..colors import srgb_to_linear
 from ..data import FACE_NORMALS, Material, Mesh, QuadMesh, SourceMesh
-from ..gather import take_rows
 from ..errors import ParseError, VoxelizeError, VoxelizeWarning
+from ..gather import take_rows
 from ..prefetch import MAX_LIBRARIES as _MAX_LIBRARIES  # distinct mtllib names read per OBJ
 from ..threads import worker_threads
 from ..voxelizers.kernels import rank_keys

@@ -102,9 +102,9 @@ def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | N
     accessors: list[dict] = []
 
     def add(data: np.ndarray, component: int, kind: str, target: int, *, stride: int | None = None,
-            normalized: bool = False, bounds: bool = False) -> int:
+            normalized: bool = False, bounds: tuple[list, list] | None = None) -> int:
         """Append `data` ((n, k) rows, or (n,) indices) as a buffer view (coded later with `compress`) and an
-        accessor of its rows; the accessor's index. `bounds`: the accessor gets min and max (POSITION's)."""
+        accessor of its rows; the accessor's index. `bounds`: the accessor's max and min (POSITION's)."""
         data = np.ascontiguousarray(data)
         view: dict = {"buffer": 0, "byteOffset": 0, "byteLength": data.nbytes, "target": target}  # placed later
         if stride is not None:
@@ -113,26 +113,30 @@ def _document(mesh: CubeMesh | QuadMesh, bin_uri: str | None, metadata: dict | N
         payloads.append(data)
         accessor = {"bufferView": len(views) - 1, "byteOffset": 0, "componentType": component,
                     "normalized": normalized, "count": len(data), "type": kind}
-        if bounds:  # per column (an axis-0 reduction is slower)
-            accessor["max"] = [_number(data[:, a].max()) for a in range(3)]
-            accessor["min"] = [_number(data[:, a].min()) for a in range(3)]
+        if bounds is not None:
+            accessor["max"], accessor["min"] = bounds
         accessors.append(accessor)
         return len(accessors) - 1
 
+    table = _compact_shorts() if compress else _SRGB_TO_LINEAR_U16
+
+    def piece_rows(i: int) -> tuple[np.ndarray, tuple[list, list], np.ndarray | None]:
+        """Piece i's POSITION rows, their bounds (per column: an axis-0 reduction is slower) and COLOR_0 rows."""
+        rows = pieces[i].positions.astype("<f4", copy=False) if grid is None else grid[0][i].rows
+        bounds = [_number(rows[:, a].max()) for a in range(3)], [_number(rows[:, a].min()) for a in range(3)]
+        colors = pieces[i].colors
+        return rows, bounds, None if colors is None else _color_rows(colors, table)
+
     primitives = []
-    for i, piece in enumerate(pieces):
+    for i, (rows, bounds, colors) in enumerate(_in_parallel(piece_rows, list(range(len(pieces))))):
         if grid is None:
-            position = add(piece.positions.astype("<f4", copy=False), _FLOAT, "VEC3", _ARRAY_BUFFER, bounds=True)
+            position = add(rows, _FLOAT, "VEC3", _ARRAY_BUFFER, bounds=bounds)
         else:
-            rows = grid[0][i]
-            position = add(rows.rows, rows.component, "VEC3", _ARRAY_BUFFER, stride=rows.rows.strides[0],
-                           bounds=True)
+            position = add(rows, grid[0][i].component, "VEC3", _ARRAY_BUFFER, stride=rows.strides[0], bounds=bounds)
         attributes = {"POSITION": position}
-        if piece.colors is not None:
-            table = _compact_shorts() if compress else _SRGB_TO_LINEAR_U16
-            attributes["COLOR_0"] = add(_color_rows(piece.colors, table), _USHORT, "VEC3", _ARRAY_BUFFER, stride=8,
-                                        normalized=True)
-        indices = add(piece.triangles.astype("<u2", copy=False).reshape(-1), _USHORT, "SCALAR",
+        if colors is not None:
+            attributes["COLOR_0"] = add(colors, _USHORT, "VEC3", _ARRAY_BUFFER, stride=8, normalized=True)
+        indices = add(pieces[i].triangles.astype("<u2", copy=False).reshape(-1), _USHORT, "SCALAR",
                       _ELEMENT_ARRAY_BUFFER)
         primitives.append({"attributes": attributes, "indices": indices, "mode": 4, "material": 0})
     chunks, size, fallback_size = _place_views(views, payloads, compress)
