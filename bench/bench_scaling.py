@@ -39,7 +39,7 @@ from bench_obj import MAKE_INPUTS, MODELS, run_timed  # noqa: E402
 STAGE_FUNCTIONS = {
     "voxelize_cli.io": ["read_model", "save"],
     "voxelize_cli.io.obj": ["read_obj", "_assemble"],
-    "voxelize_cli.io.textures": ["load_texture"],
+    "voxelize_cli.io.textures": ["load_textures"],
     "voxelize_cli.voxelizers.surface": ["surface_geometry", "surface_pieces", "surface_cells", "_in_parallel",
                                         "surface_colors", "estimated_blocks"],
     "voxelize_cli.voxelizers.block_colors": ["block_colors", "_average_colors", "shade_table", "uniform_color"],

@@ -110,6 +110,30 @@ def test_missing_texture_warns_with_material_and_path(tmp_path):
     assert mesh.materials[mesh.face_material[0]].base_color.tolist() == [0.5, 0.25, 0, 1]
 
 
+@pytest.mark.parametrize("threads", [1, 2, 5])
+def test_textures_decode_on_threads_and_warn_in_material_order(tmp_path, threads):
+    # four materials in use: a good PNG, a missing one, a corrupt one and another good one (decoded at once on
+    # `threads`); the warnings come material by material, and each texture holds its own texels
+    from voxelize_cli.threads import run_threads
+
+    first = np.arange(16, dtype=np.uint8).reshape(2, 2, 4) * 16
+    second = 255 - first
+    write_png(tmp_path / "a.png", first)
+    write_png(tmp_path / "d.png", second)
+    (tmp_path / "c.png").write_bytes(b"\x89PNG\r\n\x1a\n broken")
+    write(tmp_path, "m.mtl", "".join(f"newmtl {m}\nmap_Kd {m}.png\n" for m in "abcd"))
+    faces = "".join(f"usemtl {m}\nf 1/1 2/1 3/1\n" for m in "abcd")
+    path = write(tmp_path, "m.obj", "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nusemtl ghost\nf 1/1 2/1 3/1\n" + faces)
+    with run_threads(threads), warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        mesh = load(path)
+    said = [str(w.message) for w in record if issubclass(w.category, VoxelizeWarning)]
+    assert len(said) == 3 and "'ghost'" in said[0] and "b.png" in said[1] and "'c'" in said[2], said
+    textures = {m.name: m.texture for m in mesh.materials}
+    assert textures["a"].tolist() == first.tolist() and textures["d"].tolist() == second.tolist()
+    assert textures["b"] is None and textures["c"] is None
+
+
 def test_missing_mtllib_and_undefined_material_warn(tmp_path):
     path = write(tmp_path, "m.obj", "mtllib gone.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl ghost\nf 1 2 3\n")
     with pytest.warns(VoxelizeWarning) as record:

@@ -29,7 +29,7 @@ from ..voxelizers.kernels import rank_keys
 from .companions import ModelFiles
 from .mtl import MtlMaterial, read_mtl
 from .registry import register_reader, register_writer, world_positions
-from .textures import load_texture
+from .textures import load_textures
 from .triangulate import BATCH_SIZES, triangulate_polygon, triangulate_polygons, triangulate_quads
 
 
@@ -210,23 +210,22 @@ def _triangulate(vertices: np.ndarray, corners: np.ndarray, sizes: np.ndarray):
 
 
 def _materials(used: dict[str, int], library: dict[str, MtlMaterial], files: ModelFiles):
-    """Our `Material` list in `used` order, and the MTL entries behind them (for UV options)."""
+    """Our `Material` list in `used` order, and the MTL entries behind them (for UV options). The textures are
+    decoded together (`load_textures`, on all threads), the warnings given material by material."""
+    defs = [library.get(name) or MtlMaterial(name=name, folder=Path(".")) for name in used]
+    wanted = {i: (mtl.folder, mtl.map_kd, mtl.name) for i, mtl in enumerate(defs) if mtl.map_kd and files.options.texture}
+    loaded = dict(zip(wanted, load_textures(files, list(wanted.values()))))
     out: list[Material] = []
-    defs: list[MtlMaterial] = []
-    for name in used:
-        mtl = library.get(name)
-        if mtl is None:
-            if name:
-                warnings.warn(f"material {name!r} is not defined in any mtllib; using white", VoxelizeWarning, stacklevel=3)
-            mtl = MtlMaterial(name=name, folder=Path("."))
-        texture, tried = (None, None)
-        if mtl.map_kd and files.options.texture:
-            texture, tried = load_texture(files, mtl.folder, mtl.map_kd, name)
+    for i, (name, mtl) in enumerate(zip(used, defs)):
+        if name and name not in library:
+            warnings.warn(f"material {name!r} is not defined in any mtllib; using white", VoxelizeWarning, stacklevel=3)
+        texture, tried, problem = loaded.get(i, (None, None, None))
+        if problem is not None:
+            warnings.warn(problem, VoxelizeWarning, stacklevel=3)
         # A texture replaces Kd (as Blender's importer does); Kd stays the colour without one.
         base = np.array([*((1.0, 1.0, 1.0) if texture is not None else mtl.kd), mtl.opacity], dtype=np.float64)
         wrap = ("clamp", "clamp") if mtl.clamp else ("repeat", "repeat")
         out.append(Material(name=name, base_color=base, texture=texture, wrap=wrap, texture_path=tried))
-        defs.append(mtl)
     return tuple(out), defs
 
 

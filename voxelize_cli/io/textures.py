@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import VoxelizeWarning
+from ..threads import worker_threads
 from .companions import ModelFiles
 
 
@@ -61,30 +62,46 @@ def _open_image(data: bytes):
         raise OSError(f"cannot identify the PNG image ({err})") from None
 
 
-def load_texture(files: ModelFiles, base: Path, raw: str, material: str) -> tuple[np.ndarray | None, str]:
-    """Load the texture `raw` (relative to `base`) named by `material`, warning (not failing) when it
-    cannot be used.
-
-    Returns
-    -------
-    texels : (h, w, 4) uint8 or None
-        None when the file is missing, refused or unreadable; a `VoxelizeWarning` says so.
-    tried : str
-        The path that was used or tried, for messages.
-    """
+def locate_texture(files: ModelFiles, base: Path, raw: str, material: str) -> tuple[bytes | None, str, str | None]:
+    """The bytes of the texture `raw` (relative to `base`) named by `material`, the path used or tried (for
+    messages), and what to warn of when there are none (the file is missing or refused; else None)."""
     found, refused = files.locate(raw, base)
     tried = str(found if found is not None else base / raw.replace("\\", "/"))
     if refused is not None:
-        warnings.warn(refused, VoxelizeWarning, stacklevel=2)
-        return None, tried
+        return None, tried, refused
     if found is None:
-        warnings.warn(
-            f"texture not found for material {material!r}: {tried}; using the material colour instead",
-            VoxelizeWarning,
-            stacklevel=2,
-        )
-        return None, tried
-    return decode_texture_bytes(files.read_bytes(found), material, tried, files.options.max_texture_pixels), tried
+        return None, tried, f"texture not found for material {material!r}: {tried}; using the material colour instead"
+    return files.read_bytes(found), tried, None
+
+
+def load_textures(files: ModelFiles, wanted: list[tuple[Path, str, str]]) -> list[tuple[np.ndarray | None, str, str | None]]:
+    """The textures that materials name, each (base folder, texture name, material) of `wanted` as
+    `locate_texture` finds it and `decode_texture` decodes it, the decodes on all threads (Pillow lets go of
+    the GIL: a model's five JPEG textures one after another were half of its run at 128).
+
+    Returns
+    -------
+    list of (texels, tried, problem)
+        In `wanted` order: (h, w, 4) uint8 texels or None, the path used or tried, and the warning to give
+        (the caller gives them, so that they come in the order of its materials whatever the threads do).
+    """
+    located = [locate_texture(files, *request) for request in wanted]
+
+    def decode(i: int) -> tuple[np.ndarray | None, str, str | None]:
+        data, tried, problem = located[i]
+        if data is None:
+            return None, tried, problem
+        texels, problem = decode_texture(data, wanted[i][2], tried, files.options.max_texture_pixels)
+        return texels, tried, problem
+
+    decodes = sum(data is not None for data, _, _ in located)
+    threads = min(worker_threads(), decodes)
+    if threads < 2:
+        return [decode(i) for i in range(len(wanted))]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(threads) as pool:
+        return list(pool.map(decode, range(len(wanted))))
 
 
 class _SharedDecodes:
@@ -135,24 +152,28 @@ def share_decoded_textures(max_bytes: int = SHARED_TEXTURE_BYTES) -> None:
 
 
 def decode_texture_bytes(data: bytes, material: str, where: str, limit: int) -> np.ndarray | None:
-    """`decode_image`, turning any failure into a warning and None; while `share_decoded_textures` is on, a
-    texture that this process has decoded from the same bytes already is not decoded again."""
+    """`decode_texture`, its problem given as a warning."""
+    texels, problem = decode_texture(data, material, where, limit)
+    if problem is not None:
+        warnings.warn(problem, VoxelizeWarning, stacklevel=2)
+    return texels
+
+
+def decode_texture(data: bytes, material: str, where: str, limit: int) -> tuple[np.ndarray | None, str | None]:
+    """`decode_image`, any failure turned into None and what to warn of (else None); while
+    `share_decoded_textures` is on, a texture that this process has decoded from the same bytes already is not
+    decoded again. Safe on any thread: it warns of nothing itself."""
     key = None
     if _shared.max_bytes > 0:
         key = (hashlib.sha256(data).hexdigest(), limit)
         texels = _shared.get(key)
         if texels is not None:
-            return texels
+            return texels, None
     try:
         texels = decode_image(data, limit)
         if key is not None:
             _shared.put(key, texels)
-        return texels
+        return texels, None
     except Exception as err:  # Pillow raises many types for bad images; all mean the same here.
-        warnings.warn(
-            f"cannot read the texture of material {material!r} ({where}: {err.__class__.__name__}: {err}); "
-            "using the material colour instead",
-            VoxelizeWarning,
-            stacklevel=2,
-        )
-        return None
+        return None, (f"cannot read the texture of material {material!r} ({where}: {err.__class__.__name__}: {err}); "
+                      "using the material colour instead")

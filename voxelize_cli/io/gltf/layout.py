@@ -125,8 +125,10 @@ def _welded_quads(mesh: QuadMesh, order: np.ndarray) -> tuple[np.ndarray, np.nda
         starts = np.cumsum([0] + [len(t) for t in parts]).tolist()
         triangles = np.empty((starts[-1], 3), np.uint32)
         for part, offset, at in zip(parts, offsets, starts):
-            in_row_ranges(lambda a, b, part=part, offset=offset, at=at:
-                          np.add(part[a:b], np.uint32(offset), out=triangles[at + a:at + b]), len(part), threads)
+            def shift(a: int, b: int, part: np.ndarray = part, offset: int = offset, at: int = at) -> None:
+                np.add(part[a:b], np.uint32(offset), out=triangles[at + a:at + b])
+
+            in_row_ranges(shift, len(part), threads)
         first = concatenate(firsts, threads)
     return take_rows(positions, first, threads), take_rows(colors, first // 4, threads), triangles
 
