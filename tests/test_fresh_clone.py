@@ -61,9 +61,19 @@ def test_the_readme_commands_pass_in_a_fresh_clone(tmp_path):
     assert (clone / "samples" / "globe.voxel.glb").read_bytes()[:4] == b"glTF"
     # the quick start's output stays where the user put it, and the tests must pass beside it
     done = subprocess.run(["bash", "-c", tests], cwd=clone, env=env, capture_output=True, text=True, timeout=3600)
-    assert done.returncode == 0, done.stdout[-6000:] + done.stderr[-3000:]
+    assert done.returncode == 0, failures_of(done.stdout) + done.stdout[-3000:] + done.stderr[-2000:]
     summary = [line for line in done.stdout.splitlines() if re.fullmatch(r"=+ .* in [\d.]+s( \(.*\))? =+", line)]
     assert summary and re.search(r"\d+ passed", summary[-1]) and not re.search(r"failed|error", summary[-1]), summary
+
+
+def failures_of(output: str, most: int = 12000) -> str:
+    """The FAILURES section of a pytest run's output (what failed, and hypothesis's falsifying example), the
+    first `most` characters: the end of the output is the skip summary and pip's warnings."""
+    start = output.find("= FAILURES =")
+    if start < 0:
+        start = output.find("= ERRORS =")
+    end = output.find("short test summary info", start)
+    return output[start:end if end > 0 else None][:most] + "\n...\n" if start >= 0 else ""
 
 
 def declared_floors() -> dict[str, str]:
