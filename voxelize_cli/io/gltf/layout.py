@@ -79,19 +79,33 @@ def layout(mesh: CubeMesh | QuadMesh) -> Layout:
             x = take_rows(positions[:, 0], triangles.reshape(-1)).reshape(-1, 3)
             triangles = take_rows(triangles, _slab_order(x.sum(axis=1)))
     color = None
-    if colors is not None and len(colors) and (colors == colors[0]).all():
+    if colors is not None and len(colors) and _all_equal(np.ascontiguousarray(colors).view(np.uint32).reshape(-1)):
         color, colors = colors[0].copy(), None
     return Layout(_cut(positions, colors, triangles), color)
+
+
+def _all_equal(values: np.ndarray) -> bool:
+    """Whether every one of the (n,) values equals the first, in row ranges on all threads."""
+    differ: list[bool] = []
+    in_row_ranges(lambda a, b: differ.append(bool((values[a:b] != values[0]).any())), len(values))
+    return not any(differ)
 
 
 def _slab_order(x: np.ndarray) -> np.ndarray:
     """A stable order of rows by `x` in 65,536 bins (a radix sort of uint16 keys, linear in the rows):
     slabs across the model."""
-    lo, hi = float(x.min()), float(x.max())
+    bounds: list[tuple[float, float]] = []
+    in_row_ranges(lambda a, b: bounds.append((float(x[a:b].min()), float(x[a:b].max()))), len(x))
+    lo, hi = float(np.min([low for low, _ in bounds])), float(np.max([high for _, high in bounds]))  # NaN as numpy's
     scale = 65535.0 / (hi - lo) if hi > lo else 0.0
+    keys = np.empty(len(x), np.int64)
+
+    def key_rows(a: int, b: int) -> None:  # elementwise: the same keys in any ranges
+        keys[a:b] = ((x[a:b].astype(np.float64) - lo) * scale).astype(np.uint16)
+
+    in_row_ranges(key_rows, len(x))
     order = np.empty(len(x), np.int64)
-    _kernels.order_keys(((x.astype(np.float64) - lo) * scale).astype(np.uint16).astype(np.int64), order,
-                        worker_threads(), GRAIN_KEYS)
+    _kernels.order_keys(keys, order, worker_threads(), GRAIN_KEYS)
     return order
 
 
