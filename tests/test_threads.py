@@ -89,7 +89,7 @@ def test_weld_quads_is_the_same_on_any_number_of_threads(points, data):
     some = data.draw(st.permutations(range(q)))[:data.draw(st.integers(1, q))]
     order = np.array(some, np.int64) if data.draw(st.booleans()) else np.zeros(0, np.int64)
     first, triangles = weld_at(positions, keys, order, 1)
-    for threads in THREADS:
+    for threads in (*THREADS, 32):  # consecutive ranges up to 16 threads, parts from 17
         f, t = weld_at(positions, keys, order, threads)
         assert f.tolist() == first.tolist() and t.tolist() == triangles.tolist()
 

@@ -877,10 +877,11 @@ static const int QUAD_CORNERS[6] = {0, 1, 2, 0, 2, 3}; /* data.QUAD_TRIANGLES (t
 #define WELD_PART_BITS 6
 #define WELD_PARTS (1 << WELD_PART_BITS)
 #define QUADS_PER_WELD_RANGE 16384 /* the default grain: fewer quads than this a thread, fewer threads */
-/* The parts move every corner twice more than the one-thread weld, whose table lookups are fetched ahead:
- * Spot at 512 welds in 0.067-0.071 s on one thread here and in 0.091-0.120 s on two in parts, so fewer
- * threads than this weld consecutive ranges (`weld_in_ranges`: 0.035-0.044 s on two; the same result). */
-#define WELD_MIN_THREADS 4
+/* The parts move every corner twice more than the one-thread weld, whose table lookups are fetched ahead,
+ * so fewer threads than this weld consecutive ranges (`weld_in_ranges`; the same result). Spot at 512, CPU
+ * seconds of all threads at 2 / 4 / 8 / 16 threads (on two cores): parts 69 / 139 / 133 / 157 ms, ranges
+ * 70 / 67 / 104 / 131 ms (one thread: 84). */
+#define WELD_MIN_THREADS 17
 
 typedef struct {
     uint32_t p[3], key;
