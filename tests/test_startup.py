@@ -131,6 +131,42 @@ print("HUGE", os.environ.get("NUMPY_MADVISE_HUGEPAGE"), huge)
 """
 
 
+MMAP_PROBE = r"""
+import ctypes, sys
+if sys.argv[1] == "command":
+    from voxelize_cli.cli import main
+    main(["--version"])
+libc = ctypes.CDLL(None)
+class Mallinfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                                    "fsmblks", "uordblks", "fordblks", "keepcost")]
+libc.mallinfo2.restype = Mallinfo2
+big = bytearray(8 << 20)
+del big  # a mapped block freed: glibc's own threshold rises to its 8 MiB
+before = libc.mallinfo2().hblks
+block = bytearray(2 << 20)
+print("MAPPED", libc.mallinfo2().hblks - before)  # 1: the 2 MiB block has a mapping of its own
+"""
+
+
+@pytest.mark.parametrize("run, preset, mapped", [("plain", None, "0"), ("command", None, "1"),
+                                                 ("command", "4194304", "0")])
+def test_the_command_maps_blocks_of_a_mebibyte_on_their_own_unless_told(run, preset, mapped):
+    # glibc raises its mmap threshold as big blocks are freed, and what worker threads freed then stayed in
+    # their arenas: the dragon at 1024 peaked at 676 MiB on 16 threads, 462 on one. The command fixes the
+    # threshold at 1 MiB (a user's own MALLOC_MMAP_THRESHOLD_ wins); without it a 2 MiB block comes from a heap
+    import ctypes
+    import os
+
+    if not hasattr(ctypes.CDLL(None), "mallinfo2"):
+        pytest.skip("not glibc 2.33 or newer")
+    env = {k: v for k, v in os.environ.items() if k != "MALLOC_MMAP_THRESHOLD_" and k != "GLIBC_TUNABLES"}
+    if preset is not None:
+        env["MALLOC_MMAP_THRESHOLD_"] = preset
+    done = subprocess.run([sys.executable, "-c", MMAP_PROBE, run], capture_output=True, text=True, timeout=120, env=env)
+    assert [ln for ln in done.stdout.splitlines() if ln.startswith("MAPPED ")] == [f"MAPPED {mapped}"], done.stderr
+
+
 @pytest.mark.parametrize("preset", [None, "1"])
 def test_the_command_asks_for_no_huge_pages_unless_told(preset):
     # where the kernel compacts memory for them (defrag=madvise, a VM that hands memory back to its host), a

@@ -22,6 +22,29 @@
 #include "_kernels_fill.c"
 #include "_kernels_visibility.c"
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
+/* fixed_mmap_threshold(bytes) -> bool: glibc's malloc serves every block of `bytes` or more by a mapping of its
+ * own, given back when freed, and stops raising that threshold as blocks are freed (its default: up to 32 MiB).
+ * With a raised threshold the blocks that worker threads freed stayed in the threads' arenas: the dragon at
+ * 1024 peaked at 462 MiB on one thread and 676 MiB on sixteen, 438 and 458 MiB with 1 MiB fixed. False where
+ * the C library is not glibc (nothing changes). */
+static PyObject *py_fixed_mmap_threshold(PyObject *self, PyObject *args) {
+    Py_ssize_t bytes;
+    if (!PyArg_ParseTuple(args, "n", &bytes)) return NULL;
+    if (bytes < 0 || bytes > INT_MAX) {
+        PyErr_SetString(PyExc_ValueError, "the threshold must lie in 0 .. 2^31 - 1 bytes");
+        return NULL;
+    }
+#if defined(__GLIBC__) && defined(M_MMAP_THRESHOLD)
+    return PyBool_FromLong(mallopt(M_MMAP_THRESHOLD, (int)bytes) == 1);
+#else
+    Py_RETURN_FALSE;
+#endif
+}
+
 /* ---------------------------------------------------------------- module */
 
 static PyMethodDef methods[] = {
@@ -67,6 +90,8 @@ static PyMethodDef methods[] = {
      "interior_runs(cells) -> runs buffer: the enclosed empty cells as (x, y, z_first, z_last) rows, rising"},
     {"solid_cells", py_solid_cells, METH_VARARGS,
      "solid_cells(cells, runs, out): the cells and the runs' cells merged into out, in (x, y, z) order"},
+    {"fixed_mmap_threshold", py_fixed_mmap_threshold, METH_VARARGS,
+     "fixed_mmap_threshold(bytes) -> bool: glibc maps every block of `bytes` or more on its own, returned when freed"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -448,6 +448,24 @@ def preview_cli(model: str, output: str | None, preview_size: str, preview_view:
     _say(f"{model} -> {target}")
 
 
+#: blocks of this many bytes or more are mapped on their own and given back when freed (`_return_freed_blocks`)
+MMAP_THRESHOLD = 1 << 20
+
+
+def _return_freed_blocks() -> None:
+    """Fix glibc's mmap threshold at `MMAP_THRESHOLD` (`_kernels.fixed_mmap_threshold`), unless the user set
+    one (MALLOC_MMAP_THRESHOLD_, or glibc.malloc.mmap_threshold in GLIBC_TUNABLES): by default glibc raises it
+    as large blocks are freed, and the blocks that the worker threads then freed stayed in their arenas, so a
+    run's peak grew with its threads (the dragon at 1024: 462 MiB on one thread, 676 MiB on sixteen; 438
+    and 458 MiB with the threshold fixed). For the command's own process only: the library leaves a caller's
+    malloc alone."""
+    if "MALLOC_MMAP_THRESHOLD_" in os.environ or "mmap_threshold" in os.environ.get("GLIBC_TUNABLES", ""):
+        return
+    from . import _kernels
+
+    _kernels.fixed_mmap_threshold(MMAP_THRESHOLD)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: click's parsing with one-line usage errors and no tracebacks for user errors.
 
@@ -465,6 +483,7 @@ def main(argv: list[str] | None = None) -> int:
     # that hand freed memory back to their host), touching a fresh 300 MB then took 3-4 s against 0.15 s in
     # 4 KB pages; the dragon's solid run at 600 went from 12 s to 3.4 s without them. A user's setting wins.
     os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
+    _return_freed_blocks()
     args = list(sys.argv[1:] if argv is None else argv)
     try:
         # without standalone mode, click returns the code that a command exits with (ctx.exit)
