@@ -450,3 +450,9 @@ def test_cut_pieces_keeps_every_triangle_in_runs_of_few_vertices(most, rows):
         if r + 1 < len(runs) - 1:  # a run ends only where the next triangle would not fit
             nxt = set(triangles[runs[r + 1]].tolist())
             assert len(set(used.tolist()) | nxt) > most
+
+
+@pytest.mark.parametrize("size", [0, -1, 4095, (32 << 20) + 1, 2**62])
+def test_fixed_mmap_threshold_refuses_what_glibc_would_not_take(size):
+    with pytest.raises((ValueError, OverflowError), match="4 KiB .. 32 MiB|too large"):
+        _kernels.fixed_mmap_threshold(size)

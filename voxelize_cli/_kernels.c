@@ -34,8 +34,8 @@
 static PyObject *py_fixed_mmap_threshold(PyObject *self, PyObject *args) {
     Py_ssize_t bytes;
     if (!PyArg_ParseTuple(args, "n", &bytes)) return NULL;
-    if (bytes < 0 || bytes > INT_MAX) {
-        PyErr_SetString(PyExc_ValueError, "the threshold must lie in 0 .. 2^31 - 1 bytes");
+    if (bytes < 4096 || bytes > ((Py_ssize_t)32 << 20)) { /* glibc's own most, on 64 bits: 32 MiB */
+        PyErr_SetString(PyExc_ValueError, "the threshold must lie in 4 KiB .. 32 MiB");
         return NULL;
     }
 #if defined(__GLIBC__) && defined(M_MMAP_THRESHOLD)

@@ -96,7 +96,8 @@ def _direct_calls() -> list[tuple[object, str, tuple]]:
             (_meshing, "weld_quads", (corners, np.arange(24, dtype=np.uint32) % 2, np.zeros(0, np.int64), 3, 1)),
             (_meshing, "weld_quads", (corners, np.zeros(24, np.uint32), np.arange(23, -1, -1), 5, 2)),
             (_parsers, "format_rows", (np.linspace(-1e300, 1e300, 60).reshape(-1, 3), "v %.17g %.9f %.0g", 3)),
-            (_parsers, "format_rows", (np.arange(60).reshape(-1, 2), "f %d/%d", 2))]
+            (_parsers, "format_rows", (np.arange(60).reshape(-1, 2), "f %d/%d", 2)),
+            (_kernels, "fixed_mmap_threshold", (1 << 20,))]  # what the command sets
 
 
 def _copy(value):
