@@ -1453,38 +1453,41 @@ static PyObject *py_cut_pieces(PyObject *self, PyObject *args) {
     column tb, vb, ids, local;
     int ok = column_init(&tb, sizeof(int64_t), 64) & column_init(&vb, sizeof(int64_t), 64) &
              column_init(&ids, sizeof(int64_t), (size_t)vertices + 16) & column_init(&local, 3 * sizeof(uint16_t), t + 1);
-    uint32_t *stamp = NULL, *place = NULL; /* per vertex: the run (+ 1) that numbered it, and its place there */
+    /* per vertex: the run (+ 1) that numbered it and its place there, side by side (one cache line, not two) */
+    typedef struct {
+        uint32_t run, place;
+    } vertex_mark;
+    vertex_mark *mark = NULL;
     Py_BEGIN_ALLOW_THREADS;
-    if (ok) ok = (stamp = calloc((size_t)vertices + 1, sizeof(uint32_t))) != NULL &&
-                 (place = malloc(((size_t)vertices + 1) * sizeof(uint32_t))) != NULL;
+    if (ok) ok = (mark = calloc((size_t)vertices + 1, sizeof(vertex_mark))) != NULL;
     uint32_t run = 1;
     size_t in_run = 0;
     if (ok) ok = column_append_i64(&tb, 0) && column_append_i64(&vb, 0);
     uint16_t *out = ok ? (uint16_t *)local.data : NULL;
     for (size_t i = 0; i < t && ok; i++) {
-        const uint32_t *v = tri + 3 * i;
-        size_t fresh = 0; /* corners new to the run (a vertex named twice in a triangle counts once) */
-        for (int c = 0; c < 3; c++)
-            fresh += stamp[v[c]] != run && (c == 0 || v[c] != v[0]) && (c < 2 || v[c] != v[1]);
+        const uint32_t a = tri[3 * i], b = tri[3 * i + 1], c = tri[3 * i + 2];
+        vertex_mark *ma = mark + a, *mb = mark + b, *mc = mark + c;
+        /* corners new to the run (a vertex named twice in a triangle counts once) */
+        size_t fresh = (ma->run != run) + (mb->run != run && b != a) + (mc->run != run && c != a && c != b);
         if (in_run + fresh > (size_t)most) { /* this triangle starts the next run */
             ok = column_append_i64(&tb, (int64_t)i) && column_append_i64(&vb, (int64_t)ids.len);
             run++, in_run = 0;
         }
-        for (int c = 0; c < 3 && ok; c++) {
-            if (stamp[v[c]] != run) {
-                if (!column_reserve(&ids, 1)) {
-                    ok = 0;
-                    break;
-                }
-                stamp[v[c]] = run, place[v[c]] = (uint32_t)in_run++;
-                ((int64_t *)ids.data)[ids.len++] = v[c];
+        if (fresh && !(ok = ok && column_reserve(&ids, 3))) break;
+        vertex_mark *m3[3] = {ma, mb, mc};
+        const uint32_t v3[3] = {a, b, c};
+        for (int k = 0; k < 3; k++) {
+            vertex_mark *m = m3[k];
+            if (m->run != run) {
+                m->run = run, m->place = (uint32_t)in_run++;
+                ((int64_t *)ids.data)[ids.len++] = v3[k];
             }
-            out[3 * i + (size_t)c] = (uint16_t)place[v[c]];
+            out[3 * i + (size_t)k] = (uint16_t)m->place;
         }
     }
     if (ok) ok = column_append_i64(&tb, (int64_t)t) && column_append_i64(&vb, (int64_t)ids.len);
     local.len = t;
-    free(stamp), free(place);
+    free(mark);
     Py_END_ALLOW_THREADS;
     release(&b);
     column *cols[4] = {&tb, &vb, &ids, &local};
