@@ -1108,6 +1108,24 @@ static int weld_range_init(weld_range_out *o, size_t m) {
     return 1;
 }
 
+/* The slot of range o's table where the vertex of position bits p and `key` is, or the empty slot where it
+ * would go: linear probing from its hash (the table is at most 2/3 full). */
+static inline uint64_t range_slot(const weld_range_out *o, const uint32_t *p, uint32_t key) {
+    const uint32_t *seen = (const uint32_t *)o->seen.data;
+    uint64_t s = corner_hash(p, key) & o->mask;
+    for (uint32_t at; (at = o->slots[s]) != UINT32_MAX; s = (s + 1) & o->mask) {
+        const uint32_t *w = seen + 4 * (size_t)at;
+        if (w[0] == p[0] && w[1] == p[1] && w[2] == p[2] && w[3] == key) break;
+    }
+    return s;
+}
+
+/* Whether position f lies outside range o's bounds (then no vertex of o has it; a NaN never lies outside). */
+static inline int outside_range(const weld_range_out *o, const float f[3]) {
+    return f[0] < o->low[0] || f[0] > o->high[0] || f[1] < o->low[1] || f[1] > o->high[1] || f[2] < o->low[2] ||
+           f[2] > o->high[2];
+}
+
 /* Quads k0 .. k1 of the order (every quad: order NULL) welded as one thread does, into `o` (made by
  * `weld_range_init` for k1 - k0 quads) and their triangles into tri (the rows of those quads), as vertices
  * of the range. 0 when out of memory. */
@@ -1134,29 +1152,22 @@ static int weld_range(const uint32_t *pos, const uint32_t *key, const int64_t *o
         for (int c = 0; c < 4; c++) {
             size_t row = 4 * quad + (size_t)c;
             const uint32_t *p = pos + 3 * row;
-            uint64_t s = corner_hash(p, key[quad]) & mask;
-            for (;;) {
-                uint32_t at = slots[s];
-                if (at == UINT32_MAX) { /* new: this row is its first occurrence */
-                    if (!column_reserve(&o->first, 1) || !column_reserve(&o->seen, 1)) return 0;
-                    slots[s] = ids[c] = (uint32_t)o->first.len;
-                    uint32_t *v = (uint32_t *)o->seen.data + 4 * o->seen.len++;
-                    v[0] = p[0], v[1] = p[1], v[2] = p[2], v[3] = key[quad];
-                    ((int64_t *)o->first.data)[o->first.len++] = (int64_t)row;
-                    float f[3];
-                    memcpy(f, p, sizeof f);
-                    for (int a = 0; a < 3; a++) {
-                        if (f[a] < o->low[a]) o->low[a] = f[a];
-                        if (f[a] > o->high[a]) o->high[a] = f[a];
-                    }
-                    break;
-                }
-                const uint32_t *w = (const uint32_t *)o->seen.data + 4 * (size_t)at;
-                if (w[0] == p[0] && w[1] == p[1] && w[2] == p[2] && w[3] == key[quad]) {
-                    ids[c] = at;
-                    break;
-                }
-                s = (s + 1) & mask;
+            uint64_t s = range_slot(o, p, key[quad]);
+            if (slots[s] != UINT32_MAX) {
+                ids[c] = slots[s];
+                continue;
+            }
+            /* new: this row is its first occurrence */
+            if (!column_reserve(&o->first, 1) || !column_reserve(&o->seen, 1)) return 0;
+            slots[s] = ids[c] = (uint32_t)o->first.len;
+            uint32_t *v = (uint32_t *)o->seen.data + 4 * o->seen.len++;
+            v[0] = p[0], v[1] = p[1], v[2] = p[2], v[3] = key[quad];
+            ((int64_t *)o->first.data)[o->first.len++] = (int64_t)row;
+            float f[3];
+            memcpy(f, p, sizeof f);
+            for (int a = 0; a < 3; a++) {
+                if (f[a] < o->low[a]) o->low[a] = f[a];
+                if (f[a] > o->high[a]) o->high[a] = f[a];
             }
         }
         for (int t = 0; t < 6; t++) tri[6 * k + (size_t)t] = ids[QUAD_CORNERS[t]];
@@ -1202,21 +1213,9 @@ static void find_earlier_copies(void *context, size_t t) {
         memcpy(f, v, sizeof f);
         for (size_t e = 0; e < r && found == UINT64_MAX; e++) {
             const weld_range_out *earlier = &j->out[e];
-            /* outside the range's bounds: not among its vertices (slab order: the most of them); a NaN, or a
-             * position equal as bits, is never outside */
-            if (f[0] < earlier->low[0] || f[0] > earlier->high[0] || f[1] < earlier->low[1] ||
-                f[1] > earlier->high[1] || f[2] < earlier->low[2] || f[2] > earlier->high[2])
-                continue;
-            const uint32_t *theirs = (const uint32_t *)earlier->seen.data;
-            for (uint64_t s = corner_hash(v, v[3]) & earlier->mask;; s = (s + 1) & earlier->mask) {
-                uint32_t at = earlier->slots[s];
-                if (at == UINT32_MAX) break;
-                const uint32_t *w = theirs + 4 * (size_t)at;
-                if (w[0] == v[0] && w[1] == v[1] && w[2] == v[2] && w[3] == v[3]) {
-                    found = (uint64_t)e << 32 | at;
-                    break;
-                }
-            }
+            if (outside_range(earlier, f)) continue; /* slab order: most vertices are outside the ranges before */
+            uint32_t at = earlier->slots[range_slot(earlier, v, v[3])];
+            if (at != UINT32_MAX) found = (uint64_t)e << 32 | at;
         }
         o->found[i] = found;
         fresh += found == UINT64_MAX;
