@@ -135,6 +135,7 @@ RUNS = {
     "dragon1024-solid": ("dragon.obj", 1024, ["--mode", "solid"]),
     "spot128": ("spot", 128, []),
     "spot512": ("spot", 512, []),
+    "spot512-no-texture": ("spot", 512, ["--no-texture"]),
     "spot512-solid": ("spot", 512, ["--mode", "solid"]),
     "spot512-shader": ("spot", 512, ["--mode", "shader"]),
     "spider128": ("spider", 128, []),
