@@ -273,16 +273,19 @@ def test_an_output_made_without_the_flags_is_rebuilt_with_them(tmp_path):
         json.dumps({"version": __version__}).encode()).hexdigest()[:16]
 
 
-def test_voxelize_reads_its_quantized_output_and_refuses_compressed_geometry_in_one_line(tmp_path):
+def test_voxelize_reads_its_quantized_and_compressed_output_back(tmp_path):
     crate = ROOT / "samples" / "crate.obj"
     convert(crate, tmp_path / "f.glb", resolution=16)
     convert(crate, tmp_path / "q.glb", resolution=16, quantize=True)
     convert(crate, tmp_path / "c.glb", resolution=16, compress=True)
-    plain, quantized = load(tmp_path / "f.glb"), load(tmp_path / "q.glb")
-    assert len(quantized.faces) == len(plain.faces)
+    plain, quantized, compressed = (load(tmp_path / name) for name in ("f.glb", "q.glb", "c.glb"))
+    assert len(quantized.faces) == len(plain.faces) == len(compressed.faces)
     # float32 positions against the float64 the node gives: equal to float32's precision
     np.testing.assert_allclose(quantized.vertices[quantized.faces], plain.vertices[plain.faces], rtol=0, atol=1e-6)
+    # the meshopt code reorders triangles and may rotate each one's corners: the same set of triangles
+    np.testing.assert_array_equal(canonical_triangles(compressed.vertices[compressed.faces]),
+                                  canonical_triangles(quantized.vertices[quantized.faces]))
     done = cli(tmp_path / "c.glb", "--resolution", "4", "-o", tmp_path / "again.glb")
-    lines = done.stderr.strip().splitlines()
-    assert done.returncode == 1 and len(lines) == 1 and "EXT_meshopt_compression" in lines[0], done.stderr
-    assert "c.glb" in lines[0] and not (tmp_path / "again.glb").exists()
+    assert done.returncode == 0 and (tmp_path / "again.glb").exists(), done.stderr
+
+

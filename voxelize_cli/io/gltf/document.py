@@ -64,6 +64,7 @@ class Document:
         self.doc = doc
         self.glb_bin = glb_bin
         self._buffers: dict[int, bytes] = {}
+        self._decoded: dict[int, bytes] = {}  # meshopt-coded views, by index
 
     def get(self, kind: str, index) -> dict:
         items = self.doc.get(kind, [])
@@ -105,15 +106,32 @@ class Document:
         return self._buffers[index]
 
     def view_bytes(self, index: int) -> tuple[bytes, int, int, int | None]:
-        """(buffer, start, length, byteStride) of a buffer view, bounds-checked."""
+        """(buffer, start, length, byteStride) of a buffer view, bounds-checked; a view that
+        EXT_meshopt_compression codes is decoded (once) and given as its own buffer."""
         view = self.get("bufferViews", index)
-        data = self.buffer(view.get("buffer", -1))
-        start = view.get("byteOffset", 0)
-        length = view.get("byteLength", -1)
-        if not _is_index(start) or not _is_index(length) or start + length > len(data):
-            raise ParseError(f"bufferView {index} reaches past the end of its buffer; the file is corrupt or truncated")
         stride = view.get("byteStride")
-        return data, start, length, None if stride is None else checked_index(stride, f"bufferView {index}'s byteStride")
+        stride = None if stride is None else checked_index(stride, f"bufferView {index}'s byteStride")
+        length = view.get("byteLength", -1)
+        coded = _meshopt_extension(view, index)
+        if coded is not None:
+            if index not in self._decoded:
+                code, start, code_length = self._span(coded, f"bufferView {index}'s {coded.get('name')}")
+                from .meshopt import decode_view
+
+                self._decoded[index] = decode_view(code[start:start + code_length], coded, checked_index(
+                    length, f"bufferView {index}'s byteLength"), f"bufferView {index}")
+            return self._decoded[index], 0, length, stride
+        data, start, length = self._span(view, f"bufferView {index}")
+        return data, start, length, stride
+
+    def _span(self, ref: dict, what: str) -> tuple[bytes, int, int]:
+        """(buffer, byteOffset, byteLength) of `ref` (a view, or a meshopt extension object), bounds-checked."""
+        data = self.buffer(ref.get("buffer", -1))
+        start = ref.get("byteOffset", 0)
+        length = ref.get("byteLength", -1)
+        if not _is_index(start) or not _is_index(length) or start + length > len(data):
+            raise ParseError(f"{what} reaches past the end of its buffer; the file is corrupt or truncated")
+        return data, start, length
 
     def count(self, index) -> int:
         """The element count of accessor `index`, checked."""
@@ -176,6 +194,20 @@ class Document:
         if offset + nbytes > length:
             raise ParseError(f"accessor {index}'s sparse data reaches past its bufferView")
         return np.frombuffer(data, dtype=dtype, count=width * count, offset=start + offset).reshape(count, width)
+
+
+#: the names a meshopt-coded buffer view's extension goes by (the ratified KHR one takes EXT's bitstreams too)
+MESHOPT_EXTENSIONS = ("EXT_meshopt_compression", "KHR_meshopt_compression")
+
+
+def _meshopt_extension(view: dict, index: int) -> dict | None:
+    """A buffer view's EXT_meshopt_compression (or KHR_meshopt_compression) object, its name added as
+    ``name``; None for a view of plain bytes."""
+    extensions = checked_object(view.get("extensions", {}), f"bufferView {index}'s extensions")
+    for name in MESHOPT_EXTENSIONS:
+        if name in extensions:
+            return {**checked_object(extensions[name], f"bufferView {index}'s {name}"), "name": name}
+    return None
 
 
 def parse_glb(data: bytes) -> tuple[dict, bytes | None]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import urllib.parse
 import warnings
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -14,6 +15,9 @@ from ..companions import ModelFiles
 from ..registry import register_reader
 from ..textures import decode_texture_bytes
 from .document import Document, checked_index, checked_number, checked_numbers, checked_object, parse_glb, parse_json
+from .extensions import refuse_unsupported
+from .pose import default_weights, morphed, skin_matrices, skinned
+from .primitive import PrimitiveSource
 
 _WRAP = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
 _MAX_NODE_DEPTH = 256
@@ -135,36 +139,9 @@ class _MaterialTable:
         return self.images[index], where
 
 
-def _primitive_faces(gltf: Document, prim: dict, n_vertices: int) -> np.ndarray | None:
-    """(t, 3) triangle indices of a primitive, or None for points and lines."""
-    mode = prim.get("mode", 4)
-    if "indices" in prim:
-        idx = gltf.accessor(prim["indices"]).ravel()
-        if gltf.get("accessors", prim["indices"]).get("componentType") not in (5121, 5123, 5125):
-            raise ParseError("index accessor is not of an unsigned integer type")
-        idx = idx.astype(np.int64)
-    else:
-        idx = np.arange(n_vertices, dtype=np.int64)
-    if len(idx) and idx.max() >= n_vertices:
-        raise ParseError(f"a primitive's index {int(idx.max())} is out of range (it has {n_vertices} vertices); "
-                         "the file is corrupt, re-export it")
-    if mode == 4:
-        return idx[: len(idx) // 3 * 3].reshape(-1, 3)
-    if mode == 5:  # strip: every other triangle is wound the other way
-        n = max(len(idx) - 2, 0)
-        k = np.arange(n)
-        tri = np.stack([idx[k], idx[k + 1], idx[k + 2]], axis=1)
-        tri[1::2] = tri[1::2][:, [1, 0, 2]]
-        return tri
-    if mode == 6:  # fan
-        n = max(len(idx) - 2, 0)
-        k = np.arange(n)
-        return np.stack([np.full(n, idx[0] if len(idx) else 0), idx[k + 1], idx[k + 2]], axis=1)
-    return None
-
-
 def read_gltf(path: Path, files: ModelFiles) -> SourceMesh:
-    """Read every triangle primitive of the default scene, node transforms applied."""
+    """Read every triangle primitive of the default scene as a viewer draws it at rest: node transforms,
+    morph targets at their default weights and skins applied."""
     data = files.read_model()
     if data[:4] == b"glTF":
         doc, bin_chunk = parse_glb(data)
@@ -172,31 +149,20 @@ def read_gltf(path: Path, files: ModelFiles) -> SourceMesh:
         raise ParseError("not a GLB file (wrong magic bytes); check the file or its extension")
     else:
         doc, bin_chunk = parse_json(data), None
+    refuse_unsupported(doc)
     gltf = Document(files, doc, bin_chunk)
-    _refuse_undecodable(doc)
     table = _MaterialTable(gltf)
+    instances, world_of = _scene_meshes(gltf, files.options.max_triangles)
     parts: list[dict] = []
-    for matrix, mesh_index in _scene_meshes(gltf, files.options.max_triangles):
-        mesh = gltf.get("meshes", mesh_index)
+    for matrix, mesh_index, node_index in instances:
+        mesh, node = gltf.get("meshes", mesh_index), gltf.get("nodes", node_index)
+        weights = default_weights(gltf, node, mesh, mesh_index)
+        skin = skin_matrices(gltf, node["skin"], world_of) if "skin" in node else None
         for prim in _list(mesh, "primitives", f"mesh {mesh_index}"):
-            part = _read_primitive(gltf, prim, matrix, table)
+            part = _read_primitive(gltf, prim, _Placement(matrix, weights, skin), table)
             if part is not None:
                 parts.append(part)
     return _merge(parts, tuple(table.materials))
-
-
-#: required extensions whose geometry voxelize cannot decode (without them, a reader finds no data or wrong data)
-UNDECODED_EXTENSIONS = ("EXT_meshopt_compression", "KHR_meshopt_compression", "KHR_draco_mesh_compression")
-
-
-def _refuse_undecodable(doc: dict) -> None:
-    """ParseError, saying what to do, for a file that requires compressed geometry."""
-    required = doc.get("extensionsRequired", [])
-    found = [name for name in UNDECODED_EXTENSIONS if isinstance(required, list) and name in required]
-    if found:
-        raise ParseError(f"its geometry is compressed with {', '.join(found)}, which voxelize does not decode; "
-                         "convert an uncompressed copy (voxelize writes one without --compress; "
-                         "gltfpack -i FILE -o plain.glb makes one)")
 
 
 def _primitive_triangles(gltf: Document, prim) -> int:
@@ -277,8 +243,9 @@ def _instance_counts(gltf: Document, roots: list) -> dict[int, int]:
     return counts
 
 
-def _scene_meshes(gltf: Document, max_triangles: int):
-    """Yield (world matrix (4, 4), mesh index) for each mesh instance of the default scene.
+def _scene_meshes(gltf: Document, max_triangles: int) -> tuple[list[tuple[np.ndarray, int, int]], dict[int, np.ndarray]]:
+    """(world matrix (4, 4), mesh index, node index) of each mesh instance of the default scene, and the world
+    matrix of each of its nodes.
 
     The instances are counted first: a scene of more than `max_triangles` triangles over all instances,
     or of more node instances than that, is refused before any is built.
@@ -295,11 +262,13 @@ def _scene_meshes(gltf: Document, max_triangles: int):
                 per_mesh[mesh_index] = sum(_primitive_triangles(gltf, prim)
                                            for prim in _list(mesh, "primitives", f"mesh {mesh_index}"))
             triangles += count * per_mesh[mesh_index]
-    instances = sum(counts.values())
-    if triangles > max_triangles or instances > max_triangles:
-        what = f"{triangles:,} triangles" if triangles > max_triangles else f"{instances:,} node instances"
+    node_instances = sum(counts.values())
+    if triangles > max_triangles or node_instances > max_triangles:
+        what = f"{triangles:,} triangles" if triangles > max_triangles else f"{node_instances:,} node instances"
         raise LimitError(f"the scene has {what} (counting every instance of nodes that share children), "
                          f"more than --max-triangles {max_triangles:,}; raise it if the machine has the memory")
+    instances: list[tuple[np.ndarray, int, int]] = []
+    world_of: dict[int, np.ndarray] = {}  # each node's world matrix where the walk first meets it (a skin's joints)
     stack = [(i, np.eye(4), 0) for i in reversed(roots)]
     while stack:
         index, parent, depth = stack.pop()
@@ -307,31 +276,50 @@ def _scene_meshes(gltf: Document, max_triangles: int):
             raise ParseError("the node hierarchy has a cycle or is too deep; the file is corrupt")
         node = gltf.get("nodes", index)
         world = parent @ _node_matrix(node)
+        world_of.setdefault(index, world)
         if "mesh" in node:
-            yield world, node["mesh"]
+            instances.append((world, node["mesh"], index))
         for child in reversed(_children(gltf, index)):
             stack.append((child, world, depth + 1))
+    return instances, world_of
 
 
-def _read_primitive(gltf: Document, prim: dict, matrix: np.ndarray, table: _MaterialTable) -> dict | None:
-    attrs = checked_object(prim.get("attributes", {}), "a primitive's attributes")
+class _Placement(NamedTuple):
+    """Where a mesh instance's vertices go: its node's world matrix (4, 4), its morph weights (targets,) or
+    None, and its skin's joint matrices (joints, 4, 4) or None (then the node's matrix is not used)."""
+
+    matrix: np.ndarray
+    weights: np.ndarray | None
+    skin: np.ndarray | None
+
+
+def _read_primitive(gltf: Document, prim: dict, placement: _Placement, table: _MaterialTable) -> dict | None:
+    if not isinstance(prim, dict):
+        raise ParseError("a mesh primitive is not a JSON object; the file is corrupt")
+    source = PrimitiveSource(gltf, prim)
+    attrs = source.attrs
     if "POSITION" not in attrs:
         return None
-    local = gltf.accessor(attrs["POSITION"]).astype(np.float64)
+    local = morphed(gltf, prim, "POSITION", source.read("POSITION"), placement.weights)
     if local.shape[1] != 3:
         raise ParseError(f"POSITION must be VEC3, not {local.shape[1]} components; the file is corrupt")
-    faces = _primitive_faces(gltf, prim, len(local))
+    faces = source.faces(len(local))
     if faces is None:
         warnings.warn(f"a primitive of mode {prim.get('mode')} (points or lines) has no surface and was skipped",
                       VoxelizeWarning, stacklevel=2)
         return None
-    positions = local @ matrix[:3, :3].T + matrix[:3, 3]
-    if np.linalg.det(matrix[:3, :3]) < 0:  # a mirroring transform turns the winding inside out
-        faces = faces[:, ::-1]
+    if placement.skin is not None and "JOINTS_0" in attrs:  # the skin places it; the node's transform does not
+        positions, mirrored = skinned(source.read, attrs, local, placement.skin)
+        flip = mirrored[faces[:, 0]] if len(faces) else np.zeros(0, bool)
+    else:
+        matrix = placement.matrix
+        positions = local @ matrix[:3, :3].T + matrix[:3, 3]
+        flip = np.full(len(faces), np.linalg.det(matrix[:3, :3]) < 0)
+    faces = np.where(flip[:, None], faces[:, ::-1], faces)  # a mirroring transform turns the winding inside out
     material, uv_matrix, tex_coord = table.lookup(prim.get("material"))
     uv = None
     if f"TEXCOORD_{tex_coord}" in attrs:
-        raw = gltf.accessor(attrs[f"TEXCOORD_{tex_coord}"]).astype(np.float64)
+        raw = morphed(gltf, prim, f"TEXCOORD_{tex_coord}", source.read(f"TEXCOORD_{tex_coord}"), placement.weights)
         if raw.shape[1] != 2:
             raise ParseError(f"TEXCOORD_{tex_coord} must be VEC2, not {raw.shape[1]} components; the file is corrupt")
         uv = raw @ uv_matrix[:2, :2].T + uv_matrix[:2, 2]
@@ -340,9 +328,10 @@ def _read_primitive(gltf: Document, prim: dict, matrix: np.ndarray, table: _Mate
                       f"TEXCOORD_{tex_coord}; using the material colour", VoxelizeWarning, stacklevel=2)
     colors = None
     if "COLOR_0" in attrs:
-        colors = gltf.accessor(attrs["COLOR_0"]).astype(np.float64)
+        colors = source.read("COLOR_0")
         if colors.shape[1] not in (3, 4):
             raise ParseError(f"COLOR_0 must be VEC3 or VEC4, not {colors.shape[1]} components; the file is corrupt")
+        colors = morphed(gltf, prim, "COLOR_0", colors, placement.weights)
         if colors.shape[1] == 3:
             colors = np.concatenate([colors, np.ones((len(colors), 1))], axis=1)
     if any(a is not None and len(a) != len(local) for a in (uv, colors)):
