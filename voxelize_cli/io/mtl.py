@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import VoxelizeWarning
+from .text import utf8_bytes
 
 # map_* options and how many arguments each takes (a range for the -o/-s/-t vectors).
 _MAP_OPTIONS = {
@@ -76,7 +77,7 @@ def read_mtl(path: Path, data: bytes) -> dict[str, MtlMaterial]:
     current: MtlMaterial | None = None
     # a byte order mark is not a statement (it hid the first newmtl); file names keep the bytes they have
     # on disk (surrogate escapes), names of materials read as OBJ's usemtl reads them
-    text = data.decode("utf-8-sig", errors="surrogateescape")
+    text = utf8_bytes(data, f"MTL file {path.name}").decode("utf-8-sig", errors="surrogateescape")
     for lineno, raw in enumerate(text.splitlines(), 1):
         parts = raw.split("#", 1)[0].split() if not raw.lstrip().lower().startswith("map_") else raw.split()
         if not parts:

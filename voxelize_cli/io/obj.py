@@ -29,6 +29,7 @@ from ..voxelizers.kernels import rank_keys
 from .companions import ModelFiles
 from .mtl import MtlMaterial, read_mtl
 from .registry import register_reader, register_writer, world_positions
+from .text import utf8_bytes
 from .textures import load_textures
 from .triangulate import BATCH_SIZES, triangulate_polygon, triangulate_polygons, triangulate_quads
 
@@ -60,7 +61,7 @@ def read_obj(path: Path, files: ModelFiles) -> SourceMesh:
     The statements are parsed in compiled code (`voxelize_cli._parsers.parse_obj`); the MTL libraries,
     textures and polygon triangulation are read and done here.
     """
-    data = files.read_model()
+    data = utf8_bytes(files.read_model(), "OBJ file")  # (a UTF-16 file's new bytes are not what was read ahead)
     ahead = files.read_ahead  # parsed while voxelize was starting?
     result = ahead.take_obj_parse(data, _MAX_LIBRARIES) if ahead is not None else None
     if result is None:
@@ -234,6 +235,10 @@ def companion_files(path: Path, data: bytes, files: ModelFiles) -> list[Path]:
     the parser names (`_parsers.obj_libraries`, the same walk over the same lines) and, when textures are read,
     every library's ``map_Kd`` image."""
     found: list[Path] = []
+    try:
+        data = utf8_bytes(data, "OBJ file")
+    except ParseError:
+        return []  # the reader says what is wrong with it
     for raw in _parsers.obj_libraries(data, _MAX_LIBRARIES):
         for name in _library_names(files, os.fsdecode(raw)):
             library = files.find(name)
