@@ -66,18 +66,22 @@ def test_a_texture_fallback_that_leads_outside_is_refused(tmp_path, outside, wri
         model = read_model(path)
     assert skin(model.mesh).texture is None
     assert outside / "secret.png" not in [p.resolve() for p in model.companions]
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # allowed: read, and no warning
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")  # allowed: read; only a file from another folder is said (issue 39)
         texture = skin(load(path, LoadOptions(allow_external_paths=True))).texture
     assert (texture == SECRET).all()
+    stand_in = Path(written).parent != Path(link).parent and written.lower() != link.lower()
+    assert [str(w.message) for w in said if "the file of that name beside the model" in str(w.message)] == (
+        [f"texture {written!r} of material 'skin' was not found there; using {path.parent / link}, the file of that "
+         "name beside the model"] if stand_in else [])
 
 
 def test_a_fallback_inside_the_folder_is_still_found(tmp_path):
     # The fallbacks themselves stay: a texture named in the wrong case, or with a stale folder, is used.
     path = obj_naming(tmp_path / "model", texture="old\\folder\\TEX.PNG")
     (path.parent / "tex.png").write_bytes(png_bytes(SECRET))
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
+    with pytest.warns(UserWarning, match=r"texture 'old\\\\folder\\\\TEX.PNG' of material 'skin' was not found there; "
+                      r"using .*tex.png, the file of that name beside the model"):
         model = read_model(path)
     assert (skin(model.mesh).texture == SECRET).all()
     assert list(model.companions) == [path.parent / "m.mtl", path.parent / "tex.png"]

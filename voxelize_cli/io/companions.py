@@ -171,6 +171,34 @@ class ModelFiles:
             return (None, refused) if refused is not None else (found, None)
         return None, None
 
+    def locate_texture(self, raw: str, base: Path | None = None) -> tuple[Path | None, str | None, bool]:
+        """`locate` for a texture, which also stands in the file of the reference's name (matched
+        case-insensitively) in `base`, then in the model's folder, for a reference that is not found or is
+        refused (``map_Kd C:\\Users\\...\\spot.png`` for the spot.png beside the model): a stand-in inside
+        the model's folder only, unless external paths are allowed.
+
+        Returns
+        -------
+        found : Path or None
+        refused : str or None
+            Why the reference as written may not be read (whether or not a stand-in was found).
+        stand_in : bool
+            Whether `found` is another file than the one written (in another folder).
+        """
+        base = base or self.folder
+        found, refused = self.locate(raw, base)
+        cleaned = clean_reference(raw) if "\0" not in raw else ""
+        name = Path(cleaned).name
+        if found is None and name not in ("", ".", ".."):
+            for folder in dict.fromkeys((base, self.folder)):
+                found = folder / name if (folder / name).is_file() else _match_case_insensitively(folder, Path(name))
+                if found is not None and self._outside(raw, found) is None:
+                    break
+                found = None
+        written = Path(cleaned) if Path(cleaned).is_absolute() else base / cleaned
+        stand_in = found is not None and str(found.parent).lower() != str(written.parent).lower()
+        return found, refused, stand_in
+
     def find(self, raw: str, base: Path | None = None) -> Path | None:
         """`locate`, warning when the reference is refused."""
         found, refused = self.locate(raw, base)

@@ -252,7 +252,7 @@ def companion_files(path: Path, data: bytes, files: ModelFiles) -> list[Path]:
             except (VoxelizeError, OSError, ValueError):
                 continue  # the worker's reader says what is wrong with it
             for material in materials.values():
-                texture = files.find(material.map_kd, material.folder) if material.map_kd else None
+                texture = files.locate_texture(material.map_kd, material.folder)[0] if material.map_kd else None
                 if texture is not None and texture not in found:
                     found.append(texture)
     return found

@@ -64,14 +64,19 @@ def _open_image(data: bytes):
 
 def locate_texture(files: ModelFiles, base: Path, raw: str, material: str) -> tuple[bytes | None, str, str | None]:
     """The bytes of the texture `raw` (relative to `base`) named by `material`, the path used or tried (for
-    messages), and what to warn of when there are none (the file is missing or refused; else None)."""
-    found, refused = files.locate(raw, base)
+    messages), and what to warn of (None: nothing): the file is missing or refused, or another file of its
+    name stands in for it (`ModelFiles.locate_texture`)."""
+    found, refused, stand_in = files.locate_texture(raw, base)
     tried = str(found if found is not None else base / raw.replace("\\", "/"))
-    if refused is not None:
-        return None, tried, refused
     if found is None:
+        if refused is not None:
+            return None, tried, refused
         return None, tried, f"texture not found for material {material!r}: {tried}; using the material colour instead"
-    return files.read_bytes(found), tried, None
+    note = None
+    if stand_in:
+        why = "is outside the model's folder" if refused is not None else "was not found there"
+        note = f"texture {raw!r} of material {material!r} {why}; using {found}, the file of that name beside the model"
+    return files.read_bytes(found), tried, note
 
 
 def load_textures(files: ModelFiles, wanted: list[tuple[Path, str, str]]) -> list[tuple[np.ndarray | None, str, str | None]]:
@@ -88,11 +93,11 @@ def load_textures(files: ModelFiles, wanted: list[tuple[Path, str, str]]) -> lis
     located = [locate_texture(files, *request) for request in wanted]
 
     def decode(i: int) -> tuple[np.ndarray | None, str, str | None]:
-        data, tried, problem = located[i]
+        data, tried, note = located[i]
         if data is None:
-            return None, tried, problem
+            return None, tried, note
         texels, problem = decode_texture(data, wanted[i][2], tried, files.options.max_texture_pixels)
-        return texels, tried, problem
+        return texels, tried, "; ".join(said for said in (note, problem) if said) or None
 
     decodes = sum(data is not None for data, _, _ in located)
     threads = min(worker_threads(), decodes)

@@ -9,10 +9,11 @@ import base64
 import json
 import struct
 import urllib.parse
+import warnings
 
 import numpy as np
 
-from ...errors import InputError, MissingResourceError, ParseError
+from ...errors import InputError, MissingResourceError, ParseError, VoxelizeWarning
 from ..companions import ModelFiles
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
@@ -82,7 +83,16 @@ class Document:
                 return urllib.parse.unquote_to_bytes(payload)
             except ValueError as err:
                 raise ParseError(f"{what} has a malformed data URI ({err})") from None
-        found, refused = self.files.locate(urllib.parse.unquote(uri))
+        reference = urllib.parse.unquote(uri)
+        if what.startswith("buffer"):
+            found, refused = self.files.locate(reference)
+        else:  # an image: a file of its name beside the model may stand in (with a warning)
+            found, refused, stand_in = self.files.locate_texture(reference)
+            if stand_in:
+                why = "is outside the model's folder" if refused is not None else "was not found there"
+                warnings.warn(f"{what} {uri!r} {why}; using {found}, the file of that name beside the model",
+                              VoxelizeWarning, stacklevel=2)
+                refused = None
         if refused is not None:  # a buffer cannot fall back (an error); an image can (a warning)
             error = InputError if what.startswith("buffer") else MissingResourceError
             raise error(f"{what}: {refused}")

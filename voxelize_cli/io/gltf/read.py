@@ -386,7 +386,8 @@ def companion_files(path: Path, data: bytes, files: ModelFiles) -> list[Path]:
         for item in items if isinstance(items, list) else []:
             uri = item.get("uri") if isinstance(item, dict) else None
             if isinstance(uri, str) and not uri.startswith("data:"):
-                companion = files.find(urllib.parse.unquote(uri))
+                reference = urllib.parse.unquote(uri)
+                companion = files.find(reference) if kind == "buffers" else files.locate_texture(reference)[0]
                 if companion is not None and companion not in found:
                     found.append(companion)
     return found
