@@ -17,7 +17,7 @@ from .api import ConvertOptions, FileReport, convert
 from .errors import OptionError, VoxelizeError, VoxelizeWarning
 from .identity import options_fingerprint
 from .io import writer_for
-from .io.atomic import same_file
+from .io.atomic import is_stream, same_file
 from .io.registry import WriterFormat
 from .io.textures import SHARED_TEXTURE_BYTES, share_decoded_textures
 from .plan import CASE_FOLDS, Job, plan, up_to_date
@@ -356,8 +356,13 @@ def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output:
         raise OptionError("{preview} names one picture, but several inputs were given", fields=("preview",))
     if preview is not None and preview.compare and preview.path is None:
         raise OptionError("{preview_compare} needs {preview} FILE.png", fields=("preview_compare", "preview"))
-    for extension in dict.fromkeys(os.path.splitext(job.output_text)[1].lower() for job in work):
-        options.check_writer(writer_for(Path("x" + extension), options.format))  # each output's writer can
+    for output in _one_output_an_extension(work):
+        fmt = writer_for(Path(output), options.format)
+        options.check_writer(fmt)  # each output's writer can
+        if len(fmt.file_names("x")) > 1 and is_stream(output):
+            raise OptionError(f"{{output}} {output} is a stream (a pipe, a device, the standard output), which takes "
+                              f"one file, but {fmt.name} writes {len(fmt.file_names('x'))}; use a single-file "
+                              "format (--format glb)", fields=("output",))
     planned = planned_files(work, options)
     check_side_files_spare_companions(work, options, planned)
     if preview is not None and preview.path is not None and work:
@@ -370,6 +375,14 @@ def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output:
     if report is not None:
         check_report_path(report, work, planned)
     return work
+
+
+def _one_output_an_extension(work: list[Job]) -> list[str]:
+    """The first output path of each extension among the jobs' (as the user gave it: what messages name)."""
+    first: dict[str, str] = {}
+    for job in work:
+        first.setdefault(os.path.splitext(job.output_text)[1].lower(), job.output_text)
+    return list(first.values())
 
 
 def _place(path: str | os.PathLike, folders: dict[str, str] | None = None) -> str:
@@ -398,7 +411,7 @@ def planned_files(work: list[Job], options: ConvertOptions) -> dict[str, str]:
         extension = os.path.splitext(name)[1].lower()
         fmt = formats.get(extension)
         if fmt is None:
-            fmt = formats[extension] = writer_for(Path("x" + extension), options.format)
+            fmt = formats[extension] = writer_for(Path(job.output_text), options.format)
         mine = _place(job.input_text, folders)
         for written in fmt.file_names(name):
             where = _place(os.path.join(folder, written), folders)
@@ -421,8 +434,7 @@ def check_side_files_spare_companions(work: list[Job], options: ConvertOptions, 
     several files with a format that writes side files."""
     if len(work) < 2:
         return
-    extensions = {os.path.splitext(job.output_text)[1].lower() for job in work}
-    if not any(writer_for(Path("x" + e), options.format).side_files for e in extensions):
+    if not any(writer_for(Path(output), options.format).side_files for output in _one_output_an_extension(work)):
         return
     from .io import companion_files
 

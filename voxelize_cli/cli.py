@@ -273,6 +273,12 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
         max_triangles=max_triangles, max_texture_pixels=max_texture_pixels, allow_external_paths=allow_external_paths,
     )
     try:
+        if report_path == "-" and output is not None:
+            from .io.atomic import descriptor_of
+
+            if descriptor_of(output) == 1:
+                raise OptionError("{report} - and {output} both write to the standard output; give the report a file",
+                                  fields=("report", "output"))
         caught: list = []
         try:
             with warnings.catch_warnings(record=True) as caught:  # links that lead nowhere: one line each

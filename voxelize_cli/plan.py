@@ -15,6 +15,7 @@ from pathlib import Path
 from .api import output_name
 from .errors import OptionError, VoxelizeWarning
 from .io import reader_extensions, writer_for
+from .io.atomic import is_stream
 from .io.companions import FileIdentity
 from .io.registry import read_metadata
 
@@ -252,8 +253,10 @@ def up_to_date(job: Job, fingerprint: str, extra_outputs: tuple[Path, ...] = ())
     as missing may have appeared since; file times are not trusted (``cp -p``, ``tar``, ``rsync -a`` and
     artifact caches restore old ones). `extra_outputs` (a preview picture) must exist too.
     """
+    if is_stream(job.output_text):  # a FIFO, a device, the standard output: never read back
+        return False
     try:
-        if any(not p.is_file() for p in extra_outputs) or not job.output.is_file():  # a FIFO is never read
+        if any(not p.is_file() for p in extra_outputs) or not job.output.is_file():
             return False
         meta = read_metadata(job.output)
         if meta is None or meta.get("options") != fingerprint:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import stat
 import tempfile
 import time
@@ -115,9 +116,40 @@ def _running(pid: int) -> bool:
     return True
 
 
-def _is_stream(path: Path) -> bool:
-    """Whether `path` is a FIFO or a character device (``/dev/null``, ``/dev/stdout``): written into, never
-    replaced."""
+#: `-o -`: the standard output
+STDOUT_NAME = "-"
+
+_DESCRIPTOR = re.compile(r"/(?:dev/fd|proc/(?:self|thread-self|(\d+))/fd)/(\d+)")
+
+
+def descriptor_of(path: str | os.PathLike) -> int | None:
+    """The open file descriptor of this process that `path` names, or None: ``-`` is 1; ``/dev/fd/N``,
+    ``/proc/self/fd/N`` (and this process's own /proc/PID), and any symlink that leads to one
+    (``/dev/stdout`` -> ``/proc/self/fd/1``) are N. Writing such a path writes into the descriptor: renaming
+    a temp file onto it would replace the symlink (``/dev/stdout`` made a regular file, as root) and leave
+    the descriptor empty."""
+    text = os.fspath(path)
+    if text == STDOUT_NAME:
+        return 1
+    current = os.path.abspath(text)
+    for _ in range(40):  # symlink hops, as the kernel allows
+        match = _DESCRIPTOR.fullmatch(current)
+        if match is not None and match[1] in (None, str(os.getpid())):
+            return int(match[2])
+        try:
+            target = os.readlink(current)
+        except OSError:  # not a symlink (or not there): a plain path
+            return None
+        current = os.path.normpath(os.path.join(os.path.dirname(current), target))
+    return None
+
+
+def is_stream(path: str | os.PathLike) -> bool:
+    """Whether `path` is written into rather than replaced: a FIFO, a character device (``/dev/null``), or a
+    descriptor of this process (`descriptor_of`: ``-``, ``/dev/stdout``). Such an output is never read back
+    (it is never up to date) and takes one file."""
+    if descriptor_of(path) is not None:
+        return True
     try:
         mode = os.stat(path).st_mode
     except OSError:
@@ -125,11 +157,22 @@ def _is_stream(path: Path) -> bool:
     return stat.S_ISFIFO(mode) or stat.S_ISCHR(mode)
 
 
+def _chunks(data: bytes | Iterable[Chunk]) -> Iterable[Chunk]:
+    return [data] if isinstance(data, (bytes, bytearray, memoryview)) else data
+
+
 def _stream_into(path: Path, data: bytes | Iterable[Chunk]) -> None:
-    """Write `data` into the FIFO or device at `path` as it comes (no temp file: it cannot be renamed onto)."""
+    """Write `data` into the FIFO, device or descriptor at `path` as it comes (no temp file: it cannot be
+    renamed onto), from the descriptor's own position (``> out.glb``) and never truncating it."""
+    descriptor = descriptor_of(path)
     try:
+        if descriptor is not None:
+            with os.fdopen(os.dup(descriptor), "wb") as fh:  # the dup is closed, the descriptor itself stays
+                for chunk in _chunks(data):
+                    fh.write(chunk)
+            return
         with open(path, "ab") as fh:  # append: never truncate what the device or pipe already holds
-            for chunk in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:
+            for chunk in _chunks(data):
                 fh.write(chunk)
     except OSError as err:
         raise OutputError(f"cannot write into it ({err.strerror or err})", path=str(path)) from None
@@ -138,8 +181,9 @@ def _stream_into(path: Path, data: bytes | Iterable[Chunk]) -> None:
 def write_files_atomically(folder: Path, files: Mapping[str, bytes | Iterable[Chunk]]) -> list[Path]:
     """Write every `{name: data}` into `folder`, each replaced atomically.
 
-    A FIFO or character device is not replaced: a single file is streamed into it (no atomicity there), and
-    several files (a glTF and its .bin) are refused.
+    A FIFO, character device or descriptor (`is_stream`; ``-`` in the current folder is the standard output) is
+    not replaced: a single file is streamed into it (no atomicity there), and several files (a glTF and its
+    .bin) are refused.
 
     `data` is bytes or an iterable of bytes-like chunks (written in order as they come, never joined in memory).
 
@@ -154,18 +198,21 @@ def write_files_atomically(folder: Path, files: Mapping[str, bytes | Iterable[Ch
         The final paths, main file first.
     """
     folder = Path(folder)
+    def target(name: str) -> Path:  # `-o -` is the standard output, not a file named -
+        return Path(STDOUT_NAME) if name == STDOUT_NAME and folder == Path(".") else folder / name
+
+    special = [name for name in files if is_stream(target(name))]
+    if special:
+        if len(files) > 1:
+            raise OutputError(f"{special[0]} is a FIFO, a device or a descriptor, which can take one file, but this "
+                              f"output is {len(files)} ({', '.join(files)}); write to a regular file, or use a "
+                              "single-file format (glb, ply, stl, 3mf, vox, binvox, npz)", path=str(target(special[0])))
+        _stream_into(target(special[0]), files[special[0]])
+        return [target(special[0])]
     if not folder.is_dir():
         raise OutputError("the output folder does not exist; create it first", path=str(folder))
     for name in files:
         check_name_fits(folder, name)
-    special = [name for name in files if _is_stream(folder / name)]
-    if special:
-        if len(files) > 1:
-            raise OutputError(f"{special[0]} is a FIFO or a device, which can take one file, but this output is "
-                              f"{len(files)} ({', '.join(files)}); write to a regular file, or use a single-file "
-                              "format (glb, ply, stl, 3mf, vox, binvox, npz)", path=str(folder / special[0]))
-        _stream_into(folder / special[0], files[special[0]])
-        return [folder / special[0]]
     temps: list[tuple[str, Path]] = []
     try:
         for name, data in files.items():
@@ -173,8 +220,7 @@ def write_files_atomically(folder: Path, files: Mapping[str, bytes | Iterable[Ch
             fd, made = tempfile.mkstemp(prefix=_temp_prefix(name), suffix=".tmp", dir=folder)
             temps.append((name, Path(made)))
             with os.fdopen(fd, "wb") as fh:
-                chunks: Iterable[Chunk] = [data] if isinstance(data, (bytes, bytearray, memoryview)) else data
-                for chunk in chunks:
+                for chunk in _chunks(data):
                     fh.write(chunk)
                 fh.flush()
                 os.fsync(fh.fileno())

@@ -149,6 +149,11 @@ def writer_for(output: Path, format_name: str | None = None) -> WriterFormat:
     for fmt in _WRITERS.values():
         if fmt.extension == ext:
             return fmt
+    if not ext:
+        from .atomic import is_stream
+
+        if is_stream(output):  # `-o -`, /dev/stdout, a FIFO: the default format, GLB
+            return _WRITERS["glb"]
     known = ", ".join(f.extension for f in _WRITERS.values())
     raise UnknownFormatError(
         f"cannot tell the output format from the extension {ext or '(none)'!r}; use one of {known} or --format",
