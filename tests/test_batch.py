@@ -163,6 +163,7 @@ def test_progress_bar_on_a_terminal_and_lines_elsewhere():
     progress.start()
     progress.file_done(0, done)
     assert re.search(r"\[#+-+\] 1/2 ETA \d+:\d\d b\.obj", bar.getvalue())
+    assert "\r\x1b[2Ka.obj -> a.voxel.glb: 5 blocks, 12 triangles (0.10 s)\n" in bar.getvalue()  # a line stays
     lines = io.StringIO()
     progress = Progress(["a.obj", "b.obj"], stream=lines, tty=False)
     progress.file_done(0, done)

@@ -1,7 +1,9 @@
-"""What a newcomer met in the first hour (issue 39): every message names the user's own path, ..."""
+"""What a newcomer met in the first hour (issue 39): messages that name the user's own path, a terminal that says
+what each conversion did and whose stage clock ticks, ..."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
@@ -21,3 +23,63 @@ def test_an_unknown_output_extension_names_the_users_path(tmp_path):
         lines = done.stderr.strip().splitlines()
         assert done.returncode == 2 and len(lines) == 1, done.stderr
         assert f"error: {given}: cannot tell the output format from the extension" in lines[0], lines[0]
+
+
+def run_in_pty(*args, timeout: float = 120) -> str:
+    """The command's terminal output (stdout and stderr on one pty, as in a terminal), escape codes and
+    carriage-return redraws resolved to what stays on the screen."""
+    import os
+    import pty
+    import re
+    import select
+    import time
+
+    leader, follower = pty.openpty()
+    process = subprocess.Popen([sys.executable, "-m", "voxelize_cli", *map(str, args)], stdin=follower,
+                               stdout=follower, stderr=follower, close_fds=True)
+    os.close(follower)
+    chunks, deadline = [], time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([leader], [], [], 0.5)
+        if ready:
+            try:
+                data = os.read(leader, 65536)
+            except OSError:  # the follower side closed: the process ended
+                break
+            if not data:
+                break
+            chunks.append(data)
+        elif process.poll() is not None:
+            break
+    process.wait(timeout=30)
+    os.close(leader)
+    text = b"".join(chunks).decode("utf-8", "replace").replace("\r\n", "\n")
+    screen = []
+    for line in text.split("\n"):  # what a \r and an erase-line leave: the text after the last \r
+        screen.append(re.sub(r"\x1b\[2K", "", line.split("\r")[-1]))
+    return "\n".join(screen).strip()
+
+
+def test_a_conversion_on_a_terminal_says_what_it_did(tmp_path):
+    screen = run_in_pty(ROOT / "samples" / "globe.glb", "--resolution", "40", "-o", tmp_path / "g.glb")
+    assert re.search(r"globe\.glb -> .*g\.glb: [\d,]+ blocks, [\d,]+ triangles \(\d+\.\d\d s\)$", screen), screen
+
+
+def test_the_stage_clock_ticks_on_a_terminal_during_a_long_stage():
+    import io
+    import time
+
+    from voxelize_cli.progress import Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    screen = Terminal()
+    progress = Progress(["big.obj"], stream=screen)
+    progress.start()
+    progress.stage("voxelizing")
+    time.sleep(3.5)  # the stage runs on, without a call into the progress
+    progress.finish([])
+    seconds = [int(s) for s in re.findall(r"\(voxelizing, (\d+) s\)", screen.getvalue())]
+    assert seconds[0] == 0 and max(seconds) >= 2 and seconds == sorted(seconds), seconds
