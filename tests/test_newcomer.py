@@ -83,3 +83,50 @@ def test_the_stage_clock_ticks_on_a_terminal_during_a_long_stage():
     progress.finish([])
     seconds = [int(s) for s in re.findall(r"\(voxelizing, (\d+) s\)", screen.getvalue())]
     assert seconds[0] == 0 and max(seconds) >= 2 and seconds == sorted(seconds), seconds
+
+
+def test_palette_past_256_colours(tmp_path):
+    done = cli(ROOT / "samples" / "globe.glb", "--resolution", "64", "--palette", "300", "-o", tmp_path / "g.glb",
+               "--report", "-", "-q")
+    assert done.returncode == 0, done.stderr
+    import json
+
+    colours = json.loads(done.stdout)["files"][0]["colors"]
+    unreduced = json.loads(cli(ROOT / "samples" / "globe.glb", "--resolution", "64", "-o", tmp_path / "u.glb",
+                               "--report", "-", "-q").stdout)["files"][0]["colors"]
+    assert unreduced > 300 and 256 < colours <= 300, (unreduced, colours)
+
+
+def a_bug_in_the_meshing(tmp_path):
+    """An environment whose voxelize has a bug: a sitecustomize (imported at start, in every worker too) makes
+    `api.build_mesh` raise. Not a mock of what is tested: the failure path of a batch job."""
+    import os
+
+    shim = tmp_path / "shim"
+    shim.mkdir()
+    (shim / "sitecustomize.py").write_text(
+        "import voxelize_cli.api as api\n"
+        "def broken(*args, **kwargs):\n    raise RuntimeError('a planted bug')\n"
+        "api.build_mesh = broken\n")
+    env = {k: v for k, v in os.environ.items() if k != "VOXELIZE_TRACEBACK"}
+    env["PYTHONPATH"] = os.pathsep.join([str(shim), str(ROOT)])
+    return env
+
+
+def test_verbose_prints_the_traceback_of_a_bug_inside_a_batch_job(tmp_path):
+    import shutil
+
+    for name in ("a.obj", "b.obj"):
+        shutil.copy(CRATE, tmp_path / name)
+    shutil.copy(ROOT / "samples" / "crate.mtl", tmp_path)
+    shutil.copy(ROOT / "samples" / "crate.png", tmp_path)
+    env = a_bug_in_the_meshing(tmp_path)
+    for jobs in ("1", "2"):
+        base = [tmp_path / "a.obj", tmp_path / "b.obj", "--resolution", "4", "--jobs", jobs, "--out-dir",
+                tmp_path / f"out{jobs}"]
+        quiet = cli(*base, env=env)
+        assert quiet.returncode == 1 and "internal error: RuntimeError: a planted bug" in quiet.stderr
+        assert "Traceback" not in quiet.stderr, quiet.stderr
+        for asked in (cli(*base, "-v", "--force", env=env), cli(*base, "--force", env={**env, "VOXELIZE_TRACEBACK": "1"})):
+            assert asked.returncode == 1 and asked.stderr.count("Traceback (most recent call last)") == 2, asked.stderr
+            assert "in broken" in asked.stderr and "RuntimeError: a planted bug" in asked.stderr

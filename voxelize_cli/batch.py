@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import signal
+import traceback
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -14,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .api import ConvertOptions, FileReport, convert
-from .errors import OptionError, VoxelizeError, VoxelizeWarning
+from .errors import OptionError, VoxelizeError, VoxelizeWarning, wants_traceback
 from .identity import options_fingerprint
 from .io import writer_for
 from .io.atomic import is_stream, same_file
@@ -89,6 +90,8 @@ def convert_job(job: Job, options: ConvertOptions, preview: PreviewRequest | Non
         except MemoryError:
             return failed_report(job, options, f"{job.input}: not enough memory; use a larger --block-size")
         except Exception as err:  # a bug in voxelize: this file failed, the batch goes on
+            if wants_traceback():  # -v: what to report, from the worker that met it
+                traceback.print_exc()
             return failed_report(job, options, internal_error_line(err, job.input))
 
 

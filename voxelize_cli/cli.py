@@ -42,7 +42,7 @@ from .choices import (
     Mesher,
     Mode,
 )
-from .errors import InputError, OptionError, VoxelizeError, VoxelizeWarning, how_stopped, printable
+from .errors import InputError, OptionError, VoxelizeError, VoxelizeWarning, how_stopped, printable, wants_traceback
 
 # Everything else is imported where it is used: --help and --version must not pay for numpy.
 if TYPE_CHECKING:
@@ -491,6 +491,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
     _return_freed_blocks()
     args = list(sys.argv[1:] if argv is None else argv)
+    if "-v" in args or "--verbose" in args:
+        os.environ.setdefault("VOXELIZE_TRACEBACK", "1")  # a bug's traceback, from every worker too
     try:
         # without standalone mode, click returns the code that a command exits with (ctx.exit)
         code = cli.main(args=args, prog_name="voxelize", standalone_mode=False)
@@ -508,7 +510,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as done:
         return int(done.code or 0)
     except Exception as err:  # a bug, not a user error: still one line, and a way to report it
-        if os.environ.get("VOXELIZE_TRACEBACK") or "-v" in args or "--verbose" in args:
+        if wants_traceback():
             import traceback
 
             traceback.print_exc()

@@ -5,6 +5,7 @@ Broken invariants inside voxelize stay plain assertions (bugs, with a traceback)
 
 from __future__ import annotations
 
+import os
 import re
 
 
@@ -139,3 +140,9 @@ def how_stopped(stop: KeyboardInterrupt) -> tuple[str, int]:
 
 class VoxelizeWarning(UserWarning):
     """Something was lost or replaced (a texture, a material); the run goes on."""
+
+
+def wants_traceback() -> bool:
+    """Whether a bug's traceback is to be printed with its one line: ``VOXELIZE_TRACEBACK`` set (not to 0),
+    which ``-v`` sets for the run and its workers."""
+    return os.environ.get("VOXELIZE_TRACEBACK", "") not in ("", "0")

@@ -18,7 +18,10 @@ from .colors import SRGB_BYTE_TO_LINEAR, rgb_keys
 from .errors import InputError, OptionError, VoxelizeWarning
 
 _KMEANS_ROUNDS = 8
-_CHUNK = 1 << 16
+_CHUNK_VALUES = 1 << 22  # point-centre distances at once (a (chunk, centres, 3) float64 difference: 100 MB)
+_BRUTE_FORCE_CENTRES = 256
+#: the most colours Pillow's median cut gives at once
+_PILLOW_COLORS = 256
 
 
 def oklab(rgb: np.ndarray) -> np.ndarray:
@@ -34,11 +37,19 @@ def oklab(rgb: np.ndarray) -> np.ndarray:
 
 
 def nearest(points: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index of the nearest centre (ties: the lower index) and the distance, for each point."""
+    """Index of the nearest centre and the distance, for each point: by brute force for up to
+    `_BRUTE_FORCE_CENTRES` centres (ties: the lower index), else by a k-d tree (scipy's; exact, ties as it
+    finds them), in chunks of at most `_CHUNK_VALUES` distances."""
+    if len(centres) > _BRUTE_FORCE_CENTRES:
+        from scipy.spatial import cKDTree
+
+        dist, found = cKDTree(centres).query(points)
+        return found.astype(np.int64), dist
     index = np.empty(len(points), np.int64)
     dist = np.empty(len(points))
-    for start in range(0, len(points), _CHUNK):
-        part = points[start:start + _CHUNK]
+    chunk = max(1, _CHUNK_VALUES // max(1, len(centres)))
+    for start in range(0, len(points), chunk):
+        part = points[start:start + chunk]
         d2 = ((part[:, None, :] - centres[None]) ** 2).sum(axis=2)
         index[start:start + len(part)] = np.argmin(d2, axis=1)
         dist[start:start + len(part)] = np.sqrt(d2[np.arange(len(part)), index[start:start + len(part)]])
@@ -72,16 +83,7 @@ def reduce_colors(colors: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, f
     if len(unique) <= n:
         palette_rgb = unique
     else:
-        from PIL import Image
-
-        # median cut on the distinct colours, each repeated by its count (capped, to bound the image)
-        weights = np.minimum(counts, 64)
-        pixels = np.repeat(unique, weights, axis=0)
-        image = Image.fromarray(pixels[None].astype(np.uint8), "RGB")
-        quantized = image.quantize(colors=n, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
-        proposal = np.array((quantized.getpalette() or [])[: 3 * n], np.uint8).reshape(-1, 3)
-        used = np.unique(np.asarray(quantized).reshape(-1))
-        centres = oklab(proposal[used])
+        centres = oklab(_median_cut(unique, counts, n))
         points = oklab(unique)
         for _ in range(_KMEANS_ROUNDS):  # weighted k-means in OKLab
             label, _ = nearest(points, centres)
@@ -92,6 +94,38 @@ def reduce_colors(colors: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, f
             centres = sums[keep] / total[keep, None]
         palette_rgb = np.unique(_to_bytes(centres, unique), axis=0)
     return map_to_palette(colors, palette_rgb)
+
+
+def _median_cut(unique: np.ndarray, counts: np.ndarray, n: int) -> np.ndarray:
+    """At most `n` proposal colours, (p, 3) uint8, for the (k, 3) distinct colours `unique` (each weighted by
+    its count, (k,)): Pillow's median cut for up to 256; past that, each of its 256 boxes is cut again into its
+    share of the `n`: one colour, and of the rest its part by its distinct colours (largest remainders)."""
+    from PIL import Image
+
+    # median cut on the distinct colours, each repeated by its count (capped, to bound the image)
+    weights = np.minimum(counts, 64)
+    pixels = np.repeat(unique, weights, axis=0)
+    image = Image.fromarray(pixels[None].astype(np.uint8), "RGB")
+    cut = min(n, _PILLOW_COLORS)
+    quantized = image.quantize(colors=cut, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    proposal = np.array((quantized.getpalette() or [])[: 3 * cut], np.uint8).reshape(-1, 3)
+    labels = np.asarray(quantized).reshape(-1)
+    used = np.unique(labels)
+    if n <= _PILLOW_COLORS:
+        return proposal[used]
+    box = labels[np.cumsum(weights) - weights]  # the box of each distinct colour (its first pixel's)
+    sizes = np.bincount(box, minlength=cut)[used]
+    # one colour a box, and the rest by the largest remainders (ties: the earlier box): n in all
+    extra = (n - len(used)) * sizes
+    shares = 1 + extra // len(unique)
+    left = (n - len(used)) - int((extra // len(unique)).sum())
+    shares[np.argsort(-(extra % len(unique)), kind="stable")[:left]] += 1
+    parts = []
+    for label, share in zip(used.tolist(), shares.tolist()):
+        inside = box == label
+        members = unique[inside]
+        parts.append(members if share >= len(members) else _median_cut(members, counts[inside], share))
+    return np.concatenate(parts)
 
 
 def map_to_palette(colors: np.ndarray, palette_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
