@@ -189,6 +189,29 @@ def test_the_readme_makefile_runs_with_make_j2(tmp_path):
         "a.voxel.glb", "b.voxel.glb", "c.voxel.glb"]
     again = subprocess.run(["make", "-j2"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
     assert "Nothing to be done" in again.stdout
+    # touched, not changed: make runs voxelize once, which skips the file but marks its output as made now
+    output = tmp_path / "models" / "a.voxel.glb"
+    content = output.read_bytes()
+    past = output.stat().st_mtime - 10  # the output was made a while ago, then `touch models/a.obj`
+    os.utime(output, (past, past))
+    os.utime(tmp_path / "models" / "a.obj")
+    rerun = subprocess.run(["make", "-j2"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    assert rerun.returncode == 0 and "models/a.obj" in rerun.stdout and output.read_bytes() == content
+    done = subprocess.run(["make", "-q"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, "make still thinks a target is out of date"
+
+
+def test_no_touch_leaves_a_skipped_outputs_time(tmp_path, capsys):
+    model = tmp_path / "cube.obj"
+    model.write_text(CUBE_OBJ)
+    output = tmp_path / "cube.voxel.glb"
+    assert run([model, "--resolution", "4", "-q"], capsys)[0] == 0
+    old = output.stat().st_mtime - 1000
+    os.utime(output, (old, old))
+    assert run([model, "--resolution", "4", "-q", "--no-touch"], capsys)[0] == 0
+    assert output.stat().st_mtime == old
+    assert run([model, "--resolution", "4", "-q"], capsys)[0] == 0
+    assert output.stat().st_mtime > old + 500  # skipped again, and touched
 
 
 def test_models_that_share_a_texture_have_it_decoded_once_with_their_own_colours(tmp_path, capsys, monkeypatch):

@@ -504,7 +504,19 @@ def make_output_folders(work: list[Job], out_dir: str | os.PathLike | None) -> N
         os.makedirs(folder, exist_ok=True)
 
 
-def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = False,
+def touch_outputs(job: Job, options: ConvertOptions, extra: tuple[Path, ...] = ()) -> None:
+    """Give an up-to-date output (its side files, and `extra`: a preview) the time of now: its content is
+    what this run would write, and make compares times (after ``touch model.obj`` it would run again every
+    time). A file that cannot be touched (read-only) keeps its time."""
+    fmt = writer_for(job.output, options.format)
+    for path in (*(job.output.parent / name for name in fmt.file_names(job.output.name)), *extra):
+        try:
+            os.utime(path)
+        except OSError:
+            pass
+
+
+def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = False, touch: bool = True,
                  preview: PreviewRequest | None = None, workers: int | None = None, client: object | None = None,
                  connect: Callable[[], object] | None = None,
                  on_done: Callable[[int, FileReport], None] | None = None,
@@ -521,6 +533,8 @@ def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = Fals
         Checked already (`ConvertOptions.check`).
     force : bool
         Convert the jobs whose output is up to date too.
+    touch : bool
+        Give each up-to-date output the time of now (`touch_outputs`), as make expects of a target it ran for.
     preview : PreviewRequest or None
         A picture besides the output (a batch of one job): it too must exist for the job to be up to date.
     workers : int or None
@@ -554,6 +568,11 @@ def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = Fals
     reports = [skipped_report(job, options) for job in work]
     for i in todo:  # until its conversion reports: never counted as up to date, even after Ctrl-C
         reports[i] = not_run_report(work[i], options)
+    if touch:
+        converting = set(todo)
+        for i, job in enumerate(work):
+            if i not in converting:
+                touch_outputs(job, options, extra)
     made = connect() if connect is not None and client is None and todo else None
     client = client if client is not None else made
     converting = set(todo)

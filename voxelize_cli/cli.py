@@ -173,8 +173,11 @@ def cli() -> None:
               help="Threads for each file's conversion (default: $VOXELIZE_THREADS, else the CPUs shared among "
                    "the --jobs processes). The output is the same for any number.")
 @click.option("--force", is_flag=True,
-              help="Convert every file, even those whose output is up to date (same options, newer than the "
-                   "input and its MTL, textures and buffers).")
+              help="Convert every file, even those whose output is up to date (made with the same options from "
+                   "the input, MTL files, textures and buffers as they are now, by content).")
+@click.option("--no-touch", is_flag=True,
+              help="Leave the time of an up-to-date output as it is (by default it is set to now, so that make "
+                   "sees it newer than an input that was touched but not changed).")
 @click.option("--format", "format_name", type=click.Choice(OUTPUT_FORMATS),
               help="Output format, overriding the extension: glb, gltf (+ .bin), ply (binary), obj (+ .mtl + palette "
                    "PNG), vox (MagicaVoxel), binvox, npz; for printing 3mf (colours, units) and stl, always watertight.")
@@ -242,7 +245,7 @@ def cli() -> None:
               help="Print details of every file (and, should voxelize itself fail, the traceback to report).")
 @click.version_option(__version__, "--version", prog_name="voxelize")
 def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None, jobs: int | None,
-        threads: int | None, force: bool,
+        threads: int | None, force: bool, no_touch: bool,
         format_name: str | None, quantize: bool, compress: bool, block_size: float | None, unit: str,
         resolution: int | None, mode: Mode, color_mode: ColorMode, color_source: ColorSource, mesh: Mesher | None,
         watertight: bool, no_discard: bool, offset_scale: float, no_texture: bool,
@@ -326,7 +329,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
         return connect(address, quiet=True)
 
     try:
-        result = convert_many(work, options, force=force, preview=preview, workers=jobs,
+        result = convert_many(work, options, force=force, touch=not no_touch, preview=preview, workers=jobs,
                               connect=connect_to_cluster if address is not None else None,
                               on_done=progress.file_done, on_start=progress.start, on_stage=progress.stage,
                               read_ahead=read_ahead, threads=threads)
