@@ -325,4 +325,4 @@ def test_draco_without_dracopy_says_what_to_install(tmp_path):
 
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(shim), str(ROOT)])}
     line = one_error_line(cli(path, "--resolution", "4", "-o", tmp_path / "x.glb", env=env))
-    assert "DracoPy" in line and "voxelize-cli[draco]" in line, line
+    assert "DracoPy" in line and "voxelize-cli[draco]" in line and "pip install '.[draco]'" in line, line

@@ -249,6 +249,7 @@ def test_compress_without_meshoptimizer_says_what_to_install(tmp_path):
     done = cli(ROOT / "samples" / "crate.obj", "--resolution", "4", "--compress", "-o", tmp_path / "c.glb", env=env)
     lines = done.stderr.strip().splitlines()
     assert done.returncode == 2 and len(lines) == 1 and "voxelize-cli[compress]" in lines[0], done.stderr
+    assert "pip install '.[compress]'" in lines[0], lines[0]
     assert not (tmp_path / "c.glb").exists()
 
 

@@ -136,6 +136,7 @@ def test_without_moderngl_the_mesh_is_written_and_the_exit_code_is_3(tmp_path, m
     assert main([str(SAMPLES / "globe.glb"), "--resolution", "8", "-o", str(out), "--preview", str(picture)]) == 3
     err = capsys.readouterr().err
     assert "pip install 'voxelize-cli[preview]'" in err and "Traceback" not in err
+    assert "in a checkout of voxelize: pip install '.[preview]'" in err  # what works before it is on an index
     assert out.is_file() and not picture.exists()
     assert main(["preview", str(out), "-o", str(picture)]) == 3
 

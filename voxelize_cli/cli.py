@@ -187,7 +187,7 @@ def cli() -> None:
 @click.option("--compress", is_flag=True,
               help="glTF/GLB: --quantize and EXT_meshopt_compression, about a sixth of the default size; "
                    "three.js (with MeshoptDecoder) and gltfpack read it, Blender does not. Needs "
-                   "pip install 'voxelize-cli[compress]'.")
+                   "pip install 'voxelize-cli[compress]' ('.[compress]' in a checkout).")
 @click.option("--block-size", type=float, help="Edge of a block, in model units.")
 @click.option("--unit", type=click.Choice(UNITS), default=DEFAULT_UNIT, show_default=True,
               help="What a model unit is, recorded in 3MF output: --block-size 2 --unit millimeter makes 2 mm blocks.")
@@ -232,14 +232,14 @@ def cli() -> None:
               help="Write a JSON report of every file to this path ('-' for stdout).")
 @click.option("--preview", "preview_path", type=click.Path(dir_okay=False, path_type=str),
               help="Also render the result to this PNG, lit as the Voxel Shader's pixel shader lights it "
-                   "(needs the preview extra: pip install 'voxelize-cli[preview]'). One input only.")
+                   "(needs the preview extra: pip install 'voxelize-cli[preview]', or '.[preview]' in a checkout). One input only.")
 @click.option("--preview-compare", is_flag=True,
               help="The preview shows the original model (left) beside the voxels (right), same camera and light.")
 @preview_look_options
 @click.option("--scheduler", metavar="ADDRESS",
               help="Convert on a Dask cluster: the scheduler's address (tcp://host:8786); default "
                    "$VOXELIZE_SCHEDULER, then $DASK_SCHEDULER_ADDRESS. Inputs and outputs travel as bytes: the "
-                   "workers need no shared disk (pip install 'voxelize-cli[cluster]').")
+                   "workers need no shared disk (pip install 'voxelize-cli[cluster]', or '.[cluster]' in a checkout).")
 @click.option("-q", "--quiet", is_flag=True, help="Print only warnings and errors.")
 @click.option("-v", "--verbose", is_flag=True,
               help="Print details of every file (and, should voxelize itself fail, the traceback to report).")

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from .api import ConvertOptions, FileReport
 from .batch import convert_job, failed_report, internal_error_line
-from .errors import MissingDependencyError, VoxelizeError
+from .errors import MissingDependencyError, VoxelizeError, install_hint
 from .identity import option_files
 from .io import companion_files
 from .io.atomic import refuse_replacing, write_files_atomically
@@ -68,8 +68,7 @@ def connect(address: str, timeout: float = 10.0, quiet: bool = False):
     try:
         from distributed import Client
     except ImportError:
-        raise MissingDependencyError("--scheduler needs Dask's distributed scheduler: "
-                                     "pip install 'voxelize-cli[cluster]'") from None
+        raise MissingDependencyError(f"--scheduler needs Dask's distributed scheduler: {install_hint('cluster')}") from None
     if quiet:  # distributed's own logging setup gives some of its loggers their own levels: each of them
         import logging
 

@@ -146,3 +146,9 @@ def wants_traceback() -> bool:
     """Whether a bug's traceback is to be printed with its one line: ``VOXELIZE_TRACEBACK`` set (not to 0),
     which ``-v`` sets for the run and its workers."""
     return os.environ.get("VOXELIZE_TRACEBACK", "") not in ("", "0")
+
+
+def install_hint(extra: str) -> str:
+    """How to install the optional extra `extra`, from the package index and from a checkout (where the first
+    fails until the package is on an index)."""
+    return f"pip install 'voxelize-cli[{extra}]' (in a checkout of voxelize: pip install '.[{extra}]')"

@@ -33,7 +33,7 @@ from .choices import (
 from .choices import VIEWS as VIEWS_NAMES
 from .colors import SRGB_BYTE_TO_LINEAR, finite_vertex_colors, linear_to_srgb, parse_hex_color
 from .data import WRAP_CODES, CubeMesh, QuadMesh, SourceMesh
-from .errors import MissingDependencyError, OptionError
+from .errors import MissingDependencyError, OptionError, install_hint
 from .options import check_choice
 
 
@@ -243,7 +243,7 @@ def _context():
     try:
         import moderngl
     except ImportError:
-        raise PreviewUnavailable("--preview needs moderngl: pip install 'voxelize-cli[preview]'") from None
+        raise PreviewUnavailable(f"--preview needs moderngl: {install_hint('preview')}") from None
     try:
         return moderngl, moderngl.create_standalone_context(backend="egl")
     except Exception as err:  # moderngl raises plain Exceptions when libEGL or a driver is missing

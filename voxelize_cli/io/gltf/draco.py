@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...errors import MissingDependencyError, ParseError
+from ...errors import MissingDependencyError, ParseError, install_hint
 
 #: what to install to read Draco-compressed glTF
-INSTALL_HINT = "pip install 'voxelize-cli[draco]' (or pip install '.[draco]' in a checkout), which brings DracoPy"
+INSTALL_HINT = install_hint("draco") + ", which brings DracoPy"
 
 #: Draco's data types (draco::DataType) that hold integers, with the largest value of each (for `normalized`)
 _INTEGER_TOP = {1: 127, 2: 255, 3: 32767, 4: 65535, 5: 2147483647, 6: 4294967295}

@@ -14,10 +14,10 @@ from types import ModuleType
 
 import numpy as np
 
-from ...errors import OptionError
+from ...errors import OptionError, install_hint
 
 #: what to install for --compress
-INSTALL_HINT = "pip install 'voxelize-cli[compress]' (meshoptimizer's Python bindings)"
+INSTALL_HINT = install_hint("compress") + ", which brings meshoptimizer's Python bindings"
 
 
 @functools.cache
