@@ -150,13 +150,13 @@ def test_output_may_not_overwrite_the_input(tmp_path, capsys):
 def test_report_json(tri, tmp_path, capsys):
     bad = tmp_path / "gone.obj"
     report = tmp_path / "report.json"
-    code, _, _ = run([tri, bad, "--block-size", "1", "--mode", "shader", "--report", report], capsys)
+    code, _, _ = run([tri, bad, "--block-size", "0.5", "--mode", "shader", "--report", report], capsys)
     assert code == 1
     files = json.loads(report.read_text())["files"]
     assert [f["status"] for f in files] == ["converted", "failed"]
     good = files[0]
     assert {k: good[k] for k in ("mode", "block_size", "triangles", "blocks", "discarded", "output_triangles")} == {
-        "mode": "shader", "block_size": 1.0, "triangles": 1, "blocks": 1, "discarded": 0, "output_triangles": 12}
+        "mode": "shader", "block_size": 0.5, "triangles": 1, "blocks": 1, "discarded": 0, "output_triangles": 12}
     assert good["output"].endswith("tri.voxel.glb") and good["warnings"] == [] and good["seconds"] >= 0
     assert "no such file" in files[1]["error"] and str(bad) in files[1]["error"]
 
@@ -177,9 +177,9 @@ def test_warnings_reach_stderr_and_the_report(tmp_path, capsys):
 
 
 def test_quiet_and_verbose(tri, capsys):
-    assert run([tri, "--block-size", "1", "-q"], capsys)[2] == ""
-    err = run([tri, "--block-size", "1", "-v", "--force"], capsys)[2]  # the first run's output is up to date
-    assert "discarded" in err and "block size 1" in err
+    assert run([tri, "--block-size", "0.5", "-q"], capsys)[2] == ""
+    err = run([tri, "--block-size", "0.5", "-v", "--force"], capsys)[2]  # the first run's output is up to date
+    assert "discarded" in err and "block size 0.5" in err
 
 
 def test_version(capsys):

@@ -65,8 +65,8 @@ def test_a_fifo_output_gets_the_bytes_and_stays_a_fifo(tmp_path):
 def test_a_several_file_format_into_a_fifo_is_refused_in_one_line(tmp_path):
     fifo = tmp_path / "pipe.gltf"
     os.mkfifo(fifo)
-    done = run(CRATE, "--resolution", "4", "-o", fifo, timeout=60)
-    assert done.returncode == 1 and "FIFO or a device" in one_line(done.stderr)
+    done = run(CRATE, "--resolution", "4", "-o", fifo, timeout=60)  # refused before converting: a usage error
+    assert done.returncode == 2 and "is a stream (a pipe, a device" in one_line(done.stderr)
     assert stat.S_ISFIFO(os.stat(fifo).st_mode) and not (tmp_path / "pipe.bin").exists()
 
 

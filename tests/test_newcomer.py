@@ -130,3 +130,38 @@ def test_verbose_prints_the_traceback_of_a_bug_inside_a_batch_job(tmp_path):
         for asked in (cli(*base, "-v", "--force", env=env), cli(*base, "--force", env={**env, "VOXELIZE_TRACEBACK": "1"})):
             assert asked.returncode == 1 and asked.stderr.count("Traceback (most recent call last)") == 2, asked.stderr
             assert "in broken" in asked.stderr and "RuntimeError: a planted bug" in asked.stderr
+
+
+CUBE = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n"
+CUBE_FACES = ["f 1 4 3 2", "f 5 6 7 8", "f 1 2 6 5", "f 2 3 7 6", "f 3 4 8 7", "f 4 1 5 8"]
+
+
+def warnings_of(done) -> list[str]:
+    return [line for line in done.stderr.splitlines() if line.startswith("voxelize: warning:")]
+
+
+def test_a_block_size_past_the_model_warns(tmp_path):
+    model = tmp_path / "cube.obj"
+    model.write_text(CUBE + "\n".join(CUBE_FACES) + "\n")
+    done = cli(model, "--block-size", "5", "-o", tmp_path / "a.glb")
+    said = warnings_of(done)
+    assert done.returncode == 0 and len(said) == 1, done.stderr
+    assert "--block-size 5 is at least the model's longest side (1): 1 block;" in said[0], said[0]
+    assert "-> " in done.stderr and ": 1 block, 12 triangles" in done.stderr
+    assert warnings_of(cli(model, "--block-size", "0.25", "-o", tmp_path / "b.glb")) == []
+
+
+def test_solid_mode_on_an_open_model_warns(tmp_path):
+    closed, open_box = tmp_path / "closed.obj", tmp_path / "open.obj"
+    closed.write_text(CUBE + "\n".join(CUBE_FACES) + "\n")
+    open_box.write_text(CUBE + "\n".join(CUBE_FACES[1:]) + "\n")  # no bottom: the outside floods in
+    assert warnings_of(cli(closed, "--resolution", "8", "--mode", "solid", "-o", tmp_path / "c.glb")) == []
+    said = warnings_of(cli(open_box, "--resolution", "8", "--mode", "solid", "-o", tmp_path / "o.glb"))
+    assert len(said) == 1 and "--mode solid filled 0 cells inside" in said[0] and "open" in said[0], said
+
+
+def test_an_output_named_for_another_format_warns(tmp_path):
+    said = warnings_of(cli(CRATE, "--resolution", "4", "-o", tmp_path / "x.glb", "--format", "ply"))
+    assert said == [f"voxelize: warning: {CRATE}: x.glb is written as ply (--format ply), not as its extension "
+                    "says; name it x.ply"], said
+    assert warnings_of(cli(CRATE, "--resolution", "4", "-o", tmp_path / "x.ply", "--format", "ply")) == []

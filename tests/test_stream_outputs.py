@@ -29,17 +29,18 @@ def into_file(tmp_path: Path, *args: str, fd: int = 1) -> tuple[subprocess.Compl
     target = tmp_path / "got.bin"
     with open(target, "wb") as sink:
         if fd == 1:
-            done = subprocess.run([*COMMAND, *args], stdout=sink, stderr=subprocess.PIPE, text=True, timeout=120)
+            done = subprocess.run([*COMMAND, *args], stdout=sink, stderr=subprocess.PIPE, text=True, timeout=120,
+                                  cwd=tmp_path)
         else:
             done = subprocess.run([*COMMAND, *args], stderr=subprocess.PIPE, text=True, timeout=120,
-                                  pass_fds=(sink.fileno(),))
+                                  pass_fds=(sink.fileno(),), cwd=tmp_path)
     return done, target.read_bytes()
 
 
 def test_dash_writes_the_glb_to_standard_output(tmp_path):
     done, got = into_file(tmp_path, "-o", "-")
     assert done.returncode == 0, done.stderr
-    assert got == plain_output(tmp_path) and not (Path.cwd() / "-").exists()
+    assert got == plain_output(tmp_path) and not (tmp_path / "-").exists()
 
 
 @pytest.mark.parametrize("spelling", ["/proc/self/fd/{fd}", "/dev/fd/{fd}", "link"])
@@ -59,9 +60,11 @@ def test_a_path_to_a_descriptor_streams_into_it(tmp_path, spelling):
 
 
 def test_a_stream_takes_one_file_and_the_report_cannot_share_stdout(tmp_path):
-    done = subprocess.run([*COMMAND, "-o", "-", "--format", "gltf"], capture_output=True, text=True, timeout=120)
+    done = subprocess.run([*COMMAND, "-o", "-", "--format", "gltf"], capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
     assert done.returncode == 2 and done.stdout == "" and "takes one file, but gltf writes 2" in done.stderr
-    done = subprocess.run([*COMMAND, "-o", "-", "--report", "-"], capture_output=True, timeout=120)
+    assert list(tmp_path.iterdir()) == []  # refused before anything was written
+    done = subprocess.run([*COMMAND, "-o", "-", "--report", "-"], capture_output=True, timeout=120, cwd=tmp_path)
     assert done.returncode == 2 and done.stdout == b"" and b"both write to the standard output" in done.stderr
 
 

@@ -270,6 +270,30 @@ def default_output(input_path: str | os.PathLike, format_name: str | None = None
     return path.with_name(output_name(path.stem, writer_for(Path("x.glb"), format_name).extension))
 
 
+def warn_of_surprises(mesh: SourceMesh, blocks: VoxelGrid | BlockList, options: ConvertOptions, output: Path,
+                      fmt: WriterFormat) -> None:
+    """Warn of a result that is almost surely not what was meant: a --block-size at least the model's longest
+    side (a block or a few), a solid mode that filled (almost) nothing inside the surface (an open model), an
+    output named with another format's extension than the one written."""
+    if options.block_size is not None and len(mesh.faces):
+        lo, hi = bounds(used_points(mesh))
+        with np.errstate(over="ignore", invalid="ignore"):
+            longest = float((hi - lo).max())
+        if options.block_size >= longest > 0:
+            warnings.warn(f"--block-size {options.block_size:g} is at least the model's longest side ({longest:.4g}): "
+                          f"{len(blocks):,} block{'s' if len(blocks) != 1 else ''}; give a smaller --block-size, or "
+                          "--resolution N for N blocks along that side", VoxelizeWarning, stacklevel=3)
+    inside, surface = blocks.stats.get("interior_blocks"), blocks.stats.get("surface_blocks")
+    if options.mode == "solid" and inside is not None and surface and 100 * inside < surface:
+        warnings.warn(f"--mode solid filled {inside:,} cells inside {surface:,} surface blocks: the surface encloses "
+                      "(almost) nothing, so it is open (a hole lets the outside in); close the model's holes, or use "
+                      "--mode surface", VoxelizeWarning, stacklevel=3)
+    named = output.suffix.lower()
+    if named != fmt.extension and any(named == f.extension for f in writer_formats()):
+        warnings.warn(f"{output.name} is written as {fmt.name} (--format {fmt.name}), not as its extension says; "
+                      f"name it {output.stem}{fmt.extension}", VoxelizeWarning, stacklevel=3)
+
+
 def block_size_for(mesh: SourceMesh, options: ConvertOptions) -> float:
     """The block size: given, or the longest side of the used vertices' bounding box / resolution."""
     if options.block_size is not None:
@@ -406,6 +430,7 @@ def _convert(input_path: str | os.PathLike, output_path: str | os.PathLike | Non
             if len(blocks) == 0:
                 raise OutputError(f"no blocks to write: the discard test removed all {len(mesh.faces)} triangles; "
                                   "use --no-discard or a smaller --block-size", path=str(input_path))
+            warn_of_surprises(mesh, blocks, options, output, fmt)
             before = blocks.colors
             blocks, color_error = apply_palette(blocks, options.palette_options())
             worst = None

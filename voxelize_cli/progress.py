@@ -124,7 +124,8 @@ class Progress:
             return f"{report.input} -> {report.output}: up to date, skipped"
         what = (f"{report.output_triangles:,} triangles" if report.output_triangles is not None
                 else f"{report.colors:,} colours")
-        return f"{report.input} -> {report.output}: {report.blocks:,} blocks, {what} ({report.seconds:.2f} s)"
+        blocks = f"{report.blocks:,} block{'' if report.blocks == 1 else 's'}"
+        return f"{report.input} -> {report.output}: {blocks}, {what} ({report.seconds:.2f} s)"
 
     def finish(self, reports: list[FileReport]) -> None:
         """The summary (for more than one file): counts, and every failure with its reason."""
