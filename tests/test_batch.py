@@ -138,7 +138,8 @@ def test_ctrl_c_leaves_no_partial_files(tmp_path, delay):
     folder.mkdir()
     files = 48  # about 9 s of work on two cores at 300 (16 took 3 s once they ran on all threads): still under
     for i in range(files):  # way at the last delay (3.2 s), with room for a faster machine
-        shutil.copy(SAMPLES / "globe.glb", folder / f"g{i}.glb")
+        (folder / f"f{i % 12}").mkdir(exist_ok=True)  # twelve output folders, made before the first conversion
+        shutil.copy(SAMPLES / "globe.glb", folder / f"f{i % 12}" / f"g{i}.glb")
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "voxelize_cli.cli", str(folder), "--out-dir", str(out),
                              "--resolution", "300", "--jobs", "2"], stderr=subprocess.PIPE, text=True,
@@ -153,6 +154,31 @@ def test_ctrl_c_leaves_no_partial_files(tmp_path, delay):
     assert not [p for p in leftovers if p.name.startswith(".") or p.suffix == ".tmp"]
     for p in leftovers:  # whatever was finished is whole
         assert p.read_bytes()[:4] == b"glTF"
+    assert not [d for d in out.rglob("*") if d.is_dir() and not any(d.iterdir())]  # no folder left empty
+
+
+def test_a_failed_batch_leaves_no_empty_folder_it_made(tmp_path, capsys):
+    for name, text in (("bad", "f 1 2 3\n"), ("good", CUBE_OBJ)):
+        (tmp_path / "in" / name).mkdir(parents=True)
+        (tmp_path / "in" / name / "m.obj").write_text(text)
+    (tmp_path / "out" / "kept").mkdir(parents=True)  # the user's own, empty: not this run's to remove
+    code, _, _ = run([tmp_path / "in", "--out-dir", tmp_path / "out" / "new" / "deep", "--resolution", "4", "-q"],
+                     capsys)
+    assert code == 1
+    assert sorted(str(p.relative_to(tmp_path / "out")) for p in (tmp_path / "out").rglob("*")) == [
+        "kept", "new", "new/deep", "new/deep/good", "new/deep/good/m.voxel.glb"]
+    code, _, _ = run([tmp_path / "in" / "bad", "--out-dir", tmp_path / "out" / "other", "-q"], capsys)
+    assert code == 1 and not (tmp_path / "out" / "other").exists()
+
+
+def test_a_batch_whose_scheduler_cannot_be_reached_leaves_no_folder(tmp_path):
+    (tmp_path / "in" / "a").mkdir(parents=True)
+    (tmp_path / "in" / "a" / "m.obj").write_text(CUBE_OBJ)
+    done = subprocess.run([sys.executable, "-m", "voxelize_cli", str(tmp_path / "in"), "--out-dir",
+                           str(tmp_path / "out"), "--scheduler", "tcp://127.0.0.1:9", "-q"], capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode != 0 and "Traceback" not in done.stderr, done.stderr
+    assert not (tmp_path / "out").exists()
 
 
 def test_progress_bar_on_a_terminal_and_lines_elsewhere():

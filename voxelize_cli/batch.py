@@ -494,14 +494,32 @@ def _is_report(path: str) -> bool:
 
 
 
-def make_output_folders(work: list[Job], out_dir: str | os.PathLike | None) -> None:
+def make_output_folders(work: list[Job], out_dir: str | os.PathLike | None) -> list[str]:
     """Create `out_dir` and, below it, each job's output folder (each folder once); nothing without `out_dir`
-    (outputs beside their inputs, or the one the caller named, go where folders are)."""
+    (outputs beside their inputs, or the one the caller named, go where folders are). Returns the folders it
+    made, parents first (for `remove_empty_folders`)."""
     if out_dir is None:
-        return
-    os.makedirs(out_dir, exist_ok=True)
-    for folder in dict.fromkeys(os.path.dirname(job.output_text) for job in work):
-        os.makedirs(folder, exist_ok=True)
+        return []
+    made: list[str] = []
+    for folder in dict.fromkeys([os.fspath(out_dir), *(os.path.dirname(job.output_text) for job in work)]):
+        missing = []
+        while folder and not os.path.isdir(folder):
+            missing.append(folder)
+            folder = os.path.dirname(folder)
+        for path in reversed(missing):
+            os.makedirs(path, exist_ok=True)
+            made.append(path)
+    return made
+
+
+def remove_empty_folders(made: list[str]) -> None:
+    """Remove the folders of `made` (`make_output_folders`) that are still empty, children first: what an
+    interrupted or failed batch would leave behind. A folder that holds anything stays."""
+    for folder in reversed(made):
+        try:
+            os.rmdir(folder)
+        except OSError:  # not empty (or gone)
+            pass
 
 
 def touch_outputs(job: Job, options: ConvertOptions, extra: tuple[Path, ...] = ()) -> None:

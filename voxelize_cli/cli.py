@@ -264,7 +264,7 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
 
         read_ahead = ReadAhead(inputs[0], threads)  # parsed on the other core while the imports below run here
     from .api import ConvertOptions
-    from .batch import PreviewRequest, convert_many, make_output_folders, prepare
+    from .batch import PreviewRequest, convert_many, make_output_folders, prepare, remove_empty_folders
     from .preview import PreviewUnavailable
     from .progress import Progress
 
@@ -300,55 +300,58 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
                               "VOXELIZE_SCHEDULER and DASK_SCHEDULER_ADDRESS) to make it")
         look = preview_options_from(preview_size, preview_view, light_dir, specular_color, shininess,
                                     preview_background)
-        make_output_folders(work, out_dir)
+        made = make_output_folders(work, out_dir)
     except OSError as err:
         raise click.UsageError(f"cannot create --out-dir {out_dir}: {err.strerror or err}") from None
     except OptionError as err:  # the library names fields: the command line, its flags
         raise click.UsageError(err.with_flag(_field_flags()).one_line()) from None
     except VoxelizeError as err:
         raise click.UsageError(err.one_line()) from None
-    if not work:
-        raise click.UsageError("no model files found in the inputs "
-                               f"(looked for {', '.join(INPUT_EXTENSIONS)})")
-    if address is None and len(work) > 1:  # as many processes as the open-file limit holds, said here
-        from .batch import workers_descriptors_allow
-        from .threads import worker_threads
-
-        with warnings.catch_warnings(record=True) as limited:
-            warnings.simplefilter("always", VoxelizeWarning)
-            jobs = workers_descriptors_allow(min(jobs or max(1, worker_threads() // (threads or 1)), len(work)))
-        for warning in limited:
-            _say(f"voxelize: warning: {warning.message}")
-
-    preview = PreviewRequest(preview_path, look, preview_compare)
-    progress = Progress([str(job.input) for job in work], quiet=quiet, verbose=verbose)
-
-    def connect_to_cluster():
-        from .cluster import connect
-
-        return connect(address, quiet=True)
-
     try:
-        result = convert_many(work, options, force=force, touch=not no_touch, preview=preview, workers=jobs,
-                              connect=connect_to_cluster if address is not None else None,
-                              on_done=progress.file_done, on_start=progress.start, on_stage=progress.stage,
-                              read_ahead=read_ahead, threads=threads)
-    except InputError as err:  # a file that an option names cannot be read: a usage error
-        raise click.UsageError(err.one_line()) from None
-    except VoxelizeError as err:  # no Dask, or no scheduler there: one line, before any progress
-        _say(f"voxelize: error: {err.one_line()}")
-        click.get_current_context().exit(err.exit_code)
-    reports = result.reports
-    progress.finish(reports)
-    if report_path is not None:
-        _write_report(reports, report_path)
-    if result.stopped is not None:
-        line, code = how_stopped(result.stopped)
-        _say(line)
-        click.get_current_context().exit(code)
-    failed = sum(r.status == "failed" for r in reports)
-    click.get_current_context().exit(1 if failed else PreviewUnavailable.exit_code
-                                     if any(r.preview_error for r in reports) else 0)
+        if not work:
+            raise click.UsageError("no model files found in the inputs "
+                                   f"(looked for {', '.join(INPUT_EXTENSIONS)})")
+        if address is None and len(work) > 1:  # as many processes as the open-file limit holds, said here
+            from .batch import workers_descriptors_allow
+            from .threads import worker_threads
+
+            with warnings.catch_warnings(record=True) as limited:
+                warnings.simplefilter("always", VoxelizeWarning)
+                jobs = workers_descriptors_allow(min(jobs or max(1, worker_threads() // (threads or 1)), len(work)))
+            for warning in limited:
+                _say(f"voxelize: warning: {warning.message}")
+
+        preview = PreviewRequest(preview_path, look, preview_compare)
+        progress = Progress([str(job.input) for job in work], quiet=quiet, verbose=verbose)
+
+        def connect_to_cluster():
+            from .cluster import connect
+
+            return connect(address, quiet=True)
+
+        try:
+            result = convert_many(work, options, force=force, touch=not no_touch, preview=preview, workers=jobs,
+                                  connect=connect_to_cluster if address is not None else None,
+                                  on_done=progress.file_done, on_start=progress.start, on_stage=progress.stage,
+                                  read_ahead=read_ahead, threads=threads)
+        except InputError as err:  # a file that an option names cannot be read: a usage error
+            raise click.UsageError(err.one_line()) from None
+        except VoxelizeError as err:  # no Dask, or no scheduler there: one line, before any progress
+            _say(f"voxelize: error: {err.one_line()}")
+            click.get_current_context().exit(err.exit_code)
+        reports = result.reports
+        progress.finish(reports)
+        if report_path is not None:
+            _write_report(reports, report_path)
+        if result.stopped is not None:
+            line, code = how_stopped(result.stopped)
+            _say(line)
+            click.get_current_context().exit(code)
+        failed = sum(r.status == "failed" for r in reports)
+        click.get_current_context().exit(1 if failed else PreviewUnavailable.exit_code
+                                         if any(r.preview_error for r in reports) else 0)
+    finally:  # an interrupted or failed batch leaves no empty folder it made
+        remove_empty_folders(made)
 
 
 def _field_flags() -> dict[str, str]:
