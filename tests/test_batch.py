@@ -346,13 +346,13 @@ def test_the_plan_of_a_tricky_tree_by_hand(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # back where it was after the test: a later one may resolve "."
     with pytest.warns(Warning, match="gone.obj: a symlink loop or a symlink to nothing"):
         jobs = plan(["./in/", "in/b.obj"], out_dir="in/out")
-    out = (tmp_path / "in" / "out").resolve()
+    out = Path("in/out")  # as the user named it (issue 39: lines print paths as given)
     assert [(str(j.input), j.output) for j in jobs] == [
         ("in/a.OBJ", out / "a.voxel.glb"), ("in/alias.obj", out / "alias.voxel.glb"), ("in/b.obj", out / "b.voxel.glb"),
         ("in/y..obj", out / "y..voxel.glb"), ("in/sub/d.ply", out / "sub" / "d.voxel.glb"),
         ("in/sub/deep/e.stl", out / "sub" / "deep" / "e.voxel.glb"), ("in/z/h.glb", out / "z" / "h.voxel.glb")]
-    (out / "z").mkdir()
-    (out / "z" / "h.voxel.glb").symlink_to(tmp_path / "elsewhere.glb")
+    (tmp_path / out / "z").mkdir()
+    (tmp_path / out / "z" / "h.voxel.glb").symlink_to(tmp_path / "elsewhere.glb")
     with pytest.raises(OptionError, match=r"in/z/h.glb would be written outside out_dir"), pytest.warns(Warning):
         plan(["./in/"], out_dir="in/out")
     beside = plan(["in/sub"], format_name="ply")

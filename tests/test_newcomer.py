@@ -165,3 +165,43 @@ def test_an_output_named_for_another_format_warns(tmp_path):
     assert said == [f"voxelize: warning: {CRATE}: x.glb is written as ply (--format ply), not as its extension "
                     "says; name it x.ply"], said
     assert warnings_of(cli(CRATE, "--resolution", "4", "-o", tmp_path / "x.ply", "--format", "ply")) == []
+
+
+def test_batch_lines_name_paths_as_given_and_the_summary_counts_warnings(tmp_path):
+    import shutil
+
+    (tmp_path / "in" / "a").mkdir(parents=True)
+    for name in ("crate.obj", "crate.mtl", "crate.png"):
+        shutil.copy(ROOT / "samples" / name, tmp_path / "in" / "a" / name)
+    shutil.copy(CRATE, tmp_path / "in" / "lonely.obj")  # its crate.mtl is not beside it: two warnings
+    done = cli("in", "--out-dir", "out", "--resolution", "4", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert re.search(r"^in/a/crate\.obj -> out/a/crate\.voxel\.glb: ", done.stderr, re.M), done.stderr
+    assert re.search(r"^in/lonely\.obj -> out/lonely\.voxel\.glb: ", done.stderr, re.M), done.stderr
+    warned = [line for line in lines if line.startswith("voxelize: warning:")]
+    assert warned and re.fullmatch(rf"2 converted, 0 skipped \(up to date\), 0 failed, {len(warned)} warnings? "
+                                   r"\(\d+:\d\d\)", lines[-1]), lines
+
+
+def test_preview_help_offers_only_options_preview_takes():
+    from voxelize_cli.cli import preview_cli
+
+    helped = set(re.findall(r"(?<![\w-])(--[a-z][a-z-]+)", cli("preview", "--help").stdout))
+    taken = {opt for param in preview_cli.params for opt in getattr(param, "opts", [])} | {"--help"}
+    assert helped and helped <= taken, helped - taken
+
+
+def test_everything_users_read_names_all_nine_output_formats():
+    import tomllib
+
+    from voxelize_cli.io.registry import writer_names
+
+    names = writer_names()
+    assert len(names) == 9
+    intro = (ROOT / "README.md").read_text().split("## Quick start")[0]
+    help_text = cli("--help").stdout
+    description = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["description"]
+    for text in (intro, help_text, description):
+        missing = [n for n in names if not re.search(rf"(?<!\w){re.escape(n)}\b", text, re.I)]
+        assert not missing, (missing, text[:300])

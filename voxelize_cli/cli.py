@@ -101,11 +101,15 @@ def preview_options_from(size: str, view: str, light_dir: str, specular_color: s
         raise err.with_flag(PREVIEW_FLAGS) from None
 
 
-def preview_look_options(command):
-    """The look of the picture, shared by ``--preview`` and ``voxelize preview``."""
+def preview_look_options(command=None, *, compare: bool = True):
+    """The look of the picture, shared by ``--preview`` and ``voxelize preview`` (which has no
+    ``--preview-compare``: its help does not name it)."""
+    if command is None:
+        return lambda command: preview_look_options(command, compare=compare)
+    halves = " (each half, with --preview-compare)" if compare else ""
     decorators = [
         click.option("--preview-size", default="x".join(map(str, DEFAULT_PREVIEW_SIZE)), show_default=True, metavar="WxH",
-                     help="Picture size in pixels (each half, with --preview-compare)."),
+                     help=f"Picture size in pixels{halves}."),
         click.option("--preview-view", type=click.Choice(VIEWS), default=DEFAULT_VIEW, show_default=True,
                      help="Camera: three-quarter view (iso), or from the front (+z), side (+x) or top (+y)."),
         click.option("--light-dir", default=",".join(f"{c:g}" for c in DEFAULT_LIGHT_DIR), show_default=True,
@@ -255,8 +259,8 @@ def convert_cli(inputs: tuple[str, ...], output: str | None, out_dir: str | None
         shininess: float, preview_background: str, scheduler: str | None, quiet: bool, verbose: bool) -> None:
     """Rebuild 3D models (OBJ, glTF/GLB, PLY, STL) out of coloured cubes.
 
-    Writes the blocks as a mesh (GLB, glTF or PLY), coloured from the model's textures,
-    vertex colours or material colours.
+    Writes the blocks, coloured from the model's textures, vertex colours or material colours, as a mesh
+    (GLB, glTF, OBJ, PLY), for printing (3MF, STL) or as voxels (VOX, binvox, NPZ).
     """
     read_ahead = None
     if _worth_reading_ahead(inputs, output, out_dir, format_name, force, scheduler):
@@ -436,11 +440,10 @@ def _write_report(reports: list[FileReport], report_path: str) -> None:
 @click.argument("model", type=click.Path(path_type=str))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=str),
               help="The PNG to write (default: <model stem>.png beside the model).")
-@preview_look_options
+@preview_look_options(compare=False)
 def preview_cli(model: str, output: str | None, preview_size: str, preview_view: str, light_dir: str,
                 specular_color: str, shininess: float, preview_background: str) -> None:
     """Render a model (a voxelize output, or any model voxelize reads) to a PNG with the Voxel Shader's lighting."""
-    from .io import load
     from .io.atomic import write_files_atomically
     from .preview import batches_of_source, png_bytes, render
 
@@ -451,13 +454,31 @@ def preview_cli(model: str, output: str | None, preview_size: str, preview_view:
         raise click.UsageError(err.one_line()) from None
     target = Path(output) if output is not None else Path(model).with_suffix(".png")
     try:
-        image = render(batches_of_source(load(model)), look)
+        image = render(batches_of_source(_preview_source(model)), look)
         write_files_atomically(target.parent, {target.name: png_bytes(image)})
     except VoxelizeError as err:
         err.with_path(model)
         _say(f"voxelize: error: {err.one_line()}")
         click.get_current_context().exit(err.exit_code)
     _say(f"{model} -> {target}")
+
+
+def _preview_source(model: str):
+    """The model to preview: any input voxelize reads, or one of its own .vox and .3mf outputs."""
+    suffix = Path(model).suffix.lower()
+    if suffix in (".vox", ".3mf"):
+        from .choices import DEFAULT_MAX_TRIANGLES
+        from .io.own_formats import read_3mf, read_vox
+
+        if not Path(model).is_file():
+            raise InputError("no such file; check the path", path=model)
+        try:
+            return read_vox(Path(model)) if suffix == ".vox" else read_3mf(Path(model), DEFAULT_MAX_TRIANGLES)
+        except OSError as err:
+            raise InputError(f"cannot read it ({err.strerror or err})", path=model) from None
+    from .io import load
+
+    return load(model)
 
 
 #: blocks of this many bytes or more are mapped on their own and given back when freed (`_return_freed_blocks`)

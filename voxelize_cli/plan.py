@@ -179,6 +179,7 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
     """
     extension = writer_for(Path("x.glb"), format_name).extension
     target_dir = os.path.realpath(out_dir) if out_dir is not None else None
+    shown_dir = str(Path(out_dir)) if out_dir is not None else None  # outputs are named as the user named the folder
     folders = _Folders(target_dir)
     groups: list[_Group] = []  # as pathlib would spell them
     extensions = frozenset(reader_extensions())
@@ -198,17 +199,18 @@ def plan(inputs: list[str], output: str | None = None, out_dir: str | None = Non
     jobs: list[Job] = []
     seen: dict[str, str] = {}
     for folder, root, files in _inputs(groups, folders):
-        if target_dir is None:
-            place = folder
-        else:  # the folder's place below --out-dir, as found below its root
+        if target_dir is None or shown_dir is None:
+            place = shown = folder
+        else:  # the folder's place below --out-dir, as found below its root (real, and as the user spelt it)
             relative = os.path.relpath(folder or os.curdir, root) if root is not None else os.curdir
             place = target_dir if relative == os.curdir else os.path.join(target_dir, relative)
+            shown = shown_dir if relative == os.curdir else os.path.join(shown_dir, relative)
         inside = target_dir is None or folders.inside(place)
         links = folders.symlinks(place) if target_dir is not None else frozenset()
         source, prefix, absolute = _prefix(folder), _prefix(place), _prefix(folders.absolute(place))
         for name, stem in files:
             target_name = output_name(stem, extension)
-            path, target = source + name, prefix + target_name
+            path, target = source + name, _prefix(shown) + target_name
             if not (folders.link_inside(prefix, target_name) if target_name in links else inside):
                 raise OptionError("{input} would be written outside {out_dir} ({target}); refusing",
                                   fields=("out_dir",), values={"input": path, "target": target})

@@ -140,8 +140,10 @@ class Progress:
             return
         counts = {s: sum(r.status == s for r in reports) for s in ("converted", "skipped", "failed", "not run")}
         not_run = f", {counts['not run']} not converted (interrupted)" if counts["not run"] else ""
+        warned = sum(len(r.warnings) for r in reports)
+        said = f", {warned} warning{'' if warned == 1 else 's'}" if warned else ""
         self._print(f"{counts['converted']} converted, {counts['skipped']} skipped (up to date), "
-                    f"{counts['failed']} failed{not_run} ({_duration(time.monotonic() - self.started)})")
+                    f"{counts['failed']} failed{not_run}{said} ({_duration(time.monotonic() - self.started)})")
         for r in reports:
             if r.status == "failed":
                 self._print(f"  failed: {r.error}")
