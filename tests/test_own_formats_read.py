@@ -102,3 +102,17 @@ def test_a_broken_vox_is_one_line(tmp_path, capsys):
     assert main(["preview", str(tmp_path / "x.vox")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "x.vox" in err[0] and "Traceback" not in err[0], err
+
+
+@pytest.mark.parametrize("vertex, triangle", [('x="a" y="0" z="0"', 'v1="0" v2="0" v3="0"'),
+                                              ('x="0" y="0" z="0"', 'v1="0" v3="0"'),
+                                              ('x="0" y="0" z="0"', 'v1="0" v2="0" v3="9"')])
+def test_a_corrupt_3mf_is_one_line(tmp_path, capsys, vertex, triangle):
+    model = (f'<model xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02"><resources><object id="1">'
+             f'<mesh><vertices><vertex {vertex}/></vertices><triangles><triangle {triangle}/></triangles></mesh>'
+             '</object></resources><build><item objectid="1"/></build></model>')
+    with zipfile.ZipFile(tmp_path / "x.3mf", "w") as archive:
+        archive.writestr("3D/3dmodel.model", model)
+    assert main(["preview", str(tmp_path / "x.3mf")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "x.3mf" in err[0] and "the file is corrupt" in err[0], err

@@ -104,7 +104,10 @@ def read_vox(path: Path) -> SourceMesh:
     if palette is None:
         raise ParseError("the .vox file has no RGBA palette chunk (MagicaVoxel's default palette is not read); "
                          "save it from MagicaVoxel again")
-    placed = _placements(nodes, len(models))
+    try:
+        placed = _placements(nodes, len(models))
+    except (ValueError, KeyError, IndexError):
+        raise ParseError("a .vox transform frame is not numbers; the file is corrupt") from None
     cells, colours = [], []
     for model, (offset, rotation) in placed:
         if not 0 <= model < len(models):
@@ -125,12 +128,13 @@ def blocks_mesh(cells: np.ndarray, rgba: np.ndarray) -> SourceMesh:
     """Unit blocks at (k, 3) int64 `cells` with (k, 4) uint8 sRGB colours, as their greedy mesh (the faces
     between a block and an empty cell: what a viewer sees of them), one material a colour."""
     from ..api import build_mesh
-    from ..data import VoxelGrid
+    from ..data import QuadMesh, VoxelGrid
 
     if len(cells) == 0:
         return colored_mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 4), np.uint8), np.zeros(0))
     cells, first = np.unique(cells, axis=0, return_index=True)  # one block a cell (x, y, z order): the first's
     quads = build_mesh(VoxelGrid(cells=cells, colors=np.ascontiguousarray(rgba[first]), block_size=1.0))
+    assert isinstance(quads, QuadMesh)  # the greedy mesher's
     corners = np.arange(quads.quad_count)[:, None] * 4
     faces = np.concatenate([corners + [0, 1, 2], corners + [0, 2, 3]], axis=1).reshape(-1, 3)
     palette, colour_of_quad = np.unique(quads.quad_colors, axis=0, return_inverse=True)
@@ -169,7 +173,10 @@ def _transform(text: str | None) -> np.ndarray:
     """(4, 4) of a 3MF transform attribute (12 numbers, row vectors: the last three the translation)."""
     if not text:
         return np.eye(4)
-    values = np.array(text.split(), np.float64)
+    try:
+        values = np.array(text.split(), np.float64)
+    except ValueError:
+        values = np.zeros(0)
     if values.shape != (12,):
         raise ParseError("a 3MF transform does not have 12 numbers; the file is corrupt")
     matrix = np.eye(4)
@@ -197,35 +204,40 @@ def read_3mf(path: Path, max_triangles: int) -> SourceMesh:
         colours[group.get("id", "")] = [_hex_colour(base.get("displaycolor", "#FFFFFFFF"))
                                         for base in group.iter(f"{_CORE}base")]
     palette: list[tuple[int, int, int, int]] = [(255, 255, 255, 255)]  # 0: no material
-    first_of = {}  # (group, index) -> palette entry
+    first_of: dict[tuple[str | None, str | None], int] = {}  # (group, index) -> palette entry
     objects = {obj.get("id"): obj for obj in root.iter(f"{_CORE}object")}
     vertices, faces, colour_of_face, total, triangles_seen = [], [], [], 0, 0
     for item in root.iter(f"{_CORE}item"):
         obj = objects.get(item.get("objectid"))
         mesh = obj.find(f"{_CORE}mesh") if obj is not None else None
-        if mesh is None:
+        if obj is None or mesh is None:
             raise ParseError(f"build item {item.get('objectid')!r} is not a mesh object (components are not read)")
-        points = np.array([[float(v.get(k, "nan")) for k in "xyz"] for v in mesh.iter(f"{_CORE}vertex")], np.float64)
-        rows = [(t.get("v1"), t.get("v2"), t.get("v3"), t.get("pid", obj.get("pid")), t.get("p1", obj.get("pindex")))
-                for t in mesh.iter(f"{_CORE}triangle")]
-        triangles_seen += len(rows)
-        if triangles_seen > max_triangles:
-            raise LimitError(f"the 3MF has more than --max-triangles {max_triangles:,} triangles")
-        corners = np.array([[int(a), int(b), int(c)] for a, b, c, _, _ in rows], np.int64).reshape(-1, 3)
+        try:
+            points = np.array([[float(v.get(k, "nan")) for k in "xyz"] for v in mesh.iter(f"{_CORE}vertex")],
+                              np.float64).reshape(-1, 3)
+            rows = [(t.get("v1"), t.get("v2"), t.get("v3"), t.get("pid", obj.get("pid")),
+                     t.get("p1", obj.get("pindex"))) for t in mesh.iter(f"{_CORE}triangle")]
+            triangles_seen += len(rows)
+            if triangles_seen > max_triangles:
+                raise LimitError(f"the 3MF has more than --max-triangles {max_triangles:,} triangles")
+            corners = np.array([[int(str(a)), int(str(b)), int(str(c))] for a, b, c, _, _ in rows],
+                               np.int64).reshape(-1, 3)
+        except ValueError:
+            raise ParseError("a 3MF vertex or triangle holds something other than numbers; the file is corrupt") from None
         if len(corners) and (corners.min() < 0 or corners.max() >= len(points)):
             raise ParseError("a 3MF triangle names a vertex its object does not have; the file is corrupt")
         which = []
-        for *_, group, index in rows:
-            key = (group, index)
+        for *_, material_group, material_index in rows:
+            key = (material_group, material_index)
             if key not in first_of:
-                found = colours.get(group or "", [])
-                at = int(index) if index is not None and index.isdigit() else -1
+                found = colours.get(material_group or "", [])
+                at = int(material_index) if material_index is not None and material_index.isdigit() else -1
                 first_of[key] = len(palette) if 0 <= at < len(found) else 0
                 if first_of[key]:
                     palette.append(found[at])
             which.append(first_of[key])
         matrix = _transform(item.get("transform"))
-        vertices.append(points.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3])
+        vertices.append(points @ matrix[:3, :3].T + matrix[:3, 3])
         faces.append(corners + total)
         colour_of_face.append(np.array(which, np.int64))
         total += len(points)
