@@ -193,15 +193,14 @@ def test_preview_help_offers_only_options_preview_takes():
 
 
 def test_everything_users_read_names_all_nine_output_formats():
-    import tomllib
-
     from voxelize_cli.io.registry import writer_names
 
     names = writer_names()
     assert len(names) == 9
     intro = (ROOT / "README.md").read_text().split("## Quick start")[0]
     help_text = cli("--help").stdout
-    description = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["description"]
+    # (read as text: Python 3.10, which CI's oldest run uses, has no tomllib)
+    description = re.search(r'^description = "(.*)"$', (ROOT / "pyproject.toml").read_text(), re.M).group(1)
     for text in (intro, help_text, description):
         missing = [n for n in names if not re.search(rf"(?<!\w){re.escape(n)}\b", text, re.I)]
         assert not missing, (missing, text[:300])
