@@ -362,10 +362,11 @@ def prepare(inputs: list[str | os.PathLike], options: ConvertOptions, *, output:
     for output in _one_output_an_extension(work):
         fmt = writer_for(Path(output), options.format)
         options.check_writer(fmt)  # each output's writer can
-        if len(fmt.file_names("x")) > 1 and is_stream(output):
+        files = len(fmt.file_names("x"))
+        if files > 1 and is_stream(output):
             raise OptionError(f"{{output}} {output} is a stream (a pipe, a device, the standard output), which takes "
-                              f"one file, but {fmt.name} writes {len(fmt.file_names('x'))}; use a single-file "
-                              "format (--format glb)", fields=("output",))
+                              f"one file, but {fmt.name} writes {files}; use a single-file format (--format glb)",
+                              fields=("output",))
     planned = planned_files(work, options)
     check_side_files_spare_companions(work, options, planned)
     if preview is not None and preview.path is not None and work:
@@ -586,14 +587,13 @@ def convert_many(work: list[Job], options: ConvertOptions, *, force: bool = Fals
     reports = [skipped_report(job, options) for job in work]
     for i in todo:  # until its conversion reports: never counted as up to date, even after Ctrl-C
         reports[i] = not_run_report(work[i], options)
+    converting = set(todo)
     if touch:
-        converting = set(todo)
         for i, job in enumerate(work):
             if i not in converting:
                 touch_outputs(job, options, extra)
     made = connect() if connect is not None and client is None and todo else None
     client = client if client is not None else made
-    converting = set(todo)
     for i in range(len(work)):
         if i not in converting and on_done:
             on_done(i, reports[i])

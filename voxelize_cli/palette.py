@@ -16,6 +16,7 @@ import numpy as np
 
 from .colors import SRGB_BYTE_TO_LINEAR, rgb_keys
 from .errors import InputError, OptionError, VoxelizeWarning
+from .threads import worker_threads
 
 _KMEANS_ROUNDS = 8
 _CHUNK_VALUES = 1 << 22  # point-centre distances at once (a (chunk, centres, 3) float64 difference: 100 MB)
@@ -43,7 +44,7 @@ def nearest(points: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.nda
     if len(centres) > _BRUTE_FORCE_CENTRES:
         from scipy.spatial import cKDTree
 
-        dist, found = cKDTree(centres).query(points)
+        dist, found = cKDTree(centres).query(points, workers=worker_threads())  # the same answer on any number
         return found.astype(np.int64), dist
     index = np.empty(len(points), np.int64)
     dist = np.empty(len(points))

@@ -166,12 +166,8 @@ def _stream_into(path: Path, data: bytes | Iterable[Chunk]) -> None:
     renamed onto), from the descriptor's own position (``> out.glb``) and never truncating it."""
     descriptor = descriptor_of(path)
     try:
-        if descriptor is not None:
-            with os.fdopen(os.dup(descriptor), "wb") as fh:  # the dup is closed, the descriptor itself stays
-                for chunk in _chunks(data):
-                    fh.write(chunk)
-            return
-        with open(path, "ab") as fh:  # append: never truncate what the device or pipe already holds
+        # a descriptor's dup (closed after, the descriptor itself stays); a path appended to: never truncated
+        with os.fdopen(os.dup(descriptor), "wb") if descriptor is not None else open(path, "ab") as fh:
             for chunk in _chunks(data):
                 fh.write(chunk)
     except OSError as err:
@@ -198,6 +194,7 @@ def write_files_atomically(folder: Path, files: Mapping[str, bytes | Iterable[Ch
         The final paths, main file first.
     """
     folder = Path(folder)
+
     def target(name: str) -> Path:  # `-o -` is the standard output, not a file named -
         return Path(STDOUT_NAME) if name == STDOUT_NAME and folder == Path(".") else folder / name
 

@@ -171,7 +171,8 @@ class ModelFiles:
             return (None, refused) if refused is not None else (found, None)
         return None, None
 
-    def locate_texture(self, raw: str, base: Path | None = None) -> tuple[Path | None, str | None, bool]:
+    def locate_texture(self, raw: str, base: Path | None = None,
+                       what: str | None = None) -> tuple[Path | None, str | None, str | None]:
         """`locate` for a texture, which also stands in the file of the reference's name (matched
         case-insensitively) in `base`, then in the model's folder, for a reference that is not found or is
         refused (``map_Kd C:\\Users\\...\\spot.png`` for the spot.png beside the model): a stand-in inside
@@ -182,8 +183,9 @@ class ModelFiles:
         found : Path or None
         refused : str or None
             Why the reference as written may not be read (whether or not a stand-in was found).
-        stand_in : bool
-            Whether `found` is another file than the one written (in another folder).
+        note : str or None
+            The warning when `found` is another file than the one written (in another folder), naming the
+            reference as `what` says (default: ``texture 'raw'``).
         """
         base = base or self.folder
         found, refused = self.locate(raw, base)
@@ -196,8 +198,10 @@ class ModelFiles:
                     break
                 found = None
         written = Path(cleaned) if Path(cleaned).is_absolute() else base / cleaned
-        stand_in = found is not None and str(found.parent).lower() != str(written.parent).lower()
-        return found, refused, stand_in
+        if found is None or str(found.parent).lower() == str(written.parent).lower():
+            return found, refused, None
+        why = "is outside the model's folder" if refused is not None else "was not found there"
+        return found, refused, f"{what or f'texture {raw!r}'} {why}; using {found}, the file of that name beside the model"
 
     def find(self, raw: str, base: Path | None = None) -> Path | None:
         """`locate`, warning when the reference is refused."""

@@ -66,16 +66,12 @@ def locate_texture(files: ModelFiles, base: Path, raw: str, material: str) -> tu
     """The bytes of the texture `raw` (relative to `base`) named by `material`, the path used or tried (for
     messages), and what to warn of (None: nothing): the file is missing or refused, or another file of its
     name stands in for it (`ModelFiles.locate_texture`)."""
-    found, refused, stand_in = files.locate_texture(raw, base)
+    found, refused, note = files.locate_texture(raw, base, f"texture {raw!r} of material {material!r}")
     tried = str(found if found is not None else base / raw.replace("\\", "/"))
     if found is None:
         if refused is not None:
             return None, tried, refused
         return None, tried, f"texture not found for material {material!r}: {tried}; using the material colour instead"
-    note = None
-    if stand_in:
-        why = "is outside the model's folder" if refused is not None else "was not found there"
-        note = f"texture {raw!r} of material {material!r} {why}; using {found}, the file of that name beside the model"
     return files.read_bytes(found), tried, note
 
 

@@ -87,11 +87,9 @@ class Document:
         if what.startswith("buffer"):
             found, refused = self.files.locate(reference)
         else:  # an image: a file of its name beside the model may stand in (with a warning)
-            found, refused, stand_in = self.files.locate_texture(reference)
-            if stand_in:
-                why = "is outside the model's folder" if refused is not None else "was not found there"
-                warnings.warn(f"{what} {uri!r} {why}; using {found}, the file of that name beside the model",
-                              VoxelizeWarning, stacklevel=2)
+            found, refused, note = self.files.locate_texture(reference, what=f"{what} {uri!r}")
+            if note is not None:
+                warnings.warn(note, VoxelizeWarning, stacklevel=2)
                 refused = None
         if refused is not None:  # a buffer cannot fall back (an error); an image can (a warning)
             error = InputError if what.startswith("buffer") else MissingResourceError

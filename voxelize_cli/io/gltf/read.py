@@ -294,8 +294,7 @@ class _Placement(NamedTuple):
 
 
 def _read_primitive(gltf: Document, prim: dict, placement: _Placement, table: _MaterialTable) -> dict | None:
-    if not isinstance(prim, dict):
-        raise ParseError("a mesh primitive is not a JSON object; the file is corrupt")
+    """A primitive's part of the mesh (`_primitive_triangles` has checked it is a JSON object), or None."""
     source = PrimitiveSource(gltf, prim)
     attrs = source.attrs
     if "POSITION" not in attrs:
